@@ -39,6 +39,9 @@ VARIANTS: dict[str, dict] = {
     "online/full": {"prior": "online", "realloc": "full"},
     "frozen/local": {"prior": "frozen", "realloc": "local"},
     "frozen/full": {"prior": "frozen", "realloc": "full"},
+    # the paper's component model and the defaults before covariance_type / consolidate existed
+    "full-cov (paper)": {"covariance_type": "full", "consolidate": 0.0, "prior_scale": 3.0},
+    "full-cov + consolidate": {"covariance_type": "full", "prior_scale": 3.0},
 }
 # Targets of issue 2 (checked and reported, never asserted).
 TARGET_MEAN_ARI_SYNTH = 0.80

@@ -8,7 +8,7 @@ the measurements behind each choice):
    (before ``x``): ``mu0`` their mean; ``Psi0 = prior_scale * diag(W)`` with ``W`` the *pooled
    within-cluster* covariance of the current clusters (``prior_spread="pooled"``, default) or the
    data's total covariance (``"total"``); ``kappa0 = 0.01``, ``nu0 = d + 2``, so the prior's expected
-   cluster covariance ``Psi0 / (nu0 - d - 1)`` is ``prior_scale * W`` (``prior_scale = 3``). Both
+   cluster covariance ``Psi0 / (nu0 - d - 1)`` is ``prior_scale * W`` (``prior_scale = 2``). Both
    are computed from the cluster statistics, so they cost nothing per point.
    *Interpretation*: Algorithm 1 says "update parameters for NIW prior" each step; with
    ``realloc="full"`` we do exactly that; with ``"local"`` the prior is refreshed when the held
@@ -37,6 +37,19 @@ the measurements behind each choice):
    the decision step); ``reassign="mean"`` is the literal Euclidean nearest sample mean, which
    measured worse on correlated clusters (docs/inbc.md).
 
+Component model (``covariance_type``): the paper's clusters are full-covariance Gaussians with a
+Normal-Wishart prior (``"full"``). The default ``"auto"`` gives each cluster the Bayesian average
+of that model and a diagonal one (independent dimensions, a Normal-Gamma prior per dimension with
+``a0 = (nu0 - d + 1) / 2``, ``b0 = diag(Psi0) / 2``, the Normal-Wishart's marginal of each
+variance), prior weight 1/2 each: ``p(X_k) = (p_full(X_k) + p_diag(X_k)) / 2`` in the split and
+merge ratios, and the predictive of eq. 15 is the posterior-weighted mixture of the two Student-t
+predictives. Why: with full covariances every extra cluster pays for d (d - 1) / 2 correlations it
+may not need, and that price made the exact eq. 19/20 posterior prefer merging true components of
+the benchmark sets (docs/inbc.md has the log posteriors); the average keeps that price only where
+the data show correlation. Both conjugate models share the count, mean and scatter, so the
+diagonal one costs O(d) per update; a cluster whose diagonal weight falls below e^-50 skips it
+until its next exact refactorisation (``_DORMANT_LOGW``).
+
 Cost variants (``realloc``):
 
 - ``"full"`` (faithful): prior refreshed every point, split test after every join, merge test over
@@ -49,7 +62,11 @@ Cost variants (``realloc``):
   reallocated, shrunk, or grew by ``split_growth``) since it was last compared, and merges cascade
   (rescoring only the merged cluster's row) until no pair has ``R_m < 1``; a merge test also follows
   each prior refresh; only the members of the clusters that a split or merge produced are
-  reallocated.
+  reallocated. The paper's reallocation of *every* point is kept on a geometric schedule
+  (``consolidate``): when the points added and removed since the last consolidation reach 25 % of
+  the held set, every held point goes to its most probable cluster, every cluster gets a split test
+  with ``consolidate_tries`` bisections (principal axis and a seeded k-means++ start), then the
+  merge test runs; the schedule makes it O(1) amortised per point.
 
 Numerics: each cluster caches ``Psi_n^-1``, ``log|Psi_n|``, its posterior mean, the constant of its
 Student-t predictive and its log marginal likelihood. Adding or removing a point updates them in
@@ -80,9 +97,18 @@ _LOG_PI = math.log(math.pi)
 _PRIOR_MODES = ("online", "frozen")
 _REALLOC_MODES = ("local", "full")
 _COV_MODES = ("diag", "full")
+_COVARIANCE_TYPES = ("full", "diag", "auto")
 _REASSIGN_MODES = ("mean", "map")
 _SPREAD_MODES = ("pooled", "total")
-_SPLIT_SAMPLE = 1000  # members a bisection is fitted on (the rest are assigned to the nearer half)
+# a cluster whose other component model has a posterior log weight below this is "dormant" for that
+# model until its next exact refactorisation (at most refactor_every joins later): the model is
+# dropped from its predictive and marginal likelihood (a relative change below e^-50), and the
+# per-point updates skip it
+_DORMANT_LOGW = -50.0
+_SPLIT_SAMPLE = 1000
+_CONSOLIDATE_SPLIT_SAMPLE = 300  # members a consolidation's bisections are fitted on
+_SWEEP_BATCH = 8
+_CONSOLIDATE_MIN = 20  # held points before the first consolidation  # members a bisection is fitted on (the rest are assigned to the nearer half)
 _TABLE_FIELDS = {  # name -> (trailing shape kind, dtype)
     "n": ("", torch.float64),
     "mean": ("d", torch.float64),
@@ -100,7 +126,19 @@ _TABLE_FIELDS = {  # name -> (trailing shape kind, dtype)
     "log_n": ("", torch.float64),
     "kappa_ratio": ("", torch.float64),
     "half_nu1": ("", torch.float64),
+    # the diagonal (Normal-Gamma) component model, kept only for covariance_type "diag" / "auto":
+    # its log marginal likelihood, its Student-t predictive's per-dimension scale
+    # v_j = 2 b_n,j (kappa_n + 1) / kappa_n and constant, and both models' posterior log weights
+    "lml_diag": ("", torch.float64),
+    "diag_bn": ("d", torch.float64),
+    "diag_v": ("d", torch.float64),
+    "diag_inv_v": ("d", torch.float64),
+    "diag_a1": ("", torch.float64),
+    "diag_const": ("", torch.float64),
+    "logw_full": ("", torch.float64),
+    "logw_diag": ("", torch.float64),
 }
+_DIAG_FIELDS = ("lml_diag", "diag_bn", "diag_v", "diag_inv_v", "diag_a1", "diag_const", "logw_full", "logw_diag")
 
 
 def _lmvgamma(a: np.ndarray, d: int) -> np.ndarray:
@@ -166,6 +204,13 @@ class INBC:
             others from seeded k-means++ starts); the best ratio is used.
         sweep: held points revisited (round robin) and moved to their most probable cluster per
             step in ``"local"`` mode; 0 disables.
+        covariance_type: the component model. ``"full"`` (the paper): Normal-Wishart, full
+            covariance. ``"diag"``: independent dimensions, a Normal-Gamma prior per dimension
+            matched to the Normal-Wishart's marginals. ``"auto"``: each cluster's model is the
+            Bayesian average of both (prior weight 1/2 each): marginal likelihoods and predictives
+            are mixtures weighted by how well each structure explains the cluster's points, so
+            clusters with independent dimensions do not pay for d (d - 1) / 2 unneeded
+            correlations in the split and merge tests.
 
     Attributes (after fitting): ``point_ids_``, ``labels_``, ``n_clusters_``, ``cluster_sizes_``,
     ``cluster_means_``, ``last_ids_``.
@@ -181,7 +226,7 @@ class INBC:
         seed: int = 0,
         device: str | torch.device = "cpu",
         *,
-        prior_scale: float = 3.0,
+        prior_scale: float = 2.0,
         prior_cov: str = "diag",
         warmup: int = 100,
         split_growth: float = 0.25,
@@ -192,6 +237,9 @@ class INBC:
         prior_spread: str = "pooled",
         split_tries: int = 1,
         sweep: int = 8,
+        covariance_type: str = "auto",
+        consolidate: float = 0.25,
+        consolidate_tries: int = 2,
     ) -> None:
         if not alpha > 0:
             raise ValueError(f"alpha must be > 0, got {alpha}")
@@ -237,6 +285,19 @@ class INBC:
         if sweep < 0:
             raise ValueError(f"sweep must be >= 0, got {sweep}")
         self.sweep = int(sweep)
+        if covariance_type not in _COVARIANCE_TYPES:
+            raise ValueError(f"covariance_type must be one of {_COVARIANCE_TYPES}, got {covariance_type!r}")
+        self.covariance_type = covariance_type
+        # log prior weights of the (full, diagonal) component models
+        self._log_prior_w = {"full": (0.0, -math.inf), "diag": (-math.inf, 0.0),
+                             "auto": (-math.log(2.0), -math.log(2.0))}[covariance_type]
+        self._has_diag = covariance_type != "full"
+        if consolidate < 0:
+            raise ValueError(f"consolidate must be >= 0, got {consolidate}")
+        if consolidate_tries < 1:
+            raise ValueError(f"consolidate_tries must be >= 1, got {consolidate_tries}")
+        self.consolidate = float(consolidate)
+        self.consolidate_tries = int(consolidate_tries)
         self._reset()
 
     # ------------------------------------------------------------------ state
@@ -248,6 +309,9 @@ class INBC:
         self._next_id = 0
         self._seen = 0
         self._changes = 0
+        self._since_consolidation = 0
+        self._split_sample = _SPLIT_SAMPLE
+        self._sweep_due = 0
         self._n_held = 0
         self._frozen = False
         self._rand_calls = 0
@@ -324,6 +388,14 @@ class INBC:
             - 0.5 * d * math.log(math.pi * (k0 + 1) / k0) - 0.5 * self._ld0
         )
         self._lmvg_nu0 = float(_lmvgamma(np.array(nu0 / 2), d))
+        # the diagonal model's Normal-Gamma prior per dimension, matched to the NIW prior's marginal
+        # of each variance: Sigma_jj ~ InvGamma((nu0 - d + 1) / 2, Psi0_jj / 2)
+        self._a0 = 0.5 * (nu0 - d + 1)
+        self._b0 = 0.5 * np.diag(self._psi0).copy()
+        self._log_b0_sum = float(np.log(self._b0).sum())
+        self._diag_v0 = 2.0 * self._b0 * (k0 + 1) / k0
+        self._diag_const0 = d * (math.lgamma(self._a0 + 0.5) - math.lgamma(self._a0)) - 0.5 * float(
+            np.log(math.pi * self._diag_v0).sum())
 
     def _prior_from_data(self) -> None:
         from inbc.normal_wishart import data_scale_matrix
@@ -401,6 +473,122 @@ class INBC:
         cv["log_n"][idx] = np.log(n)
         cv["kappa_ratio"][idx] = kap / (kap + 1)
         cv["half_nu1"][idx] = 0.5 * (nu + 1)
+        self._diag_update(idx)
+
+    # ------------------------------------------------- diagonal / mixed components
+
+    def _diag_lml(self, n: np.ndarray, mean: np.ndarray, scatter_diag: np.ndarray):
+        """Normal-Gamma log marginal likelihood ``(m,)`` of clusters from their count ``(m,)``, mean
+        ``(m, d)`` and the diagonal of their scatter ``(m, d)``; also ``a_n``, ``b_n`` and ``kappa_n``."""
+        k0, d = self.kappa0, self._d
+        kap = k0 + n
+        an = self._a0 + 0.5 * n
+        bn = self._b0 + 0.5 * scatter_diag + (0.5 * k0 * n / kap)[:, None] * (mean - self._mu0) ** 2
+        lml = (d * (gammaln(an) - math.lgamma(self._a0)) + self._a0 * self._log_b0_sum - an * np.log(bn).sum(1)
+               + 0.5 * d * (math.log(k0) - np.log(kap)) - 0.5 * n * d * math.log(2.0 * math.pi))
+        return lml, an, bn, kap
+
+    def _diag_update(self, idx: np.ndarray) -> None:
+        """Diagonal model terms and the posterior weights of both component models for clusters
+        ``idx``, in O(d) each from (count, mean, scatter diagonal); no-op for ``"full"``."""
+        if not self._has_diag:
+            return
+        if isinstance(idx, int):
+            self._diag_update_one(idx)
+            return
+        idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+        if len(idx) == 0:
+            return
+        cv = self._cv
+        lml, an, bn, kap = self._diag_lml(cv["n"][idx], cv["mean"][idx],
+                                          np.diagonal(cv["scatter"][idx], axis1=1, axis2=2))
+        v = 2.0 * bn * ((kap + 1) / kap)[:, None]
+        cv["diag_bn"][idx] = bn
+        cv["diag_v"][idx] = v
+        cv["diag_inv_v"][idx] = 1.0 / v
+        cv["diag_a1"][idx] = an + 0.5
+        cv["diag_const"][idx] = self._d * (gammaln(an + 0.5) - gammaln(an)) - 0.5 * np.log(math.pi * v).sum(1)
+        cv["lml_diag"][idx] = lml
+        pf, pdg = self._log_prior_w
+        lf, ld = cv["lml"][idx] + pf, lml + pdg
+        tot = np.logaddexp(lf, ld)
+        cv["logw_full"][idx] = lf - tot
+        cv["logw_diag"][idx] = ld - tot
+
+    def _diag_update_one(self, k: int) -> None:
+        """:meth:`_diag_update` of one cluster with scalar maths (the per-point path: numpy's
+        per-call overhead on 1-element arrays cost ~50 µs per point)."""
+        cv, k0 = self._cv, self.kappa0
+        n = float(cv["n"][k])
+        kap = k0 + n
+        dm = cv["mean"][k] - self._mu0
+        bn = cv["diag_bn"][k]
+        np.add(self._b0, 0.5 * np.diagonal(cv["scatter"][k]), out=bn)
+        bn += (0.5 * k0 * n / kap) * (dm * dm)
+        self._diag_finish_one(k)
+
+    def _diag_finish_one(self, k: int) -> None:
+        """The diagonal model's terms of cluster ``k`` from its ``diag_bn`` and count."""
+        cv, k0, d = self._cv, self.kappa0, self._d
+        n = float(cv["n"][k])
+        kap = k0 + n
+        an = self._a0 + 0.5 * n
+        bn = cv["diag_bn"][k]
+        sum_log_bn = float(np.log(bn).sum())
+        lg_an = math.lgamma(an)
+        lml = (d * (lg_an - math.lgamma(self._a0)) + self._a0 * self._log_b0_sum - an * sum_log_bn
+               + 0.5 * d * (math.log(k0) - math.log(kap)) - 0.5 * n * d * math.log(2.0 * math.pi))
+        r = 2.0 * (kap + 1) / kap
+        v = cv["diag_v"][k]
+        np.multiply(bn, r, out=v)
+        np.divide(1.0, v, out=cv["diag_inv_v"][k])
+        cv["diag_a1"][k] = an + 0.5
+        # log(pi v_j) = log(pi r) + log b_n,j
+        cv["diag_const"][k] = d * (math.lgamma(an + 0.5) - lg_an) - 0.5 * (d * math.log(math.pi * r) + sum_log_bn)
+        cv["lml_diag"][k] = lml
+        pf, pdg = self._log_prior_w
+        lf, ld = float(cv["lml"][k]) + pf, lml + pdg
+        tot = max(lf, ld) + math.log1p(math.exp(-abs(lf - ld))) if lf > -math.inf and ld > -math.inf else max(lf, ld)
+        cv["logw_full"][k] = lf - tot
+        cv["logw_diag"][k] = ld - tot
+
+    def _cluster_lml(self, idx: np.ndarray | int) -> np.ndarray:
+        """The component model's log marginal likelihood of clusters ``idx``: the full NIW one, the
+        diagonal one, or (``"auto"``) their average with prior weights 1/2."""
+        cv = self._cv
+        if not self._has_diag:
+            return cv["lml"][idx]
+        pf, pdg = self._log_prior_w
+        return np.logaddexp(cv["lml"][idx] + pf, cv["lml_diag"][idx] + pdg)
+
+    def _mix_logpred(self, logpred_full: np.ndarray, diff: np.ndarray, K: int) -> np.ndarray:
+        """Component-model predictive from the full model's ``(K, ...)`` and ``diff = x - mu_n``
+        ``(K, ..., d)``: ``log sum_m w_m p_m(x | X_k)``; the full predictive for ``"full"``."""
+        if not self._has_diag:
+            return logpred_full
+        cv = self._cv
+        if cv["logw_diag"][:K].max() < _DORMANT_LOGW:  # every cluster is dormant for the diagonal model
+            lw = cv["logw_full"][:K]
+            return logpred_full + (lw if diff.ndim == 2 else lw[:, None])
+        t = diff * diff
+        if diff.ndim == 2:  # one point against K clusters
+            t *= cv["diag_inv_v"][:K]
+            np.log1p(t, out=t)
+            lpd = cv["diag_const"][:K] - cv["diag_a1"][:K] * t.sum(1)
+            return np.logaddexp(cv["logw_full"][:K] + logpred_full, cv["logw_diag"][:K] + lpd)
+        t *= cv["diag_inv_v"][:K, None, :]  # (K, r, d): r points against K clusters
+        np.log1p(t, out=t)
+        lpd = cv["diag_const"][:K, None] - cv["diag_a1"][:K, None] * t.sum(2)
+        return np.logaddexp(cv["logw_full"][:K, None] + logpred_full, cv["logw_diag"][:K, None] + lpd)
+
+    def _prior_logpred(self, x: np.ndarray, logpred0_full: float) -> float:
+        """The component model's prior predictive ``log p(x | prior)``."""
+        if not self._has_diag:
+            return logpred0_full
+        d0 = x - self._mu0
+        diag = self._diag_const0 - (self._a0 + 0.5) * float(np.log1p(d0 * d0 / self._diag_v0).sum())
+        pf, pdg = self._log_prior_w
+        return float(np.logaddexp(pf + logpred0_full, pdg + diag))
 
     def _lml(self, n: np.ndarray, logdet: np.ndarray) -> np.ndarray:
         d, nu0, k0 = self._d, self._nu0, self.kappa0
@@ -474,9 +662,9 @@ class INBC:
             pd = np.matmul(cv["inv_psi"][:K], diff[:, :, None])[:, :, 0]
             q = np.einsum("kd,kd->k", pd, diff)
             logpred = cv["pred_const"][:K] - cv["half_nu1"][:K] * np.log1p(cv["kappa_ratio"][:K] * q)
-            score = cv["log_n"][:K] + logpred
+            score = cv["log_n"][:K] + self._mix_logpred(logpred, diff, K)
             k = int(np.argmax(score))
-            if score[k] - math.log(self.alpha) - logpred0 > 0.0:
+            if score[k] - math.log(self.alpha) - self._prior_logpred(x, logpred0) > 0.0:
                 self._join(k, x, pd[k], float(q[k]), float(logpred[k]))
                 self._lab[row] = k
                 self._after_join(k)
@@ -494,6 +682,7 @@ class INBC:
         cv["n_split_test"][k] = 1.0
         cv["dirty"][k] = 1.0
         self._set_pred_const(k)
+        self._diag_update(int(k))
         self._lab[row] = k
         self._merge_and_reallocate()
         if self.realloc == "full":
@@ -507,8 +696,14 @@ class INBC:
         K, nrows = self._K, self._nrows
         if self.sweep <= 0 or K < 2 or self.realloc == "full" or nrows == 0:
             return
+        # run every _SWEEP_BATCH steps over that many steps' share: the same points per step, a
+        # fraction of the per-call overhead (~40 µs)
+        self._sweep_due += 1
+        if self._sweep_due < _SWEEP_BATCH:
+            return
+        self._sweep_due = 0
         start = self._cursor % nrows
-        rows = np.arange(start, min(start + self.sweep, nrows))
+        rows = np.arange(start, min(start + _SWEEP_BATCH * self.sweep, nrows))
         self._cursor = int(rows[-1]) + 1
         lab = self._lab
         rows = rows[lab[rows] >= 0]
@@ -518,8 +713,8 @@ class INBC:
         cv = self._cv
         diff = X[None, :, :] - cv["mu_n"][:K, None, :]  # (K, r, d)
         q = (np.matmul(diff, cv["inv_psi"][:K]) * diff).sum(2)  # inv_psi is symmetric
-        score = (cv["log_n"][:K] + cv["pred_const"][:K])[:, None] - cv["half_nu1"][:K, None] * np.log1p(
-            cv["kappa_ratio"][:K, None] * q)
+        logpred = cv["pred_const"][:K, None] - cv["half_nu1"][:K, None] * np.log1p(cv["kappa_ratio"][:K, None] * q)
+        score = cv["log_n"][:K, None] + self._mix_logpred(logpred, diff, K)
         new = score.argmax(0)
         for i in np.flatnonzero(new != lab[rows]):
             self._move(int(rows[i]), X[i], int(lab[rows[i]]), int(new[i]))
@@ -565,7 +760,8 @@ class INBC:
         inv -= np.multiply.outer((c / (1 + c * q)) * pd, pd)
         cv["logdet_psi"][k] += math.log1p(c * q)
         mu = cv["mu_n"][k]
-        mu += (x - mu) / (kap + 1)
+        w = x - mu
+        mu += w / (kap + 1)
         mean = cv["mean"][k]
         u = x - mean
         mean += u / (n + 1)
@@ -577,6 +773,16 @@ class INBC:
             self._refactor(np.array([k]))
         else:
             self._set_pred_const(k)
+            if self._has_diag:
+                if cv["logw_diag"][k] > _DORMANT_LOGW:
+                    # Normal-Gamma sequential update b_n += kappa_n / (kappa_n + 1) (x - mu_n)^2 / 2,
+                    # with mu_n before the join (w)
+                    cv["diag_bn"][k] += (0.5 * c) * (w * w)
+                    self._diag_finish_one(k)
+                elif cv["lml_diag"][k] > -math.inf:  # dormant until the next refactorisation
+                    cv["lml_diag"][k] = -math.inf
+                    cv["logw_diag"][k] = -math.inf
+                    cv["logw_full"][k] = 0.0
         if n + 1 >= (1 + self.split_growth) * cv["n_merge_test"][k]:
             cv["dirty"][k] = 1.0
 
@@ -598,43 +804,44 @@ class INBC:
         larger than ``_SPLIT_SAMPLE`` is bisected on a seeded random sample of that size and every
         member then goes to the nearer half (by the refined halves' predictives, or by 2-means
         centres), which keeps the cost of a test O(n d^2) with a small constant.
+
+        In numpy on the host whatever ``device`` is: a bisection is ~100 small array operations on
+        at most ``_SPLIT_SAMPLE`` points, where torch's per-op dispatch cost more than the maths.
         """
-        X_all = self._points(rows)
+        X_all = self._Xnp[rows] if self._Xnp is not None else self._points(rows).cpu().numpy()
         Xk = X_all
-        if len(rows) > _SPLIT_SAMPLE:
+        if len(rows) > self._split_sample:
             rng = np.random.default_rng((self.seed, self._rand_calls))
             self._rand_calls += 1
-            pick = np.sort(rng.choice(len(rows), _SPLIT_SAMPLE, replace=False))
-            Xk = X_all[torch.from_numpy(pick).to(X_all.device)]
+            pick = np.sort(rng.choice(len(rows), self._split_sample, replace=False))
+            Xk = X_all[pick]
         cv = self._cv
         if attempt == 0:
-            axis = torch.from_numpy(_principal_axis(cv["scatter"][k])).to(Xk.device)
-            proj = (Xk - torch.from_numpy(cv["mean"][k]).to(Xk.device)) @ axis
-            mask = proj > 0
+            mask = (Xk - cv["mean"][k]) @ _principal_axis(cv["scatter"][k]) > 0
         else:
             rng = np.random.default_rng((self.seed, self._rand_calls))
             self._rand_calls += 1
             i = int(rng.integers(len(Xk)))
-            d2 = ((Xk - Xk[i]) ** 2).sum(1).cpu().numpy()
+            d2 = ((Xk - Xk[i]) ** 2).sum(1)
             j = int(rng.choice(len(Xk), p=d2 / d2.sum())) if d2.sum() > 0 else (i + 1) % len(Xk)
-            mask = ((Xk - Xk[j]) ** 2).sum(1) < ((Xk - Xk[i]) ** 2).sum(1)
-        if bool(mask.all()) or not bool(mask.any()):
+            mask = ((Xk - Xk[j]) ** 2).sum(1) < d2
+        if mask.all() or not mask.any():
             rng = np.random.default_rng((self.seed, self._rand_calls))
             self._rand_calls += 1
-            mask = torch.from_numpy(rng.random(len(Xk)) < 0.5).to(Xk.device)
-            if bool(mask.all()) or not bool(mask.any()):
+            mask = rng.random(len(Xk)) < 0.5
+            if mask.all() or not mask.any():
                 mask[0] = ~mask[0]
         for _ in range(20):
             c1 = Xk[~mask].mean(0)
             c2 = Xk[mask].mean(0)
             new = Xk @ (c2 - c1) > 0.5 * float(c2 @ c2 - c1 @ c1)
-            if bool(new.all()) or not bool(new.any()) or bool((new == mask).all()):
+            if new.all() or not new.any() or (new == mask).all():
                 break
             mask = new
         if self.split_refine:
             for _ in range(10):
                 new = self._half_scores(Xk, mask, Xk)
-                if new is None or bool(new.all()) or not bool(new.any()) or bool((new == mask).all()):
+                if new is None or new.all() or not new.any() or (new == mask).all():
                     break
                 mask = new
         if Xk is not X_all:
@@ -642,18 +849,18 @@ class INBC:
             if full is None:
                 c1, c2 = Xk[~mask].mean(0), Xk[mask].mean(0)
                 full = X_all @ (c2 - c1) > 0.5 * float(c2 @ c2 - c1 @ c1)
-            if bool(full.all()) or not bool(full.any()):
-                full = torch.zeros(len(rows), dtype=torch.bool, device=X_all.device)
-                full[torch.from_numpy(pick).to(X_all.device)] = mask
+            if full.all() or not full.any():
+                full = np.zeros(len(rows), dtype=bool)
+                full[pick] = mask
             mask = full
-        return mask.cpu().numpy()
+        return mask
 
-    def _half_scores(self, Xfit: torch.Tensor, mask: torch.Tensor, Xeval: torch.Tensor) -> torch.Tensor | None:
+    def _half_scores(self, Xfit: np.ndarray, mask: np.ndarray, Xeval: np.ndarray) -> np.ndarray | None:
         """Hard-EM step of a bisection: which points of ``Xeval`` have the larger ``n_h p(x | X_h)``
-        for the second half of ``Xfit`` (``mask``) than for the first. None if a half is too small."""
+        for the second half of ``Xfit`` (``mask``) than for the first. None if a half is too small.
+        (Full-covariance predictives whatever ``covariance_type``: this only proposes the halves.)"""
         d, k0, nu0 = self._d, self.kappa0, self._nu0
-        mu0 = torch.from_numpy(self._mu0).to(Xfit.device)
-        psi0 = torch.from_numpy(self._psi0).to(Xfit.device)
+        mu0, psi0 = self._mu0, self._psi0
         scores = []
         for half in (~mask, mask):
             Xh = Xfit[half]
@@ -664,15 +871,15 @@ class INBC:
             C = Xh - mean
             kap, nu = k0 + n, nu0 + n
             dm = mean - mu0
-            psi = psi0 + C.T @ C + (k0 * n / kap) * torch.outer(dm, dm)
-            L = torch.linalg.cholesky(psi)
+            psi = psi0 + C.T @ C + (k0 * n / kap) * np.outer(dm, dm)
+            L = np.linalg.cholesky(psi)
             mu_n = (k0 * mu0 + n * mean) / kap
-            z = torch.linalg.solve_triangular(L, (Xeval - mu_n).T, upper=False)
-            q = (z * z).sum(0)
-            ld = 2.0 * torch.log(torch.diagonal(L)).sum()
+            D = Xeval - mu_n
+            q = ((D @ np.linalg.inv(psi)) * D).sum(1)
+            ld = 2.0 * float(np.log(np.diagonal(L)).sum())
             const = (math.lgamma((nu + 1) / 2) - math.lgamma((nu - d + 1) / 2)
-                     - 0.5 * d * math.log(math.pi * (kap + 1) / kap) - 0.5 * float(ld))
-            scores.append(math.log(n) + const - 0.5 * (nu + 1) * torch.log1p(kap / (kap + 1) * q))
+                     - 0.5 * d * math.log(math.pi * (kap + 1) / kap) - 0.5 * ld)
+            scores.append(math.log(n) + const - 0.5 * (nu + 1) * np.log1p(kap / (kap + 1) * q))
         return scores[1] > scores[0]
 
     def _split_test(self, k: int) -> bool:
@@ -687,15 +894,15 @@ class INBC:
             mask = self._bisect(rows, k, attempt)
             stats = []
             for r in (rows[~mask], rows[mask]):
-                Xh = self._points(r)
+                Xh = self._Xnp[r] if self._Xnp is not None else self._points(r).cpu().numpy()
                 mean = Xh.mean(0)
                 C = Xh - mean
-                stats.append((float(len(r)), mean.cpu().numpy(), (C.T @ C).cpu().numpy()))
+                stats.append((float(len(r)), mean, C.T @ C))
             na, nb = stats[0][0], stats[1][0]
             lml_a, lml_b = self._lml_of_stats(np.array([na, nb]), np.stack([stats[0][1], stats[1][1]]),
                                               np.stack([stats[0][2], stats[1][2]]))
             log_rm = (math.log(self.alpha) + math.lgamma(na) + math.lgamma(nb) - math.lgamma(n)
-                      + lml_a + lml_b - float(cv["lml"][k]))
+                      + lml_a + lml_b - float(self._cluster_lml(k)))
             if best is None or log_rm > best[0]:
                 best = (log_rm, mask, stats)
         log_rm, mask, stats = best
@@ -721,7 +928,12 @@ class INBC:
         kap = k0 + n
         dm = mean - self._mu0
         psi = self._psi0 + scatter + (k0 * n / kap)[:, None, None] * dm[:, :, None] * dm[:, None, :]
-        return self._lml(n, _logdet_spd(psi))
+        lml = self._lml(n, _logdet_spd(psi))
+        if not self._has_diag:
+            return lml
+        pf, pdg = self._log_prior_w
+        lml_diag = self._diag_lml(n, mean, np.diagonal(scatter, axis1=1, axis2=2))[0]
+        return np.logaddexp(lml + pf, lml_diag + pdg)
 
     # ------------------------------------------------------------- merge
 
@@ -739,7 +951,8 @@ class INBC:
             scat = cv["scatter"][a] + cv["scatter"][b] + (na * nb / n)[:, None, None] * delta[:, :, None] * delta[:, None, :]
             lml_ab = self._lml_of_stats(n, mean, scat)
             out[s : s + step] = (
-                math.log(self.alpha) + gammaln(na) + gammaln(nb) - gammaln(n) + cv["lml"][a] + cv["lml"][b] - lml_ab
+                math.log(self.alpha) + gammaln(na) + gammaln(nb) - gammaln(n)
+                + self._cluster_lml(a) + self._cluster_lml(b) - lml_ab
             )
         return out
 
@@ -848,6 +1061,33 @@ class INBC:
         lab[rows[moved]] = new[moved]
         self._recompute_from_members(np.union1d(old[moved], new[moved]))
 
+    # ------------------------------------------------------- consolidation
+
+    def _maybe_consolidate(self) -> None:
+        if (self.realloc == "local" and self.consolidate > 0 and self._K >= 1
+                and self._n_held >= _CONSOLIDATE_MIN
+                and self._since_consolidation >= max(1.0, self.consolidate * (self._n_held - self._since_consolidation))):
+            self._consolidate()
+
+    def _consolidate(self) -> None:
+        """``"local"``'s stand-in for the paper's reallocation of every point at every step, on a
+        geometric schedule (when adds + removes since the last one reach ``consolidate`` times
+        the held set, so O(1) amortised per point): every held point to its most probable
+        cluster, a split test of every cluster with ``consolidate_tries`` bisections, then the
+        merge test."""
+        self._since_consolidation = 0
+        self._reallocate(None)
+        tries, self.split_tries = self.split_tries, max(self.split_tries, self.consolidate_tries)
+        self._split_sample = _CONSOLIDATE_SPLIT_SAMPLE
+        try:
+            for k in range(self._K - 1, -1, -1):  # a split appends, a merge may drop: go from the end
+                if k < self._K:
+                    self._split_test(k)
+        finally:
+            self.split_tries = tries
+            self._split_sample = _SPLIT_SAMPLE
+        self._merge_and_reallocate()
+
     # ------------------------------------------------------------ public API
 
     def _validate(self, X: Any, name: str = "X", check_dim: bool = True) -> np.ndarray:
@@ -890,6 +1130,8 @@ class INBC:
         self._next_id += n
         for i in range(n):
             self._add_point(start + i, arr[i])
+            self._since_consolidation += 1
+            self._maybe_consolidate()
         self.last_ids_ = ids
         return self
 
@@ -963,20 +1205,32 @@ class INBC:
         return self._scores(torch.from_numpy(arr).to(self.device)).argmax(1).cpu().numpy()
 
     def _scores(self, X: torch.Tensor) -> torch.Tensor:
-        """``log N_k + log p(x | X_k)``, ``(n, K)``, in chunks."""
-        K, dev, k0, cv = self._K, X.device, self.kappa0, self._cv
-        mu = torch.from_numpy(cv["mu_n"][:K]).to(dev)
-        inv = torch.from_numpy(cv["inv_psi"][:K]).to(dev)
-        n = torch.from_numpy(cv["n"][:K].copy()).to(dev)
-        const = torch.from_numpy(cv["pred_const"][:K].copy()).to(dev)
-        kap = k0 + n
-        out = []
-        step = max(1, (1 << 22) // max(1, K * self._d))
-        for s in range(0, X.shape[0], step):
-            diff = X[s : s + step, None, :] - mu
-            q = torch.einsum("nkd,kde,nke->nk", diff, inv, diff)
-            out.append(torch.log(n) + const - 0.5 * (self._nu0 + n + 1) * torch.log1p(kap / (kap + 1) * q))
-        return torch.cat(out)
+        """``log N_k + log p(x | X_k)``, ``(n, K)``, one cluster at a time: ``(n, d) @ (d, d)``
+        products (BLAS) instead of one (n, K, d) einsum, and the diagonal model only for the
+        clusters where it is not dormant."""
+        K, dev, cv = self._K, X.device, self._cv
+
+        def col(name: str) -> torch.Tensor:
+            return torch.from_numpy(cv[name][:K].copy()).to(dev)
+
+        mu, inv, log_n, const = col("mu_n"), col("inv_psi"), col("log_n"), col("pred_const")
+        half_nu1, kap_ratio = col("half_nu1"), col("kappa_ratio")
+        if self._has_diag:
+            inv_v, a1, dconst, wf, wd = col("diag_inv_v"), col("diag_a1"), col("diag_const"), col("logw_full"), col("logw_diag")
+            live = cv["logw_diag"][:K] > _DORMANT_LOGW
+        out = torch.empty(X.shape[0], K, dtype=X.dtype, device=dev)
+        for k in range(K):
+            D = X - mu[k]
+            q = ((D @ inv[k]) * D).sum(1)
+            lp = const[k] - half_nu1[k] * torch.log1p(kap_ratio[k] * q)
+            if self._has_diag:
+                if live[k]:
+                    lpd = dconst[k] - a1[k] * torch.log1p(D * D * inv_v[k]).sum(1)
+                    lp = torch.logaddexp(wf[k] + lp, wd[k] + lpd)
+                else:
+                    lp = lp + wf[k]
+            out[:, k] = log_n[k] + lp
+        return out
 
     def remove(self, ids: Any) -> "INBC":
         """Forget the points with these ids: downdate, drop empty clusters, re-test merges."""
@@ -1029,6 +1283,8 @@ class INBC:
             self._changes += len(rows)
             self._maybe_refresh_after_remove()
         self._merge_and_reallocate()
+        self._since_consolidation += len(rows)
+        self._maybe_consolidate()
         return self
 
     def _maybe_refresh_after_remove(self) -> None:
@@ -1072,6 +1328,8 @@ class INBC:
         cv["n_rank_one"][k] += 1
         if cv["n_rank_one"][k] >= self.refactor_every:
             self._refactor(np.array([k]))
+        else:
+            self._diag_update(int(k))
 
     def _compact(self) -> None:
         alive = self._lab[: self._nrows] >= 0
@@ -1158,6 +1416,9 @@ class INBC:
             "config.prior_spread": torch.tensor(_SPREAD_MODES.index(self.prior_spread)),
             "config.split_tries": torch.tensor(self.split_tries),
             "config.sweep": torch.tensor(self.sweep),
+            "config.covariance_type": torch.tensor(_COVARIANCE_TYPES.index(self.covariance_type)),
+            "config.consolidate": torch.tensor(self.consolidate, dtype=f64),
+            "config.consolidate_tries": torch.tensor(self.consolidate_tries),
         }
 
     @staticmethod
@@ -1181,13 +1442,19 @@ class INBC:
             "prior_spread": _SPREAD_MODES[int(sd["config.prior_spread"])],
             "split_tries": int(sd["config.split_tries"]),
             "sweep": int(sd["config.sweep"]),
+            # files written before covariance_type existed hold full-covariance models
+            "covariance_type": _COVARIANCE_TYPES[int(sd["config.covariance_type"])]
+            if "config.covariance_type" in sd else "full",
+            # ... and did not consolidate
+            "consolidate": float(sd["config.consolidate"]) if "config.consolidate" in sd else 0.0,
+            "consolidate_tries": int(sd["config.consolidate_tries"]) if "config.consolidate_tries" in sd else 4,
         }
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """Everything needed to continue exactly where the model stands, as CPU tensors."""
         sd = self._config_tensor()
         counters = [self._d, self._K, self._next_id, self._seen, self._changes, int(self._frozen), self._rand_calls,
-                    self._n_held, self._cursor]
+                    self._n_held, self._cursor, self._since_consolidation, self._sweep_due]
         sd["state.counters"] = torch.tensor(counters, dtype=torch.int64)
         if not self._d:
             return sd
@@ -1217,7 +1484,9 @@ class INBC:
 
     def _restore(self, sd: dict[str, torch.Tensor]) -> None:
         counters = sd["state.counters"].tolist()
-        d, K, next_id, seen, changes, frozen, rand_calls, n_held, cursor = counters
+        d, K, next_id, seen, changes, frozen, rand_calls, n_held, cursor = counters[:9]
+        since_consolidation = counters[9] if len(counters) > 9 else 0
+        sweep_due = counters[10] if len(counters) > 10 else 0
         if not d:
             return
         self._init_dim(int(d))
@@ -1229,13 +1498,16 @@ class INBC:
         self._nrows = x.shape[0]
         self._alloc_table(max(8, int(K)))
         for name in _TABLE_FIELDS:
+            if name in _DIAG_FIELDS and f"cluster.{name}" not in sd:
+                continue  # a file from before covariance_type: its "full" model never reads them
             self._ct[name][:K] = sd[f"cluster.{name}"]
         self._K = int(K)
         self._next_id, self._seen, self._changes = int(next_id), int(seen), int(changes)
         self._frozen, self._rand_calls, self._n_held = bool(frozen), int(rand_calls), int(n_held)
         self._cursor = int(cursor)
+        self._since_consolidation = int(since_consolidation)
+        self._sweep_due = int(sweep_due)
         self._set_prior(sd["prior.mu0"].numpy(), sd["prior.psi0"].numpy())
-        return
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the model to ``path`` (safetensors, no pickle) atomically: temporary file + ``os.replace``."""
@@ -1269,4 +1541,4 @@ class INBC:
 
     def __repr__(self) -> str:
         return (f"INBC(alpha={self.alpha}, kappa0={self.kappa0}, nu0={self.nu0}, prior={self.prior!r}, "
-                f"realloc={self.realloc!r}, seed={self.seed}, n_clusters={self._K}, n_points={len(self.point_ids_)})")
+                f"realloc={self.realloc!r}, covariance_type={self.covariance_type!r}, seed={self.seed}, n_clusters={self._K}, n_points={len(self.point_ids_)})")
