@@ -120,6 +120,17 @@ def _fill_blobs(kinds: np.ndarray, res: float, rng: np.random.Generator, x0: flo
         kinds[r0:r1, c0:c1][sub] = kind
 
 
+VERGE_LANE_M = 2.6  # distance of the T1 verge detour from the road's centre line
+_RAMP_M = 3.0  # length of a lane change
+
+
+def _detour(x: np.ndarray, x0: float, x1: float) -> np.ndarray:
+    """0 outside ``[x0, x1]``, 1 inside it, with smooth (cosine) lane changes of ``_RAMP_M``."""
+    up = np.clip((x - x0) / _RAMP_M, 0.0, 1.0)
+    down = np.clip((x1 - x) / _RAMP_M, 0.0, 1.0)
+    return 0.5 - 0.5 * np.cos(np.pi * np.minimum(up, down))
+
+
 def build_route_world(env_length_m: float = 45.0, speed_mps: float = 1.5, resolution_m: float = 0.1,
                       seed: int = 0) -> tuple[TerrainWorld, Route]:
     """The T1 -> T2 -> T3 world and an out-and-back route through it.
@@ -177,14 +188,20 @@ def build_route_world(env_length_m: float = 45.0, speed_mps: float = 1.5, resolu
         lane = mid - 0.9 if k % 2 == 0 else mid + 0.9
         _fill_blobs(kinds, res, rng, x, x + 0.5, lane - 0.2, lane + 0.2, Terrain.MUD, 1, (1.2, 1.5))
 
-    # Route: out on the lower lane, a loop at the far end, back on the upper lane.
+    # Route: out on the lower lane, a loop at the far end, back on the upper lane. In T1 the
+    # robot leaves the road for a stretch of each verge (between the road edge at 2 m and the
+    # tree line at >= 3.1 m from the centre line), so that it learns, as a robot exploring would,
+    # that the grass it has driven on is traversable; without it the verges are traversable by
+    # the ground truth but nothing the robot knows says so.
     x_start, x_turn = 2.0, width_x - 6.0
     out_y, back_y = mid - 0.9, mid + 0.9
     xs = np.arange(x_start, x_turn, 0.5)
-    out = np.c_[xs, np.full_like(xs, out_y)]
+    L1 = t1.x1 - t1.x0
+    out = np.c_[xs, out_y + (-VERGE_LANE_M + 0.9) * _detour(xs, t1.x0 + 0.25 * L1, t1.x0 + 0.55 * L1)]
     angles = np.linspace(-np.pi / 2, np.pi / 2, 25)
     loop = np.c_[x_turn + 0.9 * np.cos(angles), mid + 0.9 * np.sin(angles)]
-    back = np.c_[xs[::-1], np.full_like(xs, back_y)]
+    xb = xs[::-1]
+    back = np.c_[xb, back_y + (VERGE_LANE_M - 0.9) * _detour(xb, t1.x0 + 0.45 * L1, t1.x0 + 0.75 * L1)]
     # Graze a bush in T3 on the way out: a bush right on the outbound lane.
     bx = t3.x0 + 0.5 * (width_x - t3.x0)
     obstacles.append(Obstacle(bx, out_y + 0.75, 0.5, 1.0, Terrain.BUSH))
