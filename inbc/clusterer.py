@@ -108,6 +108,7 @@ _DORMANT_LOGW = -50.0
 _SPLIT_SAMPLE = 1000
 _CONSOLIDATE_SPLIT_SAMPLE = 300  # members a consolidation's bisections are fitted on
 _SWEEP_BATCH = 8
+_FIT_CONSOLIDATIONS = 3  # passes at the end of fit()
 _CONSOLIDATE_MIN = 20  # held points before the first consolidation  # members a bisection is fitted on (the rest are assigned to the nearer half)
 _TABLE_FIELDS = {  # name -> (trailing shape kind, dtype)
     "n": ("", torch.float64),
@@ -1173,10 +1174,22 @@ class INBC:
         return model
 
     def fit(self, X: Any) -> "INBC":
-        """Forget everything, then :meth:`partial_fit` ``X``."""
+        """Forget everything, :meth:`partial_fit` ``X``, then consolidate until nothing moves.
+
+        The last consolidation of the stream may lie up to ``consolidate`` x N points back; a
+        batch fit ends as each of the paper's steps does, with every point reallocated and every
+        cluster tested (``"local"`` with ``consolidate > 0``; at most ``_FIT_CONSOLIDATIONS``
+        passes, O(N) each, stopping when a pass changes no label)."""
         arr = self._validate(X, check_dim=False)
         self._reset()
-        return self.partial_fit(arr)
+        self.partial_fit(arr)
+        if self.realloc == "local" and self.consolidate > 0 and self._since_consolidation > 0 and self._K:
+            for _ in range(_FIT_CONSOLIDATIONS):
+                before = self._lab[: self._nrows].copy()
+                self._consolidate()
+                if np.array_equal(before, self._lab[: self._nrows]):
+                    break
+        return self
 
     def fit_predict(self, X: Any) -> np.ndarray:
         """:meth:`fit` then the cluster index ``(n,)`` of each point of ``X`` after fitting."""

@@ -248,3 +248,23 @@ def test_bad_component_options_are_rejected() -> None:
         INBC(consolidate=-0.1)
     with pytest.raises(ValueError, match="consolidate_tries"):
         INBC(consolidate_tries=0)
+
+
+def test_fit_ends_consolidated_and_finds_a_split_the_stream_left_pending() -> None:
+    """Real data (scikit-learn's wine, standardized): streamed in this order, two of the three
+    cultivars are still one cluster when the points run out, because the last consolidation lies
+    23 points back; fit() consolidates at the end and splits them (eq. 19 then holds: R_s < 1)."""
+    from sklearn.datasets import load_wine
+
+    X, y = load_wine(return_X_y=True)
+    X = (X - X.mean(0)) / X.std(0)
+    perm = np.random.default_rng(2).permutation(len(X))
+    X, y = X[perm], y[perm]
+    streamed = INBC(seed=2).partial_fit(X)
+    fitted = INBC(seed=2).fit(X)
+    assert streamed._since_consolidation > 0 and fitted._since_consolidation == 0
+    assert adjusted_rand_score(y, streamed.labels_) < 0.6 < 0.85 < adjusted_rand_score(y, fitted.labels_)
+    # and nothing is left for another pass to do
+    again = fitted.labels_.copy()
+    fitted._consolidate()
+    np.testing.assert_array_equal(again, fitted.labels_)
