@@ -1,13 +1,23 @@
 """Whole-loop benchmark of the onboard executable: sustained frame rate, frame-to-map latency, memory.
 
-    python -m bench.loop [--live-s 40] [--fps 30] [--long-s 300] [--quick]
+    python -m bench.loop [--live-s 30] [--fps 30 10] [--camera live prerendered] [--long-s 300] [--quick]
 
 1. **Live** (``--live-s`` seconds, real time): the simulated vehicle with every driver active
    (encoder ECU on the virtual bus at 50 Hz, VectorNav IMU at 100 Hz, GNSS at 5 Hz and bumper on
-   pseudo-terminals), its camera rendering 640x480 frames at ``--fps`` into the shared queue, the
+   pseudo-terminals), its camera delivering 640x480 frames at ``--fps`` into the shared queue, the
    pipeline on one thread dropping frames it cannot keep up with. Reports frames offered and
    processed per second, drops, latency from frame capture (``t_host``) to its traversability
-   map (median, p95), and the pipeline's own time per frame.
+   map (median, p95), the pipeline thread's time per frame (``FrameResult.process_s``: with the
+   runtime's ``presegment`` worker on, the default, the superpixels were computed ahead on the
+   worker thread and are not in it; ``--no-presegment`` puts them back) and the load average.
+   One row per camera source, side by side in the same run:
+
+   - ``live``: the simulator renders each frame in the process when it is due (what
+     ``python -m onboard`` does). The render (about 12 ms a frame, at 30 Hz a third of a core)
+     is simulator work competing for the same two cores, which a real camera does not take.
+   - ``prerendered``: the drive's frames are rendered from the same deterministic truth at the
+     same capture times before the clock starts and a camera thread delivers them at their
+     capture times (``SimulatedVehicle(camera_source="prerendered")``): the robot's own cost.
 2. **Long drive** (``--long-s`` seconds of sim time, fed directly, as fast as it goes): the route
    driven again and again with both learners (5 s and 100 s memory); the process's resident
    memory is sampled every 10 s of sim time; reported: first, last, the slope of a line fitted to
@@ -19,6 +29,7 @@ Prints markdown tables and writes ``bench/results/loop.json``. One torch thread.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -34,7 +45,7 @@ def rss_mb() -> float:
     return float("nan")  # pragma: no cover - not Linux
 
 
-def live(seconds: float, fps: float) -> dict:
+def live(seconds: float, fps: float, camera_source: str = "live", presegment: bool = True) -> dict:
     from drivers.base import MessageSink
     from onboard.config import Config
     from onboard.pipeline import FrameResult, Pipeline
@@ -46,8 +57,14 @@ def live(seconds: float, fps: float) -> dict:
     pipe = Pipeline(cfg, scene.camera)
     sink = MessageSink(maxsize=200_000)
     outs: list = []
-    vehicle = SimulatedVehicle(scene, cfg, sink, max_duration_s=seconds)
-    runtime = Runtime(pipe, sink, progress=None, collect=outs)
+    vehicle = SimulatedVehicle(scene, cfg, sink, max_duration_s=seconds, camera_source=camera_source)
+    prerender_s = 0.0
+    if camera_source == "prerendered":
+        start = time.perf_counter()
+        vehicle.prerender()  # before the clock starts; not part of the measured loop
+        prerender_s = time.perf_counter() - start
+    runtime = Runtime(pipe, sink, progress=None, collect=outs, presegment=presegment)
+    load_before = os.getloadavg()[0]
     with vehicle:
         t0 = time.monotonic()
         runtime.run(done=vehicle.done.is_set)
@@ -57,6 +74,9 @@ def live(seconds: float, fps: float) -> dict:
     lat = np.asarray(runtime.stats.latency_s) * 1e3
     proc = np.asarray([f.process_s for f in frames]) * 1e3
     return {
+        "camera_source": camera_source, "presegment": presegment, "prerender_s": round(prerender_s, 1),
+        "frames_presegmented": runtime.stats.frames_presegmented,
+        "load_avg_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
         "seconds": round(wall, 1), "camera_fps": fps, "frames_offered": vehicle.frames_rendered,
         "offered_fps": round(vehicle.frames_rendered / wall, 2), "processed_fps": round(len(frames) / wall, 2),
         "frames_dropped": runtime.stats.frames_dropped,
@@ -104,6 +124,10 @@ def long_drive(sim_seconds: float) -> dict:
             "rss_trace": [(round(float(a), 1), round(float(b), 1)) for a, b in zip(t, m)]}
 
 
+def _ms(v: float | None) -> str:
+    return "-" if v is None else f"{v:.1f}"
+
+
 def _shift(msg, offset: float):
     import dataclasses
 
@@ -112,21 +136,30 @@ def _shift(msg, offset: float):
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--live-s", type=float, default=40.0)
+    ap.add_argument("--live-s", type=float, default=30.0)
     ap.add_argument("--fps", type=float, nargs="+", default=[30.0, 10.0])
+    ap.add_argument("--camera", nargs="+", choices=["live", "prerendered"], default=["live", "prerendered"],
+                    help="camera sources to measure, side by side (default both)")
+    ap.add_argument("--no-presegment", action="store_true",
+                    help="segment frames on the pipeline thread (the runtime's worker thread off)")
     ap.add_argument("--long-s", type=float, default=300.0)
     ap.add_argument("--quick", action="store_true", help="live 20 s at 30 Hz, long drive 120 s")
     args = ap.parse_args(argv)
     if args.quick:
         args.live_s, args.fps, args.long_s = 20.0, [30.0], 120.0
     single_thread()
-    results = {"live": [live(args.live_s, f) for f in args.fps], "long": long_drive(args.long_s)}
+    rows = [live(args.live_s, f, source, not args.no_presegment) for f in args.fps for source in args.camera]
+    results = {"live": rows, "long": long_drive(args.long_s) if args.long_s > 0 else None}
     print("## Live loop, all drivers active, 640x480 (one torch thread)\n")
     print(markdown_table(
-        ["camera Hz", "offered fps", "processed fps", "dropped", "latency median ms", "latency p95 ms",
-         "pipeline ms/frame"],
-        [[r["camera_fps"], r["offered_fps"], r["processed_fps"], r["frames_dropped"], r["latency_ms_median"],
-          r["latency_ms_p95"], r["pipeline_ms_median"]] for r in results["live"]]))
+        ["camera", "camera Hz", "offered fps", "processed fps", "dropped", "latency median ms", "latency p95 ms",
+         "pipeline ms/frame", "load avg (1 min)"],
+        [[r["camera_source"], r["camera_fps"], r["offered_fps"], r["processed_fps"], r["frames_dropped"],
+          _ms(r["latency_ms_median"]), _ms(r["latency_ms_p95"]), _ms(r["pipeline_ms_median"]),
+          " -> ".join(f"{v:.2f}" for v in r["load_avg_1min"])] for r in results["live"]]))
+    write_json("loop", results)
+    if results["long"] is None:
+        return 0
     lg = results["long"]
     print("\n## Long drive (fed directly), memory\n")
     print(markdown_table(["sim s", "wall s", "RSS first MB", "RSS max MB", "RSS last MB", "slope MB/min (2nd half)",

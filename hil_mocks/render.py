@@ -94,10 +94,16 @@ class FrameRenderer:
         background[self._far_mask] = tree_line[self._far_mask]
         self._background = background
         self._background_truth = np.where(self._far_mask, np.uint8(Terrain.TREE), np.uint8(Terrain.SKY))
+        self._off_ground = (~self._ground_mask).astype(np.uint8)  # cv2.copyTo mask: sky and tree line
         # A small bank of noise frames, drawn once: per-frame Gaussian draws cost more than the
         # rest of the rendering.
         self._noise = [np.round(self._rng.normal(0.0, self.noise_std, (h, w, 3))).astype(np.int16)
                        for _ in range(4)] if self.noise_std > 0 else []
+        # Each noise frame split into its positive and negative parts (uint8): a saturating
+        # cv2.add then cv2.subtract gives exactly clip(image + noise, 0, 255), since every pixel
+        # has only one of the two, in two SIMD passes instead of four numpy ones.
+        self._noise_parts = [(np.clip(n, 0, 255).astype(np.uint8), np.clip(-n, 0, 255).astype(np.uint8))
+                             for n in self._noise]
 
     def render(self, pose: Pose2D, light: float = 1.0) -> RenderedFrame:
         """One frame at ``pose`` = (x, y, yaw) with a global brightness factor ``light``."""
@@ -111,14 +117,15 @@ class FrameRenderer:
                            borderMode=cv2.BORDER_REPLICATE)
         kinds = cv2.remap(self.world.kinds, wx / cell, wy / cell, cv2.INTER_NEAREST,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=int(Terrain.TREE))
-        image = np.where(self._ground_mask[..., None], colour, self._background)
-        truth = np.where(self._ground_mask, kinds, self._background_truth)
+        # the ground where the camera sees it, the background elsewhere (in place, no np.where copies)
+        image = cv2.copyTo(self._background, self._off_ground, colour)
+        truth = cv2.copyTo(self._background_truth, self._off_ground, kinds)
         self._draw_obstacles(image, truth, pose)
         if light != 1.0:
             image = cv2.convertScaleAbs(image, alpha=float(light))
         if self.noise_std > 0:
-            noise = self._noise[int(self._rng.integers(len(self._noise)))]
-            image = np.clip(image.astype(np.int16) + noise, 0, 255).astype(np.uint8)
+            up, down = self._noise_parts[int(self._rng.integers(len(self._noise)))]
+            image = cv2.subtract(cv2.add(image, up), down)
         return RenderedFrame(image, truth)
 
     def _draw_obstacles(self, image: np.ndarray, truth: np.ndarray, pose: Pose2D) -> None:

@@ -207,18 +207,54 @@ def bhattacharyya_distance(P: Any, Q: Any, blocks: Blocks = None) -> np.ndarray 
     p, q = _as_histograms(P, "P"), _as_histograms(Q, "Q")
     if p.shape[1] != q.shape[1]:
         raise ValueError(f"P has {p.shape[1]} bins but Q has {q.shape[1]}")
-    total = torch.zeros(p.shape[0], q.shape[0], dtype=torch.float64)
     slices = _block_slices(blocks, p.shape[1])
-    for s in slices:  # a handful of blocks; each one is a single matrix product
-        pb, qb = p[:, s], q[:, s]
-        mp, mq = pb.sum(1), qb.sum(1)
-        if (mp <= 0).any() or (mq <= 0).any():
-            which = "P" if (mp <= 0).any() else "Q"
-            raise ValueError(f"a row of {which} has no mass in bins [{s.start}, {s.stop})")
-        bc = (pb.sqrt() @ qb.sqrt().T) / torch.sqrt(mp[:, None] * mq[None, :])
-        total += (1.0 - bc).clamp_min(0.0).sqrt()
-    dist = total / len(slices)
+    dist = _distance_from_blocks(_sqrt_blocks(p, slices, "P"), _sqrt_blocks(q, slices, "Q"))
     return dist.to(torch.float32) if as_tensor else dist.numpy()
+
+
+class _SqrtBlock(NamedTuple):
+    """One histogram block of a set of rows, prepared for Bhattacharyya coefficients."""
+
+    root: torch.Tensor  # (n, b) float64 sqrt of the bins
+    mass: torch.Tensor  # (n,) float64 sum of the bins
+
+
+def _sqrt_blocks(h: torch.Tensor, slices: list[slice], name: str) -> list[_SqrtBlock]:
+    """Per block, the square roots and masses of ``h`` ``(n, B)`` float64 (a row with no mass raises).
+
+    Split from :func:`_distance_from_blocks` so that a classifier prepares its references once
+    at ``fit`` instead of on every query.
+    """
+    out = []
+    for s in slices:
+        hb = h[:, s]
+        mass = hb.sum(1)
+        if (mass <= 0).any():
+            raise ValueError(f"a row of {name} has no mass in bins [{s.start}, {s.stop})")
+        out.append(_SqrtBlock(hb.sqrt(), mass))
+    return out
+
+
+def _distance_from_blocks(p: list[_SqrtBlock], q: list[_SqrtBlock]) -> torch.Tensor:
+    """``(n, m)`` float64 mean over blocks of ``sqrt(1 - BC)`` (see :func:`bhattacharyya_distance`).
+
+    The ``(n, m)`` element-wise steps run in place and fused where torch has the fused operation
+    (``addcdiv`` gives ``1 - bc / norm`` in one pass): on one thread each pass over the matrix
+    cost more than the matrix product. Every step is the same IEEE operation as the plain
+    expression ``sqrt(clamp(1 - (sp @ sq.T) / sqrt(mp mq), 0))`` summed over blocks, so the
+    distances are bit for bit those of that expression (tested against it).
+    """
+    total: torch.Tensor | None = None
+    for pb, qb in zip(p, q):  # a handful of blocks; each one is a single matrix product
+        bc = pb.root @ qb.root.T
+        norm = torch.outer(pb.mass, qb.mass).sqrt_()
+        torch.addcdiv(_ONE, bc, norm, value=-1.0, out=bc)  # 1 - BC
+        block = bc.clamp_min_(0.0).sqrt_()
+        total = block if total is None else total.add_(block)
+    return total.div_(len(p))
+
+
+_ONE = torch.ones((), dtype=torch.float64)
 
 
 class BhattacharyyaKNN:
@@ -341,6 +377,7 @@ class BhattacharyyaKNN:
         self.reference_labels_ = np.asarray(ref_labels, dtype=np.int64)
         self.cluster_labels_ = info
         self.n_bins_ = hist.shape[1]
+        self._prepared = None  # the references' sqrt blocks, made by the first query
         return self
 
     @classmethod
@@ -388,9 +425,24 @@ class BhattacharyyaKNN:
         q = _as_histograms(H, "H")
         if q.shape[1] != self.n_bins_:
             raise ValueError(f"H has {q.shape[1]} bins but the classifier was fitted on {self.n_bins_}")
-        d = bhattacharyya_distance(q.to(torch.float32), self.references_, self.blocks)
+        slices = _block_slices(self.blocks, self.n_bins_)
+        # as bhattacharyya_distance(q as float32, references_, blocks), with the references'
+        # square roots and masses kept between queries (the references only change in fit)
+        query = _sqrt_blocks(q.to(torch.float32).to(torch.float64), slices, "H")
+        d = _distance_from_blocks(query, self._reference_blocks(slices)).to(torch.float32)
         k = min(int(self.k), d.shape[1])
         return torch.topk(d, k, dim=1, largest=False)
+
+    def _reference_blocks(self, slices: list[slice]) -> list[_SqrtBlock]:
+        """The references' sqrt blocks, made again only when ``references_`` is another tensor
+        (a new ``fit``) or the blocks changed; ``references_`` itself is read-only."""
+        bounds = tuple((s.start, s.stop) for s in slices)
+        cached = getattr(self, "_prepared", None)
+        if cached is None or cached[0] is not self.references_ or cached[1] != bounds:
+            refs = self.references_.to(torch.float64)
+            cached = (self.references_, bounds, _sqrt_blocks(refs, slices, "the references"))
+            self._prepared = cached
+        return cached[2]
 
     def predict_proba(self, H: Any) -> np.ndarray:
         """p(traversable) of each query histogram.

@@ -60,7 +60,8 @@ from perception.slip import SlipConfig
 from perception.state import TerrainEvent, VehicleState
 from perception.superpixels import segment
 
-__all__ = ["FrameMetrics", "FrameResult", "FrameTruth", "Learner", "Pipeline", "PipelineStats", "superpixel_truth"]
+__all__ = ["FrameMetrics", "FrameResult", "FrameTruth", "Learner", "Pipeline", "PipelineStats", "roc_auc",
+           "superpixel_truth"]
 
 IGNORE = -1
 
@@ -127,25 +128,72 @@ class PipelineStats:
 def superpixel_truth(segments: np.ndarray, traversable: np.ndarray, n: int) -> np.ndarray:
     """``(n,)`` int8 per-superpixel truth: majority of its non-ignored pixels (ties traversable),
     ``IGNORE`` when most of its pixels are ignored (sky)."""
-    seg = segments.ravel()
-    t = traversable.ravel()
-    total = np.bincount(seg, minlength=n)
-    ignored = np.bincount(seg, weights=(t == IGNORE), minlength=n)
-    pos = np.bincount(seg, weights=(t == 1), minlength=n)
+    counts = _truth_counts(segments, traversable, n)
+    return _majority(counts)
+
+
+def _truth_counts(segments: np.ndarray, traversable: np.ndarray, n: int) -> np.ndarray:
+    """``(n, 3)`` int64 pixel counts per superpixel of truth -1 (ignored), 0 and 1: one
+    ``bincount`` of ``3 * segment + truth + 1`` instead of one weighted pass per class."""
+    seg = np.asarray(segments).ravel()
+    t = np.asarray(traversable).ravel()
+    if t.shape != seg.shape:
+        raise ValueError(f"traversable has {t.size} pixels but segments have {seg.size}")
+    if t.dtype.kind not in "iub":
+        raise ValueError(f"traversable must be an integer mask (-1, 0, 1), got dtype {t.dtype}")
+    if t.size and (int(t.min()) < IGNORE or int(t.max()) > 1):
+        raise ValueError(f"traversable must hold -1 (ignored), 0 or 1, got {int(t.min())}..{int(t.max())}")
+    code = seg.astype(np.intp) * 3
+    code += t
+    code += 1
+    return np.bincount(code, minlength=3 * n).reshape(n, 3)
+
+
+def _majority(counts: np.ndarray) -> np.ndarray:
+    ignored, pos = counts[:, 0], counts[:, 2]
+    total = counts.sum(1)
     valid = total - ignored
     out = np.where(pos >= 0.5 * valid, 1, 0).astype(np.int8)
     out[ignored > 0.5 * total] = IGNORE
     return out
 
 
-def _auc(y: np.ndarray, p: np.ndarray) -> float | None:
-    from sklearn.metrics import roc_auc_score
+def roc_auc(y: np.ndarray, score: np.ndarray) -> float:
+    """ROC AUC of ``score`` for the binary truth ``y`` (1 positive, 0 negative), ties counted half.
 
+    The Mann-Whitney form: the positives' mid-ranks (``scipy.stats.rankdata``), so one sort
+    instead of the ROC curve ``sklearn.metrics.roc_auc_score`` builds (with its input checks,
+    about 4 ms a call, it was the pipeline's largest simulation-only cost); equal to it to
+    rounding (tested to 1e-12, ties included). Rank sums are exact in float64, so the only
+    rounding is the final division.
+
+    Raises:
+        ValueError: when ``y`` holds other values than 0 and 1, or only one of them, or the
+            shapes differ.
+    """
+    from scipy.stats import rankdata
+
+    y = np.asarray(y)
+    score = np.asarray(score, dtype=np.float64)
+    if y.shape != score.shape or y.ndim != 1:
+        raise ValueError(f"y and score must be 1-D of one length, got {y.shape} and {score.shape}")
+    pos = y == 1
+    n_pos = int(pos.sum())
+    n_neg = int((y == 0).sum())
+    if n_pos + n_neg != y.size:
+        raise ValueError("y must hold 0 (negative) and 1 (positive) only")
+    if n_pos == 0 or n_neg == 0:
+        raise ValueError("ROC AUC needs both classes in y")
+    rank_sum = float(rankdata(score)[pos].sum())
+    return (rank_sum - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg)
+
+
+def _auc(y: np.ndarray, p: np.ndarray) -> float | None:
     keep = np.isfinite(p)
     y, p = y[keep], p[keep]
     if y.size == 0 or y.min() == y.max():
         return None
-    return float(roc_auc_score(y, p))
+    return roc_auc(y, p)
 
 
 class Learner:
@@ -181,13 +229,15 @@ class Learner:
             self._dirty = False
             self._clf = None
             if len(self.memory):
-                feats, labels, keys = np.array(self.memory.features), self.memory.labels, self.memory.keys
+                feats, labels, keys = self.memory.features, self.memory.labels, self.memory.keys
                 if self.representation == "members" and len(keys) > self.max_references:
                     # evenly spaced references (deterministic), and every rare non-traversable one
                     pick = np.zeros(len(keys), bool)
                     pick[np.linspace(0, len(keys) - 1, self.max_references).astype(np.int64)] = True
                     pick |= labels == 0
                     feats, labels, keys = feats[pick], labels[pick], keys[pick]
+                else:
+                    feats = np.array(feats)  # a writable copy for torch.from_numpy
                 self._clf = BhattacharyyaKNN.from_inbc(
                     self.model, feats, labels, ids=keys, k=self.k,
                     representation=self.representation, weights="distance", prior_weight=self.prior_weight,
@@ -273,6 +323,12 @@ class Pipeline:
         out = np.where(valid, prob_map[v, u], np.nan).astype(np.float32)
         return out.reshape(shape)
 
+    def _grid_of_segments(self, segments: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """:meth:`grid` of ``probability_map(segments, p)``, gathering only the grid's pixels."""
+        u, v, valid, shape = self._grid_index
+        out = np.where(valid, np.asarray(p, dtype=np.float32)[segments[v, u]], np.nan).astype(np.float32)
+        return out.reshape(shape)
+
     # -- staleness --------------------------------------------------------------------------------
 
     @property
@@ -287,9 +343,32 @@ class Pipeline:
 
     # -- the core -----------------------------------------------------------------------------------
 
-    def feed(self, message: Any) -> list[Any]:
+    def check_image(self, frame: CameraFrame) -> tuple[int, int, int]:
+        """Raise ``ValueError`` unless the frame's image is the calibrated camera's ``(H, W, 3)``
+        uint8; returns that shape."""
+        shape = (self.camera.height, self.camera.width, 3)
+        if not isinstance(frame.image, np.ndarray) or frame.image.shape != shape or frame.image.dtype != np.uint8:
+            got = getattr(frame.image, "shape", type(frame.image).__name__)
+            raise ValueError(f"CameraFrame {frame.frame_id}: image must be {shape} uint8 (the calibrated camera's), got {got}")
+        return shape
+
+    def segment(self, image: np.ndarray) -> np.ndarray:
+        """``(H, W)`` int32 superpixels of a frame's image, as :meth:`feed` makes them.
+
+        A pure function of the image (no pipeline state; OpenCV engines are per thread), so a
+        runtime may compute it ahead on another thread and hand it to ``feed(frame, segments=)``.
+        """
+        p = self.config.perception
+        return segment(image, p.superpixel_size, iterations=p.superpixel_iterations,
+                       backend=p.superpixel_backend, scale=p.superpixel_scale)
+
+    def feed(self, message: Any, *, segments: np.ndarray | None = None) -> list[Any]:
         """Process one message; returns what it produced (``FrameResult``, ``FrameMetrics``,
-        ``TerrainEvent``)."""
+        ``TerrainEvent``).
+
+        ``segments``: for a ``CameraFrame`` only, its superpixels computed ahead by
+        :meth:`segment` on this very image (the results are those of computing them here).
+        """
         self.stats.messages += 1
         t = getattr(message, "t_host", None)
         if t is not None and math.isfinite(t):
@@ -297,7 +376,9 @@ class Pipeline:
             if self._restore:
                 self._restore_memory(self._now)
         if isinstance(message, CameraFrame):
-            return [self._on_frame(message)]
+            return [self._on_frame(message, segments)]
+        if segments is not None:
+            raise ValueError(f"segments are for a CameraFrame, not a {type(message).__name__}")
         if isinstance(message, FrameTruth):
             m = self._on_truth(message)
             return [m] if m is not None else []
@@ -344,19 +425,18 @@ class Pipeline:
         for learner in self.learners:
             learner.learn(batch, projected)
 
-    def _on_frame(self, frame: CameraFrame) -> FrameResult:
+    def _on_frame(self, frame: CameraFrame, segments: np.ndarray | None = None) -> FrameResult:
         start = time.perf_counter()
-        shape = (self.camera.height, self.camera.width, 3)
-        if not isinstance(frame.image, np.ndarray) or frame.image.shape != shape or frame.image.dtype != np.uint8:
-            got = getattr(frame.image, "shape", type(frame.image).__name__)
-            raise ValueError(f"CameraFrame {frame.frame_id}: image must be {shape} uint8 (the calibrated camera's), got {got}")
+        shape = self.check_image(frame)
         if self._recent and frame.t_host < self._recent[-1].t:
             raise ValueError(f"CameraFrame {frame.frame_id}: t_host {frame.t_host} is older than the previous frame's")
-        p = self.config.perception
+        if segments is None:
+            segments = self.segment(frame.image)
+        elif not (isinstance(segments, np.ndarray) and segments.shape == shape[:2] and segments.dtype == np.int32):
+            got = getattr(segments, "shape", type(segments).__name__)
+            raise ValueError(f"CameraFrame {frame.frame_id}: segments must be {shape[:2]} int32, got {got}")
         t = float(frame.t_host)
         with torch.inference_mode():
-            segments = segment(frame.image, p.superpixel_size, iterations=p.superpixel_iterations,
-                               backend=p.superpixel_backend, scale=p.superpixel_scale)
             feats = superpixel_features(frame.image, segments, self.features_config)
         hist = feats.hist
         for learner in self.learners:
@@ -368,8 +448,7 @@ class Pipeline:
             self._warmup_left -= 1
             if self._warmup_left == 0:
                 self._learn([])  # nothing new; pending samples go in with the next batch
-        primary = probs[self.learners[0].name]
-        grid = self.grid(probability_map(segments, primary))
+        grid = self._grid_of_segments(segments, probs[self.learners[0].name])
         paused = self.labelling_paused
         self.stats.frames += 1
         self.stats.paused_frames += int(paused)
@@ -387,13 +466,15 @@ class Pipeline:
             self.stats.ignored += 1
             return None
         n = len(next(iter(result.p.values())))
-        y_all = superpixel_truth(result.segments, np.asarray(truth.traversable), n)
+        counts = _truth_counts(result.segments, truth.traversable, n)
+        y_all = _majority(counts)
         known = y_all != IGNORE
         full = {name: _auc(y_all[known], p[known]) for name, p in result.p.items()}
         keep = known
         if self._score_row is not None:
+            # centroid row of each superpixel (row sums are whole numbers: exact in any order)
             rows = np.bincount(result.segments.ravel(), weights=self._row_of_pixel, minlength=n)
-            keep = known & (rows / np.maximum(np.bincount(result.segments.ravel(), minlength=n), 1) >= self._score_row)
+            keep = known & (rows / np.maximum(counts.sum(1), 1) >= self._score_row)
         y = y_all[keep]
         ps = {name: p[keep] for name, p in result.p.items()}
         return FrameMetrics(frame_id=truth.frame_id, t=result.t, environment=truth.environment, y=y, p=ps,

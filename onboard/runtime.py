@@ -10,6 +10,13 @@ Camera frames that queue up while the pipeline is busy are dropped, all but the 
 (proprioception is never dropped: it is cheap and the estimator needs all of it); dropped frames
 are counted and are not recorded, so the recording holds exactly what the pipeline saw and a
 replay reproduces the run's outputs.
+
+Superpixels ahead (``presegment``, on by default): when a batch taken off the queue holds a
+frame, a worker thread segments it (OpenCV, which releases the GIL; no torch) while the pipeline
+thread works through the messages queued before it, so on two cores the segmentation mostly
+overlaps the learning those messages cause. Segmentation is a pure function of the image, and
+with a recorder the worker segments the JPEG round trip that the pipeline will be fed, so the
+outputs and the recording are those of a run without it.
 """
 from __future__ import annotations
 
@@ -17,18 +24,20 @@ import queue
 import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, TextIO
 
+import numpy as np
 import torch
 
 from drivers.base import MessageSink
 from drivers.messages import CameraFrame
 from onboard.outputs import RunOutputs
 from onboard.pipeline import FrameMetrics, FrameResult, FrameTruth, Pipeline
-from onboard.recording import Recorder
+from onboard.recording import Recorder, decode_jpeg, encode_jpeg
 
-__all__ = ["Runtime", "RuntimeStats", "process"]
+__all__ = ["Runtime", "RuntimeStats", "presegment", "process"]
 
 
 @dataclass
@@ -36,17 +45,31 @@ class RuntimeStats:
     messages: int = 0
     frames: int = 0
     frames_dropped: int = 0
+    frames_presegmented: int = 0  # frames fed with the superpixels the worker computed ahead
     latency_s: list[float] | None = None  # frame capture (t_host) -> its map, host clock
 
     def __post_init__(self) -> None:
         self.latency_s = [] if self.latency_s is None else self.latency_s
 
 
-def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: RunOutputs | None) -> list[Any]:
-    """Record one input, feed it, hand its outputs on (shared by live runs and replay)."""
+def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: RunOutputs | None,
+            presegmented: tuple[np.ndarray, np.ndarray] | None = None, stats: RuntimeStats | None = None) -> list[Any]:
+    """Record one input, feed it, hand its outputs on (shared by live runs and replay).
+
+    ``presegmented``: ``(image, segments)`` of a camera frame computed ahead (see
+    :func:`presegment`); used (and counted in ``stats``) when ``image`` is exactly the image the
+    pipeline is fed.
+    """
     if recorder is not None:
         msg = recorder.write_input(msg)
-    outs = pipeline.feed(msg)
+    segments = None
+    if presegmented is not None and isinstance(msg, CameraFrame):
+        image, seg = presegmented
+        if image is msg.image or np.array_equal(image, msg.image):
+            segments = seg
+            if stats is not None:
+                stats.frames_presegmented += 1
+    outs = pipeline.feed(msg, segments=segments)
     for out in outs:
         view = outputs.add(out) if outputs is not None else None
         if recorder is not None:
@@ -58,6 +81,23 @@ def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: Ru
             elif isinstance(out, FrameMetrics):
                 recorder.write_metrics(out)
     return outs
+
+
+def presegment(pipeline: Pipeline, frame: CameraFrame, recorder: Recorder | None) -> tuple[np.ndarray, np.ndarray]:
+    """``(image, segments)`` of ``frame`` as :func:`process` will feed it: the frame's image, or
+    with a recorder its JPEG round trip (the recorder encodes the same way, so the bytes match)."""
+    pipeline.check_image(frame)  # a bad frame is left to the pipeline, which says what is wrong
+    image = frame.image
+    if recorder is not None:
+        image = decode_jpeg(encode_jpeg(image, recorder.jpeg_quality))
+    return image, pipeline.segment(image)
+
+
+def _result(job: Future) -> tuple[np.ndarray, np.ndarray] | None:
+    try:
+        return job.result()
+    except Exception:  # noqa: BLE001 - a bad frame: the pipeline meets it again and says what is wrong
+        return None
 
 
 #: Default for ``progress``: the ``sys.stderr`` of the moment the runtime is made, not of import
@@ -72,8 +112,10 @@ class Runtime:
     def __init__(self, pipeline: Pipeline, sink: MessageSink, *, recorder: Recorder | None = None,
                  outputs: RunOutputs | None = None, clock: Callable[[], float] = time.monotonic,
                  progress: TextIO | None = STDERR, progress_every_s: float = 2.0,
-                 status: Callable[[], str] | None = None, collect: list | None = None) -> None:
+                 status: Callable[[], str] | None = None, collect: list | None = None,
+                 presegment: bool = True) -> None:
         self.pipeline, self.sink, self.recorder, self.outputs = pipeline, sink, recorder, outputs
+        self.presegment = presegment
         self.clock = clock
         self.progress = sys.stderr if progress is STDERR else progress
         self.progress_every_s = progress_every_s
@@ -103,6 +145,14 @@ class Runtime:
 
     def run(self, done: Callable[[], bool] = lambda: False, drain_s: float = 0.5) -> RuntimeStats:
         torch.set_num_threads(1)
+        workers = ThreadPoolExecutor(1, thread_name_prefix="presegment") if self.presegment else None
+        try:
+            return self._run(done, drain_s, workers)
+        finally:
+            if workers is not None:
+                workers.shutdown(wait=True)
+
+    def _run(self, done: Callable[[], bool], drain_s: float, workers: ThreadPoolExecutor | None) -> RuntimeStats:
         last_report = self.clock()
         finishing_at: float | None = None
         while not self._stop:
@@ -114,9 +164,15 @@ class Runtime:
                 first = self.sink.get(timeout=0.05)
             except queue.Empty:
                 continue
-            for msg in self._select([first, *self.sink.drain()]):
+            batch = self._select([first, *self.sink.drain()])
+            frame = next((m for m in batch if isinstance(m, CameraFrame)), None)  # the one kept
+            ahead: Future | None = None
+            if workers is not None and frame is not None:
+                ahead = workers.submit(presegment, self.pipeline, frame, self.recorder)
+            for msg in batch:
                 self.stats.messages += 1
-                outs = process(self.pipeline, msg, self.recorder, self.outputs)
+                pre = _result(ahead) if ahead is not None and msg is frame else None
+                outs = process(self.pipeline, msg, self.recorder, self.outputs, pre, self.stats)
                 if self.collect is not None:
                     self.collect.extend(outs)
                 for out in outs:

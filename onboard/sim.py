@@ -11,6 +11,17 @@ Two ways to feed the pipeline from the same simulated world:
   real driver into one shared :class:`~drivers.base.MessageSink`. Camera frames go into the same
   sink directly as ``CameraFrame`` (a camera over USB has no wire protocol worth emulating here),
   each followed by its ``FrameTruth`` for the metrics. Faults can be scheduled during the drive.
+
+The simulated camera has two sources (``SimulatedVehicle(camera_source=...)``), with the same
+capture schedule (:class:`CaptureSchedule`) and the same frames:
+
+- ``"live"`` (the default, what ``python -m onboard`` runs): :class:`LiveCamera` renders each
+  frame in the sim thread when it is due. Rendering a 640x480 frame costs about 12 ms, at 30 Hz
+  a third of a core taken from the robot's two, CPU that a real camera does not take.
+- ``"prerendered"``: :class:`PrerenderedCamera` renders the frames of the whole drive (and their
+  truth) before the clock starts, from the same deterministic vehicle truth at the same capture
+  times, then a camera thread hands each one to the sink at its capture time on the host clock,
+  as a camera driver does. What the whole-loop benchmark uses to measure the robot's own cost.
 """
 from __future__ import annotations
 
@@ -33,7 +44,8 @@ from onboard.config import Config
 from onboard.pipeline import FrameTruth
 from perception.geometry import CameraModel
 
-__all__ = ["Scene", "SimulatedVehicle", "build_scene", "direct_drive", "frame_truth", "light_at"]
+__all__ = ["CAMERA_SOURCES", "CaptureSchedule", "LiveCamera", "PrerenderedCamera", "PrerenderedFrame", "Scene",
+           "SimulatedVehicle", "build_scene", "direct_drive", "frame_truth", "light_at", "start_vehicle"]
 
 
 def light_at(t: float) -> float:
@@ -84,13 +96,134 @@ def build_scene(config: Config, textures: TextureSet | None = None, ycor_root: P
     return Scene(world, route, camera, FrameRenderer(camera, world, textures, seed=s.seed), geometry)
 
 
-def _render(scene: Scene, truth: VehicleTruth, t: float, frame_id: int) -> tuple[CameraFrame, FrameTruth]:
+def _render(scene: Scene, truth: VehicleTruth, t: float, frame_id: int,
+            t_sim: float | None = None) -> tuple[CameraFrame, FrameTruth]:
+    """Frame and truth stamped ``t``; the light follows the drive time ``t_sim`` (default ``t``)."""
     # plain floats: a numpy float64 pose would promote the renderer's float32 maps to float64
     pose = (float(truth.x), float(truth.y), float(truth.yaw))
-    rendered = scene.renderer.render(pose, light=light_at(t))
+    rendered = scene.renderer.render(pose, light=light_at(t if t_sim is None else t_sim))
     frame = CameraFrame(t_host=t, image=rendered.image, frame_id=frame_id, source="camera")
     return frame, FrameTruth(t_host=t, frame_id=frame_id, traversable=frame_truth(rendered.truth),
                              environment=truth.environment)
+
+
+def start_vehicle(scene: Scene) -> tuple[VehicleSimulator, VehicleTruth]:
+    """A fresh vehicle at the route's start and its first truth, as the real-time drive makes it
+    (one 1 us step, so that the truth exists before the first 10 ms step)."""
+    vehicle = scene.vehicle()
+    return vehicle, vehicle.step(1e-6)
+
+
+class CaptureSchedule:
+    """When the simulated camera captures, on the drive's clock: the first step at or after each
+    multiple of ``1 / fps``. After steps that came late (the sim thread lagged) it owes at most one
+    frame: the missed ones are not made up in a burst."""
+
+    def __init__(self, fps: float) -> None:
+        if not (math.isfinite(fps) and fps > 0):
+            raise ValueError(f"camera fps must be a finite number > 0, got {fps!r}")
+        self.period = 1.0 / float(fps)
+        self.next_t = 0.0
+
+    def due(self, t_sim: float) -> bool:
+        """True (and the schedule moves on) when a frame is to be captured at ``t_sim``."""
+        if t_sim < self.next_t:
+            return False
+        self.next_t = max(self.next_t + self.period, t_sim)
+        return True
+
+
+class LiveCamera:
+    """Renders a frame in the caller's thread whenever the schedule is due (``camera_source="live"``)."""
+
+    def __init__(self, scene: Scene, fps: float) -> None:
+        self.scene = scene
+        self.schedule = CaptureSchedule(fps)
+        self.next_id = 0
+
+    def capture(self, truth: VehicleTruth, t_sim: float, t_host: float) -> tuple[CameraFrame, FrameTruth] | None:
+        """The frame and truth seen at ``truth`` (drive time ``t_sim``, stamped ``t_host``), or
+        None when no frame is due."""
+        if not self.schedule.due(t_sim):
+            return None
+        out = _render(self.scene, truth, t_host, self.next_id, t_sim=t_sim)
+        self.next_id += 1
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class PrerenderedFrame:
+    """One frame of a pre-rendered drive: capture time ``t_sim`` on the drive's clock."""
+
+    t_sim: float
+    frame_id: int
+    image: np.ndarray = field(repr=False)  # (H, W, 3) uint8
+    traversable: np.ndarray = field(repr=False)  # (H, W) int8, as FrameTruth
+    environment: str = ""
+
+
+class PrerenderedCamera:
+    """The frames of a drive rendered ahead of time, delivered at their capture times.
+
+    Construction steps a fresh vehicle (:func:`start_vehicle`) by ``dt`` up to ``duration_s`` (or
+    the route's end) exactly as the real-time drive does and renders a frame with
+    :class:`LiveCamera` at every capture, so the frames, their truth and their capture times are
+    those a live drive without lag renders. :meth:`run` (the camera thread) then puts each
+    ``CameraFrame`` (a fresh copy of the image, as a driver hands out a new buffer) and its
+    ``FrameTruth`` into the sink at ``t0 + t_sim`` on the host clock, stamped with that time.
+
+    Memory: a 640x480 frame and its truth take 1.2 MB, 30 s at 30 Hz about 1.1 GB; above
+    ``max_mb`` construction raises ``ValueError`` before rendering anything.
+    """
+
+    def __init__(self, scene: Scene, fps: float, duration_s: float, *, dt: float = 0.01,
+                 max_mb: float = 2048.0) -> None:
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise ValueError(f"duration_s must be a finite number > 0, got {duration_s!r}")
+        camera = LiveCamera(scene, fps)
+        per_frame = scene.camera.width * scene.camera.height * 4  # RGB + int8 truth
+        need_mb = (duration_s * fps + 1) * per_frame / 2**20
+        if need_mb > max_mb:
+            raise ValueError(f"prerendered camera: {duration_s:g} s at {fps:g} Hz needs {need_mb:.0f} MB of frames, "
+                             f"more than max_mb={max_mb:g}; shorten the drive (max_duration_s) or raise max_mb")
+        self.fps = float(fps)
+        self.frames: list[PrerenderedFrame] = []
+        vehicle, _ = start_vehicle(scene)
+        while not vehicle.done and vehicle.t + dt <= duration_s:
+            truth = vehicle.step(dt)
+            shot = camera.capture(truth, vehicle.t, vehicle.t)
+            if shot is not None:
+                frame, frame_truth_ = shot
+                self.frames.append(PrerenderedFrame(vehicle.t, frame.frame_id, frame.image,
+                                                    frame_truth_.traversable, frame_truth_.environment))
+        self.delivered = 0
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @staticmethod
+    def messages(frame: PrerenderedFrame, t_host: float) -> tuple[CameraFrame, FrameTruth]:
+        """The frame as the camera delivers it, stamped ``t_host``."""
+        return (CameraFrame(t_host=t_host, image=frame.image.copy(), frame_id=frame.frame_id, source="camera"),
+                FrameTruth(t_host=t_host, frame_id=frame.frame_id, traversable=frame.traversable,
+                           environment=frame.environment))
+
+    def run(self, sink, t0: float, stop: threading.Event, until_s: float = math.inf,
+            clock: Callable[[], float] = time.monotonic) -> None:
+        """Deliver every frame at ``t0 + t_sim`` (host clock) until ``stop`` is set, the frames run
+        out or a frame's time passes ``until_s`` (drive time)."""
+        for frame in self.frames:
+            if frame.t_sim > until_s:
+                return
+            due = t0 + frame.t_sim
+            while (wait := due - clock()) > 0:
+                if stop.wait(wait):
+                    return
+            if stop.is_set():
+                return
+            for msg in self.messages(frame, due):
+                sink.put(msg)
+            self.delivered += 1
 
 
 def direct_drive(scene: Scene, config: Config, *, dt: float = 0.01, imu_hz: float = 100.0,
@@ -144,17 +277,32 @@ class SimFaults:
         return cls(imu_stall=(0.22 * d, 2.0), bumper_unplug=(0.36 * d, 2.0), can_garbage=(0.15 * d, 0.30 * d))
 
 
+CAMERA_SOURCES = ("live", "prerendered")
+
+
 class SimulatedVehicle:
     """The simulated vehicle on the real drivers, in real time (see the module docstring).
 
     ``start()`` opens the pseudo-terminals and the virtual bus, starts emulators and drivers and
     the sim thread; every driver delivers into ``sink``. ``done`` is set when the route is driven
     (or ``max_duration_s`` has passed). ``stop()`` ends everything.
+
+    ``camera_source``: ``"live"`` renders each frame in the sim thread when it is due;
+    ``"prerendered"`` renders the whole drive's frames in ``start()`` before the clock starts
+    (:class:`PrerenderedCamera`, at most ``max_prerender_mb`` of frames) and a camera thread
+    delivers them at their capture times. ``frames_rendered`` counts the frames put into the
+    sink either way.
     """
 
     def __init__(self, scene: Scene, config: Config, sink, *, faults: SimFaults | None = None,
                  dt: float = 0.01, max_duration_s: float | None = None, channel: str | None = None,
-                 seed: int = 0) -> None:
+                 seed: int = 0, camera_source: str = "live", max_prerender_mb: float = 2048.0) -> None:
+        if camera_source not in CAMERA_SOURCES:
+            raise ValueError(f"camera_source must be one of {CAMERA_SOURCES}, got {camera_source!r}")
+        self.camera_source = camera_source
+        self.max_prerender_mb = float(max_prerender_mb)
+        self.prerendered: PrerenderedCamera | None = None
+        self._camera_thread: threading.Thread | None = None
         self.scene, self.config, self.sink = scene, config, sink
         self.faults = faults or SimFaults()
         self.dt = dt
@@ -162,7 +310,7 @@ class SimulatedVehicle:
         self.channel = channel or f"inbc-sim-{id(self):x}"
         self.sensors = SensorModel(seed=seed)
         self.done = threading.Event()
-        self.frames_rendered = 0
+        self._frames_live = 0
         self.t_sim = 0.0
         self.environment = ""
         self.injected: dict[str, int] = {"imu_stall": 0, "bumper_unplug": 0, "can_garbage_frames": 0}
@@ -186,8 +334,8 @@ class SimulatedVehicle:
         from hil_mocks.sim_sensors import TruthTrack
 
         c = self.config
-        self.vehicle = self.scene.vehicle()
-        self.track = TruthTrack(self.vehicle.step(1e-6))
+        self.vehicle, first = start_vehicle(self.scene)
+        self.track = TruthTrack(first)
         track, sensors = self.track, self.sensors
         f = self.faults
 
@@ -228,7 +376,18 @@ class SimulatedVehicle:
             wheel_radius_m=v.wheel_radius_m, stale_timeout_s=c.can.stale_timeout_s, name="wheels",
             emit_ticks=False), sink=sink)
 
+    def prerender(self) -> PrerenderedCamera:
+        """Render the drive's frames now (``camera_source="prerendered"``; ``start()`` calls it)."""
+        if self.prerendered is None:
+            if not math.isfinite(self.max_duration_s):
+                raise ValueError("camera_source='prerendered' needs a finite max_duration_s")
+            self.prerendered = PrerenderedCamera(self.scene, self.config.sim.camera_fps, self.max_duration_s,
+                                                 dt=self.dt, max_mb=self.max_prerender_mb)
+        return self.prerendered
+
     def start(self) -> SimulatedVehicle:
+        if self.camera_source == "prerendered":
+            self.prerender()  # before any clock or thread starts
         self._build()
         for d in self.drivers.values():
             d.start()
@@ -239,12 +398,25 @@ class SimulatedVehicle:
             e.start()
         self._thread = threading.Thread(target=self._loop, name="sim-vehicle", daemon=True)
         self._thread.start()
+        if self.prerendered is not None:
+            self._camera_thread = threading.Thread(target=self._camera_loop, name="sim-camera", daemon=True)
+            self._camera_thread.start()
         return self
+
+    def _camera_loop(self) -> None:
+        self.prerendered.run(self.sink, self._t0, self._stop, until_s=self.max_duration_s)
+
+    @property
+    def frames_rendered(self) -> int:
+        """Camera frames put into the sink so far (rendered live, or delivered pre-rendered)."""
+        return self._frames_live + (self.prerendered.delivered if self.prerendered is not None else 0)
 
     def stop(self) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(5.0)
+        if self._camera_thread is not None:
+            self._camera_thread.join(5.0)
         for e in self.emulators.values():
             e.stop()
         for d in self.drivers.values():
@@ -276,12 +448,11 @@ class SimulatedVehicle:
         import random
 
         c = self.config
-        frame_period = 1.0 / c.sim.camera_fps
+        camera = LiveCamera(self.scene, c.sim.camera_fps) if self.camera_source == "live" else None
         ecu_period = 1.0 / c.can.rate_hz
-        next_frame, next_ecu = 0.0, 0.0
+        next_ecu = 0.0
         garbage = sorted(self.faults.can_garbage)
         rng = random.Random(7)
-        frame_id = 0
         vehicle = self.vehicle
         try:
             while not self._stop.is_set():
@@ -303,14 +474,11 @@ class SimulatedVehicle:
                     garbage.pop(0)
                     self.ecu.send_garbage(self.faults.can_garbage_frames, rng)
                     self.injected["can_garbage_frames"] += self.faults.can_garbage_frames
-                if vehicle.t >= next_frame:
-                    next_frame = max(next_frame + frame_period, vehicle.t)
-                    t_capture = self._t0 + vehicle.t
-                    frame, truth_msg = _render(self.scene, truth, t_capture, frame_id)
-                    frame_id += 1
-                    self.frames_rendered += 1
-                    self.sink.put(frame)
-                    self.sink.put(truth_msg)
+                shot = camera.capture(truth, vehicle.t, self._t0 + vehicle.t) if camera is not None else None
+                if shot is not None:
+                    self._frames_live += 1
+                    for msg in shot:
+                        self.sink.put(msg)
         finally:
             f = self.faults
             self.injected["imu_stall"] = int(f.imu_stall is not None and self.t_sim > f.imu_stall[0])

@@ -8,7 +8,7 @@ import pytest
 from drivers.messages import CameraFrame, DeviceStatus, ImuSample, LinkState
 from onboard.config import Config
 from onboard.outputs import RunOutputs
-from onboard.pipeline import FrameMetrics, FrameResult, FrameTruth, Pipeline, superpixel_truth
+from onboard.pipeline import FrameMetrics, FrameResult, FrameTruth, Learner, Pipeline, superpixel_truth
 from onboard.sim import build_scene, direct_drive
 
 ENV_M = 12.0
@@ -81,6 +81,51 @@ def test_grid_is_the_map_seen_from_above(t3_drive, config, scene):
     assert r.grid[i, j] == pytest.approx(prob[v, u])
     assert np.isnan(r.grid[0, 0])  # beside the vehicle, under the camera: not seen
     assert np.isfinite(r.grid[i, j])
+
+
+def test_metrics_auc_is_sklearns_and_the_grid_is_the_gathered_map(t3_drive):
+    from sklearn.metrics import roc_auc_score
+
+    pipe, results, metrics, _ = t3_drive
+    scored = [(m, name) for m in metrics for name in m.auc if m.auc[name] is not None]
+    assert len(scored) > 30
+    for m, name in scored:  # the rank-based AUC of the pipeline against sklearn's, on what it scored
+        keep = np.isfinite(m.p[name])
+        assert abs(m.auc[name] - roc_auc_score(m.y[keep], m.p[name][keep])) <= 1e-12
+    for r in results[::10]:  # the grid gathered from the segments = the grid of the painted map
+        np.testing.assert_array_equal(r.grid, pipe.grid(r.prob_map()))
+
+
+def test_a_learner_rebuilds_its_classifier_only_when_its_samples_changed():
+    from perception.memory import LabelledSample
+
+    rng = np.random.default_rng(0)
+    learner = Learner("10s", 10.0, alpha=1.0, k=3, prior_weight=1.0, blocks={"a": slice(0, 6), "b": slice(6, 10)},
+                      representation="members", max_references=15)
+
+    def batch(t: float, n: int = 10) -> tuple[list, np.ndarray]:
+        h = rng.random((n, 10))
+        h[:, :6] /= h[:, :6].sum(1, keepdims=True)
+        h[:, 6:] /= h[:, 6:].sum(1, keepdims=True)
+        return [LabelledSample(f, int(i % 4 != 0), t, 0) for i, f in enumerate(h)], rng.normal(size=(n, 2))
+
+    assert learner.classifier() is None  # nothing learned yet
+    learner.learn(*batch(0.0))
+    first = learner.classifier()
+    assert first is not None and learner.classifier() is first  # unchanged: not rebuilt
+    learner.expire(5.0)  # nothing older than 10 s
+    assert learner.classifier() is first
+    learner.learn(*batch(6.0))
+    second = learner.classifier()
+    # capped: 15 evenly spaced samples of the 20 held, and every non-traversable one
+    picked = np.zeros(20, bool)
+    picked[np.linspace(0, 19, 15).astype(int)] = True
+    assert second is not first and len(second.references_) == (picked | (learner.memory.labels == 0)).sum() < 20
+    learner.expire(12.0)  # the first batch leaves the memory
+    third = learner.classifier()
+    assert third is not second and len(third.references_) == 10
+    learner.expire(100.0)
+    assert len(learner.memory) == 0 and learner.classifier() is None
 
 
 def test_superpixel_truth_majority_and_sky():

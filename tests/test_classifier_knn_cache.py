@@ -1,0 +1,95 @@
+"""BhattacharyyaKNN keeps its references' square roots between queries: the answers are bit for bit
+those of ``bhattacharyya_distance``, and a new fit, a new ``references_`` or other blocks are seen."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from inbc.classifier import BhattacharyyaKNN, bhattacharyya_distance
+
+BLOCKS = [6, 4]
+
+
+def _hist(rng: np.random.Generator, n: int) -> np.ndarray:
+    h = rng.random((n, 10)) ** 3  # uneven bins, some near zero
+    h[:, :6] /= h[:, :6].sum(1, keepdims=True)
+    h[:, 6:] /= h[:, 6:].sum(1, keepdims=True)
+    return h
+
+
+def _brute_force(clf: BhattacharyyaKNN, query: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """What kneighbors computed before the cache: the public distance, recomputed every call."""
+    d = bhattacharyya_distance(torch.from_numpy(query).to(torch.float32), clf.references_, clf.blocks)
+    return torch.topk(d, min(clf.k, d.shape[1]), dim=1, largest=False)
+
+
+def _plain_distance(P: np.ndarray, Q: np.ndarray, sizes: list[int]) -> np.ndarray:
+    """Eq. 23 per block as one plain float64 expression (what the in-place version must equal)."""
+    p, q = torch.from_numpy(P), torch.from_numpy(Q)
+    total = torch.zeros(len(P), len(Q), dtype=torch.float64)
+    start = 0
+    for size in sizes:
+        pb, qb = p[:, start:start + size], q[:, start:start + size]
+        bc = (pb.sqrt() @ qb.sqrt().T) / torch.sqrt(pb.sum(1)[:, None] * qb.sum(1)[None, :])
+        total = total + (1.0 - bc).clamp_min(0.0).sqrt()
+        start += size
+    return (total / len(sizes)).numpy()
+
+
+def test_distances_are_bit_for_bit_the_plain_expression():
+    rng = np.random.default_rng(4)
+    P = _hist(rng, 70)
+    P[::7, 2] = 0.0  # empty bins
+    Q = np.vstack([_hist(rng, 90), P[:20]])  # identical rows: 1 - BC rounds around 0, the clamp acts
+    got = bhattacharyya_distance(P, Q, blocks=BLOCKS)
+    want = _plain_distance(P, Q, BLOCKS)
+    assert got.dtype == np.float64 and np.array_equal(got.view(np.int64), want.view(np.int64))
+    assert (got[:20, 90:].diagonal() < 1e-7).all()  # a histogram against itself
+
+
+def test_cached_references_give_the_distances_of_bhattacharyya_distance():
+    rng = np.random.default_rng(0)
+    refs, query = _hist(rng, 200), _hist(rng, 50)
+    clf = BhattacharyyaKNN(k=5, weights="distance", blocks=BLOCKS, prior_weight=2.0).fit(
+        refs, rng.integers(0, 2, 200))
+    for _ in range(2):  # the first query prepares the references, the second reuses them
+        dist, idx = clf.kneighbors(query)
+        ref_dist, ref_idx = _brute_force(clf, query)
+        assert torch.equal(dist, ref_dist) and torch.equal(idx, ref_idx)
+
+
+def test_a_new_fit_replaces_the_cached_references():
+    rng = np.random.default_rng(1)
+    query = _hist(rng, 30)
+    clf = BhattacharyyaKNN(k=3, blocks=BLOCKS).fit(_hist(rng, 40), rng.integers(0, 2, 40))
+    first = clf.predict_proba(query)
+    refs2, y2 = _hist(rng, 60), rng.integers(0, 2, 60)
+    clf.fit(refs2, y2)
+    fresh = BhattacharyyaKNN(k=3, blocks=BLOCKS).fit(refs2, y2)
+    np.testing.assert_array_equal(clf.predict_proba(query), fresh.predict_proba(query))
+    assert not np.array_equal(first, fresh.predict_proba(query))  # the refit did change the answer
+
+
+def test_new_blocks_or_a_new_references_tensor_are_seen():
+    rng = np.random.default_rng(2)
+    refs, query = _hist(rng, 80), _hist(rng, 20)
+    clf = BhattacharyyaKNN(k=4, blocks=BLOCKS).fit(refs, rng.integers(0, 2, 80))
+    clf.kneighbors(query)
+    clf.blocks = None  # one histogram over all bins now
+    dist, idx = clf.kneighbors(query)
+    ref_dist, ref_idx = _brute_force(clf, query)
+    assert torch.equal(dist, ref_dist) and torch.equal(idx, ref_idx)
+    clf.references_ = torch.from_numpy(_hist(rng, 80)).to(torch.float32)
+    dist, idx = clf.kneighbors(query)
+    ref_dist, ref_idx = _brute_force(clf, query)
+    assert torch.equal(dist, ref_dist) and torch.equal(idx, ref_idx)
+
+
+def test_a_query_without_mass_in_a_block_still_raises():
+    rng = np.random.default_rng(3)
+    clf = BhattacharyyaKNN(k=2, blocks=BLOCKS).fit(_hist(rng, 10), rng.integers(0, 2, 10))
+    bad = _hist(rng, 2)
+    bad[1, 6:] = 0.0
+    with pytest.raises(ValueError, match=r"no mass in bins \[6, 10\)"):
+        clf.predict_proba(bad)

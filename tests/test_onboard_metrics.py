@@ -1,0 +1,74 @@
+"""The pipeline's simulation-only metrics, vectorized: the rank-based ROC AUC equals sklearn's and
+the per-superpixel truth equals a plain majority count."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from sklearn.metrics import roc_auc_score
+
+from onboard.pipeline import roc_auc, superpixel_truth
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 400), levels=st.sampled_from([2, 3, 10, 0]),
+       share=st.floats(0.02, 0.98))
+def test_roc_auc_equals_sklearn_with_and_without_ties(seed, n, levels, share):
+    rng = np.random.default_rng(seed)
+    y = (rng.random(n) < share).astype(np.int8)
+    y[0], y[1] = 0, 1  # both classes
+    rng.shuffle(y)
+    # levels > 0: scores on a few values, so most of them tie (as kNN votes do); 0: continuous
+    score = rng.integers(0, levels, n) / max(levels - 1, 1) if levels else rng.random(n)
+    assert abs(roc_auc(y, score) - roc_auc_score(y, score)) <= 1e-12
+
+
+def test_roc_auc_known_values():
+    assert roc_auc(np.array([0, 0, 1, 1]), np.array([0.1, 0.2, 0.3, 0.4])) == 1.0
+    assert roc_auc(np.array([0, 0, 1, 1]), np.array([0.4, 0.3, 0.2, 0.1])) == 0.0
+    assert roc_auc(np.array([0, 1]), np.array([0.5, 0.5])) == 0.5  # a tie counts half
+    # one positive above one of two negatives, tied with the other: (1 + 0.5) / 2
+    assert roc_auc(np.array([0, 0, 1]), np.array([0.1, 0.7, 0.7])) == 0.75
+
+
+def test_roc_auc_rejects_bad_input():
+    with pytest.raises(ValueError, match="both classes"):
+        roc_auc(np.array([1, 1, 1]), np.array([0.1, 0.2, 0.3]))
+    with pytest.raises(ValueError, match="0 .* and 1"):
+        roc_auc(np.array([0, 1, 2]), np.array([0.1, 0.2, 0.3]))
+    with pytest.raises(ValueError, match="1-D of one length"):
+        roc_auc(np.array([0, 1]), np.array([0.1, 0.2, 0.3]))
+
+
+def _truth_by_loop(seg: np.ndarray, trav: np.ndarray, n: int) -> np.ndarray:
+    out = np.zeros(n, np.int8)
+    for i in range(n):
+        t = trav[seg == i]
+        ignored, pos = int((t == -1).sum()), int((t == 1).sum())
+        out[i] = 1 if pos >= 0.5 * (t.size - ignored) else 0
+        if ignored > 0.5 * t.size:
+            out[i] = -1
+    return out
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 30))
+def test_superpixel_truth_equals_a_majority_per_superpixel(seed, n):
+    rng = np.random.default_rng(seed)
+    seg = rng.integers(0, n, (12, 16)).astype(np.int32)
+    # each superpixel leans one way so majorities, ties and sky-dominated ones all occur
+    lean = rng.random((n, 3))
+    p = lean[seg] / lean[seg].sum(-1, keepdims=True)
+    trav = (np.argmax(rng.random((12, 16, 1)) < np.cumsum(p, -1), axis=-1) - 1).astype(np.int8)
+    assert np.array_equal(superpixel_truth(seg, trav, n), _truth_by_loop(seg, trav, n))
+
+
+def test_superpixel_truth_rejects_bad_masks():
+    seg = np.zeros((2, 3), np.int32)
+    with pytest.raises(ValueError, match="-1 \\(ignored\\), 0 or 1"):
+        superpixel_truth(seg, np.full((2, 3), 2, np.int8), 1)
+    with pytest.raises(ValueError, match="pixels"):
+        superpixel_truth(seg, np.zeros((2, 2), np.int8), 1)
+    with pytest.raises(ValueError, match="integer mask"):
+        superpixel_truth(seg, np.zeros((2, 3), np.float32), 1)

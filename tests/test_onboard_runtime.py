@@ -1,0 +1,117 @@
+"""The live runtime: newest-frame-wins batches, and superpixels computed ahead on a worker thread
+give the outputs (and the recording) of a run without them."""
+from __future__ import annotations
+
+import json
+import queue
+
+import numpy as np
+import pytest
+
+from drivers.messages import CameraFrame
+from onboard.config import Config, to_dict
+from onboard.pipeline import FrameMetrics, FrameResult, FrameTruth, Pipeline
+from onboard.recording import Recorder, read_inputs
+from onboard.runtime import Runtime
+from onboard.sim import build_scene, direct_drive
+
+
+class BatchSink:
+    """A queue that hands out fixed batches: ``get`` the first message of the next batch,
+    ``drain`` the rest of it (a stand-in for the driver threads' timing, made deterministic)."""
+
+    def __init__(self, batches: list[list]) -> None:
+        self._batches = [list(b) for b in batches if b]
+        self._rest: list = []
+
+    def get(self, timeout: float | None = None):
+        if not self._batches:
+            raise queue.Empty
+        batch = self._batches.pop(0)
+        self._rest = batch[1:]
+        return batch[0]
+
+    def drain(self) -> list:
+        rest, self._rest = self._rest, []
+        return rest
+
+    def __len__(self) -> int:
+        return sum(map(len, self._batches)) + len(self._rest)
+
+
+@pytest.fixture(scope="module")
+def config() -> Config:
+    return Config().replace(sim={"env_length_m": 12.0, "camera_fps": 4.0}, camera={"fps": 4.0})
+
+
+@pytest.fixture(scope="module")
+def batches(config, shared_data):
+    """Drive messages cut into batches of 0.7 s, so each batch holds two or three frames."""
+    scene = build_scene(config, ycor_root=shared_data / "ycor" / "train")
+    out: list[list] = [[]]
+    for msg in direct_drive(scene, config, t_start=18.0, t_end=24.0):
+        if msg.t_host >= 0.7 * len(out):
+            out.append([])
+        out[-1].append(msg)
+    return scene, out
+
+
+def _run(config, scene, batches, tmp_path, presegment: bool, name: str):
+    pipe = Pipeline(config, scene.camera)
+    outs: list = []
+    path = tmp_path / f"{name}.mcap"
+    with Recorder(path, metadata={"config": json.dumps(to_dict(config)), "mode": "sim"}) as rec:
+        runtime = Runtime(pipe, BatchSink(batches), recorder=rec, progress=None, collect=outs,
+                          presegment=presegment)
+        runtime.run(done=lambda: True, drain_s=0.0)
+    return runtime, outs, path
+
+
+def test_presegmented_run_equals_the_plain_one_and_its_recording(config, batches, tmp_path):
+    scene, cut = batches
+    plain_rt, plain, plain_path = _run(config, scene, cut, tmp_path, False, "plain")
+    ahead_rt, ahead, ahead_path = _run(config, scene, cut, tmp_path, True, "ahead")
+    a = [o for o in plain if isinstance(o, FrameResult)]
+    b = [o for o in ahead if isinstance(o, FrameResult)]
+    # newest frame wins in each batch: one frame per batch with a frame, the rest dropped
+    n_with_frames = sum(any(isinstance(m, CameraFrame) for m in batch) for batch in cut[1:])
+    n_frames = sum(isinstance(m, CameraFrame) for batch in cut for m in batch)
+    assert len(a) == len(b) == n_with_frames > 5
+    assert ahead_rt.stats.frames_dropped == plain_rt.stats.frames_dropped == n_frames - n_with_frames > 0
+    # every kept frame was fed the worker's superpixels (of its JPEG round trip); none without it
+    assert ahead_rt.stats.frames_presegmented == len(b) and plain_rt.stats.frames_presegmented == 0
+    for x, y in zip(a, b):
+        assert x.frame_id == y.frame_id
+        np.testing.assert_array_equal(x.segments, y.segments)
+        for learner in x.p:
+            np.testing.assert_array_equal(x.p[learner], y.p[learner])
+    ma = [o.auc for o in plain if isinstance(o, FrameMetrics)]
+    assert ma == [o.auc for o in ahead if isinstance(o, FrameMetrics)] and len(ma) == len(a)
+    # the recordings hold the same inputs (the kept frames' JPEGs, the truth of kept frames only)
+    ra, rb = list(read_inputs(plain_path)), list(read_inputs(ahead_path))
+    assert [type(m) for m in ra] == [type(m) for m in rb]
+    frames_a = [m for m in ra if isinstance(m, CameraFrame)]
+    frames_b = [m for m in rb if isinstance(m, CameraFrame)]
+    assert [m.frame_id for m in frames_a] == [m.frame_id for m in frames_b] == [r.frame_id for r in a]
+    assert all(np.array_equal(m.image, n.image) for m, n in zip(frames_a, frames_b))
+    assert {m.frame_id for m in rb if isinstance(m, FrameTruth)} == {r.frame_id for r in b}
+
+
+def test_presegmented_frames_are_segmented_from_the_image_the_pipeline_is_fed(config, batches):
+    """Without a recorder the worker segments the frame itself; a frame the worker cannot
+    segment reaches the pipeline, which names the problem."""
+    scene, cut = batches
+    pipe = Pipeline(config, scene.camera)
+    frame = next(m for batch in cut for m in batch if isinstance(m, CameraFrame))
+    outs: list = []
+    runtime = Runtime(pipe, BatchSink([[frame]]), progress=None, collect=outs)
+    runtime.run(done=lambda: True, drain_s=0.0)
+    (result,) = outs
+    assert runtime.stats.frames_presegmented == 1
+    np.testing.assert_array_equal(result.segments, pipe.segment(frame.image))
+    bad = CameraFrame(t_host=frame.t_host + 1.0, image=np.zeros((4, 4, 3), np.uint8), frame_id=99)
+    with pytest.raises(ValueError, match="image must be"):
+        Runtime(pipe, BatchSink([[bad]]), progress=None).run(done=lambda: True, drain_s=0.0)
+    with pytest.raises(ValueError, match="segments must be"):
+        pipe.feed(CameraFrame(t_host=frame.t_host + 2.0, image=frame.image, frame_id=100),
+                  segments=np.zeros((4, 4), np.int32))
