@@ -218,6 +218,8 @@ class LearnerSection:
     representation: str = "members"  # kNN references: "members" (samples, cluster-labelled) or "mean"
     max_references: int = 1500  # members: at most this many (evenly spaced; non-traversable ones all kept)
     max_pending_samples: int = 2000  # kept while the projector warms up (oldest dropped)
+    covariance_type: str = "auto"  # INBC's component model: "auto" (full/diagonal average), "full" (the paper), "diag"
+    consolidate: float = 0.25  # INBC consolidates when adds + removes reach this x the held samples (0: never)
 
     def check(self, p: str) -> None:
         if not self.memories_s:
@@ -240,6 +242,9 @@ class LearnerSection:
             raise ValueError(f"{p}.max_references must be >= 10, got {self.max_references}")
         if self.max_pending_samples < 1:
             raise ValueError(f"{p}.max_pending_samples must be >= 1, got {self.max_pending_samples}")
+        if self.covariance_type not in ("auto", "full", "diag"):
+            raise ValueError(f"{p}.covariance_type must be 'auto', 'full' or 'diag', got {self.covariance_type!r}")
+        _non_negative(f"{p}.consolidate", self.consolidate)
 
 
 @dataclass(frozen=True)

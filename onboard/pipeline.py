@@ -201,12 +201,12 @@ class Learner:
 
     def __init__(self, name: str, horizon_s: float, alpha: float, k: int, prior_weight: float,
                  blocks: dict[str, slice], seed: int = 0, representation: str = "mean",
-                 max_references: int = 1500) -> None:
+                 max_references: int = 1500, covariance_type: str = "auto", consolidate: float = 0.25) -> None:
         self.representation = representation
         self.max_references = max_references
         self.name = name
         self.memory = MemoryWindow(horizon_s)
-        self.model = INBC(alpha=alpha, seed=seed)
+        self.model = INBC(alpha=alpha, seed=seed, covariance_type=covariance_type, consolidate=consolidate)
         self.k, self.prior_weight, self.blocks = k, prior_weight, list(blocks.values())
         self._clf: BhattacharyyaKNN | None = None
         self._dirty = True
@@ -277,7 +277,8 @@ class Pipeline:
             max_frames=max(10, int(p.label_horizon_s * config.camera.fps * 1.5) + 2)))
         blocks = self.features_config.block_slices()
         self.learners = [Learner(f"{m:g}s", m, lc.alpha, lc.k, lc.prior_weight, blocks, seed=i,
-                                 representation=lc.representation, max_references=lc.max_references)
+                                 representation=lc.representation, max_references=lc.max_references,
+                                 covariance_type=lc.covariance_type, consolidate=lc.consolidate)
                          for i, m in enumerate(lc.memories_s)]
         self.projector = FeatureProjector(lc.n_components)
         self._warmup_left = lc.warmup_frames

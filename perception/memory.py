@@ -120,7 +120,10 @@ class MemoryWindow:
 
     @staticmethod
     def _view(array: np.ndarray) -> np.ndarray:
-        view = array.copy()
+        # a read-only view, not a copy: add and remove always bind new arrays and never write into
+        # the old ones, so a view handed out stays a snapshot (copying cost 12-17 MB per frame
+        # for a 100 s memory)
+        view = array.view()
         view.flags.writeable = False
         return view
 

@@ -142,6 +142,9 @@ def _fast_slic(image: np.ndarray, size: int, ruler: float, iterations: int) -> n
     return engine.iterate(image, max_iter=iterations)
 
 
+_MIN_WORK_SIDE = 16  # OpenCV SLIC crashed on 12x12 images, SEEDS hung on 4x4
+
+
 def segment(
     image: np.ndarray,
     size: int = 30,
@@ -192,6 +195,10 @@ def segment(
         work = cv2.resize(image, small, interpolation=cv2.INTER_AREA)
         work_size = max(2, int(round(size * scale)))
 
+    if min(work.shape[:2]) < _MIN_WORK_SIDE:
+        # OpenCV crashes (SLIC, 12x12) or never returns (SEEDS, 4x4) on such images
+        raise ValueError(f"image of {width}x{height} pixels is too small for superpixels at scale {scale}: "
+                         f"the working image must be at least {_MIN_WORK_SIDE} pixels on each side")
     if backend == "slic":
         labels = _slic(work, work_size, ruler, int(iterations))
     elif backend == "seeds":

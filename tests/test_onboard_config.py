@@ -30,6 +30,8 @@ def test_overrides_and_int_for_float(tmp_path):
     ("[camera]\nfps = 'fast'\n", "camera.fps"),
     ("[learner]\nmemories_s = []\n", "learner.memories_s"),
     ("[learner]\nmemories_s = [5, 5]\n", "learner.memories_s"),
+    ("[learner]\ncovariance_type = 'spherical'\n", "learner.covariance_type"),
+    ("[learner]\nconsolidate = -1.0\n", "learner.consolidate"),
     ("[perception]\nsuperpixel_backend = 'watershed'\n", "perception.superpixel_backend"),
     ("[can]\ninterface = 'nope'\n", "can.interface"),
     ("[grid]\nx_max_m = -1.0\n", "grid.x_max_m"),
@@ -70,3 +72,14 @@ def test_cli_reports_bad_configuration_and_missing_recording(tmp_path, capsys):
     assert "camera.fps" in capsys.readouterr().err
     assert main(["replay", str(tmp_path / "missing.mcap")]) == 2
     assert "recording not found" in capsys.readouterr().err
+
+
+def test_learner_options_reach_inbc():
+    from onboard.pipeline import Pipeline
+    from onboard.sim import default_camera
+
+    cfg = Config().replace(learner={"covariance_type": "full", "consolidate": 0.0})
+    pipe = Pipeline(cfg, default_camera(cfg))
+    assert [(lr.model.covariance_type, lr.model.consolidate) for lr in pipe.learners] == [("full", 0.0)] * 2
+    default = Pipeline(Config(), default_camera(Config()))
+    assert all(lr.model.covariance_type == "auto" and lr.model.consolidate == 0.25 for lr in default.learners)

@@ -88,3 +88,17 @@ def test_duplicate_keys_and_bad_horizon_are_refused():
     for bad in (0.0, -1.0, float("inf")):
         with pytest.raises(ValueError, match="horizon_s"):
             MemoryWindow(bad)
+
+
+def test_views_are_read_only_snapshots_that_later_changes_do_not_touch():
+    from perception.memory import LabelledSample, MemoryWindow
+
+    w = MemoryWindow(10.0)
+    w.add([LabelledSample(np.full(3, float(i)), 1, float(i), frame_id=i) for i in range(5)])
+    feats, times = w.features, w.times
+    with pytest.raises(ValueError):
+        feats[0, 0] = 99.0
+    w.add([LabelledSample(np.full(3, 7.0), 0, 12.0, frame_id=7)])
+    w.expire(13.0)
+    assert feats.shape == (5, 3) and times.tolist() == [0.0, 1.0, 2.0, 3.0, 4.0]
+    assert w.times.tolist() == [3.0, 4.0, 12.0]

@@ -145,6 +145,18 @@ def test_bad_images_get_clear_errors(image, match):
         segment(image)
 
 
+@pytest.mark.parametrize("backend", ["slic", "seeds", "fast-slic"])
+def test_images_too_small_to_segment_are_refused_not_crashed(backend):
+    """OpenCV's SLIC crashed the process on 12x12 images and SEEDS never returned on 4x4: such
+    images get a clear error instead."""
+    rng = np.random.default_rng(0)
+    for side, scale in [(4, 1.0), (12, 1.0), (24, 0.5)]:  # 24 px halved is 12
+        with pytest.raises(ValueError, match="too small"):
+            segment(rng.integers(0, 255, (side, side, 3), dtype=np.uint8), backend=backend, scale=scale)
+    labels = segment(rng.integers(0, 255, (16, 16, 3), dtype=np.uint8), backend=backend)
+    assert labels.shape == (16, 16) and labels.min() == 0
+
+
 @pytest.mark.parametrize(
     "kwargs,match",
     [
