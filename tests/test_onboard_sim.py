@@ -76,3 +76,22 @@ def test_labelling_pauses_while_inputs_are_stale(drive):
     assert in_stall.any() and in_unplug.any()
     assert np.all(in_stall | in_unplug | (paused < 1.5)), paused  # paused only at the start and in the faults
     assert (running > UNPLUG[0] + UNPLUG[1] + 2.0).any()  # and labelling resumed after them
+
+
+def test_the_map_adapts_to_a_new_environment_over_the_real_drivers(drive):
+    """The paper's adaptation claim with every input through the real drivers: after entering T3
+    (labelling paused for the bumper unplug right there), a 3-frame running mean of the 5 s
+    learner's near-field AUC reaches 0.8 within 10 s, and the AUC after adaptation is >= 0.9."""
+    from onboard.pipeline import FrameMetrics
+
+    _, _, _, outs, t0, _ = drive
+    t3 = [m for m in outs if isinstance(m, FrameMetrics) and m.environment == "T3" and m.auc["5s"] is not None]
+    assert len(t3) >= 15, len(t3)
+    start = t3[0].t
+    run = np.convolve([m.auc["5s"] for m in t3], np.ones(3) / 3, mode="valid")
+    reached = np.flatnonzero(run >= 0.8)
+    assert reached.size, np.round(run, 2)
+    adapted_at = t3[reached[0] + 2].t
+    assert adapted_at - start <= 10.0, adapted_at - start
+    after = [m.auc["5s"] for m in t3 if m.t >= adapted_at]
+    assert len(after) >= 6 and np.median(after) >= 0.9, np.round(after, 2)
