@@ -176,6 +176,10 @@ class PerceptionSection:
     lbp_interpolation: str = "nearest"
     label_horizon_s: float = 10.0
     label_max_distance_m: float = 8.0
+    # frames per second the labeller keeps (0: every frame). Consecutive frames of a fast camera
+    # see the same ground: a 30 Hz camera would label each patch in ~150 frames and multiply the
+    # learners' samples (and cost) by 7 over 4 Hz for the same evidence. Every frame is classified.
+    label_fps: float = 4.0
     min_coverage: float = 0.5
     require_fresh: tuple[str, ...] = ("imu", "wheels", "bumper")
     score_max_distance_m: float = 12.0  # metrics: superpixels below the image row of ground this far (0: all)
@@ -198,6 +202,7 @@ class PerceptionSection:
             raise ValueError(f"{p}.lbp_interpolation must be 'nearest' or 'bilinear', got {self.lbp_interpolation!r}")
         _positive(f"{p}.label_horizon_s", self.label_horizon_s)
         _positive(f"{p}.label_max_distance_m", self.label_max_distance_m)
+        _non_negative(f"{p}.label_fps", self.label_fps)
         if not 0 < self.min_coverage <= 1:
             raise ValueError(f"{p}.min_coverage must be in (0, 1], got {self.min_coverage!r}")
 

@@ -289,6 +289,7 @@ class Pipeline:
         self._last_seen: dict[str, float] = {}
         self._now = -math.inf
         self._recent: deque[FrameResult] = deque(maxlen=16)
+        self._last_labelled_t = -math.inf
         self.last_state: VehicleState | None = None
         self._grid_index = self._grid_lookup()
         self._restore: list[tuple] = []  # samples of a loaded model, added at the first message
@@ -426,6 +427,15 @@ class Pipeline:
         for learner in self.learners:
             learner.learn(batch, projected)
 
+    def _keep_for_labelling(self, t: float) -> bool:
+        """Whether the labeller keeps this frame: at most ``perception.label_fps`` frames a second
+        (10 % slack, so a camera at exactly that rate with jittered stamps keeps every frame)."""
+        rate = self.config.perception.label_fps
+        if rate > 0 and t - self._last_labelled_t < 0.9 / rate:
+            return False
+        self._last_labelled_t = t
+        return True
+
     def _on_frame(self, frame: CameraFrame, segments: np.ndarray | None = None) -> FrameResult:
         start = time.perf_counter()
         shape = self.check_image(frame)
@@ -443,7 +453,8 @@ class Pipeline:
         for learner in self.learners:
             learner.expire(t)
         probs = {lr.name: lr.predict_proba(hist) for lr in self.learners}
-        self.labeller.add_frame(frame.frame_id, t, segments, hist)
+        if self._keep_for_labelling(t):
+            self.labeller.add_frame(frame.frame_id, t, segments, hist)
         if self._warmup_left > 0:
             self.projector.partial_fit(hist)
             self._warmup_left -= 1

@@ -43,3 +43,32 @@ def test_no_auc_drop_on_returning_with_the_100s_memory(segments, env):
     assert back >= out - 0.05, (env, round(out, 3), round(back, 3))
     # the return is scored on the same footing: both visits hold traversable and non-traversable
     assert all(0 < m.y.sum() < m.y.size for m in segments[f"{env} back"] if m.auc["100s"] is not None)
+
+
+def test_a_fast_camera_is_classified_every_frame_but_labelled_at_label_fps(shared_data):
+    """12 Hz camera, ``label_fps = 4``: every frame gets a map, the labeller keeps about one frame
+    in three (never two within 0.9 / 4 s), so the learners see a third of the samples."""
+    from onboard.pipeline import FrameResult
+
+    runs = {}
+    for label_fps in (4.0, 0.0):
+        config = Config().replace(sim={"env_length_m": 8.0, "camera_fps": 12.0}, camera={"fps": 12.0},
+                                  perception={"label_fps": label_fps})
+        scene = build_scene(config, ycor_root=shared_data / "ycor" / "train")
+        pipe = Pipeline(config, scene.camera)
+        kept_t, frames = [], 0
+        orig = pipe.labeller.add_frame
+
+        def add_frame(frame_id, t, segments, features, orig=orig, kept_t=kept_t):
+            kept_t.append(t)
+            orig(frame_id, t, segments, features)
+
+        pipe.labeller.add_frame = add_frame
+        for msg in direct_drive(scene, config, t_end=8.0):
+            frames += sum(isinstance(o, FrameResult) for o in pipe.feed(msg))
+        runs[label_fps] = (frames, np.asarray(kept_t), pipe.stats.samples_traversable)
+    (frames4, kept4, samples4), (frames_all, kept_all, samples_all) = runs[4.0], runs[0.0]
+    assert frames4 == frames_all == len(kept_all) >= 90
+    assert np.diff(kept4).min() >= 0.9 / 4.0 - 1e-9
+    assert 0.25 * frames4 <= len(kept4) <= 0.4 * frames4
+    assert 0 < samples4 < 0.5 * samples_all
