@@ -128,18 +128,18 @@ _TABLE_FIELDS = {  # name -> (trailing shape kind, dtype)
     "kappa_ratio": ("", torch.float64),
     "half_nu1": ("", torch.float64),
     # the diagonal (Normal-Gamma) component model, kept only for covariance_type "diag" / "auto":
-    # its log marginal likelihood, its Student-t predictive's per-dimension scale
-    # v_j = 2 b_n,j (kappa_n + 1) / kappa_n and constant, and both models' posterior log weights
+    # its log marginal likelihood, b_n, 1 / v_j with v_j = 2 b_n,j (kappa_n + 1) / kappa_n the
+    # per-dimension scale of its Student-t predictive, a_n + 1/2, the predictive's constant, and
+    # both models' posterior log weights
     "lml_diag": ("", torch.float64),
     "diag_bn": ("d", torch.float64),
-    "diag_v": ("d", torch.float64),
     "diag_inv_v": ("d", torch.float64),
     "diag_a1": ("", torch.float64),
     "diag_const": ("", torch.float64),
     "logw_full": ("", torch.float64),
     "logw_diag": ("", torch.float64),
 }
-_DIAG_FIELDS = ("lml_diag", "diag_bn", "diag_v", "diag_inv_v", "diag_a1", "diag_const", "logw_full", "logw_diag")
+_DIAG_FIELDS = ("lml_diag", "diag_bn", "diag_inv_v", "diag_a1", "diag_const", "logw_full", "logw_diag")
 
 
 def _lmvgamma(a: np.ndarray, d: int) -> np.ndarray:
@@ -505,7 +505,6 @@ class INBC:
                                           np.diagonal(cv["scatter"][idx], axis1=1, axis2=2))
         v = 2.0 * bn * ((kap + 1) / kap)[:, None]
         cv["diag_bn"][idx] = bn
-        cv["diag_v"][idx] = v
         cv["diag_inv_v"][idx] = 1.0 / v
         cv["diag_a1"][idx] = an + 0.5
         cv["diag_const"][idx] = self._d * (gammaln(an + 0.5) - gammaln(an)) - 0.5 * np.log(math.pi * v).sum(1)
@@ -540,9 +539,7 @@ class INBC:
         lml = (d * (lg_an - math.lgamma(self._a0)) + self._a0 * self._log_b0_sum - an * sum_log_bn
                + 0.5 * d * (math.log(k0) - math.log(kap)) - 0.5 * n * d * math.log(2.0 * math.pi))
         r = 2.0 * (kap + 1) / kap
-        v = cv["diag_v"][k]
-        np.multiply(bn, r, out=v)
-        np.divide(1.0, v, out=cv["diag_inv_v"][k])
+        np.divide(1.0 / r, bn, out=cv["diag_inv_v"][k])
         cv["diag_a1"][k] = an + 0.5
         # log(pi v_j) = log(pi r) + log b_n,j
         cv["diag_const"][k] = d * (math.lgamma(an + 0.5) - lg_an) - 0.5 * (d * math.log(math.pi * r) + sum_log_bn)
