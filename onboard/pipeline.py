@@ -270,11 +270,15 @@ class Pipeline:
             track_width=v.track_m, accel_noise=e.accel_noise, gyro_noise=e.gyro_noise,
             accel_bias_walk=e.accel_bias_walk, gate_probability=e.gate_probability))
         self.events = EventDetector(SlipConfig(track_width=v.track_m))
+        label_rate = min(config.camera.fps, p.label_fps) if p.label_fps > 0 else config.camera.fps
         self.labeller = FootprintLabeller(camera, FootprintConfig(
             length_m=v.length_m, width_m=v.width_m, rear_overhang_m=v.rear_overhang_m,
             min_coverage=p.min_coverage, event_min_coverage=p.min_coverage,
             max_distance_m=p.label_max_distance_m, horizon_s=p.label_horizon_s,
-            max_frames=max(10, int(p.label_horizon_s * config.camera.fps * 1.5) + 2)))
+            # at most label_fps frames a second, with 10 % slack so that a camera at exactly that
+            # rate with jittered stamps keeps every frame
+            min_frame_interval_s=0.9 / p.label_fps if p.label_fps > 0 else 0.0,
+            max_frames=max(10, int(p.label_horizon_s * label_rate * 1.5) + 2)))
         blocks = self.features_config.block_slices()
         self.learners = [Learner(f"{m:g}s", m, lc.alpha, lc.k, lc.prior_weight, blocks, seed=i,
                                  representation=lc.representation, max_references=lc.max_references,
@@ -289,7 +293,6 @@ class Pipeline:
         self._last_seen: dict[str, float] = {}
         self._now = -math.inf
         self._recent: deque[FrameResult] = deque(maxlen=16)
-        self._last_labelled_t = -math.inf
         self.last_state: VehicleState | None = None
         self._grid_index = self._grid_lookup()
         self._restore: list[tuple] = []  # samples of a loaded model, added at the first message
@@ -427,15 +430,6 @@ class Pipeline:
         for learner in self.learners:
             learner.learn(batch, projected)
 
-    def _keep_for_labelling(self, t: float) -> bool:
-        """Whether the labeller keeps this frame: at most ``perception.label_fps`` frames a second
-        (10 % slack, so a camera at exactly that rate with jittered stamps keeps every frame)."""
-        rate = self.config.perception.label_fps
-        if rate > 0 and t - self._last_labelled_t < 0.9 / rate:
-            return False
-        self._last_labelled_t = t
-        return True
-
     def _on_frame(self, frame: CameraFrame, segments: np.ndarray | None = None) -> FrameResult:
         start = time.perf_counter()
         shape = self.check_image(frame)
@@ -453,8 +447,7 @@ class Pipeline:
         for learner in self.learners:
             learner.expire(t)
         probs = {lr.name: lr.predict_proba(hist) for lr in self.learners}
-        if self._keep_for_labelling(t):
-            self.labeller.add_frame(frame.frame_id, t, segments, hist)
+        self.labeller.add_frame(frame.frame_id, t, segments, hist)
         if self._warmup_left > 0:
             self.projector.partial_fit(hist)
             self._warmup_left -= 1

@@ -57,6 +57,10 @@ class FootprintConfig:
     sweep_step_m: float = 0.2
     sweep_step_rad: float = 0.1
     max_pose_gap_s: float = 0.5
+    #: frames closer than this to the last kept one are not kept (0: every frame): consecutive
+    #: frames of a fast camera see the same ground, and labelling each would multiply the samples
+    #: for the same evidence
+    min_frame_interval_s: float = 0.0
 
     def __post_init__(self) -> None:
         positive = ("length_m", "width_m", "event_length_m", "max_distance_m", "horizon_s",
@@ -73,6 +77,8 @@ class FootprintConfig:
                 raise ValueError(f"FootprintConfig.{name} must be in (0, 1], got {value!r}")
         if self.max_frames < 1:
             raise ValueError(f"FootprintConfig.max_frames must be >= 1, got {self.max_frames!r}")
+        if not (math.isfinite(self.min_frame_interval_s) and self.min_frame_interval_s >= 0):
+            raise ValueError(f"FootprintConfig.min_frame_interval_s must be >= 0, got {self.min_frame_interval_s!r}")
 
     def footprint_base(self) -> np.ndarray:
         """``(4, 2)`` the robot's rectangle in ``base``, counter-clockwise."""
@@ -193,12 +199,14 @@ class FootprintLabeller:
         self._track = PoseTrack(keep_s=self.config.horizon_s + self.config.max_pose_gap_s)
         self._swept: tuple[float, Pose2D] | None = None  # last pose the footprint was swept to
         self._latest_t = -math.inf
+        self._last_kept_t = -math.inf
 
     # -- inputs ---------------------------------------------------------------------------------
 
-    def add_frame(self, frame_id: int, t: float, segments: np.ndarray, features: np.ndarray) -> None:
+    def add_frame(self, frame_id: int, t: float, segments: np.ndarray, features: np.ndarray) -> bool:
         """Remember a frame: ``segments`` ``(H, W)`` superpixel ids in ``[0, S)``, ``features``
-        ``(S, D)`` (row ``i`` describes superpixel ``i``)."""
+        ``(S, D)`` (row ``i`` describes superpixel ``i``). Returns False (and keeps nothing) for a
+        frame within ``min_frame_interval_s`` of the last one kept."""
         segments = np.asarray(segments)
         features = np.asarray(features)
         if segments.shape != (self.camera.height, self.camera.width):
@@ -215,12 +223,16 @@ class FootprintLabeller:
             raise ValueError(f"t: must be finite, got {t}")
         if self._frames and t < self._frames[-1].t:
             raise ValueError(f"t: frame {frame_id} at {t} is older than the previous frame ({self._frames[-1].t})")
+        if t - self._last_kept_t < self.config.min_frame_interval_s:
+            return False
+        self._last_kept_t = float(t)
         # copies: a segmenter may reuse its output buffers for the next frame
         frame = _Frame(int(frame_id), float(t), np.array(segments, dtype=np.int32), np.array(features))
         frame.pose = self._track.interpolate(frame.t, self.config.max_pose_gap_s)
         self._frames.append(frame)
         self._latest_t = max(self._latest_t, frame.t)
         self._forget_old_frames()
+        return True
 
     def add_state(self, state) -> list[LabelledSample]:
         """Append a pose; when the robot has moved a sweep step, label what its footprint covered."""

@@ -202,7 +202,7 @@ def test_consolidation_follows_its_geometric_schedule() -> None:
     off.partial_fit(X[:500])
 
 
-def test_consolidation_leaves_every_point_in_a_most_probable_cluster_or_a_tested_one() -> None:
+def test_consolidation_reallocates_every_point_to_its_most_probable_cluster() -> None:
     """Right after a consolidation's reallocation step, every held point is in its most probable
     cluster (the paper's reallocation), and the statistics are exact."""
     X, y = _blobs(600, np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0], [5.0, 5.0]]), seed=6)

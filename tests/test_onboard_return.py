@@ -60,8 +60,10 @@ def test_a_fast_camera_is_classified_every_frame_but_labelled_at_label_fps(share
         orig = pipe.labeller.add_frame
 
         def add_frame(frame_id, t, segments, features, orig=orig, kept_t=kept_t):
-            kept_t.append(t)
-            orig(frame_id, t, segments, features)
+            kept = orig(frame_id, t, segments, features)
+            if kept:
+                kept_t.append(t)
+            return kept
 
         pipe.labeller.add_frame = add_frame
         for msg in direct_drive(scene, config, t_end=8.0):

@@ -293,3 +293,15 @@ def test_bad_frames_are_refused(camera):
     assert lab.frame_ids == [0]
     with pytest.raises(ValueError, match="min_coverage"):
         FootprintConfig(min_coverage=0.0)
+
+
+def test_frames_within_the_minimum_interval_are_not_kept(camera):
+    import dataclasses
+
+    lab = FootprintLabeller(camera, dataclasses.replace(CONFIG, min_frame_interval_s=0.2))
+    seg, feats = block_segments()
+    kept = [lab.add_frame(i, 0.1 * i, seg, feats) for i in range(7)]  # a 10 Hz camera
+    assert kept == [True, False, True, False, True, False, True]
+    assert lab.frame_ids == [0, 2, 4, 6]
+    with pytest.raises(ValueError, match="min_frame_interval_s"):
+        FootprintConfig(min_frame_interval_s=-1.0)
