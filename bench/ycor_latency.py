@@ -80,6 +80,7 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
     from inbc import INBC, BhattacharyyaKNN
     from perception import superpixels, ycor
     from perception.features import FeatureConfig, superpixel_features
+    from perception.position import with_position
     from perception.projection import FeatureProjector
 
     if seg_params.get("preset") == "realtime":
@@ -103,6 +104,8 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
         sp = superpixels.segment(rgb, size=30, ruler=RULER, **seg_params)
         t1, c1 = time.perf_counter(), time.process_time()
         feat = superpixel_features(rgb, sp, feature_config)
+        if st.position_bins > 0:  # the learner's image-row block (bench.ycor_selfsupervised.learner_features)
+            feat = with_position(feat, rgb.shape[0], st.position_bins)
         t2, c2 = time.perf_counter(), time.process_time()
         times["superpixels"].append(t1 - t0)
         times["features"].append(t2 - t1)

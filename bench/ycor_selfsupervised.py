@@ -19,8 +19,18 @@ Training samples: only what a robot could know.
   ground truth is obstacle, low vegetation or high vegetation, each kept with probability
   ``--event-rate`` (0.1; seeded), as if the robot had driven there and hit it or spun. This is the
   only place ground truth enters training, sparsely, and never for the frame being scored.
+- The horizon rule (non-traversable; ``--horizon``, ``--horizon-samples``): superpixels whose
+  centroid lies in the top 25 % of the image (above 0.25 H), not mostly void, of which 30 per frame
+  are drawn (seeded). A robot knows this from geometry, not from looking: with the camera's
+  extrinsics and the IMU's attitude the ground plane's horizon is a line in the image, and what
+  lies above it is not ground the vehicle can reach. YCOR publishes no calibration, so the line is
+  a fixed row; the YCOR camera's horizon sits at about 0.3-0.4 H in these frames and 0.25 H leaves
+  a margin for pitch and slopes. 2.2 % of the superpixels centred there are traversable classes
+  (their label is then wrong, as a footprint label on grass-covered rock is).
 
-Learner: the histograms of the samples are projected by ``perception.projection.FeatureProjector``
+Learner: each superpixel's colour and texture histograms, plus (``--position-bins``, 2) the
+image-row block of :mod:`perception.position` (a soft 2-bin histogram of the centroid's row, one
+more block of the Bhattacharyya distance). The histograms of the samples are projected by ``perception.projection.FeatureProjector``
 (``--n-components``, fitted on all superpixels of the environment's first frame, label-free, then
 frozen so held points and new ones share the axes) and fed to ``inbc.INBC.partial_fit``; the
 samples of frames older than ``--window`` frames are ``remove``d (the memory window). The
@@ -37,7 +47,8 @@ Scoring: ground truth of a superpixel = ``perception.ycor.traversability_of`` it
 ignored). ROC AUC (``sklearn.metrics.roc_auc_score``, traversable = positive, one point per
 superpixel) per block and pooled over all blocks, and the TPR at 8% FPR: the highest TPR of a
 threshold whose FPR is at most 0.08 (``sklearn.metrics.roc_curve``). Also given without sky (sky
-is an easy negative the robot never samples, so it is worth seeing both).
+is an easy negative), and for the superpixels centred below 0.25 H only, where the horizon rule
+gives no label: the figure the appearance learner earns on the ground itself.
 
 ``--overlays DIR`` writes, for each block, the last frame tinted green (traversable) to red
 (``perception.overlay``), to look at.
@@ -83,12 +94,29 @@ class Settings:
     event_rate: float = 0.1
     min_cover: float = 0.5
     alpha: float = 1.0
-    supervision: str = "self"  # "self" (footprint + events) | "oracle" (reference: every labelled superpixel)
+    supervision: str = "self"  # "self" (footprint + events + horizon) | "oracle" (reference: every labelled superpixel)
+    horizon: float = 0.25  # superpixels centred above this fraction of the height are not ground (0 = no rule)
+    horizon_samples: int = 30  # of them, learned per frame (drawn, seeded)
+    position_bins: int = 2  # the image-row block (perception.position); 0 = colour and texture only
 
     def tag(self) -> str:
         head = "ORACLE labels " if self.supervision == "oracle" else ""
         return (f"{head}W={self.window} nc={self.n_components or 'raw'} k={self.k} {self.representation}/{self.weights} "
-                f"a={self.prior_weight:g} events={self.event_rate}")
+                f"a={self.prior_weight:g} events={self.event_rate} horizon={self.horizon:g}x{self.horizon_samples} "
+                f"pos={self.position_bins}")
+
+
+def learner_features(fs: FrameSet, st: Settings) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """``(N, D')`` histograms the learner sees and their blocks: the cached colour and texture
+    blocks, then (``position_bins > 0``) the image-row block of :mod:`perception.position`."""
+    if st.position_bins <= 0:
+        return fs.hist, list(fs.block_slices)
+    from perception.position import position_histograms
+
+    pos = position_histograms(fs.centroid[:, 1], fs.resolution[1], st.position_bins)
+    start = fs.hist.shape[1]
+    return (np.ascontiguousarray(np.concatenate([fs.hist, pos], 1), dtype=np.float32),
+            list(fs.block_slices) + [(start, start + st.position_bins)])
 
 
 def tpr_at_fpr(y: np.ndarray, p: np.ndarray, fpr_max: float = FPR_OPERATING_POINT) -> float:
@@ -113,7 +141,13 @@ def training_samples(fs: FrameSet, rows: np.ndarray, rng: np.random.Generator, s
     hit = (fs.band[rows] >= st.min_cover) & np.isin(gt, NON_TRAVERSABLE_EVENT_CLASSES)
     hit &= rng.random(rows.size) < st.event_rate
     events = rows[hit & ~np.isin(rows, foot)]
-    return np.r_[foot, events], np.r_[np.ones(foot.size, np.int64), np.zeros(events.size, np.int64)]
+    above = np.zeros(0, np.int64)
+    if st.horizon > 0 and st.horizon_samples > 0:
+        up = rows[(fs.centroid[rows, 1] < st.horizon * fs.resolution[1]) & (gt != VOID)]
+        up = up[~np.isin(up, foot) & ~np.isin(up, events)]
+        above = np.sort(rng.choice(up, min(st.horizon_samples, up.size), replace=False)) if up.size else above
+    neg = np.r_[events, above]
+    return np.r_[foot, neg], np.r_[np.ones(foot.size, np.int64), np.zeros(neg.size, np.int64)]
 
 
 def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Settings, seed: int) -> dict:
@@ -127,10 +161,10 @@ def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Setti
     held_rows: dict[int, np.ndarray] = {}  # frame -> rows of fs that were fed to the model
     held_ids: dict[int, np.ndarray] = {}
     held_labels: dict[int, np.ndarray] = {}
-    scores, truth, classes = [], [], []
+    scores, truth, classes, heights = [], [], [], []
     last: tuple[int, np.ndarray] | None = None  # (frame, p of all its superpixels), for an overlay
     n_samples, n_events, n_clusters, t_update, t_classify = [], [], [], [], []
-    blocks = fs.block_slices
+    hist, blocks = learner_features(fs, st)
     for t, f in enumerate(frames):
         rows = np.flatnonzero(fs.frame == f)
         if held_rows:
@@ -140,22 +174,23 @@ def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Setti
             t0 = time.perf_counter()
             params = dict(k=st.k, weights=st.weights, prior_weight=st.prior_weight, blocks=blocks)
             if st.representation == "samples":  # ablation: no clusters, each sample votes its own label
-                clf = BhattacharyyaKNN(**params).fit(fs.hist[rws], lab)
+                clf = BhattacharyyaKNN(**params).fit(hist[rws], lab)
             else:
-                clf = BhattacharyyaKNN.from_inbc(model, fs.hist[rws], lab, ids=ids,
+                clf = BhattacharyyaKNN.from_inbc(model, hist[rws], lab, ids=ids,
                                                  representation=st.representation, **params)
-            p = clf.predict_proba(fs.hist[rows])
+            p = clf.predict_proba(hist[rows])
             t_classify.append(time.perf_counter() - t0)
             last = (f, p)
             y = trav[fs.gt[rows]]
             keep = y >= 0
             scores.append(p[keep]), truth.append(y[keep]), classes.append(fs.gt[rows][keep])
+            heights.append(fs.centroid[rows[keep], 1] / fs.resolution[1])
         sample_rows, sample_labels = training_samples(fs, rows, rng, st)
         if projector is None and st.n_components > 0:
-            projector = FeatureProjector(st.n_components).partial_fit(fs.hist[rows])  # warm-up, then frozen
+            projector = FeatureProjector(st.n_components).partial_fit(hist[rows])  # warm-up, then frozen
         t0 = time.perf_counter()
         if sample_rows.size:
-            Z = fs.hist[sample_rows] if projector is None else projector.transform(fs.hist[sample_rows])
+            Z = hist[sample_rows] if projector is None else projector.transform(hist[sample_rows])
             model.partial_fit(np.asarray(Z, dtype=np.float64))
             held_ids[f] = np.asarray(model.last_ids_, dtype=np.int64)
             held_rows[f], held_labels[f] = sample_rows, sample_labels
@@ -174,6 +209,7 @@ def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Setti
         "p": np.concatenate(scores) if scores else np.zeros(0),
         "y": np.concatenate(truth) if truth else np.zeros(0, np.int64),
         "cls": np.concatenate(classes) if classes else np.zeros(0, np.int64),
+        "row": np.concatenate(heights) if heights else np.zeros(0),
         "samples_per_frame": float(np.mean(n_samples)),
         "events_per_frame": float(np.mean(n_events)),
         "clusters_mean": float(np.mean(n_clusters)),
@@ -208,7 +244,7 @@ def evaluate(fs: FrameSet, st: Settings, overlay_dir=None) -> dict:
 
     trav = traversability_table().astype(np.int64)
     out: dict = {"settings": asdict(st), "size": fs.size, "blocks": {}}
-    all_p, all_y, all_c = [], [], []
+    all_p, all_y, all_c, all_r = [], [], [], []
     for b, (name, frames) in enumerate(block_frames().items()):
         r = run_environment(fs, frames, trav, st, seed=b)
         no_sky = r["cls"] != SKY
@@ -217,13 +253,17 @@ def evaluate(fs: FrameSet, st: Settings, overlay_dir=None) -> dict:
             "no_sky": metrics(r["p"][no_sky], r["y"][no_sky]),
             **{k: r[k] for k in ("samples_per_frame", "events_per_frame", "clusters_mean", "update_ms", "classify_ms")},
         }
-        all_p.append(r["p"]), all_y.append(r["y"]), all_c.append(r["cls"])
+        all_p.append(r["p"]), all_y.append(r["y"]), all_c.append(r["cls"]), all_r.append(r["row"])
         if overlay_dir is not None and r["last"] is not None:
             overlay_dir.mkdir(parents=True, exist_ok=True)
             f, p_last = r["last"]
             save_overlay(f, p_last, fs, overlay_dir / f"ycor_s{fs.size}_iid{f:06d}.png")
-    p, y, c = np.concatenate(all_p), np.concatenate(all_y), np.concatenate(all_c)
+    p, y, c, row = np.concatenate(all_p), np.concatenate(all_y), np.concatenate(all_c), np.concatenate(all_r)
     out["all"] = metrics(p, y)
+    # the superpixels the horizon rule says nothing about (centred below Settings().horizon), the
+    # same set for every setting so that rows compare
+    below = row >= Settings().horizon
+    out["all"]["below_horizon"] = metrics(p[below], y[below])
     out["all"]["mean_p_per_class"] = {int(k): float(p[c == k].mean()) for k in np.unique(c)}
     out["all"]["no_sky"] = metrics(p[c != SKY], y[c != SKY])
     aucs = [v["auc"] for v in out["blocks"].values() if v["auc"] is not None]
@@ -236,7 +276,7 @@ def _f(v) -> str:
 
 
 def block_table(res: dict) -> str:
-    headers = ["block", "AUC", "TPR@8%FPR", "AUC no sky", "TPR no sky", "samples/frame", "events/frame",
+    headers = ["block", "AUC", "TPR@8%FPR", "AUC no sky", "TPR no sky", "samples/frame", "negatives/frame",
                "clusters", "scored"]
     rows = []
     for name, r in list(res["blocks"].items()) + [("all (pooled)", res["all"])]:
@@ -250,10 +290,12 @@ def block_table(res: dict) -> str:
 def summary_row(res: dict) -> list:
     a = res["all"]
     return [res["size"], res["settings_tag"], _f(a["auc"]), _f(a["tpr_at_8fpr"]), _f(a["mean_block_auc"]),
-            _f(a["no_sky"]["auc"]), _f(a["no_sky"]["tpr_at_8fpr"])]
+            _f(a["no_sky"]["auc"]), _f(a["no_sky"]["tpr_at_8fpr"]),
+            _f(a["below_horizon"]["auc"]), _f(a["below_horizon"]["tpr_at_8fpr"])]
 
 
-SUMMARY_HEADERS = ["s", "settings", "AUC (pooled)", "TPR@8%FPR", "mean block AUC", "AUC no sky", "TPR no sky"]
+SUMMARY_HEADERS = ["s", "settings", "AUC (pooled)", "TPR@8%FPR", "mean block AUC", "AUC no sky", "TPR no sky",
+                   f"AUC below {Settings().horizon:g} H", f"TPR below {Settings().horizon:g} H"]
 
 
 def sweep_settings(base: Settings) -> list[Settings]:
@@ -266,8 +308,14 @@ def sweep_settings(base: Settings) -> list[Settings]:
     out += [replace(base, k=k) for k in (3, 20) if k != base.k]
     out += [replace(base, window=w) for w in (2, 10, 20) if w != base.window]
     out += [replace(base, event_rate=r) for r in (0.03, 0.3)]
+    # the geometric prior and the position block, each off, both off (the first session's robot), varied
+    out += [replace(base, horizon=0.0), replace(base, position_bins=0), replace(base, horizon=0.0, position_bins=0)]
+    out += [replace(base, horizon=h) for h in (0.2, 0.3) if h != base.horizon]
+    out += [replace(base, horizon_samples=n) for n in (10, 60) if n != base.horizon_samples]
+    out += [replace(base, position_bins=n) for n in (4, 8) if n != base.position_bins]
     # reference: the previous frame fully labelled by ground truth (what the features allow)
     out += [replace(base, supervision="oracle", representation="samples", window=1)]
+    out += [replace(base, supervision="oracle", representation="samples", window=1, position_bins=0)]
     return out
 
 
@@ -284,6 +332,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--weights", choices=("uniform", "distance"), default=Settings.weights)
     ap.add_argument("--event-rate", type=float, default=Settings.event_rate)
     ap.add_argument("--alpha", type=float, default=Settings.alpha)
+    ap.add_argument("--horizon", type=float, default=Settings.horizon,
+                    help="fraction of the height above which superpixels are not ground (0: no horizon rule)")
+    ap.add_argument("--horizon-samples", type=int, default=Settings.horizon_samples)
+    ap.add_argument("--position-bins", type=int, default=Settings.position_bins,
+                    help="bins of the image-row block (0: colour and texture only)")
     ap.add_argument("--sweep", action="store_true", help="also vary projection, k, representation, window at s=30")
     ap.add_argument("--rebuild-cache", action="store_true", help="rebuild the cached per-frame features")
     ap.add_argument("--overlays", type=Path, default=None,
@@ -293,7 +346,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.sizes = [30]
     base = Settings(window=args.window, n_components=args.n_components, k=args.k, representation=args.representation,
-                    weights=args.weights, prior_weight=args.prior_weight, event_rate=args.event_rate, alpha=args.alpha)
+                    weights=args.weights, prior_weight=args.prior_weight, event_rate=args.event_rate, alpha=args.alpha,
+                    horizon=args.horizon, horizon_samples=args.horizon_samples, position_bins=args.position_bins)
     sets = frame_features(sorted(set(args.sizes) | ({30} if args.sweep else set())), rebuild=args.rebuild_cache)
     results = {"per_size": {}, "sweep": []}
     for s in args.sizes:
