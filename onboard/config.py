@@ -181,6 +181,12 @@ class PerceptionSection:
     # learners' samples (and cost) by 7 over 4 Hz for the same evidence. Every frame is classified.
     label_fps: float = 4.0
     min_coverage: float = 0.5
+    # non-traversable samples per labelled frame from the superpixels above the horizon (rays
+    # rising horizon_margin_deg above the vehicle's plane: not ground it can reach); 0: none
+    horizon_samples: int = 5
+    horizon_margin_deg: float = 5.0
+    # bins of the image-row block appended to the colour and texture histograms (0: none)
+    position_bins: int = 2
     require_fresh: tuple[str, ...] = ("imu", "wheels", "bumper")
     score_max_distance_m: float = 12.0  # metrics: superpixels below the image row of ground this far (0: all)
 
@@ -203,6 +209,12 @@ class PerceptionSection:
         _positive(f"{p}.label_horizon_s", self.label_horizon_s)
         _positive(f"{p}.label_max_distance_m", self.label_max_distance_m)
         _non_negative(f"{p}.label_fps", self.label_fps)
+        if self.horizon_samples < 0:
+            raise ValueError(f"{p}.horizon_samples must be >= 0, got {self.horizon_samples!r}")
+        if not -90 < self.horizon_margin_deg < 90:
+            raise ValueError(f"{p}.horizon_margin_deg must be in (-90, 90), got {self.horizon_margin_deg!r}")
+        if not 0 <= self.position_bins <= 64:
+            raise ValueError(f"{p}.position_bins must be in [0, 64], got {self.position_bins!r}")
         if not 0 < self.min_coverage <= 1:
             raise ValueError(f"{p}.min_coverage must be in (0, 1], got {self.min_coverage!r}")
 

@@ -50,7 +50,8 @@ from inbc import INBC, BhattacharyyaKNN
 from onboard.config import Config
 from perception.estimator import EstimatorConfig, SpeedPoseEstimator
 from perception.events import EventDetector
-from perception.features import FeatureConfig, superpixel_features
+from perception.features import FeatureConfig, SuperpixelFeatures, superpixel_features
+from perception.position import with_position
 from perception.footprint import FootprintConfig, FootprintLabeller
 from perception.geometry import CameraModel
 from perception.memory import LabelledSample, MemoryWindow
@@ -278,8 +279,13 @@ class Pipeline:
             # at most label_fps frames a second, with 10 % slack so that a camera at exactly that
             # rate with jittered stamps keeps every frame
             min_frame_interval_s=0.9 / p.label_fps if p.label_fps > 0 else 0.0,
-            max_frames=max(10, int(p.label_horizon_s * label_rate * 1.5) + 2)))
+            max_frames=max(10, int(p.label_horizon_s * label_rate * 1.5) + 2),
+            horizon_samples=p.horizon_samples, horizon_margin_deg=p.horizon_margin_deg))
+        self.position_bins = p.position_bins
         blocks = self.features_config.block_slices()
+        if self.position_bins:
+            blocks["position"] = slice(self.features_config.dim, self.features_config.dim + self.position_bins)
+        self.feature_dim = self.features_config.dim + self.position_bins  # D of the histograms learned
         self.learners = [Learner(f"{m:g}s", m, lc.alpha, lc.k, lc.prior_weight, blocks, seed=i,
                                  representation=lc.representation, max_references=lc.max_references,
                                  covariance_type=lc.covariance_type, consolidate=lc.consolidate)
@@ -430,6 +436,15 @@ class Pipeline:
         for learner in self.learners:
             learner.learn(batch, projected)
 
+    def features(self, image: np.ndarray, segments: np.ndarray) -> SuperpixelFeatures:
+        """What the learners see of a frame's superpixels: the colour and texture histograms, then
+        (``perception.position_bins``) the image-row block; ``hist`` is ``(S, feature_dim)``."""
+        with torch.inference_mode():
+            feats = superpixel_features(image, segments, self.features_config)
+        if self.position_bins:
+            feats = with_position(feats, image.shape[0], self.position_bins)
+        return feats
+
     def _on_frame(self, frame: CameraFrame, segments: np.ndarray | None = None) -> FrameResult:
         start = time.perf_counter()
         shape = self.check_image(frame)
@@ -441,13 +456,12 @@ class Pipeline:
             got = getattr(segments, "shape", type(segments).__name__)
             raise ValueError(f"CameraFrame {frame.frame_id}: segments must be {shape[:2]} int32, got {got}")
         t = float(frame.t_host)
-        with torch.inference_mode():
-            feats = superpixel_features(frame.image, segments, self.features_config)
-        hist = feats.hist
+        hist = self.features(frame.image, segments).hist
         for learner in self.learners:
             learner.expire(t)
         probs = {lr.name: lr.predict_proba(hist) for lr in self.learners}
-        self.labeller.add_frame(frame.frame_id, t, segments, hist)
+        if self.labeller.add_frame(frame.frame_id, t, segments, hist):
+            self._learn(self.labeller.label_above_horizon(frame.frame_id))
         if self._warmup_left > 0:
             self.projector.partial_fit(hist)
             self._warmup_left -= 1
@@ -533,9 +547,9 @@ class Pipeline:
         if not proj:
             raise ValueError(f"{path}: not an onboard model (no projector)")
         projector = FeatureProjector.from_state_dict(proj)
-        if projector.n_features_in_ != self.features_config.dim:
+        if projector.n_features_in_ != self.feature_dim:
             raise ValueError(f"{path}: model features have {projector.n_features_in_} bins, "
-                             f"this configuration makes {self.features_config.dim}")
+                             f"this configuration makes {self.feature_dim}")
         self.projector = projector
         self._warmup_left = 0
         self._restore = []

@@ -61,6 +61,11 @@ class FootprintConfig:
     #: frames of a fast camera see the same ground, and labelling each would multiply the samples
     #: for the same evidence
     min_frame_interval_s: float = 0.0
+    #: non-traversable samples drawn per kept frame from the superpixels above the horizon (0: none)
+    horizon_samples: int = 0
+    #: how far above the plane of ``base`` (degrees) a pixel's ray must rise to count as above the
+    #: horizon: on flat ground no such ray meets the ground; the margin covers pitch and slopes
+    horizon_margin_deg: float = 5.0
 
     def __post_init__(self) -> None:
         positive = ("length_m", "width_m", "event_length_m", "max_distance_m", "horizon_s",
@@ -79,6 +84,10 @@ class FootprintConfig:
             raise ValueError(f"FootprintConfig.max_frames must be >= 1, got {self.max_frames!r}")
         if not (math.isfinite(self.min_frame_interval_s) and self.min_frame_interval_s >= 0):
             raise ValueError(f"FootprintConfig.min_frame_interval_s must be >= 0, got {self.min_frame_interval_s!r}")
+        if self.horizon_samples < 0:
+            raise ValueError(f"FootprintConfig.horizon_samples must be >= 0, got {self.horizon_samples!r}")
+        if not (math.isfinite(self.horizon_margin_deg) and -90 < self.horizon_margin_deg < 90):
+            raise ValueError(f"FootprintConfig.horizon_margin_deg must be in (-90, 90), got {self.horizon_margin_deg!r}")
 
     def footprint_base(self) -> np.ndarray:
         """``(4, 2)`` the robot's rectangle in ``base``, counter-clockwise."""
@@ -200,6 +209,7 @@ class FootprintLabeller:
         self._swept: tuple[float, Pose2D] | None = None  # last pose the footprint was swept to
         self._latest_t = -math.inf
         self._last_kept_t = -math.inf
+        self._above_horizon: np.ndarray | None = None  # (H, W) uint8, computed on first use
 
     # -- inputs ---------------------------------------------------------------------------------
 
@@ -254,6 +264,29 @@ class FootprintLabeller:
         polygon = self._swept_polygon(pose_prev, pose_now)
         return self._label(polygon, before_t=t_prev, label=TRAVERSABLE,
                            min_coverage=self.config.min_coverage)
+
+    def label_above_horizon(self, frame_id: int) -> list[LabelledSample]:
+        """Non-traversable samples of a kept frame from geometry alone: up to ``horizon_samples``
+        superpixels with at least ``min_coverage`` of their pixels above the horizon (rays rising
+        ``horizon_margin_deg`` or more above the plane of ``base``), drawn with a seed made from
+        the frame id (deterministic). What lies there (sky, tree tops, the far side of a valley)
+        is not ground the vehicle can reach from here; it teaches the learner what such things
+        look like, so that the same appearance lower in the image is not taken for ground.
+        Events never label there (they project ground within ``max_distance_m``), so the two
+        sources do not overlap."""
+        n = self.config.horizon_samples
+        if n == 0:
+            return []
+        frame = self._frame(frame_id)
+        if self._above_horizon is None:
+            self._above_horizon = self.camera.above_horizon_mask(self.config.horizon_margin_deg).astype(np.uint8)
+        above = np.bincount(frame.segments.ravel(), weights=self._above_horizon.ravel(), minlength=len(frame.features))
+        candidates = np.flatnonzero(above >= self.config.min_coverage * frame.sizes())
+        if candidates.size > n:
+            rng = np.random.default_rng(frame.frame_id & 0xFFFFFFFF)
+            candidates = np.sort(rng.choice(candidates, n, replace=False))
+        return [LabelledSample(np.asarray(frame.features[i]), NON_TRAVERSABLE, frame.t, frame.frame_id, int(i))
+                for i in candidates]
 
     def add_event(self, event) -> list[LabelledSample]:
         """Label the zone ahead of the robot at ``event.state`` non-traversable in earlier frames."""

@@ -165,6 +165,21 @@ class CameraModel:
             return np.zeros((0, 2))
         return cv2.undistortPoints(pixels, self.K, self.dist).reshape(-1, 2)
 
+    def elevation_deg(self, pixels: np.ndarray) -> np.ndarray:
+        """``(N, 2)`` distorted pixels -> ``(N,)`` elevation of their viewing rays, in degrees above
+        the plane of ``base`` (0 on the horizon of flat ground, negative towards the ground)."""
+        normalised = self.undistort(pixels)
+        rays = np.hstack([normalised, np.ones((len(normalised), 1))]) @ self.R_cam_base  # R_base_cam @ ray
+        return np.degrees(np.arctan2(rays[:, 2], np.hypot(rays[:, 0], rays[:, 1])))
+
+    def above_horizon_mask(self, margin_deg: float) -> np.ndarray:
+        """``(H, W)`` bool: pixels whose rays rise at least ``margin_deg`` above the plane of
+        ``base``. On flat ground they never meet it; the margin covers the vehicle's pitch and
+        slopes ahead."""
+        v, u = np.mgrid[0 : self.height, 0 : self.width]
+        pixels = np.column_stack([u.ravel(), v.ravel()]).astype(np.float64)
+        return (self.elevation_deg(pixels) >= margin_deg).reshape(self.height, self.width)
+
     def _normalised_fov_box(self) -> np.ndarray:
         """``(xmin, xmax, ymin, ymax)``: normalised coordinates that cover the image, with margin."""
         us = np.linspace(-0.5, self.width - 0.5, 65)

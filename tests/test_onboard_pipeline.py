@@ -176,13 +176,12 @@ def test_model_saved_and_loaded_classifies_the_same(t3_drive, scene, config, tmp
 
 
 def _features(pipe, frame):
-    from perception.features import superpixel_features
     from perception.superpixels import segment
 
     p = pipe.config.perception
     seg = segment(frame.image, p.superpixel_size, iterations=p.superpixel_iterations, backend=p.superpixel_backend,
                   scale=p.superpixel_scale)
-    return superpixel_features(frame.image, seg, pipe.features_config).hist
+    return pipe.features(frame.image, seg).hist
 
 
 def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):
