@@ -1,6 +1,6 @@
 """Whole-loop benchmark of the onboard executable: sustained frame rate, frame-to-map latency, memory.
 
-    python -m bench.loop [--live-s 30] [--fps 30 10] [--camera live prerendered] [--long-s 300] [--quick]
+    python -m bench.loop [--live-s 30] [--fps 30 10] [--camera live prerendered] [--long-s 300] [--quick] [--baseline]
 
 1. **Live** (``--live-s`` seconds, real time): the simulated vehicle with every driver active
    (encoder ECU on the virtual bus at 50 Hz, VectorNav IMU at 100 Hz, GNSS at 5 Hz and bumper on
@@ -45,14 +45,20 @@ def rss_mb() -> float:
     return float("nan")  # pragma: no cover - not Linux
 
 
-def live(seconds: float, fps: float, camera_source: str = "live", presegment: bool = True) -> dict:
+#: ``--baseline``: the perception of the second session (no horizon samples, no image-row block)
+BASELINE_PERCEPTION = {"horizon_samples": 0, "position_bins": 0}
+
+
+def live(seconds: float, fps: float, camera_source: str = "live", presegment: bool = True,
+         perception: dict | None = None) -> dict:
     from drivers.base import MessageSink
     from onboard.config import Config
     from onboard.pipeline import FrameResult, Pipeline
     from onboard.runtime import Runtime
     from onboard.sim import SimulatedVehicle, build_scene
 
-    cfg = Config().replace(sim={"env_length_m": 28.0, "camera_fps": fps}, camera={"fps": fps})
+    cfg = Config().replace(sim={"env_length_m": 28.0, "camera_fps": fps}, camera={"fps": fps},
+                           perception=perception or {})
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")
     pipe = Pipeline(cfg, scene.camera)
     sink = MessageSink(maxsize=200_000)
@@ -144,17 +150,22 @@ def main(argv: list[str] | None = None) -> int:
                     help="segment frames on the pipeline thread (the runtime's worker thread off)")
     ap.add_argument("--long-s", type=float, default=300.0)
     ap.add_argument("--quick", action="store_true", help="live 20 s at 30 Hz, long drive 120 s")
+    ap.add_argument("--baseline", action="store_true",
+                    help="also run each live row with the second session's perception (no horizon samples, "
+                         "no image-row block), interleaved, for a side-by-side cost")
     args = ap.parse_args(argv)
     if args.quick:
         args.live_s, args.fps, args.long_s = 20.0, [30.0], 120.0
     single_thread()
-    rows = [live(args.live_s, f, source, not args.no_presegment) for f in args.fps for source in args.camera]
+    variants = [("default", None)] + ([("baseline", BASELINE_PERCEPTION)] if args.baseline else [])
+    rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception), perception=name)
+            for f in args.fps for source in args.camera for name, perception in variants]
     results = {"live": rows, "long": long_drive(args.long_s) if args.long_s > 0 else None}
     print("## Live loop, all drivers active, 640x480 (one torch thread)\n")
     print(markdown_table(
-        ["camera", "camera Hz", "offered fps", "processed fps", "dropped", "latency median ms", "latency p95 ms",
-         "pipeline ms/frame", "load avg (1 min)"],
-        [[r["camera_source"], r["camera_fps"], r["offered_fps"], r["processed_fps"], r["frames_dropped"],
+        ["camera", "perception", "camera Hz", "offered fps", "processed fps", "dropped", "latency median ms",
+         "latency p95 ms", "pipeline ms/frame", "load avg (1 min)"],
+        [[r["camera_source"], r["perception"], r["camera_fps"], r["offered_fps"], r["processed_fps"], r["frames_dropped"],
           _ms(r["latency_ms_median"]), _ms(r["latency_ms_p95"]), _ms(r["pipeline_ms_median"]),
           " -> ".join(f"{v:.2f}" for v in r["load_avg_1min"])] for r in results["live"]]))
     write_json("loop", results)

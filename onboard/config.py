@@ -183,7 +183,7 @@ class PerceptionSection:
     min_coverage: float = 0.5
     # non-traversable samples per labelled frame from the superpixels above the horizon (rays
     # rising horizon_margin_deg above the vehicle's plane: not ground it can reach); 0: none
-    horizon_samples: int = 5
+    horizon_samples: int = 2
     horizon_margin_deg: float = 5.0
     # bins of the image-row block appended to the colour and texture histograms (0: none)
     position_bins: int = 2

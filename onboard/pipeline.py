@@ -122,6 +122,7 @@ class PipelineStats:
     samples_traversable: int = 0
     samples_non_traversable: int = 0
     samples_discarded_stale: int = 0
+    samples_above_horizon: int = 0  # of the non-traversable ones, from the horizon rule (before any discard)
     paused_frames: int = 0
     ignored: int = 0
 
@@ -461,7 +462,9 @@ class Pipeline:
             learner.expire(t)
         probs = {lr.name: lr.predict_proba(hist) for lr in self.learners}
         if self.labeller.add_frame(frame.frame_id, t, segments, hist):
-            self._learn(self.labeller.label_above_horizon(frame.frame_id))
+            above = self.labeller.label_above_horizon(frame.frame_id)
+            self.stats.samples_above_horizon += len(above)
+            self._learn(above)
         if self._warmup_left > 0:
             self.projector.partial_fit(hist)
             self._warmup_left -= 1

@@ -274,10 +274,10 @@ class FootprintLabeller:
         look like, so that the same appearance lower in the image is not taken for ground.
         Events never label there (they project ground within ``max_distance_m``), so the two
         sources do not overlap."""
+        frame = self._frame(frame_id)
         n = self.config.horizon_samples
         if n == 0:
             return []
-        frame = self._frame(frame_id)
         if self._above_horizon is None:
             self._above_horizon = self.camera.above_horizon_mask(self.config.horizon_margin_deg).astype(np.uint8)
         above = np.bincount(frame.segments.ravel(), weights=self._above_horizon.ravel(), minlength=len(frame.features))

@@ -305,3 +305,35 @@ def test_frames_within_the_minimum_interval_are_not_kept(camera):
     assert lab.frame_ids == [0, 2, 4, 6]
     with pytest.raises(ValueError, match="min_frame_interval_s"):
         FootprintConfig(min_frame_interval_s=-1.0)
+
+
+def test_above_horizon_samples_come_only_from_superpixels_over_the_horizon(camera):
+    from dataclasses import replace
+
+    seg, feats = block_segments()
+    above = camera.above_horizon_mask(5.0)
+    share = np.bincount(seg.ravel(), weights=above.ravel(), minlength=len(feats)) / np.bincount(seg.ravel())
+    expected = set(np.flatnonzero(share >= 0.5).tolist())
+    assert 0 < len(expected) < len(feats) // 2
+
+    def labelled(n, frame_id=3):
+        lab = FootprintLabeller(camera, replace(CONFIG, horizon_samples=n, horizon_margin_deg=5.0))
+        assert lab.add_frame(frame_id, 1.0, seg, feats)
+        return lab.label_above_horizon(frame_id)
+
+    got = labelled(7)
+    assert len(got) == 7 and {s.segment for s in got} <= expected
+    assert all(s.label == NON_TRAVERSABLE and s.frame_id == 3 and s.t == 1.0 for s in got)
+    for s in got:
+        np.testing.assert_array_equal(s.feature, feats[s.segment])
+    assert [s.segment for s in labelled(7)] == [s.segment for s in got]  # deterministic
+    assert {s.segment for s in labelled(10_000)} == expected  # all of them when fewer than asked
+    off = FootprintLabeller(camera, CONFIG)
+    off.add_frame(0, 0.0, seg, feats)
+    assert off.label_above_horizon(0) == []
+    with pytest.raises(KeyError):
+        off.label_above_horizon(99)
+    with pytest.raises(ValueError, match="horizon_samples"):
+        FootprintConfig(horizon_samples=-1)
+    with pytest.raises(ValueError, match="horizon_margin_deg"):
+        FootprintConfig(horizon_margin_deg=90.0)

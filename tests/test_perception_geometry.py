@@ -216,3 +216,35 @@ def test_points_where_distortion_folds_back_are_invalid():
     assert not valid.any()
     _, valid_ahead = cam.project(np.array([[4.0, -0.5, 1.0]]))
     assert valid_ahead.all()
+
+
+# ---- horizon ------------------------------------------------------------------------------------
+
+def test_elevation_is_the_ray_angle_above_the_base_plane(camera):
+    R, _ = reference_camera()
+    pixels = np.argwhere(np.ones((H, W), bool))[:: 331][:, ::-1].astype(float)  # (u, v)
+    normalised = camera.undistort(pixels)
+    rays = np.c_[normalised, np.ones(len(pixels))] @ R.T
+    expected = np.degrees(np.arctan2(rays[:, 2], np.hypot(rays[:, 0], rays[:, 1])))
+    np.testing.assert_allclose(camera.elevation_deg(pixels), expected, atol=1e-9)
+
+
+def test_above_horizon_mask_holds_the_rays_that_never_meet_flat_ground(pinhole):
+    _, down = reference_pixel_ground()
+    level = pinhole.above_horizon_mask(0.0)
+    np.testing.assert_array_equal(level, ~down)
+    margin = pinhole.above_horizon_mask(5.0)
+    assert margin.sum() < level.sum() and not (margin & ~level).any()
+
+
+def test_sim_camera_horizon_is_row_117_and_the_margin_line_bends_down_at_the_sides():
+    cam = CameraModel.from_files(default_camera_info(), default_extrinsics())  # no roll, pitch 17
+    level = cam.above_horizon_mask(0.0)
+    horizon = 239.5 - 400.0 * math.tan(math.radians(17.0))  # 117.2: the horizon is a straight row
+    assert level[: math.floor(horizon) + 1].all() and not level[math.floor(horizon) + 1 :].any()
+    margin = cam.above_horizon_mask(5.0)
+    centre = 239.5 - 400.0 * math.tan(math.radians(22.0))  # 77.9 on the centre column
+    column = margin[:, 319]
+    assert column[: math.floor(centre) + 1].all() and not column[math.floor(centre) + 1 :].any()
+    # off-centre rays run sideways, so rising 5 degrees takes a higher pixel at the image sides
+    assert margin[:, 0].sum() < column.sum() and not (margin & ~level).any()
