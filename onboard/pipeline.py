@@ -233,10 +233,14 @@ class Learner:
             if len(self.memory):
                 feats, labels, keys = self.memory.features, self.memory.labels, self.memory.keys
                 if self.representation == "members" and len(keys) > self.max_references:
-                    # evenly spaced references (deterministic), and every rare non-traversable one
+                    # evenly spaced references (deterministic) of each label: the non-traversable
+                    # ones, rarer and worth more, all of them up to half the budget
                     pick = np.zeros(len(keys), bool)
-                    pick[np.linspace(0, len(keys) - 1, self.max_references).astype(np.int64)] = True
-                    pick |= labels == 0
+                    neg, pos = np.flatnonzero(labels == 0), np.flatnonzero(labels != 0)
+                    n_neg = min(len(neg), self.max_references // 2)
+                    for rows, n in ((neg, n_neg), (pos, self.max_references - n_neg)):
+                        if len(rows) and n > 0:
+                            pick[rows[np.linspace(0, len(rows) - 1, min(n, len(rows))).astype(np.int64)]] = True
                     feats, labels, keys = feats[pick], labels[pick], keys[pick]
                 else:
                     feats = np.array(feats)  # a writable copy for torch.from_numpy

@@ -143,10 +143,14 @@ def test_a_learner_rebuilds_its_classifier_only_when_its_samples_changed():
     assert learner.classifier() is first
     learner.learn(*batch(6.0))
     second = learner.classifier()
-    # capped: 15 evenly spaced samples of the 20 held, and every non-traversable one
-    picked = np.zeros(20, bool)
-    picked[np.linspace(0, 19, 15).astype(int)] = True
-    assert second is not first and len(second.references_) == (picked | (learner.memory.labels == 0)).sum() < 20
+    # capped at 15 of the 20 held: every non-traversable one (6, under half the budget), then 9
+    # evenly spaced traversable ones
+    labels = learner.memory.labels
+    assert (labels == 0).sum() == 6
+    assert second is not first and len(second.references_) == 15
+    refs = np.asarray(second.references_, dtype=np.float32)
+    negatives = np.asarray(learner.memory.features[labels == 0], dtype=np.float32)
+    assert all((np.abs(refs - f).max(1) < 1e-6).any() for f in negatives)
     learner.expire(12.0)  # the first batch leaves the memory
     third = learner.classifier()
     assert third is not second and len(third.references_) == 10
