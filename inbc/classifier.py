@@ -215,8 +215,9 @@ def bhattacharyya_distance(P: Any, Q: Any, blocks: Blocks = None) -> np.ndarray 
 class _SqrtBlock(NamedTuple):
     """One histogram block of a set of rows, prepared for Bhattacharyya coefficients."""
 
-    root: torch.Tensor  # (n, b) float64 sqrt of the bins
+    root: torch.Tensor  # (n, b) float64 sqrt of the bins (divided by sqrt(mass) when ``unit``)
     mass: torch.Tensor  # (n,) float64 sum of the bins
+    unit: bool = False  # every row's mass is 1 to 1e-6 and ``root`` is normalised
 
 
 def _sqrt_blocks(h: torch.Tensor, slices: list[slice], name: str) -> list[_SqrtBlock]:
@@ -231,8 +232,16 @@ def _sqrt_blocks(h: torch.Tensor, slices: list[slice], name: str) -> list[_SqrtB
         mass = hb.sum(1)
         if (mass <= 0).any():
             raise ValueError(f"a row of {name} has no mass in bins [{s.start}, {s.stop})")
-        out.append(_SqrtBlock(hb.sqrt(), mass))
+        if bool(((mass - 1.0).abs() <= _UNIT_MASS_TOL).all()):
+            # normalised histograms (the usual case): fold 1 / sqrt(mass) into the roots once, so
+            # the (n, m) normalisation passes of every query disappear
+            out.append(_SqrtBlock(hb.sqrt().div_(mass.sqrt()[:, None]), mass, True))
+        else:
+            out.append(_SqrtBlock(hb.sqrt(), mass))
     return out
+
+
+_UNIT_MASS_TOL = 1e-6
 
 
 def _distance_from_blocks(p: list[_SqrtBlock], q: list[_SqrtBlock]) -> torch.Tensor:
@@ -242,13 +251,23 @@ def _distance_from_blocks(p: list[_SqrtBlock], q: list[_SqrtBlock]) -> torch.Ten
     (``addcdiv`` gives ``1 - bc / norm`` in one pass): on one thread each pass over the matrix
     cost more than the matrix product. Every step is the same IEEE operation as the plain
     expression ``sqrt(clamp(1 - (sp @ sq.T) / sqrt(mp mq), 0))`` summed over blocks, so the
-    distances are bit for bit those of that expression (tested against it).
+    distances are bit for bit those of that expression (tested against it). Blocks whose rows
+    all have unit mass on both sides (normalised histograms) carry roots already divided by
+    ``sqrt(mass)`` and skip the normalisation's three passes: equal to the expression to
+    rounding (relative 1e-12; near-identical rows, where the square root magnifies a 1e-16
+    rounding of ``BC``, within 1e-7 of 0; tested).
     """
     total: torch.Tensor | None = None
     for pb, qb in zip(p, q):  # a handful of blocks; each one is a single matrix product
-        bc = pb.root @ qb.root.T
-        norm = torch.outer(pb.mass, qb.mass).sqrt_()
-        torch.addcdiv(_ONE, bc, norm, value=-1.0, out=bc)  # 1 - BC
+        if pb.unit and qb.unit:
+            bc = pb.root @ qb.root.T
+            bc.neg_().add_(1.0)  # 1 - BC
+        else:
+            pr = pb.root if not pb.unit else pb.root * pb.mass.sqrt()[:, None]
+            qr = qb.root if not qb.unit else qb.root * qb.mass.sqrt()[:, None]
+            bc = pr @ qr.T
+            norm = torch.outer(pb.mass, qb.mass).sqrt_()
+            torch.addcdiv(_ONE, bc, norm, value=-1.0, out=bc)  # 1 - BC
         block = bc.clamp_min_(0.0).sqrt_()
         total = block if total is None else total.add_(block)
     return total.div_(len(p))

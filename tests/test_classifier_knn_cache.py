@@ -39,13 +39,26 @@ def _plain_distance(P: np.ndarray, Q: np.ndarray, sizes: list[int]) -> np.ndarra
 
 def test_distances_are_bit_for_bit_the_plain_expression():
     rng = np.random.default_rng(4)
-    P = _hist(rng, 70)
+    P = _hist(rng, 70) * rng.uniform(0.5, 3.0, (70, 1))  # unnormalised rows: the general path
     P[::7, 2] = 0.0  # empty bins
-    Q = np.vstack([_hist(rng, 90), P[:20]])  # identical rows: 1 - BC rounds around 0, the clamp acts
+    Q = np.vstack([_hist(rng, 90) * 2.0, P[:20]])  # identical rows: 1 - BC rounds around 0, the clamp acts
     got = bhattacharyya_distance(P, Q, blocks=BLOCKS)
     want = _plain_distance(P, Q, BLOCKS)
     assert got.dtype == np.float64 and np.array_equal(got.view(np.int64), want.view(np.int64))
     assert (got[:20, 90:].diagonal() < 1e-7).all()  # a histogram against itself
+
+
+@pytest.mark.parametrize("scale_q", [1.0, 2.0])
+def test_normalised_blocks_take_the_short_path_and_equal_the_plain_expression(scale_q):
+    rng = np.random.default_rng(5)
+    P = _hist(rng, 60).astype(np.float32).astype(np.float64)  # float32 rounding: masses 1 +- 1e-7
+    Q = np.vstack([_hist(rng, 50), P[:10]]) * scale_q  # 2.0: one side unit, the other not
+    got = bhattacharyya_distance(P, Q, blocks=BLOCKS)
+    want = _plain_distance(P, Q, BLOCKS)
+    far = want > 1e-3  # sqrt(1 - BC) turns a 1e-16 rounding of BC into 1e-8 for identical rows
+    np.testing.assert_allclose(got[far], want[far], rtol=1e-12)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-7)
+    assert (got[:10, 50:].diagonal() < 1e-7).all()
 
 
 def test_cached_references_give_the_distances_of_bhattacharyya_distance():
