@@ -45,8 +45,9 @@ def rss_mb() -> float:
     return float("nan")  # pragma: no cover - not Linux
 
 
-#: ``--baseline``: the perception of the second session (no horizon samples, no image-row block)
-BASELINE_PERCEPTION = {"horizon_samples": 0, "position_bins": 0}
+#: ``--baseline``: the perception of the second session (no horizon samples, no image-row block,
+#: no smoothing of the map)
+BASELINE_PERCEPTION = {"horizon_samples": 0, "position_bins": 0, "smoothing": 0.0}
 
 
 def live(seconds: float, fps: float, camera_source: str = "live", presegment: bool = True,
@@ -152,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="live 20 s at 30 Hz, long drive 120 s")
     ap.add_argument("--baseline", action="store_true",
                     help="also run each live row with the second session's perception (no horizon samples, "
-                         "no image-row block), interleaved, for a side-by-side cost")
+                         "no image-row block, no smoothing), interleaved, for a side-by-side cost")
     args = ap.parse_args(argv)
     if args.quick:
         args.live_s, args.fps, args.long_s = 20.0, [30.0], 120.0

@@ -264,6 +264,46 @@ def frame_features(
     return out
 
 
+def resegmented_frames(fs: FrameSet):
+    """Yield ``(frame id, rgb, superpixel labels, rows of fs)`` for each frame of ``fs``,
+    re-segmented with the cache's SLIC settings (deterministic) and checked against the cached
+    superpixel count, for what the cache does not keep (the label maps)."""
+    from perception import superpixels, ycor
+
+    for f in dict.fromkeys(fs.frame.tolist()):
+        rgb, _ = ycor.load_frame(YCOR_ROOT, f, size=None if fs.resolution == (1024, 544) else fs.resolution)
+        labels = superpixels.segment(rgb, size=fs.size, ruler=RULER, iterations=ITERATIONS)
+        rows = np.flatnonzero(fs.frame == f)
+        if int(labels.max()) + 1 != rows.size:
+            raise RuntimeError(f"frame {f}: re-segmentation gave {int(labels.max()) + 1} superpixels, the cache "
+                               f"{rows.size}; rebuild the feature cache (--rebuild-cache)")
+        yield f, rgb, labels, rows
+
+
+def frame_adjacency(fs: FrameSet, verbose: bool = True):
+    """``(N, N)`` CSR boundary lengths between the superpixels of ``fs`` (block diagonal: one frame
+    per block; ``perception.smoothing.superpixel_adjacency``), cached next to the feature cache."""
+    import scipy.sparse as sp
+
+    from perception.smoothing import superpixel_adjacency
+
+    key = hashlib.sha1(repr((CACHE_VERSION, fs.size, fs.resolution, fs.hist.shape, _settings_key())).encode())
+    path = CACHE / f"ycor_adjacency_s{fs.size}_{key.hexdigest()[:12]}.npz"
+    if path.exists():
+        return sp.load_npz(path).tocsr()
+    blocks, t0 = [], time.perf_counter()
+    for i, (_, _, labels, rows) in enumerate(resegmented_frames(fs)):
+        blocks.append(superpixel_adjacency(labels, rows.size))
+        if verbose and (i + 1) % 40 == 0:
+            print(f"  adjacency s={fs.size}: {i + 1} frames, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    adjacency = sp.block_diag(blocks, format="csr")
+    CACHE.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    sp.save_npz(tmp, adjacency)
+    tmp.replace(path)
+    return adjacency
+
+
 # ------------------------------------------------------------------------- scores
 
 

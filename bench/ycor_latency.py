@@ -15,7 +15,8 @@ block order; at least 50), one torch thread, and times each stage separately wit
 4. INBC update: ``INBC.partial_fit`` on the frame's footprint and emulated event samples (as in
    :mod:`bench.ycor_selfsupervised`) and ``remove`` of the samples older than 5 frames;
 5. classification: ``BhattacharyyaKNN.from_inbc`` plus ``predict_proba`` of every superpixel of the
-   frame (before that frame's update, as on the robot).
+   frame (before that frame's update, as on the robot), and the smoothing of those scores over the
+   superpixel graph (``perception.smoothing``, adjacency included) when ``Settings.smoothing > 0``.
 
 Image decoding and resizing are not timed. Each stage is timed twice: wall time
 (``time.perf_counter``) and the process's CPU time (``time.process_time``; with one torch thread
@@ -82,6 +83,7 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
     from perception.features import FeatureConfig, superpixel_features
     from perception.position import with_position
     from perception.projection import FeatureProjector
+    from perception.smoothing import smooth_probabilities, superpixel_adjacency
 
     if seg_params.get("preset") == "realtime":
         seg_params, feature_config = superpixels.realtime_kwargs(), FeatureConfig.realtime()
@@ -120,7 +122,9 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
             clf = BhattacharyyaKNN.from_inbc(model, hist, lab, ids=ids, k=st.k, representation=st.representation,
                                              weights=st.weights, prior_weight=st.prior_weight,
                                              blocks=feat.block_slices)
-            clf.predict_proba(feat.hist)
+            p = clf.predict_proba(feat.hist)
+            if st.smoothing > 0:  # over the superpixel graph, as bench.ycor_selfsupervised does
+                smooth_probabilities(p, superpixel_adjacency(sp, p.size), st.smoothing)
             times["classification"].append(time.perf_counter() - t3)
             cpu["classification"].append(time.process_time() - c3)
         fs = frame_set(feat, sp, classes, *masks, f)

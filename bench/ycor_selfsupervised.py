@@ -50,6 +50,12 @@ threshold whose FPR is at most 0.08 (``sklearn.metrics.roc_curve``). Also given 
 is an easy negative), and for the superpixels centred below 0.25 H only, where the horizon rule
 gives no label: the figure the appearance learner earns on the ground itself.
 
+Smoothing (``--smoothing``, 0.5): each frame's scores are smoothed over the superpixel adjacency
+graph by :func:`perception.smoothing.smooth_probabilities` (3 steps of
+``q <- (1 - w) p + w A q``): terrain is spatially coherent, the kNN scores each superpixel alone.
+The adjacency of the cached superpixels comes from re-segmenting the frames once
+(``bench.ycor_clustering.frame_adjacency``, cached).
+
 ``--overlays DIR`` writes, for each block, the last frame tinted green (traversable) to red
 (``perception.overlay``), to look at.
 
@@ -71,7 +77,7 @@ import numpy as np
 from sklearn.metrics import roc_auc_score, roc_curve
 
 from bench._common import markdown_table, single_thread, write_json
-from bench.ycor_clustering import SIZES, VOID, FrameSet, block_frames, frame_features
+from bench.ycor_clustering import SIZES, VOID, FrameSet, block_frames, frame_adjacency, frame_features
 
 SKY = 8
 NON_TRAVERSABLE_EVENT_CLASSES = (5, 6, 7)  # obstacle, low vegetation, high vegetation
@@ -98,12 +104,13 @@ class Settings:
     horizon: float = 0.25  # superpixels centred above this fraction of the height are not ground (0 = no rule)
     horizon_samples: int = 30  # of them, learned per frame (drawn, seeded)
     position_bins: int = 2  # the image-row block (perception.position); 0 = colour and texture only
+    smoothing: float = 0.5  # neighbours' share in perception.smoothing (3 steps); 0 = each superpixel alone
 
     def tag(self) -> str:
         head = "ORACLE labels " if self.supervision == "oracle" else ""
         return (f"{head}W={self.window} nc={self.n_components or 'raw'} k={self.k} {self.representation}/{self.weights} "
                 f"a={self.prior_weight:g} events={self.event_rate} horizon={self.horizon:g}x{self.horizon_samples} "
-                f"pos={self.position_bins}")
+                f"pos={self.position_bins} smooth={self.smoothing:g}")
 
 
 def learner_features(fs: FrameSet, st: Settings) -> tuple[np.ndarray, list[tuple[int, int]]]:
@@ -150,10 +157,17 @@ def training_samples(fs: FrameSet, rows: np.ndarray, rng: np.random.Generator, s
     return np.r_[foot, neg], np.r_[np.ones(foot.size, np.int64), np.zeros(neg.size, np.int64)]
 
 
-def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Settings, seed: int) -> dict:
-    """Emulate one environment; returns the scored (p, y, class) of frames 1.. and timings."""
+def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Settings, seed: int,
+                    adjacency=None) -> dict:
+    """Emulate one environment; returns the scored (p, y, class) of frames 1.. and timings.
+    ``adjacency``: the ``(N, N)`` superpixel boundary lengths of ``fs`` (needed when
+    ``st.smoothing > 0``; ``bench.ycor_clustering.frame_adjacency``)."""
     from inbc import INBC, BhattacharyyaKNN
     from perception.projection import FeatureProjector
+    from perception.smoothing import smooth_probabilities
+
+    if st.smoothing > 0 and adjacency is None:
+        raise ValueError("Settings.smoothing > 0 needs the superpixel adjacency")
 
     rng = np.random.default_rng(seed)
     model = INBC(alpha=st.alpha, seed=seed)
@@ -179,6 +193,8 @@ def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Setti
                 clf = BhattacharyyaKNN.from_inbc(model, hist[rws], lab, ids=ids,
                                                  representation=st.representation, **params)
             p = clf.predict_proba(hist[rows])
+            if st.smoothing > 0:
+                p = smooth_probabilities(p, adjacency[rows][:, rows], st.smoothing)
             t_classify.append(time.perf_counter() - t0)
             last = (f, p)
             y = trav[fs.gt[rows]]
@@ -245,8 +261,9 @@ def evaluate(fs: FrameSet, st: Settings, overlay_dir=None) -> dict:
     trav = traversability_table().astype(np.int64)
     out: dict = {"settings": asdict(st), "size": fs.size, "blocks": {}}
     all_p, all_y, all_c, all_r = [], [], [], []
+    adjacency = frame_adjacency(fs) if st.smoothing > 0 else None
     for b, (name, frames) in enumerate(block_frames().items()):
-        r = run_environment(fs, frames, trav, st, seed=b)
+        r = run_environment(fs, frames, trav, st, seed=b, adjacency=adjacency)
         no_sky = r["cls"] != SKY
         out["blocks"][name] = {
             **metrics(r["p"], r["y"]),
@@ -309,13 +326,15 @@ def sweep_settings(base: Settings) -> list[Settings]:
     out += [replace(base, window=w) for w in (2, 10, 20) if w != base.window]
     out += [replace(base, event_rate=r) for r in (0.03, 0.3)]
     # the geometric prior and the position block, each off, both off (the first session's robot), varied
-    out += [replace(base, horizon=0.0), replace(base, position_bins=0), replace(base, horizon=0.0, position_bins=0)]
+    out += [replace(base, horizon=0.0), replace(base, position_bins=0),
+            replace(base, horizon=0.0, position_bins=0, smoothing=0.0)]  # the first two sessions' robot
     out += [replace(base, horizon=h) for h in (0.2, 0.3) if h != base.horizon]
     out += [replace(base, horizon_samples=n) for n in (10, 60) if n != base.horizon_samples]
     out += [replace(base, position_bins=n) for n in (4, 8) if n != base.position_bins]
+    out += [replace(base, smoothing=w) for w in (0.0, 0.3, 0.7) if w != base.smoothing]
     # reference: the previous frame fully labelled by ground truth (what the features allow)
     out += [replace(base, supervision="oracle", representation="samples", window=1)]
-    out += [replace(base, supervision="oracle", representation="samples", window=1, position_bins=0)]
+    out += [replace(base, supervision="oracle", representation="samples", window=1, position_bins=0, smoothing=0.0)]
     return out
 
 
@@ -337,6 +356,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--horizon-samples", type=int, default=Settings.horizon_samples)
     ap.add_argument("--position-bins", type=int, default=Settings.position_bins,
                     help="bins of the image-row block (0: colour and texture only)")
+    ap.add_argument("--smoothing", type=float, default=Settings.smoothing,
+                    help="neighbours' share when smoothing p over the superpixel graph (0: off)")
     ap.add_argument("--sweep", action="store_true", help="also vary projection, k, representation, window at s=30")
     ap.add_argument("--rebuild-cache", action="store_true", help="rebuild the cached per-frame features")
     ap.add_argument("--overlays", type=Path, default=None,
@@ -347,7 +368,8 @@ def main(argv: list[str] | None = None) -> int:
         args.sizes = [30]
     base = Settings(window=args.window, n_components=args.n_components, k=args.k, representation=args.representation,
                     weights=args.weights, prior_weight=args.prior_weight, event_rate=args.event_rate, alpha=args.alpha,
-                    horizon=args.horizon, horizon_samples=args.horizon_samples, position_bins=args.position_bins)
+                    horizon=args.horizon, horizon_samples=args.horizon_samples, position_bins=args.position_bins,
+                    smoothing=args.smoothing)
     sets = frame_features(sorted(set(args.sizes) | ({30} if args.sweep else set())), rebuild=args.rebuild_cache)
     results = {"per_size": {}, "sweep": []}
     for s in args.sizes:

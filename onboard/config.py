@@ -187,6 +187,9 @@ class PerceptionSection:
     horizon_margin_deg: float = 5.0
     # bins of the image-row block appended to the colour and texture histograms (0: none)
     position_bins: int = 2
+    # neighbours' share when each frame's p(traversable) is smoothed over the superpixel graph
+    # (perception.smoothing; 0: each superpixel alone)
+    smoothing: float = 0.5
     require_fresh: tuple[str, ...] = ("imu", "wheels", "bumper")
     score_max_distance_m: float = 12.0  # metrics: superpixels below the image row of ground this far (0: all)
 
@@ -215,6 +218,8 @@ class PerceptionSection:
             raise ValueError(f"{p}.horizon_margin_deg must be in (-90, 90), got {self.horizon_margin_deg!r}")
         if not 0 <= self.position_bins <= 64:
             raise ValueError(f"{p}.position_bins must be in [0, 64], got {self.position_bins!r}")
+        if not 0 <= self.smoothing < 1:
+            raise ValueError(f"{p}.smoothing must be in [0, 1), got {self.smoothing!r}")
         if not 0 < self.min_coverage <= 1:
             raise ValueError(f"{p}.min_coverage must be in (0, 1], got {self.min_coverage!r}")
 

@@ -13,7 +13,9 @@ What each message does:
   labels the zone ahead of the robot in earlier frames non-traversable.
 - ``CameraFrame``: superpixels (``perception.superpixels``), HSV + LBP histograms
   (``perception.features``); every learner forgets what left its memory window, then classifies
-  each superpixel (eq. 22 cluster labels + Bhattacharyya kNN, ``inbc.classifier``); the frame is
+  each superpixel (eq. 22 cluster labels + Bhattacharyya kNN, ``inbc.classifier``), and the scores
+  are smoothed over the superpixel graph (``perception.smoothing``, ``perception.smoothing``
+  share of the neighbours); the frame is
   handed to the labeller for later labelling. Out comes a :class:`FrameResult`: per-superpixel
   p(traversable) per learner, the primary learner's bird's-eye grid in the base frame.
 - ``FrameTruth`` (simulation only, sent right after its frame): scores that frame's map against
@@ -58,6 +60,7 @@ from perception.memory import LabelledSample, MemoryWindow
 from perception.overlay import probability_map
 from perception.projection import FeatureProjector
 from perception.slip import SlipConfig
+from perception.smoothing import smooth_probabilities, superpixel_adjacency
 from perception.state import TerrainEvent, VehicleState
 from perception.superpixels import segment
 
@@ -287,6 +290,7 @@ class Pipeline:
             max_frames=max(10, int(p.label_horizon_s * label_rate * 1.5) + 2),
             horizon_samples=p.horizon_samples, horizon_margin_deg=p.horizon_margin_deg))
         self.position_bins = p.position_bins
+        self.smoothing = p.smoothing
         blocks = self.features_config.block_slices()
         if self.position_bins:
             blocks["position"] = slice(self.features_config.dim, self.features_config.dim + self.position_bins)
@@ -465,6 +469,10 @@ class Pipeline:
         for learner in self.learners:
             learner.expire(t)
         probs = {lr.name: lr.predict_proba(hist) for lr in self.learners}
+        if self.smoothing > 0:
+            adjacency = superpixel_adjacency(segments, len(hist))
+            probs = {name: smooth_probabilities(p, adjacency, self.smoothing) if np.isfinite(p).all() else p
+                     for name, p in probs.items()}  # all NaN: the learner knows nothing yet
         if self.labeller.add_frame(frame.frame_id, t, segments, hist):
             above = self.labeller.label_above_horizon(frame.frame_id)
             self.stats.samples_above_horizon += len(above)

@@ -36,6 +36,7 @@ def test_overrides_and_int_for_float(tmp_path):
     ("[perception]\nhorizon_samples = -1\n", "perception.horizon_samples"),
     ("[perception]\nhorizon_margin_deg = 95.0\n", "perception.horizon_margin_deg"),
     ("[perception]\nposition_bins = -2\n", "perception.position_bins"),
+    ("[perception]\nsmoothing = 1.0\n", "perception.smoothing"),
     ("[can]\ninterface = 'nope'\n", "can.interface"),
     ("[grid]\nx_max_m = -1.0\n", "grid.x_max_m"),
     ("[output]\nrecord = 1\n", "output.record"),

@@ -10,6 +10,7 @@ from onboard.config import Config
 from onboard.outputs import RunOutputs
 from onboard.pipeline import FrameMetrics, FrameResult, FrameTruth, Learner, Pipeline, superpixel_truth
 from onboard.sim import build_scene, direct_drive
+from perception.smoothing import smooth_probabilities, superpixel_adjacency
 
 ENV_M = 12.0
 
@@ -198,9 +199,14 @@ def test_model_saved_and_loaded_classifies_the_same(t3_drive, scene, config, tmp
     fresh.load_model(path)
     frame = next(m for m in reversed(messages) if isinstance(m, CameraFrame))
     (out,) = fresh.feed(CameraFrame(t_host=frame.t_host + 100.0, image=frame.image, frame_id=0))
+    hist, seg = _features(pipe, frame)
+    weight = config.perception.smoothing
+    assert weight > 0  # the default this test is about: the map is the kNN's p smoothed over the graph
     for lr in pipe.learners:
-        expected = lr.predict_proba(_features(pipe, frame))
+        raw = lr.predict_proba(hist)
+        expected = smooth_probabilities(raw, superpixel_adjacency(seg, len(hist)), weight)
         np.testing.assert_allclose(out.p[lr.name], expected)
+        assert np.abs(out.p[lr.name] - raw).max() > 1e-3  # the smoothing did something
     with pytest.raises(ValueError, match="not found"):
         fresh.load_model(tmp_path / "missing.safetensors")
 
@@ -211,7 +217,7 @@ def _features(pipe, frame):
     p = pipe.config.perception
     seg = segment(frame.image, p.superpixel_size, iterations=p.superpixel_iterations, backend=p.superpixel_backend,
                   scale=p.superpixel_scale)
-    return pipe.features(frame.image, seg).hist
+    return pipe.features(frame.image, seg).hist, seg
 
 
 def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):

@@ -1,0 +1,215 @@
+"""What the superpixel features allow on YCOR: supervised upper bounds for issue 3's targets.
+
+    python -m bench.ycor_bounds [--size 30] [--richer] [--train-cap 20000]
+
+The self-supervised robot (:mod:`bench.ycor_selfsupervised`) and INBC's purity
+(:mod:`bench.ycor_clustering`) are scored against two targets taken from the paper: a TPR of 91 %
+at 8 % FPR, and Table 5 purities of 0.84 to 0.99. This benchmark asks how far the *features* let
+any learner go, by training a strong supervised classifier on every label of the other
+environments:
+
+- the classifier is scikit-learn's ``HistGradientBoostingClassifier`` (200 iterations, seed 0),
+  trained leave-one-block-out: each YCOR block (environment) is scored by a model fitted on the
+  ground truth of the other seven (at most ``--train-cap`` superpixels, drawn with seed 0);
+- traversability: ROC AUC and TPR at 8 % FPR, pooled over the blocks, scored exactly as the
+  self-supervised benchmark scores the robot (void and puddle ignored; also below 0.25 H);
+- terrain classes: the recall of each YCOR class by an 8-class model trained the same way. A
+  class's purity in the Table 5 analog is the recall of a "majority class of the cluster"
+  classifier, so a supervised recall far below a purity target says the features cannot reach it;
+- in the same run, for reference: the robot (``Settings()`` defaults) and the kNN with oracle
+  labels of the previous frame, from :mod:`bench.ycor_selfsupervised`.
+
+Feature sets: the cached colour and texture histograms the robot uses (``hist``), plus the image
+row of the centroid (``+row``), and with ``--richer`` six more hand-crafted blocks computed here
+with OpenCV (:func:`richer_blocks`: gradient magnitude and orientation histograms, riu2 LBP at
+2x and 4x scale, a CIELAB a*b* histogram, colour moments, and the boundary-weighted mean of the
+neighbours' histograms). They exist only to ask whether more hand-crafted cues would close the
+gap; the perception code does not compute them.
+
+Prints markdown tables and writes ``bench/results/ycor_bounds.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import sys
+import time
+from dataclasses import replace
+
+import cv2
+import numpy as np
+from sklearn.metrics import roc_auc_score
+
+from bench._common import markdown_table, single_thread, write_json
+from bench.ycor_clustering import (
+    CACHE, ITERATIONS, PAPER_PURITY, RULER, VOID, FrameSet, block_frames, frame_features, resegmented_frames,
+)
+from bench.ycor_selfsupervised import TARGET_TPR, Settings, evaluate, tpr_at_fpr
+from perception.smoothing import superpixel_adjacency
+
+HORIZON = Settings().horizon
+CLASS_NAMES = {1: "smooth trail", 2: "grass", 3: "rough trail", 4: "puddle", 5: "obstacle",
+               6: "low vegetation", 7: "high vegetation", 8: "sky"}
+MAGNITUDE_EDGES = np.array([1, 2, 4, 8, 16, 32, 64], dtype=np.float32)  # |Sobel| / 4, grey levels
+
+
+def _block_hist(flat: np.ndarray, bins: np.ndarray, n: int, n_bins: int, weights=None) -> np.ndarray:
+    """(n, n_bins) per-superpixel normalised histogram; a superpixel with no mass gets a uniform row."""
+    c = np.bincount(flat * n_bins + bins, weights=weights, minlength=n * n_bins).reshape(n, n_bins)
+    s = c.sum(1, keepdims=True)
+    return np.where(s > 0, c / np.maximum(s, 1e-12), 1.0 / n_bins).astype(np.float32)
+
+
+def richer_blocks(rgb: np.ndarray, labels: np.ndarray, hist: np.ndarray) -> dict[str, np.ndarray]:
+    """Six more hand-crafted blocks per superpixel (the bound's ``--richer`` set).
+
+    Args:
+        rgb: ``(H, W, 3)`` uint8; labels: ``(H, W)`` superpixel ids ``0..S-1``; hist: ``(S, D)``
+            the superpixels' colour and texture histograms (for the neighbour context).
+
+    Returns:
+        name -> ``(S, b)`` float32: ``grad`` (8 log-spaced bins of the Sobel magnitude: contrast,
+        which LBP ignores), ``orient`` (8 orientation bins mod 180 deg, magnitude-weighted),
+        ``lbp2`` / ``lbp4`` (riu2 LBP of the grey image shrunk 2x / 4x: coarser texture),
+        ``lab`` (6x6 CIELAB a*b*), ``moments`` (mean and std of R, G, B, grey in [0, 1]; not a
+        histogram) and ``context`` (boundary-weighted mean of the neighbours' ``hist`` rows).
+    """
+    from perception.features import lbp_codes
+
+    import torch
+
+    n = int(labels.max()) + 1
+    flat = labels.ravel().astype(np.int64)
+    height, width = labels.shape
+    gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
+    magnitude = np.sqrt(gx * gx + gy * gy) / 4.0
+    out = {"grad": _block_hist(flat, np.searchsorted(MAGNITUDE_EDGES, magnitude.ravel()), n, 8)}
+    orientation = np.minimum(((np.arctan2(gy, gx) % np.pi) / np.pi * 8).astype(np.int64), 7)
+    out["orient"] = _block_hist(flat, orientation.ravel(), n, 8, weights=magnitude.ravel().astype(np.float64))
+    for name, k in (("lbp2", 2), ("lbp4", 4)):
+        small = np.round(cv2.resize(gray, (width // k, height // k), interpolation=cv2.INTER_AREA))
+        codes = lbp_codes(torch.from_numpy(small).view(1, 1, *small.shape), "riu2", "nearest")[0, 0].numpy()
+        codes = cv2.resize(codes.astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST)
+        out[name] = _block_hist(flat, codes.ravel().astype(np.int64), n, 10)
+    lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.int64)
+    a_bin = np.clip((lab[..., 1] - 96) * 6 // 64, 0, 5)  # a*, b* of natural scenes sit in 96..160
+    b_bin = np.clip((lab[..., 2] - 96) * 6 // 64, 0, 5)
+    out["lab"] = _block_hist(flat, (a_bin * 6 + b_bin).ravel(), n, 36)
+    px = np.concatenate([rgb.reshape(-1, 3), gray.reshape(-1, 1)], 1).astype(np.float64) / 255.0
+    count = np.maximum(np.bincount(flat, minlength=n), 1).astype(np.float64)[:, None]
+    mean = np.stack([np.bincount(flat, px[:, j], n) for j in range(4)], 1) / count
+    sq = np.stack([np.bincount(flat, px[:, j] ** 2, n) for j in range(4)], 1) / count
+    out["moments"] = np.concatenate([mean, np.sqrt(np.maximum(sq - mean * mean, 0.0))], 1).astype(np.float32)
+    adjacency = superpixel_adjacency(labels, n)
+    boundary = np.maximum(np.asarray(adjacency.sum(axis=1)), 1e-12)
+    out["context"] = (adjacency @ hist.astype(np.float64) / boundary).astype(np.float32)
+    return out
+
+
+def richer_features(fs: FrameSet, verbose: bool = True) -> np.ndarray:
+    """(N, B) the :func:`richer_blocks` of every cached superpixel of ``fs`` (re-segmented with the
+    cache's SLIC settings, checked superpixel count by count), cached next to the feature cache."""
+    key = hashlib.sha1(repr((fs.size, fs.hist.shape, MAGNITUDE_EDGES.tolist(), RULER, ITERATIONS)).encode())
+    path = CACHE / f"ycor_richer_s{fs.size}_{key.hexdigest()[:12]}.npy"
+    if path.exists():
+        return np.load(path)
+    parts, t0 = [], time.perf_counter()
+    for i, (_, rgb, labels, rows) in enumerate(resegmented_frames(fs)):
+        parts.append(np.concatenate(list(richer_blocks(rgb, labels, fs.hist[rows]).values()), 1))
+        if verbose and (i + 1) % 40 == 0:
+            print(f"  richer features: {i + 1} frames, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    out = np.concatenate(parts).astype(np.float32)
+    CACHE.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npy")
+    np.save(tmp, out)
+    tmp.replace(path)
+    return out
+
+
+def leave_one_group_out(X: np.ndarray, y: np.ndarray, groups: np.ndarray, train_cap: int, seed: int = 0) -> np.ndarray:
+    """Out-of-group predictions of a gradient-boosted classifier: row i is predicted by a model that
+    never saw a row of its group. Returns ``(N,)`` p(class 1) for two classes, else ``(N,)``
+    predicted labels. Rows with ``y < 0`` are neither trained on nor predicted (NaN / -1)."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    binary = np.unique(y[y >= 0]).size == 2
+    out = np.full(y.shape, np.nan if binary else -1, dtype=np.float64 if binary else np.int64)
+    rng = np.random.default_rng(seed)
+    for g in np.unique(groups):
+        train = np.flatnonzero((groups != g) & (y >= 0))
+        if train.size > train_cap:
+            train = np.sort(rng.choice(train, train_cap, replace=False))
+        test = np.flatnonzero((groups == g) & (y >= 0))
+        model = HistGradientBoostingClassifier(max_iter=200, random_state=seed).fit(X[train], y[train])
+        out[test] = model.predict_proba(X[test])[:, 1] if binary else model.predict(X[test])
+    return out
+
+
+def _scores(p: np.ndarray, y: np.ndarray, row: np.ndarray) -> dict:
+    below = row >= HORIZON
+    return {"auc": float(roc_auc_score(y, p)), "tpr_at_8fpr": tpr_at_fpr(y, p),
+            "below_auc": float(roc_auc_score(y[below], p[below])), "below_tpr": tpr_at_fpr(y[below], p[below])}
+
+
+def run(size: int, richer: bool, train_cap: int) -> dict:
+    from perception.ycor import traversability_table
+
+    fs = frame_features([size])[size]
+    row = fs.centroid[:, 1] / fs.resolution[1]
+    groups = np.zeros(fs.frame.size, np.int64)
+    for b, frames in enumerate(block_frames().values()):
+        groups[np.isin(fs.frame, frames)] = b
+    sets = {"hist": fs.hist, "hist + row": np.c_[fs.hist, row]}
+    if richer:
+        sets["hist + richer + row"] = np.c_[fs.hist, richer_features(fs), row]
+    trav = traversability_table().astype(np.int64)[fs.gt]
+    keep = trav >= 0
+    results: dict = {"size": size, "train_cap": train_cap, "traversability": {}, "classes": {}}
+    for name, st in (("robot (kNN, self-supervised defaults)", Settings()),
+                     ("kNN, oracle labels of the previous frame",
+                      replace(Settings(), supervision="oracle", representation="samples", window=1))):
+        a = evaluate(fs, st)["all"]
+        results["traversability"][name] = {"auc": a["auc"], "tpr_at_8fpr": a["tpr_at_8fpr"],
+                                           "below_auc": a["below_horizon"]["auc"],
+                                           "below_tpr": a["below_horizon"]["tpr_at_8fpr"]}
+    gt = np.where(fs.gt == VOID, -1, fs.gt)
+    for name, X in sets.items():
+        t0 = time.perf_counter()
+        p = leave_one_group_out(X, trav, groups, train_cap)
+        results["traversability"][f"GBDT, all labels of the other blocks, {name}"] = _scores(p[keep], trav[keep], row[keep])
+        pred = leave_one_group_out(X, gt, groups, train_cap)
+        results["classes"][name] = {CLASS_NAMES[c]: float((pred[gt == c] == c).mean()) for c in CLASS_NAMES}
+        print(f"  {name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    return results
+
+
+def report(results: dict) -> str:
+    out = [f"### Traversability at s = {results['size']}, pooled over the 8 blocks (target TPR {TARGET_TPR})\n"]
+    rows = [[k, v["auc"], v["tpr_at_8fpr"], v["below_auc"], v["below_tpr"]] for k, v in results["traversability"].items()]
+    out.append(markdown_table(["learner", "AUC", "TPR@8%FPR", f"AUC below {HORIZON:g} H", f"TPR below {HORIZON:g} H"], rows))
+    out.append(f"\n### Recall of each class, 8-class GBDT, leave one block out (the Table 5 targets: {PAPER_PURITY})\n")
+    names = [n for n in CLASS_NAMES.values()]
+    rows = [[k] + [v[n] for n in names] for k, v in results["classes"].items()]
+    rows.append(["paper's purity (target)"] + [PAPER_PURITY.get(n, "-") for n in names])
+    out.append(markdown_table(["features"] + names, rows))
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    single_thread()
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--size", type=int, default=30)
+    ap.add_argument("--richer", action="store_true", help="also the six extra hand-crafted blocks")
+    ap.add_argument("--train-cap", type=int, default=20000, help="most training superpixels per fold")
+    ap.add_argument("--json", default="ycor_bounds")
+    args = ap.parse_args(argv)
+    results = run(args.size, args.richer, args.train_cap)
+    print(report(results))
+    print(f"\nwrote {write_json(args.json, results)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
