@@ -241,7 +241,10 @@ class LearnerSection:
     max_references: int = 1500  # members: at most this many (evenly spaced; non-traversable ones all kept)
     max_pending_samples: int = 2000  # kept while the projector warms up (oldest dropped)
     covariance_type: str = "auto"  # INBC's component model: "auto" (full/diagonal average), "full" (the paper), "diag"
-    consolidate: float = 0.25  # INBC consolidates when adds + removes reach this x the held samples (0: never)
+    # INBC consolidates when adds + removes reach this x the held samples (0: never). 1, not INBC's
+    # 0.25: in a sliding window the held set turns over all the time, and 0.25 cost 15 ms a frame
+    # for no AUC (docs/onboard.md, fourth session)
+    consolidate: float = 1.0
 
     def check(self, p: str) -> None:
         if not self.memories_s:

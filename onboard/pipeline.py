@@ -206,7 +206,7 @@ class Learner:
 
     def __init__(self, name: str, horizon_s: float, alpha: float, k: int, prior_weight: float,
                  blocks: dict[str, slice], seed: int = 0, representation: str = "mean",
-                 max_references: int = 1500, covariance_type: str = "auto", consolidate: float = 0.25) -> None:
+                 max_references: int = 1500, covariance_type: str = "auto", consolidate: float = 1.0) -> None:
         self.representation = representation
         self.max_references = max_references
         self.name = name

@@ -86,4 +86,4 @@ def test_learner_options_reach_inbc():
     pipe = Pipeline(cfg, default_camera(cfg))
     assert [(lr.model.covariance_type, lr.model.consolidate) for lr in pipe.learners] == [("full", 0.0)] * 2
     default = Pipeline(Config(), default_camera(Config()))
-    assert all(lr.model.covariance_type == "auto" and lr.model.consolidate == 0.25 for lr in default.learners)
+    assert all(lr.model.covariance_type == "auto" and lr.model.consolidate == 1.0 for lr in default.learners)
