@@ -304,6 +304,12 @@ class FootprintLabeller:
     def frame_pose(self, frame_id: int) -> Pose2D | None:
         return self._frame(frame_id).pose
 
+    def frame_segments(self, frame_id: int) -> np.ndarray:
+        """``(H, W)`` superpixel ids of a frame in the history (read-only view)."""
+        view = self._frame(frame_id).segments.view()
+        view.flags.writeable = False
+        return view
+
     def mask(self, frame_id: int, label: int = TRAVERSABLE) -> np.ndarray:
         """``(H, W)`` uint8: the pixels of ``frame_id`` labelled ``label`` so far (a copy)."""
         frame = self._frame(frame_id)

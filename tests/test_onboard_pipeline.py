@@ -81,7 +81,7 @@ def test_learners_hold_the_image_row_block_and_samples_from_above_the_horizon(t3
     above = scene.camera.above_horizon_mask(p.horizon_margin_deg)
     lab = pipe.labeller
     fid = lab.frame_ids[-1]
-    seg = lab._frame(fid).segments
+    seg = lab.frame_segments(fid)
     share = np.bincount(seg.ravel(), weights=above.ravel()) / np.bincount(seg.ravel())
     samples = lab.label_above_horizon(fid)
     assert len(samples) == p.horizon_samples

@@ -333,6 +333,12 @@ def test_above_horizon_samples_come_only_from_superpixels_over_the_horizon(camer
     assert off.label_above_horizon(0) == []
     with pytest.raises(KeyError):
         off.label_above_horizon(99)
+    held = off.frame_segments(0)  # the segments kept for the frame, not writable from outside
+    np.testing.assert_array_equal(held, seg)
+    with pytest.raises(ValueError):
+        held[0, 0] = 1
+    with pytest.raises(KeyError):
+        off.frame_segments(99)
     with pytest.raises(ValueError, match="horizon_samples"):
         FootprintConfig(horizon_samples=-1)
     with pytest.raises(ValueError, match="horizon_margin_deg"):
