@@ -14,8 +14,8 @@ What each message does:
 - ``CameraFrame``: superpixels (``perception.superpixels``), HSV + LBP histograms
   (``perception.features``); every learner forgets what left its memory window, then classifies
   each superpixel (eq. 22 cluster labels + Bhattacharyya kNN, ``inbc.classifier``), and the scores
-  are smoothed over the superpixel graph (``perception.smoothing``, ``perception.smoothing``
-  share of the neighbours); the frame is
+  are smoothed over the superpixel graph (module ``perception.smoothing``; the config key
+  ``perception.smoothing`` is the neighbours' share, 0 turns it off); the frame is
   handed to the labeller for later labelling. Out comes a :class:`FrameResult`: per-superpixel
   p(traversable) per learner, the primary learner's bird's-eye grid in the base frame.
 - ``FrameTruth`` (simulation only, sent right after its frame): scores that frame's map against
