@@ -197,7 +197,11 @@ def bhattacharyya_distance(P: Any, Q: Any, blocks: Blocks = None) -> np.ndarray 
             (consecutive from bin 0), or a mapping name -> slice (``SuperpixelFeatures.block_slices``).
 
     Returns:
-        ``(n, m)`` distances, a float32 torch tensor if ``P`` is a tensor, else a float64 array.
+        ``(n, m)`` distances: for a tensor ``P`` a float32 tensor, with the square roots and
+        masses prepared in float64 and the matrix passes in float32 (what ``BhattacharyyaKNN``
+        uses: 2-3x cheaper; within 1e-4 of the float64 values away from identical rows, and
+        within 3e-4 of 0 for identical rows, where the square root magnifies float32
+        rounding); else a float64 array.
 
     Raises:
         ValueError: on mismatched bin counts, NaN/inf or negative bins, a row with no mass in a
@@ -208,8 +212,10 @@ def bhattacharyya_distance(P: Any, Q: Any, blocks: Blocks = None) -> np.ndarray 
     if p.shape[1] != q.shape[1]:
         raise ValueError(f"P has {p.shape[1]} bins but Q has {q.shape[1]}")
     slices = _block_slices(blocks, p.shape[1])
-    dist = _distance_from_blocks(_sqrt_blocks(p, slices, "P"), _sqrt_blocks(q, slices, "Q"))
-    return dist.to(torch.float32) if as_tensor else dist.numpy()
+    sp, sq = _sqrt_blocks(p, slices, "P"), _sqrt_blocks(q, slices, "Q")
+    if as_tensor:  # the matrix passes in float32, as BhattacharyyaKNN queries (2-3x cheaper)
+        return _distance_from_blocks(_as_float32(sp), _as_float32(sq))
+    return _distance_from_blocks(sp, sq).numpy()
 
 
 class _SqrtBlock(NamedTuple):
@@ -244,8 +250,15 @@ def _sqrt_blocks(h: torch.Tensor, slices: list[slice], name: str) -> list[_SqrtB
 _UNIT_MASS_TOL = 1e-6
 
 
+def _as_float32(blocks: list[_SqrtBlock]) -> list[_SqrtBlock]:
+    """The same blocks with float32 roots and masses (prepared in float64, so the unit-mass test and
+    the square roots are exact before the rounding)."""
+    return [_SqrtBlock(b.root.to(torch.float32), b.mass.to(torch.float32), b.unit) for b in blocks]
+
+
 def _distance_from_blocks(p: list[_SqrtBlock], q: list[_SqrtBlock]) -> torch.Tensor:
-    """``(n, m)`` float64 mean over blocks of ``sqrt(1 - BC)`` (see :func:`bhattacharyya_distance`).
+    """``(n, m)`` mean over blocks of ``sqrt(1 - BC)`` (see :func:`bhattacharyya_distance`), in the
+    dtype of the blocks' roots.
 
     The ``(n, m)`` element-wise steps run in place and fused where torch has the fused operation
     (``addcdiv`` gives ``1 - bc / norm`` in one pass): on one thread each pass over the matrix
@@ -267,13 +280,11 @@ def _distance_from_blocks(p: list[_SqrtBlock], q: list[_SqrtBlock]) -> torch.Ten
             qr = qb.root if not qb.unit else qb.root * qb.mass.sqrt()[:, None]
             bc = pr @ qr.T
             norm = torch.outer(pb.mass, qb.mass).sqrt_()
-            torch.addcdiv(_ONE, bc, norm, value=-1.0, out=bc)  # 1 - BC
+            torch.addcdiv(torch.ones((), dtype=bc.dtype), bc, norm, value=-1.0, out=bc)  # 1 - BC
         block = bc.clamp_min_(0.0).sqrt_()
         total = block if total is None else total.add_(block)
     return total.div_(len(p))
 
-
-_ONE = torch.ones((), dtype=torch.float64)
 
 
 class BhattacharyyaKNN:
@@ -445,10 +456,10 @@ class BhattacharyyaKNN:
         if q.shape[1] != self.n_bins_:
             raise ValueError(f"H has {q.shape[1]} bins but the classifier was fitted on {self.n_bins_}")
         slices = _block_slices(self.blocks, self.n_bins_)
-        # as bhattacharyya_distance(q as float32, references_, blocks), with the references'
-        # square roots and masses kept between queries (the references only change in fit)
-        query = _sqrt_blocks(q.to(torch.float32).to(torch.float64), slices, "H")
-        d = _distance_from_blocks(query, self._reference_blocks(slices)).to(torch.float32)
+        # as bhattacharyya_distance(q as float32, references_, blocks), float32 matrix passes
+        # included, with the references' square roots kept between queries (they change in fit)
+        query = _as_float32(_sqrt_blocks(q.to(torch.float32).to(torch.float64), slices, "H"))
+        d = _distance_from_blocks(query, self._reference_blocks(slices))
         k = min(int(self.k), d.shape[1])
         return torch.topk(d, k, dim=1, largest=False)
 
@@ -459,7 +470,7 @@ class BhattacharyyaKNN:
         cached = getattr(self, "_prepared", None)
         if cached is None or cached[0] is not self.references_ or cached[1] != bounds:
             refs = self.references_.to(torch.float64)
-            cached = (self.references_, bounds, _sqrt_blocks(refs, slices, "the references"))
+            cached = (self.references_, bounds, _as_float32(_sqrt_blocks(refs, slices, "the references")))
             self._prepared = cached
         return cached[2]
 

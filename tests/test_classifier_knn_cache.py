@@ -106,3 +106,21 @@ def test_a_query_without_mass_in_a_block_still_raises():
     bad[1, 6:] = 0.0
     with pytest.raises(ValueError, match=r"no mass in bins \[6, 10\)"):
         clf.predict_proba(bad)
+
+
+def test_tensor_distances_run_in_float32_close_to_the_float64_ones():
+    rng = np.random.default_rng(6)
+    P = _hist(rng, 80).astype(np.float32)
+    Q = np.vstack([_hist(rng, 60).astype(np.float32), P[:10]])
+    got = bhattacharyya_distance(torch.from_numpy(P), torch.from_numpy(Q), blocks=BLOCKS)
+    want = bhattacharyya_distance(P.astype(np.float64), Q.astype(np.float64), blocks=BLOCKS)
+    assert got.dtype == torch.float32
+    far = want > 1e-3  # away from identical rows, where sqrt(1 - BC) magnifies float32 rounding
+    np.testing.assert_allclose(got.numpy()[far], want[far], rtol=0, atol=1e-4)
+    assert (got[:10, 60:].diagonal() < 1e-3).all()  # a histogram against itself: near 0
+    # the kNN ranks the references as the float64 distances do, up to near-ties
+    clf = BhattacharyyaKNN(k=5, blocks=BLOCKS).fit(Q, rng.integers(0, 2, len(Q)))
+    _, idx = clf.kneighbors(P)
+    order64 = np.argsort(want, axis=1, kind="stable")[:, :5]
+    agree = (idx.numpy() == order64).mean()
+    assert agree > 0.97, agree
