@@ -42,7 +42,7 @@ from sklearn.metrics import roc_auc_score
 
 from bench._common import markdown_table, single_thread, write_json
 from bench.ycor_clustering import (
-    CACHE, ITERATIONS, PAPER_PURITY, RULER, VOID, FrameSet, block_frames, frame_features, resegmented_frames,
+    CACHE, PAPER_PURITY, VOID, FrameSet, _settings_key, block_frames, frame_features, resegmented_frames,
 )
 from bench.ycor_selfsupervised import TARGET_TPR, Settings, evaluate, tpr_at_fpr
 from perception.smoothing import superpixel_adjacency
@@ -111,7 +111,7 @@ def richer_blocks(rgb: np.ndarray, labels: np.ndarray, hist: np.ndarray) -> dict
 def richer_features(fs: FrameSet, verbose: bool = True) -> np.ndarray:
     """(N, B) the :func:`richer_blocks` of every cached superpixel of ``fs`` (re-segmented with the
     cache's SLIC settings, checked superpixel count by count), cached next to the feature cache."""
-    key = hashlib.sha1(repr((fs.size, fs.hist.shape, MAGNITUDE_EDGES.tolist(), RULER, ITERATIONS)).encode())
+    key = hashlib.sha1(repr((fs.size, fs.resolution, fs.hist.shape, _settings_key(), MAGNITUDE_EDGES.tolist())).encode())
     path = CACHE / f"ycor_richer_s{fs.size}_{key.hexdigest()[:12]}.npy"
     if path.exists():
         return np.load(path)

@@ -271,7 +271,7 @@ def resegmented_frames(fs: FrameSet):
     from perception import superpixels, ycor
 
     for f in dict.fromkeys(fs.frame.tolist()):
-        rgb, _ = ycor.load_frame(YCOR_ROOT, f, size=None if fs.resolution == (1024, 544) else fs.resolution)
+        rgb, _ = ycor.load_frame(YCOR_ROOT, f, size=fs.resolution)
         labels = superpixels.segment(rgb, size=fs.size, ruler=RULER, iterations=ITERATIONS)
         rows = np.flatnonzero(fs.frame == f)
         if int(labels.max()) + 1 != rows.size:

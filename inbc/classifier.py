@@ -286,7 +286,6 @@ def _distance_from_blocks(p: list[_SqrtBlock], q: list[_SqrtBlock]) -> torch.Ten
     return total.div_(len(p))
 
 
-
 class BhattacharyyaKNN:
     """k-nearest-neighbour traversability classifier on the Bhattacharyya distance.
 

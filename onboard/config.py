@@ -238,7 +238,7 @@ class LearnerSection:
     k: int = 5
     prior_weight: float = 10.0
     representation: str = "members"  # kNN references: "members" (samples, cluster-labelled) or "mean"
-    max_references: int = 1500  # members: at most this many (evenly spaced; non-traversable ones all kept)
+    max_references: int = 1500  # members: at most this many, evenly spaced per label, non-traversable ones up to half
     max_pending_samples: int = 2000  # kept while the projector warms up (oldest dropped)
     covariance_type: str = "auto"  # INBC's component model: "auto" (full/diagonal average), "full" (the paper), "diag"
     # INBC consolidates when adds + removes reach this x the held samples (0: never). 1, not INBC's

@@ -142,7 +142,7 @@ def load_frame(
         labels = im.copy()  # the palette index is the class
     if rgb.size != labels.size:
         raise ValueError(f"frame {frame_id}: rgb {rgb.size} and labels {labels.size} differ in size")
-    if size is not None:
+    if size is not None and tuple(int(v) for v in size) != rgb.size:  # the frame's own size: as loaded
         width, height = (int(v) for v in size)
         if width < 1 or height < 1:
             raise ValueError(f"size must be a positive (width, height), got {size}")

@@ -47,6 +47,11 @@ def test_load_frame_resizes_labels_with_nearest(root):
         np.bincount(full.ravel(), minlength=9) / full.size,
         atol=0.01,
     )
+    # asking for the frame's own size loads it as it is (no resampling pass)
+    rgb_full, _ = ycor.load_frame(root, 1106)
+    same_rgb, same = ycor.load_frame(root, 1106, size=full.shape[::-1])
+    np.testing.assert_array_equal(same_rgb, rgb_full)
+    np.testing.assert_array_equal(same, full)
 
 
 def test_missing_frame_and_bad_root(root, tmp_path):
