@@ -1,0 +1,111 @@
+"""Configurations side by side on the whole simulated drive, fed directly (deterministic).
+
+    python -m bench.drive_ab [--variant "perception.smoothing=0" ...] [--t-end 60] [--json drive_ab]
+
+Each ``--variant`` is a comma-separated list of ``section.key=value`` overrides of the default
+``onboard.config.Config`` (values are Python literals); the defaults always run first, as
+``default``. Every configuration gets its own ``onboard.pipeline.Pipeline`` and all of them are fed
+the same messages of ``onboard.sim.direct_drive`` one message at a time, in turn, so the machine's
+load falls on all of them alike. For each: the mean near-field AUC per drive segment and memory
+(``onboard.outputs.RunOutputs``, the table ``make demo`` prints) and the process CPU time spent in
+``Pipeline.feed`` per camera frame (all messages included: learning happens on the state
+messages). No drivers, no threads, no real-time pacing: this measures the pipeline, not the loop
+(``bench.loop`` does that).
+
+Prints markdown tables and writes ``bench/results/<json>.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import ast
+import tempfile
+import time
+from typing import Any
+
+from bench._common import SHARED_DATA, markdown_table, single_thread, write_json
+
+
+def parse_variant(text: str) -> dict[str, dict[str, Any]]:
+    """``"perception.smoothing=0, learner.consolidate=1.0"`` -> ``{"perception": {"smoothing": 0}, ...}``."""
+    out: dict[str, dict[str, Any]] = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        key, sep, value = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not sep or not dot or not section or not name:
+            raise ValueError(f"variant item {item!r}: expected section.key=value")
+        try:
+            parsed = ast.literal_eval(value.strip())
+        except (ValueError, SyntaxError):
+            parsed = value.strip()  # a bare string such as seeds
+        out.setdefault(section, {})[name] = parsed
+    return out
+
+
+def run(variants: dict[str, dict[str, dict[str, Any]]], t_end: float | None) -> dict:
+    from drivers.messages import CameraFrame
+    from onboard.config import Config
+    from onboard.outputs import RunOutputs
+    from onboard.pipeline import FrameMetrics, Pipeline
+    from onboard.sim import build_scene, direct_drive
+
+    base = Config()
+    scene = build_scene(base, ycor_root=SHARED_DATA / "ycor" / "train")
+    configs = {name: base.replace(**over) if over else base for name, over in variants.items()}
+    pipes = {name: Pipeline(cfg, scene.camera) for name, cfg in configs.items()}
+    outputs = {name: RunOutputs(tempfile.mkdtemp(prefix="drive_ab_"), [lr.name for lr in p.learners], video=False)
+               for name, p in pipes.items()}
+    cpu = dict.fromkeys(pipes, 0.0)
+    frames = 0
+    kwargs = {} if t_end is None else {"t_end": t_end}
+    for msg in direct_drive(scene, base, **kwargs):
+        frames += isinstance(msg, CameraFrame)
+        for name, pipe in pipes.items():
+            t0 = time.process_time()
+            out = pipe.feed(msg)
+            cpu[name] += time.process_time() - t0
+            for o in out:
+                if isinstance(o, FrameMetrics):
+                    outputs[name].add(o)
+    return {"frames": frames, "variants": {
+        name: {"overrides": variants[name], "cpu_ms_per_frame": cpu[name] / max(frames, 1) * 1e3,
+               "summary": outputs[name].summary()} for name in pipes}}
+
+
+def report(results: dict) -> str:
+    names = list(results["variants"])
+    first = results["variants"][names[0]]["summary"]["rows"]
+    keys = [(r["segment"], r["memory"]) for r in first]
+    headers = ["segment", "memory"] + [f"{n}: mean AUC (full frame)" for n in names]
+    rows = []
+    for i, (segment, memory) in enumerate(keys):
+        cells = []
+        for n in names:
+            r = results["variants"][n]["summary"]["rows"][i]
+            mean, full = r["mean_auc"], r["mean_auc_full_frame"]
+            cells.append("-" if mean is None else f"{mean:.3f} ({full:.3f})" if full is not None else f"{mean:.3f}")
+        rows.append([segment, memory] + cells)
+    cost = markdown_table(["variant", "overrides", "CPU ms per camera frame"],
+                          [[n, v["overrides"] or "-", v["cpu_ms_per_frame"]] for n, v in results["variants"].items()])
+    return (f"### Near-field AUC per segment, {results['frames']} camera frames\n\n" + markdown_table(headers, rows)
+            + "\n\n### Cost (Pipeline.feed, process CPU time)\n\n" + cost)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--variant", action="append", default=[],
+                    help='comma-separated section.key=value overrides, e.g. "perception.smoothing=0"')
+    ap.add_argument("--t-end", type=float, default=None, help="stop the drive at this time (s); default: all of it")
+    ap.add_argument("--json", default="drive_ab")
+    args = ap.parse_args(argv)
+    single_thread()
+    variants = {"default": {}}
+    for text in args.variant:
+        variants[text] = parse_variant(text)
+    results = run(variants, args.t_end)
+    print(report(results))
+    print(f"\nwrote {write_json(args.json, results)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
