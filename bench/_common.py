@@ -7,8 +7,9 @@ import platform
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED_DATA = Path(os.environ.get("INBC_SHARED_DATA", ROOT.parent / "shared" / "data"))
+from datasets.paths import PROJECT_ROOT as ROOT, SHARED_DATA  # noqa: F401 (re-exported)
+from onboard.tables import markdown_table  # noqa: F401 (re-exported)
+
 RESULTS = ROOT / "bench" / "results"
 
 
@@ -22,14 +23,6 @@ def single_thread() -> None:
     torch.set_num_threads(1)
     threadpool_limits(limits=1)  # process-wide from here on (not used as a context manager)
 
-
-def markdown_table(headers: list[str], rows: list[list[object]]) -> str:
-    def fmt(v: object) -> str:
-        return f"{v:.3f}" if isinstance(v, float) else str(v)
-
-    lines = ["| " + " | ".join(headers) + " |", "| " + " | ".join("---" for _ in headers) + " |"]
-    lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in rows]
-    return "\n".join(lines)
 
 
 def write_json(name: str, payload: dict) -> Path:

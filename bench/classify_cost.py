@@ -46,7 +46,8 @@ def run(repeats: int) -> list[dict]:
     import torch
 
     from inbc.classifier import bhattacharyya_distance
-    from perception import superpixels, ycor
+    from perception import superpixels
+    from datasets import ycor
     from perception.smoothing import smooth_probabilities, superpixel_adjacency
 
     rng = np.random.default_rng(0)

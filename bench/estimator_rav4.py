@@ -21,10 +21,10 @@ import numpy as np
 
 from bench._common import RESULTS, SHARED_DATA, markdown_table, single_thread, write_json
 from drivers.messages import ImuSample, WheelSpeeds
-from perception.estimator import EstimatorConfig, SpeedPoseEstimator, states_to_array
-from perception.events import EventDetector
-from perception.slip import SlipConfig
-from perception.state import TerrainEvent
+from estimation.estimator import EstimatorConfig, SpeedPoseEstimator, states_to_array
+from estimation.events import EventDetector
+from estimation.slip import SlipConfig
+from estimation.state import TerrainEvent
 
 RAV4_DIR = SHARED_DATA / "vehicle-logs" / "comma2k19-rav4"
 # The log's IMU axes are forward/right/down; the base frame is forward/left/up.

@@ -80,7 +80,7 @@ def timed(fn, *args, **kwargs):
 
 
 def pick_frames(root, n: int) -> list[int]:
-    from perception import ycor
+    from datasets import ycor
 
     blocks = ycor.blocks(root)
     per_block = max(1, n // len(blocks))
@@ -157,7 +157,7 @@ def feature_study(root, frames: list[int], size: int, k: int = 15) -> list[dict]
     from sklearn.metrics import balanced_accuracy_score, roc_auc_score
     from sklearn.neighbors import KNeighborsClassifier
 
-    from perception import ycor
+    from datasets import ycor
     from perception.features import FeatureConfig, superpixel_features
     from perception.superpixels import segment
 
@@ -232,7 +232,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     single_thread()
 
-    from perception import ycor
+    from datasets import ycor
     from perception.superpixels import fast_slic_available, segment
 
     root = SHARED_DATA / "ycor" / "train"

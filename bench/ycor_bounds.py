@@ -154,7 +154,7 @@ def _scores(p: np.ndarray, y: np.ndarray, row: np.ndarray) -> dict:
 
 
 def run(size: int, richer: bool, train_cap: int) -> dict:
-    from perception.ycor import traversability_table
+    from datasets.ycor import traversability_table
 
     fs = frame_features([size])[size]
     row = fs.centroid[:, 1] / fs.resolution[1]

@@ -7,7 +7,7 @@ Data: the 160 YCOR frames of ``../shared/data/ycor/train`` at their **native 102
 resize: 640x480 would change the aspect ratio), cut into SLIC superpixels of size ``s`` by
 ``perception.superpixels.segment`` and described by ``perception.features.superpixel_features``
 (concatenated per-block-normalized HSV and LBP histograms). A superpixel's class is the majority
-class of its pixels (``perception.ycor.superpixel_ground_truth``); superpixels whose class is void
+class of its pixels (``datasets.ycor.superpixel_ground_truth``); superpixels whose class is void
 (the ATV hood) are left out, every other class (puddle and obstacle included) is kept.
 
 Per size ``s``, ``--draws`` draws (seed = draw index) of ``--n-points`` random superpixels from all
@@ -169,17 +169,17 @@ def _source_key() -> str:
     ``--rebuild-cache`` to rebuild)."""
     import perception.features
     import perception.superpixels
-    import perception.ycor
+    import datasets.ycor
 
     h = hashlib.sha1()
-    for mod in (perception.superpixels, perception.features, perception.ycor):
+    for mod in (perception.superpixels, perception.features, datasets.ycor):
         h.update(Path(mod.__file__).read_bytes())
     return h.hexdigest()[:12]
 
 
 def block_frames() -> dict[str, list[int]]:
-    """YCOR's 8 blocks of neighbouring frames (``perception.ycor.blocks``), name -> frame ids."""
-    from perception import ycor
+    """YCOR's 8 blocks of neighbouring frames (``datasets.ycor.blocks``), name -> frame ids."""
+    from datasets import ycor
 
     return {name: [int(i) for i in ids] for name, ids in ycor.blocks(YCOR_ROOT).items()}
 
@@ -200,7 +200,8 @@ def frame_features(
         frames: frame ids (default: all 160).
         rebuild: ignore the cache and rebuild it.
     """
-    from perception import superpixels, ycor
+    from perception import superpixels
+    from datasets import ycor
 
     frames = list(frame_ids() if frames is None else frames)
     res_tag = "native" if resolution is None else f"{resolution[0]}x{resolution[1]}"
@@ -268,7 +269,8 @@ def resegmented_frames(fs: FrameSet):
     """Yield ``(frame id, rgb, superpixel labels, rows of fs)`` for each frame of ``fs``,
     re-segmented with the cache's SLIC settings (deterministic) and checked against the cached
     superpixel count, for what the cache does not keep (the label maps)."""
-    from perception import superpixels, ycor
+    from perception import superpixels
+    from datasets import ycor
 
     for f in dict.fromkeys(fs.frame.tolist()):
         rgb, _ = ycor.load_frame(YCOR_ROOT, f, size=fs.resolution)

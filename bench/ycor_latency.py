@@ -79,7 +79,8 @@ def frame_set(feat, sp: np.ndarray, classes: np.ndarray, foot: np.ndarray, band:
 
 def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> dict[str, list[float]]:
     from inbc import INBC, BhattacharyyaKNN
-    from perception import superpixels, ycor
+    from perception import superpixels
+    from datasets import ycor
     from perception.features import FeatureConfig, superpixel_features
     from perception.position import with_position
     from perception.projection import FeatureProjector

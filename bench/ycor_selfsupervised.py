@@ -42,7 +42,7 @@ carrying its INBC cluster's eq. 22 label), ``k=10``, distance weights, pseudo-vo
 distance. The sweep also runs the paper's plain vote over cluster means (``mean``, k=3, a=0) and
 an ablation without clusters (``samples``: each sample votes its own label).
 
-Scoring: ground truth of a superpixel = ``perception.ycor.traversability_of`` its majority class
+Scoring: ground truth of a superpixel = ``datasets.ycor.traversability_of`` its majority class
 (smooth trail, grass, rough trail traversable; obstacle, vegetation and sky not; void and puddle
 ignored). ROC AUC (``sklearn.metrics.roc_auc_score``, traversable = positive, one point per
 superpixel) per block and pooled over all blocks, and the TPR at 8% FPR: the highest TPR of a
@@ -140,7 +140,7 @@ def training_samples(fs: FrameSet, rows: np.ndarray, rng: np.random.Generator, s
     with its ground-truth traversability (ignored classes left out)."""
     gt = fs.gt[rows]
     if st.supervision == "oracle":
-        from perception.ycor import traversability_table
+        from datasets.ycor import traversability_table
 
         y = traversability_table().astype(np.int64)[gt]
         return rows[y >= 0], y[y >= 0]
@@ -245,7 +245,8 @@ def save_overlay(frame: int, p: np.ndarray, fs: FrameSet, path) -> bool:
     """Green/red overlay (``perception.overlay``) of a frame's scores; False if the re-segmentation
     does not reproduce the cached superpixels (then nothing is written)."""
     from bench.ycor_clustering import ITERATIONS, RULER, YCOR_ROOT
-    from perception import overlay, superpixels, ycor
+    from perception import overlay, superpixels
+    from datasets import ycor
 
     rgb, _ = ycor.load_frame(YCOR_ROOT, frame)
     sp = superpixels.segment(rgb, size=fs.size, ruler=RULER, iterations=ITERATIONS)
@@ -256,7 +257,7 @@ def save_overlay(frame: int, p: np.ndarray, fs: FrameSet, path) -> bool:
 
 
 def evaluate(fs: FrameSet, st: Settings, overlay_dir=None) -> dict:
-    from perception.ycor import traversability_table
+    from datasets.ycor import traversability_table
 
     trav = traversability_table().astype(np.int64)
     out: dict = {"settings": asdict(st), "size": fs.size, "blocks": {}}

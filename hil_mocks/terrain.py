@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from perception import ycor
+from datasets import ycor
 
 
 class Terrain(IntEnum):

@@ -145,7 +145,7 @@ class CanSection:
 
 @dataclass(frozen=True)
 class EstimatorSection:
-    """The EKF's IMU noise model (``perception.estimator.EstimatorConfig``; densities per sqrt(Hz)).
+    """The EKF's IMU noise model (``estimation.estimator.EstimatorConfig``; densities per sqrt(Hz)).
 
     The defaults match the simulated VN-100; a car-sized vehicle with vibration wants more
     (the estimator's own defaults, 0.3 and 0.05). Too much accel noise lets the wheel gate

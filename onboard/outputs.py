@@ -183,7 +183,7 @@ class RunOutputs:
                 "environment_changes": self.environment_changes()}
 
     def table(self, summary: dict[str, Any]) -> str:
-        from bench._common import markdown_table
+        from onboard.tables import markdown_table
 
         def f(v):
             return "-" if v is None else v

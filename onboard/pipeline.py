@@ -5,8 +5,8 @@ to the same outputs and a test can feed a drive faster than real time.
 
 What each message does:
 
-- ``ImuSample`` / ``WheelSpeeds`` / ``GnssFix``: the EKF (``perception.estimator``) turns it into
-  ``VehicleState``s; the event detector (``perception.events``) turns wheels and states into slip
+- ``ImuSample`` / ``WheelSpeeds`` / ``GnssFix``: the EKF (``estimation.estimator``) turns it into
+  ``VehicleState``s; the event detector (``estimation.events``) turns wheels and states into slip
   events; every state goes to the footprint labeller, which labels the superpixels of earlier
   frames the robot has now driven over (traversable samples).
 - ``BumperState``: the event detector confirms presses; each ``TerrainEvent`` (bumper or slip)
@@ -50,8 +50,8 @@ import torch
 from drivers.messages import BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds
 from inbc import INBC, BhattacharyyaKNN
 from onboard.config import Config
-from perception.estimator import EstimatorConfig, SpeedPoseEstimator
-from perception.events import EventDetector
+from estimation.estimator import EstimatorConfig, SpeedPoseEstimator
+from estimation.events import EventDetector
 from perception.features import FeatureConfig, SuperpixelFeatures, superpixel_features
 from perception.position import with_position
 from perception.footprint import FootprintConfig, FootprintLabeller
@@ -59,9 +59,9 @@ from perception.geometry import CameraModel
 from perception.memory import LabelledSample, MemoryWindow
 from perception.overlay import probability_map
 from perception.projection import FeatureProjector
-from perception.slip import SlipConfig
+from estimation.slip import SlipConfig
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
-from perception.state import TerrainEvent, VehicleState
+from estimation.state import TerrainEvent, VehicleState
 from perception.superpixels import segment
 
 __all__ = ["FrameMetrics", "FrameResult", "FrameTruth", "Learner", "Pipeline", "PipelineStats", "roc_auc",

@@ -85,7 +85,7 @@ def build_scene(config: Config, textures: TextureSet | None = None, ycor_root: P
                 camera: CameraModel | None = None) -> Scene:
     """World, route, camera and renderer for ``config.sim`` (textures from YCOR, cached)."""
     if textures is None:
-        from bench._common import SHARED_DATA
+        from datasets.paths import SHARED_DATA
 
         textures = load_textures(ycor_root or SHARED_DATA / "ycor" / "train")
     s, v = config.sim, config.vehicle

@@ -12,7 +12,7 @@ import torch
 from sklearn.decomposition import PCA
 from skimage.feature import local_binary_pattern
 
-from perception import ycor
+from datasets import ycor
 from perception.features import (
     SKIMAGE_LBP_METHOD,
     FeatureConfig,

@@ -15,7 +15,7 @@ from scipy.ndimage import binary_dilation, binary_erosion
 from perception.footprint import FootprintConfig, FootprintLabeller, PoseTrack
 from perception.geometry import CameraModel
 from perception.memory import NON_TRAVERSABLE, TRAVERSABLE
-from perception.state import EventKind, TerrainEvent, VehicleState
+from estimation.state import EventKind, TerrainEvent, VehicleState
 
 W, H, F = 640, 480, 400.0
 CAM_XYZ = (0.3, 0.0, 1.0)

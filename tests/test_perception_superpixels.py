@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from skimage.measure import label as connected_label
 
-from perception import ycor
+from datasets import ycor
 from perception.superpixels import fast_slic_available, relabel_connected, segment
 
 BACKENDS = [

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from drivers.messages import BumperState, ImuSample, WheelSpeeds
-from perception.estimator import EstimatorConfig, SpeedPoseEstimator
-from perception.events import BumperConfig, BumperDetector, EventDetector
-from perception.slip import SlipConfig
-from perception.state import EventKind, VehicleState
+from estimation.estimator import EstimatorConfig, SpeedPoseEstimator
+from estimation.events import BumperConfig, BumperDetector, EventDetector
+from estimation.slip import SlipConfig
+from estimation.state import EventKind, VehicleState
 
 COV = np.diag([0.01, 0.01, 1e-4, 0.02**2, 0.01, 1e-4])
 

@@ -1,6 +1,6 @@
 """Planar pose-and-speed estimator: an extended Kalman filter (filterpy) on IMU, wheels and GNSS.
 
-State (``perception.state.STATE_ORDER``)::
+State (``estimation.state.STATE_ORDER``)::
 
     x = [x, y, yaw, speed, accel_bias, gyro_bias]      (m, m, rad, m/s, m/s^2, rad/s)
 
@@ -46,7 +46,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import chi2
 
 from drivers.messages import GnssFix, ImuSample, WheelSpeeds
-from perception.state import STATE_ORDER, VehicleState
+from estimation.state import STATE_ORDER, VehicleState
 
 IX, IY, IYAW, IV, IBA, IBG = range(6)
 WHEEL_SIDE = (-1.0, 1.0, -1.0, 1.0)  # fl, fr, rl, rr: left wheels are inside a CCW turn

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from drivers.messages import GnssFix, ImuSample, WheelSpeeds
-from perception.estimator import (EstimatorConfig, SpeedPoseEstimator, estimate, lla_to_local,
+from estimation.estimator import (EstimatorConfig, SpeedPoseEstimator, estimate, lla_to_local,
                                   states_to_array)
-from perception.state import STATE_ORDER, VehicleState
+from estimation.state import STATE_ORDER, VehicleState
 
 TRACK = 0.5
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from drivers.messages import WheelSpeeds
-from perception.slip import SlipConfig, SlipDetector, slip_ratio
-from perception.state import EventKind, VehicleState
+from estimation.slip import SlipConfig, SlipDetector, slip_ratio
+from estimation.state import EventKind, VehicleState
 
 GOOD_COV = np.diag([0.01, 0.01, 1e-4, 0.02**2, 0.01, 1e-4])
 DT = 0.02  # 50 Hz wheel readings

@@ -10,8 +10,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from drivers.messages import BumperState, WheelSpeeds
-from perception.slip import SlipConfig, SlipDetector
-from perception.state import EventKind, TerrainEvent, VehicleState
+from estimation.slip import SlipConfig, SlipDetector
+from estimation.state import EventKind, TerrainEvent, VehicleState
 
 
 @dataclass(frozen=True)

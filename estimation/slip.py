@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 
 from drivers.messages import WheelSpeeds
-from perception.state import EventKind, TerrainEvent, VehicleState
+from estimation.state import EventKind, TerrainEvent, VehicleState
 
 WHEEL_NAMES = ("fl", "fr", "rl", "rr")
 WHEEL_SIDE = (-1.0, 1.0, -1.0, 1.0)

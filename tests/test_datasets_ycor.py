@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from perception import ycor
+from datasets import ycor
 
 
 @pytest.fixture(scope="module")

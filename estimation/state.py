@@ -2,7 +2,7 @@
 
 ``VehicleState`` is the estimator's output, one per accepted measurement or prediction step.
 Its ``cov`` (when set) is the filter's full covariance in the state order given by
-``STATE_ORDER``: ``(x, y, yaw, speed, accel_bias, gyro_bias)`` — see ``perception.estimator``.
+``STATE_ORDER``: ``(x, y, yaw, speed, accel_bias, gyro_bias)`` — see ``estimation.estimator``.
 """
 from __future__ import annotations
 
