@@ -2,30 +2,35 @@
 
     python -m onboard                       # = sim: the simulated drive (T1, T2, T3 and back)
     python -m onboard sim [--duration S] [--camera-fps F] [--model M] [--out DIR] [--config TOML]
-    python -m onboard run --config vehicle.toml [--model M] [--duration S]
+    python -m onboard run --config vehicle.toml [--model M] [--duration S] [--allow-missing]
     python -m onboard replay RECORDING [--out DIR]
 
 Every mode writes into the output directory (``out/`` by default): the overlay video, the MCAP
 recording (live modes), the model (``model.safetensors``, loadable with ``--model`` at the next
-start) and, when ground truth is present (the simulation), the paper's Figs. 7 and 8, ROC curves
-and ``summary.json``; the summary table is printed at the end.
+start; live modes also checkpoint it every ``output.checkpoint_s``), ``summary.json`` and, when
+ground truth is present (the simulation), the paper's Figs. 7 and 8 and ROC curves; the summary
+is printed at the end. SIGINT and SIGTERM finish the session the same way (exit 130 / 143); the
+exit codes are listed in :func:`main`.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
 
-from onboard.config import Config, config_from_dict, load_config, to_dict
+from onboard.config import Config, config_from_dict, load_config
+from onboard.service import EXIT_DEVICE_MISSING, EXIT_USAGE, StopSignals
+from onboard.session import LiveDevices, finish_session, log, model_path, run_live
 
 __all__ = ["main", "replay", "run_sim"]
 
 
 def _log(msg: str) -> None:
-    print(f"[onboard] {msg}", file=sys.stderr, flush=True)
+    log(msg)
 
 
 def _base_config(args: argparse.Namespace) -> Config:
@@ -47,87 +52,45 @@ def _base_config(args: argparse.Namespace) -> Config:
     return cfg.replace(**overrides) if overrides else cfg
 
 
-def _finish(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[str, Any]) -> dict[str, Any]:
-    summary = outputs.finish()
-    summary.update(extra)
-    model_path = Path(cfg.output.model)
-    model_path = model_path if model_path.is_absolute() else out_dir / model_path
-    try:
-        summary["model"] = str(pipeline.save_model(model_path))
-    except ValueError as exc:  # nothing learned (e.g. a drive too short to fit the projector)
-        summary["model"] = f"not saved: {exc}"
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
-    print(outputs.table(summary))
-    s = pipeline.stats
-    print(f"\nframes processed {summary['frames']}, labelling paused on {summary['paused_frames']}; "
-          f"samples +{s.samples_traversable} traversable / -{s.samples_non_traversable} non-traversable, "
-          f"{s.samples_discarded_stale} discarded while inputs were stale; events {s.events}")
-    if summary.get("frame_ms_median") is not None:
-        print(f"pipeline per frame: median {summary['frame_ms_median']:.0f} ms, p95 {summary['frame_ms_p95']:.0f} ms")
-    for key in ("fps", "latency_ms_median", "frames_dropped", "wall_s", "drivers", "faults"):
-        if key in summary:
-            print(f"{key}: {summary[key]}")
-    print("outputs: " + ", ".join(summary["files"] + [summary["model"]]))
-    return summary
-
-
-def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None) -> dict[str, Any]:
+def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None,
+            stop: threading.Event | None = None, resumed: bool = False) -> dict[str, Any]:
     """The simulated drive over the real drivers; returns the summary (also in ``summary.json``)."""
     import torch
 
     from drivers.base import MessageSink
-    from onboard.outputs import RunOutputs
-    from onboard.pipeline import Pipeline
-    from onboard.recording import Recorder
-    from onboard.runtime import Runtime
     from onboard.sim import SimFaults, SimulatedVehicle, build_scene
+    from onboard.wiring import required_devices
 
     torch.set_num_threads(1)
+    stop = stop if stop is not None else threading.Event()
     start = time.monotonic()
-    out_dir = Path(cfg.output.directory)
-    out_dir.mkdir(parents=True, exist_ok=True)
     _log("building the simulated world (YCOR textures, cached after the first run) ...")
     scene = build_scene(cfg)
+    if stop.is_set():
+        _log("stopped before the drive started: nothing written")
+        return {"mode": "sim", "exit_code": 0}
     drive_s = min(cfg.sim.max_duration_s, scene.route.length() / cfg.sim.speed_mps * 1.15 + 5)
     _log(f"world ready in {time.monotonic() - start:.1f} s; drive of about {drive_s:.0f} s "
          f"(route {scene.route.length():.0f} m at {cfg.sim.speed_mps} m/s), camera {cfg.sim.camera_fps:g} Hz")
-    pipeline = Pipeline(cfg, scene.camera)
+    pipeline = _pipeline(cfg, scene.camera, model, resumed)
     if model:
-        pipeline.load_model(model)
         _log(f"model loaded from {model}")
     sink = MessageSink(maxsize=200_000)
-    recorder = Recorder(out_dir / "drive.mcap", metadata={"config": json.dumps(to_dict(cfg)), "mode": "sim"}) \
-        if cfg.output.record else None
-    outputs = RunOutputs(out_dir, [lr.name for lr in pipeline.learners], video=cfg.output.video,
-                         video_every=cfg.output.video_every, fps=cfg.sim.camera_fps)
     use_faults = cfg.sim.faults if faults is None else faults
     vehicle = SimulatedVehicle(scene, cfg, sink, faults=SimFaults.default_for(drive_s) if use_faults else None,
                                max_duration_s=drive_s, seed=cfg.sim.seed)
-    runtime = Runtime(pipeline, sink, recorder=recorder, outputs=outputs, status=vehicle.status)
-    t_drive = time.monotonic()
-    try:
-        vehicle.start()
-        runtime.run(done=vehicle.done.is_set)
-    finally:
-        vehicle.stop()
-        if recorder is not None:
-            recorder.close()
-    wall = time.monotonic() - t_drive
-    lat = sorted(runtime.stats.latency_s)
-    extra = {
-        "mode": "sim", "wall_s": round(time.monotonic() - start, 1), "drive_s": round(vehicle.t_sim, 1),
-        "fps": round(runtime.stats.frames / max(wall, 1e-9), 2), "frames_rendered": vehicle.frames_rendered,
-        "frames_dropped": runtime.stats.frames_dropped,
-        "latency_ms_median": round(1e3 * lat[len(lat) // 2], 1) if lat else None,
-        "drivers": {n: d.stats.snapshot() for n, d in vehicle.drivers.items()},
-        "faults": vehicle.injected,
-        "recording": str(recorder.path) if recorder is not None else None,
-    }
-    return _finish(pipeline, outputs, out_dir, cfg, extra)
-
+    names = ["imu", "bumper", "wheels", *(["gnss"] if cfg.sim.gnss and cfg.gnss.enabled else []), "camera"]
+    devices = LiveDevices(
+        names=names, required=[d for d in required_devices(cfg) if d in names],
+        start=vehicle.start, stop=vehicle.stop, done=vehicle.done.is_set,
+        counters=lambda: {n: d.stats.snapshot() for n, d in vehicle.drivers.items()},
+        extra=lambda: {"wall_s": round(time.monotonic() - start, 1), "drive_s": round(vehicle.t_sim, 1),
+                       "frames_rendered": vehicle.frames_rendered, "faults": vehicle.injected},
+        fps=cfg.sim.camera_fps, duration_s=drive_s)
+    return run_live(cfg, pipeline, sink, devices, mode="sim", stop=stop)
 
 def replay(recording: str | Path, out_dir: str | Path | None = None, *, model: str | None = None,
-           collect: list | None = None) -> dict[str, Any]:
+           collect: list | None = None, stop: threading.Event | None = None) -> dict[str, Any]:
     """Feed a recording's inputs to a fresh pipeline (its recorded configuration); same outputs."""
     import torch
 
@@ -135,7 +98,7 @@ def replay(recording: str | Path, out_dir: str | Path | None = None, *, model: s
     from onboard.pipeline import Pipeline
     from onboard.recording import read_inputs, read_metadata
     from onboard.runtime import process
-    from onboard.sim import default_camera
+    from onboard.wiring import camera_model
 
     torch.set_num_threads(1)
     meta = read_metadata(recording)
@@ -143,7 +106,7 @@ def replay(recording: str | Path, out_dir: str | Path | None = None, *, model: s
     out = Path(out_dir) if out_dir is not None else Path(cfg.output.directory) / "replay"
     cfg = cfg.replace(output={"directory": str(out)})
     out.mkdir(parents=True, exist_ok=True)
-    pipeline = Pipeline(cfg, default_camera(cfg))
+    pipeline = Pipeline(cfg, camera_model(cfg))
     if model:
         pipeline.load_model(model)
     outputs = RunOutputs(out, [lr.name for lr in pipeline.learners], video=cfg.output.video,
@@ -151,77 +114,67 @@ def replay(recording: str | Path, out_dir: str | Path | None = None, *, model: s
     start = time.monotonic()
     last_report = start
     for msg in read_inputs(recording):
+        if stop is not None and stop.is_set():
+            _log(f"replay stopped by a signal after {pipeline.stats.messages} messages")
+            break
         outs = process(pipeline, msg, None, outputs)
         if collect is not None:
             collect.extend(outs)
         if time.monotonic() - last_report > 5.0:
             last_report = time.monotonic()
             _log(f"replay: {outputs.frames} frames, {pipeline.stats.messages} messages")
-    return _finish(pipeline, outputs, out, cfg, {"mode": "replay", "recording": str(recording),
+    return finish_session(pipeline, outputs, out, cfg, {"mode": "replay", "recording": str(recording),
                                                   "wall_s": round(time.monotonic() - start, 1)})
 
 
-def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None = None) -> dict[str, Any]:
-    """The loop on real hardware: the configured ports, CAN bus and camera, until Ctrl-C."""
+def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None = None,
+                allow_missing: bool = False, startup_timeout_s: float = 5.0,
+                stop: threading.Event | None = None, resumed: bool = False) -> dict[str, Any]:
+    """The loop on real hardware: the configured ports, CAN bus and camera, until ``duration``
+    or a stop signal. Every device is opened once first; a required one that cannot open ends
+    the run before it starts (``exit_code`` 3) unless ``allow_missing``."""
     import torch
 
     from drivers.base import MessageSink
-    from drivers.bumper import BumperConfig, BumperDriver
-    from drivers.camera import CameraDriver, ImageFolderSource, VideoCaptureSource
-    from drivers.can_wheels import CanWheelsConfig, CanWheelsDriver
-    from drivers.gnss import GnssConfig, GnssDriver
-    from drivers.vectornav import VectorNavConfig, VectorNavDriver
-    from onboard.outputs import RunOutputs
-    from onboard.pipeline import Pipeline
-    from onboard.recording import Recorder
-    from onboard.runtime import Runtime
-    from onboard.sim import default_camera
+    from onboard.preflight import check_devices, silence_hint
+    from onboard.wiring import build_drivers, camera_model, device_targets, required_devices
 
     torch.set_num_threads(1)
-    out_dir = Path(cfg.output.directory)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    camera = default_camera(cfg)
-    pipeline = Pipeline(cfg, camera)
-    if model:
-        pipeline.load_model(model)
+    stop = stop if stop is not None else threading.Event()
+    camera = camera_model(cfg)
+    pipeline = _pipeline(cfg, camera, model, resumed)
     sink = MessageSink(maxsize=200_000)
-    c = cfg
-    can_kw: dict[str, Any] = {"channel": c.can.channel, "interface": c.can.interface, "name": "wheels",
-                              "ticks_per_rev": float(c.vehicle.ticks_per_rev), "wheel_radius_m": c.vehicle.wheel_radius_m,
-                              "stale_timeout_s": c.can.stale_timeout_s}
-    if c.can.dbc:
-        can_kw["dbc"] = c.can.dbc
-    drivers = [
-        VectorNavDriver(VectorNavConfig(port=c.imu.port, baudrate=c.imu.baudrate, stale_timeout_s=c.imu.stale_timeout_s), sink=sink),
-        BumperDriver(BumperConfig(port=c.bumper.port, baudrate=c.bumper.baudrate,
-                                  stale_timeout_s=c.bumper.stale_timeout_s, emit_every_message=True), sink=sink),
-        CanWheelsDriver(CanWheelsConfig(**can_kw), sink=sink),
-    ]
-    if c.gnss.enabled:
-        drivers.append(GnssDriver(GnssConfig(port=c.gnss.port, baudrate=c.gnss.baudrate), sink=sink))
-    src = c.camera.source
-    source = (VideoCaptureSource(int(src), width=camera.width, height=camera.height, fps=c.camera.fps) if src.isdigit()
-              else ImageFolderSource(src, fps=c.camera.fps) if Path(src).is_dir() else VideoCaptureSource(src, fps=c.camera.fps))
-    drivers.append(CameraDriver(source, sink=sink))
-    recorder = Recorder(out_dir / "drive.mcap", metadata={"config": json.dumps(to_dict(cfg)), "mode": "run"}) \
-        if cfg.output.record else None
-    outputs = RunOutputs(out_dir, [lr.name for lr in pipeline.learners], video=cfg.output.video,
-                         video_every=cfg.output.video_every, fps=c.camera.fps)
-    runtime = Runtime(pipeline, sink, recorder=recorder, outputs=outputs)
-    end = None if duration is None else time.monotonic() + duration
-    try:
-        for d in drivers:
-            d.start()
-        runtime.run(done=lambda: end is not None and time.monotonic() >= end)
-    except KeyboardInterrupt:
-        _log("stopping (Ctrl-C)")
-    finally:
-        for d in drivers:
-            d.stop()
-        if recorder is not None:
-            recorder.close()
-    return _finish(pipeline, outputs, out_dir, cfg, {"mode": "run", "drivers": {d.name: d.stats.snapshot() for d in drivers}})
+    drivers = build_drivers(cfg, sink, camera=camera)
+    targets = device_targets(cfg)
+    required = [d for d in required_devices(cfg) if d in drivers]
+    problems = check_devices(drivers, targets, cfg)
+    for name, problem in problems.items():
+        _log(("" if name in required else "(optional) ") + problem.line())
+    missing = [n for n in problems if n in required]
+    if missing and not allow_missing:
+        _log(f"stopping: {', '.join(missing)} cannot open (exit {EXIT_DEVICE_MISSING}; "
+             "--allow-missing runs without them)")
+        return {"mode": "run", "exit_code": EXIT_DEVICE_MISSING, "cannot_open": {n: vars(p) for n, p in problems.items()}}
+    _log("devices open: " + ", ".join(f"{n} {t.where}" for n, t in targets.items() if n not in problems))
+    t0: list[float] = []
 
+    def start() -> None:
+        t0.append(time.monotonic())
+        for d in drivers.values():
+            d.start()
+
+    def stop_all() -> None:
+        for d in drivers.values():
+            d.stop()
+
+    devices = LiveDevices(
+        names=list(drivers), required=required, start=start, stop=stop_all,
+        done=lambda: duration is not None and bool(t0) and time.monotonic() - t0[0] >= duration,
+        counters=lambda: {n: d.stats.snapshot() for n, d in drivers.items()},
+        extra=lambda: {"cannot_open": {n: vars(p) for n, p in problems.items()}} if problems else {},
+        hint=lambda device: silence_hint(targets[device], cfg), fps=cfg.camera.fps, duration_s=duration)
+    return run_live(cfg, pipeline, sink, devices, mode="run", stop=stop, allow_missing=allow_missing,
+                    startup_timeout_s=startup_timeout_s)
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="inbc-onboard", description=__doc__.split("\n\n")[0],
@@ -235,7 +188,11 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--no-faults", action="store_true", help="no IMU stall, bumper unplug, CAN garbage")
     run = sub.add_parser("run", help="on a vehicle: drivers from the configuration")
     run.add_argument("--config", required=True, help="vehicle.toml (see onboard/vehicle.example.toml)")
-    run.add_argument("--duration", type=float, help="stop after this many seconds (default: Ctrl-C)")
+    run.add_argument("--duration", type=float, help="stop after this many seconds (default: SIGINT/SIGTERM)")
+    run.add_argument("--allow-missing", action="store_true",
+                     help="keep going when a required device cannot open or never delivers (default: exit 3 / 4)")
+    run.add_argument("--startup-timeout", type=float, default=5.0, metavar="S",
+                     help="a required device silent this long after the start never delivered (default 5)")
     rep = sub.add_parser("replay", help="feed a recording to a fresh pipeline: the same outputs")
     rep.add_argument("recording", help="an MCAP file written by sim or run")
     for p in (sim, run, rep):
@@ -244,24 +201,68 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--no-video", action="store_true", help="do not write the overlay video")
     for p in (sim, run):
         p.add_argument("--no-record", action="store_true", help="do not write the MCAP recording")
+        p.add_argument("--resume", action="store_true",
+                       help="start from the model at output.model when there is one (the last checkpoint)")
     return ap
 
 
+def _pipeline(cfg: Config, camera, model: str | None, resumed: bool):
+    """The pipeline, from ``model`` when given. A resumed checkpoint that does not load is moved
+    aside to ``NAME.bad`` (and said so) and the run starts afresh, so a service is not stuck
+    restarting on a damaged file; a ``--model`` that does not load stops the run."""
+    import os
+
+    from onboard.wiring import build_pipeline
+
+    try:
+        return build_pipeline(cfg, camera, model)
+    except Exception as exc:  # noqa: BLE001 - any damage to a resumed file is handled the same way
+        if not (resumed and model):
+            raise
+        bad = Path(model).with_name(Path(model).name + ".bad")
+        os.replace(model, bad)
+        _log(f"{model} does not load ({str(exc).splitlines()[0][:120]}): moved to {bad.name}, starting afresh")
+        return build_pipeline(cfg, camera, None)
+
+
+def _resumed(cfg: Config, args: argparse.Namespace) -> str | None:
+    """``--model``, or with ``--resume`` the model at ``output.model`` when it exists."""
+    if args.model or not args.resume:
+        return args.model
+    path = model_path(cfg, Path(cfg.output.directory))
+    if path.is_file():
+        _log(f"resuming from {path}")
+        return str(path)
+    _log(f"--resume: no model at {path} yet, starting afresh")
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Exit codes: 0 the session finished (its duration, the route, the recording's end);
+    2 a bad configuration, argument or input file; 3 a required device cannot open at start-up;
+    4 a required device opened but never delivered (3 and 4: not with ``--allow-missing``);
+    130 / 143 (128 + the signal) the session was finished early by SIGINT / SIGTERM."""
     args = _parser().parse_args(argv)
     if args.command is None:  # the embedded default
         args = _parser().parse_args(["sim", *(argv or [])])
-    try:
-        if args.command == "replay":
-            replay(args.recording, args.out, model=args.model)
-        elif args.command == "run":
-            run_vehicle(_base_config(args), model=args.model, duration=args.duration)
-        else:
-            run_sim(_base_config(args), model=args.model, faults=not args.no_faults)
-    except ValueError as exc:
-        print(f"inbc-onboard: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
+    with StopSignals(say=_log) as signals:
+        try:
+            if args.command == "replay":
+                replay(args.recording, args.out, model=args.model, stop=signals.stopping)
+                code = 0
+            elif args.command == "run":
+                cfg = _base_config(args)
+                code = run_vehicle(cfg, model=_resumed(cfg, args), duration=args.duration,
+                                   allow_missing=args.allow_missing, startup_timeout_s=args.startup_timeout,
+                                   stop=signals.stopping, resumed=args.resume and not args.model)["exit_code"]
+            else:
+                cfg = _base_config(args)
+                code = run_sim(cfg, model=_resumed(cfg, args), faults=not args.no_faults,
+                               stop=signals.stopping, resumed=args.resume and not args.model)["exit_code"]
+        except ValueError as exc:
+            print(f"inbc-onboard: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+    return signals.exit_code if signals.exit_code is not None else code
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -295,10 +295,12 @@ class OutputSection:
     video: bool = True
     video_every: int = 1  # write every n-th processed frame to the overlay video
     model: str = "model.safetensors"  # saved at the end, inside ``directory`` unless absolute
+    checkpoint_s: float = 60.0  # live modes also save the model this often (0: only at the end)
 
     def check(self, p: str) -> None:
         if not self.directory:
             raise ValueError(f"{p}.directory must be non-empty")
+        _non_negative(f"{p}.checkpoint_s", self.checkpoint_s)
         if self.video_every < 1:
             raise ValueError(f"{p}.video_every must be >= 1, got {self.video_every}")
 

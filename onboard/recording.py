@@ -16,6 +16,7 @@ topic                        schema                     content
 ``/overlay``                 ``foxglove.CompressedImage``  the traversability overlay (output)
 ``/traversability/grid``     ``foxglove.Grid``          bird's-eye p(traversable), base frame (output)
 ``/metrics``                 ``inbc.FrameMetrics``      per-frame AUC per learner (output)
+``/health``                  ``inbc.Health``            devices (state, rate, staleness), CPU per frame (output)
 ===========================  =========================  ==============================================
 
 Inputs are written in the order the pipeline consumed them (``sequence`` counts them), so replay
@@ -189,6 +190,10 @@ class Recorder:
         self._add("/metrics", "inbc.FrameMetrics", {
             "frame_id": m.frame_id, "t": m.t, "environment": m.environment, "auc": m.auc,
             "n": int(m.y.size), "positives": int(m.y.sum())}, m.t)
+
+    def write_health(self, record: dict) -> None:
+        """The runtime's health record (``onboard.health.DeviceMonitor.health``) on ``/health``."""
+        self._add("/health", "inbc.Health", record, float(record["t"]))
 
     def close(self) -> None:
         if not self.closed:
