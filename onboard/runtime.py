@@ -33,9 +33,11 @@ import torch
 
 from drivers.base import MessageSink
 from drivers.messages import CameraFrame
+from onboard.health import fmt_eta
 from onboard.outputs import RunOutputs
 from onboard.pipeline import FrameMetrics, FrameResult, FrameTruth, Pipeline
 from onboard.recording import Recorder, decode_jpeg, encode_jpeg
+from onboard.supervisor import Supervisor
 
 __all__ = ["Runtime", "RuntimeStats", "presegment", "process"]
 
@@ -107,19 +109,28 @@ STDERR: Any = object()
 
 
 class Runtime:
-    """Runs the pipeline on messages from ``sink`` until ``done()`` or ``stop()``."""
+    """Runs the pipeline on messages from ``sink`` until ``done()`` or ``stop()``.
+
+    ``supervisor`` (:class:`~onboard.supervisor.Supervisor`): sees every message and output and
+    is ticked once per loop turn (device events, health, checkpoints, the watchdog); the loop
+    ends when it says so (a stop signal, a required device silent). ``duration_s``: the run's
+    expected length, for the progress line's ETA.
+    """
 
     def __init__(self, pipeline: Pipeline, sink: MessageSink, *, recorder: Recorder | None = None,
                  outputs: RunOutputs | None = None, clock: Callable[[], float] = time.monotonic,
                  progress: TextIO | None = STDERR, progress_every_s: float = 2.0,
                  status: Callable[[], str] | None = None, collect: list | None = None,
-                 presegment: bool = True) -> None:
+                 presegment: bool = True, supervisor: Supervisor | None = None,
+                 duration_s: float | None = None) -> None:
         self.pipeline, self.sink, self.recorder, self.outputs = pipeline, sink, recorder, outputs
         self.presegment = presegment
         self.clock = clock
         self.progress = sys.stderr if progress is STDERR else progress
         self.progress_every_s = progress_every_s
-        self.status = status
+        self.status = status  # not printed (the progress line is kept short); kept for callers
+        self.supervisor = supervisor
+        self.duration_s = duration_s
         self.collect = collect  # when given, every pipeline output is appended to it
         self.stats = RuntimeStats()
         self._stop = False
@@ -153,8 +164,10 @@ class Runtime:
                 workers.shutdown(wait=True)
 
     def _run(self, done: Callable[[], bool], drain_s: float, workers: ThreadPoolExecutor | None) -> RuntimeStats:
-        last_report = self.clock()
+        self._t_start = self.clock()
+        last_report = self._t_start
         finishing_at: float | None = None
+        sup = self.supervisor
         while not self._stop:
             if finishing_at is None and done():
                 finishing_at = self.clock() + drain_s  # let the last messages in flight arrive
@@ -163,6 +176,8 @@ class Runtime:
             try:
                 first = self.sink.get(timeout=0.05)
             except queue.Empty:
+                if sup is not None and sup.tick(0, self.line()):
+                    break
                 continue
             batch = self._select([first, *self.sink.drain()])
             frame = next((m for m in batch if isinstance(m, CameraFrame)), None)  # the one kept
@@ -171,11 +186,15 @@ class Runtime:
                 ahead = workers.submit(presegment, self.pipeline, frame, self.recorder)
             for msg in batch:
                 self.stats.messages += 1
+                if sup is not None:
+                    sup.on_message(msg)
                 pre = _result(ahead) if ahead is not None and msg is frame else None
                 outs = process(self.pipeline, msg, self.recorder, self.outputs, pre, self.stats)
                 if self.collect is not None:
                     self.collect.extend(outs)
                 for out in outs:
+                    if sup is not None:
+                        sup.on_output(out)
                     if isinstance(out, FrameResult):
                         self.stats.frames += 1
                         self.stats.latency_s.append(self.clock() - out.t)
@@ -183,18 +202,28 @@ class Runtime:
             if self.progress is not None and now - last_report >= self.progress_every_s:
                 last_report = now
                 self.report()
+            if sup is not None and sup.tick(len(self.sink), self.line()):
+                break
         return self.stats
 
-    def report(self) -> None:
+    def line(self) -> str:
+        """The progress line (under 120 characters): elapsed of the total and the ETA where the
+        duration is known, frames (dropped), samples, the latest AUC per memory, health."""
         p = self.pipeline
-        auc = ""
+        elapsed = self.clock() - getattr(self, "_t_start", self.clock())
+        parts = [f"t {fmt_eta(elapsed, self.duration_s)}",
+                 f"frames {self.stats.frames} (-{self.stats.frames_dropped})",
+                 f"samples +{p.stats.samples_traversable}/-{p.stats.samples_non_traversable}"]
         if self.outputs is not None and self.outputs.metrics:
             m = self.outputs.metrics[-1]
-            auc = f" {m.environment} AUC " + " ".join(
-                f"{k}={'-' if v is None else f'{v:.2f}'}" for k, v in m.auc.items())
-        held = " ".join(f"{lr.name}:{len(lr.memory)}/{lr.n_clusters}c" for lr in p.learners)
-        extra = f" | {self.status()}" if self.status is not None else ""
-        print(f"[onboard] frames {self.stats.frames} (dropped {self.stats.frames_dropped}) "
-              f"samples +{p.stats.samples_traversable}/-{p.stats.samples_non_traversable} "
-              f"events {p.stats.events} held {held}{auc}"
-              f"{' PAUSED' if p.labelling_paused else ''}{extra}", file=self.progress, flush=True)
+            parts.append(f"{m.environment} AUC " + " ".join(
+                f"{k}:{'-' if v is None else f'{v:.2f}'}" for k, v in m.auc.items()))
+        health = self.supervisor.health_text() if self.supervisor is not None else ""
+        if health:
+            parts.append(health)
+        if p.labelling_paused:
+            parts.append("PAUSED")
+        return " | ".join(parts)[:110]
+
+    def report(self) -> None:
+        print(f"[onboard] {self.line()}", file=self.progress, flush=True)

@@ -103,6 +103,7 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
              "drivers": devices.counters(), **monitor.summary(), "health_records": supervisor.health_records,
              "checkpoints": supervisor.checkpointer.saved,
              "recording": str(recorder.path) if recorder is not None else None, **devices.extra()}
+    extra["stopped_by_signal"] = stop.is_set()
     extra["exit_code"] = supervisor.exit_code or 0
     return finish_session(pipeline, outputs, out_dir, cfg, extra)
 
@@ -116,7 +117,8 @@ def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[st
     except ValueError as exc:  # nothing learned (e.g. a drive too short to fit the projector)
         summary["model"] = f"not saved: {exc}"
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
-    print(outputs.table(summary))
+    if outputs.metrics:  # ground truth (the simulation, its replays): the AUC table
+        print(outputs.table(summary))
     s = pipeline.stats
     print(f"\nframes processed {summary['frames']}, labelling paused on {summary['paused_frames']} "
           f"({summary.get('labelling_pauses', 0)} pauses); samples +{s.samples_traversable} traversable / "

@@ -41,6 +41,7 @@ from hil_mocks.terrain import Terrain, TextureSet, load_textures, traversable_ma
 from hil_mocks.vehicle import VehicleGeometry, VehicleSimulator, VehicleTruth
 from hil_mocks.world import Route, TerrainWorld, build_route_world
 from onboard.config import Config
+from onboard.wiring import build_drivers, camera_model
 from onboard.pipeline import FrameTruth
 from perception.geometry import CameraModel
 
@@ -75,10 +76,8 @@ class Scene:
 
 
 def default_camera(config: Config) -> CameraModel:
-    from calibration import default_camera_info, default_extrinsics
-
-    c = config.camera
-    return CameraModel.from_files(c.camera_info or default_camera_info(), c.extrinsics or default_extrinsics())
+    """The camera of ``config`` (:func:`onboard.wiring.camera_model`; kept for callers of this name)."""
+    return camera_model(config)
 
 
 def build_scene(config: Config, textures: TextureSet | None = None, ycor_root: Path | None = None,
@@ -323,10 +322,6 @@ class SimulatedVehicle:
     # -- wiring -----------------------------------------------------------------------------------
 
     def _build(self) -> None:
-        from drivers.bumper import BumperConfig as BumperDriverConfig, BumperDriver
-        from drivers.can_wheels import CanWheelsConfig, CanWheelsDriver
-        from drivers.gnss import GnssConfig, GnssDriver
-        from drivers.vectornav import VectorNavConfig, VectorNavDriver
         from hil_mocks.encoder_ecu import EncoderEcu
         from hil_mocks.faults import Fault, FaultKind, FaultSchedule
         from hil_mocks.pty_device import PtyDevice
@@ -363,18 +358,11 @@ class SimulatedVehicle:
                               ticks_per_rev=float(v.ticks_per_rev), wheel_radius_m=v.wheel_radius_m)
         self._closers.append(self.ecu.close)
 
-        sink = self.sink
-        self.drivers["imu"] = VectorNavDriver(VectorNavConfig(port=devices["imu"].path,
-                                                              stale_timeout_s=c.imu.stale_timeout_s), sink=sink)
-        self.drivers["bumper"] = BumperDriver(BumperDriverConfig(port=devices["bumper"].path,
-                                                                 stale_timeout_s=c.bumper.stale_timeout_s,
-                                                                 emit_every_message=True), sink=sink)
-        if "gnss" in self.emulators:
-            self.drivers["gnss"] = GnssDriver(GnssConfig(port=devices["gnss"].path), sink=sink)
-        self.drivers["wheels"] = CanWheelsDriver(CanWheelsConfig(
-            channel=self.channel, interface="virtual", ticks_per_rev=float(v.ticks_per_rev),
-            wheel_radius_m=v.wheel_radius_m, stale_timeout_s=c.can.stale_timeout_s, name="wheels",
-            emit_ticks=False), sink=sink)
+        # the drivers are wired as on a real vehicle (onboard.wiring), only the ports and the bus differ
+        ports = {"imu": {"port": devices["imu"].path}, "bumper": {"port": devices["bumper"].path},
+                 "gnss": {"port": devices["gnss"].path, "enabled": "gnss" in self.emulators},
+                 "can": {"interface": "virtual", "channel": self.channel}}
+        self.drivers.update(build_drivers(c.replace(**ports), self.sink))
 
     def prerender(self) -> PrerenderedCamera:
         """Render the drive's frames now (``camera_source="prerendered"``; ``start()`` calls it)."""

@@ -14,6 +14,7 @@ from hil_mocks.encoder_ecu import EncoderEcu
 from hil_mocks.faults import Fault, FaultKind, FaultSchedule
 from hil_mocks.pty_device import PtyDevice
 from hil_mocks.serial_emulators import BumperEmulator, ImuEmulator
+import onboard.runtime  # noqa: F401 - imported now, so that a run starts within a second of its devices
 from onboard.cli import main
 from onboard.config import Config
 from onboard.preflight import explain
@@ -24,7 +25,7 @@ from onboard.wiring import device_targets
 @contextlib.contextmanager
 def vehicle(tmp_path, *, imu: str = "ok", can: str = "virtual"):
     """Emulated devices and a configuration for them. ``imu``: "ok", "silent" (the port exists,
-    nothing is sent), "stall" (2 s without a message from 1.5 s on) or "missing" (no such port).
+    nothing is sent), "stall" (2 s without a message from 3 s on) or "missing" (no such port).
     ``can``: "virtual" (the encoder ECU on python-can's virtual bus) or "socketcan"."""
     frames = tmp_path / "frames"
     frames.mkdir()
@@ -39,7 +40,7 @@ def vehicle(tmp_path, *, imu: str = "ok", can: str = "virtual"):
                                              wheel_radius_m=0.15))
         stack.enter_context(BumperEmulator(bumper))
         if imu in ("ok", "stall"):
-            faults = FaultSchedule([Fault(FaultKind.STALL, 1.5, 2.0)]) if imu == "stall" else None
+            faults = FaultSchedule([Fault(FaultKind.STALL, 3.0, 2.0)]) if imu == "stall" else None
             stack.enter_context(ImuEmulator(imu_dev, rate_hz=100.0, faults=faults))
         ecu.start()
         config = tmp_path / "vehicle.toml"
@@ -106,7 +107,7 @@ def test_a_device_that_never_delivers_ends_the_run(tmp_path, capsys):
         code = main(["run", "--config", str(config), "--duration", "6", "--startup-timeout", "1.5"])
     err = capsys.readouterr().err
     assert code == EXIT_DEVICE_SILENT
-    line = next(ln for ln in err.splitlines() if "imu has sent nothing" in ln)
+    line = next(ln for ln in err.splitlines() if "imu has sent nothing in" in ln)
     assert "exit 4" in line and "baudrate" in line
     summary = _summary(tmp_path)  # the session is still finished
     assert summary["never_delivered"] == ["imu"] and summary["exit_code"] == EXIT_DEVICE_SILENT
@@ -127,7 +128,7 @@ def test_allow_missing_keeps_going(tmp_path, capsys):
 
 def test_a_device_that_goes_stale_mid_run_is_printed_and_counted(tmp_path, capsys):
     with vehicle(tmp_path, imu="stall") as config:
-        assert main(["run", "--config", str(config), "--duration", "6"]) == 0
+        assert main(["run", "--config", str(config), "--duration", "7"]) == 0
     out = capsys.readouterr()
     lines = out.err.splitlines()
     stale = [i for i, ln in enumerate(lines) if re.search(r"\bimu STALE: no valid message for", ln)]
@@ -141,4 +142,4 @@ def test_a_device_that_goes_stale_mid_run_is_printed_and_counted(tmp_path, capsy
     assert re.search(r"^\| driver \| messages \|", out.out, re.M) and "{'messages'" not in out.out
     progress = [ln for ln in lines if ln.startswith("[onboard] t ")]
     assert progress and all(len(ln) < 120 for ln in progress)
-    assert all(re.search(r"t \d+/6 s ETA \d+ s", ln) for ln in progress)
+    assert all(re.search(r"t \d+/7 s ETA \d+ s", ln) for ln in progress)
