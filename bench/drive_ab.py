@@ -45,7 +45,8 @@ def run(variants: dict[str, dict[str, dict[str, Any]]], t_end: float | None) -> 
     from drivers.messages import CameraFrame
     from onboard.config import Config
     from onboard.outputs import RunOutputs
-    from onboard.pipeline import FrameMetrics, Pipeline
+    from onboard.evaluation import FrameMetrics
+    from onboard.pipeline import Pipeline
     from onboard.sim import build_scene, direct_drive
 
     base = Config()

@@ -17,7 +17,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from onboard.pipeline import FrameMetrics, FrameResult
+from onboard.evaluation import FrameMetrics, finite_auc
+from onboard.pipeline import FrameResult
 from perception.overlay import overlay
 
 __all__ = ["RunOutputs", "compose_view", "grid_image"]
@@ -153,8 +154,6 @@ class RunOutputs:
         """Per drive segment and learner: frames, mean/median per-frame AUC, pooled AUC, full-frame
         AUC, and ``adapt_s``: seconds from entering the segment until a 3-frame running mean of the
         AUC first reaches ``adapt_auc``."""
-        from sklearn.metrics import roc_auc_score
-
         rows = []
         for label, ms in [*self.segments(), ("all", self.metrics)]:
             for name in self.learners:
@@ -163,8 +162,7 @@ class RunOutputs:
                 fulls = [m.auc_full[name] for m in ms if m.auc_full.get(name) is not None]
                 y = np.concatenate([m.y for m in ms]) if ms else np.zeros(0)
                 p = np.concatenate([m.p[name] for m in ms]) if ms else np.zeros(0)
-                keep = np.isfinite(p)
-                pooled = float(roc_auc_score(y[keep], p[keep])) if keep.any() and len(set(y[keep])) == 2 else None
+                pooled = finite_auc(y, p)
                 adapt = None
                 if label != "all" and len(aucs) >= 3:
                     run = np.convolve(aucs, np.ones(3) / 3, mode="valid")

@@ -18,9 +18,10 @@ What each message does:
   ``perception.smoothing`` is the neighbours' share, 0 turns it off); the frame is
   handed to the labeller for later labelling. Out comes a :class:`FrameResult`: per-superpixel
   p(traversable) per learner, the primary learner's bird's-eye grid in the base frame.
-- ``FrameTruth`` (simulation only, sent right after its frame): scores that frame's map against
-  the rendered ground truth (:class:`FrameMetrics`, ROC AUC per learner on superpixels, sky
-  ignored).
+- ``SegmentedFrame``: a ``CameraFrame`` with its superpixels computed ahead; as the frame.
+- ``FrameTruth`` (simulation only, sent right after its frame): the evaluator
+  (``onboard.evaluation``) scores that frame's map against the rendered ground truth
+  (``FrameMetrics``, ROC AUC per learner on superpixels, sky ignored).
 - ``DeviceStatus``: link states. Labelling pauses (new samples are discarded, counted in
   ``stats``) while a device in ``perception.require_fresh`` is stale or disconnected, by its
   driver's word or because its last message is older than ``stale_after_s`` in message time.
@@ -48,39 +49,26 @@ import numpy as np
 import torch
 
 from drivers.messages import BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds
-from inbc import INBC, BhattacharyyaKNN
-from onboard.config import Config
 from estimation.estimator import EstimatorConfig, SpeedPoseEstimator
 from estimation.events import EventDetector
+from estimation.slip import SlipConfig
+from estimation.state import VehicleState
+from inbc import INBC
+from onboard.config import Config
+from onboard.evaluation import Evaluator, FrameTruth
+from onboard.learner import Learner
 from perception.features import FeatureConfig, SuperpixelFeatures, superpixel_features
-from perception.position import with_position
 from perception.footprint import FootprintConfig, FootprintLabeller
 from perception.geometry import CameraModel
-from perception.memory import LabelledSample, MemoryWindow
+from perception.grid import GroundGrid
+from perception.memory import LabelledSample
 from perception.overlay import probability_map
+from perception.position import with_position
 from perception.projection import FeatureProjector
-from estimation.slip import SlipConfig
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
-from estimation.state import TerrainEvent, VehicleState
 from perception.superpixels import segment
 
-__all__ = ["FrameMetrics", "FrameResult", "FrameTruth", "Learner", "Pipeline", "PipelineStats", "roc_auc",
-           "superpixel_truth"]
-
-IGNORE = -1
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class FrameTruth:
-    """Ground truth of a camera frame (simulation): ``traversable`` ``(H, W)`` int8, 1 traversable,
-    0 not, -1 ignored (sky); ``environment`` the stretch of the world (T1, T2, T3)."""
-
-    t_host: float
-    frame_id: int
-    traversable: np.ndarray = field(repr=False)
-    environment: str = ""
-    source: str = "truth"
-
+__all__ = ["FrameResult", "Pipeline", "PipelineStats", "SegmentedFrame"]
 
 @dataclass(eq=False)
 class FrameResult:
@@ -103,19 +91,6 @@ class FrameResult:
         return probability_map(self.segments, self.p[name])
 
 
-@dataclass(eq=False)
-class FrameMetrics:
-    """A frame's map scored against its ground truth (superpixels, sky ignored)."""
-
-    frame_id: int
-    t: float
-    environment: str
-    y: np.ndarray = field(repr=False)  # (n,) int8 truth of the scored superpixels
-    p: dict[str, np.ndarray] = field(repr=False)  # learner -> (n,) p(traversable)
-    auc: dict[str, float | None] = field(default_factory=dict)  # scored region (near field)
-    auc_full: dict[str, float | None] = field(default_factory=dict)  # whole frame, sky ignored
-
-
 @dataclass
 class PipelineStats:
     messages: int = 0
@@ -130,138 +105,17 @@ class PipelineStats:
     ignored: int = 0
 
 
-def superpixel_truth(segments: np.ndarray, traversable: np.ndarray, n: int) -> np.ndarray:
-    """``(n,)`` int8 per-superpixel truth: majority of its non-ignored pixels (ties traversable),
-    ``IGNORE`` when most of its pixels are ignored (sky)."""
-    counts = _truth_counts(segments, traversable, n)
-    return _majority(counts)
+@dataclass(frozen=True, slots=True, eq=False)
+class SegmentedFrame:
+    """A camera frame with its superpixels computed ahead (by :meth:`Pipeline.segment` on this
+    very image, e.g. on a worker thread); fed like the frame, with the same results."""
 
-
-def _truth_counts(segments: np.ndarray, traversable: np.ndarray, n: int) -> np.ndarray:
-    """``(n, 3)`` int64 pixel counts per superpixel of truth -1 (ignored), 0 and 1: one
-    ``bincount`` of ``3 * segment + truth + 1`` instead of one weighted pass per class."""
-    seg = np.asarray(segments).ravel()
-    t = np.asarray(traversable).ravel()
-    if t.shape != seg.shape:
-        raise ValueError(f"traversable has {t.size} pixels but segments have {seg.size}")
-    if t.dtype.kind not in "iub":
-        raise ValueError(f"traversable must be an integer mask (-1, 0, 1), got dtype {t.dtype}")
-    if t.size and (int(t.min()) < IGNORE or int(t.max()) > 1):
-        raise ValueError(f"traversable must hold -1 (ignored), 0 or 1, got {int(t.min())}..{int(t.max())}")
-    code = seg.astype(np.intp) * 3
-    code += t
-    code += 1
-    return np.bincount(code, minlength=3 * n).reshape(n, 3)
-
-
-def _majority(counts: np.ndarray) -> np.ndarray:
-    ignored, pos = counts[:, 0], counts[:, 2]
-    total = counts.sum(1)
-    valid = total - ignored
-    out = np.where(pos >= 0.5 * valid, 1, 0).astype(np.int8)
-    out[ignored > 0.5 * total] = IGNORE
-    return out
-
-
-def roc_auc(y: np.ndarray, score: np.ndarray) -> float:
-    """ROC AUC of ``score`` for the binary truth ``y`` (1 positive, 0 negative), ties counted half.
-
-    The Mann-Whitney form: the positives' mid-ranks (``scipy.stats.rankdata``), so one sort
-    instead of the ROC curve ``sklearn.metrics.roc_auc_score`` builds (with its input checks,
-    about 4 ms a call, it was the pipeline's largest simulation-only cost); equal to it to
-    rounding (tested to 1e-12, ties included). Rank sums are exact in float64, so the only
-    rounding is the final division.
-
-    Raises:
-        ValueError: when ``y`` holds other values than 0 and 1, or only one of them, or the
-            shapes differ.
-    """
-    from scipy.stats import rankdata
-
-    y = np.asarray(y)
-    score = np.asarray(score, dtype=np.float64)
-    if y.shape != score.shape or y.ndim != 1:
-        raise ValueError(f"y and score must be 1-D of one length, got {y.shape} and {score.shape}")
-    pos = y == 1
-    n_pos = int(pos.sum())
-    n_neg = int((y == 0).sum())
-    if n_pos + n_neg != y.size:
-        raise ValueError("y must hold 0 (negative) and 1 (positive) only")
-    if n_pos == 0 or n_neg == 0:
-        raise ValueError("ROC AUC needs both classes in y")
-    rank_sum = float(rankdata(score)[pos].sum())
-    return (rank_sum - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg)
-
-
-def _auc(y: np.ndarray, p: np.ndarray) -> float | None:
-    keep = np.isfinite(p)
-    y, p = y[keep], p[keep]
-    if y.size == 0 or y.min() == y.max():
-        return None
-    return roc_auc(y, p)
-
-
-class Learner:
-    """One memory horizon: INBC on projected features + MemoryWindow + Bhattacharyya kNN."""
-
-    def __init__(self, name: str, horizon_s: float, alpha: float, k: int, prior_weight: float,
-                 blocks: dict[str, slice], seed: int = 0, representation: str = "mean",
-                 max_references: int = 1500, covariance_type: str = "auto", consolidate: float = 1.0) -> None:
-        self.representation = representation
-        self.max_references = max_references
-        self.name = name
-        self.memory = MemoryWindow(horizon_s)
-        self.model = INBC(alpha=alpha, seed=seed, covariance_type=covariance_type, consolidate=consolidate)
-        self.k, self.prior_weight, self.blocks = k, prior_weight, list(blocks.values())
-        self._clf: BhattacharyyaKNN | None = None
-        self._dirty = True
-
-    def learn(self, samples: list[LabelledSample], projected: np.ndarray) -> None:
-        if not samples:
-            return
-        self.model.partial_fit(np.asarray(projected, dtype=np.float64))
-        self.memory.add(samples, keys=self.model.last_ids_)
-        self._dirty = True
-
-    def expire(self, now: float) -> None:
-        gone = self.memory.expire(now)
-        if len(gone):
-            self.model.remove(gone)
-            self._dirty = True
-
-    def classifier(self) -> BhattacharyyaKNN | None:
-        if self._dirty:
-            self._dirty = False
-            self._clf = None
-            if len(self.memory):
-                feats, labels, keys = self.memory.features, self.memory.labels, self.memory.keys
-                if self.representation == "members" and len(keys) > self.max_references:
-                    # evenly spaced references (deterministic) of each label: the non-traversable
-                    # ones, rarer and worth more, all of them up to half the budget
-                    pick = np.zeros(len(keys), bool)
-                    neg, pos = np.flatnonzero(labels == 0), np.flatnonzero(labels != 0)
-                    n_neg = min(len(neg), self.max_references // 2)
-                    for rows, n in ((neg, n_neg), (pos, self.max_references - n_neg)):
-                        if len(rows) and n > 0:
-                            pick[rows[np.linspace(0, len(rows) - 1, min(n, len(rows))).astype(np.int64)]] = True
-                    feats, labels, keys = feats[pick], labels[pick], keys[pick]
-                else:
-                    feats = np.array(feats)  # a writable copy for torch.from_numpy
-                self._clf = BhattacharyyaKNN.from_inbc(
-                    self.model, feats, labels, ids=keys, k=self.k,
-                    representation=self.representation, weights="distance", prior_weight=self.prior_weight,
-                    blocks=self.blocks)
-        return self._clf
-
-    def predict_proba(self, hist: np.ndarray) -> np.ndarray:
-        clf = self.classifier()
-        if clf is None:
-            return np.full(len(hist), np.nan)
-        return clf.predict_proba(hist)
+    frame: CameraFrame
+    segments: np.ndarray = field(repr=False)  # (H, W) int32
 
     @property
-    def n_clusters(self) -> int:
-        return int(self.model.n_clusters_) if len(self.memory) else 0
+    def t_host(self) -> float:
+        return self.frame.t_host
 
 
 class Pipeline:
@@ -307,47 +161,16 @@ class Pipeline:
         self.status_log: deque[DeviceStatus] = deque(maxlen=1000)  # the link changes seen, in order
         self._last_seen: dict[str, float] = {}
         self._now = -math.inf
-        self._recent: deque[FrameResult] = deque(maxlen=16)
+        self._last_frame_t = -math.inf
         self.last_state: VehicleState | None = None
-        self._grid_index = self._grid_lookup()
+        g = config.grid
+        self.ground_grid = GroundGrid(camera, g.x_min_m, g.x_max_m, g.y_half_m, g.resolution_m)
+        self.evaluator = Evaluator(camera, p.score_max_distance_m)
         self._restore: list[tuple] = []  # samples of a loaded model, added at the first message
-        self._score_row = self._near_field_row(p.score_max_distance_m)
-        self._row_of_pixel = np.repeat(np.arange(camera.height, dtype=np.float64), camera.width)
-
-    def _near_field_row(self, distance_m: float) -> float | None:
-        """Image row (centre column) of flat ground ``distance_m`` ahead of the camera; superpixels
-        whose centroid lies below it are scored (None: score the whole frame)."""
-        if distance_m <= 0:
-            return None
-        cam = self.camera.position
-        pixels, valid = self.camera.ground_to_pixels(np.array([[cam[0] + distance_m, cam[1]]]))
-        return float(pixels[0, 1]) if valid[0] else None
-
-    # -- grid ---------------------------------------------------------------------------------
-
-    def _grid_lookup(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, int]]:
-        """Pixel of each grid cell centre (flat ground), computed once: the grid is a gather."""
-        g = self.config.grid
-        xs = np.arange(g.x_min_m + g.resolution_m / 2, g.x_max_m, g.resolution_m)
-        ys = np.arange(-g.y_half_m + g.resolution_m / 2, g.y_half_m, g.resolution_m)
-        xx, yy = np.meshgrid(xs, ys, indexing="ij")
-        pixels, valid = self.camera.ground_to_pixels(np.c_[xx.ravel(), yy.ravel()])
-        u = np.clip(np.round(pixels[:, 0]).astype(np.int64), 0, self.camera.width - 1)
-        v = np.clip(np.round(pixels[:, 1]).astype(np.int64), 0, self.camera.height - 1)
-        return u, v, valid, (len(xs), len(ys))
 
     def grid(self, prob_map: np.ndarray) -> np.ndarray:
-        """``(X, Y)`` float32 bird's-eye grid in base: cell ``[i, j]`` at ``x = x_min + (i + .5) res``,
-        ``y = -y_half + (j + .5) res`` (y left); NaN where the camera does not see the ground."""
-        u, v, valid, shape = self._grid_index
-        out = np.where(valid, prob_map[v, u], np.nan).astype(np.float32)
-        return out.reshape(shape)
-
-    def _grid_of_segments(self, segments: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """:meth:`grid` of ``probability_map(segments, p)``, gathering only the grid's pixels."""
-        u, v, valid, shape = self._grid_index
-        out = np.where(valid, np.asarray(p, dtype=np.float32)[segments[v, u]], np.nan).astype(np.float32)
-        return out.reshape(shape)
+        """``(X, Y)`` float32 bird's-eye grid of an ``(H, W)`` map (:class:`~perception.grid.GroundGrid`)."""
+        return self.ground_grid.from_map(prob_map)
 
     # -- staleness --------------------------------------------------------------------------------
 
@@ -376,53 +199,65 @@ class Pipeline:
         """``(H, W)`` int32 superpixels of a frame's image, as :meth:`feed` makes them.
 
         A pure function of the image (no pipeline state; OpenCV engines are per thread), so a
-        runtime may compute it ahead on another thread and hand it to ``feed(frame, segments=)``.
+        runtime may compute it ahead on another thread and feed a :class:`SegmentedFrame`.
         """
         p = self.config.perception
         return segment(image, p.superpixel_size, iterations=p.superpixel_iterations,
                        backend=p.superpixel_backend, scale=p.superpixel_scale)
 
-    def feed(self, message: Any, *, segments: np.ndarray | None = None) -> list[Any]:
+    def feed(self, message: Any) -> list[Any]:
         """Process one message; returns what it produced (``FrameResult``, ``FrameMetrics``,
-        ``TerrainEvent``).
-
-        ``segments``: for a ``CameraFrame`` only, its superpixels computed ahead by
-        :meth:`segment` on this very image (the results are those of computing them here).
-        """
+        ``TerrainEvent``). Messages of other types are counted in ``stats.ignored``."""
         self.stats.messages += 1
         t = getattr(message, "t_host", None)
         if t is not None and math.isfinite(t):
             self._now = max(self._now, float(t))
             if self._restore:
                 self._restore_memory(self._now)
-        if isinstance(message, CameraFrame):
-            return [self._on_frame(message, segments)]
-        if segments is not None:
-            raise ValueError(f"segments are for a CameraFrame, not a {type(message).__name__}")
-        if isinstance(message, FrameTruth):
-            m = self._on_truth(message)
-            return [m] if m is not None else []
-        if isinstance(message, DeviceStatus):
-            self.link[message.device] = message.state
-            self.status_log.append(message)
+        handler = self._handlers.get(type(message))
+        if handler is None:
+            self.stats.ignored += 1
             return []
-        if isinstance(message, (ImuSample, WheelSpeeds, GnssFix, BumperState)):
-            self._last_seen[message.source] = float(message.t_host)
-            states = self.estimator.feed(message) if not isinstance(message, BumperState) else []
-            events = self.events.feed(message, states)
-            samples: list[LabelledSample] = []
-            for s in states:
-                samples += self.labeller.add_state(s)
-            self.stats.states += len(states)
-            if states:
-                self.last_state = states[-1]
-            for ev in events:
-                samples += self.labeller.add_event(ev)
-            self.stats.events += len(events)
-            self._learn(samples)
-            return list(events)
-        self.stats.ignored += 1
+        return handler(self, message)
+
+    def _on_camera(self, frame: CameraFrame) -> list[Any]:
+        return [self._on_frame(frame, None)]
+
+    def _on_segmented(self, message: SegmentedFrame) -> list[Any]:
+        return [self._on_frame(message.frame, message.segments)]
+
+    def _on_truth(self, truth: FrameTruth) -> list[Any]:
+        metrics = self.evaluator.score(truth)
+        if metrics is None:
+            self.stats.ignored += 1
+            return []
+        return [metrics]
+
+    def _on_status(self, status: DeviceStatus) -> list[Any]:
+        self.link[status.device] = status.state
+        self.status_log.append(status)
         return []
+
+    def _on_sensor(self, message: ImuSample | WheelSpeeds | GnssFix | BumperState) -> list[Any]:
+        self._last_seen[message.source] = float(message.t_host)
+        states = self.estimator.feed(message) if not isinstance(message, BumperState) else []
+        events = self.events.feed(message, states)
+        samples: list[LabelledSample] = []
+        for s in states:
+            samples += self.labeller.add_state(s)
+        self.stats.states += len(states)
+        if states:
+            self.last_state = states[-1]
+        for ev in events:
+            samples += self.labeller.add_event(ev)
+        self.stats.events += len(events)
+        self._learn(samples)
+        return list(events)
+
+    _handlers: dict[type, Any] = {
+        CameraFrame: _on_camera, SegmentedFrame: _on_segmented, FrameTruth: _on_truth, DeviceStatus: _on_status,
+        ImuSample: _on_sensor, WheelSpeeds: _on_sensor, GnssFix: _on_sensor, BumperState: _on_sensor,
+    }
 
     def _learn(self, samples: list[LabelledSample]) -> None:
         if not samples:
@@ -457,7 +292,7 @@ class Pipeline:
     def _on_frame(self, frame: CameraFrame, segments: np.ndarray | None = None) -> FrameResult:
         start = time.perf_counter()
         shape = self.check_image(frame)
-        if self._recent and frame.t_host < self._recent[-1].t:
+        if frame.t_host < self._last_frame_t:
             raise ValueError(f"CameraFrame {frame.frame_id}: t_host {frame.t_host} is older than the previous frame's")
         if segments is None:
             segments = self.segment(frame.image)
@@ -482,7 +317,7 @@ class Pipeline:
             self._warmup_left -= 1
             if self._warmup_left == 0:
                 self._learn([])  # nothing new; pending samples go in with the next batch
-        grid = self._grid_of_segments(segments, probs[self.learners[0].name])
+        grid = self.ground_grid.from_segments(segments, probs[self.learners[0].name])
         paused = self.labelling_paused
         self.stats.frames += 1
         self.stats.paused_frames += int(paused)
@@ -491,28 +326,9 @@ class Pipeline:
             n_held={lr.name: len(lr.memory) for lr in self.learners},
             n_clusters={lr.name: lr.n_clusters for lr in self.learners},
             labelling_paused=paused, process_s=time.perf_counter() - start)
-        self._recent.append(result)
+        self._last_frame_t = t
+        self.evaluator.add(result)
         return result
-
-    def _on_truth(self, truth: FrameTruth) -> FrameMetrics | None:
-        result = next((r for r in self._recent if r.frame_id == truth.frame_id), None)
-        if result is None:
-            self.stats.ignored += 1
-            return None
-        n = len(next(iter(result.p.values())))
-        counts = _truth_counts(result.segments, truth.traversable, n)
-        y_all = _majority(counts)
-        known = y_all != IGNORE
-        full = {name: _auc(y_all[known], p[known]) for name, p in result.p.items()}
-        keep = known
-        if self._score_row is not None:
-            # centroid row of each superpixel (row sums are whole numbers: exact in any order)
-            rows = np.bincount(result.segments.ravel(), weights=self._row_of_pixel, minlength=n)
-            keep = known & (rows / np.maximum(counts.sum(1), 1) >= self._score_row)
-        y = y_all[keep]
-        ps = {name: p[keep] for name, p in result.p.items()}
-        return FrameMetrics(frame_id=truth.frame_id, t=result.t, environment=truth.environment, y=y, p=ps,
-                            auc={name: _auc(y, p) for name, p in ps.items()}, auc_full=full)
 
     # -- the model ------------------------------------------------------------------------------------
 
@@ -573,16 +389,15 @@ class Pipeline:
             inbc_sd = {k[len(pre) + 5:]: v for k, v in sd.items() if k.startswith(pre + "inbc.")}
             if not inbc_sd:
                 continue
-            lr.model = INBC().load_state_dict(inbc_sd)
+            model = INBC().load_state_dict(inbc_sd)
             feats = sd[pre + "memory.features"].numpy()
             labels = sd[pre + "memory.labels"].numpy()
             keys = sd[pre + "memory.keys"].numpy()
             frames = sd[pre + "memory.frames"].numpy()
-            self._restore.append((lr, feats, labels, keys, frames))
+            self._restore.append((lr, model, feats, labels, keys, frames))
 
     def _restore_memory(self, t: float) -> None:
-        for lr, feats, labels, keys, frames in self._restore:
+        for lr, model, feats, labels, keys, frames in self._restore:
             samples = [LabelledSample(f, int(lab), t, int(fr)) for f, lab, fr in zip(feats, labels, frames)]
-            lr.memory.add(samples, keys=keys)
-            lr._dirty = True
+            lr.restore(model, samples, keys)
         self._restore = []

@@ -42,7 +42,8 @@ from mcap.writer import Writer
 from drivers.messages import (
     BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds, WheelTicks,
 )
-from onboard.pipeline import FrameMetrics, FrameResult, FrameTruth
+from onboard.evaluation import FrameMetrics, FrameTruth
+from onboard.pipeline import FrameResult
 
 __all__ = ["Recorder", "read_inputs", "INPUT_TOPICS"]
 

@@ -20,6 +20,7 @@ outputs and the recording are those of a run without it.
 """
 from __future__ import annotations
 
+import dataclasses
 import queue
 import sys
 import time
@@ -28,13 +29,13 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, TextIO
 
-import numpy as np
 import torch
 
 from drivers.base import MessageSink
 from drivers.messages import CameraFrame
 from onboard.outputs import RunOutputs
-from onboard.pipeline import FrameMetrics, FrameResult, FrameTruth, Pipeline
+from onboard.evaluation import FrameMetrics, FrameTruth
+from onboard.pipeline import FrameResult, Pipeline, SegmentedFrame
 from onboard.recording import Recorder, decode_jpeg, encode_jpeg
 
 __all__ = ["Runtime", "RuntimeStats", "presegment", "process"]
@@ -53,23 +54,19 @@ class RuntimeStats:
 
 
 def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: RunOutputs | None,
-            presegmented: tuple[np.ndarray, np.ndarray] | None = None, stats: RuntimeStats | None = None) -> list[Any]:
+            ahead: SegmentedFrame | None = None, stats: RuntimeStats | None = None) -> list[Any]:
     """Record one input, feed it, hand its outputs on (shared by live runs and replay).
 
-    ``presegmented``: ``(image, segments)`` of a camera frame computed ahead (see
-    :func:`presegment`); used (and counted in ``stats``) when ``image`` is exactly the image the
-    pipeline is fed.
+    ``ahead``: :func:`presegment` of this camera frame; the frame is recorded as it came and
+    ``ahead`` is fed in its place (counted in ``stats``).
     """
     if recorder is not None:
         msg = recorder.write_input(msg)
-    segments = None
-    if presegmented is not None and isinstance(msg, CameraFrame):
-        image, seg = presegmented
-        if image is msg.image or np.array_equal(image, msg.image):
-            segments = seg
-            if stats is not None:
-                stats.frames_presegmented += 1
-    outs = pipeline.feed(msg, segments=segments)
+    if ahead is not None:
+        msg = ahead
+        if stats is not None:
+            stats.frames_presegmented += 1
+    outs = pipeline.feed(msg)
     for out in outs:
         view = outputs.add(out) if outputs is not None else None
         if recorder is not None:
@@ -83,17 +80,17 @@ def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: Ru
     return outs
 
 
-def presegment(pipeline: Pipeline, frame: CameraFrame, recorder: Recorder | None) -> tuple[np.ndarray, np.ndarray]:
-    """``(image, segments)`` of ``frame`` as :func:`process` will feed it: the frame's image, or
-    with a recorder its JPEG round trip (the recorder encodes the same way, so the bytes match)."""
+def presegment(pipeline: Pipeline, frame: CameraFrame, recorder: Recorder | None) -> SegmentedFrame:
+    """``frame`` as :func:`process` will feed it, with its superpixels: the frame itself, or with a
+    recorder its JPEG round trip (what replay reads back; the recorder encodes the same way, so
+    recording the original writes the same bytes)."""
     pipeline.check_image(frame)  # a bad frame is left to the pipeline, which says what is wrong
-    image = frame.image
     if recorder is not None:
-        image = decode_jpeg(encode_jpeg(image, recorder.jpeg_quality))
-    return image, pipeline.segment(image)
+        frame = dataclasses.replace(frame, image=decode_jpeg(encode_jpeg(frame.image, recorder.jpeg_quality)))
+    return SegmentedFrame(frame, pipeline.segment(frame.image))
 
 
-def _result(job: Future) -> tuple[np.ndarray, np.ndarray] | None:
+def _result(job: Future) -> SegmentedFrame | None:
     try:
         return job.result()
     except Exception:  # noqa: BLE001 - a bad frame: the pipeline meets it again and says what is wrong

@@ -41,7 +41,7 @@ from hil_mocks.terrain import Terrain, TextureSet, load_textures, traversable_ma
 from hil_mocks.vehicle import VehicleGeometry, VehicleSimulator, VehicleTruth
 from hil_mocks.world import Route, TerrainWorld, build_route_world
 from onboard.config import Config
-from onboard.pipeline import FrameTruth
+from onboard.evaluation import FrameTruth
 from perception.geometry import CameraModel
 
 __all__ = ["CAMERA_SOURCES", "CaptureSchedule", "LiveCamera", "PrerenderedCamera", "PrerenderedFrame", "Scene",

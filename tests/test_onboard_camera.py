@@ -12,7 +12,7 @@ import pytest
 from drivers.base import MessageSink
 from drivers.messages import CameraFrame, ImuSample, WheelSpeeds
 from onboard.config import Config
-from onboard.pipeline import FrameTruth
+from onboard.evaluation import FrameTruth
 from onboard.sim import CaptureSchedule, LiveCamera, PrerenderedCamera, SimulatedVehicle, build_scene, start_vehicle
 
 FPS = 10.0

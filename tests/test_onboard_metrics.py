@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn.metrics import roc_auc_score
 
-from onboard.pipeline import roc_auc, superpixel_truth
+from onboard.evaluation import roc_auc, superpixel_truth
 
 
 @settings(max_examples=200, deadline=None)

@@ -8,7 +8,9 @@ import pytest
 from drivers.messages import CameraFrame, DeviceStatus, ImuSample, LinkState
 from onboard.config import Config
 from onboard.outputs import RunOutputs
-from onboard.pipeline import FrameMetrics, FrameResult, FrameTruth, Learner, Pipeline, superpixel_truth
+from onboard.evaluation import FrameMetrics, FrameTruth, superpixel_truth
+from onboard.learner import Learner
+from onboard.pipeline import FrameResult, Pipeline
 from onboard.sim import build_scene, direct_drive
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
 

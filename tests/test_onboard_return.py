@@ -7,7 +7,8 @@ import pytest
 
 from onboard.config import Config
 from onboard.outputs import RunOutputs
-from onboard.pipeline import FrameMetrics, Pipeline
+from onboard.evaluation import FrameMetrics
+from onboard.pipeline import Pipeline
 from onboard.sim import build_scene, direct_drive
 
 ENV_M = 8.0  # T1 -> T2 -> T3 and back in about 45 s of drive

@@ -10,7 +10,8 @@ import pytest
 
 from drivers.messages import CameraFrame
 from onboard.config import Config, to_dict
-from onboard.pipeline import FrameMetrics, FrameResult, FrameTruth, Pipeline
+from onboard.evaluation import FrameMetrics, FrameTruth
+from onboard.pipeline import FrameResult, Pipeline, SegmentedFrame
 from onboard.recording import Recorder, read_inputs
 from onboard.runtime import Runtime
 from onboard.sim import build_scene, direct_drive
@@ -113,5 +114,5 @@ def test_presegmented_frames_are_segmented_from_the_image_the_pipeline_is_fed(co
     with pytest.raises(ValueError, match="image must be"):
         Runtime(pipe, BatchSink([[bad]]), progress=None).run(done=lambda: True, drain_s=0.0)
     with pytest.raises(ValueError, match="segments must be"):
-        pipe.feed(CameraFrame(t_host=frame.t_host + 2.0, image=frame.image, frame_id=100),
-                  segments=np.zeros((4, 4), np.int32))
+        pipe.feed(SegmentedFrame(CameraFrame(t_host=frame.t_host + 2.0, image=frame.image, frame_id=100),
+                                 np.zeros((4, 4), np.int32)))

@@ -82,7 +82,7 @@ def test_the_map_adapts_to_a_new_environment_over_the_real_drivers(drive):
     """The paper's adaptation claim with every input through the real drivers: after entering T3
     (labelling paused for the bumper unplug right there), a 3-frame running mean of the 5 s
     learner's near-field AUC reaches 0.8 within 10 s, and the AUC after adaptation is >= 0.9."""
-    from onboard.pipeline import FrameMetrics
+    from onboard.evaluation import FrameMetrics
 
     _, _, _, outs, t0, _ = drive
     t3 = [m for m in outs if isinstance(m, FrameMetrics) and m.environment == "T3" and m.auc["5s"] is not None]
