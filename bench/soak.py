@@ -1,0 +1,190 @@
+"""Soak benchmark: the simulated vehicle driven for a long time with faults injected throughout.
+
+    python -m bench.soak [--minutes 30] [--lap-s 120] [--sample-s 5] [--quick]
+
+One pipeline and one recorder live for the whole run, as on a vehicle; the simulated vehicle
+(real drivers on pseudo-terminals and the virtual CAN bus, its emulators, the sim thread) drives
+lap after lap of the route, each lap with one of each fault (IMU stall, bumper unplugged, CAN
+garbage: ``SimFaults.default_for``), and its drivers and emulators are opened and closed each lap
+(so a leaked file descriptor or thread shows up as a slope). A sampler thread records, every
+``--sample-s`` seconds: the process's resident memory (``/proc/self/status`` VmRSS), open file
+descriptors (``/proc/self/fd``), live threads, the shared queue's depth and drops, and the
+frame-to-map latency of the frames processed since the previous sample.
+
+Reported (the warm-up, ``--warmup-min`` or the first lap if longer, while the 100 s memory and
+the caches fill, is left out of the fits): the slope of a least-squares line
+through RSS (MB per hour), file descriptors and threads (per hour), the latency drift (ms per
+hour of the per-sample medians), the queue depth's maximum, and per lap: frames, median latency
+and the near-field AUC of the 5 s memory. Markdown on stdout, ``bench/results/soak.json``. One
+torch thread. Targets (reported, never asserted): memory flat within noise.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bench._common import markdown_table, single_thread, write_json
+
+
+def rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")  # pragma: no cover - not Linux
+
+
+def open_fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+def slope_per_hour(t_s: np.ndarray, y: np.ndarray) -> float | None:
+    """Least-squares slope of ``y`` against ``t_s`` (seconds), per hour; None under 3 points."""
+    keep = np.isfinite(y)
+    if keep.sum() < 3 or np.ptp(t_s[keep]) <= 0:
+        return None
+    return float(np.polyfit(t_s[keep], y[keep], 1)[0] * 3600.0)
+
+
+class Sampler:
+    """Samples the process every ``period_s`` on a daemon thread until :meth:`stop`."""
+
+    def __init__(self, sink, latencies: list[float], period_s: float) -> None:
+        self.sink, self.latencies, self.period_s = sink, latencies, period_s
+        self.rows: list[dict] = []
+        self._stop = threading.Event()
+        self._seen = 0
+        self._t0 = time.monotonic()
+        self._thread = threading.Thread(target=self._loop, name="soak-sampler", daemon=True)
+
+    def start(self) -> Sampler:
+        self._thread.start()
+        return self
+
+    def sample(self) -> None:
+        new = self.latencies[self._seen:]
+        self._seen += len(new)
+        self.rows.append({"t_s": time.monotonic() - self._t0, "rss_mb": rss_mb(), "fds": open_fds(),
+                          "threads": threading.active_count(), "queue": len(self.sink),
+                          "drops": int(self.sink.stats.snapshot().get("drops", 0)),
+                          "latency_ms": float(1e3 * np.median(new)) if new else float("nan")})
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self.sample()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(self.period_s + 1.0)
+
+
+def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float) -> dict:
+    from drivers.base import MessageSink
+    from onboard.config import Config
+    from onboard.evaluation import FrameMetrics
+    from onboard.pipeline import FrameResult, Pipeline
+    from onboard.recording import Recorder
+    from onboard.runtime import Runtime
+    from onboard.sim import SimFaults, SimulatedVehicle, build_scene
+
+    cfg = Config()
+    scene = build_scene(cfg)
+    lap_s = min(lap_s, scene.route.length() / cfg.sim.speed_mps * 1.15 + 5)
+    pipeline = Pipeline(cfg, scene.camera)
+    sink = MessageSink(maxsize=200_000)
+    latencies: list[float] = []
+    laps: list[dict] = []
+    deadline = time.monotonic() + 60.0 * minutes
+    with tempfile.TemporaryDirectory(prefix="inbc-soak-") as tmp:
+        recorder = Recorder(Path(tmp) / "soak.mcap", metadata={"mode": "soak"})
+        sampler = Sampler(sink, latencies, sample_s).start()
+        try:
+            while time.monotonic() < deadline:
+                outs: list = []
+                vehicle = SimulatedVehicle(scene, cfg, sink, faults=SimFaults.default_for(lap_s),
+                                           max_duration_s=lap_s, seed=len(laps))
+                runtime = Runtime(pipeline, sink, recorder=recorder, progress=None, collect=outs)
+                runtime.stats.latency_s = latencies  # one list for the sampler across laps
+                try:
+                    vehicle.start()
+                    runtime.run(done=vehicle.done.is_set)
+                finally:
+                    vehicle.stop()
+                frames = [o for o in outs if isinstance(o, FrameResult)]
+                aucs = [m.auc.get("5s") for m in outs if isinstance(m, FrameMetrics)]
+                aucs = [a for a in aucs if a is not None]
+                lap_lat = runtime.stats.latency_s[-len(frames):] if frames else []
+                laps.append({"lap": len(laps), "frames": len(frames), "frames_dropped": runtime.stats.frames_dropped,
+                             "latency_ms_median": float(1e3 * np.median(lap_lat)) if lap_lat else None,
+                             "auc_5s_mean": float(np.mean(aucs)) if aucs else None,
+                             "faults": dict(vehicle.injected), "rss_mb": rss_mb(), "fds": open_fds()})
+                print(f"lap {len(laps)}: {len(frames)} frames, RSS {rss_mb():.0f} MB, fds {open_fds()}, "
+                      f"{max(0.0, deadline - time.monotonic()) / 60:.1f} min left", flush=True)
+                del outs, frames
+        finally:
+            sampler.stop()
+            recorder.close()
+        size_mb = (Path(tmp) / "soak.mcap").stat().st_size / 1e6
+    return summarise(sampler.rows, laps, lap_s, size_mb, max(warmup_s, lap_s))
+
+
+def summarise(rows: list[dict], laps: list[dict], lap_s: float, recording_mb: float, warmup_s: float) -> dict:
+    t = np.array([r["t_s"] for r in rows])
+    after = t >= warmup_s
+    fit = {key: slope_per_hour(t[after], np.array([r[key] for r in rows], dtype=float)[after])
+           for key in ("rss_mb", "fds", "threads", "latency_ms")}
+    return {"samples": rows, "laps": laps, "lap_s": lap_s, "recording_mb": recording_mb, "warmup_s": warmup_s,
+            "duration_min": float(t[-1] / 60) if len(t) else 0.0, "slopes_per_hour": fit,
+            "queue_max": max((r["queue"] for r in rows), default=0),
+            "rss_first_mb": rows[0]["rss_mb"] if rows else None, "rss_last_mb": rows[-1]["rss_mb"] if rows else None}
+
+
+def report(result: dict) -> str:
+    s = result["slopes_per_hour"]
+
+    def fmt(v: float | None, unit: str) -> str:
+        return "-" if v is None else f"{v:+.2f} {unit}"
+
+    rows = [["resident memory", f"{result['rss_first_mb']:.0f} -> {result['rss_last_mb']:.0f} MB",
+             fmt(s["rss_mb"], "MB/h")],
+            ["open file descriptors", f"{result['samples'][0]['fds']} -> {result['samples'][-1]['fds']}",
+             fmt(s["fds"], "/h")],
+            ["threads", f"{result['samples'][0]['threads']} -> {result['samples'][-1]['threads']}",
+             fmt(s["threads"], "/h")],
+            ["frame-to-map latency (median per sample)", "", fmt(s["latency_ms"], "ms/h")],
+            ["queue depth (max)", str(result["queue_max"]), ""]]
+    out = [f"Soak: {result['duration_min']:.1f} min, {len(result['laps'])} laps of {result['lap_s']:.0f} s, "
+           f"recording {result['recording_mb']:.0f} MB (the first {result['warmup_s'] / 60:.1f} min left out of the slopes)",
+           markdown_table(["quantity", "first -> last", "slope"], rows), "",
+           markdown_table(["lap", "frames", "dropped", "latency ms (median)", "AUC 5 s (mean)", "RSS MB", "fds"],
+                          [[lap["lap"], lap["frames"], lap["frames_dropped"], lap["latency_ms_median"],
+                            lap["auc_5s_mean"] if lap["auc_5s_mean"] is not None else "-", lap["rss_mb"], lap["fds"]]
+                           for lap in result["laps"]])]
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=30.0, help="how long to drive (default 30)")
+    ap.add_argument("--lap-s", type=float, default=120.0, help="longest lap, seconds (default: the route)")
+    ap.add_argument("--sample-s", type=float, default=5.0, help="sampling period, seconds")
+    ap.add_argument("--warmup-min", type=float, default=5.0, help="left out of the slopes (default 5)")
+    ap.add_argument("--quick", action="store_true", help="4 minutes, 40 s laps, 1 min warm-up (a smoke run)")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.minutes, args.lap_s, args.sample_s, args.warmup_min = 4.0, 40.0, 2.0, 1.0
+    single_thread()
+    result = run(args.minutes, args.lap_s, args.sample_s, 60.0 * args.warmup_min)
+    print(report(result))
+    path = write_json("soak" + ("_quick" if args.quick else ""), result)
+    print(f"\nwrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
