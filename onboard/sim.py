@@ -41,8 +41,8 @@ from hil_mocks.terrain import Terrain, TextureSet, load_textures, traversable_ma
 from hil_mocks.vehicle import VehicleGeometry, VehicleSimulator, VehicleTruth
 from hil_mocks.world import Route, TerrainWorld, build_route_world
 from onboard.config import Config
+from onboard.evaluation import FrameTruth
 from onboard.wiring import build_drivers, camera_model
-from onboard.pipeline import FrameTruth
 from perception.geometry import CameraModel
 
 __all__ = ["CAMERA_SOURCES", "CaptureSchedule", "LiveCamera", "PrerenderedCamera", "PrerenderedFrame", "Scene",
