@@ -180,6 +180,20 @@ def _principal_axis(S: np.ndarray, iters: int = 30) -> np.ndarray:
     return v
 
 
+
+def _umask() -> int:
+    """The process umask, read without changing it where Linux allows (``/proc/self/status``)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)  # elsewhere: set and restored at once
+    os.umask(mask)
+    return mask
+
 class INBC:
     """Incremental nonparametric Bayesian clustering (scikit-learn / river style estimator).
 
@@ -1529,7 +1543,7 @@ class INBC:
         os.close(fd)
         try:
             save_file(sd, tmp, metadata={"format": "inbc", "version": "1"})
-            os.chmod(tmp, 0o644)  # mkstemp and safetensors create 0600; a model is meant to be shared
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp and safetensors create 0600: follow the umask
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):

@@ -350,14 +350,15 @@ class Pipeline:
 
     def save_model(self, path) -> Path:
         """Write :meth:`state_dict` as one safetensors file, atomically (temporary file + rename)."""
-        from safetensors.torch import save_file
+        from safetensors.torch import save
 
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
-        save_file({k: v.contiguous() for k, v in self.state_dict().items()}, str(tmp),
-                  metadata={"learners": ",".join(lr.name for lr in self.learners)})
-        os.chmod(tmp, 0o644)  # safetensors creates 0600; a model is meant to be shared
+        data = save({k: v.contiguous() for k, v in self.state_dict().items()},
+                    metadata={"learners": ",".join(lr.name for lr in self.learners)})
+        tmp.unlink(missing_ok=True)
+        tmp.write_bytes(data)  # created with the umask's mode (safetensors' save_file forces 0600)
         os.replace(tmp, path)
         return path
 

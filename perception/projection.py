@@ -175,12 +175,12 @@ class FeatureProjector:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the state as safetensors, atomically (temporary file + rename)."""
-        from safetensors.torch import save_file
+        from safetensors.torch import save
 
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
-        save_file(self.state_dict(), str(tmp))
-        os.chmod(tmp, 0o644)  # safetensors creates 0600; a model is meant to be shared
+        tmp.unlink(missing_ok=True)
+        tmp.write_bytes(save(self.state_dict()))  # created with the umask's mode (save_file forces 0600)
         os.replace(tmp, path)
 
     @classmethod

@@ -109,8 +109,13 @@ def test_a_bad_state_dict_is_rejected_and_the_model_kept() -> None:
 
 
 def test_saved_model_is_readable_by_others(tmp_path):
+    import os
     import stat
 
     model = INBC(seed=0).partial_fit(np.random.default_rng(0).normal(size=(20, 3)))
-    path = model.save(tmp_path / "m.safetensors")
+    old = os.umask(0o022)  # the mode follows the umask (tests/test_file_modes.py)
+    try:
+        path = model.save(tmp_path / "m.safetensors")
+    finally:
+        os.umask(old)
     assert stat.S_IMODE(path.stat().st_mode) == 0o644
