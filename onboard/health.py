@@ -105,7 +105,7 @@ class DeviceMonitor:
             rec.bad_since = s.t_host if rec.bad_since is None else rec.bad_since
             self.say(f"{s.device} DISCONNECTED: {s.detail}")
         elif previous in _BAD or s.state is LinkState.RECONNECTED:
-            gone = f" after {s.t_host - rec.bad_since:.1f} s" if rec.bad_since is not None else ""
+            gone = f" after {_secs(s.t_host - rec.bad_since)}" if rec.bad_since is not None else ""
             self.say(f"{s.device} {s.state.value.upper()}{gone}" + (f": {s.detail}" if s.detail else ""))
             if s.state is LinkState.OK:
                 rec.bad_since = None
@@ -192,6 +192,10 @@ class DeviceMonitor:
                             for n, r in self.devices.items()},
                 "never_delivered": self.never_delivered(), "labelling_pauses": self.pauses,
                 "pause_reasons": dict(self.pause_reasons)}
+
+
+def _secs(x: float) -> str:
+    return f"{x:.1f} s" if abs(x) >= 1 else f"{x:.2f} s"
 
 
 def counters_table(counters: dict[str, dict[str, int]]) -> str:

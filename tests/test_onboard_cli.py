@@ -6,6 +6,7 @@ import json
 
 import cv2
 import numpy as np
+from mcap.reader import make_reader
 
 from hil_mocks.encoder_ecu import EncoderEcu
 from hil_mocks.pty_device import PtyDevice
@@ -52,3 +53,11 @@ directory = "{out}"
         assert summary["drivers"][name]["messages"] > 0, name
     kinds = {type(m).__name__ for m in read_inputs(out / "drive.mcap")}
     assert {"ImuSample", "WheelSpeeds", "BumperState", "GnssFix", "CameraFrame"} <= kinds
+    # the health channel: about one record a second, every device with its rate and staleness
+    with (out / "drive.mcap").open("rb") as f:
+        health = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/health"])]
+    assert len(health) >= 2 and summary["health_records"] == len(health)
+    last = health[-1]
+    assert set(last["devices"]) == {"imu", "bumper", "gnss", "wheels", "camera"}
+    assert last["devices"]["imu"]["rate_hz"] > 50 and last["devices"]["imu"]["age_s"] < 0.5
+    assert last["devices"]["wheels"]["state"] == "ok" and any(h["cpu_ms_per_frame"] for h in health)

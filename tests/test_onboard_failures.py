@@ -132,7 +132,7 @@ def test_a_device_that_goes_stale_mid_run_is_printed_and_counted(tmp_path, capsy
     out = capsys.readouterr()
     lines = out.err.splitlines()
     stale = [i for i, ln in enumerate(lines) if re.search(r"\bimu STALE: no valid message for", ln)]
-    back = [i for i, ln in enumerate(lines) if re.search(r"\bimu OK after \d+\.\d s", ln)]
+    back = [i for i, ln in enumerate(lines) if re.search(r"\bimu OK after \d+\.\d+ s", ln)]
     assert stale and back and back[0] > stale[0]
     assert any("labelling PAUSED: imu" in ln for ln in lines[stale[0]:])
     summary = _summary(tmp_path)
