@@ -101,18 +101,21 @@ def explain(target: DeviceTarget, exc: BaseException, config: Config) -> DeviceP
 
 
 def _probe(driver) -> None:
-    """Open ``driver``'s device as its reader thread does, and close it."""
+    """Open ``driver``'s device as its reader thread does, and close it (``Driver.probe`` where the
+    drivers have it; a camera opens its frame source)."""
     from drivers.camera import CameraDriver
     from drivers.can_wheels import CanWheelsDriver
     from drivers.serial_port import SerialDriver
 
-    if isinstance(driver, SerialDriver):
+    if isinstance(driver, CameraDriver):
+        driver.source.open()
+        driver.source.close()
+    elif callable(getattr(driver, "probe", None)):
+        driver.probe()
+    elif isinstance(driver, SerialDriver):
         driver._open().close()
     elif isinstance(driver, CanWheelsDriver):
         driver._bus_factory().shutdown()
-    elif isinstance(driver, CameraDriver):
-        driver.source.open()
-        driver.source.close()
 
 
 def check_devices(drivers: dict, targets: dict[str, DeviceTarget], config: Config) -> dict[str, DeviceProblem]:
