@@ -173,7 +173,7 @@ class Runtime:
             try:
                 first = self.sink.get(timeout=0.05)
             except queue.Empty:
-                if sup is not None and sup.tick(0, self.line()):
+                if sup is not None and sup.tick(0, self.line):
                     break
                 continue
             batch = self._select([first, *self.sink.drain()])
@@ -199,7 +199,7 @@ class Runtime:
             if self.progress is not None and now - last_report >= self.progress_every_s:
                 last_report = now
                 self.report()
-            if sup is not None and sup.tick(len(self.sink), self.line()):
+            if sup is not None and sup.tick(len(self.sink), self.line):
                 break
         return self.stats
 

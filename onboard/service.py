@@ -97,12 +97,14 @@ class Watchdog:
     def ready(self, status: str = "") -> None:
         self.notify("READY=1" + (f"\nSTATUS={status}" if status else ""))
 
-    def ping(self, status: str = "") -> None:
-        """``WATCHDOG=1`` (and the status) at most every ``interval_s``; call it from the loop."""
+    def ping(self, status: Callable[[], str] | str = "") -> None:
+        """``WATCHDOG=1`` (and the status, a callable called only then) at most every
+        ``interval_s``; call it from the loop."""
         now = self.clock()
         if self._notifier is not None and now - self._last >= self.interval_s:
             self._last = now
-            self.notify("WATCHDOG=1" + (f"\nSTATUS={status}" if status else ""))
+            text = status() if callable(status) else status
+            self.notify("WATCHDOG=1" + (f"\nSTATUS={text}" if text else ""))
 
     def stopping(self) -> None:
         self.notify("STOPPING=1")

@@ -55,8 +55,9 @@ class Supervisor:
         if paused is not None and hasattr(out, "grid"):  # a FrameResult
             self.monitor.on_frame(float(out.t), bool(paused))
 
-    def tick(self, queue_depth: int = 0, status: str = "") -> bool:
-        """One loop turn; True when the run is to end now (a stop signal, a silent device)."""
+    def tick(self, queue_depth: int = 0, status: Callable[[], str] | str = "") -> bool:
+        """One loop turn; True when the run is to end now (a stop signal, a silent device).
+        ``status``: the watchdog's status line (a callable is only called when it is sent)."""
         now = self.clock()
         for device in self.monitor.check(now):
             timeout = self.monitor.startup_timeout_s
