@@ -71,13 +71,15 @@ class DeviceMonitor:
         self._health_frames = 0
         self._health_cpu = time.process_time()
         self.frames = 0
+        self.ending = False  # set when the session ends: device silence is then expected, not reported
 
     # -- the stream ---------------------------------------------------------------------------------
 
     def observe(self, msg: Any) -> None:
         """One message taken off the queue (before the pipeline sees it)."""
         if isinstance(msg, DeviceStatus):
-            self._status(msg)
+            if not self.ending:
+                self._status(msg)
             return
         src = getattr(msg, "source", None)
         rec = self.devices.get(src) if isinstance(src, str) else None
@@ -118,7 +120,7 @@ class DeviceMonitor:
             if rec is None:
                 why.append(f"{dev} not configured")
             elif rec.state in _BAD:
-                why.append(f"{dev} {rec.state.value}" + (f" ({rec.detail})" if rec.detail else ""))
+                why.append(f"{dev} {rec.state.value}" + (f": {rec.detail}" if rec.detail else ""))
             elif rec.last_t is None:
                 why.append(f"{dev} has sent nothing yet")
             elif t - rec.last_t > self.stale_after_s:

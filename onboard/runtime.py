@@ -168,6 +168,8 @@ class Runtime:
         while not self._stop:
             if finishing_at is None and done():
                 finishing_at = self.clock() + drain_s  # let the last messages in flight arrive
+                if sup is not None:
+                    sup.monitor.ending = True  # devices going quiet now is the end, not a fault
             if finishing_at is not None and self.clock() >= finishing_at and not len(self.sink):
                 break
             try:
@@ -204,23 +206,25 @@ class Runtime:
         return self.stats
 
     def line(self) -> str:
-        """The progress line (under 120 characters): elapsed of the total and the ETA where the
-        duration is known, frames (dropped), samples, the latest AUC per memory, health."""
+        """The progress line (under 120 characters with its ``[onboard]`` prefix): elapsed of the
+        total and the ETA where the duration is known, frames processed (dropped), samples
+        (+traversable/-non-traversable), the latest AUC per memory where there is truth,
+        PAUSED, CPU per frame and the devices that are not OK."""
         p = self.pipeline
         elapsed = self.clock() - getattr(self, "_t_start", self.clock())
         parts = [f"t {fmt_eta(elapsed, self.duration_s)}",
                  f"frames {self.stats.frames} (-{self.stats.frames_dropped})",
-                 f"samples +{p.stats.samples_traversable}/-{p.stats.samples_non_traversable}"]
+                 f"+{p.stats.samples_traversable}/-{p.stats.samples_non_traversable}"]
         if self.outputs is not None and self.outputs.metrics:
             m = self.outputs.metrics[-1]
-            parts.append(f"{m.environment} AUC " + " ".join(
+            parts.append(f"{m.environment} " + " ".join(
                 f"{k}:{'-' if v is None else f'{v:.2f}'}" for k, v in m.auc.items()))
+        if p.labelling_paused:
+            parts.append("PAUSED")
         health = self.supervisor.health_text() if self.supervisor is not None else ""
         if health:
             parts.append(health)
-        if p.labelling_paused:
-            parts.append("PAUSED")
-        return " | ".join(parts)[:110]
+        return " | ".join(parts)[:109]  # the device list is what a very long line loses
 
     def report(self) -> None:
         print(f"[onboard] {self.line()}", file=self.progress, flush=True)

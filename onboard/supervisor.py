@@ -86,5 +86,5 @@ class Supervisor:
         if h is None:
             return ""
         bad = [n for n, d in h["devices"].items() if d["state"] not in ("ok", "reconnected")]
-        cpu = f"cpu {h['cpu_ms_per_frame']:.0f} ms/frame" if h.get("cpu_ms_per_frame") is not None else ""
-        return " ".join(p for p in (cpu, ("bad: " + ",".join(bad)) if bad else "") if p)
+        cpu = f"cpu {h['cpu_ms_per_frame']:.0f} ms" if h.get("cpu_ms_per_frame") is not None else ""  # per frame
+        return " | ".join(p for p in (cpu, ("down: " + ",".join(bad)) if bad else "") if p)

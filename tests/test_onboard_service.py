@@ -110,7 +110,7 @@ def test_monitor_prints_transitions_and_pause_reasons():
     mon.observe(DeviceStatus(t_host=102.5, device="imu", state=LinkState.OK))
     mon.on_frame(102.6, False)
     assert said == ["imu STALE: no valid message for 0.31 s",
-                    "labelling PAUSED: imu stale (no valid message for 0.31 s)",
+                    "labelling PAUSED: imu stale: no valid message for 0.31 s",
                     "imu OK after 1.5 s",
                     "labelling resumed after 1.5 s (2 frames)"]
     now[0] = 101.0
