@@ -1,0 +1,48 @@
+"""The deployment examples: the systemd unit verifies with ``systemd-analyze`` where it exists and
+runs the command it documents; the service configuration loads."""
+from __future__ import annotations
+
+import configparser
+import shutil
+import subprocess
+import tomllib
+
+import pytest
+
+from datasets.paths import PROJECT_ROOT
+from onboard.config import config_from_dict
+
+DEPLOY = PROJECT_ROOT / "deploy"
+
+
+def _unit() -> configparser.ConfigParser:
+    unit = configparser.ConfigParser(strict=False, interpolation=None)
+    unit.optionxform = str
+    unit.read(DEPLOY / "inbc-onboard.service")
+    return unit
+
+
+def test_the_unit_has_a_watchdog_a_restart_policy_and_the_signal_exit_codes():
+    svc = _unit()["Service"]
+    assert svc["Type"] == "notify" and int(svc["WatchdogSec"]) > 0
+    assert svc["Restart"] == "on-failure" and svc["KillSignal"] == "SIGTERM"
+    assert set(svc["SuccessExitStatus"].split()) == {"130", "143"}
+    assert "python -m onboard run --config /etc/inbc/vehicle.toml --resume" in svc["ExecStart"]
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="needs systemd-analyze")
+def test_systemd_analyze_verifies_the_unit():
+    proc = subprocess.run(["systemd-analyze", "verify", str(DEPLOY / "inbc-onboard.service")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "Unknown" not in proc.stderr, proc.stderr
+
+
+def test_the_service_configuration_loads_with_the_udev_names():
+    data = tomllib.loads((DEPLOY / "vehicle.toml").read_text())
+    assert data["camera"].pop("camera_info").startswith("/etc/inbc/")  # files of the vehicle, absent here
+    assert data["camera"].pop("extrinsics").startswith("/etc/inbc/")
+    cfg = config_from_dict(data)
+    rules = (DEPLOY / "99-inbc-serial.rules").read_text()
+    for port in (cfg.imu.port, cfg.gnss.port, cfg.bumper.port):
+        assert port.startswith("/dev/") and f'SYMLINK+="{port[5:]}"' in rules
+    assert cfg.output.model.startswith("/") and cfg.output.checkpoint_s > 0
