@@ -26,7 +26,8 @@ from onboard.wiring import device_targets
 def vehicle(tmp_path, *, imu: str = "ok", can: str = "virtual"):
     """Emulated devices and a configuration for them. ``imu``: "ok", "silent" (the port exists,
     nothing is sent), "stall" (2 s without a message from 3 s on) or "missing" (no such port).
-    ``can``: "virtual" (the encoder ECU on python-can's virtual bus) or "socketcan"."""
+    ``can``: "virtual" (the encoder ECU on python-can's virtual bus), "socketcan" or "udp_multicast"
+    (no ECU on either)."""
     frames = tmp_path / "frames"
     frames.mkdir()
     rng = np.random.default_rng(0)
@@ -56,7 +57,7 @@ port = "{bumper.path}"
 enabled = false
 [can]
 interface = "{can}"
-channel = "{channel if can == 'virtual' else 'can0'}"
+channel = "{ {'virtual': channel, 'socketcan': 'can0'}.get(can, '239.74.163.2') }"
 [output]
 directory = "{tmp_path / 'out'}"
 video = false
@@ -93,13 +94,28 @@ def test_socketcan_without_the_kernel_module_says_modprobe(tmp_path, capsys):
     assert "modprobe" in line and "Fix:" in line
 
 
-def test_udp_multicast_without_msgpack_names_the_package():
-    from can.exceptions import CanInterfaceNotImplementedError
+MSGPACK_CHILD = """
+import sys
+sys.modules["msgpack"] = None  # as on a machine without it: python-can's udp_multicast cannot import it
+from onboard.cli import main
+sys.exit(main(["run", "--config", sys.argv[1], "--duration", "2"]))
+"""
 
-    cfg = Config().replace(can={"interface": "udp_multicast", "channel": "239.74.163.2"})
-    problem = explain(device_targets(cfg)["wheels"], CanInterfaceNotImplementedError("msgpack not installed"), cfg)
-    assert "msgpack" in problem.reason and problem.fix == "pip install msgpack"
-    assert problem.line().startswith("wheels (udp_multicast:239.74.163.2) cannot open:")
+
+def test_udp_multicast_without_msgpack_names_the_package(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from datasets.paths import PROJECT_ROOT
+
+    with vehicle(tmp_path, can="udp_multicast") as config:
+        proc = subprocess.run([sys.executable, "-c", MSGPACK_CHILD, str(config)], cwd=PROJECT_ROOT, timeout=240,
+                              env={**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}, capture_output=True, text=True)
+    assert proc.returncode == EXIT_DEVICE_MISSING, proc.stderr
+    line = next(ln for ln in proc.stderr.splitlines() if "wheels (udp_multicast:239.74.163.2)" in ln)
+    assert "needs the msgpack package" in line and "Fix: pip install msgpack" in line
+    assert "Traceback" not in proc.stderr
 
 
 def test_a_device_that_never_delivers_ends_the_run(tmp_path, capsys):
