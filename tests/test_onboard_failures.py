@@ -23,11 +23,11 @@ from onboard.wiring import device_targets
 
 
 @contextlib.contextmanager
-def vehicle(tmp_path, *, imu: str = "ok", can: str = "virtual"):
+def vehicle(tmp_path, *, imu: str = "ok", can: str = "virtual", ecu: bool = True):
     """Emulated devices and a configuration for them. ``imu``: "ok", "silent" (the port exists,
     nothing is sent), "stall" (2 s without a message from 3 s on) or "missing" (no such port).
     ``can``: "virtual" (the encoder ECU on python-can's virtual bus), "socketcan" or "udp_multicast"
-    (no ECU on either)."""
+    (no ECU on either); ``ecu=False``: a dead bus (it opens, nothing is sent)."""
     frames = tmp_path / "frames"
     frames.mkdir()
     rng = np.random.default_rng(0)
@@ -37,13 +37,14 @@ def vehicle(tmp_path, *, imu: str = "ok", can: str = "virtual"):
     with contextlib.ExitStack() as stack:
         imu_dev = stack.enter_context(PtyDevice())
         bumper = stack.enter_context(PtyDevice())
-        ecu = stack.enter_context(EncoderEcu(channel, speeds=(1.0,) * 4, rate_hz=50.0, ticks_per_rev=1024.0,
+        ecu_ = stack.enter_context(EncoderEcu(channel, speeds=(1.0,) * 4, rate_hz=50.0, ticks_per_rev=1024.0,
                                              wheel_radius_m=0.15))
         stack.enter_context(BumperEmulator(bumper))
         if imu in ("ok", "stall"):
             faults = FaultSchedule([Fault(FaultKind.STALL, 3.0, 2.0)]) if imu == "stall" else None
             stack.enter_context(ImuEmulator(imu_dev, rate_hz=100.0, faults=faults))
-        ecu.start()
+        if ecu:
+            ecu_.start()
         config = tmp_path / "vehicle.toml"
         config.write_text(f"""
 [camera]
@@ -118,16 +119,17 @@ def test_udp_multicast_without_msgpack_names_the_package(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
-def test_a_device_that_never_delivers_ends_the_run(tmp_path, capsys):
-    with vehicle(tmp_path, imu="silent") as config:
+@pytest.mark.parametrize("dead, hint", [("imu", "baudrate"), ("wheels", "candump")])
+def test_a_device_that_never_delivers_ends_the_run(tmp_path, capsys, dead, hint):
+    with vehicle(tmp_path, imu="silent" if dead == "imu" else "ok", ecu=dead != "wheels") as config:
         code = main(["run", "--config", str(config), "--duration", "6", "--startup-timeout", "1.5"])
     err = capsys.readouterr().err
     assert code == EXIT_DEVICE_SILENT
-    line = next(ln for ln in err.splitlines() if "imu has sent nothing in" in ln)
-    assert "exit 4" in line and "baudrate" in line
+    line = next(ln for ln in err.splitlines() if f"{dead} has sent nothing in" in ln)
+    assert "exit 4" in line and hint in line
     summary = _summary(tmp_path)  # the session is still finished
-    assert summary["never_delivered"] == ["imu"] and summary["exit_code"] == EXIT_DEVICE_SILENT
-    assert summary["drivers"]["imu"]["messages"] == 0 and summary["drivers"]["bumper"]["messages"] > 0
+    assert summary["never_delivered"] == [dead] and summary["exit_code"] == EXIT_DEVICE_SILENT
+    assert summary["drivers"][dead]["messages"] == 0 and summary["drivers"]["bumper"]["messages"] > 0
 
 
 def test_allow_missing_keeps_going(tmp_path, capsys):
