@@ -117,7 +117,7 @@ class Runtime:
     def __init__(self, pipeline: Pipeline, sink: MessageSink, *, recorder: Recorder | None = None,
                  outputs: RunOutputs | None = None, clock: Callable[[], float] = time.monotonic,
                  progress: TextIO | None = STDERR, progress_every_s: float = 2.0,
-                 status: Callable[[], str] | None = None, collect: list | None = None,
+                 collect: list | None = None,
                  presegment: bool = True, supervisor: Supervisor | None = None,
                  duration_s: float | None = None) -> None:
         self.pipeline, self.sink, self.recorder, self.outputs = pipeline, sink, recorder, outputs
@@ -125,7 +125,6 @@ class Runtime:
         self.clock = clock
         self.progress = sys.stderr if progress is STDERR else progress
         self.progress_every_s = progress_every_s
-        self.status = status  # not printed (the progress line is kept short); kept for callers
         self.supervisor = supervisor
         self.duration_s = duration_s
         self.collect = collect  # when given, every pipeline output is appended to it
