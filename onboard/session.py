@@ -112,6 +112,10 @@ def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[st
     """Close the video, save the model and ``summary.json``, print the summary; returns it."""
     summary = outputs.finish()
     summary.update(extra)
+    st = pipeline.stats
+    summary["samples"] = {"traversable": st.samples_traversable, "non_traversable": st.samples_non_traversable,
+                          "discarded_stale": st.samples_discarded_stale}
+    summary["events"] = st.events
     try:
         summary["model"] = str(pipeline.save_model(model_path(cfg, out_dir)))
     except ValueError as exc:  # nothing learned (e.g. a drive too short to fit the projector)
