@@ -2,8 +2,8 @@
 
 A driver owns one reader thread (:class:`Driver`). The thread reads its port or bus, parses and
 validates, and hands typed messages from :mod:`drivers.messages` to a :class:`MessageSink`
-(a callback, or a bounded queue that drops the *oldest* message when full, so memory stays bounded
-and the freshest data survives). A :class:`StaleWatchdog` turns "no valid message for
+(a callback, or a bounded queue that drops the *oldest* data message when full, so memory stays
+bounded and the freshest data survives; device statuses are never dropped for data). A :class:`StaleWatchdog` turns "no valid message for
 ``timeout_s``" into ``DeviceStatus(STALE)`` and the next valid message into ``DeviceStatus(OK)``.
 :class:`Backoff` spaces reconnect attempts. :class:`DriverStats` holds thread-safe counters that can
 be read at any moment.
@@ -22,13 +22,14 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar, TypedDict
 
 from drivers.messages import DeviceStatus, LinkState
 
 __all__ = [
     "Backoff",
     "Driver",
+    "DriverOptions",
     "DriverStats",
     "MessageSink",
     "StaleWatchdog",
@@ -62,6 +63,7 @@ class DriverStats:
     full sink), ``reconnects``, ``stale_events``, ``out_of_range`` (well-formed messages whose
     values are physically implausible), plus ``seq_gaps`` (messages missing by the device's
     sequence counter) and ``callback_errors`` (exceptions raised by a sink's callback).
+    ``extra``: the counters a driver class adds (its ``counters`` declaration, see :class:`Driver`).
     Each counter can also be read as an attribute: ``stats.drops``.
     """
 
@@ -78,13 +80,14 @@ class DriverStats:
         "callback_errors",
     )
 
-    def __init__(self) -> None:
+    def __init__(self, extra: tuple[str, ...] = ()) -> None:
         self._lock = threading.Lock()
-        self._counts: dict[str, int] = dict.fromkeys(self.FIELDS, 0)
+        self.fields: tuple[str, ...] = self.FIELDS + tuple(f for f in extra if f not in self.FIELDS)
+        self._counts: dict[str, int] = dict.fromkeys(self.fields, 0)
 
     def incr(self, name: str, n: int = 1) -> None:
         if name not in self._counts:
-            raise ValueError(f"unknown counter {name!r}; known: {', '.join(self.FIELDS)}")
+            raise ValueError(f"unknown counter {name!r}; known: {', '.join(self.fields)}")
         with self._lock:
             self._counts[name] += n
 
@@ -109,9 +112,16 @@ class MessageSink:
 
     With ``callback`` every :meth:`put` calls it on the producer's (reader) thread; an exception
     from the callback is logged and counted as ``callback_errors`` and never reaches the reader.
-    Without one, messages go to a queue of at most ``maxsize``; when it is full the *oldest*
-    message is dropped (counted in ``stats.drops``) so a slow consumer sees fresh data and memory
-    stays bounded.
+    Without one, messages go to a queue of at most ``maxsize`` data messages; when it is full the
+    *oldest data* message is dropped (counted in ``stats.drops``) so a slow consumer sees fresh data
+    and memory stays bounded.
+
+    Device status travels apart from data: a :class:`~drivers.messages.DeviceStatus` keeps its
+    place in the order but is never evicted by data, so a burst cannot hide a link change. At most
+    ``status_backlog`` undelivered statuses are held per device; beyond that the oldest of that
+    device is discarded (counted in :attr:`status_coalesced`), so the queue stays bounded while the
+    consumer still gets every device's latest state. :attr:`status` holds the latest status put
+    per device, for a consumer that only wants the current state.
     """
 
     def __init__(
@@ -119,16 +129,27 @@ class MessageSink:
         callback: Callable[[Any], None] | None = None,
         maxsize: int = 1024,
         stats: DriverStats | None = None,
+        status_backlog: int = 8,
     ) -> None:
         if isinstance(maxsize, bool) or not isinstance(maxsize, int) or maxsize < 1:
             raise ValueError(f"maxsize must be an int >= 1, got {maxsize!r}")
+        if isinstance(status_backlog, bool) or not isinstance(status_backlog, int) or status_backlog < 1:
+            raise ValueError(f"status_backlog must be an int >= 1, got {status_backlog!r}")
         self.callback = callback
         self.maxsize = maxsize
+        self.status_backlog = status_backlog
         self.stats = stats if stats is not None else DriverStats()
+        self.status: dict[str, DeviceStatus] = {}
+        self.status_coalesced = 0
         self._items: collections.deque[Any] = collections.deque()
+        self._data = 0  # data messages (not DeviceStatus) in _items
+        self._pending: collections.Counter[str] = collections.Counter()  # queued statuses per device
         self._cond = threading.Condition()
 
     def put(self, msg: Any) -> None:
+        is_status = isinstance(msg, DeviceStatus)
+        if is_status:
+            self.status[msg.device] = msg
         if self.callback is not None:
             try:
                 self.callback(msg)
@@ -137,11 +158,40 @@ class MessageSink:
                 self.stats.incr("callback_errors")
             return
         with self._cond:
-            if len(self._items) >= self.maxsize:
-                self._items.popleft()
-                self.stats.incr("drops")
-            self._items.append(msg)
+            if is_status:
+                self._put_status(msg)
+            else:
+                if self._data >= self.maxsize:
+                    self._evict_oldest_data()
+                self._items.append(msg)
+                self._data += 1
             self._cond.notify()
+
+    def _put_status(self, msg: DeviceStatus) -> None:
+        if self._pending[msg.device] >= self.status_backlog:
+            for i, old in enumerate(self._items):
+                if isinstance(old, DeviceStatus) and old.device == msg.device:
+                    del self._items[i]
+                    self._pending[msg.device] -= 1
+                    self.status_coalesced += 1
+                    break
+        self._items.append(msg)
+        self._pending[msg.device] += 1
+
+    def _evict_oldest_data(self) -> None:
+        # statuses ahead of it are few (status_backlog per device), so the scan is short
+        for i, old in enumerate(self._items):
+            if not isinstance(old, DeviceStatus):
+                del self._items[i]
+                self._data -= 1
+                self.stats.incr("drops")
+                return
+
+    def _took(self, msg: Any) -> None:
+        if isinstance(msg, DeviceStatus):
+            self._pending[msg.device] -= 1
+        else:
+            self._data -= 1
 
     def get(self, timeout: float | None = None) -> Any:
         """The oldest queued message; waits up to ``timeout`` s (forever if ``None``).
@@ -151,13 +201,17 @@ class MessageSink:
         with self._cond:
             if not self._cond.wait_for(lambda: self._items, timeout=timeout):
                 raise queue.Empty
-            return self._items.popleft()
+            msg = self._items.popleft()
+            self._took(msg)
+            return msg
 
     def drain(self) -> list[Any]:
         """All queued messages, oldest first, leaving the queue empty."""
         with self._cond:
             items = list(self._items)
             self._items.clear()
+            self._data = 0
+            self._pending.clear()
             return items
 
     def qsize(self) -> int:
@@ -259,6 +313,22 @@ class Backoff:
         self._next = self.initial
 
 
+class DriverOptions(TypedDict, total=False):
+    """The keyword options every driver takes: ``SomeDriver(config, **options)``.
+
+    ``name``: the device name in statuses and messages (default ``config.name`` if the config has
+    one, else the class's ``default_name``); ``sink``: where messages go (e.g. one sink shared by
+    all drivers), else a new :class:`MessageSink` of ``maxsize`` (default ``default_maxsize``)
+    around ``callback``; ``clock``: the host clock (``time.monotonic``).
+    """
+
+    name: str
+    callback: Callable[[Any], None] | None
+    maxsize: int
+    sink: MessageSink | None
+    clock: Clock
+
+
 class Driver(abc.ABC):
     """A device driver: one reader thread running :meth:`_run` until stopped.
 
@@ -266,28 +336,64 @@ class Driver(abc.ABC):
     and call :meth:`_publish` for each valid message and :meth:`_emit_status` for link changes.
     ``_run`` must return promptly (within about its read timeout) once ``stop_event`` is set.
 
-    Messages go to ``sink`` if given (e.g. one sink shared by all drivers), else to a new
-    :class:`MessageSink` built from ``callback`` and ``maxsize``.
+    A subclass declares what it is built from and what it counts, and inherits the constructor
+    ``Driver(config, **options)`` (options: :class:`DriverOptions`):
+
+    - ``config_class``: the configuration dataclass (checked on construction);
+    - ``default_name`` / ``default_maxsize``: the name and queue size unless given;
+    - ``counters``: counters added to :attr:`DriverStats.FIELDS`, collected along the class
+      hierarchy (a subclass lists only its own).
+
+    :meth:`probe` opens the device once and raises :class:`~drivers.errors.DeviceOpenError`
+    (naming the device, the reason and the fix) when it cannot; the reader thread itself never
+    raises and keeps retrying a device that disappears.
     """
+
+    config_class: ClassVar[type | None] = None
+    default_name: ClassVar[str] = "device"
+    default_maxsize: ClassVar[int] = 1024
+    counters: ClassVar[tuple[str, ...]] = ()
 
     def __init__(
         self,
-        name: str,
+        config: Any = None,
         *,
+        name: str | None = None,
         callback: Callable[[Any], None] | None = None,
-        maxsize: int = 1024,
+        maxsize: int | None = None,
         sink: MessageSink | None = None,
         clock: Clock = time.monotonic,
+        stats: DriverStats | None = None,
     ) -> None:
-        if not name:
-            raise ValueError("name must be a non-empty string")
+        cls = type(self)
+        if cls.config_class is not None and not isinstance(config, cls.config_class):
+            raise ValueError(f"config must be a {cls.config_class.__name__}, got {type(config).__name__}")
+        name = name or getattr(config, "name", None) or cls.default_name
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"name must be a non-empty string, got {name!r}")
+        self.config = config
         self.name = name
         self.clock = clock
-        self.stats = DriverStats()
-        self.sink = sink if sink is not None else MessageSink(callback, maxsize, self.stats)
+        self.stats = stats if stats is not None else DriverStats(cls.declared_counters())
+        size = maxsize if maxsize is not None else cls.default_maxsize
+        self.sink = sink if sink is not None else MessageSink(callback, size, self.stats)
         self.last_error: BaseException | None = None
         self._stop_event = threading.Event()
         self._thread: threading.Thread | None = None
+
+    @classmethod
+    def declared_counters(cls) -> tuple[str, ...]:
+        """The ``counters`` declared by this class and its bases, base classes first."""
+        names: list[str] = []
+        for klass in reversed(cls.__mro__):
+            names += klass.__dict__.get("counters", ())
+        return tuple(dict.fromkeys(names))
+
+    def probe(self) -> None:
+        """Open the device once and close it again; raise ``DeviceOpenError`` if it cannot open.
+
+        The base class has nothing to open; drivers with a port or bus override this.
+        """
 
     # lifecycle -----------------------------------------------------------------------------
     def start(self) -> Driver:

@@ -18,12 +18,11 @@ Heartbeats that change nothing produce no message; they keep the stale watchdog 
 """
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Unpack
 
-from drivers.base import MessageSink, require_non_negative
-from drivers.messages import BumperState
+from drivers.base import DriverOptions, require_non_negative
+from drivers.messages import BumperState, LinkState
 from drivers.serial_port import FrameError, SerialConfig, SerialLineDriver, nmea_sentence
 
 __all__ = [
@@ -143,23 +142,21 @@ class BumperDriver(SerialLineDriver):
 
     A mask with bits set beyond ``num_switches`` is counted as ``out_of_range`` and dropped.
     A sequence number that jumps *backwards* by more than half the range is taken as a controller
-    restart (gap counting starts over) rather than ~65,000 lost messages; a repeated sequence number
-    is dropped as a duplicate (``parse_errors``).
+    restart (gap counting starts over; counted in ``device_resets`` and reported as
+    ``DeviceStatus(RESET)``) rather than ~65,000 lost messages; a repeated sequence number is
+    dropped as a duplicate (``parse_errors``); a sequence number that moves on while the device
+    clock steps back is impossible and dropped as ``out_of_range``.
     """
 
-    def __init__(
-        self,
-        config: BumperConfig,
-        *,
-        name: str = "bumper",
-        callback: Callable[[Any], None] | None = None,
-        maxsize: int = 1024,
-        sink: MessageSink | None = None,
-    ) -> None:
-        super().__init__(config, name, callback=callback, maxsize=maxsize, sink=sink)
-        self.config: BumperConfig = config
+    config_class = BumperConfig
+    default_name = "bumper"
+    counters = ("device_resets",)
+
+    def __init__(self, config: BumperConfig, **options: Unpack[DriverOptions]) -> None:
+        super().__init__(config, **options)
         self.debouncer = Debouncer(config.debounce_count, config.debounce_ms)
         self._last_seq: int | None = None
+        self._last_ms = 0
 
     @property
     def state(self) -> int | None:
@@ -187,10 +184,16 @@ class BumperDriver(SerialLineDriver):
                 self.stats.incr("parse_errors")  # duplicate
                 return None
             if step < SEQ_MODULUS // 2:
+                if (report.device_ms - self._last_ms) % MS_MODULUS >= MS_MODULUS // 2:
+                    # the sequence moves on but the clock went back: no controller does that
+                    self.stats.incr("out_of_range")
+                    return None
                 if step > 1:
                     self.stats.incr("seq_gaps", step - 1)
-            # else: a backwards jump, i.e. the controller restarted; start counting afresh
-        self._last_seq = report.seq
+            else:  # a backwards jump, i.e. the controller restarted; start counting afresh
+                self.stats.incr("device_resets")
+                self._emit_status(LinkState.RESET, f"bumper controller restarted (seq {self._last_seq} -> {report.seq})")
+        self._last_seq, self._last_ms = report.seq, report.device_ms
         changed = self.debouncer.update(report.mask, report.device_ms)
         if changed is None and not (self.config.emit_every_message and self.debouncer.state is not None):
             return []

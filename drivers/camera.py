@@ -307,11 +307,10 @@ class CameraDriver(Driver):
         stale_timeout_s: float = 1.0,
         backoff: Backoff | None = None,
     ) -> None:
-        super().__init__(source.name, callback=callback, maxsize=maxsize, sink=sink, clock=source.clock)
+        # one set of counters: the source's
+        super().__init__(source, name=source.name, callback=callback, maxsize=maxsize, sink=sink,
+                         clock=source.clock, stats=source.stats)
         self.source = source
-        self.stats = source.stats  # one set of counters: the source's
-        if sink is None:
-            self.sink = MessageSink(callback, maxsize, self.stats)
         self.backoff = backoff or Backoff()
         self._watchdog = self._make_watchdog(stale_timeout_s)
 

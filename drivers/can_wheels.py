@@ -33,30 +33,26 @@ from __future__ import annotations
 import logging
 import math
 import threading
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Unpack
 
 import can
 from cantools.database.can import Database
-from cantools.database.can import Message as DbcMessage
 
-from drivers.base import Backoff, Driver, DriverStats, MessageSink, require_positive
-from drivers.can_protocol import (
-    COUNTER_MODULUS,
-    ECU_TIME_MODULUS,
-    ENCODER_DBC,
-    ENCODER_MESSAGE,
-    FAULT_SIGNALS,
-    TICK_MODULUS,
-    TICK_SIGNALS,
-    encoder_checksum,
-    load_dbc,
-    wrap_delta,
+from drivers.base import Backoff, Driver, DriverOptions, DriverStats, require_positive
+from drivers.can_decoders import (
+    ANGULAR_UNITS,
+    CAN_COUNTERS,
+    UNIT_TO_MPS,
+    EncoderFrameDecoder,
+    MappedSpeedDecoder,
+    norm_unit,
 )
-from drivers.messages import LinkState, WheelSpeeds, WheelTicks
+from drivers.can_protocol import ENCODER_DBC, ENCODER_MESSAGE, load_dbc
+from drivers.errors import DeviceOpenError, can_open_error
+from drivers.messages import DeviceStatus, LinkState
 
 __all__ = [
     "CanDriverStats",
@@ -72,37 +68,16 @@ log = logging.getLogger(__name__)
 
 BusFactory = Callable[[], can.BusABC]
 
-#: Linear speed units -> factor to m/s. Angular units need the wheel radius (see ANGULAR_UNITS).
-UNIT_TO_MPS: dict[str, float] = {
-    "m/s": 1.0,
-    "mps": 1.0,
-    "km/h": 1.0 / 3.6,
-    "kph": 1.0 / 3.6,
-    "kmh": 1.0 / 3.6,
-    "mph": 0.44704,
-    "cm/s": 0.01,
-}
-#: Angular speed units -> factor to rad/s.
-ANGULAR_UNITS: dict[str, float] = {"rad/s": 1.0, "rpm": 2.0 * math.pi / 60.0, "deg/s": math.pi / 180.0}
-
-
 class CanDriverStats(DriverStats):
-    """:class:`DriverStats` plus CAN-specific counters.
+    """:class:`DriverStats` with the CAN driver's counters (:data:`~drivers.can_decoders.CAN_COUNTERS`),
+    for a decoder used without a driver."""
 
-    ``frames``: frames accepted (valid checksum/decoded); ``ignored``: frames whose id the decoder
-    does not know (other ECUs' traffic), plus error and remote frames; ``encoder_faults``: frames
-    whose ECU raised an encoder fault flag (no speed is computed from them).
-    """
-
-    FIELDS = DriverStats.FIELDS + ("frames", "ignored", "encoder_faults")
+    def __init__(self) -> None:
+        super().__init__(CAN_COUNTERS)
 
 
 # --------------------------------------------------------------------------------------------
 # configuration
-
-
-def _norm_unit(unit: str) -> str:
-    return unit.strip().lower().replace(" ", "")
 
 
 @dataclass(frozen=True)
@@ -134,7 +109,7 @@ class SignalMapping:
                 f"mapping.signals must be 4 signal names (fl, fr, rl, rr), got {self.signals!r}"
             )
         object.__setattr__(self, "signals", sig)
-        if self.unit is not None and _norm_unit(self.unit) not in UNIT_TO_MPS | ANGULAR_UNITS:
+        if self.unit is not None and norm_unit(self.unit) not in UNIT_TO_MPS | ANGULAR_UNITS:
             raise ValueError(
                 f"mapping.unit {self.unit!r} is not a known speed unit; "
                 f"use one of {sorted(UNIT_TO_MPS | ANGULAR_UNITS)}"
@@ -236,155 +211,6 @@ class CanWheelsConfig:
 
 
 # --------------------------------------------------------------------------------------------
-# decoders: can.Message -> list of messages; count what they reject on the driver's stats
-
-
-class EncoderFrameDecoder:
-    """Reference encoder ECU frames -> :class:`WheelTicks` and :class:`WheelSpeeds`.
-
-    Stateful (the previous frame is the baseline for deltas); call :meth:`reset` after a bus
-    reconnect. Rules, in order: wrong length -> ``parse_errors``; bad CRC -> ``checksum_errors``;
-    counter equal to the last -> ``resyncs``, dropped (a duplicate); counter step > 1 ->
-    ``resyncs`` and ``seq_gaps += step - 1`` (the frame is good: ticks and clock are absolute,
-    so the speed over the gap is still right); ECU clock not advancing or jumping more than
-    ``max_gap_s`` -> baseline restarted (``resyncs``), ticks emitted, no speed for that frame.
-    """
-
-    def __init__(self, config: CanWheelsConfig, stats: CanDriverStats, db: Database | None = None) -> None:
-        db = db or config.load_dbc()
-        try:
-            self.message: DbcMessage = db.get_message_by_name(config.encoder_message)
-        except KeyError:
-            raise ValueError(f"encoder_message {config.encoder_message!r} is not in {config.dbc}") from None
-        names = {s.name for s in self.message.signals}
-        missing = [s for s in (*TICK_SIGNALS, "ECU_TIME", "COUNTER", "CHECKSUM") if s not in names]
-        if missing:
-            raise ValueError(f"encoder_message {config.encoder_message!r} lacks signal(s) {missing}")
-        self.frame_ids = frozenset({self.message.frame_id})
-        self.config = config
-        self.stats = stats
-        self._rad_per_tick = 2.0 * math.pi / config.ticks_per_rev
-        self._max_gap_us = config.max_gap_s * 1e6
-        self.reset()
-
-    def reset(self) -> None:
-        self._last: tuple[tuple[int, ...], int, int] | None = None  # ticks, ecu_time_us, counter
-        self._t_device_us = 0  # unwrapped ECU clock (an int: no drift from float sums)
-
-    def decode(self, msg: can.Message, t_host: float) -> list[WheelTicks | WheelSpeeds]:
-        data = msg.data
-        if len(data) != self.message.length:
-            self.stats.incr("parse_errors")
-            return []
-        if encoder_checksum(msg.arbitration_id, data) != data[-1]:
-            self.stats.incr("checksum_errors")
-            return []
-        sig = self.message.decode(bytes(data), decode_choices=False, scaling=False)
-        ticks = tuple(int(sig[s]) for s in TICK_SIGNALS)
-        t_us = int(sig["ECU_TIME"])
-        counter = int(sig["COUNTER"])
-        faulted = any(sig.get(s, 0) for s in FAULT_SIGNALS)
-
-        speeds_ok = self._last is not None
-        if self._last is None:
-            self._t_device_us = t_us
-        else:
-            last_ticks, last_us, last_counter = self._last
-            step = (counter - last_counter) % COUNTER_MODULUS
-            if step == 0:
-                self.stats.incr("resyncs")  # a repeated frame: nothing new, drop it
-                return []
-            if step != 1:
-                self.stats.incr("resyncs")
-                self.stats.incr("seq_gaps", step - 1)
-            dt_us = (t_us - last_us) % ECU_TIME_MODULUS
-            if dt_us == 0 or dt_us > self._max_gap_us:
-                # ECU reset, clock jump or a long silence: deltas are meaningless, start over
-                if step == 1:
-                    self.stats.incr("resyncs")
-                speeds_ok = False
-            self._t_device_us += dt_us
-
-        self.stats.incr("frames")
-        out: list[WheelTicks | WheelSpeeds] = []
-        src = self.config.name
-        t_device = self._t_device_us * 1e-6
-        if self.config.emit_ticks:
-            out.append(WheelTicks(t_host, ticks, counter, t_device, TICK_MODULUS, src))
-        if faulted:
-            self.stats.incr("encoder_faults")
-            speeds_ok = False
-        if speeds_ok:
-            assert self._last is not None
-            dt = dt_us * 1e-6
-            omega = tuple(
-                wrap_delta(t, t0, TICK_MODULUS) * self._rad_per_tick / dt for t, t0 in zip(ticks, self._last[0])
-            )
-            if max(abs(w) for w in omega) > self.config.max_abs_omega:
-                self.stats.incr("out_of_range")
-            else:
-                r = self.config.wheel_radius_m
-                out.append(WheelSpeeds(t_host, tuple(w * r for w in omega), t_device, omega, src))
-        self._last = (ticks, t_us, counter)
-        return out
-
-
-class MappedSpeedDecoder:
-    """A vehicle DBC's wheel-speed message -> :class:`WheelSpeeds` through a :class:`SignalMapping`."""
-
-    def __init__(self, config: CanWheelsConfig, stats: CanDriverStats, db: Database | None = None) -> None:
-        assert config.mapping is not None
-        m = config.mapping
-        db = db or config.load_dbc()
-        try:
-            self.message: DbcMessage = (
-                db.get_message_by_frame_id(m.message) if isinstance(m.message, int)
-                else db.get_message_by_name(m.message)
-            )
-        except KeyError:
-            raise ValueError(f"mapping.message {m.message!r} is not in {config.dbc}") from None
-        by_name = {s.name: s for s in self.message.signals}
-        missing = [s for s in m.signals if s not in by_name]
-        if missing:
-            raise ValueError(
-                f"mapping.signals {missing} are not signals of {self.message.name}; "
-                f"it has {sorted(by_name)}"
-            )
-        unit = m.unit if m.unit is not None else by_name[m.signals[0]].unit
-        if unit is None or _norm_unit(unit) not in UNIT_TO_MPS | ANGULAR_UNITS:
-            raise ValueError(
-                f"mapping.unit: the DBC gives {unit!r} for {m.signals[0]}; set a unit "
-                f"from {sorted(UNIT_TO_MPS | ANGULAR_UNITS)}"
-            )
-        u = _norm_unit(unit)
-        self.angular = u in ANGULAR_UNITS
-        # factor from the decoded physical value to rad/s (angular) or m/s (linear)
-        self.factor = (ANGULAR_UNITS[u] if self.angular else UNIT_TO_MPS[u]) * m.scale
-        self.signals = m.signals
-        self.frame_ids = frozenset({self.message.frame_id})
-        self.config = config
-        self.stats = stats
-
-    def reset(self) -> None:  # stateless
-        pass
-
-    def decode(self, msg: can.Message, t_host: float) -> list[WheelSpeeds]:
-        data = bytes(msg.data)
-        if len(data) != self.message.length:
-            self.stats.incr("parse_errors")
-            return []
-        values = self.message.decode(data, decode_choices=False, scaling=True)
-        phys = tuple(float(values[s]) * self.factor for s in self.signals)
-        r = self.config.wheel_radius_m
-        omega, mps = (phys, tuple(w * r for w in phys)) if self.angular else (None, phys)
-        if max(abs(v) for v in mps) > self.config.max_abs_mps:
-            self.stats.incr("out_of_range")
-            return []
-        self.stats.incr("frames")
-        return [WheelSpeeds(t_host, mps, msg.timestamp, omega, self.config.name)]
-
-
-# --------------------------------------------------------------------------------------------
 # the driver
 
 
@@ -418,25 +244,19 @@ class CanWheelsDriver(Driver):
 
     ``bus_factory`` replaces ``can.Bus(interface=..., channel=..., **bus_kwargs)``, e.g. to wrap a
     bus for fault injection. Messages go to ``callback``, or to a bounded queue read with
-    ``driver.sink.get()``/``drain()``, or to a shared ``sink``.
+    ``driver.sink.get()``/``drain()``, or to a shared ``sink``. The name and queue size default
+    to ``config.name`` and ``config.queue_size``.
     """
 
-    def __init__(
-        self,
-        config: CanWheelsConfig,
-        *,
-        callback: Callable[[Any], None] | None = None,
-        sink: MessageSink | None = None,
-        bus_factory: BusFactory | None = None,
-        clock: Callable[[], float] = time.monotonic,
-    ) -> None:
-        if not isinstance(config, CanWheelsConfig):
-            raise ValueError(f"config must be a CanWheelsConfig, got {type(config).__name__}")
-        super().__init__(config.name, callback=callback, maxsize=config.queue_size, sink=sink, clock=clock)
-        self.stats = CanDriverStats()
-        if sink is None:
-            self.sink = MessageSink(callback, config.queue_size, self.stats)
-        self.config = config
+    config_class = CanWheelsConfig
+    default_name = "wheels"
+    counters = CAN_COUNTERS
+
+    def __init__(self, config: CanWheelsConfig, *, bus_factory: BusFactory | None = None,
+                 **options: Unpack[DriverOptions]) -> None:
+        if isinstance(config, CanWheelsConfig):
+            options.setdefault("maxsize", config.queue_size)
+        super().__init__(config, **options)
         db = config.load_dbc()
         decoder_cls = EncoderFrameDecoder if config.mapping is None else MappedSpeedDecoder
         self.decoder: EncoderFrameDecoder | MappedSpeedDecoder = decoder_cls(config, self.stats, db)
@@ -448,6 +268,21 @@ class CanWheelsDriver(Driver):
     def _default_bus(self) -> can.BusABC:
         c = self.config
         return can.Bus(interface=c.interface, channel=c.channel, **dict(c.bus_kwargs))
+
+    def _open(self) -> can.BusABC:
+        """Open the bus; raise :class:`~drivers.errors.DeviceOpenError` saying why it cannot."""
+        c = self.config
+        try:
+            return self._bus_factory()
+        except (can.CanError, OSError, ImportError, ValueError) as exc:
+            raise can_open_error(self.name, c.interface, c.channel, exc) from exc
+
+    def probe(self) -> None:
+        bus = self._open()
+        try:
+            bus.shutdown()
+        except (can.CanError, OSError) as exc:
+            log.debug("bus shutdown failed: %s", exc)
 
     # called on the Notifier's thread for every frame; must never raise
     def _on_frame(self, msg: can.Message) -> None:
@@ -461,10 +296,12 @@ class CanWheelsDriver(Driver):
             log.debug("undecodable frame %r: %s", msg, exc)
             self.stats.incr("parse_errors")
             return
-        if out:
-            self._watchdog.feed(t_host)
         for m in out:
-            self._publish(m)
+            if isinstance(m, DeviceStatus):
+                self.sink.put(m)  # an event (ECU reset), not a data message
+            else:
+                self._watchdog.feed(t_host)
+                self._publish(m)
 
     def _run(self, stop_event: threading.Event) -> None:
         cfg = self.config
@@ -473,10 +310,10 @@ class CanWheelsDriver(Driver):
         self._watchdog.reset()  # silence counts from start(), not from construction
         while not stop_event.is_set():
             try:
-                bus = self._bus_factory()
-            except (can.CanError, OSError) as exc:
+                bus = self._open()
+            except DeviceOpenError as exc:
                 if not failed:
-                    self._emit_status(LinkState.DISCONNECTED, f"cannot open {cfg.interface}:{cfg.channel}: {exc}")
+                    self._emit_status(LinkState.DISCONNECTED, str(exc))
                 failed = True
                 self._watchdog.check()
                 stop_event.wait(backoff.next())

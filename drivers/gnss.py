@@ -21,20 +21,24 @@ first sentence, whichever comes first. Fields come from:
 - ``t_host``: the arrival time of the epoch's first sentence; ``t_device``: the POSIX time of the
   solution when a date is known (RMC date, remembered across epochs), else ``None``.
 
-Implausible values (|lat| > 90, |lon| > 180, negative or > 600 m/s speed, course outside
-[0, 360], negative HDOP) drop the sentence and count ``out_of_range``.
+Strict fields: a sentence with a byte outside printable ASCII (``non_ascii``), a hemisphere letter
+other than N/S, E/W (``bad_hemisphere``), an impossible time (``bad_time``: 25:61:99) or date
+(``bad_date``: 32 February) is dropped and counted by reason. Implausible values (|lat| > 90,
+|lon| > 180, a coordinate's minutes >= 60, a speed below 0 or above 600 m/s, and every field of
+:data:`FIELD_RANGES`: course, altitude, HDOP, satellites, quality ...; NaN and infinity included)
+drop the sentence and count ``out_of_range``.
 """
 from __future__ import annotations
 
 import datetime as dt
 import math
-from collections.abc import Callable
+import re
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Unpack
 
 from pynmeagps import NMEAMessage, NMEAReader
 
-from drivers.base import MessageSink, require_positive
+from drivers.base import DriverOptions, require_positive
 from drivers.messages import GnssFix
 from drivers.serial_port import SerialConfig, SerialLineDriver
 
@@ -64,6 +68,68 @@ def _num(value: Any) -> float | None:
     return float(value)
 
 
+# Raw field positions (after the address field) that pynmeagps reads leniently: it turns an
+# impossible time or date into '' and reads any hemisphere letter but S/W as N/E.
+_RAW_FIELDS = {
+    "RMC": {"time": 1, "lat": 3, "NS": 4, "lon": 5, "EW": 6, "date": 9, "mvEW": 11},
+    "GGA": {"time": 1, "lat": 2, "NS": 3, "lon": 4, "EW": 5},
+    "VTG": {},
+}
+_TIME = re.compile(rb"(\d{2})(\d{2})(\d{2})(?:\.\d{1,6})?")
+_DATE = re.compile(rb"(\d{2})(\d{2})(\d{2})")
+_LAT = re.compile(rb"(\d{2})(\d{2}(?:\.\d+)?)")
+_LON = re.compile(rb"(\d{3})(\d{2}(?:\.\d+)?)")
+_HEMISPHERES = {"NS": (b"N", b"S"), "EW": (b"E", b"W"), "mvEW": (b"E", b"W")}
+
+#: Physical range of every numeric field the driver uses (inclusive); a value outside it, or not
+#: finite, drops the sentence as ``out_of_range``. Altitude: the u-blox airborne ceiling of 50 km;
+#: geoid separation: the geoid lies within -107..+86 m of the ellipsoid; HDOP: NMEA prints at most
+#: 99.99; GGA quality 0..8 (NMEA 4.1), satellites 0..99 (two digits).
+FIELD_RANGES: dict[str, tuple[float, float]] = {
+    "cog": (0.0, 360.0), "cogt": (0.0, 360.0), "cogm": (0.0, 360.0), "mv": (0.0, 180.0),
+    "alt": (-1000.0, 50_000.0), "sep": (-200.0, 200.0), "HDOP": (0.0, 99.99),
+    "quality": (0, 8), "numSV": (0, 99), "diffAge": (0.0, 9999.0),
+}
+
+
+def _check_raw(kind: str, payload: bytes) -> None:
+    """Raise ``_BadSentence`` for a time, date, hemisphere or position field pynmeagps would misread."""
+    fields = payload.split(b",")
+    positions = _RAW_FIELDS[kind]
+    if len(fields) <= max((i for name, i in positions.items() if name != "mvEW"), default=0):
+        return  # truncated: _check_sentence counts it as a parse error
+    raw = {name: fields[i] if i < len(fields) else b"" for name, i in positions.items()}
+    t = raw.get("time", b"")
+    if t:
+        m = _TIME.fullmatch(t)
+        if m is None or int(m[1]) > 23 or int(m[2]) > 59 or int(m[3]) > 59:
+            raise _BadSentence("bad_time", f"{kind} time {t[:12]!r} is not a valid hhmmss[.ss]")
+    d = raw.get("date", b"")
+    if d:
+        m = _DATE.fullmatch(d)
+        try:
+            if m is None:
+                raise ValueError
+            dt.date(2000 + int(m[3]), int(m[2]), int(m[1]))
+        except ValueError:
+            raise _BadSentence("bad_date", f"{kind} date {d[:8]!r} is not a valid ddmmyy") from None
+    for value, hemi, pattern, top in (("lat", "NS", _LAT, 90), ("lon", "EW", _LON, 180)):
+        if value not in raw:
+            continue
+        v, h = raw[value], raw[hemi]
+        if (h not in _HEMISPHERES[hemi]) if v else h:
+            raise _BadSentence("bad_hemisphere", f"{kind} {hemi} {h[:4]!r} for {value} {v[:12]!r}")
+        if v:
+            m = pattern.fullmatch(v)
+            if m is None:
+                raise _BadSentence("parse_errors", f"{kind} {value} {v[:12]!r} is not d(d)dmm.mmm")
+            if float(m[2]) >= 60.0 or int(m[1]) + float(m[2]) / 60.0 > top:
+                raise _BadSentence("out_of_range", f"{kind} {value} {v[:12]!r}: minutes >= 60 or beyond {top} deg")
+    mv_ew = raw.get("mvEW", b"")
+    if mv_ew and mv_ew not in _HEMISPHERES["mvEW"]:
+        raise _BadSentence("bad_hemisphere", f"{kind} magnetic variation direction {mv_ew[:4]!r}")
+
+
 def _check_sentence(msg: NMEAMessage) -> None:
     """Raise ``_BadSentence`` if ``msg`` is truncated or physically implausible."""
     kind = msg.msgID
@@ -78,13 +144,10 @@ def _check_sentence(msg: NMEAMessage) -> None:
         v = _num(getattr(msg, attr, ""))
         if v is not None and not 0.0 <= v * scale <= MAX_SPEED_MPS:
             raise _BadSentence("out_of_range", f"{kind} speed {v} ({attr}) implausible")
-    for attr in ("cog", "cogt"):
+    for attr, (lo, hi) in FIELD_RANGES.items():
         v = _num(getattr(msg, attr, ""))
-        if v is not None and not 0.0 <= v <= 360.0:
-            raise _BadSentence("out_of_range", f"{kind} course {v} outside [0, 360]")
-    hdop = _num(getattr(msg, "HDOP", ""))
-    if hdop is not None and not (math.isfinite(hdop) and hdop >= 0.0):
-        raise _BadSentence("out_of_range", f"HDOP {hdop} negative")
+        if v is not None and not (math.isfinite(v) and lo <= v <= hi):
+            raise _BadSentence("out_of_range", f"{kind} {attr} {v} outside [{lo}, {hi}]")
 
 
 class EpochAssembler:
@@ -205,20 +268,24 @@ class GnssConfig(SerialConfig):
 
 
 class GnssDriver(SerialLineDriver):
-    """Reads NMEA RMC / VTG / GGA and emits one :class:`GnssFix` per epoch (see module docstring)."""
+    """Reads NMEA RMC / VTG / GGA and emits one :class:`GnssFix` per epoch (see module docstring).
 
-    def __init__(
-        self,
-        config: GnssConfig,
-        *,
-        name: str = "gnss",
-        callback: Callable[[Any], None] | None = None,
-        maxsize: int = 256,
-        sink: MessageSink | None = None,
-    ) -> None:
-        super().__init__(config, name, callback=callback, maxsize=maxsize, sink=sink)
-        self.config: GnssConfig = config
-        self.epochs = EpochAssembler(config.epoch_sentences, source=name)
+    Rejects by reason, each its own counter: ``non_ascii`` (a byte outside printable ASCII, which
+    the XOR checksum can miss: a NUL changes nothing), ``bad_hemisphere`` (a letter other than
+    N/S or E/W, or one without its coordinate), ``bad_time`` (not a real hhmmss), ``bad_date`` (not
+    a real ddmmyy), ``out_of_range`` (a coordinate's minutes >= 60, or any field outside
+    :data:`FIELD_RANGES` or not finite).
+    """
+
+    counters = ("bad_hemisphere", "bad_time", "bad_date")
+
+    config_class = GnssConfig
+    default_name = "gnss"
+    default_maxsize = 256
+
+    def __init__(self, config: GnssConfig, **options: Unpack[DriverOptions]) -> None:
+        super().__init__(config, **options)
+        self.epochs = EpochAssembler(config.epoch_sentences, source=self.name)
 
     def _on_reconnect(self) -> None:
         self.epochs.reset()
@@ -227,12 +294,18 @@ class GnssDriver(SerialLineDriver):
         return self.epochs.flush_older_than(now, self.config.epoch_timeout_s)
 
     def _handle_line(self, line: bytes, t_host: float) -> list[GnssFix] | None:
-        if self._checked_payload(line) is None:
+        payload = self._checked_payload(line)
+        if payload is None:
             return None
         sentence = line[line.rfind(b"$") :]
         kind = sentence[3:6]
         if kind not in (b"RMC", b"VTG", b"GGA"):
             return None  # a valid sentence we do not use (GSV, GSA, proprietary ...): no counter
+        try:
+            _check_raw(kind.decode(), payload)
+        except _BadSentence as bad:
+            self.stats.incr(bad.counter)
+            return None
         try:
             msg = NMEAReader.parse(sentence)
         except Exception:  # pynmeagps raises NMEAParseError, NMEATypeError, ValueError ... on bad fields

@@ -115,6 +115,7 @@ class LinkState(str, Enum):
     STALE = "stale"  # no valid message within the device's timeout
     DISCONNECTED = "disconnected"  # port or bus vanished (SerialException / OSError)
     RECONNECTED = "reconnected"  # port or bus opened again after a disconnect
+    RESET = "reset"  # the device restarted (its clock stepped back): the driver re-based it; the link is up
 
 
 @dataclass(frozen=True, slots=True)

@@ -19,14 +19,16 @@ the VectorNav ASCII protocol and this project's bumper protocol.
 from __future__ import annotations
 
 import abc
+import re
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Unpack
 
 import serial
 
-from drivers.base import Backoff, Driver, MessageSink, require_positive
+from drivers.base import Backoff, Driver, DriverOptions, require_positive
+from drivers.errors import DeviceOpenError, serial_open_error
 from drivers.messages import LinkState
 
 __all__ = [
@@ -73,6 +75,7 @@ def nmea_sentence(payload: str) -> bytes:
 
 
 _HEX = frozenset(b"0123456789abcdefABCDEF")
+_PRINTABLE = re.compile(rb"[\x20-\x7e]*")  # NMEA 0183 sentences are printable ASCII only
 
 
 def nmea_payload(line: bytes) -> bytes:
@@ -201,17 +204,11 @@ class SerialDriver(Driver):
     from elsewhere (a raw capture, a test), and :meth:`_reset_stream` (forget a partial frame).
     """
 
-    def __init__(
-        self,
-        config: SerialConfig,
-        name: str,
-        *,
-        callback: Callable[[Any], None] | None = None,
-        maxsize: int = 1024,
-        sink: MessageSink | None = None,
-    ) -> None:
-        super().__init__(name, callback=callback, maxsize=maxsize, sink=sink)
-        self.config = config
+    config_class = SerialConfig
+
+    def __init__(self, config: SerialConfig, **options: Unpack[DriverOptions]) -> None:
+        super().__init__(config, **options)
+        self.config: SerialConfig = config
         self.connected = threading.Event()
         self.watchdog = self._make_watchdog(config.stale_timeout_s)
 
@@ -231,8 +228,16 @@ class SerialDriver(Driver):
         return ()
 
     def _open(self) -> serial.Serial:
+        """Open the port exclusively (a second reader would get every other chunk of the stream);
+        raise :class:`~drivers.errors.DeviceOpenError` saying why it cannot open."""
         cfg = self.config
-        return serial.serial_for_url(cfg.port, baudrate=cfg.baudrate, timeout=cfg.read_timeout_s)
+        try:
+            return serial.serial_for_url(cfg.port, baudrate=cfg.baudrate, timeout=cfg.read_timeout_s, exclusive=True)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise serial_open_error(self.name, cfg.port, exc) from exc
+
+    def probe(self) -> None:
+        self._open().close()
 
     def _run(self, stop_event: threading.Event) -> None:
         cfg = self.config
@@ -242,9 +247,9 @@ class SerialDriver(Driver):
         while not stop_event.is_set():
             try:
                 port = self._open()
-            except (serial.SerialException, OSError, ValueError) as exc:
+            except DeviceOpenError as exc:
                 if not disconnected:
-                    self._emit_status(LinkState.DISCONNECTED, f"cannot open {cfg.port}: {exc}")
+                    self._emit_status(LinkState.DISCONNECTED, str(exc))
                     disconnected = True
                 self._wait_checking(stop_event, backoff.next())
                 continue
@@ -301,16 +306,10 @@ class SerialLineDriver(SerialDriver):
     Lines are split by a :class:`LineFramer` capped at ``config.max_line_bytes``.
     """
 
-    def __init__(
-        self,
-        config: SerialConfig,
-        name: str,
-        *,
-        callback: Callable[[Any], None] | None = None,
-        maxsize: int = 1024,
-        sink: MessageSink | None = None,
-    ) -> None:
-        super().__init__(config, name, callback=callback, maxsize=maxsize, sink=sink)
+    counters = ("non_ascii",)  # sentences with bytes outside printable ASCII (the XOR misses a NUL)
+
+    def __init__(self, config: SerialConfig, **options: Unpack[DriverOptions]) -> None:
+        super().__init__(config, **options)
         self.framer = LineFramer(config.max_line_bytes)
         self._framer_resyncs = 0
 
@@ -357,7 +356,11 @@ class SerialLineDriver(SerialDriver):
             self.stats.incr("resyncs")
             line = line[start:]
         try:
-            return nmea_payload(line)
+            payload = nmea_payload(line)
         except FrameError as exc:
             self.stats.incr(exc.counter)
             return None
+        if not _PRINTABLE.fullmatch(payload):
+            self.stats.incr("non_ascii")
+            return None
+        return payload

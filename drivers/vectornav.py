@@ -21,13 +21,12 @@ passed through as the device reports it (3-2-1 Euler angles of the sensor w.r.t.
 """
 from __future__ import annotations
 
-import math
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
-from drivers.base import MessageSink, require_positive
+from drivers.imu_limits import G, ImuLimits
 from drivers.messages import ImuSample, Vec3
 from drivers.serial_port import FrameError, SerialConfig, SerialLineDriver, nmea_sentence
 
@@ -43,7 +42,6 @@ __all__ = [
     "frd_to_flu",
 ]
 
-G = 9.80665
 
 # Strict decimal numbers as VectorNav prints them (``+006.380``, ``-0.001218``, ``2.00E-08``).
 # Python's float() would also take "nan", "inf", "1_0" and surrounding blanks.
@@ -127,46 +125,6 @@ def frd_to_flu(v: Sequence[float]) -> Vec3:
 
 
 @dataclass(frozen=True)
-class ImuLimits:
-    """Physical plausibility limits; a reading outside them is dropped as ``out_of_range``.
-
-    Defaults are the VN-100's measurement ranges: accel +-16 g, gyro +-2000 deg/s (34.9 rad/s,
-    rounded up to 35), mag +-2.5 gauss (with margin: 4), plus attitude angle ranges and the sensor's
-    operating temperature and barometer ranges (with margin).
-    """
-
-    max_accel_mps2: float = 16 * G
-    max_gyro_rps: float = 35.0
-    max_mag_gauss: float = 4.0
-    temp_c: tuple[float, float] = (-60.0, 125.0)
-    pressure_kpa: tuple[float, float] = (1.0, 200.0)
-
-    def __post_init__(self) -> None:
-        for name in ("max_accel_mps2", "max_gyro_rps", "max_mag_gauss"):
-            require_positive(name, getattr(self, name))
-
-    def violation(self, r: VnReading) -> str | None:
-        """Why ``r`` is implausible, or ``None`` if it is within limits."""
-        checks: list[tuple[str, Sequence[float], float]] = [
-            ("accel", r.accel, self.max_accel_mps2),
-            ("gyro", r.gyro, self.max_gyro_rps),
-            ("mag", r.mag, self.max_mag_gauss),
-        ]
-        for name, vec, limit in checks:
-            if not all(math.isfinite(x) and abs(x) <= limit for x in vec):
-                return f"{name} {vec} beyond +-{limit:g}"
-        if r.ypr is not None:
-            yaw, pitch, roll = r.ypr
-            if not (abs(yaw) <= 180.0 and abs(pitch) <= 90.0 and abs(roll) <= 180.0):
-                return f"ypr {r.ypr} outside +-180/+-90/+-180 deg"
-        if r.temp_c is not None and not self.temp_c[0] <= r.temp_c <= self.temp_c[1]:
-            return f"temperature {r.temp_c} C outside {self.temp_c}"
-        if r.pressure_kpa is not None and not self.pressure_kpa[0] <= r.pressure_kpa <= self.pressure_kpa[1]:
-            return f"pressure {r.pressure_kpa} kPa outside {self.pressure_kpa}"
-        return None
-
-
-@dataclass(frozen=True)
 class VectorNavConfig(SerialConfig):
     """Serial settings plus the output axes convention and plausibility limits.
 
@@ -188,17 +146,8 @@ class VectorNavConfig(SerialConfig):
 class VectorNavDriver(SerialLineDriver):
     """Reads VN-100 ``$VNYMR`` / ``$VNIMU`` lines and emits :class:`ImuSample` (see module docstring)."""
 
-    def __init__(
-        self,
-        config: VectorNavConfig,
-        *,
-        name: str = "imu",
-        callback: Callable[[Any], None] | None = None,
-        maxsize: int = 1024,
-        sink: MessageSink | None = None,
-    ) -> None:
-        super().__init__(config, name, callback=callback, maxsize=maxsize, sink=sink)
-        self.config: VectorNavConfig = config
+    config_class = VectorNavConfig
+    default_name = "imu"
 
     def _handle_line(self, line: bytes, t_host: float) -> list[ImuSample] | None:
         payload = self._checked_payload(line)

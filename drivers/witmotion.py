@@ -26,18 +26,22 @@ resyncs. The scanner never holds more than 10 bytes.
 
 Axes: ``ImuSample`` carries the **sensor's own axes** (as printed on the module; at rest and
 level the WitMotion reports z = +1 g, i.e. z up). The mounting rotation into ``base`` belongs to
-calibration. The int16 encoding cannot exceed the configured full-scale range, so there is no
-separate range check; non-finite values cannot occur.
+calibration. The int16 encoding cannot exceed the configured full-scale range and cannot be
+non-finite, but it can carry what no sensor reads: a pitch beyond +-90 deg, a temperature of
+300 deg C, an acceleration beyond the limits when the full scale is set wider. Samples outside
+``config.limits`` (:class:`~drivers.imu_limits.ImuLimits`, the same limits as the VN-100's) are
+dropped and counted as ``out_of_range``.
 """
 from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Unpack
 
-from drivers.base import MessageSink, require_positive
+from drivers.base import DriverOptions, require_positive
+from drivers.imu_limits import G, ImuLimits
 from drivers.messages import ImuSample
 from drivers.serial_port import SerialConfig, SerialDriver
 
@@ -57,7 +61,6 @@ HEADER = 0x55
 ACCEL, GYRO, ANGLE, MAG = 0x51, 0x52, 0x53, 0x54
 KNOWN_TYPES = frozenset(range(0x50, 0x5B))  # time, accel, gyro, angle, mag, port, baro, gps, ...
 FRAME_LEN = 11
-G = 9.80665
 _INT16 = struct.Struct("<hhhh")
 
 
@@ -146,9 +149,12 @@ class WitMotionConfig(SerialConfig):
     accel_range_g: float = 16.0
     gyro_range_dps: float = 2000.0
     complete_on: int = ANGLE
+    limits: ImuLimits = ImuLimits()
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if not isinstance(self.limits, ImuLimits):
+            raise ValueError(f"limits must be an ImuLimits, got {type(self.limits).__name__}")
         require_positive("accel_range_g", self.accel_range_g)
         require_positive("gyro_range_dps", self.gyro_range_dps)
         if self.complete_on not in (GYRO, ANGLE, MAG):
@@ -158,17 +164,11 @@ class WitMotionConfig(SerialConfig):
 class WitMotionDriver(SerialDriver):
     """Reads WitMotion 0x55 frames and emits one :class:`ImuSample` per sample (sensor axes)."""
 
-    def __init__(
-        self,
-        config: WitMotionConfig,
-        *,
-        name: str = "imu",
-        callback: Callable[[Any], None] | None = None,
-        maxsize: int = 1024,
-        sink: MessageSink | None = None,
-    ) -> None:
-        super().__init__(config, name, callback=callback, maxsize=maxsize, sink=sink)
-        self.config: WitMotionConfig = config
+    config_class = WitMotionConfig
+    default_name = "imu"
+
+    def __init__(self, config: WitMotionConfig, **options: Unpack[DriverOptions]) -> None:
+        super().__init__(config, **options)
         self.scanner = WitFrameScanner()
         self._seen = (0, 0)
         self._pending: dict[int, tuple[int, int, int, int]] = {}
@@ -198,8 +198,12 @@ class WitMotionDriver(SerialDriver):
             if kind == self.config.complete_on:
                 sample = self._sample(now)
                 self._pending = {}
-                if sample is not None:
-                    self._publish(sample)
+                if sample is None:
+                    continue
+                if self.config.limits.violation(sample) is not None:
+                    self.stats.incr("out_of_range")
+                    continue
+                self._publish(sample)
 
     def _sample(self, t_host: float) -> ImuSample | None:
         p, cfg = self._pending, self.config

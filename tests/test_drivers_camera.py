@@ -141,7 +141,8 @@ def test_camera_driver_queue_is_bounded_with_newest_frames(image_folder):
     drv.stop()
     items = drv.sink.drain()
     frames = [m for m in items if isinstance(m, CameraFrame)]
-    assert len(items) == 3 and drv.stats.drops == drv.stats.messages + 1 - 3  # + 1: the OK status
+    # 3 frames and the OK status, which frames never evict
+    assert len(frames) == 3 and len(items) == 4 and drv.stats.drops == drv.stats.messages - 3
     assert [f.frame_id for f in frames] == list(range(frames[0].frame_id, frames[0].frame_id + len(frames)))
     assert frames[-1].frame_id == drv.stats.messages - 1
     assert not any(isinstance(m, DeviceStatus) and m.state is LinkState.STALE for m in items)

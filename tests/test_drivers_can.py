@@ -162,11 +162,18 @@ def test_counter_wrap_255_to_0_is_not_a_jump():
     assert stats.resyncs == 0 and stats.seq_gaps == 0
 
 
-def test_repeated_counter_is_dropped_and_counted():
+def test_repeated_counter_with_new_content_is_a_stale_counter():
     dec, stats = decoder()
     dec.decode(frame((0,) * 4, 0, 3), 0.0)
     assert dec.decode(frame((9,) * 4, 10_000, 3), 0.0) == []
-    assert stats.resyncs == 1 and stats.frames == 1
+    assert stats.stale_counters == 1 and stats.frames == 1
+
+
+def test_exact_duplicate_is_a_resync():
+    dec, stats = decoder()
+    dec.decode(frame((0,) * 4, 0, 3), 0.0)
+    assert dec.decode(frame((0,) * 4, 0, 3), 0.0) == []
+    assert stats.resyncs == 1 and stats.stale_counters == 0 and stats.frames == 1
 
 
 def test_bad_checksum_is_dropped_and_counted():
@@ -185,9 +192,9 @@ def test_bad_checksum_is_dropped_and_counted():
 def test_long_ecu_gap_restarts_the_baseline():
     dec, stats = decoder(max_gap_s=0.5)
     dec.decode(frame((0,) * 4, 0, 0), 0.0)
-    outs = dec.decode(frame((40_000,) * 4, 2_000_000, 1), 0.0)  # 2 s: ticks may have wrapped
+    outs = dec.decode(frame((40_000,) * 4, 2_000_000, 1), 2.0)  # 2 s: ticks may have wrapped
     assert of(outs, WheelSpeeds) == [] and len(of(outs, WheelTicks)) == 1 and stats.resyncs == 1
-    outs = dec.decode(frame((40_010,) * 4, 2_010_000, 2), 0.0)
+    outs = dec.decode(frame((40_010,) * 4, 2_010_000, 2), 2.01)
     assert of(outs, WheelSpeeds)[0].omega[0] == pytest.approx(omega_of(10, 0.01))
 
 
@@ -198,11 +205,14 @@ def test_encoder_fault_flag_suppresses_speed():
     assert of(outs, WheelSpeeds) == [] and stats.encoder_faults == 1
 
 
-def test_implausible_speed_is_out_of_range():
+def test_implausible_tick_jump_is_out_of_range_and_not_published():
     dec, stats = decoder(max_abs_omega=50.0)
     dec.decode(frame((0,) * 4, 0, 0), 0.0)
     outs = dec.decode(frame((1000, 0, 0, 0), 10_000, 1), 0.0)  # 307 rad/s
-    assert of(outs, WheelSpeeds) == [] and stats.out_of_range == 1
+    assert outs == [] and stats.out_of_range == 1 and stats.frames == 1
+    # the stream goes on from the last good frame
+    (t, s) = dec.decode(frame((10, 0, 0, 0), 20_000, 2), 0.0)
+    assert t.ticks[0] == 10 and s.omega[0] == pytest.approx(omega_of(10, 0.02))
 
 
 # ------------------------------------------------------------------------------ configuration
@@ -344,10 +354,11 @@ def test_flood_keeps_the_queue_bounded_and_counts_drops(channel):
         ecu.flood(3000)
         ecu.flood(2000, frame_id=0x123)  # another ECU hammering the bus
         assert wait_until(lambda: drv.stats.frames == 3000 and drv.stats.ignored == 2000, timeout=20)
-        assert len(drv.sink) == 64
-        assert drv.stats.drops == drv.stats.messages + 1 - 64  # + 1: the OK status
-        last = drv.sink.drain()[-1]
-    assert last.t_device == pytest.approx(3000 * 0.01)  # the newest survived
+        assert len(drv.sink) == 64 + 1  # 64 data messages and the OK status, which data never evicts
+        assert drv.stats.drops == drv.stats.messages - 64
+        queued = drv.sink.drain()
+    assert [m.state for m in queued if isinstance(m, DeviceStatus)] == [LinkState.OK]
+    assert queued[-1].t_device == pytest.approx(3000 * 0.01)  # the newest survived
 
 
 def test_reconnects_when_the_adapter_vanishes(channel):
@@ -402,7 +413,8 @@ def test_fuzzed_frames_never_raise_never_pass_a_bad_crc_and_the_next_good_frame_
     valid = sum(ident == FID and len(data) == 16 and encoder_checksum(FID, data) == data[15] for ident, data in frames)
     s = drv.stats.snapshot()
     assert s["frames"] <= valid  # nothing accepted that failed its checksum (repeats may drop some)
-    assert s["frames"] + s["checksum_errors"] + s["parse_errors"] + s["ignored"] + s["resyncs"] >= len(frames)
+    rejected = s["stale_counters"] + s["out_of_range"] + 1  # + 1: a frame held for the next one to judge
+    assert s["frames"] + s["checksum_errors"] + s["parse_errors"] + s["ignored"] + s["resyncs"] + rejected >= len(frames)
     before = s["frames"]
     drv.decoder.reset()
     drv._on_frame(frame((1, 2, 3, 4), 5, 6))
