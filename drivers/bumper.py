@@ -144,8 +144,9 @@ class BumperDriver(SerialLineDriver):
     A sequence number that jumps *backwards* by more than half the range is taken as a controller
     restart (gap counting starts over; counted in ``device_resets`` and reported as
     ``DeviceStatus(RESET)``) rather than ~65,000 lost messages; a repeated sequence number is
-    dropped as a duplicate (``parse_errors``); a sequence number that moves on while the device
-    clock steps back is impossible and dropped as ``out_of_range``.
+    dropped as a duplicate (``parse_errors``); the next sequence number with a device clock that
+    stepped back is impossible and dropped as ``out_of_range``; a jump of the sequence number
+    with the clock stepping back is a restart too.
     """
 
     config_class = BumperConfig
@@ -183,14 +184,15 @@ class BumperDriver(SerialLineDriver):
             if step == 0:
                 self.stats.incr("parse_errors")  # duplicate
                 return None
-            if step < SEQ_MODULUS // 2:
-                if (report.device_ms - self._last_ms) % MS_MODULUS >= MS_MODULUS // 2:
-                    # the sequence moves on but the clock went back: no controller does that
-                    self.stats.incr("out_of_range")
-                    return None
+            clock_back = (report.device_ms - self._last_ms) % MS_MODULUS >= MS_MODULUS // 2
+            if step == 1 and clock_back:
+                # the next message, but from earlier: no controller does that
+                self.stats.incr("out_of_range")
+                return None
+            if step < SEQ_MODULUS // 2 and not clock_back:
                 if step > 1:
                     self.stats.incr("seq_gaps", step - 1)
-            else:  # a backwards jump, i.e. the controller restarted; start counting afresh
+            else:  # seq jumped back, or seq and clock both jumped: the controller restarted
                 self.stats.incr("device_resets")
                 self._emit_status(LinkState.RESET, f"bumper controller restarted (seq {self._last_seq} -> {report.seq})")
         self._last_seq, self._last_ms = report.seq, report.device_ms

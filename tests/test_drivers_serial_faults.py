@@ -183,7 +183,8 @@ def test_flood_keeps_memory_bounded_and_the_newest_messages(name):
     driver, emu, schedule, data, status, got, sent, msgs = _session(
         PROFILES[name], [Fault(FaultKind.FLOOD, 0.1, 0.25, count=20)], seconds=0.45, maxsize=64, with_all=True
     )
-    assert len(msgs) == 64  # the queue held exactly maxsize, the rest was dropped
+    assert len(data) == 64  # the queue held exactly maxsize data messages, the rest was dropped
+    assert status and status[-1].state is LinkState.OK  # statuses are never evicted by data
     assert driver.stats.messages > 64
     assert driver.stats.drops >= driver.stats.messages - 64
     assert got[-1] == sent[-1]  # drop-oldest: the newest survive
