@@ -14,13 +14,23 @@ flags (:attr:`faults`), silence (:meth:`pause`/:meth:`resume`, or simply not ste
 bus (:meth:`flood`), and a CAN adapter that vanishes (:class:`UnpluggableAdapter`).
 
 python-can's ``virtual`` interface connects buses of the same channel name inside one process,
-so the ECU runs in-process beside the driver.
+so in tests the ECU runs in-process beside the driver. Across processes it runs on any other
+python-can interface (``interface=``, ``bus_kwargs=``): ``udp_multicast`` over loopback here,
+SocketCAN ``vcan0`` where the kernel has it (docs/drivers-can.md). As a process of its own::
+
+    python -m hil_mocks.encoder_ecu --interface udp_multicast --channel 239.74.163.2 --port 43113 \
+        --speed 1.5 --fault reset:5 --fault garbage:2:0:1:20 --duration 30
+
+It prints ``ready <interface>:<channel>`` once the bus is open, runs until ``--duration`` or
+SIGTERM/SIGINT, and prints the faults it injected as JSON (``done {...}``) before exiting 0.
+:class:`EcuRunner` applies a :class:`~hil_mocks.faults.FaultSchedule` to the ECU.
 """
 from __future__ import annotations
 
 import errno
 import math
 import random
+import sys
 import threading
 import time
 from collections import deque
@@ -29,7 +39,10 @@ from typing import Any
 
 import can
 
-from drivers.can_protocol import encode_encoder_frame, encoder_checksum, encoder_message
+from drivers.can_protocol import TICK_MODULUS, encode_encoder_frame, encoder_checksum, encoder_message
+from hil_mocks.faults import Fault, FaultKind, FaultSchedule
+
+TICK_HALF = TICK_MODULUS // 2 - 1
 
 SpeedScript = Callable[[float], Sequence[float]]
 """Wheel speeds in m/s (fl, fr, rl, rr) as a function of the ECU's time in seconds."""
@@ -60,6 +73,7 @@ class EncoderEcu:
         *,
         interface: str = "virtual",
         bus: can.BusABC | None = None,
+        bus_kwargs: dict[str, Any] | None = None,
         rate_hz: float = 100.0,
         ticks_per_rev: float = 2048.0,
         wheel_radius_m: float = 0.165,
@@ -70,7 +84,7 @@ class EncoderEcu:
     ) -> None:
         if rate_hz <= 0 or ticks_per_rev <= 0 or wheel_radius_m <= 0:
             raise ValueError("rate_hz, ticks_per_rev and wheel_radius_m must be > 0")
-        self.bus = bus if bus is not None else can.Bus(interface=interface, channel=channel)
+        self.bus = bus if bus is not None else can.Bus(interface=interface, channel=channel, **(bus_kwargs or {}))
         self._own_bus = bus is None
         self.message = encoder_message()
         self.script = _as_script(speeds)
@@ -179,12 +193,30 @@ class EncoderEcu:
         for _ in range(n):
             self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
 
+    def restart(self) -> None:
+        """The ECU resets: its clock, rolling counter and tick counters start again from 0."""
+        with self._lock:
+            self.time_us, self.counter = 0, 0
+            self.position = [0.0] * 4
+
     def pause(self) -> None:
         """Stop sending (the ECU goes silent) while the real-time thread keeps its clock."""
         self._paused.set()
 
     def resume(self) -> None:
         self._paused.clear()
+
+    @property
+    def paused(self) -> bool:
+        return self._paused.is_set()
+
+    def send_impossible(self) -> None:
+        """One frame with a valid CRC whose ticks jump half a counter turn: no wheel turns that fast."""
+        with self._lock:
+            self._advance()
+            ticks = tuple((t + TICK_HALF) for t in self.ticks)
+            data = encode_encoder_frame(ticks, self.time_us, self.counter, self.faults, self.message)
+            self._send(can.Message(arbitration_id=self.message.frame_id, data=data, is_extended_id=False, is_fd=True))
 
     # ---------------------------------------------------------------- real time
     def start(self) -> EncoderEcu:
@@ -285,3 +317,122 @@ class UnpluggableAdapter:
 
     def replug(self) -> None:
         self.plugged = True
+
+
+class EcuRunner:
+    """Runs an :class:`EncoderEcu` under a :class:`~hil_mocks.faults.FaultSchedule`: call
+    :meth:`tick` with the emulator time once per frame period; it applies the faults due and
+    sends the frame (or, while the ECU is silent, lets its clock run on).
+
+    ``bad_checksum``: the next ``count`` frames carry a wrong CRC; ``counter_jump``: ``count``
+    frames lost on the wire; ``garbage``: ``count`` garbage frames; ``burst``: ``count`` extra
+    encoder frames back to back; ``reset``: the ECU restarts (clock, counter and ticks from 0);
+    ``out_of_range``: one frame whose ticks jump further than any wheel turns; ``stall`` and
+    ``vanish`` (state faults): the ECU is silent for the window; ``flood``: ``count`` frames of
+    another ECU's traffic per tick.
+    """
+
+    def __init__(self, ecu: EncoderEcu, schedule: FaultSchedule | None = None, rng: random.Random | None = None) -> None:
+        self.ecu = ecu
+        self.schedule = schedule if schedule is not None else FaultSchedule()
+        self.rng = rng or random.Random(0)
+        self._silent = False
+
+    def tick(self, t: float) -> None:
+        ecu, sched = self.ecu, self.schedule
+        silent = sched.active(FaultKind.STALL, t) is not None or sched.active(FaultKind.VANISH, t) is not None
+        if silent and not self._silent:
+            sched.note(FaultKind.STALL)
+        self._silent = silent
+        try:
+            flood = sched.active(FaultKind.FLOOD, t)
+            if flood is not None:
+                ecu.flood(flood.count, frame_id=0x7E0)
+            for f in sched.fire(t):
+                self._apply(f)
+            if silent:
+                with ecu._lock:
+                    ecu._advance()  # time passes, nothing is sent
+            else:
+                ecu.step()
+        except can.CanError:
+            pass  # bus gone; a real ECU keeps running
+
+    def _apply(self, f: Fault) -> None:
+        ecu = self.ecu
+        if f.kind is FaultKind.BAD_CHECKSUM:
+            ecu.corrupt_next(f.count)
+        elif f.kind is FaultKind.COUNTER_JUMP:
+            ecu.drop_next(f.count)
+        elif f.kind is FaultKind.GARBAGE:
+            ecu.send_garbage(f.count, self.rng)
+        elif f.kind is FaultKind.BURST:
+            ecu.step(f.count)
+        elif f.kind is FaultKind.RESET:
+            ecu.restart()
+        elif f.kind is FaultKind.OUT_OF_RANGE:
+            ecu.send_impossible()
+
+
+def run_paced(period_s: float, tick: Callable[[float], None], stop: threading.Event, duration: float | None) -> None:
+    """Call ``tick(t)`` every ``period_s`` on the calling thread until ``stop`` or ``duration``
+    (an absolute schedule; after a long stall it resumes rather than catching up in a burst)."""
+    t0 = time.monotonic()
+    k = 0
+    while not stop.is_set():
+        t = time.monotonic() - t0
+        if duration is not None and t >= duration:
+            break
+        tick(t)
+        k += 1
+        delay = t0 + k * period_s - time.monotonic()
+        if delay > 0:
+            stop.wait(delay)
+        elif delay < -0.1:
+            k = int((time.monotonic() - t0) / period_s)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m hil_mocks.encoder_ecu``: the ECU on a bus of its own, as a process."""
+    import argparse
+    import json
+    import signal
+
+    from hil_mocks.faults import parse_fault
+
+    ap = argparse.ArgumentParser(prog="python -m hil_mocks.encoder_ecu", description="the reference wheel-encoder ECU")
+    ap.add_argument("--interface", default="udp_multicast", help="python-can interface (default udp_multicast)")
+    ap.add_argument("--channel", default="239.74.163.2", help="bus channel (udp_multicast: the multicast group)")
+    ap.add_argument("--port", type=int, default=None, help="udp_multicast UDP port (python-can's default 43113)")
+    ap.add_argument("--speed", type=float, default=1.0, help="constant speed of all four wheels, m/s")
+    ap.add_argument("--rate", type=float, default=100.0, help="frames per second")
+    ap.add_argument("--ticks-per-rev", type=float, default=2048.0)
+    ap.add_argument("--wheel-radius", type=float, default=0.165)
+    ap.add_argument("--duration", type=float, default=None, help="seconds to run (default: until SIGTERM)")
+    ap.add_argument("--fault", action="append", default=[], metavar="KIND:START[:DUR[:EVERY[:COUNT]]]")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    try:
+        schedule = FaultSchedule([parse_fault(s) for s in args.fault], seed=args.seed)
+    except ValueError as exc:
+        ap.error(str(exc))
+    kwargs = {"port": args.port} if args.port is not None else {}
+    try:
+        ecu = EncoderEcu(args.channel, (args.speed,) * 4, interface=args.interface, bus_kwargs=kwargs,
+                         rate_hz=args.rate, ticks_per_rev=args.ticks_per_rev, wheel_radius_m=args.wheel_radius)
+    except (can.CanError, OSError, ImportError, ValueError) as exc:
+        print(f"encoder_ecu: cannot open {args.interface}:{args.channel}: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    runner = EcuRunner(ecu, schedule, random.Random(args.seed))
+    print(f"ready {args.interface}:{args.channel}", flush=True)
+    with ecu:
+        run_paced(ecu.period_us * 1e-6, runner.tick, stop, args.duration)
+    print("done " + json.dumps({"frames": ecu.sent, "injected": dict(schedule.injected)}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

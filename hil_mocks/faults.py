@@ -48,6 +48,7 @@ class FaultKind(str, Enum):
     FLOOD = "flood"  # for the window, ``count`` messages per tick as fast as the link takes them
     OUT_OF_RANGE = "out_of_range"  # a well-formed message with physically implausible values
     COUNTER_JUMP = "counter_jump"  # the sequence / rolling counter skips ``count`` values
+    RESET = "reset"  # the device restarts: its clock and counters start again (the encoder ECU)
 
     @property
     def is_state(self) -> bool:

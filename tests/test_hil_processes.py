@@ -1,0 +1,138 @@
+"""Hardware in the loop across processes: ``python -m hil_mocks`` as separate processes, the real
+drivers in this one; every device decodes and the faults injected over there are counted here."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from drivers.base import MessageSink
+from drivers.messages import BumperState, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds
+from drivers.registry import make_driver
+from hil_mocks.hil import config_fragment, parse_device_fault
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def spawn(*args: str) -> tuple[subprocess.Popen[str], dict]:
+    """Start ``python -m hil_mocks *args``; return the process and the endpoints of its ready line."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "hil_mocks", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+    assert proc.stdout is not None
+    watchdog = threading.Timer(60.0, proc.kill)  # a process that never gets ready is killed
+    watchdog.start()
+    try:
+        for line in proc.stdout:  # blocking reads: select() cannot see lines already buffered
+            if line.startswith("ready "):
+                return proc, json.loads(line[len("ready "):])
+    finally:
+        watchdog.cancel()
+    proc.kill()
+    raise AssertionError(f"hil_mocks {args} did not become ready: {proc.stderr.read() if proc.stderr else ''}")
+
+
+def finish(proc: subprocess.Popen[str]) -> dict:
+    """SIGTERM, then the ``done`` summary; the process must exit 0."""
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    (done,) = [line for line in out.splitlines() if line.startswith("done ")]
+    return json.loads(done[len("done "):])
+
+
+def test_emulators_in_other_processes_decode_and_their_faults_are_counted():
+    serial_proc, serial_ends = spawn(
+        "--devices", "imu,gnss,bumper", "--imu-rate", "100", "--gnss-rate", "5",
+        "--fault", "imu:bad_checksum:2:1:20", "--fault", "gnss:truncate:2:1.5:5", "--fault", "bumper:bad_checksum:2:1:5")
+    can_proc, can_ends = spawn(
+        "--devices", "wheels", "--can-rate", "50",
+        "--fault", "wheels:bad_checksum:2:0:1:5", "--fault", "wheels:reset:3", "--fault", "wheels:counter_jump:4:0:1:3")
+    sink = MessageSink(maxsize=100_000)
+    can_cfg = dict(can_ends["can"], **{k: float(v) for k, v in can_ends["vehicle"].items()})
+    can_cfg.pop("rate_hz")
+    drivers = {
+        "imu": make_driver("vectornav", {"port": serial_ends["imu"]["port"]}, sink),
+        "gnss": make_driver("nmea", {"port": serial_ends["gnss"]["port"]}, sink),
+        "bumper": make_driver("bumper", {"port": serial_ends["bumper"]["port"], "emit_every_message": True}, sink),
+        "wheels": make_driver("can_wheels", can_cfg, sink),
+    }
+    try:
+        for d in drivers.values():
+            d.probe()  # every device opens (the CAN bus crosses processes over loopback multicast)
+            d.start()
+        time.sleep(6.0)  # the faults fire 2 to 4 s after the emulators started
+        serial_done, can_done = finish(serial_proc), finish(can_proc)
+        time.sleep(0.3)
+    finally:
+        for d in drivers.values():
+            d.stop()
+        for p in (serial_proc, can_proc):
+            if p.poll() is None:
+                p.kill()
+    msgs = sink.drain()
+    kinds = {t: [m for m in msgs if isinstance(m, t)] for t in (ImuSample, GnssFix, BumperState, WheelSpeeds)}
+    assert len(kinds[ImuSample]) > 300 and len(kinds[GnssFix]) > 15 and len(kinds[BumperState]) > 60
+    assert len(kinds[WheelSpeeds]) > 150
+    assert all(f.valid for f in kinds[GnssFix])
+    s = {name: d.stats.snapshot() for name, d in drivers.items()}
+    injected = {name: serial_done[name]["injected"] for name in ("imu", "gnss", "bumper")}
+    assert injected["imu"]["bad_checksum"] >= 3 and s["imu"]["checksum_errors"] == injected["imu"]["bad_checksum"]
+    assert injected["bumper"]["bad_checksum"] >= 3
+    assert s["bumper"]["checksum_errors"] == injected["bumper"]["bad_checksum"]
+    # a truncated sentence runs into the next one: the driver discards its start (a resync)
+    assert injected["gnss"]["truncate"] >= 3 and s["gnss"]["resyncs"] + s["gnss"]["parse_errors"] >= injected["gnss"]["truncate"]
+    assert can_done["wheels"]["injected"] == {"bad_checksum": 1, "reset": 1, "counter_jump": 1}
+    assert s["wheels"]["checksum_errors"] == 5
+    assert s["wheels"]["clock_resets"] == 1
+    assert s["wheels"]["seq_gaps"] >= 3
+    resets = [m for m in msgs if isinstance(m, DeviceStatus) and m.state is LinkState.RESET]
+    assert [m.device for m in resets] == ["wheels"]
+    times = [m.t_device for m in kinds[WheelSpeeds]]
+    assert all(b > a for a, b in zip(times, times[1:]))  # re-based across the reset, never wrapped
+    assert times[-1] - times[0] < 10.0
+
+
+def test_print_config_writes_a_fragment_onboard_can_read(tmp_path):
+    import tomllib
+
+    frag = tmp_path / "hil.toml"
+    proc, ends = spawn("--devices", "imu,wheels", "--duration", "30", "--print-config", str(frag))
+    try:
+        cfg = tomllib.loads(frag.read_text())
+    finally:
+        finish(proc)
+    assert cfg["imu"]["port"] == ends["imu"]["port"] and cfg["imu"]["protocol"] == "vectornav"
+    assert cfg["can"]["interface"] == "udp_multicast" and cfg["can"]["bus_kwargs"]["port"] == ends["can"]["bus_kwargs"]["port"]
+    assert "gnss" not in cfg
+    assert json.loads(config_fragment(ends, "json")) == ends
+
+
+def test_duration_ends_the_process_cleanly():
+    proc, _ = spawn("--devices", "bumper", "--duration", "1")
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0 and "done " in out and "Traceback" not in err
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--devices", "imu,lidar"], "devices must be a non-empty subset"),
+    (["--fault", "imu:reset:1"], "reset is a fault of the wheel-encoder ECU"),
+    (["--fault", "camera:vanish:1:1"], "device must be one of"),
+    (["--fault", "imu:melt:1"], "unknown fault kind 'melt'"),
+])
+def test_bad_options_give_one_line_and_exit_2(args, message):
+    out = subprocess.run([sys.executable, "-m", "hil_mocks", *args], capture_output=True, text=True, cwd=ROOT,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=60)
+    assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr
+
+
+def test_device_fault_specs():
+    device, fault = parse_device_fault("wheels:garbage:1.5:2:10:20")
+    assert device == "wheels" and fault.start_s == 1.5 and fault.duration_s == 2 and fault.every == 10 and fault.count == 20
