@@ -23,6 +23,9 @@ The serial emulators stamp ``t_write`` right *after* ``write()`` returns, the CA
 Two setups, interleaved run by run so both see the same background load: all drivers at once,
 and the CAN driver alone (its peer without the serial load). Run ``python -m bench.drivers
 [--seconds 5] [--repeats 3] [--factor 10] [--can-only]``. Each figure is the median over repeats. Prints a markdown table and writes ``bench/results/drivers.json``.
+
+``--parsers``: only each driver's parser (``feed`` on bytes, the CAN decoder on frames), no
+ports, 20,000 lines each; writes ``bench/results/drivers_parsers.json``.
 """
 from __future__ import annotations
 
@@ -236,14 +239,66 @@ def rav4_unpaced(repeats: int) -> dict[str, Any]:
             "wheel_speeds_per_s": statistics.median(r[1] for r in rates), "frames": sent}
 
 
+def parsers(repeats: int, n: int = 20_000) -> list[dict[str, Any]]:
+    """Lines (or samples, or frames) per second through each driver's ``feed`` / decoder alone:
+    framing, checksum, strict field checks and message construction, no port."""
+    from drivers.bumper import BumperConfig, BumperDriver, encode_bumper
+    from drivers.gnss import GnssConfig, GnssDriver
+    from drivers.vectornav import VectorNavConfig, VectorNavDriver, encode_vnymr
+    from drivers.witmotion import WitMotionConfig, WitMotionDriver, encode_wit_sample
+    from hil_mocks.serial_emulators import GnssEmulator
+
+    gnss_emu = GnssEmulator(None)  # type: ignore[arg-type]  # only its line builder is used: no pty
+    gnss_lines = b"".join(gnss_emu._make_line(k / 30.0, False, 0) for k in range(n))
+    cases = [
+        ("VectorNavDriver.feed, $VNYMR", "lines",
+         lambda: VectorNavDriver(VectorNavConfig(port="/dev/null"), maxsize=n + 8),
+         b"".join(encode_vnymr((k * 0.001, 0.0, 0.0), (0.2, 0.0, 0.45), (0.1, 0.0, -9.8), (0.0, 0.0, 0.01))
+                  for k in range(n)), n),
+        ("BumperDriver.feed, $BMP", "lines",
+         lambda: BumperDriver(BumperConfig(port="/dev/null"), maxsize=n + 8),
+         b"".join(encode_bumper(k, (k // 10) & 1, 1000 + 50 * k) for k in range(n)), n),
+        ("GnssDriver.feed, RMC/VTG/GGA (pynmeagps dominates)", "lines",
+         lambda: GnssDriver(GnssConfig(port="/dev/null"), maxsize=n + 8), gnss_lines, n),
+        ("WitMotionDriver.feed, samples of 3 frames", "samples",
+         lambda: WitMotionDriver(WitMotionConfig(port="/dev/null"), maxsize=n + 8),
+         b"".join(encode_wit_sample((0.0, 0.0, 9.8), (0.0, 0.0, 0.01), (0.0, 0.0, 1.0)) for _ in range(n)), n),
+    ]
+    out = []
+    for name, unit, make, data, count in cases:
+        rates = []
+        for _ in range(repeats):
+            drv = make()
+            t0 = time.perf_counter()
+            for i in range(0, len(data), 4096):  # chunks as a port read delivers them
+                drv.feed(data[i:i + 4096], 1.0)
+            rates.append(count / (time.perf_counter() - t0))
+            assert drv.stats.messages > 0, name
+        out.append({"path": name, "unit": unit, "per_s_median": statistics.median(rates),
+                    "per_s_min": min(rates), "per_s_max": max(rates)})
+    dec = decoder_only(repeats, n)
+    out.append({"path": "EncoderFrameDecoder.decode (CAN)", "unit": "frames", "per_s_median": dec["frames_per_s"],
+                "per_s_min": dec["frames_per_s"], "per_s_max": dec["frames_per_s"]})
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--factor", type=float, default=10.0, help="multiple of the real device rates")
     ap.add_argument("--can-only", action="store_true", help="only the CAN-alone setup (no serial drivers)")
+    ap.add_argument("--parsers", action="store_true", help="only the parsers' feed() rates, no ports (seconds)")
     a = ap.parse_args(argv)
     single_thread()
+    if a.parsers:
+        rows = parsers(max(a.repeats, 1))
+        print(f"parsers alone, median of {a.repeats} (min to max), 1 torch thread:\n")
+        print(markdown_table(["path", "per s, median (min to max)"],
+                             [[r["path"], f"{r['per_s_median']:,.0f} {r['unit']} ({r['per_s_min']:,.0f} to "
+                                          f"{r['per_s_max']:,.0f})"] for r in rows]))
+        print(f"\nwrote {write_json('drivers_parsers', {'repeats': a.repeats, 'parsers': rows})}")
+        return 0
 
     # interleave the two setups so that both see the same background load on this shared machine
     runs, alone = [], []

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 
 import can
 import pytest
@@ -64,6 +65,9 @@ def test_a_missing_port_mid_run_is_reported_with_the_diagnosis_and_retried(tmp_p
     drv = VectorNavDriver(VectorNavConfig(port=str(port), read_timeout_s=0.01, reconnect_initial_s=0.01,
                                           reconnect_max_s=0.02), sink=sink).start()
     try:
+        deadline = time.monotonic() + 5.0
+        while "imu" not in sink.status and time.monotonic() < deadline:  # the first attempt failed
+            time.sleep(0.01)
         with PtyDevice(port):
             assert drv.connected.wait(5.0)  # it kept retrying and opened once the device appeared
     finally:
