@@ -136,3 +136,19 @@ def test_bad_options_give_one_line_and_exit_2(args, message):
 def test_device_fault_specs():
     device, fault = parse_device_fault("wheels:garbage:1.5:2:10:20")
     assert device == "wheels" and fault.start_s == 1.5 and fault.duration_s == 2 and fault.every == 10 and fault.count == 20
+
+
+def test_witmotion_imu_from_another_process():
+    proc, ends = spawn("--devices", "imu", "--imu-protocol", "witmotion", "--imu-rate", "50")
+    drv = make_driver("witmotion", {"port": ends["imu"]["port"], "baudrate": 115200})
+    try:
+        with drv:
+            deadline = time.monotonic() + 10
+            while drv.stats.messages < 40 and time.monotonic() < deadline:
+                time.sleep(0.05)
+    finally:
+        finish(proc)
+    samples = [m for m in drv.sink.drain() if isinstance(m, ImuSample)]
+    assert len(samples) >= 40 and drv.stats.checksum_errors == 0
+    # at rest or driving on flat ground: gravity on +z in the WitMotion's z-up axes
+    assert all(abs(s.accel[2] - 9.8) < 0.5 for s in samples)
