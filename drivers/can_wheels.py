@@ -5,13 +5,15 @@
 ``"virtual"``/``"test-1"`` in tests), attaches a python-can ``Notifier`` with a ``Listener`` and
 decodes each frame with ``cantools``. Two decoders:
 
-- :class:`EncoderFrameDecoder` for the reference ECU (``drivers/dbc/encoder_ecu.dbc``): verifies
-  the CRC-8 (bad: ``checksum_errors``, dropped), watches the rolling counter (a jump or a repeat:
-  ``resyncs``; frames missed: ``seq_gaps``; a repeat is dropped), unwraps the 16-bit tick counters
-  and the 32-bit ECU clock, and turns tick deltas over ECU-clock deltas into wheel angular
-  velocity ``omega = 2*pi*dticks / (ticks_per_rev*dt)`` and surface speed ``omega * r``. Emits a
-  :class:`WheelTicks` per valid frame and a :class:`WheelSpeeds` from the second frame on.
-- :class:`MappedSpeedDecoder` for a vehicle's own DBC: a :class:`SignalMapping` names the message
+- :class:`~drivers.can_decoders.EncoderFrameDecoder` for the reference ECU
+  (``drivers/dbc/encoder_ecu.dbc``): verifies the CRC-8, then that each frame continues the last
+  (rolling counter, ECU clock, tick rates a wheel can reach; rejects counted as
+  ``stale_counters`` / ``out_of_range``), detects an ECU reset (``clock_resets``,
+  ``DeviceStatus(RESET)``, the device time re-based), unwraps the 16-bit tick counters and the
+  32-bit ECU clock, and turns tick deltas over ECU-clock deltas into wheel angular velocity
+  ``omega = 2*pi*dticks / (ticks_per_rev*dt)`` and surface speed ``omega * r``. Emits a
+  :class:`WheelTicks` per accepted frame and a :class:`WheelSpeeds` from the second frame on.
+- :class:`~drivers.can_decoders.MappedSpeedDecoder` for a vehicle's own DBC: a :class:`SignalMapping` names the message
   and its four per-wheel signals (fl, fr, rl, rr) and their unit (km/h, m/s, mph, rad/s, rpm; by
   default the unit written in the DBC), and emits :class:`WheelSpeeds` in m/s.
 
@@ -20,8 +22,9 @@ length, cantools errors) count as ``parse_errors``; nothing raises out of the li
 longer than ``stale_timeout_s`` emits ``DeviceStatus(STALE)``, the next valid frame ``OK``. When
 the bus raises (``can.CanError``/``OSError``, e.g. a USB adapter unplugged) the driver emits
 ``DISCONNECTED``, reopens with :class:`~drivers.base.Backoff` and emits ``RECONNECTED``
-(``reconnects``). Delivery goes through a bounded :class:`~drivers.base.MessageSink` (oldest
-dropped when full, ``drops``).
+(``reconnects``); :meth:`CanWheelsDriver.probe` raises :class:`~drivers.errors.DeviceOpenError`
+with the reason and the fix when the bus cannot open. Delivery goes through a bounded
+:class:`~drivers.base.MessageSink` (oldest data dropped when full, ``drops``).
 
 Device time: for the encoder ECU ``t_device`` is the ECU clock (unwrapped, seconds). A vehicle
 DBC has no clock, so mapped speeds carry the CAN interface's receive timestamp (``msg.timestamp``:

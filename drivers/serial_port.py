@@ -6,6 +6,11 @@ whatever is waiting (``in_waiting`` / ``read(n)`` with a timeout) and splits lin
 4,000 lines/s on these machines), far too slow for a flood. A line longer than ``max_line_bytes`` is dropped and
 counted as a resync, so a device spewing bytes without newlines cannot grow memory.
 
+Ports are opened with ``exclusive=True``: a second reader of the same port would get every other
+chunk of the stream, so it is refused; :meth:`SerialDriver.probe` raises
+:class:`~drivers.errors.DeviceOpenError` naming the reason and the fix (in use, no such device and
+the ``/dev/serial/by-id`` entries that exist, permission denied).
+
 When the port vanishes (``SerialException`` / ``OSError``: an unplugged USB adapter, a closed
 pseudo-terminal) the driver emits ``DeviceStatus(DISCONNECTED)``, retries the *same configured
 path* with :class:`~drivers.base.Backoff`, and emits ``DeviceStatus(RECONNECTED)`` when it opens
@@ -14,7 +19,8 @@ uses it); :class:`SerialLineDriver` adds line framing, and its subclasses only i
 :meth:`SerialLineDriver._handle_line`.
 
 :func:`nmea_payload` checks the ``$...*hh`` framing and 8-bit XOR checksum shared by NMEA 0183,
-the VectorNav ASCII protocol and this project's bumper protocol.
+the VectorNav ASCII protocol and this project's bumper protocol; a payload with a byte outside
+printable ASCII is then refused too (``non_ascii``): the XOR cannot see a NUL byte.
 """
 from __future__ import annotations
 
