@@ -152,3 +152,26 @@ def test_witmotion_imu_from_another_process():
     assert len(samples) >= 40 and drv.stats.checksum_errors == 0
     # at rest or driving on flat ground: gravity on +z in the WitMotion's z-up axes
     assert all(abs(s.accel[2] - 9.8) < 0.5 for s in samples)
+
+
+def test_encoder_ecu_command_line_crosses_processes():
+    from hil_mocks.hil import free_udp_port
+
+    port = free_udp_port()
+    drv = make_driver("can_wheels", {"interface": "udp_multicast", "channel": "239.74.163.2",
+                                     "bus_kwargs": {"port": port}, "stale_timeout_s": 1.0})
+    with drv:
+        assert drv.connected.wait(5.0)
+        out = subprocess.run([sys.executable, "-m", "hil_mocks.encoder_ecu", "--port", str(port), "--speed", "1.0",
+                              "--duration", "2", "--fault", "reset:1"], capture_output=True, text=True, cwd=ROOT,
+                             env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=60)
+        time.sleep(0.2)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0] == "ready udp_multicast:239.74.163.2"
+    done = json.loads(lines[-1][len("done "):])
+    assert done["injected"] == {"reset": 1}
+    s = drv.stats.snapshot()
+    assert s["frames"] >= done["frames"] - 5 and s["clock_resets"] == 1
+    speeds = [m for m in drv.sink.drain() if isinstance(m, WheelSpeeds)]
+    assert speeds and all(v == pytest.approx(1.0, abs=0.05) for m in speeds[5:] for v in m.wheel_mps)
