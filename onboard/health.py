@@ -38,6 +38,7 @@ class DeviceRecord:
     detail: str = ""
     stale_events: int = 0
     disconnects: int = 0
+    resets: int = 0
     bad_since: float | None = None  # host time it went stale/disconnected
     reported_missing: bool = False
     _rate_count: int = field(default=0, repr=False)
@@ -106,6 +107,9 @@ class DeviceMonitor:
             rec.disconnects += 1
             rec.bad_since = s.t_host if rec.bad_since is None else rec.bad_since
             self.say(f"{s.device} DISCONNECTED: {s.detail}")
+        elif s.state is LinkState.RESET:  # the device restarted; the link stays up
+            rec.resets += 1
+            self.say(f"{s.device} RESET" + (f": {s.detail}" if s.detail else ""))
         elif previous in _BAD or s.state is LinkState.RECONNECTED:
             gone = f" after {_secs(s.t_host - rec.bad_since)}" if rec.bad_since is not None else ""
             self.say(f"{s.device} {s.state.value.upper()}{gone}" + (f": {s.detail}" if s.detail else ""))
@@ -177,7 +181,7 @@ class DeviceMonitor:
             devices[name] = {"state": state, "messages": rec.messages,
                              "rate_hz": round((rec.messages - rec._rate_count) / dt, 2),
                              "age_s": None if rec.last_t is None else round(now - rec.last_t, 3),
-                             "stale_events": rec.stale_events, "disconnects": rec.disconnects}
+                             "stale_events": rec.stale_events, "disconnects": rec.disconnects, "resets": rec.resets}
             rec._rate_count = rec.messages
         out = {"t": now, "period_s": round(dt, 3), "devices": devices, "frames": self.frames,
                "cpu_ms_per_frame": round(1e3 * (cpu - self._health_cpu) / frames, 1) if frames else None,
@@ -190,6 +194,7 @@ class DeviceMonitor:
     def summary(self) -> dict[str, Any]:
         """Counts for ``summary.json``: per device messages, stale events, disconnects; pauses."""
         return {"devices": {n: {"messages": r.messages, "stale_events": r.stale_events, "disconnects": r.disconnects,
+                                "resets": r.resets,
                                 "first_message_s": None if r.first_t is None else round(r.first_t - self.started, 2)}
                             for n, r in self.devices.items()},
                 "never_delivered": self.never_delivered(), "labelling_pauses": self.pauses,

@@ -85,6 +85,6 @@ class Supervisor:
         h = self.last_health
         if h is None:
             return ""
-        bad = [n for n, d in h["devices"].items() if d["state"] not in ("ok", "reconnected")]
+        bad = [n for n, d in h["devices"].items() if d["state"] not in ("ok", "reconnected", "reset")]
         cpu = f"cpu {h['cpu_ms_per_frame']:.0f} ms" if h.get("cpu_ms_per_frame") is not None else ""  # per frame
         return " | ".join(p for p in (cpu, ("down: " + ",".join(bad)) if bad else "") if p)

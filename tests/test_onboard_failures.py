@@ -16,10 +16,7 @@ from hil_mocks.pty_device import PtyDevice
 from hil_mocks.serial_emulators import BumperEmulator, ImuEmulator
 import onboard.runtime  # noqa: F401 - imported now, so that a run starts within a second of its devices
 from onboard.cli import main
-from onboard.config import Config
-from onboard.preflight import explain
 from onboard.service import EXIT_DEVICE_MISSING, EXIT_DEVICE_SILENT
-from onboard.wiring import device_targets
 
 
 @contextlib.contextmanager
@@ -115,7 +112,7 @@ def test_udp_multicast_without_msgpack_names_the_package(tmp_path):
                               env={**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}, capture_output=True, text=True)
     assert proc.returncode == EXIT_DEVICE_MISSING, proc.stderr
     line = next(ln for ln in proc.stderr.splitlines() if "wheels (udp_multicast:239.74.163.2)" in ln)
-    assert "needs the msgpack package" in line and "Fix: pip install msgpack" in line
+    assert "msgpack is missing" in line and "Fix: pip install msgpack" in line
     assert "Traceback" not in proc.stderr
 
 
