@@ -1,10 +1,9 @@
 """INBC: incremental nonparametric Bayesian clustering and the traversability learner built on it."""
-from inbc.clusterer import INBC
+from inbc.clusterer import INBC, NotFittedError
 from inbc.normal_wishart import NIWPrior
 
-__all__ = ["INBC", "NIWPrior"]
+__all__ = ["INBC", "NIWPrior", "NotFittedError"]
 
-# Classifier exports (owned by the classifier engineer; the INBC engineer owns the rest of this file).
-from inbc.classifier import BhattacharyyaKNN, ClusterLabels, bhattacharyya_distance, cluster_labels  # noqa: E402,F401
+from inbc.classifier import BhattacharyyaKNN, ClusterLabels, bhattacharyya_distance, cluster_labels  # noqa: E402
 
 __all__ += ["BhattacharyyaKNN", "ClusterLabels", "bhattacharyya_distance", "cluster_labels"]
