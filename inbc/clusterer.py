@@ -143,12 +143,14 @@ class INBC:
             trigger the next (``"local"``); 0 never consolidates.
         consolidate_tries: bisections per split test during a consolidation (at least ``split_tries``).
 
-    Attributes (after the first ``partial_fit``, ``fit`` or ``load_state_dict``; before, reading
-    one raises :class:`NotFittedError`): ``point_ids_``, ``labels_``, ``n_clusters_``,
-    ``cluster_sizes_``, ``cluster_means_``, ``cluster_scatters_``, ``n_features_in_``; once it
-    holds data also ``prior_params_``, ``n_splits_``, ``n_merges_`` and, read-only, its parts
-    ``posterior_`` (:class:`inbc.posterior.Posterior`: prior, cluster table, cached factors) and
-    ``store_`` (:class:`inbc.table.PointStore`); ``last_ids_`` after ``partial_fit``.
+    Attributes: ``point_ids_``, ``labels_``, ``n_clusters_``, ``cluster_sizes_``,
+    ``cluster_means_``, ``cluster_scatters_`` (empty while the model holds no data: an
+    incremental model with zero clusters is a valid state); once it holds data (after
+    ``partial_fit``, ``fit``, ``from_partition`` or loading a model that held some; before, they raise
+    :class:`NotFittedError`) ``n_features_in_``, ``prior_params_``, ``n_splits_``, ``n_merges_``
+    and, read-only, its parts ``posterior_`` (:class:`inbc.posterior.Posterior`: prior, cluster
+    table, cached factors) and ``store_`` (:class:`inbc.table.PointStore`); ``last_ids_`` after
+    ``partial_fit``. The instance's ``__dict__`` holds only the hyperparameters until then.
     """
 
     # one declaration of the hyperparameters' constraints: __init__'s validation, get_params and
@@ -222,11 +224,8 @@ class INBC:
         return Engine(SimpleNamespace(**(params or self.get_params())), d)
 
     def _fitted(self) -> Engine | None:
-        """The fitted state (None: loaded from a model that holds no data)."""
-        try:
-            return self.__dict__["_engine"]
-        except KeyError:
-            raise NotFittedError("this INBC has seen no data yet; call partial_fit or fit first") from None
+        """The fitted state; None while the model holds no data (a model with zero clusters)."""
+        return self.__dict__.get("_engine")
 
     def partial_fit(self, X: Any) -> "INBC":
         """Add points ``X (n, d)`` or ``(d,)`` in order; ids of the new points go to ``last_ids_``.
@@ -236,10 +235,14 @@ class INBC:
         eng = self.__dict__.get("_engine")
         arr = _validate(X, d=eng.d if eng is not None else 0)
         if eng is None:
-            eng = self._new_engine(arr.shape[1])
-        with persistence.Transaction(eng, "X"):
-            ids = eng.add_batch(arr)
-        self._engine = eng
+            eng = self._engine = self._new_engine(arr.shape[1])
+        try:
+            with persistence.Transaction(eng, "X"):
+                ids = eng.add_batch(arr)
+        except ValueError:
+            if eng.n_held == 0 and eng.next_id == 0:  # the model's first batch: back to holding nothing
+                del self._engine
+            raise
         self.last_ids_ = ids
         return self
 
@@ -371,8 +374,7 @@ class INBC:
 
     @property
     def n_features_in_(self) -> int:
-        eng = self._fitted()
-        return eng.d if eng is not None else 0
+        return self._holding().d
 
     @property
     def point_ids_(self) -> np.ndarray:
@@ -413,7 +415,7 @@ class INBC:
     def _holding(self) -> Engine:
         eng = self._fitted()
         if eng is None:
-            raise NotFittedError("this INBC was loaded from a model that holds no data")
+            raise NotFittedError("this INBC holds no data yet; call partial_fit or fit first")
         return eng
 
     @property

@@ -33,6 +33,7 @@ LEGACY_COUNTERS = ("d", "n_clusters", "next_id", "seen", "changes", "frozen", "r
 # what a file written before these options existed meant
 LEGACY_DEFAULTS = {"covariance_type": "full", "consolidate": 0.0}
 ADDED_LATER = ("consolidate_tries",)  # absent from older files: the estimator's default
+NEG_INF_COLUMNS = ("lml_diag", "logw_full", "logw_diag")  # columns where -inf is a valid value
 MAX_DIM = 1 << 16  # a bound on d checked before anything is allocated
 
 
@@ -50,7 +51,12 @@ def state_dict(params: Mapping[str, Any], constraints: Mapping[str, Any], eng: E
     sd["points.id"] = torch.from_numpy(eng.store.pid[alive].copy())
     sd["points.label"] = torch.from_numpy(eng.store.lab[alive].copy())
     for name, t in eng.table.ct.items():
-        sd[f"cluster.{name}"] = t[: eng.table.K].clone()
+        t = t[: eng.table.K].clone()
+        if name in NEG_INF_COLUMNS:  # log weights of zero (a dormant or absent model): a mask, so files stay finite
+            neg = t == -math.inf
+            t[neg] = 0.0
+            sd[f"cluster.{name}.is_neg_inf"] = neg
+        sd[f"cluster.{name}"] = t
     sd["prior.mu0"] = torch.from_numpy(eng.post.prior.mu0.copy())
     sd["prior.psi0"] = torch.from_numpy(eng.post.prior.psi0.copy())
     return sd
@@ -120,7 +126,8 @@ def _counters(sd: Mapping[str, torch.Tensor]) -> dict[str, int]:
     return out
 
 
-def _expect(sd: Mapping[str, torch.Tensor], key: str, shape: tuple[int, ...], floating: bool) -> torch.Tensor:
+def _expect(sd: Mapping[str, torch.Tensor], key: str, shape: tuple[int, ...], floating: bool,
+            allow_neg_inf: bool = False) -> torch.Tensor:
     if key not in sd:
         raise KeyError(key)
     t = sd[key]
@@ -129,7 +136,7 @@ def _expect(sd: Mapping[str, torch.Tensor], key: str, shape: tuple[int, ...], fl
         raise ValueError(f"state dict is inconsistent: {key} has shape {got}, expected {shape}")
     if t.dtype.is_floating_point != floating or t.dtype.is_complex:
         raise ValueError(f"state dict is inconsistent: {key} has dtype {t.dtype}")
-    if floating and not bool(torch.isfinite(t).all()):
+    if floating and not bool((torch.isfinite(t) | ((t == -math.inf) & allow_neg_inf)).all()):
         raise ValueError(f"{key} holds non-finite values")
     return t
 
@@ -140,7 +147,9 @@ def check_state(sd: Mapping[str, torch.Tensor], c: Mapping[str, int], covariance
     d, K = c["d"], c["n_clusters"]
     if d > MAX_DIM:
         raise ValueError(f"state.d = {d} exceeds {MAX_DIM}")
-    N = sd["points.x"].shape[0] if "points.x" in sd and sd["points.x"].ndim == 2 else -1
+    if "points.x" not in sd:
+        raise KeyError("points.x")
+    N = sd["points.x"].shape[0] if sd["points.x"].ndim == 2 else -1
     if N != c["n_held"]:
         raise ValueError(f"state dict is inconsistent: points.x holds {N} points, state.n_held says {c['n_held']}")
     if K > N or (N and not K):
@@ -152,15 +161,15 @@ def check_state(sd: Mapping[str, torch.Tensor], c: Mapping[str, int], covariance
         key = f"cluster.{name}"
         if name in DIAG_FIELDS and key not in sd and covariance_type == "full":
             continue  # a file from before covariance_type: its "full" model never reads them
-        t = _expect(sd, key, (K,) + field_shape(name, d), FIELDS[name][1].is_floating_point)
-        if name == "lml_diag" or name.startswith("logw"):
-            bad = torch.isnan(t).any() or (t == math.inf).any()  # -inf marks a dormant diagonal model
-        elif t.dtype.is_floating_point:
-            bad = not bool(torch.isfinite(t).all())
+        floating = FIELDS[name][1].is_floating_point
+        if name in NEG_INF_COLUMNS and f"{key}.is_neg_inf" not in sd:  # an older state dict: -inf in place
+            _expect(sd, key, (K,), floating, allow_neg_inf=True)
         else:
-            bad = False
-        if bad:
-            raise ValueError(f"{key} holds non-finite values")
+            _expect(sd, key, (K,) + field_shape(name, d), floating)
+        if name in NEG_INF_COLUMNS and f"{key}.is_neg_inf" in sd:
+            m = sd[f"{key}.is_neg_inf"]
+            if not isinstance(m, torch.Tensor) or m.dtype != torch.bool or tuple(m.shape) != (K,):
+                raise ValueError(f"state dict is inconsistent: {key}.is_neg_inf must be a ({K},) bool mask")
     _expect(sd, "prior.mu0", (d,), True)
     _expect(sd, "prior.psi0", (d, d), True)
     if N:
@@ -208,6 +217,8 @@ def _fill(eng: Engine, sd: Mapping[str, torch.Tensor], c: Mapping[str, int]) -> 
         key = f"cluster.{name}"
         if key in sd:
             eng.table.ct[name][:K] = sd[key]
+        if f"{key}.is_neg_inf" in sd:
+            eng.table.ct[name][:K][sd[f"{key}.is_neg_inf"]] = -math.inf
     eng.table.K = K
     for name in COUNTERS:
         setattr(eng, name, bool(c[name]) if name == "frozen" else int(c[name]))

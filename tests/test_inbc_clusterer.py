@@ -12,6 +12,7 @@ from sklearn.metrics import adjusted_rand_score
 
 from inbc import INBC
 from inbc import normal_wishart as nw
+from inbc.split_merge import Draws, merge_test, split_cluster
 
 
 def _blobs(n: int, centers: np.ndarray, seed: int, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
@@ -35,7 +36,7 @@ def _assert_consistent(model: INBC, X_all: np.ndarray) -> None:
     labels = model.labels_
     assert sorted(set(labels.tolist())) == list(range(K)), "labels must be contiguous 0..K-1"
     prior = _prior_of(model)
-    cv = model._cv
+    cv = model.posterior_.table  # the cluster table's columns of the live clusters
     for k in range(K):
         ids = model.members(k)
         assert len(ids) == model.cluster_sizes_[k] > 0
@@ -93,25 +94,12 @@ def test_splits_and_merges_happen_and_keep_statistics_exact() -> None:
     centers = np.array([[0.0, 0.0, 0.0], [6.0, 0.0, 0.0], [0.0, 6.0, 0.0]])
     X, _ = _blobs(600, centers, seed=3)
     model = INBC(refactor_every=4, prior_scale=0.5)  # a narrow prior over-segments: merges must follow
-    calls = {"split": 0, "merge": 0}
-    orig_split, orig_merge = model._split_test, model._merge
-
-    def split(k):
-        done = orig_split(k)
-        calls["split"] += int(done)
-        return done
-
-    def merge(a, b):
-        calls["merge"] += 1
-        orig_merge(a, b)
-
-    model._split_test, model._merge = split, merge
     for s in range(0, 600, 50):
         model.partial_fit(X[s : s + 50])
         if s >= 200:
             model.remove(model.point_ids_[:40])
         _assert_consistent(model, X)
-    assert calls["split"] > 0 and calls["merge"] > 0
+    assert model.n_splits_ > 0 and model.n_merges_ > 0
 
 
 @pytest.mark.parametrize("realloc", ["local", "full"])
@@ -132,6 +120,16 @@ def test_same_seed_and_input_give_the_same_result() -> None:
     np.testing.assert_array_equal(a.cluster_means_, b.cluster_means_)
 
 
+def _split(model: INBC, k: int):
+    """The split test of cluster ``k`` alone (no merge test or reallocation after it)."""
+    return split_cluster(model.posterior_, model.store_, k, alpha=model.alpha, tries=model.split_tries,
+                         draws=Draws(model.seed), sample=1000, refine=model.split_refine)
+
+
+def _merge(model: INBC, **schedule) -> np.ndarray:
+    return merge_test(model.posterior_, model.store_, model.alpha, **schedule)
+
+
 def _log_rm(model: INBC, A: np.ndarray, B: np.ndarray) -> float:
     prior = _prior_of(model)
     lml = [nw.log_marginal_likelihood(prior, *nw.stats_from_points(torch.from_numpy(Z))) for Z in (A, B, np.vstack([A, B]))]
@@ -146,12 +144,12 @@ def test_split_decision_follows_eq19() -> None:
     # one cluster holding two separated blobs: R_s = 1/R_m < 1, so it is split along the blobs
     model = INBC.from_partition(X, np.zeros(120, dtype=np.int64), prior="frozen", warmup=2)
     assert _log_rm(model, A, B) > 0
-    assert model._split_test(0)
+    assert _split(model, 0) is not None
     assert model.n_clusters_ == 2
     assert adjusted_rand_score(np.r_[np.zeros(60), np.ones(60)], model.labels_) == 1.0
     # one cluster holding one blob: the bisection's R_s >= 1, the cluster stays whole
     one = INBC.from_partition(A, np.zeros(60, dtype=np.int64), prior="frozen", warmup=2)
-    assert not one._split_test(0)
+    assert _split(one, 0) is None
     assert one.n_clusters_ == 1
 
 
@@ -163,11 +161,11 @@ def test_merge_decision_follows_eq20() -> None:
     labels = np.repeat([0, 1, 2], 40)
     model = INBC.from_partition(X, labels, prior="frozen", warmup=2, realloc="full")
     assert _log_rm(model, A, B) < 0 and _log_rm(model, A, C) > 0 and _log_rm(model, B, C) > 0
-    merged = model._merge_test()
+    merged = _merge(model, dirty_only=False, at_most_one=True)  # realloc="full"'s merge test
     assert len(merged) == 1 and model.n_clusters_ == 2
     assert adjusted_rand_score(np.repeat([0, 0, 1], 40), model.labels_) == 1.0
     # nothing left whose R_m < 1: a second test merges nothing
-    assert len(model._merge_test()) == 0 and model.n_clusters_ == 2
+    assert len(_merge(model, dirty_only=False, at_most_one=True)) == 0 and model.n_clusters_ == 2
 
 
 def test_decision_step_follows_eq15() -> None:

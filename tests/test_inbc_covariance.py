@@ -17,6 +17,8 @@ from sklearn.metrics import adjusted_rand_score
 
 from inbc import INBC
 from inbc import normal_wishart as nw
+from inbc.engine import Engine
+from inbc.split_merge import merge_scores, merge_test
 
 
 def _t(a) -> torch.Tensor:
@@ -73,7 +75,7 @@ def test_cluster_marginal_likelihood_equals_the_reference(covariance_type: str) 
     rng = np.random.default_rng(1)
     X = rng.normal(size=(40, 3)) @ np.array([[1.0, 0.8, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 2.0]])
     model = INBC.from_partition(X, np.zeros(40, dtype=np.int64), prior="frozen", warmup=2, covariance_type=covariance_type)
-    assert float(model._cluster_lml(0)) == pytest.approx(_ref_lml(model, X, covariance_type), abs=1e-8)
+    assert float(model.posterior_.cluster_lml(0)) == pytest.approx(_ref_lml(model, X, covariance_type), abs=1e-8)
 
 
 @pytest.mark.parametrize("covariance_type", ["diag", "auto"])
@@ -116,9 +118,9 @@ def test_auto_keeps_apart_independent_blobs_that_the_full_model_merges() -> None
         model = INBC.from_partition(X, lab, prior="frozen", warmup=2, covariance_type=ct)
         ref = (math.log(model.alpha) + math.lgamma(100) * 2 - math.lgamma(200)
                + _ref_lml(model, A, ct) + _ref_lml(model, B, ct) - _ref_lml(model, X, ct))
-        scores[ct] = float(model._merge_scores(np.array([0]), np.array([1]))[0])
+        scores[ct] = float(merge_scores(model.posterior_, model.alpha, np.array([0]), np.array([1]))[0])
         assert scores[ct] == pytest.approx(ref, abs=1e-6)
-        merged = model._merge_test()
+        merged = merge_test(model.posterior_, model.store_, model.alpha, dirty_only=True, at_most_one=False)
         assert model.n_clusters_ == (1 if ct == "full" else 2)
         assert len(merged) == (1 if ct == "full" else 0)
     assert scores["full"] < 0 < scores["auto"]
@@ -127,7 +129,7 @@ def test_auto_keeps_apart_independent_blobs_that_the_full_model_merges() -> None
 def _assert_diag_terms_exact(model: INBC, X_all: np.ndarray) -> None:
     """The cached diagonal-model terms of every cluster equal a recompute from its members; a
     dormant cluster's diagonal weight is negligible."""
-    cv = model._cv
+    cv = model.posterior_.table  # the cluster table's columns of the live clusters
     for k in range(model.n_clusters_):
         Xk = X_all[model.members(k)]
         ref_d = _ref_lml(model, Xk, "diag")
@@ -178,14 +180,14 @@ def test_diagonal_terms_after_any_sequence_equal_a_recompute(ops, covariance_typ
             _assert_diag_terms_exact(model, X_all)
 
 
-def test_consolidation_follows_its_geometric_schedule() -> None:
+def test_consolidation_follows_its_geometric_schedule(monkeypatch) -> None:
     """A consolidation runs when adds + removes since the last reach ``consolidate`` x the held
     set: O(log N) of them for N points, none with ``consolidate=0``."""
     X, _ = _blobs(2000, np.array([[0.0, 0.0], [9.0, 0.0], [0.0, 9.0]]), seed=5)
     at = []
     model = INBC(consolidate=0.25)
-    orig = model._consolidate
-    model._consolidate = lambda: (at.append(model._n_held), orig())[1]
+    orig = Engine.consolidate
+    monkeypatch.setattr(Engine, "consolidate", lambda eng: (at.append(eng.n_held), orig(eng))[1])
     model.partial_fit(X)
     assert at[0] == 20
     for prev, cur in zip(at, at[1:]):
@@ -198,25 +200,25 @@ def test_consolidation_follows_its_geometric_schedule() -> None:
         model.partial_fit(X[s : s + 100])
     assert len(at) > n_before
     off = INBC(consolidate=0.0)
-    off._consolidate = lambda: pytest.fail("consolidate=0 must never consolidate")
+    monkeypatch.setattr(Engine, "consolidate", lambda eng: pytest.fail("consolidate=0 must never consolidate"))
     off.partial_fit(X[:500])
 
 
-def test_consolidation_reallocates_every_point_to_its_most_probable_cluster() -> None:
+def test_consolidation_reallocates_every_point_to_its_most_probable_cluster(monkeypatch) -> None:
     """Right after a consolidation's reallocation step, every held point is in its most probable
     cluster (the paper's reallocation), and the statistics are exact."""
     X, y = _blobs(600, np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0], [5.0, 5.0]]), seed=6)
     model = INBC(consolidate=0.25, seed=2)
     checked = []
-    orig = model._reallocate
+    orig = Engine.reallocate
 
-    def reallocate(rows):
-        orig(rows)
+    def reallocate(eng, rows):
+        orig(eng, rows)
         if rows is None:  # the consolidation's step
             held = X[model.point_ids_]
             checked.append(float(np.mean(model.predict(held) == model.labels_)))
 
-    model._reallocate = reallocate
+    monkeypatch.setattr(Engine, "reallocate", reallocate)
     model.partial_fit(X)
     assert len(checked) >= 5
     # one pass of moves can create new best clusters for a few points (the means move), not many
@@ -232,7 +234,11 @@ def test_old_state_dicts_load_as_full_covariance_without_consolidation() -> None
     for key in [k for k in sd if k.startswith("cluster.") and ("diag" in k or "logw" in k)]:
         del sd[key]
     del sd["config.covariance_type"], sd["config.consolidate"], sd["config.consolidate_tries"]
-    sd["state.counters"] = sd["state.counters"][:9]
+    # the counters as the vector those files held: d, K, next_id, seen, changes, frozen, rand_calls, n_held, cursor
+    legacy = ["d", "n_clusters", "next_id", "seen", "changes", "frozen", "rand_calls", "n_held", "cursor"]
+    sd["state.counters"] = torch.stack([sd[f"state.{n}"] for n in legacy])
+    for key in [k for k in sd if k.startswith("state.") and k != "state.counters"]:
+        del sd[key]
     old = INBC().load_state_dict(sd)
     assert old.covariance_type == "full" and old.consolidate == 0.0
     old.partial_fit(X[200:])
@@ -262,9 +268,10 @@ def test_fit_ends_consolidated_and_finds_a_split_the_stream_left_pending() -> No
     X, y = X[perm], y[perm]
     streamed = INBC(seed=2).partial_fit(X)
     fitted = INBC(seed=2).fit(X)
-    assert streamed._since_consolidation > 0 and fitted._since_consolidation == 0
+    since = "state.since_consolidation"
+    assert int(streamed.state_dict()[since]) > 0 and int(fitted.state_dict()[since]) == 0
     assert adjusted_rand_score(y, streamed.labels_) < 0.6 < 0.85 < adjusted_rand_score(y, fitted.labels_)
     # and nothing is left for another pass to do
     again = fitted.labels_.copy()
-    fitted._consolidate()
+    fitted.consolidate_now()
     np.testing.assert_array_equal(again, fitted.labels_)

@@ -6,7 +6,6 @@ import os
 import numpy as np
 import pytest
 import torch
-import safetensors.torch
 from safetensors.torch import load_file
 
 from inbc import INBC
@@ -75,13 +74,11 @@ def test_save_is_atomic_safetensors_without_pickle(tmp_path, monkeypatch) -> Non
     class Boom(RuntimeError):
         pass
 
-    def half_write(tensors, filename, metadata=None):
-        with open(filename, "wb") as f:
-            f.write(b"partial")
+    def crash(fd):
         raise Boom("disk full")
 
     model.partial_fit(_stream(10, seed=1))
-    monkeypatch.setattr(safetensors.torch, "save_file", half_write)  # a crash mid-write ...
+    monkeypatch.setattr(os, "fsync", crash)  # a crash mid-write, before the new file is durable ...
     with pytest.raises(Boom):
         model.save(path)
     assert path.read_bytes() == old  # ... leaves the previous file whole
@@ -108,9 +105,14 @@ def test_a_bad_state_dict_is_rejected_and_the_model_kept() -> None:
     model.partial_fit(_stream(5, seed=2))  # still usable
 
 
-def test_saved_model_is_readable_by_others(tmp_path):
+@pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o077, 0o600)])
+def test_saved_model_follows_the_umask(tmp_path, umask, mode):
     import stat
 
     model = INBC(seed=0).partial_fit(np.random.default_rng(0).normal(size=(20, 3)))
-    path = model.save(tmp_path / "m.safetensors")
-    assert stat.S_IMODE(path.stat().st_mode) == 0o644
+    old = os.umask(umask)
+    try:
+        path = model.save(tmp_path / "m.safetensors")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.stat().st_mode) == mode
