@@ -168,7 +168,13 @@ def _as_histograms(x: Any, name: str) -> torch.Tensor:
         raise ValueError(f"{name} holds NaN or inf")
     if (t < 0).any():
         raise ValueError(f"{name} holds negative bins; histograms must be non-negative")
+    if (t > _MAX_BIN).any():  # the matrix passes run in float32: larger bins overflow to inf / NaN
+        raise ValueError(f"{name} holds bins up to {float(t.max()):.3g}, above {_MAX_BIN:g}; histograms are "
+                         "counts or frequencies")
     return t
+
+
+_MAX_BIN = 1e18
 
 
 def bhattacharyya_distance(P: Any, Q: Any, blocks: Blocks = None) -> np.ndarray | torch.Tensor:

@@ -244,9 +244,12 @@ class Transaction:
         self._labels = eng.store.labels.copy()
         self._counters = eng.counters()
         self._prior = eng.post.prior
+        self._quiet = np.errstate(over="ignore", invalid="ignore")  # a failing batch is reported once, below
+        self._quiet.__enter__()
         return self
 
     def __exit__(self, kind, exc, tb) -> bool:
+        self._quiet.__exit__(None, None, None)
         if kind is None:
             if self._finite():
                 return False
