@@ -187,7 +187,7 @@ def load(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], dict[str, st
             f.seek(0)
             blob = f.read()
     except FileNotFoundError:
-        raise ModelFileError(path, "no such file") from None
+        raise ModelFileError(path, "file not found") from None
     except IsADirectoryError:
         raise ModelFileError(path, "a folder, not a file") from None
     except OSError as exc:

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -349,52 +348,70 @@ class Pipeline:
         return out
 
     def save_model(self, path) -> Path:
-        """Write :meth:`state_dict` as one safetensors file, atomically (temporary file + rename)."""
-        from safetensors.torch import save_file
+        """Write :meth:`state_dict` with :func:`inbc.model_file.save`: safetensors, atomic (fsync'd
+        temporary file, rename, fsync of the folder), checksummed, finite values only, mode from
+        the umask."""
+        from inbc import model_file
 
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        save_file({k: v.contiguous() for k, v in self.state_dict().items()}, str(tmp),
-                  metadata={"learners": ",".join(lr.name for lr in self.learners)})
-        os.chmod(tmp, 0o644)  # safetensors creates 0600; a model is meant to be shared
-        os.replace(tmp, path)
-        return path
+        return model_file.save(path, self.state_dict(), metadata={"learners": ",".join(lr.name for lr in self.learners)})
 
     def load_model(self, path) -> None:
         """Resume from :meth:`save_model`: the projector is fixed, each learner's memory refilled.
 
         Restored samples take the time of the first message fed after loading (they age out of
-        the memory window from then on). Learners absent from the file start empty; a file from
-        another feature layout raises ``ValueError``.
+        the memory window from then on). Learners absent from the file start empty. The file is
+        checked by :func:`inbc.model_file.load` before anything is allocated, then every part
+        against the others; any problem raises one ``inbc.model_file.ModelFileError`` (a
+        ``ValueError``) naming the file and the problem, and the pipeline is left unchanged.
         """
-        from safetensors.torch import load_file
+        from inbc.model_file import ModelFileError, load
 
         path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"model file not found: {path}")
-        sd = load_file(str(path))
+        sd, _ = load(path)
         proj = {k.split(".", 1)[1]: v for k, v in sd.items() if k.startswith("projector.")}
         if not proj:
-            raise ValueError(f"{path}: not an onboard model (no projector)")
-        projector = FeatureProjector.from_state_dict(proj)
+            raise ModelFileError(path, "not an onboard model (no projector)")
+        try:
+            projector = FeatureProjector.from_state_dict(proj)
+        except (KeyError, ValueError, RuntimeError, TypeError) as exc:
+            raise ModelFileError(path, f"projector: {exc}") from None
         if projector.n_features_in_ != self.feature_dim:
-            raise ValueError(f"{path}: model features have {projector.n_features_in_} bins, "
-                             f"this configuration makes {self.feature_dim}")
-        self.projector = projector
-        self._warmup_left = 0
-        self._restore = []
+            raise ModelFileError(path, f"model features have {projector.n_features_in_} bins, "
+                                       f"this configuration makes {self.feature_dim}")
+        restore = []
         for lr in self.learners:
             pre = f"{lr.name}."
             inbc_sd = {k[len(pre) + 5:]: v for k, v in sd.items() if k.startswith(pre + "inbc.")}
-            if not inbc_sd:
-                continue
+            if inbc_sd:
+                restore.append((lr, *self._learner_from(path, lr.name, inbc_sd, sd, projector)))
+        self.projector = projector
+        self._warmup_left = 0
+        self._restore = restore
+
+    def _learner_from(self, path: Path, name: str, inbc_sd: dict, sd: dict, projector: FeatureProjector):
+        """A learner's INBC model and memory arrays from a loaded file, checked against each other."""
+        from inbc.model_file import ModelFileError
+
+        pre = f"{name}."
+        try:
             model = INBC().load_state_dict(inbc_sd)
-            feats = sd[pre + "memory.features"].numpy()
-            labels = sd[pre + "memory.labels"].numpy()
-            keys = sd[pre + "memory.keys"].numpy()
-            frames = sd[pre + "memory.frames"].numpy()
-            self._restore.append((lr, model, feats, labels, keys, frames))
+            feats, labels, keys, frames = (sd[pre + f"memory.{k}"].numpy() for k in ("features", "labels", "keys", "frames"))
+        except KeyError as exc:
+            raise ModelFileError(path, f"lacks {exc.args[0]!r}") from None
+        except ValueError as exc:
+            raise ModelFileError(path, f"{name} learner: {exc}") from None
+        n = len(keys)
+        if feats.shape != (n, self.feature_dim) or labels.shape != (n,) or frames.shape != (n,):
+            raise ModelFileError(path, f"{name} memory: features {feats.shape}, labels {labels.shape}, frames "
+                                       f"{frames.shape} for {n} keys")
+        if not np.array_equal(np.sort(keys), model.point_ids_):
+            raise ModelFileError(path, f"{name} memory: its keys are not the INBC point ids")
+        if model.n_clusters_ and model.n_features_in_ != projector.transform(feats[:1]).shape[1]:
+            raise ModelFileError(path, f"{name} learner: INBC has {model.n_features_in_} dimensions, "
+                                       "the projector makes another number")
+        return model, feats, labels, keys, frames
 
     def _restore_memory(self, t: float) -> None:
         for lr, model, feats, labels, keys, frames in self._restore:

@@ -69,7 +69,7 @@ def test_files_that_are_not_models_are_refused(tmp_path, content: bytes, problem
 
 
 def test_a_missing_file_and_a_plain_safetensors_file_are_refused(tmp_path) -> None:
-    with pytest.raises(ModelFileError, match="no such file"):
+    with pytest.raises(ModelFileError, match="file not found"):
         load(tmp_path / "none.safetensors")
     save_file({"a": torch.zeros(2)}, str(tmp_path / "plain.safetensors"))
     with pytest.raises(ModelFileError, match="no payload checksum"):

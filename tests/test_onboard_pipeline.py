@@ -3,6 +3,7 @@ records and replays."""
 from __future__ import annotations
 
 import numpy as np
+import torch
 import pytest
 
 from drivers.messages import CameraFrame, DeviceStatus, ImuSample, LinkState
@@ -211,6 +212,32 @@ def test_model_saved_and_loaded_classifies_the_same(t3_drive, scene, config, tmp
         assert np.abs(out.p[lr.name] - raw).max() > 1e-3  # the smoothing did something
     with pytest.raises(ValueError, match="not found"):
         fresh.load_model(tmp_path / "missing.safetensors")
+
+
+def test_a_corrupt_or_inconsistent_model_is_refused_and_the_pipeline_kept(t3_drive, scene, config, tmp_path):
+    from inbc.model_file import ModelFileError, save
+
+    pipe = t3_drive[0]
+    sd = pipe.state_dict()
+    fresh = Pipeline(config, scene.camera)
+    projector = fresh.projector
+    name = pipe.learners[0].name
+    cases = [
+        ({k: v for k, v in sd.items() if k != f"{name}.memory.frames"}, f"lacks '{name}.memory.frames'"),
+        ({**sd, f"{name}.memory.keys": sd[f"{name}.memory.keys"] + 1}, "keys are not the INBC point ids"),
+        ({**sd, f"{name}.inbc.state.n_clusters": torch.tensor(10**9)}, "1000000000 clusters"),
+    ]
+    for i, (bad, problem) in enumerate(cases):
+        path = save(tmp_path / f"bad{i}.safetensors", bad)
+        with pytest.raises(ModelFileError, match=problem):
+            fresh.load_model(path)
+        assert fresh.projector is projector  # unchanged
+    path = pipe.save_model(tmp_path / "model.safetensors")
+    blob = bytearray(path.read_bytes())
+    blob[-5] ^= 1
+    path.write_bytes(bytes(blob))
+    with pytest.raises(ModelFileError, match="checksum"):
+        fresh.load_model(path)
 
 
 def _features(pipe, frame):
