@@ -4,6 +4,7 @@
     python -m onboard sim [--duration S] [--camera-fps F] [--model M] [--out DIR] [--config TOML]
     python -m onboard run --config vehicle.toml [--model M] [--duration S]
     python -m onboard replay RECORDING [--out DIR]
+    python -m onboard model merge A.safetensors B.safetensors ... -o fleet.safetensors
 
 Every mode writes into the output directory (``out/`` by default): the overlay video, the MCAP
 recording (live modes), the model (``model.safetensors``, loadable with ``--model`` at the next
@@ -244,6 +245,11 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--no-video", action="store_true", help="do not write the overlay video")
     for p in (sim, run):
         p.add_argument("--no-record", action="store_true", help="do not write the MCAP recording")
+    mdl = sub.add_parser("model", help="model files: merge the models of several drives (the fleet model)")
+    merge = mdl.add_subparsers(dest="model_command", required=True).add_parser(
+        "merge", help="pool the INBC clusters of model files and run the merge test across them")
+    merge.add_argument("models", nargs="+", help="model files written by sim, run or replay")
+    merge.add_argument("-o", "--out", required=True, help="the merged model file")
     return ap
 
 
@@ -252,7 +258,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:  # the embedded default
         args = _parser().parse_args(["sim", *(argv or [])])
     try:
-        if args.command == "replay":
+        if args.command == "model":
+            from onboard.model_merge import merge_model_files
+
+            summary = merge_model_files(args.models, args.out)
+            for name, lr in summary["learners"].items():
+                print(f"{name}: {lr['clusters_in']} clusters from {lr['files']} file(s) -> {lr['clusters_out']}, "
+                      f"{lr['samples']} samples")
+            print(f"projection {summary['projection']}; wrote {summary['model']}")
+        elif args.command == "replay":
             replay(args.recording, args.out, model=args.model)
         elif args.command == "run":
             run_vehicle(_base_config(args), model=args.model, duration=args.duration)

@@ -240,6 +240,22 @@ def test_a_corrupt_or_inconsistent_model_is_refused_and_the_pipeline_kept(t3_dri
         fresh.load_model(path)
 
 
+def test_a_model_merged_with_itself_loads_with_doubled_clusters(t3_drive, scene, config, tmp_path):
+    from onboard.cli import main
+
+    pipe = t3_drive[0]
+    path = pipe.save_model(tmp_path / "model.safetensors")
+    fleet = tmp_path / "fleet.safetensors"
+    assert main(["model", "merge", str(path), str(path), "-o", str(fleet)]) == 0
+    fresh = Pipeline(config, scene.camera)
+    fresh.load_model(fleet)  # loads and validates like any model
+    for lr, (_, model, feats, labels, keys, frames) in zip(pipe.learners, fresh._restore):
+        assert model.n_clusters_ == lr.model.n_clusters_
+        np.testing.assert_array_equal(np.sort(model.cluster_sizes_), np.sort(2 * lr.model.cluster_sizes_))
+        assert len(keys) == 2 * len(lr.memory) and np.array_equal(np.sort(keys), model.point_ids_)
+    assert main(["model", "merge", str(tmp_path / "none.safetensors"), "-o", str(fleet)]) == 2
+
+
 def _features(pipe, frame):
     from perception.superpixels import segment
 
