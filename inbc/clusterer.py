@@ -88,6 +88,7 @@ hold the cluster table (same memory, no copies). The held points live in a torch
 """
 from __future__ import annotations
 
+import inspect
 import os
 from pathlib import Path
 from types import SimpleNamespace
@@ -461,7 +462,9 @@ class INBC:
     def load_state_dict(self, sd: dict[str, torch.Tensor]) -> "INBC":
         """Restore a :meth:`state_dict` (configuration included); on a bad one, raise ``ValueError``
         and keep the current state."""
-        params, eng = persistence.load_state_dict(sd, self._parameter_constraints, self.device,
+        defaults = {k: p.default for k, p in inspect.signature(INBC.__init__).parameters.items()
+                    if p.default is not inspect.Parameter.empty}
+        params, eng = persistence.load_state_dict(sd, self._parameter_constraints, defaults, self.device,
                                                   lambda p, d: self._new_engine(d, p))
         self.__dict__.pop("last_ids_", None)
         self.__dict__.update(params)

@@ -17,7 +17,6 @@ Loading checks every shape, count and value against the stored configuration and
 """
 from __future__ import annotations
 
-import inspect
 import math
 from typing import Any, Callable, Mapping
 
@@ -182,14 +181,10 @@ def check_state(sd: Mapping[str, torch.Tensor], c: Mapping[str, int], covariance
             raise ValueError("state dict is inconsistent: cluster.n does not count points.label")
 
 
-def load_state_dict(sd: Mapping[str, torch.Tensor], constraints: Mapping[str, Any], device: torch.device,
-                    make_engine: Callable[[dict, int], Engine]) -> tuple[dict[str, Any], Engine | None]:
+def load_state_dict(sd: Mapping[str, torch.Tensor], constraints: Mapping[str, Any], defaults: Mapping[str, Any],
+                    device: torch.device, make_engine: Callable[[dict, int], Engine]) -> tuple[dict[str, Any], Engine | None]:
     """Hyperparameters and fitted state (None: the model held no data) of a state dict, or one
-    ``ValueError`` naming the key and the problem."""
-    from inbc.clusterer import INBC  # the defaults live in the estimator's signature
-
-    defaults = {k: p.default for k, p in inspect.signature(INBC.__init__).parameters.items()
-                if p.default is not inspect.Parameter.empty}
+    ``ValueError`` naming the key and the problem; ``defaults`` fill hyperparameters added later."""
     try:
         params = config_from(sd, constraints, defaults)
         params["device"] = device

@@ -408,9 +408,9 @@ class Pipeline:
                                        f"{frames.shape} for {n} keys")
         if not np.array_equal(np.sort(keys), model.point_ids_):
             raise ModelFileError(path, f"{name} memory: its keys are not the INBC point ids")
-        if model.n_clusters_ and model.n_features_in_ != projector.transform(feats[:1]).shape[1]:
+        if model.n_clusters_ and model.n_features_in_ != projector.n_components:
             raise ModelFileError(path, f"{name} learner: INBC has {model.n_features_in_} dimensions, "
-                                       "the projector makes another number")
+                                       f"the projector makes {projector.n_components}")
         return model, feats, labels, keys, frames
 
     def _restore_memory(self, t: float) -> None:
