@@ -86,3 +86,12 @@ def test_points_in_a_common_space_and_bad_inputs() -> None:
         merge_models([a], points=[X[:10]])
     with pytest.raises(ValueError, match="different dimensions"):
         merge_models([a, INBC().fit(np.random.default_rng(0).normal(size=(50, 2)))])
+
+
+def test_the_pooling_benchmark_runs_and_pools_the_shared_terrains() -> None:
+    from bench.clustering_pooling import TERRAINS, run
+
+    rows = run([2, 4], n=150, d=3)
+    assert [r["models"] for r in rows] == [2, 4] and [r["points"] for r in rows] == [300, 600]
+    for r in rows:
+        assert r["clusters_out"] <= min(r["clusters_in"], TERRAINS) and r["file_bytes"] > 0
