@@ -225,7 +225,7 @@ class Transaction:
     numerics, or statistics that end non-finite, the engine is put back as it was and one
     ``ValueError`` names the input."""
 
-    _COLUMNS = ("n", "mean", "scatter", "inv_psi", "logdet_psi", "mu_n", "pred_const", "lml")
+    _COLUMNS = ("scatter", "inv_psi", "logdet_psi", "mu_n", "lml")  # mean and pred_const follow from these
     _FAILURES = (np.linalg.LinAlgError, FloatingPointError, ValueError, OverflowError, ZeroDivisionError)
 
     def __init__(self, eng: Engine, name: str) -> None:
@@ -234,7 +234,8 @@ class Transaction:
     def __enter__(self) -> "Transaction":
         eng = self.eng
         K = eng.table.K
-        self._table = {k: v[:K].clone() for k, v in eng.table.ct.items()}
+        # numpy copies of the live rows: a batch of one point must not pay torch's per-op cost
+        self._table = {k: v[:K].copy() for k, v in eng.table.cv.items()}
         self._K, self._nrows = K, eng.store.nrows
         self._labels = eng.store.labels.copy()
         self._counters = eng.counters()
@@ -259,14 +260,17 @@ class Transaction:
                          "(values too large or too spread for float64?)") from None
 
     def _finite(self) -> bool:
-        t, p = self.eng.table, self.eng.post.prior
-        return (all(np.isfinite(t[c]).all() for c in self._COLUMNS)
-                and bool(np.isfinite(p.mu0).all() and np.isfinite(p.psi0).all() and math.isfinite(p.ld0)))
+        # one sum over the columns every statistic feeds: non-finite when any entry is (or when
+        # it overflows, which only an already useless state can do); one reduction per column is
+        # a fraction of a one-point batch's cost, an elementwise test of each column is not
+        cv, K, p = self.eng.table.cv, self.eng.table.K, self.eng.post.prior
+        total = sum(float(cv[c][:K].sum()) for c in self._COLUMNS)
+        return math.isfinite(total + float(p.psi0.sum()) + p.ld0)
 
     def _rollback(self) -> None:
         eng = self.eng
         for k, v in self._table.items():
-            eng.table.ct[k][: self._K] = v
+            eng.table.cv[k][: self._K] = v
         eng.table.K = self._K
         eng.store.nrows = self._nrows
         eng.store.lab[: self._nrows] = self._labels
