@@ -101,28 +101,31 @@ def config_from(sd: Mapping[str, torch.Tensor], constraints: Mapping[str, Any], 
 
 
 def _counters(sd: Mapping[str, torch.Tensor]) -> dict[str, int]:
+    """The counters by name (``state.<name>``, or an older file's ``state.counters`` vector)."""
     names = ("d", "n_clusters") + COUNTERS
     if "state.counters" in sd and "state.d" not in sd:
         vec = sd["state.counters"]
         if vec.ndim != 1 or not 9 <= vec.numel() <= len(LEGACY_COUNTERS) or vec.dtype.is_floating_point:
             raise ValueError(f"state.counters has shape {tuple(vec.shape)} and dtype {vec.dtype}")
-        out = dict(zip(LEGACY_COUNTERS, vec.tolist()))
-        return {n: int(out.get(n, 0)) for n in names}
-    out = {}
-    for n in names:
-        key = f"state.{n}"
-        if key not in sd:
-            if n in ("n_splits", "n_merges"):
-                out[n] = 0
-                continue
-            raise KeyError(key)
-        t = sd[key]
-        if t.numel() != 1 or t.dtype.is_floating_point:
-            raise ValueError(f"{key} must be one integer")
-        out[n] = int(t.item())
+        legacy = dict(zip(LEGACY_COUNTERS, vec.tolist()))
+        out = {n: int(legacy.get(n, 0)) for n in names}
+    else:
+        out = {n: _counter(sd, n) for n in names}
     if any(v < 0 for v in out.values()):
         raise ValueError(f"negative counter {min(out, key=out.get)}")
     return out
+
+
+def _counter(sd: Mapping[str, torch.Tensor], name: str) -> int:
+    key = f"state.{name}"
+    if key not in sd:
+        if name in ("n_splits", "n_merges"):  # added later: absent from older files
+            return 0
+        raise KeyError(key)
+    t = sd[key]
+    if t.numel() != 1 or t.dtype.is_floating_point:
+        raise ValueError(f"{key} must be one integer")
+    return int(t.item())
 
 
 def _expect(sd: Mapping[str, torch.Tensor], key: str, shape: tuple[int, ...], floating: bool,
