@@ -23,49 +23,24 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from inbc import INBC
 from inbc.model_file import ModelFileError, load, save
 from inbc.pooling import merge_models
+from onboard.model_io import learner_names, projector_state, read_learner, read_projector
 from perception.projection import FeatureProjector
-
-MEMORY = ("features", "labels", "keys", "frames")
 
 
 def _projector(paths: Sequence[Path], files: list[dict]) -> tuple[FeatureProjector, bool]:
     """The merged files' projector, and whether it is shared (else re-fitted from pooled statistics)."""
-    states = []
-    for path, sd in zip(paths, files):
-        st = {k.split(".", 1)[1]: v for k, v in sd.items() if k.startswith("projector.")}
-        if not st:
-            raise ModelFileError(path, "not an onboard model (no projector)")
-        states.append(st)
+    states = [projector_state(path, sd) for path, sd in zip(paths, files)]
     first = states[0]
     if all(st.keys() == first.keys() and all(torch.equal(st[k], first[k]) for k in first) for st in states):
-        return FeatureProjector.from_state_dict(first), True
-    for path, st in zip(paths, states):
+        return read_projector(paths[0], files[0]), True
+    for path, sd, st in zip(paths, files, states):
+        read_projector(path, sd)  # each one valid on its own
         if not torch.equal(st["settings"], first["settings"]) or st["scatter"].shape != first["scatter"].shape:
             raise ModelFileError(path, "its projector has other settings or feature sizes than the first file's")
     pooled = {"settings": first["settings"], **{k: sum(st[k] for st in states) for k in ("count", "sum", "scatter")}}
     return FeatureProjector.from_state_dict(pooled), False
-
-
-def _learner(path: Path, sd: dict, name: str) -> tuple[INBC, dict[str, np.ndarray]] | None:
-    """A file's INBC model of learner ``name`` and its memory in the order of the model's point ids."""
-    pre = f"{name}."
-    inbc_sd = {k[len(pre) + 5:]: v for k, v in sd.items() if k.startswith(pre + "inbc.")}
-    if not inbc_sd:
-        return None
-    try:
-        model = INBC().load_state_dict(inbc_sd)
-        mem = {k: sd[f"{pre}memory.{k}"].numpy() for k in MEMORY}
-    except KeyError as exc:
-        raise ModelFileError(path, f"lacks {exc.args[0]!r}") from None
-    except ValueError as exc:
-        raise ModelFileError(path, f"{name} learner: {exc}") from None
-    order = np.argsort(mem["keys"], kind="stable")
-    if not np.array_equal(mem["keys"][order], model.point_ids_) or len(mem["features"]) != len(order):
-        raise ModelFileError(path, f"{name} memory: its keys are not the INBC point ids")
-    return model, {k: v[order] for k, v in mem.items()}
 
 
 def merge_model_files(paths: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
@@ -77,14 +52,13 @@ def merge_model_files(paths: Sequence[str | Path], out: str | Path) -> dict[str,
     for path in paths:
         sd, meta = load(path)
         files.append(sd)
-        for n in [n for n in meta.get("learners", "").split(",") if n] + [k.split(".")[0] for k in sd if ".inbc." in k]:
-            if n not in names:
-                names.append(n)
+        names += [n for n in learner_names(sd, meta) if n not in names]
     projector, shared = _projector(paths, files)
     out_sd = {f"projector.{k}": v for k, v in projector.state_dict().items()}
     summary: dict[str, Any] = {"projection": "shared" if shared else "re-fitted", "learners": {}}
     for name in names:
-        parts = [p for p in (_learner(path, sd, name) for path, sd in zip(paths, files)) if p is not None]
+        parts = [p for p in (read_learner(path, sd, name, projector.n_features_in_, projector.n_components)
+                             for path, sd in zip(paths, files)) if p is not None]
         if not parts:
             continue
         models, mems = [m for m, _ in parts], [mem for _, mem in parts]

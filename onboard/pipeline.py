@@ -363,55 +363,28 @@ class Pipeline:
         Restored samples take the time of the first message fed after loading (they age out of
         the memory window from then on). Learners absent from the file start empty. The file is
         checked by :func:`inbc.model_file.load` before anything is allocated, then every part
-        against the others; any problem raises one ``inbc.model_file.ModelFileError`` (a
-        ``ValueError``) naming the file and the problem, and the pipeline is left unchanged.
+        against the others (:mod:`onboard.model_io`); any problem raises one
+        ``inbc.model_file.ModelFileError`` (a ``ValueError``) naming the file and the problem, and
+        the pipeline is left unchanged.
         """
         from inbc.model_file import ModelFileError, load
+        from onboard.model_io import read_learner, read_projector
 
         path = Path(path)
         sd, _ = load(path)
-        proj = {k.split(".", 1)[1]: v for k, v in sd.items() if k.startswith("projector.")}
-        if not proj:
-            raise ModelFileError(path, "not an onboard model (no projector)")
-        try:
-            projector = FeatureProjector.from_state_dict(proj)
-        except (KeyError, ValueError, RuntimeError, TypeError) as exc:
-            raise ModelFileError(path, f"projector: {exc}") from None
+        projector = read_projector(path, sd)
         if projector.n_features_in_ != self.feature_dim:
             raise ModelFileError(path, f"model features have {projector.n_features_in_} bins, "
                                        f"this configuration makes {self.feature_dim}")
         restore = []
         for lr in self.learners:
-            pre = f"{lr.name}."
-            inbc_sd = {k[len(pre) + 5:]: v for k, v in sd.items() if k.startswith(pre + "inbc.")}
-            if inbc_sd:
-                restore.append((lr, *self._learner_from(path, lr.name, inbc_sd, sd, projector)))
+            part = read_learner(path, sd, lr.name, self.feature_dim, projector.n_components)
+            if part is not None:
+                model, mem = part
+                restore.append((lr, model, mem["features"], mem["labels"], mem["keys"], mem["frames"]))
         self.projector = projector
         self._warmup_left = 0
         self._restore = restore
-
-    def _learner_from(self, path: Path, name: str, inbc_sd: dict, sd: dict, projector: FeatureProjector):
-        """A learner's INBC model and memory arrays from a loaded file, checked against each other."""
-        from inbc.model_file import ModelFileError
-
-        pre = f"{name}."
-        try:
-            model = INBC().load_state_dict(inbc_sd)
-            feats, labels, keys, frames = (sd[pre + f"memory.{k}"].numpy() for k in ("features", "labels", "keys", "frames"))
-        except KeyError as exc:
-            raise ModelFileError(path, f"lacks {exc.args[0]!r}") from None
-        except ValueError as exc:
-            raise ModelFileError(path, f"{name} learner: {exc}") from None
-        n = len(keys)
-        if feats.shape != (n, self.feature_dim) or labels.shape != (n,) or frames.shape != (n,):
-            raise ModelFileError(path, f"{name} memory: features {feats.shape}, labels {labels.shape}, frames "
-                                       f"{frames.shape} for {n} keys")
-        if not np.array_equal(np.sort(keys), model.point_ids_):
-            raise ModelFileError(path, f"{name} memory: its keys are not the INBC point ids")
-        if model.n_clusters_ and model.n_features_in_ != projector.n_components:
-            raise ModelFileError(path, f"{name} learner: INBC has {model.n_features_in_} dimensions, "
-                                       f"the projector makes {projector.n_components}")
-        return model, feats, labels, keys, frames
 
     def _restore_memory(self, t: float) -> None:
         for lr, model, feats, labels, keys, frames in self._restore:

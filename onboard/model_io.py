@@ -1,0 +1,71 @@
+"""The onboard model file's parts, read back and checked against each other.
+
+Layout (what ``Pipeline.state_dict`` writes): ``projector.<key>`` (the feature projector's
+statistics), and per learner ``NAME.inbc.<key>`` (its INBC state dict) and ``NAME.memory.features``
+``(N, B)``, ``.labels``, ``.keys`` (the samples' INBC point ids), ``.frames`` ``(N,)``. The file
+itself is checked by :func:`inbc.model_file.load` first; every problem here is one
+:class:`inbc.model_file.ModelFileError` naming the file.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+import torch
+
+from inbc import INBC
+from inbc.model_file import ModelFileError
+from perception.projection import FeatureProjector
+
+MEMORY = ("features", "labels", "keys", "frames")
+
+
+def projector_state(path: Path, sd: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    state = {k.split(".", 1)[1]: v for k, v in sd.items() if k.startswith("projector.")}
+    if not state:
+        raise ModelFileError(path, "not an onboard model (no projector)")
+    return state
+
+
+def read_projector(path: Path, sd: Mapping[str, torch.Tensor]) -> FeatureProjector:
+    try:
+        return FeatureProjector.from_state_dict(projector_state(path, sd))
+    except (KeyError, ValueError, RuntimeError, TypeError) as exc:
+        if isinstance(exc, ModelFileError):
+            raise
+        raise ModelFileError(path, f"projector: {exc}") from None
+
+
+def learner_names(sd: Mapping[str, torch.Tensor], meta: Mapping[str, str]) -> list[str]:
+    """The learners of a file: its metadata's order, then any other ``NAME.inbc.`` prefix."""
+    names = [n for n in meta.get("learners", "").split(",") if n]
+    return names + sorted({k.split(".")[0] for k in sd if ".inbc." in k} - set(names))
+
+
+def read_learner(path: Path, sd: Mapping[str, torch.Tensor], name: str, n_bins: int,
+                 n_components: int) -> tuple[INBC, dict[str, np.ndarray]] | None:
+    """Learner ``name``'s INBC model and memory (``MEMORY`` arrays in the order of the model's
+    point ids), checked against each other and the projector; None if the file has no such learner."""
+    pre = f"{name}."
+    inbc_sd = {k[len(pre) + 5:]: v for k, v in sd.items() if k.startswith(pre + "inbc.")}
+    if not inbc_sd:
+        return None
+    try:
+        model = INBC().load_state_dict(inbc_sd)
+        mem = {k: sd[f"{pre}memory.{k}"].numpy() for k in MEMORY}
+    except KeyError as exc:
+        raise ModelFileError(path, f"lacks {exc.args[0]!r}") from None
+    except ValueError as exc:
+        raise ModelFileError(path, f"{name} learner: {exc}") from None
+    n = len(mem["keys"])
+    if mem["features"].shape != (n, n_bins) or any(mem[k].shape != (n,) for k in ("labels", "keys", "frames")):
+        raise ModelFileError(path, f"{name} memory: " + ", ".join(f"{k} {mem[k].shape}" for k in MEMORY)
+                             + f" (expected {n} samples of {n_bins} bins)")
+    order = np.argsort(mem["keys"], kind="stable")
+    if not np.array_equal(mem["keys"][order], model.point_ids_):
+        raise ModelFileError(path, f"{name} memory: its keys are not the INBC point ids")
+    if model.n_clusters_ and model.n_features_in_ != n_components:
+        raise ModelFileError(path, f"{name} learner: INBC has {model.n_features_in_} dimensions, "
+                                   f"the projector makes {n_components}")
+    return model, {k: v[order] for k, v in mem.items()}
