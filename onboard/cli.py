@@ -4,6 +4,7 @@
     python -m onboard sim [--duration S] [--camera-fps F] [--model M] [--out DIR] [--config TOML]
     python -m onboard run --config vehicle.toml [--model M] [--duration S] [--allow-missing]
     python -m onboard replay RECORDING [--out DIR]
+    python -m onboard model merge A.safetensors B.safetensors ... -o fleet.safetensors
 
 Every mode writes into the output directory (``out/`` by default): the overlay video, the MCAP
 recording (live modes), the model (``model.safetensors``, loadable with ``--model`` at the next
@@ -203,6 +204,11 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--no-record", action="store_true", help="do not write the MCAP recording")
         p.add_argument("--resume", action="store_true",
                        help="start from the model at output.model when there is one (the last checkpoint)")
+    mdl = sub.add_parser("model", help="model files: merge the models of several drives (the fleet model)")
+    merge = mdl.add_subparsers(dest="model_command", required=True).add_parser(
+        "merge", help="pool the INBC clusters of model files and run the merge test across them")
+    merge.add_argument("models", nargs="+", help="model files written by sim, run or replay")
+    merge.add_argument("-o", "--out", required=True, help="the merged model file")
     return ap
 
 
@@ -223,6 +229,16 @@ def _pipeline(cfg: Config, camera, model: str | None, resumed: bool):
         os.replace(model, bad)
         _log(f"{model} does not load ({str(exc).splitlines()[0][:120]}): moved to {bad.name}, starting afresh")
         return build_pipeline(cfg, camera, None)
+
+
+def _model_merge(args: argparse.Namespace) -> None:
+    from onboard.model_merge import merge_model_files
+
+    summary = merge_model_files(args.models, args.out)
+    for name, lr in summary["learners"].items():
+        print(f"{name}: {lr['clusters_in']} clusters from {lr['files']} file(s) -> {lr['clusters_out']}, "
+              f"{lr['samples']} samples")
+    print(f"projection {summary['projection']}; wrote {summary['model']}")
 
 
 def _resumed(cfg: Config, args: argparse.Namespace) -> str | None:
@@ -247,7 +263,10 @@ def main(argv: list[str] | None = None) -> int:
         args = _parser().parse_args(["sim", *(argv or [])])
     with StopSignals(say=_log) as signals:
         try:
-            if args.command == "replay":
+            if args.command == "model":
+                _model_merge(args)
+                code = 0
+            elif args.command == "replay":
                 replay(args.recording, args.out, model=args.model, stop=signals.stopping)
                 code = 0
             elif args.command == "run":

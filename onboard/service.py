@@ -10,9 +10,9 @@
   devices are checked, ``WATCHDOG=1`` from the loop at half of systemd's ``WatchdogSec``, a
   one-line ``STATUS=``, ``STOPPING=1``. Without ``NOTIFY_SOCKET`` (not under systemd) it does
   nothing.
-- :class:`Checkpointer`: saves the model every ``output.checkpoint_s`` seconds (fsync'd, so a
-  SIGKILL or a power loss loses at most one period) and removes temporary files that a killed
-  save left behind at start (:func:`clean_orphans`).
+- :class:`Checkpointer`: saves the model every ``output.checkpoint_s`` seconds through
+  ``Pipeline.save_model`` (``inbc.model_file``: fsync'd temporary file, rename, fsync of the
+  folder), so a SIGKILL or a power loss loses at most one period.
 """
 from __future__ import annotations
 
@@ -24,8 +24,7 @@ from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 
-__all__ = ["EXIT_DEVICE_MISSING", "EXIT_DEVICE_SILENT", "EXIT_USAGE", "Checkpointer", "StopSignals", "Watchdog",
-           "clean_orphans", "fsync_file"]
+__all__ = ["EXIT_DEVICE_MISSING", "EXIT_DEVICE_SILENT", "EXIT_USAGE", "Checkpointer", "StopSignals", "Watchdog"]
 
 #: exit codes of ``python -m onboard`` (besides 0 and 128 + signal number after a stop signal)
 EXIT_USAGE = 2  # a bad configuration, argument or input file
@@ -110,34 +109,8 @@ class Watchdog:
         self.notify("STOPPING=1")
 
 
-def fsync_file(path: Path) -> None:
-    """Flush ``path`` and its directory entry to the disk."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    dfd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)
-
-
-def clean_orphans(path: Path) -> list[Path]:
-    """Remove the temporary files that an interrupted save of ``path`` left beside it."""
-    removed = []
-    for p in path.parent.glob(f"{path.name}*.tmp"):
-        try:
-            p.unlink()
-            removed.append(p)
-        except OSError:
-            pass
-    return removed
-
-
 class Checkpointer:
-    """Saves ``save(path)`` every ``every_s`` seconds (0: never) and fsyncs it.
+    """Saves ``save(path)`` every ``every_s`` seconds (0: never); ``save`` makes it durable.
 
     ``save`` raising ``ValueError`` means nothing to save yet (the projector is still warming
     up); the next period tries again.
@@ -158,9 +131,8 @@ class Checkpointer:
 
     def save(self) -> bool:
         try:
-            written = self.save_fn(self.path)
+            self.save_fn(self.path)
         except ValueError:
             return False
-        fsync_file(Path(written))
         self.saved += 1
         return True

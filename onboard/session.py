@@ -21,7 +21,8 @@ from typing import Any
 
 from onboard.config import Config, to_dict
 from onboard.health import DeviceMonitor, counters_table
-from onboard.service import Checkpointer, Watchdog, clean_orphans
+from inbc.model_file import clean_orphans
+from onboard.service import Checkpointer, Watchdog
 
 __all__ = ["LiveDevices", "finish_session", "log", "model_path", "run_live"]
 
@@ -70,7 +71,7 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
     out_dir = Path(cfg.output.directory)
     out_dir.mkdir(parents=True, exist_ok=True)
     model = model_path(cfg, out_dir)
-    for orphan in clean_orphans(model):
+    for orphan in clean_orphans(model.parent):
         log(f"removed {orphan.name}, left by an interrupted save")
     recorder = Recorder(out_dir / "drive.mcap", metadata={"config": json.dumps(to_dict(cfg)), "mode": mode,
                                                          **devices.metadata}) if cfg.output.record else None

@@ -11,7 +11,7 @@ import pytest
 
 from drivers.messages import DeviceStatus, ImuSample, LinkState
 from onboard.health import DeviceMonitor, counters_table, fmt_eta
-from onboard.service import Checkpointer, StopSignals, Watchdog, clean_orphans
+from onboard.service import Checkpointer, StopSignals, Watchdog
 
 
 def test_watchdog_speaks_sd_notify(tmp_path, monkeypatch):
@@ -62,7 +62,7 @@ def test_stop_signals_set_the_event_and_the_exit_code(sig):
     assert signal.getsignal(sig) == before
 
 
-def test_checkpointer_saves_every_period_and_fsyncs(tmp_path):
+def test_checkpointer_saves_every_period(tmp_path):
     now = [0.0]
     target = tmp_path / "model.safetensors"
     calls: list[float] = []
@@ -80,17 +80,6 @@ def test_checkpointer_saves_every_period_and_fsyncs(tmp_path):
         ck.maybe()
     assert calls == [10.0, 20.0, 31.0] and ck.saved == 2 and target.read_bytes() == b"model"
     assert not Checkpointer(save, target, 0.0, clock=lambda: 1e9).maybe()  # 0: off
-
-
-def test_clean_orphans_removes_only_temporary_files_of_the_model(tmp_path):
-    model = tmp_path / "model.safetensors"
-    model.write_bytes(b"keep")
-    for name in ("model.safetensors.tmp", "model.safetensors.abc123.tmp"):
-        (tmp_path / name).write_bytes(b"x")
-    (tmp_path / "other.tmp").write_bytes(b"keep")
-    removed = clean_orphans(model)
-    assert sorted(p.name for p in removed) == ["model.safetensors.abc123.tmp", "model.safetensors.tmp"]
-    assert model.exists() and (tmp_path / "other.tmp").exists()
 
 
 def _imu(t: float) -> ImuSample:

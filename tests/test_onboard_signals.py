@@ -45,7 +45,8 @@ class Lines:
 def test_a_stop_signal_mid_drive_finishes_the_session(tmp_path, sig):
     out = tmp_path / "out"
     out.mkdir()
-    (out / "model.safetensors.tmp").write_bytes(b"left by a killed save")
+    orphan = out / ".model.safetensors.4194304.dead.inbc-partial"  # inbc.model_file's temporary name,
+    orphan.write_bytes(b"left by a killed save")  # of a process that is gone (above the kernel's pid_max)
     config = tmp_path / "short.toml"
     config.write_text(f"""
 [sim]
@@ -72,7 +73,7 @@ checkpoint_s = 2.0
     text = err.text()
     assert code == 128 + sig, text
     assert "Traceback" not in text and f"{signal.Signals(sig).name}: finishing the session" in text
-    assert "left by an interrupted save" in text and not (out / "model.safetensors.tmp").exists()
+    assert "left by an interrupted save" in text and not orphan.exists()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["frames"] >= 10 and summary["checkpoints"] >= 1 and summary["stopped_by_signal"]
     assert "| segment | memory |" in stdout.text()  # the summary was printed
