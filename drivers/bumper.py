@@ -19,7 +19,7 @@ Heartbeats that change nothing produce no message; they keep the stale watchdog 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from drivers.base import MessageSink, require_non_negative
@@ -123,10 +123,10 @@ class BumperConfig(SerialConfig):
     ``stale_timeout_s`` defaults to 0.3 s: three missed heartbeats at the protocol's minimum 10 Hz.
     """
 
-    stale_timeout_s: float = 0.3
-    debounce_count: int = 2
-    debounce_ms: int = 20
-    num_switches: int = 8
+    stale_timeout_s: float = field(default=0.3, metadata={"range": (0.005, 60.0), "unit": "s"})
+    debounce_count: int = field(default=2, metadata={"range": (1, 1000)})
+    debounce_ms: int = field(default=20, metadata={"range": (0, 10_000), "unit": "ms"})
+    num_switches: int = field(default=8, metadata={"range": (1, 16)})
     emit_every_message: bool = False
 
     def __post_init__(self) -> None:

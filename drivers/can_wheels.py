@@ -121,9 +121,9 @@ class SignalMapping:
     """
 
     message: str | int
-    signals: tuple[str, str, str, str]
+    signals: tuple[str, str, str, str] = field(metadata={"keys": ("fl", "fr", "rl", "rr")})
     unit: str | None = None
-    scale: float = 1.0
+    scale: float = field(default=1.0, metadata={"range": (-100.0, 100.0)})
 
     def __post_init__(self) -> None:
         if not isinstance(self.message, (str, int)) or self.message in ("", None):
@@ -172,25 +172,26 @@ class CanWheelsConfig:
     plausibility limits (beyond: ``out_of_range``, no speed emitted).
     """
 
+    # metadata: the onboard configuration's keys and physical ranges (``strict`` in the file)
     channel: str | int = "can0"
-    interface: str = "socketcan"
+    interface: str = field(default="socketcan", metadata={"choices": tuple(sorted(can.interfaces.VALID_INTERFACES))})
     bus_kwargs: Mapping[str, Any] = field(default_factory=dict)
-    dbc: str | Path = ENCODER_DBC
-    dbc_strict: bool = True
+    dbc: str | Path = field(default=ENCODER_DBC, metadata={"file": True})
+    dbc_strict: bool = field(default=True, metadata={"key": "strict"})
     mapping: SignalMapping | None = None
     encoder_message: str = ENCODER_MESSAGE
-    ticks_per_rev: float = 2048.0
-    wheel_radius_m: float = 0.165
-    max_gap_s: float = 0.5
-    max_abs_omega: float = 400.0
-    max_abs_mps: float = 100.0
+    ticks_per_rev: float = field(default=2048.0, metadata={"range": (1.0, 1 << 24)})
+    wheel_radius_m: float = field(default=0.165, metadata={"range": (0.01, 2.0), "unit": "m"})
+    max_gap_s: float = field(default=0.5, metadata={"range": (0.001, 60.0), "unit": "s"})
+    max_abs_omega: float = field(default=400.0, metadata={"range": (1.0, 10_000.0), "unit": "rad/s"})
+    max_abs_mps: float = field(default=100.0, metadata={"range": (0.1, 1000.0), "unit": "m/s"})
     emit_ticks: bool = True
-    stale_timeout_s: float = 0.1
-    poll_s: float = 0.02
-    queue_size: int = 1024
-    reconnect_initial_s: float = 0.05
-    reconnect_max_s: float = 2.0
-    name: str = "wheels"
+    stale_timeout_s: float = field(default=0.1, metadata={"range": (0.005, 60.0), "unit": "s"})
+    poll_s: float = field(default=0.02, metadata={"range": (0.001, 5.0), "unit": "s"})
+    queue_size: int = field(default=1024, metadata={"range": (1, 1_000_000)})
+    reconnect_initial_s: float = field(default=0.05, metadata={"range": (0.001, 60.0), "unit": "s"})
+    reconnect_max_s: float = field(default=2.0, metadata={"range": (0.001, 600.0), "unit": "s"})
+    name: str = field(default="wheels", metadata={"toml": False})
 
     def __post_init__(self) -> None:
         if not isinstance(self.interface, str) or self.interface not in can.interfaces.VALID_INTERFACES:

@@ -29,7 +29,7 @@ from __future__ import annotations
 import datetime as dt
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from pynmeagps import NMEAMessage, NMEAReader
@@ -191,11 +191,12 @@ class GnssConfig(SerialConfig):
     ``epoch_timeout_s``: how long an incomplete epoch waits for the rest before it is emitted.
     """
 
-    baudrate: int = 9600
-    stale_timeout_s: float = 2.0
-    max_line_bytes: int = 128  # NMEA 0183 caps a sentence at 82 characters
+    baudrate: int = field(default=9600, metadata={"range": (300, 4_000_000), "unit": "baud"})
+    stale_timeout_s: float = field(default=2.0, metadata={"range": (0.005, 60.0), "unit": "s"})
+    # NMEA 0183 caps a sentence at 82 characters
+    max_line_bytes: int = field(default=128, metadata={"range": (8, 65536), "unit": "bytes"})
     epoch_sentences: tuple[str, ...] = ("RMC", "GGA")
-    epoch_timeout_s: float = 0.2
+    epoch_timeout_s: float = field(default=0.2, metadata={"range": (0.001, 10.0), "unit": "s"})
 
     def __post_init__(self) -> None:
         super().__post_init__()

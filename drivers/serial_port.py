@@ -21,7 +21,7 @@ from __future__ import annotations
 import abc
 import threading
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import serial
@@ -162,13 +162,14 @@ class SerialConfig:
     ``reconnect_initial_s`` / ``reconnect_max_s``: the reconnect backoff.
     """
 
+    # "range"/"unit" metadata: the physical limits the onboard configuration loader checks
     port: str
-    baudrate: int = 115200
-    read_timeout_s: float = 0.02
-    stale_timeout_s: float = 0.5
-    max_line_bytes: int = 256
-    reconnect_initial_s: float = 0.05
-    reconnect_max_s: float = 1.0
+    baudrate: int = field(default=115200, metadata={"range": (300, 4_000_000), "unit": "baud"})
+    read_timeout_s: float = field(default=0.02, metadata={"range": (0.001, 5.0), "unit": "s"})
+    stale_timeout_s: float = field(default=0.5, metadata={"range": (0.005, 60.0), "unit": "s"})
+    max_line_bytes: int = field(default=256, metadata={"range": (8, 65536), "unit": "bytes"})
+    reconnect_initial_s: float = field(default=0.05, metadata={"range": (0.001, 60.0), "unit": "s"})
+    reconnect_max_s: float = field(default=1.0, metadata={"range": (0.001, 600.0), "unit": "s"})
 
     def __post_init__(self) -> None:
         if not isinstance(self.port, str) or not self.port:

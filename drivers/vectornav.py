@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from drivers.base import MessageSink, require_positive
@@ -135,11 +135,11 @@ class ImuLimits:
     operating temperature and barometer ranges (with margin).
     """
 
-    max_accel_mps2: float = 16 * G
-    max_gyro_rps: float = 35.0
-    max_mag_gauss: float = 4.0
-    temp_c: tuple[float, float] = (-60.0, 125.0)
-    pressure_kpa: tuple[float, float] = (1.0, 200.0)
+    max_accel_mps2: float = field(default=16 * G, metadata={"range": (1.0, 2000.0), "unit": "m/s^2"})
+    max_gyro_rps: float = field(default=35.0, metadata={"range": (0.1, 200.0), "unit": "rad/s"})
+    max_mag_gauss: float = field(default=4.0, metadata={"range": (0.1, 100.0), "unit": "gauss"})
+    temp_c: tuple[float, float] = field(default=(-60.0, 125.0), metadata={"range": (-273.0, 500.0), "unit": "C"})
+    pressure_kpa: tuple[float, float] = field(default=(1.0, 200.0), metadata={"range": (0.0, 10_000.0), "unit": "kPa"})
 
     def __post_init__(self) -> None:
         for name in ("max_accel_mps2", "max_gyro_rps", "max_mag_gauss"):
@@ -173,7 +173,7 @@ class VectorNavConfig(SerialConfig):
     ``stale_timeout_s`` defaults to 0.2 s: the VN-100's async output is 40 Hz by default.
     """
 
-    stale_timeout_s: float = 0.2
+    stale_timeout_s: float = field(default=0.2, metadata={"range": (0.005, 60.0), "unit": "s"})
     frame: Literal["base", "sensor"] = "base"
     limits: ImuLimits = ImuLimits()
 

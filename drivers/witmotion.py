@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from drivers.base import MessageSink, require_positive
@@ -141,11 +141,11 @@ class WitMotionConfig(SerialConfig):
     ``complete_on``: the frame type that ends a sample (0x53 angle, or 0x54 when mag is enabled).
     """
 
-    baudrate: int = 9600
-    stale_timeout_s: float = 0.3
-    accel_range_g: float = 16.0
-    gyro_range_dps: float = 2000.0
-    complete_on: int = ANGLE
+    baudrate: int = field(default=9600, metadata={"range": (300, 4_000_000), "unit": "baud"})
+    stale_timeout_s: float = field(default=0.3, metadata={"range": (0.005, 60.0), "unit": "s"})
+    accel_range_g: float = field(default=16.0, metadata={"range": (1.0, 64.0), "unit": "g"})
+    gyro_range_dps: float = field(default=2000.0, metadata={"range": (100.0, 10_000.0), "unit": "deg/s"})
+    complete_on: int = field(default=ANGLE, metadata={"choices": (GYRO, ANGLE, MAG), "range": (GYRO, MAG)})
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -86,36 +86,63 @@ class EstimatorConfig:
     (see docs/estimation.md).
     """
 
-    accel_noise: float = 0.3  # (m/s^2)/sqrt(Hz): forward accel white noise incl. vibration
-    gyro_noise: float = 0.002  # (rad/s)/sqrt(Hz)
-    accel_bias_walk: float = 0.05  # (m/s^2)/sqrt(s): bias + road grade changes
-    gyro_bias_walk: float = 2e-4  # (rad/s)/sqrt(s)
-    position_noise: float = 0.05  # m/sqrt(s): lateral slip and model error in x, y
-    wheel_speed_std: float = 0.05  # m/s per reading (quantisation, bumps)
-    wheel_speed_rel_std: float = 0.005  # fraction of |wheel speed| (radius mismatch)
-    track_width: float = 0.5  # m, between left and right wheel contact points
+    # ranges: what a physical IMU, wheel or GNSS receiver can mean (the onboard loader checks them)
+    accel_noise: float = field(default=0.3, metadata={"range": (1e-4, 10.0), "unit": "(m/s^2)/sqrt(Hz)",
+                                                      "doc": "forward accel white noise incl. vibration"})
+    gyro_noise: float = field(default=0.002, metadata={"range": (1e-5, 1.0), "unit": "(rad/s)/sqrt(Hz)"})
+    accel_bias_walk: float = field(default=0.05, metadata={"range": (1e-5, 10.0), "unit": "(m/s^2)/sqrt(s)",
+                                                           "doc": "bias + road grade changes"})
+    gyro_bias_walk: float = field(default=2e-4, metadata={"range": (1e-7, 1.0), "unit": "(rad/s)/sqrt(s)"})
+    position_noise: float = field(default=0.05, metadata={"range": (1e-4, 10.0), "unit": "m/sqrt(s)",
+                                                          "doc": "lateral slip and model error in x, y"})
+    wheel_speed_std: float = field(default=0.05, metadata={"range": (1e-4, 10.0), "unit": "m/s",
+                                                           "doc": "per reading (quantisation, bumps)"})
+    wheel_speed_rel_std: float = field(default=0.005, metadata={"range": (0.0, 1.0),
+                                                                "doc": "fraction of |wheel speed| (radius mismatch)"})
+    track_width: float = field(default=0.5, metadata={"range": (0.0, 5.0), "unit": "m"})
     wheel_yaw_aiding: bool = False  # True: left/right wheel difference also estimates gyro bias
-    gate_probability: float = 0.999  # chi-square gate on each wheel's innovation (1 dof)
+    gate_probability: float = field(default=0.999, metadata={"range": (0.5, 0.999999),
+                                                             "doc": "chi-square gate on each wheel's innovation (1 dof)"})
     wheel_gate: bool = True  # False: every wheel reading updates (for comparison only)
     wheel_updates: bool = True  # False: IMU (and GNSS) only; wheels still initialise speed
-    gate_reset_s: float = 3.0  # all wheels rejected this long -> next reading resets the speed
-    gnss_speed_std: float = 0.15  # m/s
-    gnss_position_std: float = 2.5  # m at hdop 1 (scaled by hdop when given)
-    gnss_course_std_deg: float = 5.0
-    gnss_min_course_speed: float = 1.5  # m/s: course over ground is noise below this
-    world_frame: str = "odom"  # "odom": start at (0, 0, yaw 0); "enu": GNSS east/north
-    initial_speed: float | None = None  # None: first wheel (or GNSS) speed initialises
-    initial_speed_std: float = 0.3  # m/s
-    initial_accel_bias: float = 0.0  # m/s^2
-    initial_accel_bias_std: float = 1.0  # m/s^2: up to ~6 deg of pitch
-    initial_gyro_bias_std: float = 0.01  # rad/s
-    imu_to_base: tuple[tuple[float, float, float], ...] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    imu_timeout_s: float = 0.2  # older IMU input: predict with zero accel/rate and stale noise
-    stale_accel_noise: float = 2.0  # (m/s^2)/sqrt(Hz) while the IMU is stale
-    stale_gyro_noise: float = 0.2  # (rad/s)/sqrt(Hz) while the IMU is stale
-    max_lag_s: float = 0.05  # late messages within this are applied at the filter time; older dropped
-    max_dt: float = 0.02  # s: prediction sub-step
-    max_gap_s: float = 5.0  # s: a longer silence is not integrated: pose kept, speed/bias variances opened
+    gate_reset_s: float = field(default=3.0, metadata={"range": (0.1, 600.0), "unit": "s",
+                                                       "doc": "all wheels rejected this long -> next reading resets the speed"})
+    gnss_speed_std: float = field(default=0.15, metadata={"range": (1e-3, 100.0), "unit": "m/s"})
+    gnss_position_std: float = field(default=2.5, metadata={"range": (1e-3, 1000.0), "unit": "m",
+                                                            "doc": "at hdop 1 (scaled by hdop when given)"})
+    gnss_course_std_deg: float = field(default=5.0, metadata={"range": (1e-3, 180.0), "unit": "deg"})
+    gnss_min_course_speed: float = field(default=1.5, metadata={"range": (0.0, 100.0), "unit": "m/s",
+                                                                "doc": "course over ground is noise below this"})
+    world_frame: str = field(default="odom", metadata={"choices": ("odom", "enu"),
+                                                       "doc": "odom: start at (0, 0, yaw 0); enu: GNSS east/north"})
+    initial_speed: float | None = field(default=None, metadata={"range": (-100.0, 100.0), "unit": "m/s",
+                                                                "doc": "unset: the first wheel (or GNSS) speed initialises"})
+    initial_speed_std: float = field(default=0.3, metadata={"range": (1e-3, 100.0), "unit": "m/s"})
+    initial_accel_bias: float = field(default=0.0, metadata={"range": (-10.0, 10.0), "unit": "m/s^2"})
+    initial_accel_bias_std: float = field(default=1.0, metadata={"range": (1e-4, 10.0), "unit": "m/s^2",
+                                                                 "doc": "up to ~6 deg of pitch"})
+    initial_gyro_bias: float = field(default=0.0, metadata={"range": (-1.0, 1.0), "unit": "rad/s",
+                                                            "doc": "about base z (an imu_bias calibration sets it)"})
+    initial_gyro_bias_std: float = field(default=0.01, metadata={"range": (1e-6, 1.0), "unit": "rad/s"})
+    imu_to_base: tuple[tuple[float, float, float], ...] = field(
+        default=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+        metadata={"range": (-1.0, 1.0), "doc": "rotation sensor -> base (rows); an imu_bias calibration levels it"})
+    imu_timeout_s: float = field(default=0.2, metadata={"range": (1e-3, 10.0), "unit": "s",
+                                                        "doc": "older IMU input: predict with zero accel/rate and stale noise"})
+    stale_accel_noise: float = field(default=2.0, metadata={"range": (1e-3, 100.0), "unit": "(m/s^2)/sqrt(Hz)"})
+    stale_gyro_noise: float = field(default=0.2, metadata={"range": (1e-4, 10.0), "unit": "(rad/s)/sqrt(Hz)"})
+    max_lag_s: float = field(default=0.05, metadata={"range": (0.0, 10.0), "unit": "s",
+                                                     "doc": "late messages within this are applied at the filter time; older dropped"})
+    max_dt: float = field(default=0.02, metadata={"range": (1e-4, 1.0), "unit": "s", "doc": "prediction sub-step"})
+    max_gap_s: float = field(default=5.0, metadata={"range": (0.01, 3600.0), "unit": "s",
+                                                    "doc": "a longer silence is not integrated: pose kept, variances opened"})
+
+    @classmethod
+    def small_robot(cls, **overrides: object) -> EstimatorConfig:
+        """The simulated VN-100 on a 0.9 m robot (the onboard default): less accel noise and bias
+        walk than a car's defaults. Too much accel noise lets the wheel gate reopen within a
+        second of a slip, and slip (eq. 21, the 1 s rule) is never detected."""
+        return cls(**{"accel_noise": 0.05, "accel_bias_walk": 0.01, **overrides})  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
         positive = (
@@ -138,8 +165,8 @@ class EstimatorConfig:
             raise ValueError(f"EstimatorConfig.world_frame must be 'odom' or 'enu', got {self.world_frame!r}")
         if self.initial_speed is not None and not math.isfinite(self.initial_speed):
             raise ValueError(f"EstimatorConfig.initial_speed must be finite or None, got {self.initial_speed!r}")
-        if not math.isfinite(self.initial_accel_bias):
-            raise ValueError(f"EstimatorConfig.initial_accel_bias must be finite, got {self.initial_accel_bias!r}")
+        if not (math.isfinite(self.initial_accel_bias) and math.isfinite(self.initial_gyro_bias)):
+            raise ValueError("EstimatorConfig.initial_accel_bias and initial_gyro_bias must be finite")
         rot = np.asarray(self.imu_to_base, dtype=float)
         if rot.shape != (3, 3) or not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6) or np.linalg.det(rot) < 0:
             raise ValueError("EstimatorConfig.imu_to_base must be a 3x3 rotation matrix (sensor -> base)")
@@ -274,7 +301,7 @@ class SpeedPoseEstimator:
     def _init_filter(self, t: float, speed: float) -> None:
         c = self.config
         kf = _PlanarEKF(dim_x=6, dim_z=1)
-        kf.x = np.array([[0.0], [0.0], [0.0], [speed], [c.initial_accel_bias], [0.0]])
+        kf.x = np.array([[0.0], [0.0], [0.0], [speed], [c.initial_accel_bias], [c.initial_gyro_bias]])
         pos_var = 1e6 if c.world_frame == "enu" else 1e-6
         yaw_var = math.pi**2 if c.world_frame == "enu" else 1e-6
         kf.P = np.diag([pos_var, pos_var, yaw_var, c.initial_speed_std**2,

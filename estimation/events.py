@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from drivers.messages import BumperState, WheelSpeeds
 from estimation.slip import SlipConfig, SlipDetector
@@ -18,8 +18,10 @@ from estimation.state import EventKind, TerrainEvent, VehicleState
 class BumperConfig:
     """Debounce of the bumper switch; bad values raise ``ValueError`` naming the field."""
 
-    debounce_s: float = 0.05  # a press must hold this long (0: fire on the first pressed reading)
-    release_s: float = 0.1  # the switch must stay open this long before a new press can fire
+    debounce_s: float = field(default=0.05, metadata={"range": (0.0, 5.0), "unit": "s",
+                                                      "doc": "a press must hold this long (0: fire on the first pressed reading)"})
+    release_s: float = field(default=0.1, metadata={"range": (0.0, 10.0), "unit": "s",
+                                                    "doc": "the switch must stay open this long before a new press can fire"})
 
     def __post_init__(self) -> None:
         for name in ("debounce_s", "release_s"):

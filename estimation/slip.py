@@ -15,7 +15,7 @@ ratio is numerically meaningless), reversing (wheel or vehicle speed negative), 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from drivers.messages import WheelSpeeds
 from estimation.state import EventKind, TerrainEvent, VehicleState
@@ -40,14 +40,14 @@ def slip_ratio(vehicle_speed: float, wheel_mps: float, *, min_wheel_speed: float
 class SlipConfig:
     """Settings of ``SlipDetector``; bad values raise ``ValueError`` naming the field."""
 
-    threshold: float = 0.2  # slip ratio above which a wheel (or side) counts as slipping
-    min_duration_s: float = 1.0  # the paper's rule: slipping for at least this long
-    min_wheel_speed: float = 0.3  # m/s: below it the ratio is not computed
-    max_speed_std: float = 0.5  # m/s: a vaguer speed estimate gives no ratio
-    max_state_age_s: float = 0.2  # s: a state older than this (vs. the wheel reading) gives no ratio
-    max_gap_s: float = 0.25  # s: a longer gap between wheel readings ends a spell
-    track_width: float = 0.0  # m: > 0 corrects each wheel's ground speed for the yaw rate
-    per: str = "wheel"  # "wheel": ratio per wheel; "side": per side (mean of its wheels)
+    threshold: float = field(default=0.2, metadata={"range": (0.01, 0.99), "doc": "slip ratio above which a wheel (or side) counts as slipping"})
+    min_duration_s: float = field(default=1.0, metadata={"range": (0.01, 60.0), "unit": "s", "doc": "the paper's rule: slipping for at least this long"})
+    min_wheel_speed: float = field(default=0.3, metadata={"range": (0.01, 50.0), "unit": "m/s", "doc": "below it the ratio is not computed"})
+    max_speed_std: float = field(default=0.5, metadata={"range": (0.01, 50.0), "unit": "m/s", "doc": "a vaguer speed estimate gives no ratio"})
+    max_state_age_s: float = field(default=0.2, metadata={"range": (0.001, 10.0), "unit": "s", "doc": "an older state (vs. the wheel reading) gives no ratio"})
+    max_gap_s: float = field(default=0.25, metadata={"range": (0.001, 10.0), "unit": "s", "doc": "a longer gap between wheel readings ends a spell"})
+    track_width: float = field(default=0.0, metadata={"range": (0.0, 5.0), "unit": "m", "doc": "> 0 corrects each wheel's ground speed for the yaw rate"})
+    per: str = field(default="wheel", metadata={"choices": ("wheel", "side"), "doc": "ratio per wheel, or per side (mean of its wheels)"})
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.threshold) and 0.0 < self.threshold < 1.0):

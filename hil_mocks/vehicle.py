@@ -17,28 +17,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from estimation.vehicle import VehicleGeometry  # the one declaration of the body (the onboard [vehicle] table)
 from hil_mocks.terrain import Terrain
 from hil_mocks.world import Route, TerrainWorld
 
 #: Slip ratio of the driven wheels on each kind of ground (eq. 21); absent kinds do not slip.
 SLIP_RATIO: dict[Terrain, float] = {Terrain.MUD: 0.45, Terrain.TALL_GRASS: 0.3}
-
-
-@dataclass(frozen=True)
-class VehicleGeometry:
-    """Body size and wheels; ``base`` is under the rear axle."""
-
-    length_m: float = 0.9
-    width_m: float = 0.6
-    wheelbase_m: float = 0.6
-    track_m: float = 0.5
-    wheel_radius_m: float = 0.15
-    ticks_per_rev: int = 1024
-
-    def wheel_positions(self) -> np.ndarray:
-        """``(4, 2)`` wheel contact points in ``base``: fl, fr, rl, rr."""
-        half = self.track_m / 2
-        return np.array([[self.wheelbase_m, half], [self.wheelbase_m, -half], [0.0, half], [0.0, -half]])
 
 
 @dataclass(frozen=True)

@@ -1,227 +1,114 @@
-"""The onboard configuration: a validated TOML file (``vehicle.toml``), read with ``tomllib``.
+"""The onboard configuration: one TOML (or YAML) file whose tables are the rooms' own dataclasses.
 
-Every section is a frozen dataclass; :func:`load_config` / :func:`config_from_dict` build them
-from the TOML tables and raise ``ValueError`` naming the field (``camera.fps``) for an unknown key,
-a value of the wrong type or a value out of range. Missing keys take the defaults, which are the
-simulated vehicle's (so ``[sim]`` alone, or an empty file, is a valid configuration).
+=================  =====================================================  ===========================
+table              dataclass (the one declaration of its options)          set from other tables
+=================  =====================================================  ===========================
+``[vehicle]``      ``estimation.vehicle.VehicleGeometry``
+``[camera]``       :class:`CameraSection`
+``[calibration]``  :class:`CalibrationSection` (files of ``python -m calibration``)
+``[imu]``          ``drivers.vectornav.VectorNavConfig`` or                ``protocol`` picks one
+                   ``drivers.witmotion.WitMotionConfig``
+``[gnss]``         ``drivers.gnss.GnssConfig`` (``enabled = false``: none)
+``[bumper]``       ``drivers.bumper.BumperConfig``
+``[can]``          ``drivers.can_wheels.CanWheelsConfig``,                 ``ticks_per_rev``,
+                   ``[can.mapping]`` ``SignalMapping``                     ``wheel_radius_m``
+``[estimator]``    ``estimation.estimator.EstimatorConfig``                ``track_width``; the IMU
+                                                                           calibration
+``[slip]``         ``estimation.slip.SlipConfig``                          ``track_width``
+``[bumper_events]`` ``estimation.events.BumperConfig``
+``[footprint]``    ``perception.footprint.FootprintConfig``                the body, frame limits
+``[features]``     ``perception.features.FeatureConfig``
+``[perception]``   :class:`PerceptionSection` (superpixels, labelling)
+``[learner]``, ``[grid]``, ``[output]``, ``[sim]``: the sections below
+=================  =====================================================  ===========================
 
-See ``onboard/vehicle.example.toml`` for every key with a comment.
+Constraints are declared beside each field (``metadata={"range": ..., "unit": ...}``) and read by
+the one loader, :mod:`onboard.config_loader`. Missing keys take the defaults, which are the
+simulated vehicle's, so an empty file is a valid configuration. Every problem is a
+:class:`ConfigError` naming the file and the key. ``onboard/vehicle.example.toml`` lists every key.
 """
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
-import tomllib
-import types
-import typing
-from dataclasses import dataclass, field, fields, is_dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from drivers.bumper import BumperConfig
+from drivers.can_wheels import CanWheelsConfig
+from drivers.gnss import GnssConfig
+from drivers.vectornav import VectorNavConfig
+from drivers.witmotion import WitMotionConfig
+from estimation.estimator import EstimatorConfig
+from estimation.events import BumperConfig as BumperEventConfig
+from estimation.slip import SlipConfig
+from estimation.vehicle import VehicleGeometry
+from onboard.config_loader import ConfigError, build, dump, read_tables
+from perception.features import FeatureConfig
+from perception.footprint import FootprintConfig
+from perception.superpixels import BACKENDS
+
 __all__ = [
-    "BumperSection", "CameraSection", "CanSection", "Config", "EstimatorSection", "GnssSection", "GridSection",
-    "ImuSection", "LearnerSection", "OutputSection", "PerceptionSection", "SimSection",
-    "VehicleSection", "config_from_dict", "load_config",
+    "CalibrationSection", "CameraSection", "Config", "ConfigError", "DEVICES", "GridSection", "IMU_PROTOCOLS",
+    "LearnerSection", "MAX_GRID_CELLS", "MAX_LABEL_FRAMES", "OutputSection", "PerceptionSection", "SimSection",
+    "config_from_dict", "load_config", "to_dict",
 ]
 
-
-def _positive(name: str, v: float) -> None:
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-
-
-def _non_negative(name: str, v: float) -> None:
-    if not (math.isfinite(v) and v >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-
-
-@dataclass(frozen=True)
-class VehicleSection:
-    """Body and wheels (base frame under the rear axle)."""
-
-    length_m: float = 0.9
-    width_m: float = 0.6
-    rear_overhang_m: float = 0.15
-    track_m: float = 0.5
-    wheel_radius_m: float = 0.15
-    ticks_per_rev: int = 1024
-
-    def check(self, p: str) -> None:
-        for n in ("length_m", "width_m", "track_m", "wheel_radius_m"):
-            _positive(f"{p}.{n}", getattr(self, n))
-        _non_negative(f"{p}.rear_overhang_m", self.rear_overhang_m)
-        if self.ticks_per_rev < 1:
-            raise ValueError(f"{p}.ticks_per_rev must be >= 1, got {self.ticks_per_rev}")
+#: device names a configuration may list in ``perception.require_fresh``
+DEVICES = ("imu", "wheels", "bumper", "gnss", "camera")
+IMU_PROTOCOLS: dict[str, type] = {"vectornav": VectorNavConfig, "witmotion": WitMotionConfig}
+MAX_GRID_CELLS = 1_000_000  # the grid lookup holds ~40 bytes a cell (40 MB); the default grid is 10,000
+MAX_LABEL_FRAMES = 2_000  # frames the labeller keeps (each holds its (H, W) superpixel map: 1.2 MB at 640x480)
 
 
 @dataclass(frozen=True)
 class CameraSection:
-    """The camera: a device index, a video file/URL or an image folder, and its calibration files.
+    """The camera: a V4L2 device index, a video file/URL or a folder of images."""
 
-    Empty ``camera_info`` / ``extrinsics`` take the simulated camera's (``calibration/defaults``).
-    """
-
-    source: str = "0"
-    fps: float = 5.0
-    camera_info: str = ""
-    extrinsics: str = ""
-
-    def check(self, p: str) -> None:
-        _positive(f"{p}.fps", self.fps)
-        if self.fps > 120:
-            raise ValueError(f"{p}.fps must be <= 120, got {self.fps!r}")
-        for n in ("camera_info", "extrinsics"):
-            v = getattr(self, n)
-            if v and not Path(v).is_file():
-                raise ValueError(f"{p}.{n}: file not found: {v}")
+    source: str = field(default="0", metadata={"doc": "a V4L2 device index, a video file/URL, or a folder of images"})
+    fps: float = field(default=5.0, metadata={"range": (0.1, 120.0), "unit": "Hz"})
 
 
 @dataclass(frozen=True)
-class ImuSection:
-    port: str = "/dev/ttyUSB0"
-    baudrate: int = 115200
-    rate_hz: float = 100.0  # the rate the device is set to (the simulated one sends this)
-    stale_timeout_s: float = 0.3
+class CalibrationSection:
+    """Files written by ``python -m calibration`` (unset: the simulated vehicle's camera, no IMU or
+    wheel correction). Relative paths are from the configuration file's folder."""
 
-    def check(self, p: str) -> None:
-        if not self.port:
-            raise ValueError(f"{p}.port must be a non-empty path")
-        if self.baudrate <= 0:
-            raise ValueError(f"{p}.baudrate must be > 0, got {self.baudrate}")
-        _positive(f"{p}.rate_hz", self.rate_hz)
-        _positive(f"{p}.stale_timeout_s", self.stale_timeout_s)
-
-
-@dataclass(frozen=True)
-class GnssSection:
-    enabled: bool = True
-    port: str = "/dev/ttyUSB1"
-    baudrate: int = 9600
-    rate_hz: float = 5.0
-
-    def check(self, p: str) -> None:
-        if self.enabled and not self.port:
-            raise ValueError(f"{p}.port must be a non-empty path when {p}.enabled")
-        if self.baudrate <= 0:
-            raise ValueError(f"{p}.baudrate must be > 0, got {self.baudrate}")
-        _positive(f"{p}.rate_hz", self.rate_hz)
-
-
-@dataclass(frozen=True)
-class BumperSection:
-    port: str = "/dev/ttyACM0"
-    baudrate: int = 115200
-    stale_timeout_s: float = 0.3
-
-    def check(self, p: str) -> None:
-        if not self.port:
-            raise ValueError(f"{p}.port must be a non-empty path")
-        if self.baudrate <= 0:
-            raise ValueError(f"{p}.baudrate must be > 0, got {self.baudrate}")
-        _positive(f"{p}.stale_timeout_s", self.stale_timeout_s)
-
-
-@dataclass(frozen=True)
-class CanSection:
-    """The wheel-encoder bus; ``dbc`` empty = the reference encoder ECU's DBC."""
-
-    interface: str = "socketcan"
-    channel: str = "can0"
-    dbc: str = ""
-    rate_hz: float = 50.0  # the simulated ECU's frame rate
-    stale_timeout_s: float = 0.2
-
-    def check(self, p: str) -> None:
-        import can
-
-        if self.interface not in can.interfaces.VALID_INTERFACES:
-            raise ValueError(f"{p}.interface {self.interface!r} is not a python-can interface")
-        if not self.channel:
-            raise ValueError(f"{p}.channel must be non-empty")
-        if self.dbc and not Path(self.dbc).is_file():
-            raise ValueError(f"{p}.dbc: file not found: {self.dbc}")
-        _positive(f"{p}.rate_hz", self.rate_hz)
-        _positive(f"{p}.stale_timeout_s", self.stale_timeout_s)
-
-
-@dataclass(frozen=True)
-class EstimatorSection:
-    """The EKF's IMU noise model (``estimation.estimator.EstimatorConfig``; densities per sqrt(Hz)).
-
-    The defaults match the simulated VN-100; a car-sized vehicle with vibration wants more
-    (the estimator's own defaults, 0.3 and 0.05). Too much accel noise lets the wheel gate
-    reopen within a second of a slip, and slip (eq. 21, the 1 s rule) is never detected.
-    """
-
-    accel_noise: float = 0.05
-    gyro_noise: float = 0.002
-    accel_bias_walk: float = 0.01
-    gate_probability: float = 0.999
-
-    def check(self, p: str) -> None:
-        for n in ("accel_noise", "gyro_noise", "accel_bias_walk"):
-            _positive(f"{p}.{n}", getattr(self, n))
-        if not 0 < self.gate_probability < 1:
-            raise ValueError(f"{p}.gate_probability must be in (0, 1), got {self.gate_probability!r}")
+    camera_info: Path | None = field(default=None, metadata={"file": True, "doc": "ROS camera_info YAML (intrinsics)"})
+    extrinsics: Path | None = field(default=None, metadata={"file": True, "doc": "camera-to-base YAML"})
+    imu_bias: Path | None = field(default=None, metadata={"file": True,
+                                                          "doc": "imu-bias YAML: gyro/accel bias and tilt -> estimator"})
+    wheel_radius: Path | None = field(default=None, metadata={"file": True,
+                                                              "doc": "wheel-radius YAML: radius_m -> the wheel decoder"})
 
 
 @dataclass(frozen=True)
 class PerceptionSection:
-    """Superpixels and the footprint labeller."""
+    """Superpixels, labelling rate and the scoring region."""
 
-    superpixel_size: int = 30
-    superpixel_backend: str = "seeds"
-    superpixel_iterations: int = 4
-    superpixel_scale: float = 0.5  # segment at this fraction of the resolution, labels brought back
-    color_backend: str = "opencv"  # HSV conversion: "opencv" (uint8, cheaper) or "kornia"
-    lbp_interpolation: str = "nearest"
-    label_horizon_s: float = 10.0
-    label_max_distance_m: float = 8.0
+    superpixel_size: int = field(default=30, metadata={"range": (4, 400), "unit": "px", "doc": "grid step s"})
+    superpixel_backend: str = field(default="seeds", metadata={"choices": BACKENDS})
+    superpixel_iterations: int = field(default=4, metadata={"range": (1, 100)})
+    superpixel_scale: float = field(default=0.5, metadata={"range": (0.05, 1.0),
+                                                           "doc": "segment at this fraction of the resolution"})
     # frames per second the labeller keeps (0: every frame). Consecutive frames of a fast camera
     # see the same ground: a 30 Hz camera would label each patch in ~150 frames and multiply the
     # learners' samples (and cost) by 7 over 4 Hz for the same evidence. Every frame is classified.
-    label_fps: float = 4.0
-    min_coverage: float = 0.5
-    # non-traversable samples per labelled frame from the superpixels above the horizon (rays
-    # rising horizon_margin_deg above the vehicle's plane: not ground it can reach); 0: none
-    horizon_samples: int = 2
-    horizon_margin_deg: float = 5.0
-    # bins of the image-row block appended to the colour and texture histograms (0: none)
-    position_bins: int = 2
-    # neighbours' share when each frame's p(traversable) is smoothed over the superpixel graph
-    # (perception.smoothing; 0: each superpixel alone)
-    smoothing: float = 0.5
-    require_fresh: tuple[str, ...] = ("imu", "wheels", "bumper")
-    score_max_distance_m: float = 12.0  # metrics: superpixels below the image row of ground this far (0: all)
+    label_fps: float = field(default=4.0, metadata={"range": (0.0, 120.0), "unit": "Hz"})
+    position_bins: int = field(default=2, metadata={"range": (0, 64),
+                                                    "doc": "image-row block next to the histograms (0: none)"})
+    smoothing: float = field(default=0.5, metadata={"range": (0.0, 0.99),
+                                                    "doc": "neighbours' share when p is smoothed (0: off)"})
+    require_fresh: tuple[str, ...] = field(default=("imu", "wheels", "bumper"), metadata={"choices": DEVICES})
+    score_max_distance_m: float = field(default=12.0, metadata={"range": (0.0, 200.0), "unit": "m",
+                                                                "doc": "metrics: the near field (0: all)"})
 
-    def check(self, p: str) -> None:
-        from perception.superpixels import BACKENDS
-
-        _non_negative(f"{p}.score_max_distance_m", self.score_max_distance_m)
-        if self.superpixel_size < 4:
-            raise ValueError(f"{p}.superpixel_size must be >= 4, got {self.superpixel_size}")
-        if self.superpixel_backend not in BACKENDS:
-            raise ValueError(f"{p}.superpixel_backend must be one of {BACKENDS}, got {self.superpixel_backend!r}")
-        if self.superpixel_iterations < 1:
-            raise ValueError(f"{p}.superpixel_iterations must be >= 1, got {self.superpixel_iterations}")
-        if not 0 < self.superpixel_scale <= 1:
-            raise ValueError(f"{p}.superpixel_scale must be in (0, 1], got {self.superpixel_scale!r}")
-        if self.color_backend not in ("opencv", "kornia"):
-            raise ValueError(f"{p}.color_backend must be 'opencv' or 'kornia', got {self.color_backend!r}")
-        if self.lbp_interpolation not in ("nearest", "bilinear"):
-            raise ValueError(f"{p}.lbp_interpolation must be 'nearest' or 'bilinear', got {self.lbp_interpolation!r}")
-        _positive(f"{p}.label_horizon_s", self.label_horizon_s)
-        _positive(f"{p}.label_max_distance_m", self.label_max_distance_m)
-        _non_negative(f"{p}.label_fps", self.label_fps)
-        if self.horizon_samples < 0:
-            raise ValueError(f"{p}.horizon_samples must be >= 0, got {self.horizon_samples!r}")
-        if not -90 < self.horizon_margin_deg < 90:
-            raise ValueError(f"{p}.horizon_margin_deg must be in (-90, 90), got {self.horizon_margin_deg!r}")
-        if not 0 <= self.position_bins <= 64:
-            raise ValueError(f"{p}.position_bins must be in [0, 64], got {self.position_bins!r}")
-        if not 0 <= self.smoothing < 1:
-            raise ValueError(f"{p}.smoothing must be in [0, 1), got {self.smoothing!r}")
-        if not 0 < self.min_coverage <= 1:
-            raise ValueError(f"{p}.min_coverage must be in (0, 1], got {self.min_coverage!r}")
+    def __post_init__(self) -> None:
+        if len(set(self.require_fresh)) != len(self.require_fresh):
+            raise ValueError(f"require_fresh lists a device twice: {list(self.require_fresh)}")
 
 
 @dataclass(frozen=True)
@@ -231,196 +118,331 @@ class LearnerSection:
     The first memory is the primary one (its map drives the overlay and the grid).
     """
 
-    memories_s: tuple[float, ...] = (5.0, 100.0)
-    alpha: float = 1.0
-    n_components: int = 8
-    warmup_frames: int = 3
-    k: int = 5
-    prior_weight: float = 10.0
-    representation: str = "members"  # kNN references: "members" (samples, cluster-labelled) or "mean"
-    max_references: int = 1500  # members: at most this many, evenly spaced per label, non-traversable ones up to half
-    max_pending_samples: int = 2000  # kept while the projector warms up (oldest dropped)
-    covariance_type: str = "auto"  # INBC's component model: "auto" (full/diagonal average), "full" (the paper), "diag"
+    memories_s: tuple[float, ...] = field(default=(5.0, 100.0), metadata={"range": (0.5, 3600.0), "unit": "s"})
+    alpha: float = field(default=1.0, metadata={"range": (1e-3, 1e3), "doc": "Dirichlet-process concentration"})
+    n_components: int = field(default=8, metadata={"range": (1, 50), "doc": "PCA dimensions INBC clusters"})
+    warmup_frames: int = field(default=3, metadata={"range": (1, 1000)})
+    k: int = field(default=5, metadata={"range": (1, 100), "doc": "kNN neighbours"})
+    prior_weight: float = field(default=10.0, metadata={"range": (0.0, 1e4)})
+    representation: str = field(default="members", metadata={"choices": ("members", "mean")})
+    max_references: int = field(default=1500, metadata={"range": (10, 100_000)})
+    max_pending_samples: int = field(default=2000, metadata={"range": (1, 1_000_000)})
+    covariance_type: str = field(default="auto", metadata={"choices": ("auto", "full", "diag")})
     # INBC consolidates when adds + removes reach this x the held samples (0: never). 1, not INBC's
     # 0.25: in a sliding window the held set turns over all the time, and 0.25 cost 15 ms a frame
-    # for no AUC (docs/onboard.md, fourth session)
-    consolidate: float = 1.0
+    # for no AUC (docs/onboard.md)
+    consolidate: float = field(default=1.0, metadata={"range": (0.0, 100.0)})
 
-    def check(self, p: str) -> None:
+    def __post_init__(self) -> None:
         if not self.memories_s:
-            raise ValueError(f"{p}.memories_s must list at least one horizon")
-        for m in self.memories_s:
-            _positive(f"{p}.memories_s", m)
+            raise ValueError("memories_s must list at least one horizon")
         if len(set(self.memories_s)) != len(self.memories_s):
-            raise ValueError(f"{p}.memories_s must not repeat a horizon, got {self.memories_s}")
-        _positive(f"{p}.alpha", self.alpha)
-        if not 1 <= self.n_components <= 50:
-            raise ValueError(f"{p}.n_components must be in 1..50, got {self.n_components}")
-        if self.warmup_frames < 1:
-            raise ValueError(f"{p}.warmup_frames must be >= 1, got {self.warmup_frames}")
-        if self.k < 1:
-            raise ValueError(f"{p}.k must be >= 1, got {self.k}")
-        _non_negative(f"{p}.prior_weight", self.prior_weight)
-        if self.representation not in ("mean", "members"):
-            raise ValueError(f"{p}.representation must be 'mean' or 'members', got {self.representation!r}")
-        if self.max_references < 10:
-            raise ValueError(f"{p}.max_references must be >= 10, got {self.max_references}")
-        if self.max_pending_samples < 1:
-            raise ValueError(f"{p}.max_pending_samples must be >= 1, got {self.max_pending_samples}")
-        if self.covariance_type not in ("auto", "full", "diag"):
-            raise ValueError(f"{p}.covariance_type must be 'auto', 'full' or 'diag', got {self.covariance_type!r}")
-        _non_negative(f"{p}.consolidate", self.consolidate)
+            raise ValueError(f"memories_s must not repeat a horizon, got {list(self.memories_s)}")
 
 
 @dataclass(frozen=True)
 class GridSection:
     """The bird's-eye traversability grid in the base frame (what a planner consumes)."""
 
-    x_min_m: float = 0.0
-    x_max_m: float = 10.0
-    y_half_m: float = 5.0
-    resolution_m: float = 0.1
+    x_min_m: float = field(default=0.0, metadata={"range": (-100.0, 100.0), "unit": "m"})
+    x_max_m: float = field(default=10.0, metadata={"range": (-100.0, 200.0), "unit": "m"})
+    y_half_m: float = field(default=5.0, metadata={"range": (0.1, 100.0), "unit": "m"})
+    resolution_m: float = field(default=0.1, metadata={"range": (0.01, 10.0), "unit": "m"})
 
-    def check(self, p: str) -> None:
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(X, Y)`` cells (as ``numpy.arange`` makes them)."""
+        r = self.resolution_m
+        return math.ceil((self.x_max_m - self.x_min_m - r / 2) / r), math.ceil((2 * self.y_half_m - r / 2) / r)
+
+    def __post_init__(self) -> None:
         if not self.x_max_m > self.x_min_m:
-            raise ValueError(f"{p}.x_max_m must be > {p}.x_min_m")
-        _positive(f"{p}.y_half_m", self.y_half_m)
-        _positive(f"{p}.resolution_m", self.resolution_m)
+            raise ValueError(f"x_max_m ({self.x_max_m}) must be > x_min_m ({self.x_min_m})")
+        nx, ny = self.shape
+        if nx * ny > MAX_GRID_CELLS:
+            raise ValueError(f"resolution_m = {self.resolution_m:g} makes {nx} x {ny} = {nx * ny:,} cells "
+                             f"(at most {MAX_GRID_CELLS:,}); raise resolution_m or shrink the extent")
 
 
 @dataclass(frozen=True)
 class OutputSection:
-    directory: str = "out"
-    record: bool = True
-    video: bool = True
-    video_every: int = 1  # write every n-th processed frame to the overlay video
-    model: str = "model.safetensors"  # saved at the end, inside ``directory`` unless absolute
+    directory: str = field(default="out", metadata={"doc": "everything is written here"})
+    record: bool = True  # MCAP recording (Foxglove opens it)
+    video: bool = True  # overlay video
+    video_every: int = field(default=1, metadata={"range": (1, 10_000), "doc": "every n-th frame to the video"})
+    model: str = field(default="model.safetensors", metadata={"doc": "saved at the end, inside directory unless absolute"})
 
-    def check(self, p: str) -> None:
+    def __post_init__(self) -> None:
         if not self.directory:
-            raise ValueError(f"{p}.directory must be non-empty")
-        if self.video_every < 1:
-            raise ValueError(f"{p}.video_every must be >= 1, got {self.video_every}")
+            raise ValueError("directory must be non-empty")
 
 
 @dataclass(frozen=True)
 class SimSection:
-    """The simulated drive (the embedded default)."""
+    """The simulated drive (the embedded default) and its emulated devices' rates."""
 
-    env_length_m: float = 28.0
-    speed_mps: float = 1.5
-    camera_fps: float = 4.0
-    max_duration_s: float = 170.0
-    seed: int = 0
-    faults: bool = True
+    env_length_m: float = field(default=28.0, metadata={"range": (5.5, 1000.0), "unit": "m",
+                                                        "doc": "each environment T1, T2, T3"})
+    speed_mps: float = field(default=1.5, metadata={"range": (0.1, 10.0), "unit": "m/s"})
+    camera_fps: float = field(default=4.0, metadata={"range": (0.1, 60.0), "unit": "Hz"})
+    max_duration_s: float = field(default=170.0, metadata={"range": (1.0, 86_400.0), "unit": "s"})
+    seed: int = field(default=0, metadata={"range": (0, 2**32 - 1)})
+    faults: bool = True  # IMU stall, bumper unplug, CAN garbage
     gnss: bool = True
+    imu_rate_hz: float = field(default=100.0, metadata={"range": (1.0, 1000.0), "unit": "Hz"})
+    gnss_rate_hz: float = field(default=5.0, metadata={"range": (0.1, 50.0), "unit": "Hz"})
+    can_rate_hz: float = field(default=50.0, metadata={"range": (1.0, 1000.0), "unit": "Hz",
+                                                       "doc": "the simulated encoder ECU's frame rate"})
 
-    def check(self, p: str) -> None:
-        if not self.env_length_m > 5:
-            raise ValueError(f"{p}.env_length_m must be > 5, got {self.env_length_m!r}")
-        _positive(f"{p}.speed_mps", self.speed_mps)
-        _positive(f"{p}.camera_fps", self.camera_fps)
-        _positive(f"{p}.max_duration_s", self.max_duration_s)
+
+def _label_frames(footprint_horizon_s: float, label_fps: float, camera_fps: float) -> tuple[float, int]:
+    """``(min_frame_interval_s, max_frames)`` of the labeller: at most ``label_fps`` frames a second
+    (10 % slack so that a camera at exactly that rate with jittered stamps keeps every frame),
+    enough of them for the horizon."""
+    rate = min(camera_fps, label_fps) if label_fps > 0 else camera_fps
+    return (0.9 / label_fps if label_fps > 0 else 0.0), max(10, int(footprint_horizon_s * rate * 1.5) + 2)
+
+
+#: derived fields: (section, field) -> the keys that set it (named in the error for a stray key)
+DERIVED: dict[str, dict[str, str]] = {
+    "can": {"ticks_per_rev": "vehicle.ticks_per_rev", "wheel_radius_m": "vehicle.wheel_radius_m (or calibration.wheel_radius)"},
+    "bumper": {"emit_every_message": "the pipeline (it reads every message)"},
+    "estimator": {"track_width": "vehicle.track_m"},
+    "slip": {"track_width": "vehicle.track_m"},
+    "footprint": {"length_m": "vehicle.length_m", "width_m": "vehicle.width_m",
+                  "rear_overhang_m": "vehicle.rear_overhang_m",
+                  "min_frame_interval_s": "perception.label_fps", "max_frames": "footprint.horizon_s and perception.label_fps"},
+}
+
+
+def _derive(v: VehicleGeometry, wheel_radius_m: float) -> dict[str, dict[str, Any]]:
+    """The values of :data:`DERIVED` (the labeller's frame limits are set after its table is read:
+    they depend on its ``horizon_s``, so placeholders here)."""
+    return {
+        "can": {"ticks_per_rev": float(v.ticks_per_rev), "wheel_radius_m": wheel_radius_m},
+        "bumper": {"emit_every_message": True},
+        "estimator": {"track_width": v.track_m},
+        "slip": {"track_width": v.track_m},
+        "footprint": {"length_m": v.length_m, "width_m": v.width_m, "rear_overhang_m": v.rear_overhang_m,
+                      "min_frame_interval_s": 0.0, "max_frames": 1},
+    }
+
+
+def _default_footprint() -> FootprintConfig:
+    interval, frames = _label_frames(FootprintConfig().horizon_s, PerceptionSection().label_fps, CameraSection().fps)
+    return FootprintConfig(min_frame_interval_s=interval, max_frames=frames)
 
 
 @dataclass(frozen=True)
 class Config:
-    vehicle: VehicleSection = field(default_factory=VehicleSection)
+    """Every section (see the module docstring); build from a file with :func:`load_config`."""
+
+    vehicle: VehicleGeometry = field(default_factory=VehicleGeometry)
     camera: CameraSection = field(default_factory=CameraSection)
-    imu: ImuSection = field(default_factory=ImuSection)
-    gnss: GnssSection = field(default_factory=GnssSection)
-    bumper: BumperSection = field(default_factory=BumperSection)
-    can: CanSection = field(default_factory=CanSection)
-    estimator: EstimatorSection = field(default_factory=EstimatorSection)
+    calibration: CalibrationSection = field(default_factory=CalibrationSection)
+    imu: VectorNavConfig | WitMotionConfig = field(default_factory=lambda: VectorNavConfig(port="/dev/ttyUSB0"),
+                                                   metadata={"tag": "protocol", "variants": IMU_PROTOCOLS})
+    gnss: GnssConfig | None = field(default_factory=lambda: GnssConfig(port="/dev/ttyUSB1"),
+                                    metadata={"switch": "enabled"})
+    bumper: BumperConfig = field(default_factory=lambda: BumperConfig(port="/dev/ttyACM0", emit_every_message=True))
+    can: CanWheelsConfig = field(default_factory=lambda: CanWheelsConfig(
+        ticks_per_rev=float(VehicleGeometry().ticks_per_rev), wheel_radius_m=VehicleGeometry().wheel_radius_m))
+    estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig.small_robot(
+        track_width=VehicleGeometry().track_m))
+    slip: SlipConfig = field(default_factory=lambda: SlipConfig(track_width=VehicleGeometry().track_m))
+    bumper_events: BumperEventConfig = field(default_factory=BumperEventConfig)
+    footprint: FootprintConfig = field(default_factory=_default_footprint)
+    features: FeatureConfig = field(default_factory=FeatureConfig.realtime)
     perception: PerceptionSection = field(default_factory=PerceptionSection)
     learner: LearnerSection = field(default_factory=LearnerSection)
     grid: GridSection = field(default_factory=GridSection)
     output: OutputSection = field(default_factory=OutputSection)
     sim: SimSection = field(default_factory=SimSection)
+    #: the tables it was built from, before the calibration files were applied (what
+    #: :func:`to_dict` returns, so that a recorded configuration loads to the same one)
+    tables: Mapping[str, Any] | None = field(default=None, compare=False, repr=False, metadata={"toml": False})
 
     def replace(self, **sections: Any) -> Config:
         """A copy with whole sections or ``section={"key": value}`` overrides (validated)."""
         data = to_dict(self)
         for name, value in sections.items():
             if name not in data:
-                raise ValueError(f"unknown section {name!r}")
-            data[name] = to_dict(value) if is_dataclass(value) else {**data[name], **value}
+                raise ConfigError(f"unknown section [{name}] (known: {', '.join(sorted(data))})")
+            data[name] = _section_dump(name, value) if dataclasses.is_dataclass(value) else {**data[name], **value}
         return config_from_dict(data)
 
 
-def _coerce(name: str, value: Any, hint: Any) -> Any:
-    """Check ``value`` against the type hint; ints are accepted for floats, lists for tuples."""
-    origin = typing.get_origin(hint)
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"{name} must be a number, got {value!r}")
-        return float(value)
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{name} must be an integer, got {value!r}")
-        return value
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ValueError(f"{name} must be true or false, got {value!r}")
-        return value
-    if hint is str:
-        if not isinstance(value, str):
-            raise ValueError(f"{name} must be a string, got {value!r}")
-        return value
-    if origin is tuple:
-        if not isinstance(value, (list, tuple)):
-            raise ValueError(f"{name} must be a list, got {value!r}")
-        (item, _) = typing.get_args(hint)
-        return tuple(_coerce(f"{name}[{i}]", v, item) for i, v in enumerate(value))
-    if origin in (typing.Union, types.UnionType):  # pragma: no cover - no optional fields yet
-        raise NotImplementedError(name)
-    raise TypeError(f"{name}: unsupported type {hint!r}")  # pragma: no cover
+SECTIONS = tuple(f.name for f in fields(Config) if f.metadata.get("toml", True))
 
 
-def _section(cls: type, data: Any, prefix: str) -> Any:
-    if not isinstance(data, dict):
-        raise ValueError(f"{prefix} must be a table, got {data!r}")
-    hints = typing.get_type_hints(cls)
-    known = {f.name for f in fields(cls)}
+def _section_dump(name: str, value: Any) -> Any:
+    meta = Config.__dataclass_fields__[name].metadata
+    if "switch" in meta:
+        return {meta["switch"]: False} if value is None else {meta["switch"]: True, **dump(value)}
+    out = dump(value, skip=frozenset(DERIVED.get(name, ())))
+    if "variants" in meta:
+        tag = next(k for k, cls in meta["variants"].items() if type(value) is cls)
+        out = {meta["tag"]: tag, **out}
+    return out
+
+
+def to_dict(cfg: Config) -> dict[str, Any]:
+    """A configuration as the plain tables :func:`config_from_dict` reads (for recording)."""
+    if cfg.tables is not None:
+        return {k: dict(v) if isinstance(v, Mapping) else v for k, v in cfg.tables.items()}
+    return {name: _section_dump(name, getattr(cfg, name)) for name in SECTIONS}
+
+
+def _build_section(name: str, table: Any, derived: Mapping[str, Any], ctx: Mapping[str, Any]) -> Any:
+    f = Config.__dataclass_fields__[name]
+    default = f.default_factory()
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{name}: must be a table, got {table!r}")
+    meta = f.metadata
+    if "switch" in meta:
+        table = dict(table)
+        enabled = table.pop(meta["switch"], True)
+        if not isinstance(enabled, bool):
+            raise ConfigError(f"{name}.{meta['switch']}: must be true or false, got {enabled!r}")
+        if not enabled:
+            return None
+    base = default
+    if "variants" in meta:
+        table = dict(table)
+        tag = table.pop(meta["tag"], next(k for k, c in meta["variants"].items() if type(default) is c))
+        cls = meta["variants"].get(tag) if isinstance(tag, str) else None
+        if cls is None:
+            raise ConfigError(f"{name}.{meta['tag']}: must be one of {', '.join(map(repr, meta['variants']))}, got {tag!r}")
+        if type(default) is not cls:
+            base = cls(port=default.port)
+    ctx = {**ctx, "derived_from": {(name, k): v for k, v in DERIVED.get(name, {}).items()}}
+    return build(type(base), table, name, base=base, derived=derived, ctx=ctx)
+
+
+def config_from_dict(data: Mapping[str, Any], *, base_dir: str | Path | None = None) -> Config:
+    """Build and validate a :class:`Config` from nested mappings (the file's tables); relative
+    calibration and DBC paths are taken from ``base_dir``."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"configuration must be a table, got {type(data).__name__}")
     for key in data:
-        if key not in known:
-            raise ValueError(f"unknown key {prefix}.{key} (known: {', '.join(sorted(known))})")
-    values = {k: _coerce(f"{prefix}.{k}", v, hints[k]) for k, v in data.items()}
-    section = cls(**values)
-    section.check(prefix)
-    return section
+        if key not in SECTIONS:
+            raise ConfigError(f"unknown section [{key}] (known: {', '.join(SECTIONS)})")
+    ctx = {"base_dir": base_dir}
+    plain = {n: _build_section(n, data.get(n, {}), {}, ctx)
+             for n in ("vehicle", "camera", "calibration", "perception")}
+    wheel_radius = plain["vehicle"].wheel_radius_m
+    if plain["calibration"].wheel_radius is not None:
+        wheel_radius = _wheel_radius(plain["calibration"].wheel_radius, plain["vehicle"])
+    derived = _derive(plain["vehicle"], wheel_radius)
+    sections = dict(plain)
+    for name in SECTIONS:
+        if name not in sections:
+            sections[name] = _build_section(name, data.get(name, {}), derived.get(name, {}), ctx)
+    sections["footprint"] = _with_label_frames(sections["footprint"], sections["perception"], sections["camera"])
+    tables = {name: _section_dump(name, value) for name, value in sections.items()}
+    if sections["calibration"].imu_bias is not None:
+        sections["estimator"] = _apply_imu_calibration(sections["estimator"], sections["calibration"].imu_bias)
+    _check_devices(sections)
+    _check_can(sections["can"])
+    return Config(**sections, tables=tables)
 
 
-def config_from_dict(data: dict[str, Any]) -> Config:
-    """Build and validate a :class:`Config` from nested mappings (TOML tables)."""
-    if not isinstance(data, dict):
-        raise ValueError(f"configuration must be a table, got {type(data).__name__}")
-    hints = typing.get_type_hints(Config)
-    names = {f.name for f in fields(Config)}
-    for key in data:
-        if key not in names:
-            raise ValueError(f"unknown section [{key}] (known: {', '.join(sorted(names))})")
-    return Config(**{k: _section(hints[k], v, k) for k, v in data.items()})
+def _with_label_frames(fp: FootprintConfig, p: PerceptionSection, camera: CameraSection) -> FootprintConfig:
+    interval, frames = _label_frames(fp.horizon_s, p.label_fps, camera.fps)
+    if frames > MAX_LABEL_FRAMES:
+        raise ConfigError(f"footprint.horizon_s = {fp.horizon_s:g} s at perception.label_fps / camera.fps "
+                          f"keeps {frames:,} frames (at most {MAX_LABEL_FRAMES:,}); lower one of them")
+    return dataclasses.replace(fp, min_frame_interval_s=interval, max_frames=frames)
+
+
+def _check_devices(s: Mapping[str, Any]) -> None:
+    absent = {"gnss"} if s["gnss"] is None else set()
+    for dev in s["perception"].require_fresh:
+        if dev in absent:
+            raise ConfigError(f"perception.require_fresh: {dev!r} is listed but [{dev}] enabled = false "
+                              "(labelling would pause for the whole run)")
+
+
+def _wheel_radius(path: Path, vehicle: VehicleGeometry) -> float:
+    from calibration.files import load_wheel_calibration
+
+    try:
+        calib = load_wheel_calibration(path)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"calibration.wheel_radius: {_one_line(exc)}") from None
+    if not math.isclose(calib.ticks_per_rev, vehicle.ticks_per_rev):
+        raise ConfigError(f"calibration.wheel_radius: {path} was measured with ticks_per_rev = "
+                          f"{calib.ticks_per_rev:g} but vehicle.ticks_per_rev = {vehicle.ticks_per_rev}")
+    lo, hi = VehicleGeometry.__dataclass_fields__["wheel_radius_m"].metadata["range"]
+    if not lo <= calib.radius_m <= hi:
+        raise ConfigError(f"calibration.wheel_radius: radius_m = {calib.radius_m:g} m is outside [{lo:g}, {hi:g}] m")
+    return float(calib.radius_m)
+
+
+def _apply_imu_calibration(est: EstimatorConfig, path: Path) -> EstimatorConfig:
+    """The IMU levelled by its measured tilt and its biases as the filter's starting biases.
+
+    The file's biases and tilt are in the IMU's axes after ``imu_to_base`` (forward-left-up), so
+    the rotation sensor -> base becomes ``R_level @ imu_to_base`` with ``R_level = Ry(pitch) Rx(roll)``
+    (the tilt that gravity showed while the vehicle stood on level ground).
+    """
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from calibration.files import load_imu_calibration
+
+    try:
+        calib = load_imu_calibration(path)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"calibration.imu_bias: {_one_line(exc)}") from None
+    level = Rotation.from_euler("xyz", [calib.roll_deg, calib.pitch_deg, 0.0], degrees=True).as_matrix()
+    rot = level @ np.asarray(est.imu_to_base, dtype=float)
+    gyro, accel = level @ calib.gyro_bias, level @ calib.accel_bias
+    try:
+        return dataclasses.replace(est, imu_to_base=tuple(tuple(float(x) for x in row) for row in rot),
+                                   initial_gyro_bias=float(gyro[2]), initial_accel_bias=float(accel[0]))
+    except ValueError as exc:
+        raise ConfigError(f"calibration.imu_bias: {path}: {_one_line(exc)}") from None
+
+
+@functools.lru_cache(maxsize=16)
+def _dbc_problem(path: str, strict: bool, mtime: float, mapping: Any, encoder_message: str) -> str | None:
+    """Why the wheel decoder could not start from this DBC and mapping (None: it can)."""
+    from drivers.can_wheels import CanDriverStats, EncoderFrameDecoder, MappedSpeedDecoder
+    from drivers.can_protocol import load_dbc
+
+    try:
+        db = load_dbc(path, strict=strict)
+    except Exception as exc:  # cantools raises many kinds (ParseError, overlapping signals, ...)
+        hint = "; production DBCs often overlap signals: set can.strict = false" if strict else ""
+        return f"can.dbc: {path}: {_one_line(exc)}{hint}"
+    cfg = CanWheelsConfig(dbc=path, dbc_strict=strict, mapping=mapping, encoder_message=encoder_message)
+    try:
+        (MappedSpeedDecoder if mapping is not None else EncoderFrameDecoder)(cfg, CanDriverStats(), db)
+    except ValueError as exc:
+        where = "can.mapping" if mapping is not None else "can.encoder_message"
+        fix = "" if mapping is not None else "; for a vehicle DBC add a [can.mapping] table"
+        return f"{where}: {_one_line(exc)}{fix}"
+    return None
+
+
+def _check_can(c: CanWheelsConfig) -> None:
+    path = Path(c.dbc)
+    problem = _dbc_problem(str(path), c.dbc_strict, path.stat().st_mtime, c.mapping, c.encoder_message)
+    if problem:
+        raise ConfigError(problem)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
 
 
 def load_config(path: str | Path) -> Config:
-    """Read and validate a TOML configuration file."""
+    """Read and validate a TOML (or ``.yaml``/``.yml``) configuration file; :class:`ConfigError`
+    with one line ``<file>: <key>: <problem>`` for anything wrong."""
     path = Path(path)
+    data = read_tables(path)
     try:
-        with path.open("rb") as f:
-            data = tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    try:
-        return config_from_dict(data)
-    except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from None
-
-
-def to_dict(obj: Any) -> Any:
-    """A config (or section) as plain nested dicts/lists (for printing and recording)."""
-    if is_dataclass(obj):
-        return {f.name: to_dict(getattr(obj, f.name)) for f in fields(obj)}
-    if isinstance(obj, tuple):
-        return [to_dict(v) for v in obj]
-    return obj
+        return config_from_dict(data, base_dir=path.resolve().parent)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None

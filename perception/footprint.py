@@ -22,7 +22,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -43,29 +43,36 @@ class FootprintConfig:
     ``event_length_m`` long and ``event_width_m`` wide (the robot's width when ``None``).
     """
 
-    length_m: float = 0.8
-    width_m: float = 0.6
-    rear_overhang_m: float = 0.15
-    event_length_m: float = 0.5
-    event_width_m: float | None = None
-    event_gap_m: float = 0.0
-    min_coverage: float = 0.5
-    event_min_coverage: float = 0.5
-    max_distance_m: float = 8.0
-    horizon_s: float = 10.0
-    max_frames: int = 100
-    sweep_step_m: float = 0.2
-    sweep_step_rad: float = 0.1
-    max_pose_gap_s: float = 0.5
+    # the body: the defaults are estimation.vehicle.VehicleGeometry's (onboard sets them from [vehicle])
+    length_m: float = field(default=0.9, metadata={"range": (0.1, 20.0), "unit": "m"})
+    width_m: float = field(default=0.6, metadata={"range": (0.1, 5.0), "unit": "m"})
+    rear_overhang_m: float = field(default=0.15, metadata={"range": (0.0, 5.0), "unit": "m"})
+    event_length_m: float = field(default=0.5, metadata={"range": (0.05, 10.0), "unit": "m",
+                                                         "doc": "length of the zone a bumper or slip event labels"})
+    event_width_m: float | None = field(default=None, metadata={"range": (0.05, 10.0), "unit": "m",
+                                                                "doc": "unset: the vehicle's width"})
+    event_gap_m: float = field(default=0.0, metadata={"range": (0.0, 10.0), "unit": "m",
+                                                      "doc": "from the body's front edge to the event zone"})
+    min_coverage: float = field(default=0.5, metadata={"range": (0.01, 1.0),
+                                                       "doc": "share of a superpixel the footprint must cover"})
+    event_min_coverage: float = field(default=0.5, metadata={"range": (0.01, 1.0)})
+    max_distance_m: float = field(default=8.0, metadata={"range": (0.5, 100.0), "unit": "m",
+                                                         "doc": "ground farther from the camera is not labelled"})
+    horizon_s: float = field(default=10.0, metadata={"range": (0.1, 600.0), "unit": "s",
+                                                     "doc": "how far back frames are labelled by the footprint"})
+    max_frames: int = field(default=100, metadata={"range": (1, 10_000)})
+    sweep_step_m: float = field(default=0.2, metadata={"range": (0.01, 5.0), "unit": "m"})
+    sweep_step_rad: float = field(default=0.1, metadata={"range": (0.001, 1.0), "unit": "rad"})
+    max_pose_gap_s: float = field(default=0.5, metadata={"range": (0.01, 10.0), "unit": "s"})
     #: frames closer than this to the last kept one are not kept (0: every frame): consecutive
     #: frames of a fast camera see the same ground, and labelling each would multiply the samples
     #: for the same evidence
-    min_frame_interval_s: float = 0.0
+    min_frame_interval_s: float = field(default=0.0, metadata={"range": (0.0, 60.0), "unit": "s"})
     #: non-traversable samples drawn per kept frame from the superpixels above the horizon (0: none)
-    horizon_samples: int = 0
+    horizon_samples: int = field(default=2, metadata={"range": (0, 1000)})
     #: how far above the plane of ``base`` (degrees) a pixel's ray must rise to count as above the
     #: horizon: on flat ground no such ray meets the ground; the margin covers pitch and slopes
-    horizon_margin_deg: float = 5.0
+    horizon_margin_deg: float = field(default=5.0, metadata={"range": (-89.0, 89.0), "unit": "deg"})
 
     def __post_init__(self) -> None:
         positive = ("length_m", "width_m", "event_length_m", "max_distance_m", "horizon_s",
