@@ -21,6 +21,7 @@ every saver validates first and writes atomically (a temporary file in the same 
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import tempfile
@@ -225,6 +226,39 @@ class CameraInfo:
             "rectification_matrix": _ros_matrix(self.R),
             "projection_matrix": _ros_matrix(self.projection),
         }
+
+
+#: relative difference of the width and height ratios under which two sizes share an aspect ratio
+ASPECT_TOLERANCE = 0.01
+
+
+def scale_camera_info(info: CameraInfo, width: int, height: int) -> CameraInfo:
+    """``info`` for frames of ``width`` x ``height`` pixels: the same camera, resized.
+
+    Rule: the frame must have the calibration's aspect ratio (width and height ratios ``sx``,
+    ``sy`` within 1 % of each other: a resize, not a crop); then ``fx``, skew and ``cx`` scale by
+    ``sx``, ``fy`` and ``cy`` by ``sy``, with the pixel-centre convention
+    ``c' = (c + 0.5) s - 0.5`` (OpenCV's (0, 0) is the centre of the top-left pixel), and the
+    projection matrix alike; distortion acts on normalised coordinates and is kept. Another
+    aspect ratio (a crop or a different sensor mode) cannot be derived and raises ``ValueError``
+    with the fix: calibrate at that size.
+    """
+    width, height = int(width), int(height)
+    if (width, height) == (info.width, info.height):
+        return info
+    sx, sy = width / info.width, height / info.height
+    if abs(sx - sy) > ASPECT_TOLERANCE * max(sx, sy):
+        raise ValueError(
+            f"{info.source}: frames are {width}x{height} but the calibration is {info.width}x{info.height} "
+            f"(aspect {width / height:.3f} vs {info.width / info.height:.3f}: not a resize); fix: calibrate at "
+            f"{width}x{height} with python -m calibration intrinsics --images DIR --pattern COLSxROWS "
+            f"--square M --output camera_info.yaml and set calibration.camera_info, or set the camera to "
+            f"{info.width}x{info.height}")
+    scale = np.diag([sx, sy, 1.0])
+    shift = np.array([[1.0, 0.0, 0.5 * (sx - 1.0)], [0.0, 1.0, 0.5 * (sy - 1.0)], [0.0, 0.0, 1.0]])
+    to_new = shift @ scale  # pixel (u, v, 1) of the calibration -> pixel of the resized frame
+    return dataclasses.replace(info, width=width, height=height, K=to_new @ info.K,
+                               P=None if info.P is None else to_new @ info.P)
 
 
 def validate_camera_info(info: CameraInfo, source: str = "camera_info") -> None:

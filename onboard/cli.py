@@ -134,8 +134,8 @@ def replay(recording: str | Path, out_dir: str | Path | None = None, *, model: s
     from onboard.outputs import RunOutputs
     from onboard.pipeline import Pipeline
     from onboard.recording import read_inputs, read_metadata
+    from onboard.camera_setup import camera_model
     from onboard.runtime import process
-    from onboard.sim import default_camera
 
     torch.set_num_threads(1)
     meta = read_metadata(recording)
@@ -143,7 +143,7 @@ def replay(recording: str | Path, out_dir: str | Path | None = None, *, model: s
     out = Path(out_dir) if out_dir is not None else Path(cfg.output.directory) / "replay"
     cfg = cfg.replace(output={"directory": str(out)})
     out.mkdir(parents=True, exist_ok=True)
-    pipeline = Pipeline(cfg, default_camera(cfg))
+    pipeline = Pipeline(cfg, camera_model(cfg))
     if model:
         pipeline.load_model(model)
     outputs = RunOutputs(out, [lr.name for lr in pipeline.learners], video=cfg.output.video,
@@ -166,43 +166,23 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     import torch
 
     from drivers.base import MessageSink
-    from drivers.bumper import BumperConfig, BumperDriver
-    from drivers.camera import CameraDriver, ImageFolderSource, VideoCaptureSource
-    from drivers.can_wheels import CanWheelsConfig, CanWheelsDriver
-    from drivers.gnss import GnssConfig, GnssDriver
-    from drivers.vectornav import VectorNavConfig, VectorNavDriver
+    from onboard.camera_setup import camera_model, frame_size_of
+    from onboard.config_drivers import make_drivers
     from onboard.outputs import RunOutputs
     from onboard.pipeline import Pipeline
     from onboard.recording import Recorder
     from onboard.runtime import Runtime
-    from onboard.sim import default_camera
 
     torch.set_num_threads(1)
     out_dir = Path(cfg.output.directory)
     out_dir.mkdir(parents=True, exist_ok=True)
-    camera = default_camera(cfg)
+    camera = camera_model(cfg, frame_size_of(cfg.camera.source))
     pipeline = Pipeline(cfg, camera)
     if model:
         pipeline.load_model(model)
     sink = MessageSink(maxsize=200_000)
     c = cfg
-    can_kw: dict[str, Any] = {"channel": c.can.channel, "interface": c.can.interface, "name": "wheels",
-                              "ticks_per_rev": float(c.vehicle.ticks_per_rev), "wheel_radius_m": c.vehicle.wheel_radius_m,
-                              "stale_timeout_s": c.can.stale_timeout_s}
-    if c.can.dbc:
-        can_kw["dbc"] = c.can.dbc
-    drivers = [
-        VectorNavDriver(VectorNavConfig(port=c.imu.port, baudrate=c.imu.baudrate, stale_timeout_s=c.imu.stale_timeout_s), sink=sink),
-        BumperDriver(BumperConfig(port=c.bumper.port, baudrate=c.bumper.baudrate,
-                                  stale_timeout_s=c.bumper.stale_timeout_s, emit_every_message=True), sink=sink),
-        CanWheelsDriver(CanWheelsConfig(**can_kw), sink=sink),
-    ]
-    if c.gnss.enabled:
-        drivers.append(GnssDriver(GnssConfig(port=c.gnss.port, baudrate=c.gnss.baudrate), sink=sink))
-    src = c.camera.source
-    source = (VideoCaptureSource(int(src), width=camera.width, height=camera.height, fps=c.camera.fps) if src.isdigit()
-              else ImageFolderSource(src, fps=c.camera.fps) if Path(src).is_dir() else VideoCaptureSource(src, fps=c.camera.fps))
-    drivers.append(CameraDriver(source, sink=sink))
+    drivers = list(make_drivers(cfg, sink, camera_size=(camera.width, camera.height)).values())
     recorder = Recorder(out_dir / "drive.mcap", metadata={"config": json.dumps(to_dict(cfg)), "mode": "run"}) \
         if cfg.output.record else None
     outputs = RunOutputs(out_dir, [lr.name for lr in pipeline.learners], video=cfg.output.video,

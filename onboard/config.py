@@ -9,7 +9,7 @@ table              dataclass (the one declaration of its options)          set f
 ``[imu]``          ``drivers.vectornav.VectorNavConfig`` or                ``protocol`` picks one
                    ``drivers.witmotion.WitMotionConfig``
 ``[gnss]``         ``drivers.gnss.GnssConfig`` (``enabled = false``: none)
-``[bumper]``       ``drivers.bumper.BumperConfig``
+``[bumper]``       ``drivers.bumper.BumperConfig`` (``enabled = false``: none)
 ``[can]``          ``drivers.can_wheels.CanWheelsConfig``,                 ``ticks_per_rev``,
                    ``[can.mapping]`` ``SignalMapping``                     ``wheel_radius_m``
 ``[estimator]``    ``estimation.estimator.EstimatorConfig``                ``track_width``; the IMU
@@ -244,7 +244,8 @@ class Config:
                                                    metadata={"tag": "protocol", "variants": IMU_PROTOCOLS})
     gnss: GnssConfig | None = field(default_factory=lambda: GnssConfig(port="/dev/ttyUSB1"),
                                     metadata={"switch": "enabled"})
-    bumper: BumperConfig = field(default_factory=lambda: BumperConfig(port="/dev/ttyACM0", emit_every_message=True))
+    bumper: BumperConfig | None = field(default_factory=lambda: BumperConfig(port="/dev/ttyACM0", emit_every_message=True),
+                                        metadata={"switch": "enabled"})
     can: CanWheelsConfig = field(default_factory=lambda: CanWheelsConfig(
         ticks_per_rev=float(VehicleGeometry().ticks_per_rev), wheel_radius_m=VehicleGeometry().wheel_radius_m))
     estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig.small_robot(
@@ -277,9 +278,11 @@ SECTIONS = tuple(f.name for f in fields(Config) if f.metadata.get("toml", True))
 
 def _section_dump(name: str, value: Any) -> Any:
     meta = Config.__dataclass_fields__[name].metadata
-    if "switch" in meta:
-        return {meta["switch"]: False} if value is None else {meta["switch"]: True, **dump(value)}
+    if "switch" in meta and value is None:
+        return {meta["switch"]: False}
     out = dump(value, skip=frozenset(DERIVED.get(name, ())))
+    if "switch" in meta:
+        out = {meta["switch"]: True, **out}
     if "variants" in meta:
         tag = next(k for k, cls in meta["variants"].items() if type(value) is cls)
         out = {meta["tag"]: tag, **out}
@@ -356,7 +359,7 @@ def _with_label_frames(fp: FootprintConfig, p: PerceptionSection, camera: Camera
 
 
 def _check_devices(s: Mapping[str, Any]) -> None:
-    absent = {"gnss"} if s["gnss"] is None else set()
+    absent = {name for name in ("gnss", "bumper") if s[name] is None}
     for dev in s["perception"].require_fresh:
         if dev in absent:
             raise ConfigError(f"perception.require_fresh: {dev!r} is listed but [{dev}] enabled = false "

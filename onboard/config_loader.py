@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import types
 import typing
 from collections.abc import Mapping
@@ -200,6 +201,7 @@ def _path(key: str, value: Any, meta: Mapping[str, Any], ctx: Mapping[str, Any])
     path = Path(value).expanduser()
     if not path.is_absolute() and ctx.get("base_dir") is not None:
         path = Path(ctx["base_dir"]) / path
+    path = Path(os.path.normpath(path))
     if meta.get("file") and not path.is_file():
         raise ConfigError(f"{key}: file not found: {path}")
     return path

@@ -1,0 +1,51 @@
+"""The device drivers a configuration names, built from its sections (not started).
+
+One entry per configured device: ``imu`` (VectorNav or WitMotion, by ``[imu] protocol``),
+``gnss`` and ``bumper`` when enabled, ``wheels`` (the CAN decoder: the reference encoder ECU, or a
+vehicle DBC through ``[can.mapping]``) and ``camera``. The configuration is the drivers' own
+config objects, so nothing is mapped by hand here.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from onboard.config import Config
+
+__all__ = ["camera_source", "make_drivers"]
+
+
+def make_drivers(config: Config, sink: Any, *, camera: bool = True, camera_size: tuple[int, int] | None = None) -> dict[str, Any]:
+    """``name -> driver`` for every configured device, each delivering into ``sink``."""
+    from drivers.bumper import BumperDriver
+    from drivers.can_wheels import CanWheelsDriver
+    from drivers.gnss import GnssDriver
+    from drivers.vectornav import VectorNavConfig, VectorNavDriver
+    from drivers.witmotion import WitMotionDriver
+
+    c = config
+    imu_cls = VectorNavDriver if isinstance(c.imu, VectorNavConfig) else WitMotionDriver
+    out: dict[str, Any] = {"imu": imu_cls(c.imu, sink=sink)}
+    if c.gnss is not None:
+        out["gnss"] = GnssDriver(c.gnss, sink=sink)
+    if c.bumper is not None:
+        out["bumper"] = BumperDriver(c.bumper, sink=sink)
+    out["wheels"] = CanWheelsDriver(c.can, sink=sink)
+    if camera:
+        from drivers.camera import CameraDriver
+
+        out["camera"] = CameraDriver(camera_source(c, camera_size), sink=sink)
+    return out
+
+
+def camera_source(config: Config, size: tuple[int, int] | None = None) -> Any:
+    """The frame source of ``[camera] source``: a device index, an image folder or a video."""
+    from drivers.camera import ImageFolderSource, VideoCaptureSource
+
+    src, fps = config.camera.source, config.camera.fps
+    if src.isdigit():
+        w, h = size if size is not None else (None, None)
+        return VideoCaptureSource(int(src), width=w, height=h, fps=fps)
+    if Path(src).is_dir():
+        return ImageFolderSource(src, fps=fps)
+    return VideoCaptureSource(src, fps=fps)
