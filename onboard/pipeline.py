@@ -51,14 +51,13 @@ import torch
 from drivers.messages import BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds
 from estimation.estimator import EstimatorConfig, SpeedPoseEstimator
 from estimation.events import EventDetector
-from estimation.slip import SlipConfig
 from estimation.state import VehicleState
 from inbc import INBC
 from onboard.config import Config
 from onboard.evaluation import Evaluator, FrameTruth
 from onboard.learner import Learner
-from perception.features import FeatureConfig, SuperpixelFeatures, superpixel_features
-from perception.footprint import FootprintConfig, FootprintLabeller
+from perception.features import SuperpixelFeatures, superpixel_features
+from perception.footprint import FootprintLabeller
 from perception.geometry import CameraModel
 from perception.grid import GroundGrid
 from perception.memory import LabelledSample
@@ -126,23 +125,12 @@ class Pipeline:
         self.config = config
         self.camera = camera
         self.stale_after_s = float(stale_after_s)
-        p, lc, v = config.perception, config.learner, config.vehicle
-        self.features_config = FeatureConfig(lbp_interpolation=p.lbp_interpolation, color_backend=p.color_backend)
-        e = config.estimator
-        self.estimator = SpeedPoseEstimator(estimator or EstimatorConfig(
-            track_width=v.track_m, accel_noise=e.accel_noise, gyro_noise=e.gyro_noise,
-            accel_bias_walk=e.accel_bias_walk, gate_probability=e.gate_probability))
-        self.events = EventDetector(SlipConfig(track_width=v.track_m))
-        label_rate = min(config.camera.fps, p.label_fps) if p.label_fps > 0 else config.camera.fps
-        self.labeller = FootprintLabeller(camera, FootprintConfig(
-            length_m=v.length_m, width_m=v.width_m, rear_overhang_m=v.rear_overhang_m,
-            min_coverage=p.min_coverage, event_min_coverage=p.min_coverage,
-            max_distance_m=p.label_max_distance_m, horizon_s=p.label_horizon_s,
-            # at most label_fps frames a second, with 10 % slack so that a camera at exactly that
-            # rate with jittered stamps keeps every frame
-            min_frame_interval_s=0.9 / p.label_fps if p.label_fps > 0 else 0.0,
-            max_frames=max(10, int(p.label_horizon_s * label_rate * 1.5) + 2),
-            horizon_samples=p.horizon_samples, horizon_margin_deg=p.horizon_margin_deg))
+        p, lc = config.perception, config.learner
+        # the rooms' own configs, as the configuration holds them (onboard.config)
+        self.features_config = config.features
+        self.estimator = SpeedPoseEstimator(estimator or config.estimator)
+        self.events = EventDetector(slip=config.slip, bumper=config.bumper_events)
+        self.labeller = FootprintLabeller(camera, config.footprint)
         self.position_bins = p.position_bins
         self.smoothing = p.smoothing
         blocks = self.features_config.block_slices()

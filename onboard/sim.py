@@ -25,6 +25,7 @@ capture schedule (:class:`CaptureSchedule`) and the same frames:
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -75,10 +76,10 @@ class Scene:
 
 
 def default_camera(config: Config) -> CameraModel:
-    from calibration import default_camera_info, default_extrinsics
+    """The configured camera (``onboard.camera_setup.camera_model``)."""
+    from onboard.camera_setup import camera_model
 
-    c = config.camera
-    return CameraModel.from_files(c.camera_info or default_camera_info(), c.extrinsics or default_extrinsics())
+    return camera_model(config)
 
 
 def build_scene(config: Config, textures: TextureSet | None = None, ycor_root: Path | None = None,
@@ -91,9 +92,7 @@ def build_scene(config: Config, textures: TextureSet | None = None, ycor_root: P
     s, v = config.sim, config.vehicle
     world, route = build_route_world(env_length_m=s.env_length_m, speed_mps=s.speed_mps, seed=s.seed)
     camera = camera or default_camera(config)
-    geometry = VehicleGeometry(length_m=v.length_m, width_m=v.width_m, track_m=v.track_m,
-                               wheel_radius_m=v.wheel_radius_m, ticks_per_rev=v.ticks_per_rev)
-    return Scene(world, route, camera, FrameRenderer(camera, world, textures, seed=s.seed), geometry)
+    return Scene(world, route, camera, FrameRenderer(camera, world, textures, seed=s.seed), v)
 
 
 def _render(scene: Scene, truth: VehicleTruth, t: float, frame_id: int,
@@ -324,8 +323,9 @@ class SimulatedVehicle:
 
     def _build(self) -> None:
         from drivers.bumper import BumperConfig as BumperDriverConfig, BumperDriver
-        from drivers.can_wheels import CanWheelsConfig, CanWheelsDriver
-        from drivers.gnss import GnssConfig, GnssDriver
+        from drivers.can_protocol import ENCODER_DBC, ENCODER_MESSAGE
+        from drivers.can_wheels import CanWheelsDriver
+        from drivers.gnss import GnssDriver
         from drivers.vectornav import VectorNavConfig, VectorNavDriver
         from hil_mocks.encoder_ecu import EncoderEcu
         from hil_mocks.faults import Fault, FaultKind, FaultSchedule
@@ -345,36 +345,36 @@ class SimulatedVehicle:
         for dev in devices.values():
             self._closers.append(dev.close)
         self.emulators["imu"] = ImuEmulator(
-            devices["imu"], rate_hz=c.imu.rate_hz,
+            devices["imu"], rate_hz=c.sim.imu_rate_hz,
             accel=lambda t: sensors.imu_device_axes(track.latest)[0],
             gyro=lambda t: sensors.imu_device_axes(track.latest)[1],
             faults=FaultSchedule(imu_faults, seed=1))
         self.emulators["bumper"] = BumperEmulator(
             devices["bumper"], mask=lambda t: int(track.latest.bumper), heartbeat_hz=20.0, rate_hz=50.0,
             faults=FaultSchedule(bumper_faults, seed=2))
-        if c.sim.gnss and c.gnss.enabled:
+        if c.sim.gnss and c.gnss is not None:
             self.emulators["gnss"] = GnssEmulator(
-                devices["gnss"], rate_hz=c.gnss.rate_hz,
+                devices["gnss"], rate_hz=c.sim.gnss_rate_hz,
                 lat=lambda t: sensors.gnss(track.latest)["lat"], lon=lambda t: sensors.gnss(track.latest)["lon"],
                 speed_mps=lambda t: sensors.gnss(track.latest)["speed_mps"],
                 course_deg=lambda t: sensors.gnss(track.latest)["course_deg"])
         v = c.vehicle
-        self.ecu = EncoderEcu(self.channel, speeds=lambda t: track.latest.wheel_mps, rate_hz=c.can.rate_hz,
+        self.ecu = EncoderEcu(self.channel, speeds=lambda t: track.latest.wheel_mps, rate_hz=c.sim.can_rate_hz,
                               ticks_per_rev=float(v.ticks_per_rev), wheel_radius_m=v.wheel_radius_m)
         self._closers.append(self.ecu.close)
 
         sink = self.sink
-        self.drivers["imu"] = VectorNavDriver(VectorNavConfig(port=devices["imu"].path,
-                                                              stale_timeout_s=c.imu.stale_timeout_s), sink=sink)
-        self.drivers["bumper"] = BumperDriver(BumperDriverConfig(port=devices["bumper"].path,
-                                                                 stale_timeout_s=c.bumper.stale_timeout_s,
-                                                                 emit_every_message=True), sink=sink)
+        # the configured drivers' own settings on the emulators' ports and bus; the simulated IMU
+        # speaks VectorNav and the simulated ECU is the reference encoder ECU
+        imu = c.imu if isinstance(c.imu, VectorNavConfig) else VectorNavConfig(port="sim")
+        self.drivers["imu"] = VectorNavDriver(dataclasses.replace(imu, port=devices["imu"].path), sink=sink)
+        bumper = c.bumper or BumperDriverConfig(port="sim", emit_every_message=True)
+        self.drivers["bumper"] = BumperDriver(dataclasses.replace(bumper, port=devices["bumper"].path), sink=sink)
         if "gnss" in self.emulators:
-            self.drivers["gnss"] = GnssDriver(GnssConfig(port=devices["gnss"].path), sink=sink)
-        self.drivers["wheels"] = CanWheelsDriver(CanWheelsConfig(
-            channel=self.channel, interface="virtual", ticks_per_rev=float(v.ticks_per_rev),
-            wheel_radius_m=v.wheel_radius_m, stale_timeout_s=c.can.stale_timeout_s, name="wheels",
-            emit_ticks=False), sink=sink)
+            self.drivers["gnss"] = GnssDriver(dataclasses.replace(c.gnss, port=devices["gnss"].path), sink=sink)
+        self.drivers["wheels"] = CanWheelsDriver(dataclasses.replace(
+            c.can, channel=self.channel, interface="virtual", bus_kwargs={}, dbc=ENCODER_DBC, dbc_strict=True,
+            mapping=None, encoder_message=ENCODER_MESSAGE, emit_ticks=False), sink=sink)
 
     def prerender(self) -> PrerenderedCamera:
         """Render the drive's frames now (``camera_source="prerendered"``; ``start()`` calls it)."""
@@ -449,7 +449,7 @@ class SimulatedVehicle:
 
         c = self.config
         camera = LiveCamera(self.scene, c.sim.camera_fps) if self.camera_source == "live" else None
-        ecu_period = 1.0 / c.can.rate_hz
+        ecu_period = 1.0 / c.sim.can_rate_hz
         next_ecu = 0.0
         garbage = sorted(self.faults.can_garbage)
         rng = random.Random(7)

@@ -92,7 +92,7 @@ def test_learners_hold_the_image_row_block_and_samples_from_above_the_horizon(t3
     st = pipe.stats
     assert st.samples_discarded_stale == 0 and st.samples_above_horizon >= p.horizon_samples * 0.8 * st.frames
     assert st.samples_non_traversable > st.samples_above_horizon  # the events' samples come on top
-    off = Pipeline(config.replace(perception={"horizon_samples": 0, "position_bins": 0}), scene.camera)
+    off = Pipeline(config.replace(footprint={"horizon_samples": 0}, perception={"position_bins": 0}), scene.camera)
     assert off.labeller.config.horizon_samples == 0 and off.feature_dim == pipe.features_config.dim
 
 

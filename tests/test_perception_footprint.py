@@ -23,7 +23,7 @@ PITCH = 17.0
 DIST = (-0.06, 0.01, 0.0, 0.0, 0.0)
 BLOCK = 16  # fabricated superpixels: 16x16 blocks
 CONFIG = FootprintConfig(length_m=0.8, width_m=0.6, rear_overhang_m=0.15, event_length_m=0.5,
-                         min_coverage=0.5, max_distance_m=7.0, horizon_s=10.0, sweep_step_m=0.099)
+                         min_coverage=0.5, max_distance_m=7.0, horizon_s=10.0, sweep_step_m=0.099, horizon_samples=0)
 RECT_X = (-0.15, 0.65)
 HALF_W = 0.3
 TOL_PX = 2
