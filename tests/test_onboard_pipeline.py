@@ -73,24 +73,24 @@ def test_learns_the_new_environment(t3_drive):
 def test_learners_hold_the_image_row_block_and_samples_from_above_the_horizon(t3_drive, config, scene):
     pipe, _, _, _ = t3_drive
     p = config.perception
-    assert p.horizon_samples > 0 and p.position_bins > 0  # the defaults this test is about
+    assert config.footprint.horizon_samples > 0 and p.position_bins > 0  # the defaults this test is about
     D = pipe.features_config.dim + p.position_bins
     for lr in pipe.learners:
         assert lr.memory.features.shape[1] == D == pipe.feature_dim
         np.testing.assert_allclose(lr.memory.features[:, -p.position_bins:].sum(1), 1.0, atol=1e-5)
     # every kept frame gives horizon_samples non-traversable samples, all from superpixels lying
     # mostly above the 5-degree line (where no footprint or event can reach)
-    above = scene.camera.above_horizon_mask(p.horizon_margin_deg)
+    above = scene.camera.above_horizon_mask(config.footprint.horizon_margin_deg)
     lab = pipe.labeller
     fid = lab.frame_ids[-1]
     seg = lab.frame_segments(fid)
     share = np.bincount(seg.ravel(), weights=above.ravel()) / np.bincount(seg.ravel())
     samples = lab.label_above_horizon(fid)
-    assert len(samples) == p.horizon_samples
+    assert len(samples) == config.footprint.horizon_samples
     assert all(s.label == 0 and share[s.segment] >= 0.5 and s.feature.shape == (D,) for s in samples)
     # and they reach the learners (nothing is paused on this drive): 2 per labelled frame at 2 Hz
     st = pipe.stats
-    assert st.samples_discarded_stale == 0 and st.samples_above_horizon >= p.horizon_samples * 0.8 * st.frames
+    assert st.samples_discarded_stale == 0 and st.samples_above_horizon >= config.footprint.horizon_samples * 0.8 * st.frames
     assert st.samples_non_traversable > st.samples_above_horizon  # the events' samples come on top
     off = Pipeline(config.replace(footprint={"horizon_samples": 0}, perception={"position_bins": 0}), scene.camera)
     assert off.labeller.config.horizon_samples == 0 and off.feature_dim == pipe.features_config.dim
