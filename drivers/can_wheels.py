@@ -120,7 +120,7 @@ class SignalMapping:
                                        "WHEEL_SPEED_RL", "WHEEL_SPEED_RR"))   # unit km/h from the DBC
     """
 
-    message: str | int
+    message: str | int = field(metadata={"range": (0, 0x1FFFFFFF)})  # a name, or a frame id
     signals: tuple[str, str, str, str] = field(metadata={"keys": ("fl", "fr", "rl", "rr")})
     unit: str | None = None
     scale: float = field(default=1.0, metadata={"range": (-100.0, 100.0)})
@@ -173,7 +173,7 @@ class CanWheelsConfig:
     """
 
     # metadata: the onboard configuration's keys and physical ranges (``strict`` in the file)
-    channel: str | int = "can0"
+    channel: str | int = field(default="can0", metadata={"range": (0, 1024)})  # a name, or an adapter's index
     interface: str = field(default="socketcan", metadata={"choices": tuple(sorted(can.interfaces.VALID_INTERFACES))})
     bus_kwargs: Mapping[str, Any] = field(default_factory=dict)
     dbc: str | Path = field(default=ENCODER_DBC, metadata={"file": True})
