@@ -186,7 +186,8 @@ class CanWheelsConfig:
     max_abs_omega: float = field(default=400.0, metadata={"range": (1.0, 10_000.0), "unit": "rad/s"})
     max_abs_mps: float = field(default=100.0, metadata={"range": (0.1, 1000.0), "unit": "m/s"})
     emit_ticks: bool = True
-    stale_timeout_s: float = field(default=0.1, metadata={"range": (0.005, 60.0), "unit": "s"})
+    # 10 frames of the reference ECU at 50 Hz: 0.1 s paused labelling on a loaded host's scheduling jitter
+    stale_timeout_s: float = field(default=0.2, metadata={"range": (0.005, 60.0), "unit": "s"})
     poll_s: float = field(default=0.02, metadata={"range": (0.001, 5.0), "unit": "s"})
     queue_size: int = field(default=1024, metadata={"range": (1, 1_000_000)})
     reconnect_initial_s: float = field(default=0.05, metadata={"range": (0.001, 60.0), "unit": "s"})

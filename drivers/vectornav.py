@@ -170,10 +170,11 @@ class ImuLimits:
 class VectorNavConfig(SerialConfig):
     """Serial settings plus the output axes convention and plausibility limits.
 
-    ``stale_timeout_s`` defaults to 0.2 s: the VN-100's async output is 40 Hz by default.
+    ``stale_timeout_s`` defaults to 0.3 s: 12 samples of the VN-100's default 40 Hz async output
+    (0.2 s paused labelling on a loaded host's scheduling jitter).
     """
 
-    stale_timeout_s: float = field(default=0.2, metadata={"range": (0.005, 60.0), "unit": "s"})
+    stale_timeout_s: float = field(default=0.3, metadata={"range": (0.005, 60.0), "unit": "s"})
     frame: Literal["base", "sensor"] = "base"
     limits: ImuLimits = ImuLimits()
 
