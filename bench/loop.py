@@ -46,8 +46,8 @@ def rss_mb() -> float:
 
 
 #: ``--baseline``: the perception of the second session (no horizon samples, no image-row block,
-#: no smoothing of the map)
-BASELINE_PERCEPTION = {"horizon_samples": 0, "position_bins": 0, "smoothing": 0.0}
+#: no smoothing of the map), as section -> key overrides of the configuration
+BASELINE_PERCEPTION = {"footprint": {"horizon_samples": 0}, "perception": {"position_bins": 0, "smoothing": 0.0}}
 
 
 def live(seconds: float, fps: float, camera_source: str = "live", presegment: bool = True,
@@ -59,7 +59,7 @@ def live(seconds: float, fps: float, camera_source: str = "live", presegment: bo
     from onboard.sim import SimulatedVehicle, build_scene
 
     cfg = Config().replace(sim={"env_length_m": 28.0, "camera_fps": fps}, camera={"fps": fps},
-                           perception=perception or {})
+                           **(perception or {}))
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")
     pipe = Pipeline(cfg, scene.camera)
     sink = MessageSink(maxsize=200_000)

@@ -9,6 +9,9 @@ Every mode writes into the output directory (``out/`` by default): the overlay v
 recording (live modes), the model (``model.safetensors``, loadable with ``--model`` at the next
 start) and, when ground truth is present (the simulation), the paper's Figs. 7 and 8, ROC curves
 and ``summary.json``; the summary table is printed at the end.
+
+Exit status 2: a configuration (``--config``, ``onboard/vehicle.example.toml``) or recording that
+cannot be used, printed as one line ``inbc-onboard: error: <file>: <key>: <problem>``.
 """
 from __future__ import annotations
 

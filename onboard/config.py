@@ -259,9 +259,10 @@ class Config:
     grid: GridSection = field(default_factory=GridSection)
     output: OutputSection = field(default_factory=OutputSection)
     sim: SimSection = field(default_factory=SimSection)
-    #: the tables it was built from, before the calibration files were applied (what
-    #: :func:`to_dict` returns, so that a recorded configuration loads to the same one)
-    tables: Mapping[str, Any] | None = field(default=None, compare=False, repr=False, metadata={"toml": False})
+    #: ``[estimator]`` as written, before ``calibration.imu_bias`` was applied (what :func:`to_dict`
+    #: records, so that a recorded configuration loads to the same one)
+    estimator_table: Mapping[str, Any] | None = field(default=None, compare=False, repr=False,
+                                                      metadata={"toml": False})
 
     def replace(self, **sections: Any) -> Config:
         """A copy with whole sections or ``section={"key": value}`` overrides (validated)."""
@@ -290,10 +291,12 @@ def _section_dump(name: str, value: Any) -> Any:
 
 
 def to_dict(cfg: Config) -> dict[str, Any]:
-    """A configuration as the plain tables :func:`config_from_dict` reads (for recording)."""
-    if cfg.tables is not None:
-        return {k: dict(v) if isinstance(v, Mapping) else v for k, v in cfg.tables.items()}
-    return {name: _section_dump(name, getattr(cfg, name)) for name in SECTIONS}
+    """A configuration as the plain tables :func:`config_from_dict` reads (for recording); the
+    calibration files are named, not their applied numbers."""
+    out = {name: _section_dump(name, getattr(cfg, name)) for name in SECTIONS}
+    if cfg.calibration.imu_bias is not None and cfg.estimator_table is not None:
+        out["estimator"] = dict(cfg.estimator_table)
+    return out
 
 
 def _build_section(name: str, table: Any, derived: Mapping[str, Any], ctx: Mapping[str, Any]) -> Any:
@@ -342,12 +345,13 @@ def config_from_dict(data: Mapping[str, Any], *, base_dir: str | Path | None = N
         if name not in sections:
             sections[name] = _build_section(name, data.get(name, {}), derived.get(name, {}), ctx)
     sections["footprint"] = _with_label_frames(sections["footprint"], sections["perception"], sections["camera"])
-    tables = {name: _section_dump(name, value) for name, value in sections.items()}
+    table = None
     if sections["calibration"].imu_bias is not None:
+        table = _section_dump("estimator", sections["estimator"])
         sections["estimator"] = _apply_imu_calibration(sections["estimator"], sections["calibration"].imu_bias)
     _check_devices(sections)
     _check_can(sections["can"])
-    return Config(**sections, tables=tables)
+    return Config(**sections, estimator_table=table)
 
 
 def _with_label_frames(fp: FootprintConfig, p: PerceptionSection, camera: CameraSection) -> FootprintConfig:
