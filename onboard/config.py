@@ -70,6 +70,11 @@ class CameraSection:
 
     source: str = field(default="0", metadata={"doc": "a V4L2 device index, a video file/URL, or a folder of images"})
     fps: float = field(default=5.0, metadata={"range": (0.1, 120.0), "unit": "Hz"})
+    # the camera driver's options (drivers.camera takes them as arguments; the defaults are its own,
+    # tests/test_onboard_config.py checks that they agree)
+    loop: bool = field(default=False, metadata={"doc": "a video file or image folder starts over at its end"})
+    stale_timeout_s: float = field(default=1.0, metadata={"range": (0.01, 60.0), "unit": "s"})
+    max_retries: int = field(default=5, metadata={"range": (0, 1000), "doc": "reopen attempts of a failed device"})
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,7 @@ def make_drivers(config: Config, sink: Any, *, camera: bool = True, camera_size:
     if camera:
         from drivers.camera import CameraDriver
 
-        out["camera"] = CameraDriver(camera_source(c, camera_size), sink=sink)
+        out["camera"] = CameraDriver(camera_source(c, camera_size), sink=sink, stale_timeout_s=c.camera.stale_timeout_s)
     return out
 
 
@@ -42,10 +42,11 @@ def camera_source(config: Config, size: tuple[int, int] | None = None) -> Any:
     """The frame source of ``[camera] source``: a device index, an image folder or a video."""
     from drivers.camera import ImageFolderSource, VideoCaptureSource
 
-    src, fps = config.camera.source, config.camera.fps
+    c = config.camera
+    src, fps = c.source, c.fps
     if src.isdigit():
         w, h = size if size is not None else (None, None)
-        return VideoCaptureSource(int(src), width=w, height=h, fps=fps)
+        return VideoCaptureSource(int(src), width=w, height=h, fps=fps, loop=c.loop, max_retries=c.max_retries)
     if Path(src).is_dir():
-        return ImageFolderSource(src, fps=fps)
-    return VideoCaptureSource(src, fps=fps)
+        return ImageFolderSource(src, fps=fps, loop=c.loop)
+    return VideoCaptureSource(src, fps=fps, loop=c.loop, max_retries=c.max_retries)

@@ -157,6 +157,28 @@ def test_one_declaration_no_default_disagrees():
     assert config_from_dict({}) == cfg
 
 
+def test_camera_keys_agree_with_the_camera_drivers_defaults(tmp_path):
+    import inspect
+
+    from drivers.camera import CameraDriver, ImageFolderSource, VideoCaptureSource
+    from onboard.config_drivers import make_drivers
+
+    cam = Config().camera
+    assert inspect.signature(CameraDriver).parameters["stale_timeout_s"].default == cam.stale_timeout_s
+    assert inspect.signature(VideoCaptureSource).parameters["max_retries"].default == cam.max_retries
+    assert inspect.signature(ImageFolderSource).parameters["loop"].default == cam.loop
+    import cv2
+    import numpy as np
+
+    (tmp_path / "f").mkdir()
+    cv2.imwrite(str(tmp_path / "f" / "0.png"), np.zeros((480, 640, 3), np.uint8))
+    cfg = Config().replace(camera={"source": str(tmp_path / "f"), "loop": True, "stale_timeout_s": 2.5},
+                           gnss={"enabled": False}, bumper={"enabled": False}, perception={"require_fresh": ["imu"]})
+    drivers = make_drivers(cfg, sink=None)
+    assert set(drivers) == {"imu", "wheels", "camera"}
+    assert drivers["camera"].source.loop is True and drivers["camera"]._watchdog.timeout_s == 2.5
+
+
 def test_derived_keys_are_refused_where_they_would_be_declared_twice(tmp_path):
     with pytest.raises(ConfigError, match=r"footprint.length_m: set by vehicle.length_m"):
         _load_with(tmp_path, "[footprint]\nlength_m = 1.2\n")
