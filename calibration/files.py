@@ -261,6 +261,17 @@ def scale_camera_info(info: CameraInfo, width: int, height: int) -> CameraInfo:
                                P=None if info.P is None else to_new @ info.P)
 
 
+def resize_fix(info: CameraInfo, width: int, height: int) -> str:
+    """What to do about frames of ``width`` x ``height`` from a camera calibrated at another size
+    (one line, for an error message): the rule of :func:`scale_camera_info`."""
+    try:
+        scale_camera_info(info, width, height)
+    except ValueError as exc:
+        return "fix:" + str(exc).split("; fix:", 1)[1]
+    return (f"the aspect ratio is the calibration's: start with the intrinsics scaled to {width}x{height} "
+            "(onboard.camera_setup.camera_model(config, frame_size))")
+
+
 def validate_camera_info(info: CameraInfo, source: str = "camera_info") -> None:
     def bad(name: str, problem: str) -> ValueError:
         return ValueError(f"{source}: {name}: {problem}")

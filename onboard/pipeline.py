@@ -180,7 +180,13 @@ class Pipeline:
         shape = (self.camera.height, self.camera.width, 3)
         if not isinstance(frame.image, np.ndarray) or frame.image.shape != shape or frame.image.dtype != np.uint8:
             got = getattr(frame.image, "shape", type(frame.image).__name__)
-            raise ValueError(f"CameraFrame {frame.frame_id}: image must be {shape} uint8 (the calibrated camera's), got {got}")
+            hint = ""
+            if isinstance(got, tuple) and len(got) == 3 and got[2] == 3:  # another size: say what to do
+                from calibration.files import resize_fix
+
+                hint = "; " + resize_fix(self.camera.info, got[1], got[0])
+            raise ValueError(f"CameraFrame {frame.frame_id}: image must be {shape} uint8 (the calibrated camera's), "
+                             f"got {got}{hint}")
         return shape
 
     def segment(self, image: np.ndarray) -> np.ndarray:

@@ -146,3 +146,15 @@ def test_an_image_folder_camera_of_any_size(tmp_path):
     with pytest.raises(ConfigError, match=r"^calibration.camera_info: .*1024x544.*python -m calibration intrinsics"):
         camera_model(cfg, frame_size_of(str(wide)))
     assert frame_size_of("0") is None  # a device: its size is known once open
+
+
+def test_a_frame_of_another_size_is_refused_by_the_pipeline_with_the_fix():
+    from drivers.messages import CameraFrame
+    from onboard.pipeline import Pipeline
+
+    cfg = Config()
+    pipe = Pipeline(cfg, camera_model(cfg))
+    with pytest.raises(ValueError, match=r"got \(544, 1024, 3\); fix: calibrate at 1024x544 with python -m calibration"):
+        pipe.check_image(CameraFrame(t_host=0.0, image=np.zeros((544, 1024, 3), np.uint8), frame_id=3))
+    with pytest.raises(ValueError, match=r"aspect ratio is the calibration's: start with the intrinsics scaled to 1280x960"):
+        pipe.check_image(CameraFrame(t_host=0.0, image=np.zeros((960, 1280, 3), np.uint8), frame_id=4))
