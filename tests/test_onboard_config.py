@@ -74,6 +74,50 @@ def test_example_changes_reach_every_key(tmp_path):
     assert changed > 120
 
 
+#: another valid value for every key that is not a plain number or boolean (those are changed
+#: generically above); the calibration files are in test_onboard_config_calibration.py
+OTHER_VALUES = {
+    "camera.source": '"1"', "imu.port": '"/dev/ttyS1"', "imu.frame": '"sensor"',
+    "imu.limits.temp_c": "[-40.0, 85.0]", "imu.limits.pressure_kpa": "[10.0, 150.0]",
+    "gnss.port": '"/dev/ttyS2"', "gnss.epoch_sentences": '["RMC"]', "bumper.port": '"/dev/ttyS3"',
+    "can.channel": '"vcan0"', "can.interface": '"virtual"', "can.bus_kwargs": "{bitrate = 500000}",
+    "can.dbc": '"DBC"', "can.encoder_message": '"ENCODERS_B"',
+    "estimator.world_frame": '"enu"', "estimator.initial_speed": "1.5",
+    "estimator.imu_to_base": "[[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]",
+    "slip.per": '"side"', "footprint.event_width_m": "0.8", "features.hsv_bins": "[6, 3, 4]",
+    "features.hsv_layout": '"hsv"', "features.lbp_mapping": '"uniform"', "features.lbp_interpolation": '"bilinear"',
+    "features.color_backend": '"kornia"', "perception.superpixel_backend": '"slic"',
+    "perception.require_fresh": '["imu"]', "learner.memories_s": "[10.0]", "learner.representation": '"mean"',
+    "learner.covariance_type": '"full"', "output.directory": '"elsewhere"', "output.model": '"m.safetensors"',
+    "imu.protocol": '"witmotion"', "gnss.enabled": "false", "bumper.enabled": "false",
+}
+
+
+def test_every_other_key_of_the_example_reaches_the_configuration(tmp_path):
+    from drivers.can_protocol import ENCODER_DBC
+
+    dbc = ENCODER_DBC.read_text().replace("WHEEL_ENCODERS", "ENCODERS_B")
+    (tmp_path / "DBC").write_text(ENCODER_DBC.read_text())
+    (tmp_path / "dbc_b.dbc").write_text(dbc)
+    base = to_dict(Config())
+    for key, value in OTHER_VALUES.items():
+        *sections, name = key.split(".")
+        extra = {"can.encoder_message": '\ndbc = "dbc_b.dbc"',
+                 "bumper.enabled": '\n[perception]\nrequire_fresh = ["imu", "wheels"]'}.get(key, "")
+        cfg = _load_with(tmp_path, f"[{'.'.join(sections)}]\n{name} = {value}{extra}\n")
+        assert to_dict(cfg) != base, key
+    written = {k for k in _leaf_keys(tomllib.loads(EXAMPLE.read_text()))
+               if not isinstance(_get(tomllib.loads(EXAMPLE.read_text()), k), (int, float))}
+    assert written - set(OTHER_VALUES) == {"calibration.camera_info", "calibration.extrinsics",
+                                           "calibration.imu_bias", "calibration.wheel_radius", "can.mapping"}
+
+
+def _get(table: dict, key: str):
+    for part in key.split("."):
+        table = table[part]
+    return table
+
+
 def _section_of(text: str, line: str) -> str:
     head = text[: text.index(line + "\n")]
     return re.findall(r"^\[([\w.]+)\]", head, re.M)[-1]
