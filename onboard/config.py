@@ -275,7 +275,13 @@ class Config:
         for name, value in sections.items():
             if name not in data:
                 raise ConfigError(f"unknown section [{name}] (known: {', '.join(sorted(data))})")
-            data[name] = _section_dump(name, value) if dataclasses.is_dataclass(value) else {**data[name], **value}
+            tag = Config.__dataclass_fields__[name].metadata.get("tag")
+            if dataclasses.is_dataclass(value) or value is None:
+                data[name] = _section_dump(name, value)
+            elif tag in value and value[tag] != data[name].get(tag):
+                data[name] = dict(value)  # another variant (e.g. IMU protocol): its own defaults
+            else:
+                data[name] = {**data[name], **value}
         return config_from_dict(data)
 
 

@@ -179,6 +179,9 @@ def test_imu_protocol_selects_the_driver_config(tmp_path):
     assert to_dict(cfg)["imu"]["protocol"] == "witmotion"
     assert config_from_dict(to_dict(cfg)) == cfg
     assert type(Config().imu) is VectorNavConfig
+    assert Config().replace(imu={"protocol": "witmotion", "port": "/dev/ttyS3", "accel_range_g": 8.0}) == cfg
+    assert Config().replace(imu=WitMotionConfig(port="/dev/ttyS3", accel_range_g=8.0)) == cfg
+    assert Config().replace(gnss=None).gnss is None
     with pytest.raises(ConfigError, match=r"imu.protocol: must be one of 'vectornav', 'witmotion'"):
         _load_with(tmp_path, '[imu]\nprotocol = "xsens"\n')
     with pytest.raises(ConfigError, match=r"imu.accel_range_g: unknown key"):
