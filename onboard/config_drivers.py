@@ -10,27 +10,24 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from onboard.config import Config
+from onboard.config import IMU_PROTOCOLS, Config
 
 __all__ = ["camera_source", "make_drivers"]
 
 
 def make_drivers(config: Config, sink: Any, *, camera: bool = True, camera_size: tuple[int, int] | None = None) -> dict[str, Any]:
-    """``name -> driver`` for every configured device, each delivering into ``sink``."""
-    from drivers.bumper import BumperDriver
-    from drivers.can_wheels import CanWheelsDriver
-    from drivers.gnss import GnssDriver
-    from drivers.vectornav import VectorNavConfig, VectorNavDriver
-    from drivers.witmotion import WitMotionDriver
+    """``name -> driver`` for every configured device, each delivering into ``sink``, built through
+    the drivers' registry (``drivers.registry.make_driver``) from the configuration's own objects."""
+    from drivers.registry import make_driver
 
     c = config
-    imu_cls = VectorNavDriver if isinstance(c.imu, VectorNavConfig) else WitMotionDriver
-    out: dict[str, Any] = {"imu": imu_cls(c.imu, sink=sink)}
+    protocol = next(name for name, cls in IMU_PROTOCOLS.items() if type(c.imu) is cls)
+    out: dict[str, Any] = {"imu": make_driver(protocol, c.imu, sink)}
     if c.gnss is not None:
-        out["gnss"] = GnssDriver(c.gnss, sink=sink)
+        out["gnss"] = make_driver("nmea", c.gnss, sink)
     if c.bumper is not None:
-        out["bumper"] = BumperDriver(c.bumper, sink=sink)
-    out["wheels"] = CanWheelsDriver(c.can, sink=sink)
+        out["bumper"] = make_driver("bumper", c.bumper, sink)
+    out["wheels"] = make_driver("can_wheels", c.can, sink)
     if camera:
         from drivers.camera import CameraDriver
 
