@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -343,52 +342,43 @@ class Pipeline:
         return out
 
     def save_model(self, path) -> Path:
-        """Write :meth:`state_dict` as one safetensors file, atomically (temporary file + rename)."""
-        from safetensors.torch import save_file
+        """Write :meth:`state_dict` with :func:`inbc.model_file.save`: safetensors, atomic (fsync'd
+        temporary file, rename, fsync of the folder), checksummed, finite values only, mode from
+        the umask."""
+        from inbc import model_file
 
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        save_file({k: v.contiguous() for k, v in self.state_dict().items()}, str(tmp),
-                  metadata={"learners": ",".join(lr.name for lr in self.learners)})
-        os.chmod(tmp, 0o644)  # safetensors creates 0600; a model is meant to be shared
-        os.replace(tmp, path)
-        return path
+        return model_file.save(path, self.state_dict(), metadata={"learners": ",".join(lr.name for lr in self.learners)})
 
     def load_model(self, path) -> None:
         """Resume from :meth:`save_model`: the projector is fixed, each learner's memory refilled.
 
         Restored samples take the time of the first message fed after loading (they age out of
-        the memory window from then on). Learners absent from the file start empty; a file from
-        another feature layout raises ``ValueError``.
+        the memory window from then on). Learners absent from the file start empty. The file is
+        checked by :func:`inbc.model_file.load` before anything is allocated, then every part
+        against the others (:mod:`onboard.model_io`); any problem raises one
+        ``inbc.model_file.ModelFileError`` (a ``ValueError``) naming the file and the problem, and
+        the pipeline is left unchanged.
         """
-        from safetensors.torch import load_file
+        from inbc.model_file import ModelFileError, load
+        from onboard.model_io import read_learner, read_projector
 
         path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"model file not found: {path}")
-        sd = load_file(str(path))
-        proj = {k.split(".", 1)[1]: v for k, v in sd.items() if k.startswith("projector.")}
-        if not proj:
-            raise ValueError(f"{path}: not an onboard model (no projector)")
-        projector = FeatureProjector.from_state_dict(proj)
+        sd, _ = load(path)
+        projector = read_projector(path, sd)
         if projector.n_features_in_ != self.feature_dim:
-            raise ValueError(f"{path}: model features have {projector.n_features_in_} bins, "
-                             f"this configuration makes {self.feature_dim}")
+            raise ModelFileError(path, f"model features have {projector.n_features_in_} bins, "
+                                       f"this configuration makes {self.feature_dim}")
+        restore = []
+        for lr in self.learners:
+            part = read_learner(path, sd, lr.name, self.feature_dim, projector.n_components)
+            if part is not None:
+                model, mem = part
+                restore.append((lr, model, mem["features"], mem["labels"], mem["keys"], mem["frames"]))
         self.projector = projector
         self._warmup_left = 0
-        self._restore = []
-        for lr in self.learners:
-            pre = f"{lr.name}."
-            inbc_sd = {k[len(pre) + 5:]: v for k, v in sd.items() if k.startswith(pre + "inbc.")}
-            if not inbc_sd:
-                continue
-            model = INBC().load_state_dict(inbc_sd)
-            feats = sd[pre + "memory.features"].numpy()
-            labels = sd[pre + "memory.labels"].numpy()
-            keys = sd[pre + "memory.keys"].numpy()
-            frames = sd[pre + "memory.frames"].numpy()
-            self._restore.append((lr, model, feats, labels, keys, frames))
+        self._restore = restore
 
     def _restore_memory(self, t: float) -> None:
         for lr, model, feats, labels, keys, frames in self._restore:
