@@ -46,6 +46,7 @@ from estimation.estimator import EstimatorConfig
 from estimation.events import BumperConfig as BumperEventConfig
 from estimation.slip import SlipConfig
 from estimation.vehicle import VehicleGeometry
+from onboard import config_legacy
 from onboard.config_loader import ConfigError, build, dump, read_tables
 from perception.features import FeatureConfig
 from perception.footprint import FootprintConfig
@@ -336,11 +337,20 @@ def _build_section(name: str, table: Any, derived: Mapping[str, Any], ctx: Mappi
     return build(type(base), table, name, base=base, derived=derived, ctx=ctx)
 
 
-def config_from_dict(data: Mapping[str, Any], *, base_dir: str | Path | None = None) -> Config:
+def config_from_dict(data: Mapping[str, Any], *, base_dir: str | Path | None = None,
+                     legacy: bool = False) -> Config:
     """Build and validate a :class:`Config` from nested mappings (the file's tables); relative
-    calibration and DBC paths are taken from ``base_dir``."""
+    calibration and DBC paths are taken from ``base_dir``. ``legacy``: keys of earlier layouts
+    (a recording's configuration) are read at their new place (``onboard.config_legacy``);
+    otherwise such a key is refused with the key it moved to."""
     if not isinstance(data, Mapping):
         raise ConfigError(f"configuration must be a table, got {type(data).__name__}")
+    if legacy:
+        data = config_legacy.upgrade(data)
+    for table, section in data.items():
+        for key in section if isinstance(section, Mapping) else ():
+            if (new := config_legacy.moved_to(f"{table}.{key}")) is not None:
+                raise ConfigError(f"{table}.{key}: moved to {new}")
     for key in data:
         if key not in SECTIONS:
             raise ConfigError(f"unknown section [{key}] (known: {', '.join(SECTIONS)})")

@@ -71,3 +71,40 @@ def test_learning_estimation_and_vision_do_not_know_each_other(room):
         others -= {"estimation"}  # footprint labelling consumes the vehicle state
     for path in (ROOT / room).rglob("*.py"):
         assert not ({r for r, _ in imported_rooms(path)} & others), path
+
+
+PRODUCT = ("drivers", "estimation", "perception", "inbc", "calibration", "datasets", "hil_mocks", "onboard")
+LIMITS = {"file": 600, "class": 400, "function": 60}
+
+
+def _body_lines(node: ast.AST) -> int:
+    """Lines of a def or class, its docstring left out."""
+    n = node.end_lineno - node.lineno + 1
+    first = node.body[0] if node.body else None
+    if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(first.value.value, str):
+        n -= first.end_lineno - first.lineno + 1
+    return n
+
+
+def _has_reason(lines: list[str], node: ast.AST) -> bool:
+    """A ``# long: why`` comment on the line of the def or the line above it."""
+    here = lines[node.lineno - 1]
+    above = lines[node.lineno - 2] if node.lineno >= 2 else ""
+    return "# long:" in here or above.strip().startswith("# long:")
+
+
+def test_no_file_class_or_function_is_too_long_without_a_reason():
+    too_long = []
+    for room in PRODUCT:
+        for path in sorted((ROOT / room).rglob("*.py")):
+            text = path.read_text()
+            lines = text.splitlines()
+            rel = path.relative_to(ROOT)
+            if len(lines) > LIMITS["file"]:
+                too_long.append(f"{rel}: {len(lines)} lines")
+            for node in ast.walk(ast.parse(text)):
+                kind = "class" if isinstance(node, ast.ClassDef) else \
+                    "function" if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) else None
+                if kind and _body_lines(node) > LIMITS[kind] and not _has_reason(lines, node):
+                    too_long.append(f"{rel}:{node.lineno} {kind} {node.name}: {_body_lines(node)} lines")
+    assert not too_long, "\n".join(too_long)

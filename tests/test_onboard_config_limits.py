@@ -141,3 +141,16 @@ def test_a_separate_process_exits_2_without_a_traceback(tmp_path):
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert proc.stderr.strip() == f"inbc-onboard: error: {tmp_path / 'none.toml'}: configuration file not found"
+
+
+def test_a_moved_key_is_refused_with_its_new_place_and_read_from_old_recordings():
+    from onboard.config import config_from_dict
+
+    with pytest.raises(ConfigError, match=r"perception\.label_horizon_s: moved to footprint\.horizon_s"):
+        config_from_dict({"perception": {"label_horizon_s": 4.0}})
+    old = {"perception": {"label_horizon_s": 4.0, "min_coverage": 0.7, "color_backend": "kornia"},
+           "camera": {"camera_info": ""}, "imu": {"rate_hz": 50.0}}
+    cfg = config_from_dict(old, legacy=True)
+    assert cfg.footprint.horizon_s == 4.0
+    assert cfg.footprint.min_coverage == cfg.footprint.event_min_coverage == 0.7
+    assert cfg.features.color_backend == "kornia" and cfg.sim.imu_rate_hz == 50.0
