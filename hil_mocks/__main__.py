@@ -55,7 +55,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         endpoints = hil.endpoints()
         for name, where in endpoints.items():
-            if name != "vehicle":
+            if name not in ("vehicle", "sim"):
                 print(f"{name} " + " ".join(f"{k}={v}" for k, v in where.items()), flush=True)
         if args.print_config:
             fmt = "json" if args.print_config.endswith(".json") else "toml"

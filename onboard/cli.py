@@ -80,7 +80,7 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
     use_faults = cfg.sim.faults if faults is None else faults
     vehicle = SimulatedVehicle(scene, cfg, sink, faults=SimFaults.default_for(drive_s) if use_faults else None,
                                max_duration_s=drive_s, seed=cfg.sim.seed)
-    names = ["imu", "bumper", "wheels", *(["gnss"] if cfg.sim.gnss and cfg.gnss.enabled else []), "camera"]
+    names = ["imu", "bumper", "wheels", *(["gnss"] if cfg.sim.gnss and cfg.gnss is not None else []), "camera"]
     devices = LiveDevices(
         names=names, required=[d for d in required_devices(cfg) if d in names],
         start=vehicle.start, stop=vehicle.stop, done=vehicle.done.is_set,
@@ -138,11 +138,11 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
 
     from drivers.base import MessageSink
     from onboard.preflight import check_devices, silence_hint
-    from onboard.wiring import build_drivers, camera_model, device_targets, required_devices
+    from onboard.wiring import build_drivers, device_targets, required_devices, vehicle_camera
 
     torch.set_num_threads(1)
     stop = stop if stop is not None else threading.Event()
-    camera = camera_model(cfg)
+    camera = vehicle_camera(cfg)
     pipeline = _pipeline(cfg, camera, model, resumed)
     sink = MessageSink(maxsize=200_000)
     drivers = build_drivers(cfg, sink, camera=camera)

@@ -25,6 +25,7 @@ capture schedule (:class:`CaptureSchedule`) and the same frames:
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -46,7 +47,7 @@ from onboard.wiring import build_drivers, camera_model
 from perception.geometry import CameraModel
 
 __all__ = ["CAMERA_SOURCES", "CaptureSchedule", "LiveCamera", "PrerenderedCamera", "PrerenderedFrame", "Scene",
-           "SimulatedVehicle", "build_scene", "direct_drive", "frame_truth", "light_at", "start_vehicle"]
+           "SimulatedVehicle", "build_scene", "emulated", "direct_drive", "frame_truth", "light_at", "start_vehicle"]
 
 
 def light_at(t: float) -> float:
@@ -76,8 +77,29 @@ class Scene:
 
 
 def default_camera(config: Config) -> CameraModel:
-    """The camera of ``config`` (:func:`onboard.wiring.camera_model`; kept for callers of this name)."""
+    """The configured camera (:func:`onboard.wiring.camera_model`)."""
     return camera_model(config)
+
+
+def emulated(config: Config, ports: dict[str, str], channel: str, *, gnss: bool = True) -> Config:
+    """``config`` as the simulated vehicle's devices need it: the serial devices on the emulators'
+    ``ports`` (by device name), the IMU a VN-100, the bumper on (its own settings, or the
+    defaults), GNSS on when ``gnss``, the wheels the reference encoder ECU on python-can's
+    ``virtual`` bus ``channel``. Every other setting of those sections is the configuration's."""
+    from drivers.bumper import BumperConfig
+    from drivers.can_protocol import ENCODER_DBC, ENCODER_MESSAGE
+    from drivers.gnss import GnssConfig
+    from drivers.vectornav import VectorNavConfig
+
+    c = config
+    imu = c.imu if isinstance(c.imu, VectorNavConfig) else VectorNavConfig(port=ports["imu"])
+    bumper = c.bumper or BumperConfig(port=ports["bumper"], emit_every_message=True)
+    nmea = (c.gnss or GnssConfig(port=ports["gnss"])) if gnss else None
+    return dataclasses.replace(
+        c, imu=dataclasses.replace(imu, port=ports["imu"]), bumper=dataclasses.replace(bumper, port=ports["bumper"]),
+        gnss=dataclasses.replace(nmea, port=ports["gnss"]) if nmea is not None else None,
+        can=dataclasses.replace(c.can, channel=channel, interface="virtual", bus_kwargs={}, dbc=ENCODER_DBC,
+                                dbc_strict=True, mapping=None, encoder_message=ENCODER_MESSAGE, emit_ticks=False))
 
 
 def build_scene(config: Config, textures: TextureSet | None = None, ycor_root: Path | None = None,
@@ -90,9 +112,7 @@ def build_scene(config: Config, textures: TextureSet | None = None, ycor_root: P
     s, v = config.sim, config.vehicle
     world, route = build_route_world(env_length_m=s.env_length_m, speed_mps=s.speed_mps, seed=s.seed)
     camera = camera or default_camera(config)
-    geometry = VehicleGeometry(length_m=v.length_m, width_m=v.width_m, track_m=v.track_m,
-                               wheel_radius_m=v.wheel_radius_m, ticks_per_rev=v.ticks_per_rev)
-    return Scene(world, route, camera, FrameRenderer(camera, world, textures, seed=s.seed), geometry)
+    return Scene(world, route, camera, FrameRenderer(camera, world, textures, seed=s.seed), v)
 
 
 def _render(scene: Scene, truth: VehicleTruth, t: float, frame_id: int,
@@ -340,29 +360,27 @@ class SimulatedVehicle:
         for dev in devices.values():
             self._closers.append(dev.close)
         self.emulators["imu"] = ImuEmulator(
-            devices["imu"], rate_hz=c.imu.rate_hz,
+            devices["imu"], rate_hz=c.sim.imu_rate_hz,
             accel=lambda t: sensors.imu_device_axes(track.latest)[0],
             gyro=lambda t: sensors.imu_device_axes(track.latest)[1],
             faults=FaultSchedule(imu_faults, seed=1))
         self.emulators["bumper"] = BumperEmulator(
             devices["bumper"], mask=lambda t: int(track.latest.bumper), heartbeat_hz=20.0, rate_hz=50.0,
             faults=FaultSchedule(bumper_faults, seed=2))
-        if c.sim.gnss and c.gnss.enabled:
+        if c.sim.gnss and c.gnss is not None:
             self.emulators["gnss"] = GnssEmulator(
-                devices["gnss"], rate_hz=c.gnss.rate_hz,
+                devices["gnss"], rate_hz=c.sim.gnss_rate_hz,
                 lat=lambda t: sensors.gnss(track.latest)["lat"], lon=lambda t: sensors.gnss(track.latest)["lon"],
                 speed_mps=lambda t: sensors.gnss(track.latest)["speed_mps"],
                 course_deg=lambda t: sensors.gnss(track.latest)["course_deg"])
         v = c.vehicle
-        self.ecu = EncoderEcu(self.channel, speeds=lambda t: track.latest.wheel_mps, rate_hz=c.can.rate_hz,
+        self.ecu = EncoderEcu(self.channel, speeds=lambda t: track.latest.wheel_mps, rate_hz=c.sim.can_rate_hz,
                               ticks_per_rev=float(v.ticks_per_rev), wheel_radius_m=v.wheel_radius_m)
         self._closers.append(self.ecu.close)
 
-        # the drivers are wired as on a real vehicle (onboard.wiring), only the ports and the bus differ
-        ports = {"imu": {"port": devices["imu"].path}, "bumper": {"port": devices["bumper"].path},
-                 "gnss": {"port": devices["gnss"].path, "enabled": "gnss" in self.emulators},
-                 "can": {"interface": "virtual", "channel": self.channel}}
-        self.drivers.update(build_drivers(c.replace(**ports), self.sink))
+        # the drivers are wired as on a real vehicle (onboard.wiring); only the configuration differs
+        ports = {name: dev.path for name, dev in devices.items()}
+        self.drivers.update(build_drivers(emulated(c, ports, self.channel, gnss="gnss" in self.emulators), self.sink))
 
     def prerender(self) -> PrerenderedCamera:
         """Render the drive's frames now (``camera_source="prerendered"``; ``start()`` calls it)."""
@@ -437,7 +455,7 @@ class SimulatedVehicle:
 
         c = self.config
         camera = LiveCamera(self.scene, c.sim.camera_fps) if self.camera_source == "live" else None
-        ecu_period = 1.0 / c.can.rate_hz
+        ecu_period = 1.0 / c.sim.can_rate_hz
         next_ecu = 0.0
         garbage = sorted(self.faults.can_garbage)
         rng = random.Random(7)

@@ -39,8 +39,8 @@ def test_systemd_analyze_verifies_the_unit():
 
 def test_the_service_configuration_loads_with_the_udev_names():
     data = tomllib.loads((DEPLOY / "vehicle.toml").read_text())
-    assert data["camera"].pop("camera_info").startswith("/etc/inbc/")  # files of the vehicle, absent here
-    assert data["camera"].pop("extrinsics").startswith("/etc/inbc/")
+    assert data["calibration"].pop("camera_info").startswith("/etc/inbc/")  # files of the vehicle, absent here
+    assert data["calibration"].pop("extrinsics").startswith("/etc/inbc/")
     cfg = config_from_dict(data)
     rules = (DEPLOY / "99-inbc-serial.rules").read_text()
     for port in (cfg.imu.port, cfg.gnss.port, cfg.bumper.port):
