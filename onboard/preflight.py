@@ -75,6 +75,7 @@ def silence_hint(target: DeviceTarget, config: Config) -> str:
                 "shows the traffic; can.dbc must describe its frames")
     if target.kind == "camera":
         return "check camera.source delivers frames (v4l2-ctl --list-formats-ext; a folder of images)"
-    baud = {"imu": config.imu.baudrate, "bumper": config.bumper.baudrate, "gnss": config.gnss.baudrate}.get(target.device)
+    section = getattr(config, target.device, None)
+    baud = getattr(section, "baudrate", None)
     return (f"check {target.device}.baudrate ({baud}), the cable, and that the device sends its sentences "
             "(e.g. cat the port)")

@@ -92,11 +92,11 @@ def build_drivers(config: Config, sink: MessageSink | None, *, camera: CameraMod
     c = config
     out: dict[str, Driver] = {"imu": make_driver("vectornav" if isinstance(c.imu, VectorNavConfig) else "witmotion",
                                                  c.imu, sink)}
-    if c.gnss is not None:
-        out["gnss"] = make_driver("nmea", c.gnss, sink)
     if c.bumper is not None:
         out["bumper"] = make_driver("bumper", c.bumper, sink)
     out["wheels"] = make_driver("can_wheels", c.can, sink)
+    if c.gnss is not None:
+        out["gnss"] = make_driver("nmea", c.gnss, sink)
     if camera is not None:
         from drivers.camera import CameraDriver
 
