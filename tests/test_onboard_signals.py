@@ -88,3 +88,21 @@ checkpoint_s = 2.0
         rep_out, rep_err = rep.communicate(timeout=300)
         assert rep.returncode == 0, rep_err
         assert json.loads((tmp_path / "replay" / "summary.json").read_text())["frames"] == summary["frames"]
+        _replay_stopped_by_sigterm(out / "drive.mcap", tmp_path / "replay-stopped", summary["frames"])
+
+
+def _replay_stopped_by_sigterm(recording, out, frames: int) -> None:
+    """SIGTERM in ``replay`` (in this process, so the signal lands mid-replay) finishes it too."""
+    from onboard.cli import main
+
+    previous = signal.signal(signal.SIGTERM, lambda *_: None)  # a late signal must not end pytest
+    timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGTERM))
+    try:
+        timer.start()
+        code = main(["replay", str(recording), "--out", str(out), "--no-video"])
+    finally:
+        timer.cancel()
+        timer.join()
+        signal.signal(signal.SIGTERM, previous)
+    assert code == 128 + signal.SIGTERM
+    assert 0 < json.loads((out / "summary.json").read_text())["frames"] < frames
