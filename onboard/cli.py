@@ -3,7 +3,13 @@
     python -m onboard                       # = sim: the simulated drive (T1, T2, T3 and back)
     python -m onboard sim [--duration S] [--camera-fps F] [--model M] [--out DIR] [--config TOML]
     python -m onboard run --config vehicle.toml [--model M] [--duration S]
-    python -m onboard replay RECORDING [--out DIR]
+    python -m onboard replay RECORDING [PART ...] [--out DIR] [--no-video] [--live [HOST:PORT]]
+    python -m onboard replay BAG --topics FILE.toml   # a rosbag2 (see docs/recording.md)
+    python -m onboard export-ros2 RECORDING OUT        # a recording as a rosbag2 (MCAP, CDR)
+
+``--live [HOST:PORT]`` (sim, run, replay; default 127.0.0.1:8765) serves the run to Foxglove
+(WebSocket) while it is recorded. Exit codes: 0 done, 2 refused (one line on stderr), 3 a
+truncated recording replayed as far as it goes (``onboard.replay``).
 
 Every mode writes into the output directory (``out/`` by default): the overlay video, the MCAP
 recording (live modes), the model (``model.safetensors``, loadable with ``--model`` at the next
@@ -19,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from onboard.config import Config, config_from_dict, load_config, to_dict
+from onboard.config import Config, load_config
 
 __all__ = ["main", "replay", "run_sim"]
 
@@ -71,14 +77,15 @@ def _finish(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[str, Any]
     return summary
 
 
-def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None) -> dict[str, Any]:
+def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None,
+            live: tuple[str, int] | None = None) -> dict[str, Any]:
     """The simulated drive over the real drivers; returns the summary (also in ``summary.json``)."""
     import torch
 
     from drivers.base import MessageSink
     from onboard.outputs import RunOutputs
     from onboard.pipeline import Pipeline
-    from onboard.recording import Recorder
+    from onboard.recording import recorder_for
     from onboard.runtime import Runtime
     from onboard.sim import SimFaults, SimulatedVehicle, build_scene
 
@@ -96,8 +103,7 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
         pipeline.load_model(model)
         _log(f"model loaded from {model}")
     sink = MessageSink(maxsize=200_000)
-    recorder = Recorder(out_dir / "drive.mcap", metadata={"config": json.dumps(to_dict(cfg)), "mode": "sim"}) \
-        if cfg.output.record else None
+    recorder = recorder_for(cfg, out_dir, "sim", scene.camera, live)
     outputs = RunOutputs(out_dir, [lr.name for lr in pipeline.learners], video=cfg.output.video,
                          video_every=cfg.output.video_every, fps=cfg.sim.camera_fps)
     use_faults = cfg.sim.faults if faults is None else faults
@@ -121,47 +127,20 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
         "latency_ms_median": round(1e3 * lat[len(lat) // 2], 1) if lat else None,
         "drivers": {n: d.stats.snapshot() for n, d in vehicle.drivers.items()},
         "faults": vehicle.injected,
-        "recording": str(recorder.path) if recorder is not None else None,
+        "recording": [str(p) for p in recorder.paths] if recorder is not None else None,
     }
     return _finish(pipeline, outputs, out_dir, cfg, extra)
 
 
-def replay(recording: str | Path, out_dir: str | Path | None = None, *, model: str | None = None,
-           collect: list | None = None) -> dict[str, Any]:
-    """Feed a recording's inputs to a fresh pipeline (its recorded configuration); same outputs."""
-    import torch
+def replay(recording, out_dir: str | Path | None = None, **kw: Any) -> dict[str, Any]:
+    """:func:`onboard.replay.replay` (a recording's inputs fed to a fresh pipeline)."""
+    from onboard.replay import replay as _replay
 
-    from onboard.outputs import RunOutputs
-    from onboard.pipeline import Pipeline
-    from onboard.recording import read_inputs, read_metadata
-    from onboard.runtime import process
-    from onboard.sim import default_camera
-
-    torch.set_num_threads(1)
-    meta = read_metadata(recording)
-    cfg = config_from_dict(json.loads(meta["config"])) if "config" in meta else Config()
-    out = Path(out_dir) if out_dir is not None else Path(cfg.output.directory) / "replay"
-    cfg = cfg.replace(output={"directory": str(out)})
-    out.mkdir(parents=True, exist_ok=True)
-    pipeline = Pipeline(cfg, default_camera(cfg))
-    if model:
-        pipeline.load_model(model)
-    outputs = RunOutputs(out, [lr.name for lr in pipeline.learners], video=cfg.output.video,
-                         video_every=cfg.output.video_every, fps=cfg.camera.fps if meta.get("mode") != "sim" else cfg.sim.camera_fps)
-    start = time.monotonic()
-    last_report = start
-    for msg in read_inputs(recording):
-        outs = process(pipeline, msg, None, outputs)
-        if collect is not None:
-            collect.extend(outs)
-        if time.monotonic() - last_report > 5.0:
-            last_report = time.monotonic()
-            _log(f"replay: {outputs.frames} frames, {pipeline.stats.messages} messages")
-    return _finish(pipeline, outputs, out, cfg, {"mode": "replay", "recording": str(recording),
-                                                  "wall_s": round(time.monotonic() - start, 1)})
+    return _replay(recording, out_dir, **kw)
 
 
-def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None = None) -> dict[str, Any]:
+def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None = None,
+                live: tuple[str, int] | None = None) -> dict[str, Any]:
     """The loop on real hardware: the configured ports, CAN bus and camera, until Ctrl-C."""
     import torch
 
@@ -173,7 +152,7 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     from drivers.vectornav import VectorNavConfig, VectorNavDriver
     from onboard.outputs import RunOutputs
     from onboard.pipeline import Pipeline
-    from onboard.recording import Recorder
+    from onboard.recording import recorder_for
     from onboard.runtime import Runtime
     from onboard.sim import default_camera
 
@@ -203,8 +182,7 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     source = (VideoCaptureSource(int(src), width=camera.width, height=camera.height, fps=c.camera.fps) if src.isdigit()
               else ImageFolderSource(src, fps=c.camera.fps) if Path(src).is_dir() else VideoCaptureSource(src, fps=c.camera.fps))
     drivers.append(CameraDriver(source, sink=sink))
-    recorder = Recorder(out_dir / "drive.mcap", metadata={"config": json.dumps(to_dict(cfg)), "mode": "run"}) \
-        if cfg.output.record else None
+    recorder = recorder_for(cfg, out_dir, "run", camera, live)
     outputs = RunOutputs(out_dir, [lr.name for lr in pipeline.learners], video=cfg.output.video,
                          video_every=cfg.output.video_every, fps=c.camera.fps)
     runtime = Runtime(pipeline, sink, recorder=recorder, outputs=outputs)
@@ -237,11 +215,18 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--config", required=True, help="vehicle.toml (see onboard/vehicle.example.toml)")
     run.add_argument("--duration", type=float, help="stop after this many seconds (default: Ctrl-C)")
     rep = sub.add_parser("replay", help="feed a recording to a fresh pipeline: the same outputs")
-    rep.add_argument("recording", help="an MCAP file written by sim or run")
+    rep.add_argument("recording", nargs="+", help="an MCAP file written by sim or run (or its parts, in order), "
+                     "or a rosbag2 folder with --topics")
+    rep.add_argument("--topics", help="TOML mapping a rosbag2's topics to the inputs (docs/recording.md)")
+    exp = sub.add_parser("export-ros2", help="write a recording as a rosbag2 (MCAP storage, CDR)")
+    exp.add_argument("recording", help="an MCAP file written by sim or run")
+    exp.add_argument("bag", help="the rosbag2 folder to create")
     for p in (sim, run, rep):
         p.add_argument("--out", help="output directory (default: out/, replay: out/replay/)")
         p.add_argument("--model", help="start from a model saved by an earlier run (model.safetensors)")
         p.add_argument("--no-video", action="store_true", help="do not write the overlay video")
+        p.add_argument("--live", nargs="?", const="", metavar="HOST:PORT",
+                       help="serve the run to Foxglove over WebSocket (default 127.0.0.1:8765)")
     for p in (sim, run):
         p.add_argument("--no-record", action="store_true", help="do not write the MCAP recording")
     return ap
@@ -252,12 +237,23 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:  # the embedded default
         args = _parser().parse_args(["sim", *(argv or [])])
     try:
+        live = None
+        if getattr(args, "live", None) is not None:
+            from onboard.sinks import parse_live
+
+            live = parse_live(args.live)
         if args.command == "replay":
-            replay(args.recording, args.out, model=args.model)
+            summary = replay(args.recording, args.out, model=args.model, video=False if args.no_video else None,
+                             topics=args.topics, live=live)
+            return 3 if summary["truncated"] else 0
+        if args.command == "export-ros2":
+            from onboard.ros2 import export_ros2
+
+            export_ros2(args.recording, args.bag)
         elif args.command == "run":
-            run_vehicle(_base_config(args), model=args.model, duration=args.duration)
+            run_vehicle(_base_config(args), model=args.model, duration=args.duration, live=live)
         else:
-            run_sim(_base_config(args), model=args.model, faults=not args.no_faults)
+            run_sim(_base_config(args), model=args.model, faults=not args.no_faults, live=live)
     except ValueError as exc:
         print(f"inbc-onboard: error: {exc}", file=sys.stderr)
         return 2

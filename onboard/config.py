@@ -295,12 +295,17 @@ class OutputSection:
     video: bool = True
     video_every: int = 1  # write every n-th processed frame to the overlay video
     model: str = "model.safetensors"  # saved at the end, inside ``directory`` unless absolute
+    record_split_mb: float = 0.0  # start a new recording part at this size (0: one file)
+    record_split_s: float = 0.0  # start a new recording part after this many seconds (0: one file)
+    record_min_free_mb: float = 200.0  # stop recording (and say so) when the disk has less free
 
     def check(self, p: str) -> None:
         if not self.directory:
             raise ValueError(f"{p}.directory must be non-empty")
         if self.video_every < 1:
             raise ValueError(f"{p}.video_every must be >= 1, got {self.video_every}")
+        for key in ("record_split_mb", "record_split_s", "record_min_free_mb"):
+            _non_negative(f"{p}.{key}", getattr(self, key))
 
 
 @dataclass(frozen=True)

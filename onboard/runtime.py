@@ -34,7 +34,7 @@ import torch
 from drivers.base import MessageSink
 from drivers.messages import CameraFrame
 from onboard.outputs import RunOutputs
-from onboard.pipeline import FrameMetrics, FrameResult, FrameTruth, Pipeline
+from onboard.pipeline import FrameResult, FrameTruth, Pipeline
 from onboard.recording import Recorder, decode_jpeg, encode_jpeg
 
 __all__ = ["Runtime", "RuntimeStats", "presegment", "process"]
@@ -73,13 +73,7 @@ def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: Ru
     for out in outs:
         view = outputs.add(out) if outputs is not None else None
         if recorder is not None:
-            if isinstance(out, FrameResult):
-                g = pipeline.config.grid
-                recorder.write_grid(out, g.x_min_m, g.y_half_m, g.resolution_m)
-                if view is not None:
-                    recorder.write_overlay(out.t, view)
-            elif isinstance(out, FrameMetrics):
-                recorder.write_metrics(out)
+            recorder.write_outputs([out], pipeline, view)
     return outs
 
 

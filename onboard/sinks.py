@@ -1,0 +1,163 @@
+"""Where a run's messages go: an MCAP file and, with ``--live``, the Foxglove WebSocket server.
+
+Both are sinks of one ``foxglove.Context`` (foxglove-sdk): a message logged on a channel reaches
+the file and every connected Foxglove client at once. The file is written by the SDK's MCAP writer
+(LZ4 chunks, which the ``mcap`` Python reader decodes without extra packages; chunk CRCs, summary
+and footer), and
+
+- is split into parts by size (``split_bytes``) or duration (``split_s``): ``drive-000.mcap``,
+  ``drive-001.mcap``, ... each a complete recording with the same metadata and its ``part`` index;
+- stops before the disk fills: when the free space of its folder drops below ``min_free_bytes``
+  the file is closed (a valid recording up to that point) and ``on_warning`` says so; the live
+  view, if any, goes on.
+"""
+from __future__ import annotations
+
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import foxglove
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+__all__ = ["Sinks", "parse_live", "DEFAULT_LIVE_PORT"]
+
+DEFAULT_LIVE_PORT = 8765
+
+
+def parse_live(spec: str | None) -> tuple[str, int]:
+    """``HOST:PORT``, ``HOST`` or ``:PORT`` (empty parts: 127.0.0.1 and 8765) -> ``(host, port)``."""
+    spec = (spec or "").strip()
+    host, sep, port = spec.rpartition(":") if ":" in spec else (spec, "", "")
+    host = host or "127.0.0.1"
+    try:
+        p = int(port) if port else DEFAULT_LIVE_PORT
+    except ValueError:
+        raise ValueError(f"--live: expected HOST:PORT, got {spec!r}") from None
+    if not 0 <= p <= 65535:
+        raise ValueError(f"--live: port must be 0..65535, got {p}")
+    return host, p
+
+
+def _disk_free(path: Path) -> int:
+    return shutil.disk_usage(path).free
+
+
+class Sinks:
+    """A foxglove context with an MCAP file (optional) and a live server (optional).
+
+    Args:
+        path: the MCAP file (``None``: no file); with splitting, parts are named after it.
+        live: ``(host, port)`` of the WebSocket server (port 0: any free port), or ``None``.
+        metadata: written as the ``inbc`` metadata record at the start of every part.
+        split_bytes, split_s: start a new part when the current one reaches this size or span
+            (``None``: never).
+        min_free_bytes: stop recording when the disk has less free space than this.
+        on_warning: called with one line when the file stops (disk nearly full).
+        disk_free: bytes free on the file system of a folder (a test can fake a full disk).
+    """
+
+    #: how often (host seconds) the file's size and the free space are looked at
+    CHECK_EVERY_S = 0.25
+
+    def __init__(self, path: str | Path | None, *, live: tuple[str, int] | None = None,
+                 metadata: dict[str, str] | None = None, split_bytes: int | None = None,
+                 split_s: float | None = None, min_free_bytes: int = 0,
+                 on_warning: Callable[[str], None] | None = None,
+                 disk_free: Callable[[Path], int] = _disk_free, clock: Callable[[], float] = time.monotonic) -> None:
+        self.context = foxglove.Context()
+        self.base_path = Path(path) if path is not None else None
+        self.metadata = dict(metadata or {})
+        self.split_bytes, self.split_s = split_bytes, split_s
+        self.min_free_bytes = int(min_free_bytes)
+        self.on_warning = on_warning or (lambda line: None)
+        self._disk_free, self._clock = disk_free, clock
+        self.paths: list[Path] = []
+        self.stopped: str | None = None  # why the file stopped early, if it did
+        self._writer: Any = None
+        self._part_started = 0.0
+        self._next_check = 0.0
+        self._channels: dict[str, Any] = {}
+        if self.base_path is not None:
+            self.base_path.parent.mkdir(parents=True, exist_ok=True)
+            if not self._room_left():
+                self._stop()
+            else:
+                self._open_part()
+        self.server = None
+        if live is not None:
+            host, port = live
+            self.server = foxglove.start_server(name="inbc-onboard", host=host, port=port, context=self.context)
+
+    @property
+    def recording(self) -> bool:
+        return self._writer is not None
+
+    @property
+    def live_port(self) -> int | None:
+        return self.server.port if self.server is not None else None
+
+    def _part_path(self, index: int) -> Path:
+        assert self.base_path is not None
+        if self.split_bytes is None and self.split_s is None:
+            return self.base_path
+        return self.base_path.with_name(f"{self.base_path.stem}-{index:03d}{self.base_path.suffix}")
+
+    def _open_part(self) -> None:
+        path = self._part_path(len(self.paths))
+        options = MCAPWriteOptions(compression=MCAPCompression.Lz4, profile="")
+        self._writer = foxglove.open_mcap(path, allow_overwrite=True, context=self.context, writer_options=options)
+        self._writer.write_metadata("inbc", {**self.metadata, "part": str(len(self.paths))})
+        self.paths.append(path)
+        self._part_started = self._clock()
+
+    def _room_left(self) -> bool:
+        assert self.base_path is not None
+        return self._disk_free(self.base_path.parent) >= self.min_free_bytes
+
+    def _stop(self) -> None:
+        free = self._disk_free(self.base_path.parent) if self.base_path is not None else 0
+        self.stopped = (f"recording stopped: {free / 1e6:.0f} MB free on {self.base_path.parent} "
+                        f"(below {self.min_free_bytes / 1e6:.0f} MB); the run goes on without it")
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+        self.on_warning(self.stopped)
+
+    def _check(self) -> None:
+        now = self._clock()
+        if self._writer is None or now < self._next_check:
+            return
+        self._next_check = now + self.CHECK_EVERY_S
+        if not self._room_left():
+            self._stop()
+            return
+        size = self.paths[-1].stat().st_size if self.paths[-1].exists() else 0
+        if (self.split_bytes is not None and size >= self.split_bytes) or \
+                (self.split_s is not None and now - self._part_started >= self.split_s):
+            self._writer.close()
+            self._open_part()
+
+    def channel(self, topic: str, make: Callable[..., Any]) -> Any:
+        """The channel of ``topic``, made on first use by ``make(topic, context=...)``."""
+        ch = self._channels.get(topic)
+        if ch is None:
+            ch = self._channels[topic] = make(topic, context=self.context)
+        return ch
+
+    def log(self, topic: str, make: Callable[..., Any], message: Any, log_time_ns: int) -> None:
+        """Log ``message`` on ``topic`` to every sink (the channel made by ``make`` on first use)."""
+        if self._writer is None and self.server is None:
+            return
+        self._check()
+        self.channel(topic, make).log(message, log_time=log_time_ns)
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+        if self.server is not None:
+            self.server.stop()
+            self.server = None
