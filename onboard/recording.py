@@ -56,7 +56,8 @@ from drivers.messages import (
     BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds, WheelTicks,
 )
 from estimation.state import TerrainEvent
-from onboard.pipeline import FrameMetrics, FrameResult, FrameTruth
+from onboard.evaluation import FrameMetrics, FrameTruth
+from onboard.pipeline import FrameResult
 from onboard.schemas import schema
 from onboard.sinks import Sinks
 

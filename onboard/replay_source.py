@@ -31,7 +31,7 @@ from mcap.stream_reader import CRCValidationError, StreamReader
 from drivers.messages import (
     BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds, WheelTicks,
 )
-from onboard.pipeline import FrameTruth
+from onboard.evaluation import FrameTruth
 from onboard.recording import decode_jpeg
 
 __all__ = ["RecordingError", "RecordingInfo", "check_recording", "read_inputs", "read_metadata", "iter_messages"]
