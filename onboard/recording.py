@@ -61,7 +61,7 @@ from onboard.pipeline import FrameResult
 from onboard.schemas import schema
 from onboard.sinks import Sinks
 
-__all__ = ["Recorder", "recorder_for", "FORMAT", "PLAIN_TOPICS", "encode_jpeg", "decode_jpeg", "quantize_t"]
+__all__ = ["Recorder", "recorder_for", "read_inputs", "FORMAT", "PLAIN_TOPICS", "encode_jpeg", "decode_jpeg", "quantize_t"]
 
 FORMAT = "2"
 PLAIN_TOPICS: dict[type, str] = {
@@ -330,6 +330,13 @@ class Recorder:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def read_inputs(path: str | Path) -> Any:
+    """The pipeline inputs of a recording (:func:`onboard.replay_source.read_inputs`)."""
+    from onboard.replay_source import read_inputs as _read_inputs
+
+    return _read_inputs(path)
 
 
 def recorder_for(config: Any, out_dir: Path, mode: str, camera: Any = None,

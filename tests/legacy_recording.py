@@ -122,6 +122,9 @@ class LegacyRecorder:
         self._add(topic, f"inbc.{type(msg).__name__}", _plain(msg), msg.t_host)
         return msg
 
+    def write_outputs(self, outs: list, pipeline: object, view: object = None) -> None:
+        """Outputs are not read back by replay; this writer records inputs only."""
+
     def close(self) -> None:
         if not self.closed:
             self._writer.finish()

@@ -252,7 +252,7 @@ def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):
     live_m = [o.auc for o in live if isinstance(o, FrameMetrics)]
     assert live_m == [o.auc for o in again if isinstance(o, FrameMetrics)]
     assert (tmp_path / "replay" / "fig7_auc_memory_5s.png").is_file()
-    # what Foxglove needs: its schemas on the output channels, JSON everywhere
+    # what Foxglove needs: its schemas on the output channels (tests/test_onboard_recording.py: all of them)
     from mcap.reader import make_reader
 
     with path.open("rb") as f:
@@ -261,5 +261,4 @@ def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):
     assert schemas["foxglove.Grid"] == "/traversability/grid"
     assert {"/camera", "/overlay"} == {c.topic for c in summary_rec.channels.values()
                                        if summary_rec.schemas[c.schema_id].name == "foxglove.CompressedImage"}
-    assert all(c.message_encoding == "json" for c in summary_rec.channels.values())
     assert summary["frames"] == len(live_frames)
