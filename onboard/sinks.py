@@ -59,6 +59,9 @@ class Sinks:
         disk_free: bytes free on the file system of a folder (a test can fake a full disk).
     """
 
+    #: chunk size: what a killed run loses at most (the chunk being filled; about 1.5 s of a drive
+    #: at 4 Hz with overlays) and what a truncated file is recovered in
+    CHUNK_BYTES = 256 * 1024
     #: how often (host seconds) the file's size and the free space are looked at
     CHECK_EVERY_S = 0.25
 
@@ -107,7 +110,7 @@ class Sinks:
 
     def _open_part(self) -> None:
         path = self._part_path(len(self.paths))
-        options = MCAPWriteOptions(compression=MCAPCompression.Lz4, profile="")
+        options = MCAPWriteOptions(compression=MCAPCompression.Lz4, profile="", chunk_size=self.CHUNK_BYTES)
         self._writer = foxglove.open_mcap(path, allow_overwrite=True, context=self.context, writer_options=options)
         self._writer.write_metadata("inbc", {**self.metadata, "part": str(len(self.paths))})
         self.paths.append(path)
