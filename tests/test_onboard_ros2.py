@@ -68,7 +68,9 @@ def test_every_message_of_the_bag_deserialises_with_rosbags(exported):
                 assert set(np.unique(msg.data)) <= set(range(-1, 101)) and -1 in msg.data
                 assert msg.info.width * msg.info.height == msg.data.size and msg.header.frame_id == "odom"
             elif conn.topic == "/traversability/grid_map":
-                assert msg.layers == ["traversability"] and msg.data[0].data.size == 20 * 32
+                i = msg.info
+                assert msg.layers == ["traversability"] and msg.header.frame_id == "base_link"
+                assert msg.data[0].data.size == round(i.length_x / i.resolution) * round(i.length_y / i.resolution)
             elif conn.topic == "/tf":
                 assert {(t.header.frame_id, t.child_frame_id) for t in msg.transforms} == {
                     ("odom", "base_link"), ("base_link", "camera")}
