@@ -249,3 +249,20 @@ def test_live_view_serves_grid_and_camera_in_their_advertised_schemas(config):
             assert channel["schemaName"] == "foxglove.Grid" and msg.column_count == 20 and msg.cell_stride == 8
             cells = np.frombuffer(msg.data, dtype=[("p", "<f4"), ("rgba", "u1", 4)]).reshape(-1, 20)
             np.testing.assert_array_equal(cells["p"], _frame_result(1.0).grid.T)
+
+
+def test_the_layout_file_is_current_and_names_channels_of_a_recording(recorded):
+    import importlib.util
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "layouts"
+    spec = importlib.util.spec_from_file_location("make_layout", root / "make_layout.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    committed = json.loads((root / "inbc.json").read_text())
+    assert committed == json.loads(module.layout().to_json())  # regenerate: python layouts/make_layout.py
+    text = json.dumps(committed)
+    named = set(re.findall(r'"(/[a-z_/]+)', text)) | set(re.findall(r'(/[a-z_/]+)\.auc', text))
+    channels = {c.topic for c in _summary(recorded[0]).channels.values()} | {"/log"}  # /log: events only
+    assert {"/camera", "/overlay", "/traversability/grid", "/path", "/metrics", "/log"} <= named <= channels
