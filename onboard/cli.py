@@ -83,7 +83,7 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
     import torch
 
     from drivers.base import MessageSink
-    from onboard.outputs import RunOutputs
+    from onboard.outputs import GridExtent, RunOutputs
     from onboard.pipeline import Pipeline
     from onboard.recording import recorder_for
     from onboard.runtime import Runtime
@@ -105,7 +105,7 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
     sink = MessageSink(maxsize=200_000)
     recorder = recorder_for(cfg, out_dir, "sim", scene.camera, live)
     outputs = RunOutputs(out_dir, [lr.name for lr in pipeline.learners], video=cfg.output.video,
-                         video_every=cfg.output.video_every, fps=cfg.sim.camera_fps)
+                         video_every=cfg.output.video_every, fps=cfg.sim.camera_fps, grid=GridExtent.of(cfg.grid))
     use_faults = cfg.sim.faults if faults is None else faults
     vehicle = SimulatedVehicle(scene, cfg, sink, faults=SimFaults.default_for(drive_s) if use_faults else None,
                                max_duration_s=drive_s, seed=cfg.sim.seed)
@@ -150,7 +150,7 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     from drivers.can_wheels import CanWheelsConfig, CanWheelsDriver
     from drivers.gnss import GnssConfig, GnssDriver
     from drivers.vectornav import VectorNavConfig, VectorNavDriver
-    from onboard.outputs import RunOutputs
+    from onboard.outputs import GridExtent, RunOutputs
     from onboard.pipeline import Pipeline
     from onboard.recording import recorder_for
     from onboard.runtime import Runtime
@@ -184,7 +184,7 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     drivers.append(CameraDriver(source, sink=sink))
     recorder = recorder_for(cfg, out_dir, "run", camera, live)
     outputs = RunOutputs(out_dir, [lr.name for lr in pipeline.learners], video=cfg.output.video,
-                         video_every=cfg.output.video_every, fps=c.camera.fps)
+                         video_every=cfg.output.video_every, fps=c.camera.fps, grid=GridExtent.of(cfg.grid))
     runtime = Runtime(pipeline, sink, recorder=recorder, outputs=outputs)
     end = None if duration is None else time.monotonic() + duration
     try:

@@ -1,9 +1,12 @@
 """What a run leaves behind: the overlay video, the paper's Figs. 7 and 8, ROC curves, a summary.
 
-:class:`RunOutputs` takes the pipeline's outputs as they come (``add``) and writes, at
-``finish``: ``fig7_auc_memory_<m0>.png`` and ``fig8_auc_memory_<m1>.png`` (per-frame ROC AUC over
-time for each learner, environment changes marked), ``roc_curves.png`` (pooled per environment,
-per learner), ``summary.json`` and the table it prints. The overlay video (``overlay.mp4``, or a
+:class:`RunOutputs` takes the pipeline's outputs as they come (``add``; device status inputs with
+``add_input``, to say why labelling paused) and writes, at ``finish``: ``fig7_auc_memory_<m0>.png``
+and ``fig8_auc_memory_<m1>.png`` (per-frame ROC AUC over time for each learner, environment
+changes, bumper and slip events and labelling pauses with their reason marked; see
+:mod:`onboard.figures`), ``roc_curves.png`` (pooled per environment, per learner),
+``summary.json`` and the table it prints. The overlay video's frames are
+:func:`onboard.views.compose_view` (the overlay beside the metric grid panel). The overlay video (``overlay.mp4``, or a
 PNG sequence under ``overlay/`` when no MP4 encoder is available) is written frame by frame.
 """
 from __future__ import annotations
@@ -17,34 +20,14 @@ from typing import Any
 import cv2
 import numpy as np
 
+from drivers.messages import DeviceStatus, LinkState
+from estimation.state import TerrainEvent
 from onboard.evaluation import FrameMetrics, finite_auc
+from onboard.figures import auc_figure, paused_spans, roc_figure
 from onboard.pipeline import FrameResult
-from perception.overlay import overlay
+from onboard.views import GridExtent, compose_view, grid_image
 
-__all__ = ["RunOutputs", "compose_view", "grid_image"]
-
-
-def grid_image(grid: np.ndarray, size: int = 240) -> np.ndarray:
-    """``(size, size, 3)`` RGB bird's-eye view of a ``(X, Y)`` grid: forward up, left on the left."""
-    g = grid[::-1, ::-1]  # rows: far x at the top; columns: +y (left) on the left
-    rgb = np.full((*g.shape, 3), 40, np.uint8)
-    known = np.isfinite(g)
-    p = g[known][:, None]
-    rgb[known] = np.clip(p * np.array([0, 220, 0]) + (1 - p) * np.array([230, 0, 0]), 0, 255).astype(np.uint8)
-    return cv2.resize(rgb, (size, size), interpolation=cv2.INTER_NEAREST)
-
-
-def compose_view(result: FrameResult, learner: str | None = None, text: str = "") -> np.ndarray:
-    """The camera frame with its traversability overlay, the bird's-eye grid beside it."""
-    view = overlay(result.image, result.prob_map(learner))
-    h = view.shape[0]
-    side = np.zeros((h, h // 2, 3), np.uint8)
-    g = grid_image(result.grid, h // 2)
-    side[: g.shape[0]] = g
-    out = np.ascontiguousarray(np.concatenate([view, side], axis=1))
-    if text:
-        cv2.putText(out, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2, cv2.LINE_AA)
-    return out
+__all__ = ["RunOutputs", "compose_view", "grid_image", "GridExtent"]
 
 
 @dataclass
@@ -57,7 +40,7 @@ class RunOutputs:
     """Collects a run's outputs and writes the files into ``directory``."""
 
     def __init__(self, directory: str | Path, learners: list[str], *, video: bool = True, video_every: int = 1,
-                 fps: float = 5.0) -> None:
+                 fps: float = 5.0, grid: GridExtent | None = None) -> None:
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.learners = learners
@@ -74,7 +57,11 @@ class RunOutputs:
         self._last_auc: dict[str, float | None] = {}
         self._env = ""
         self.t0: float | None = None  # time of the first frame: figures count drive time from it
-        self.paused_t: list[float] = []
+        self.paused_t: list[float] = []  # drive time of each paused frame
+        self.paused: list[tuple[float, str]] = []  # (drive time, why) of each paused frame
+        self.events: list[tuple[float, str]] = []  # (host time, "bumper" | "slip") of each terrain event
+        self.grid_extent = grid or GridExtent()
+        self._links: dict[str, LinkState] = {}
 
     # -- streaming --------------------------------------------------------------------------------
 
@@ -83,6 +70,9 @@ class RunOutputs:
         if isinstance(out, FrameMetrics):
             self.metrics.append(out)
             self._last_auc, self._env = out.auc, out.environment
+            return None
+        if isinstance(out, TerrainEvent):
+            self.events.append((out.t, out.kind.value))
             return None
         if not isinstance(out, FrameResult):
             return None
@@ -93,12 +83,23 @@ class RunOutputs:
         self.paused_frames += int(out.labelling_paused)
         if out.labelling_paused:
             self.paused_t.append(out.t - self.t0)
+            self.paused.append((out.t - self.t0, self.pause_reason()))
         aucs = " ".join(f"{k}:{'-' if v is None else f'{v:.2f}'}" for k, v in self._last_auc.items())
         text = f"t={out.t - self.t0:6.1f}s {self._env} AUC {aucs}" + (" LABELLING PAUSED" if out.labelling_paused else "")
-        view = compose_view(out, text=text)
+        view = compose_view(out, text=text, extent=self.grid_extent)
         if self._video_on and (self.frames - 1) % self.video_every == 0:
             self._write_video(view)
         return view
+
+    def add_input(self, msg: Any) -> None:
+        """Take one pipeline input: the device link states say why labelling pauses."""
+        if isinstance(msg, DeviceStatus):
+            self._links[msg.device] = msg.state
+
+    def pause_reason(self) -> str:
+        bad = [f"{d} {s.value}" for d, s in sorted(self._links.items())
+               if s in (LinkState.STALE, LinkState.DISCONNECTED)]
+        return ", ".join(bad) if bad else "a required input is silent"
 
     def _write_video(self, view: np.ndarray) -> None:
         bgr = cv2.cvtColor(view, cv2.COLOR_RGB2BGR)
@@ -193,42 +194,29 @@ class RunOutputs:
                                for r in summary["rows"]])
 
     def plot(self) -> list[Path]:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        from sklearn.metrics import roc_curve
-
+        """Figs. 7/8 (the first two learners) and the ROC curves; returns their paths."""
         paths = []
         curves = self.curves()
         changes = self.environment_changes()
+        spans = paused_spans(self.paused, gap_s=2.5 / max(self.fps, 1e-9))
+        t0 = self.t0 or 0.0
+        events = [(t - t0, kind) for t, kind in self.events]
         for fig_no, name in zip((7, 8), self.learners):
             c = curves[name]
-            fig, ax = plt.subplots(figsize=(9, 3.6))
-            ax.plot(c.t, c.auc, ".", ms=3, alpha=0.5, label="per frame")
-            if len(c.auc) >= 5:
-                k = min(9, len(c.auc))
-                smooth = np.convolve(c.auc, np.ones(k) / k, mode="valid")
-                ax.plot(c.t[k // 2: k // 2 + len(smooth)], smooth, "-", lw=2, label=f"running mean ({k} frames)")
-            for i, t in enumerate(self.paused_t):
-                ax.axvspan(t - 0.25, t + 0.25, color="0.85", lw=0, label="labelling paused" if i == 0 else None)
-            for t, env in changes:
-                ax.axvline(t, color="k", ls="--", lw=0.8)
-                ax.text(t, 1.01, f" {env}", va="bottom", fontsize=9)
-            ax.set_ylim(0.0, 1.05)
-            ax.set_xlabel("drive time (s)")
-            ax.set_ylabel("ROC AUC")
-            ax.set_title(f"Fig. {fig_no}: AUC over time, memory {name}", pad=16)
-            ax.legend(loc="lower right", fontsize=8)
-            ax.grid(alpha=0.3)
-            fig.tight_layout()
-            path = self.dir / f"fig{fig_no}_auc_memory_{name}.png"
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            paths.append(path)
-        fig, axes = plt.subplots(1, len(self.learners), figsize=(5 * len(self.learners), 4.6), squeeze=False)
+            paths.append(auc_figure(self.dir / f"fig{fig_no}_auc_memory_{name}.png",
+                                    f"Fig. {fig_no}: AUC over time, memory {name}", c.t, c.auc, changes, spans,
+                                    events, half_frame_s=0.5 / max(self.fps, 1e-9)))
+        paths.append(roc_figure(self.dir / "roc_curves.png", self.roc_curves()))
+        return paths
+
+    def roc_curves(self) -> dict[str, list[tuple[str, np.ndarray, np.ndarray, float, int]]]:
+        """learner -> ``[(environment or "all", fpr, tpr, pooled AUC, superpixels)]``."""
+        from sklearn.metrics import roc_curve
+
         envs = sorted({m.environment for m in self.metrics})
-        for ax, name in zip(axes[0], self.learners):
+        out: dict[str, list] = {}
+        for name in self.learners:
+            rows = out[name] = []
             for env in [*envs, "all"]:
                 ms = [m for m in self.metrics if env == "all" or m.environment == env]
                 if not ms:
@@ -236,22 +224,12 @@ class RunOutputs:
                 y = np.concatenate([m.y for m in ms])
                 p = np.concatenate([m.p[name] for m in ms])
                 keep = np.isfinite(p)
-                if keep.sum() == 0 or len(set(y[keep])) < 2:
+                auc = finite_auc(y, p)
+                if auc is None:
                     continue
                 fpr, tpr, _ = roc_curve(y[keep], p[keep])
-                ax.plot(fpr, tpr, lw=2.5 if env == "all" else 1.2, label=env)
-            ax.plot([0, 1], [0, 1], "k:", lw=0.8)
-            ax.set_title(f"ROC, memory {name}")
-            ax.set_xlabel("false positive rate")
-            ax.set_ylabel("true positive rate")
-            ax.legend(loc="lower right")
-            ax.grid(alpha=0.3)
-        fig.tight_layout()
-        path = self.dir / "roc_curves.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
-        return paths
+                rows.append((env, fpr, tpr, auc, int(keep.sum())))
+        return out
 
     def finish(self) -> dict[str, Any]:
         if self._video is not None:

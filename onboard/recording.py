@@ -19,7 +19,7 @@ topic                       schema                        content
 ``/truth``                  ``inbc.FrameTruth``           simulation ground truth (PNG mask)
 ``/tf``                     ``foxglove.FrameTransforms``  REP-105: ``odom -> base_link -> camera``
 ``/pose``                   ``foxglove.PoseInFrame``      the estimator's pose in ``odom``
-``/path``                   ``foxglove.PosesInFrame``     the poses driven (every 0.5 m, once a second)
+``/path``                   ``foxglove.PosesInFrame``     the last 200 m driven (every 0.5 m; every 2 s)
 ``/overlay``                ``foxglove.CompressedImage``  traversability overlay with the grid panel
 ``/traversability/grid``    ``foxglove.Grid``             p(traversable) float32 + RGBA, in ``odom``
 ``/metrics``                ``inbc.FrameMetrics``         per-frame ROC AUC per memory
@@ -301,8 +301,8 @@ class Recorder:
         if last is None or math.hypot(x - last[0], y - last[1]) >= 0.5:
             self._path_xy.append((x, y))
             self._path_poses.append(pose)
-            del self._path_poses[:-2000], self._path_xy[:-2000]  # 1 km at 0.5 m
-        if t - self._last_path_t >= 1.0:
+            del self._path_poses[:-400], self._path_xy[:-400]  # the last 200 m (about 28 KB a message)
+        if t - self._last_path_t >= 2.0:
             self._last_path_t = t
             self.sinks.log("/path", fch.PosesInFrameChannel, fm.PosesInFrame(
                 timestamp=self._stamp(t), frame_id="odom", poses=self._path_poses), self._ns(t))

@@ -63,7 +63,7 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     import torch
 
     from onboard.cli import _finish
-    from onboard.outputs import RunOutputs
+    from onboard.outputs import GridExtent, RunOutputs
     from onboard.pipeline import Pipeline
     from onboard.recording import Recorder
     from onboard.runtime import process
@@ -95,7 +95,7 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
         pipeline.load_model(model)
     fps = cfg.sim.camera_fps if meta.get("mode") == "sim" else cfg.camera.fps
     outputs = RunOutputs(out, [lr.name for lr in pipeline.learners], video=cfg.output.video,
-                         video_every=cfg.output.video_every, fps=fps)
+                         video_every=cfg.output.video_every, fps=fps, grid=GridExtent.of(cfg.grid))
     viewer = Recorder(None, live=live, camera=camera) if live is not None else None
     start = last_report = time.monotonic()
     try:

@@ -67,6 +67,8 @@ def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: Ru
         if stats is not None:
             stats.frames_presegmented += 1
     outs = pipeline.feed(msg)
+    if outputs is not None:
+        outputs.add_input(msg)
     for out in outs:
         view = outputs.add(out) if outputs is not None else None
         if recorder is not None:
