@@ -113,7 +113,11 @@ def compose_view(result, learner: str | None = None, text: str = "", extent: Gri
     """The camera frame with its traversability overlay, the grid panel beside it (same height)."""
     view = overlay(result.image, result.prob_map(learner))
     h = view.shape[0]
-    side = grid_panel(result.grid, extent or GridExtent(), h, panel_width(extent or GridExtent(), h))
+    e = extent or GridExtent()
+    ph = max(h, 240)  # the panel's text needs about this many rows; smaller frames get it scaled down
+    side = grid_panel(result.grid, e, ph, panel_width(e, ph))
+    if ph != h:
+        side = cv2.resize(side, (max(1, round(side.shape[1] * h / ph)), h), interpolation=cv2.INTER_AREA)
     out = np.ascontiguousarray(np.concatenate([view, side], axis=1))
     if text:
         cv2.putText(out, text, (8, 22), _FONT, 0.6, (255, 255, 255), 2, cv2.LINE_AA)

@@ -1,0 +1,83 @@
+"""The overlay video's grid panel, and what Figs. 7/8 and the ROC figure are told to show."""
+from __future__ import annotations
+
+import numpy as np
+
+from drivers.messages import DeviceStatus, LinkState
+from estimation.state import EventKind, TerrainEvent, VehicleState
+from onboard.evaluation import FrameMetrics
+from onboard.figures import PausedSpan, paused_spans
+from onboard.outputs import RunOutputs
+from onboard.pipeline import FrameResult
+from onboard.views import GridExtent, compose_view, grid_panel, panel_width
+
+
+def _grid() -> np.ndarray:
+    g = np.full((100, 100), np.nan, np.float32)  # (X, Y): 10 m ahead, +-5 m, 0.1 m cells
+    g[50:, :] = 1.0  # far half traversable
+    g[:50, :50] = 0.0  # near right quarter (y < 0: columns count from y = -5 m) not traversable
+    return g
+
+
+def test_grid_panel_draws_the_grid_to_scale_forward_up_with_the_colour_bar():
+    extent = GridExtent(0.0, 10.0, 5.0)
+    h = 480
+    panel = grid_panel(_grid(), extent, h, panel_width(extent, h))
+    green = (panel[..., 1] > 200) & (panel[..., 0] < 30)
+    red = (panel[..., 0] > 200) & (panel[..., 1] < 30)
+    rows_g, cols_g = np.nonzero(green[:, :-40])  # the grid, the colour bar left out
+    rows_r, cols_r = np.nonzero(red[:, :-40])
+    assert rows_g.max() < rows_r.min()  # far (traversable) above near
+    assert cols_r.min() > (cols_g.min() + cols_g.max()) / 2  # y < 0 (right) on the right
+    # no empty half: the grid spans most of the panel's height, square cells (10 m x 10 m)
+    span_rows = max(rows_g.max(), rows_r.max()) - min(rows_g.min(), rows_r.min())
+    span_cols = cols_g.max() - cols_g.min()
+    assert span_rows > 0.8 * h and abs(span_rows - span_cols) <= 3
+    # the colour bar: green at its top, red at its bottom, in the panel's right margin
+    bar = panel[:, -40:]
+    assert ((bar[..., 1] > 200) & (bar[..., 0] < 30)).any() and ((bar[..., 0] > 200) & (bar[..., 1] < 30)).any()
+    # the vehicle (blue) at x = 0: the grid's near edge
+    blue = np.nonzero((panel[..., 2] > 200) & (panel[..., 0] < 120))[0]
+    assert blue.size and abs(np.median(blue) - rows_r.max()) < 0.05 * h
+
+
+def test_compose_view_puts_the_panel_beside_the_frame_at_its_height():
+    image = np.zeros((240, 320, 3), np.uint8)
+    result = FrameResult(frame_id=0, t=0.0, image=image, segments=np.zeros((240, 320), np.int32),
+                         p={"5s": np.array([0.5])}, grid=_grid())
+    view = compose_view(result, extent=GridExtent(0.0, 10.0, 5.0))
+    assert view.shape == (240, 320 + panel_width(GridExtent(0.0, 10.0, 5.0), 240), 3)
+
+
+def test_paused_spans_merge_consecutive_frames_with_one_reason():
+    spans = paused_spans([(1.0, "imu stale"), (1.25, "imu stale"), (1.5, "imu stale"), (9.0, "imu stale"),
+                          (9.25, "bumper disconnected")], gap_s=0.6)
+    assert spans == [PausedSpan(1.0, 1.5, "imu stale"), PausedSpan(9.0, 9.0, "imu stale"),
+                     PausedSpan(9.25, 9.25, "bumper disconnected")]
+
+
+def test_run_outputs_record_events_pause_reasons_and_pooled_curves(tmp_path):
+    out = RunOutputs(tmp_path, ["5s"], video=False, fps=4.0)
+    rng = np.random.default_rng(0)
+    state = VehicleState(t=0.0, x=0.0, y=0.0, yaw=0.0, speed=1.0)
+    for i in range(12):
+        t = 10.0 + i * 0.25
+        paused = 4 <= i < 7
+        if i == 4:
+            out.add_input(DeviceStatus(t_host=t, device="imu", state=LinkState.STALE))
+        if i == 7:
+            out.add_input(DeviceStatus(t_host=t, device="imu", state=LinkState.OK))
+        out.add(FrameResult(frame_id=i, t=t, image=np.zeros((8, 8, 3), np.uint8), segments=np.zeros((8, 8), np.int32),
+                            p={"5s": np.zeros(1)}, grid=_grid(), labelling_paused=paused))
+        y = rng.integers(0, 2, 50).astype(np.int8)
+        out.add(FrameMetrics(frame_id=i, t=t, environment="T1" if i < 6 else "T2", y=y,
+                             p={"5s": np.clip(y * 0.6 + rng.random(50) * 0.5, 0, 1)}, auc={"5s": 0.8}))
+    out.add(TerrainEvent(t=11.0, kind=EventKind.BUMPER, state=state))
+    out.add(TerrainEvent(t=12.0, kind=EventKind.SLIP, state=state))
+    assert out.events == [(11.0, "bumper"), (12.0, "slip")]
+    assert [r for _t, r in out.paused] == ["imu stale"] * 3
+    curves = out.roc_curves()["5s"]
+    assert [c[0] for c in curves] == ["T1", "T2", "all"]
+    assert [c[4] for c in curves] == [300, 300, 600]  # superpixels pooled per curve
+    files = out.plot()
+    assert [p.name for p in files] == ["fig7_auc_memory_5s.png", "roc_curves.png"] and all(p.stat().st_size for p in files)
