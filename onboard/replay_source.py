@@ -92,6 +92,8 @@ def _records(path: Path, info: RecordingInfo | None = None) -> Iterator[Any]:
 
 def _open(path: str | Path) -> Path:
     path = Path(path)
+    if path.is_dir():
+        raise RecordingError(f"{path}: a folder, not an MCAP recording (a rosbag2? replay it with --topics FILE.toml)")
     if not path.is_file():
         raise RecordingError(f"recording not found: {path}")
     with path.open("rb") as f:

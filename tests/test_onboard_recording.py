@@ -189,6 +189,11 @@ def test_parse_live():
     assert parse_live(":0") == ("127.0.0.1", 0)
     with pytest.raises(ValueError, match="--live"):
         parse_live("host:port")
+    from onboard.cli import _parser
+
+    assert _parser().parse_args(["sim", "--live"]).live == ""  # bare --live: the default address
+    assert _parser().parse_args(["run", "--config", "v.toml", "--live", ":9000"]).live == ":9000"
+    assert _parser().parse_args(["replay", "a.mcap", "b.mcap"]).live is None
 
 
 def _frame_result(t: float) -> FrameResult:
