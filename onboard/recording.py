@@ -20,7 +20,7 @@ topic                       schema                        content
 ``/tf``                     ``foxglove.FrameTransforms``  REP-105: ``odom -> base_link -> camera``
 ``/pose``                   ``foxglove.PoseInFrame``      the estimator's pose in ``odom``
 ``/path``                   ``foxglove.PosesInFrame``     the last 200 m driven (every 0.5 m; every 2 s)
-``/overlay``                ``foxglove.CompressedImage``  traversability overlay with the grid panel
+``/overlay``                ``foxglove.CompressedImage``  the overlay with the grid panel (JPEG q75)
 ``/traversability/grid``    ``foxglove.Grid``             p(traversable) float32 + RGBA, in ``odom``
 ``/metrics``                ``inbc.FrameMetrics``         per-frame ROC AUC per memory
 ``/log``                    ``foxglove.Log``              device events, terrain events, pauses
@@ -128,7 +128,8 @@ class Recorder:
 
     Args:
         path: the MCAP file (``None``: live view only).
-        jpeg_quality: of the recorded camera frames and overlays.
+        jpeg_quality: of the recorded camera frames (what replay feeds the pipeline).
+        overlay_quality: of the overlay frames (an output for people; nothing reads it back).
         metadata: the ``inbc`` metadata record (the configuration, the mode).
         live: ``(host, port)`` of the Foxglove WebSocket server, or ``None``.
         camera: the camera model, for ``/camera/calibration`` and the ``base_link -> camera`` transform.
@@ -136,12 +137,13 @@ class Recorder:
         warn: where one-line warnings go besides ``/log`` (default: stderr).
     """
 
-    def __init__(self, path: str | Path | None, *, jpeg_quality: int = 90, metadata: dict[str, str] | None = None,
+    def __init__(self, path: str | Path | None, *, jpeg_quality: int = 90, overlay_quality: int = 75,
+                 metadata: dict[str, str] | None = None,
                  live: tuple[str, int] | None = None, camera: Any = None, split_bytes: int | None = None,
                  split_s: float | None = None, min_free_bytes: int = 0, disk_free: Callable[[Path], int] | None = None,
                  warn: Callable[[str], None] | None = None) -> None:
         self.path = Path(path) if path is not None else None
-        self.jpeg_quality = jpeg_quality
+        self.jpeg_quality, self.overlay_quality = jpeg_quality, overlay_quality
         self.clock_offset_ns = time.time_ns() - time.monotonic_ns()
         self._warn = warn or (lambda line: print(f"[onboard] {line}", file=sys.stderr, flush=True))
         meta = {**{k: str(v) for k, v in (metadata or {}).items()}, "format": FORMAT,
@@ -309,7 +311,7 @@ class Recorder:
 
     def write_overlay(self, t: float, image: np.ndarray) -> None:
         self.sinks.log("/overlay", fch.CompressedImageChannel, fm.CompressedImage(
-            timestamp=self._stamp(t), frame_id="camera", data=encode_jpeg(image, self.jpeg_quality),
+            timestamp=self._stamp(t), frame_id="camera", data=encode_jpeg(image, self.overlay_quality),
             format="jpeg"), self._ns(t))
 
     def write_metrics(self, m: FrameMetrics) -> None:

@@ -49,6 +49,23 @@ def _mcap_source(paths: Sequence[Path]) -> tuple[dict[str, str], Iterator[Any], 
     return infos[0].metadata, inputs(), notes
 
 
+def _feed(inputs: Iterator[Any], pipeline: Any, outputs: Any, viewer: Any, collect: list | None) -> None:
+    """Every input to the pipeline (and the live view), as a live run would; progress every 5 s."""
+    from onboard.runtime import process
+
+    last_report = time.monotonic()
+    for msg in inputs:
+        outs = process(pipeline, msg, None, outputs)
+        if viewer is not None:
+            viewer.write_input(msg)
+            viewer.write_outputs(outs, pipeline)
+        if collect is not None:
+            collect.extend(outs)
+        if time.monotonic() - last_report > 5.0:
+            last_report = time.monotonic()
+            _log(f"replay: {outputs.frames} frames, {pipeline.stats.messages} messages")
+
+
 def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | None = None, *,
            model: str | None = None, collect: list | None = None, video: bool | None = None,
            topics: str | Path | None = None, live: tuple[str, int] | None = None,
@@ -66,7 +83,6 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     from onboard.outputs import GridExtent, RunOutputs
     from onboard.pipeline import Pipeline
     from onboard.recording import Recorder
-    from onboard.runtime import process
     from onboard.sim import default_camera
 
     torch.set_num_threads(1)
@@ -97,18 +113,9 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     outputs = RunOutputs(out, [lr.name for lr in pipeline.learners], video=cfg.output.video,
                          video_every=cfg.output.video_every, fps=fps, grid=GridExtent.of(cfg.grid))
     viewer = Recorder(None, live=live, camera=camera) if live is not None else None
-    start = last_report = time.monotonic()
+    start = time.monotonic()
     try:
-        for msg in inputs:
-            outs = process(pipeline, msg, None, outputs)
-            if viewer is not None:
-                viewer.write_input(msg)
-                viewer.write_outputs(outs, pipeline)
-            if collect is not None:
-                collect.extend(outs)
-            if time.monotonic() - last_report > 5.0:
-                last_report = time.monotonic()
-                _log(f"replay: {outputs.frames} frames, {pipeline.stats.messages} messages")
+        _feed(inputs, pipeline, outputs, viewer, collect)
     finally:
         if viewer is not None:
             viewer.close()

@@ -228,12 +228,12 @@ async def _subscribe(port: int, topics: list[str], publish) -> dict[str, tuple[d
         return got
 
 
-def test_live_view_serves_grid_and_camera_in_their_advertised_schemas(config):
+def test_live_view_serves_grid_and_camera_in_their_advertised_schemas(tmp_path):
     import base64
 
     rng = np.random.default_rng(0)
     image = rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)
-    rec = Recorder(None, live=("127.0.0.1", 0))
+    rec = Recorder(tmp_path / "live.mcap", live=("127.0.0.1", 0))  # the file and the server at once
     try:
         def publish(t: float = 1.0) -> None:
             rec.write_input(CameraFrame(t_host=t, image=image, frame_id=0))
@@ -243,6 +243,12 @@ def test_live_view_serves_grid_and_camera_in_their_advertised_schemas(config):
         got = asyncio.run(_subscribe(rec.sinks.live_port, ["/traversability/grid", "/camera"], publish))
     finally:
         rec.close()
+    assert check_recording(tmp_path / "live.mcap").topics == {"/camera/frame": "inbc.CameraFrameInfo",
+                                                              "/camera": "foxglove.CompressedImage",
+                                                              "/tf": "foxglove.FrameTransforms",
+                                                              "/pose": "foxglove.PoseInFrame",
+                                                              "/path": "foxglove.PosesInFrame",
+                                                              "/traversability/grid": "foxglove.Grid"}
     for topic, (channel, payload) in got.items():
         assert channel["encoding"] == "protobuf" and channel["schemaEncoding"] == "protobuf"
         schema = Schema(id=1, name=channel["schemaName"], encoding="protobuf", data=base64.b64decode(channel["schema"]))
