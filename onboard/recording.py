@@ -176,7 +176,8 @@ class Recorder:
 
     def _on_sink_warning(self, line: str) -> None:
         self._warn(line)
-        self.log(fm.LogLevel.Warning, line, time.monotonic(), name="recorder")
+        if hasattr(self, "sinks"):  # not while the sinks are being made (a disk full from the start)
+            self.log(fm.LogLevel.Warning, line, time.monotonic(), name="recorder")
 
     def log(self, level: fm.LogLevel, message: str, t: float, name: str = "onboard") -> None:
         """A line on ``/log`` (wall-clock stamp of host time ``t``)."""
@@ -187,7 +188,7 @@ class Recorder:
 
     def write_input(self, msg: Any) -> Any:
         """Record one pipeline input; returns the message as replay will read it back."""
-        if not hasattr(msg, "t_host") or not isinstance(msg, (CameraFrame, FrameTruth, GnssFix, *PLAIN_TOPICS)):
+        if not isinstance(msg, (CameraFrame, FrameTruth, GnssFix, *PLAIN_TOPICS)):
             raise ValueError(f"cannot record a {type(msg).__name__}")
         msg = replace(msg, t_host=quantize_t(msg.t_host))
         t = msg.t_host

@@ -62,6 +62,7 @@ uint16 inner_start_index
 """,
 }
 WHEEL_NAMES = ["wheel_front_left", "wheel_front_right", "wheel_rear_left", "wheel_rear_right"]
+# diagnostic_msgs levels: OK 0, WARN 1, ERROR 2, STALE 3 (a state not listed: WARN)
 _STATUS_LEVEL = {LinkState.OK: 0, LinkState.RECONNECTED: 0, LinkState.STALE: 3, LinkState.DISCONNECTED: 2}
 
 
@@ -156,7 +157,7 @@ class _Exporter:
 
     def _status(self, d: dict, ns: int) -> list:
         KV, St = self.t["diagnostic_msgs/msg/KeyValue"], self.t["diagnostic_msgs/msg/DiagnosticStatus"]
-        status = St(level=_STATUS_LEVEL[LinkState(d["state"])], name=d["device"], message=d["state"], hardware_id="",
+        status = St(level=_STATUS_LEVEL.get(LinkState(d["state"]), 1), name=d["device"], message=d["state"], hardware_id="",
                     values=[KV(key="state", value=d["state"]), KV(key="detail", value=d.get("detail", ""))])
         return [("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", self.t["diagnostic_msgs/msg/DiagnosticArray"](
             header=self.m.header(ns, ""), status=[status]))]

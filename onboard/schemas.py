@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from drivers.messages import LinkState
+
 __all__ = ["PROJECT_SCHEMAS", "schema"]
 
 _NUM = {"type": "number"}
@@ -42,7 +44,7 @@ PROJECT_SCHEMAS: dict[str, dict[str, Any]] = {s["title"]: s for s in [
          {"t_host": _NUM, "mask": _INT, "seq": _INT, "t_device": _OPT_NUM, "source": _STR},
          ["t_host", "mask", "seq"]),
     _obj("inbc.DeviceStatus", "a change of a device's link state",
-         {"t_host": _NUM, "device": _STR, "state": {"enum": ["ok", "stale", "disconnected", "reconnected"]},
+         {"t_host": _NUM, "device": _STR, "state": {"enum": [s.value for s in LinkState]},
           "detail": _STR}, ["t_host", "device", "state"]),
     _obj("inbc.CameraFrameInfo", "the stamps of the /camera image that follows it in the file",
          {"t_host": _NUM, "t_device": _OPT_NUM, "frame_index": _INT, "source": _STR}, ["t_host", "frame_index"]),

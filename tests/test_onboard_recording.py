@@ -107,7 +107,10 @@ def test_log_times_are_wall_clock_and_tf_holds_the_rep105_frames(recorded):
     path, _ = recorded
     info = check_recording(path)
     offset = int(info.metadata["clock_offset_ns"])
-    assert abs(info.t_last / 1e9 - time.time()) < 3600  # wall clock, not seconds since boot
+    # wall clock, not seconds since boot: the host's monotonic clock + its offset to the wall clock
+    # (direct_drive's t_host is drive time, so the log times lie shortly after boot, in this year)
+    assert abs(offset / 1e9 - (time.time() - time.monotonic())) < 60
+    assert time.gmtime(info.t_first / 1e9).tm_year >= 2025
     decoders = DecoderFactory()
     pairs, checked = set(), 0
     with path.open("rb") as f:
@@ -277,3 +280,14 @@ def test_the_layout_file_is_current_and_names_channels_of_a_recording(recorded):
     named = set(re.findall(r'"(/[a-z_/]+)', text)) | set(re.findall(r'(/[a-z_/]+)\.auc', text))
     channels = {c.topic for c in _summary(recorded[0]).channels.values()} | {"/log"}  # /log: events only
     assert {"/camera", "/overlay", "/traversability/grid", "/path", "/metrics", "/log"} <= named <= channels
+
+
+def test_a_disk_full_from_the_start_records_nothing_and_says_so(tmp_path):
+    warnings: list[str] = []
+    image = np.zeros((48, 64, 3), np.uint8)
+    with Recorder(tmp_path / "drive.mcap", min_free_bytes=10**9, disk_free=lambda p: 10**6,
+                  warn=warnings.append) as rec:
+        frame = rec.write_input(CameraFrame(t_host=1.0, image=image, frame_id=0))
+        assert frame.image.shape == image.shape  # the run goes on, fed what it would replay
+    assert warnings and "recording stopped: 1 MB free" in warnings[0]
+    assert not (tmp_path / "drive.mcap").exists() and rec.paths == []
