@@ -71,8 +71,8 @@ PLAIN_TOPICS: dict[type, str] = {
 
 
 def quantize_t(t: float) -> float:
-    """``t`` as it is read back from a recording: whole nanoseconds."""
-    return round(t * 1e9) / 1e9
+    """``t`` as it is read back from a recording: whole nanoseconds (a non-finite ``t`` as it is)."""
+    return round(t * 1e9) / 1e9 if math.isfinite(t) else t
 
 
 def plain(msg: Any) -> dict[str, Any]:
@@ -165,7 +165,8 @@ class Recorder:
         return list(self.sinks.paths)
 
     def _ns(self, t: float) -> int:
-        return max(0, round(t * 1e9) + self.clock_offset_ns)
+        """Wall-clock nanoseconds of host time ``t`` (the file's log time; 0 for a non-finite ``t``)."""
+        return max(0, round(t * 1e9) + self.clock_offset_ns) if math.isfinite(t) else 0
 
     def _stamp(self, t: float) -> fm.Timestamp:
         ns = self._ns(t)
