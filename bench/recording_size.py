@@ -32,17 +32,17 @@ def topic_bytes(path: Path) -> tuple[dict[str, int], float]:
 
 
 def rerecord(src: Path, dst: Path) -> None:
+    from onboard.camera_setup import camera_model
     from onboard.config import Config, config_from_dict
     from onboard.outputs import RunOutputs
     from onboard.pipeline import Pipeline
     from onboard.recording import Recorder
     from onboard.replay_source import check_recording, read_inputs
     from onboard.runtime import process
-    from onboard.sim import default_camera
 
     info = check_recording(src)
-    cfg = config_from_dict(json.loads(info.metadata["config"])) if "config" in info.metadata else Config()
-    camera = default_camera(cfg)
+    cfg = config_from_dict(json.loads(info.metadata["config"]), legacy=True) if "config" in info.metadata else Config()
+    camera = camera_model(cfg)
     pipe = Pipeline(cfg, camera)
     outputs = RunOutputs(dst.parent / "outputs", [lr.name for lr in pipe.learners], video=False)
     with Recorder(dst, metadata={**info.metadata}, camera=camera) as rec:

@@ -157,18 +157,23 @@ class HilVehicle:
     def endpoints(self) -> dict[str, dict[str, Any]]:
         """Where each device can be reached, keyed as the onboard configuration's sections."""
         out: dict[str, dict[str, Any]] = {}
+        rates: dict[str, float] = {}  # the emulated devices' rates: [sim] keys of the onboard configuration
         if "imu" in self.ptys:
-            out["imu"] = {"port": self.ptys["imu"].path, "protocol": self.options.imu_protocol,
-                          "rate_hz": self.options.imu_rate_hz}
+            out["imu"] = {"port": self.ptys["imu"].path, "protocol": self.options.imu_protocol}
+            rates["imu_rate_hz"] = self.options.imu_rate_hz
         if "gnss" in self.ptys:
-            out["gnss"] = {"enabled": True, "port": self.ptys["gnss"].path, "rate_hz": self.options.gnss_rate_hz}
+            out["gnss"] = {"enabled": True, "port": self.ptys["gnss"].path}
+            rates["gnss_rate_hz"] = self.options.gnss_rate_hz
         if "bumper" in self.ptys:
             out["bumper"] = {"port": self.ptys["bumper"].path}
         if self.ecu is not None:
             geo = self.vehicle.geometry
             out["can"] = {"interface": self.options.can_interface, "channel": self.options.can_channel,
-                          "bus_kwargs": dict(self.can_kwargs), "rate_hz": self.options.can_rate_hz}
+                          "bus_kwargs": dict(self.can_kwargs)}
+            rates["can_rate_hz"] = self.options.can_rate_hz
             out["vehicle"] = {"ticks_per_rev": geo.ticks_per_rev, "wheel_radius_m": geo.wheel_radius_m}
+        if rates:
+            out["sim"] = rates
         return out
 
     # -- the drive ------------------------------------------------------------------------------

@@ -6,6 +6,7 @@
     python -m onboard replay RECORDING [PART ...] [--out DIR] [--no-video] [--live [HOST:PORT]]
     python -m onboard replay BAG --topics FILE.toml   # a rosbag2 (see docs/recording.md)
     python -m onboard export-ros2 RECORDING OUT        # a recording as a rosbag2 (MCAP, CDR)
+    python -m onboard model merge A.safetensors B.safetensors ... -o fleet.safetensors
 
 ``--live [HOST:PORT]`` (sim, run, replay; default 127.0.0.1:8765) serves the run to Foxglove
 (WebSocket) while it is recorded. Exit codes: 0 done, 2 refused (one line on stderr), 3 a
@@ -15,6 +16,9 @@ Every mode writes into the output directory (``out/`` by default): the overlay v
 recording (live modes), the model (``model.safetensors``, loadable with ``--model`` at the next
 start) and, when ground truth is present (the simulation), the paper's Figs. 7 and 8, ROC curves
 and ``summary.json``; the summary table is printed at the end.
+
+Exit status 2: a configuration (``--config``, ``onboard/vehicle.example.toml``) or recording that
+cannot be used, printed as one line ``inbc-onboard: error: <file>: <key>: <problem>``.
 """
 from __future__ import annotations
 
@@ -145,43 +149,23 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     import torch
 
     from drivers.base import MessageSink
-    from drivers.bumper import BumperConfig, BumperDriver
-    from drivers.camera import CameraDriver, ImageFolderSource, VideoCaptureSource
-    from drivers.can_wheels import CanWheelsConfig, CanWheelsDriver
-    from drivers.gnss import GnssConfig, GnssDriver
-    from drivers.vectornav import VectorNavConfig, VectorNavDriver
+    from onboard.camera_setup import camera_model, frame_size_of
+    from onboard.config_drivers import make_drivers
     from onboard.outputs import GridExtent, RunOutputs
     from onboard.pipeline import Pipeline
     from onboard.recording import recorder_for
     from onboard.runtime import Runtime
-    from onboard.sim import default_camera
 
     torch.set_num_threads(1)
     out_dir = Path(cfg.output.directory)
     out_dir.mkdir(parents=True, exist_ok=True)
-    camera = default_camera(cfg)
+    camera = camera_model(cfg, frame_size_of(cfg.camera.source))
     pipeline = Pipeline(cfg, camera)
     if model:
         pipeline.load_model(model)
     sink = MessageSink(maxsize=200_000)
     c = cfg
-    can_kw: dict[str, Any] = {"channel": c.can.channel, "interface": c.can.interface, "name": "wheels",
-                              "ticks_per_rev": float(c.vehicle.ticks_per_rev), "wheel_radius_m": c.vehicle.wheel_radius_m,
-                              "stale_timeout_s": c.can.stale_timeout_s}
-    if c.can.dbc:
-        can_kw["dbc"] = c.can.dbc
-    drivers = [
-        VectorNavDriver(VectorNavConfig(port=c.imu.port, baudrate=c.imu.baudrate, stale_timeout_s=c.imu.stale_timeout_s), sink=sink),
-        BumperDriver(BumperConfig(port=c.bumper.port, baudrate=c.bumper.baudrate,
-                                  stale_timeout_s=c.bumper.stale_timeout_s, emit_every_message=True), sink=sink),
-        CanWheelsDriver(CanWheelsConfig(**can_kw), sink=sink),
-    ]
-    if c.gnss.enabled:
-        drivers.append(GnssDriver(GnssConfig(port=c.gnss.port, baudrate=c.gnss.baudrate), sink=sink))
-    src = c.camera.source
-    source = (VideoCaptureSource(int(src), width=camera.width, height=camera.height, fps=c.camera.fps) if src.isdigit()
-              else ImageFolderSource(src, fps=c.camera.fps) if Path(src).is_dir() else VideoCaptureSource(src, fps=c.camera.fps))
-    drivers.append(CameraDriver(source, sink=sink))
+    drivers = list(make_drivers(cfg, sink, camera_size=(camera.width, camera.height)).values())
     recorder = recorder_for(cfg, out_dir, "run", camera, live)
     outputs = RunOutputs(out_dir, [lr.name for lr in pipeline.learners], video=cfg.output.video,
                          video_every=cfg.output.video_every, fps=c.camera.fps, grid=GridExtent.of(cfg.grid))
@@ -229,6 +213,11 @@ def _parser() -> argparse.ArgumentParser:
                        help="serve the run to Foxglove over WebSocket (default 127.0.0.1:8765)")
     for p in (sim, run):
         p.add_argument("--no-record", action="store_true", help="do not write the MCAP recording")
+    mdl = sub.add_parser("model", help="model files: merge the models of several drives (the fleet model)")
+    merge = mdl.add_subparsers(dest="model_command", required=True).add_parser(
+        "merge", help="pool the INBC clusters of model files and run the merge test across them")
+    merge.add_argument("models", nargs="+", help="model files written by sim, run or replay")
+    merge.add_argument("-o", "--out", required=True, help="the merged model file")
     return ap
 
 
@@ -242,11 +231,19 @@ def main(argv: list[str] | None = None) -> int:
             from onboard.sinks import parse_live
 
             live = parse_live(args.live)
-        if args.command == "replay":
+        if args.command == "model":
+            from onboard.model_merge import merge_model_files
+
+            summary = merge_model_files(args.models, args.out)
+            for name, lr in summary["learners"].items():
+                print(f"{name}: {lr['clusters_in']} clusters from {lr['files']} file(s) -> {lr['clusters_out']}, "
+                      f"{lr['samples']} samples")
+            print(f"projection {summary['projection']}; wrote {summary['model']}")
+        elif args.command == "replay":
             summary = replay(args.recording, args.out, model=args.model, video=False if args.no_video else None,
                              topics=args.topics, live=live)
             return 3 if summary["truncated"] else 0
-        if args.command == "export-ros2":
+        elif args.command == "export-ros2":
             from onboard.ros2 import export_ros2
 
             export_ros2(args.recording, args.bag)

@@ -79,11 +79,11 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     """
     import torch
 
+    from onboard.camera_setup import camera_model
     from onboard.cli import _finish
     from onboard.outputs import GridExtent, RunOutputs
     from onboard.pipeline import Pipeline
     from onboard.recording import Recorder
-    from onboard.sim import default_camera
 
     torch.set_num_threads(1)
     paths = [Path(recordings)] if isinstance(recordings, (str, Path)) else [Path(p) for p in recordings]
@@ -98,14 +98,14 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
         cfg = config or Config()
     else:
         meta, inputs, notes = _mcap_source(paths)
-        cfg = config_from_dict(json.loads(meta["config"])) if "config" in meta else (config or Config())
+        cfg = config_from_dict(json.loads(meta["config"]), legacy=True) if "config" in meta else (config or Config())
     out = Path(out_dir) if out_dir is not None else Path(cfg.output.directory) / "replay"
     overrides: dict[str, Any] = {"directory": str(out)}
     if video is not None:
         overrides["video"] = bool(video)
     cfg = cfg.replace(output=overrides)
     out.mkdir(parents=True, exist_ok=True)
-    camera = default_camera(cfg)
+    camera = camera_model(cfg)
     pipeline = Pipeline(cfg, camera)
     if model:
         pipeline.load_model(model)
