@@ -104,3 +104,10 @@ def test_replay_no_video_writes_no_video_and_the_default_writes_one(recording, t
     # --model starts from the model the first replay saved
     assert _run(["replay", str(recording), "--out", str(tmp_path / "c"), "--no-video",
                  "--model", str(tmp_path / "a" / "model.safetensors")], capsys)[0] == 0
+
+
+def test_replay_live_serves_while_it_replays(recording, tmp_path, capsys):
+    assert _run(["replay", str(recording), "--out", str(tmp_path / "d"), "--no-video", "--live", "127.0.0.1:0"],
+                capsys)[0] == 0
+    assert json.loads((tmp_path / "d" / "summary.json").read_text())["frames"] > 0
+    _refused(["replay", str(recording), "--live", "127.0.0.1:http"], capsys, "--live: expected HOST:PORT")
