@@ -3,8 +3,17 @@
     python -m onboard                       # = sim: the simulated drive (T1, T2, T3 and back)
     python -m onboard sim [--duration S] [--camera-fps F] [--model M] [--out DIR] [--config TOML]
     python -m onboard run --config vehicle.toml [--model M] [--duration S] [--allow-missing]
-    python -m onboard replay RECORDING [--out DIR]
+    python -m onboard replay RECORDING [PART ...] [--out DIR] [--no-video] [--live [HOST:PORT]]
+    python -m onboard replay BAG --topics FILE.toml   # a rosbag2 (see docs/recording.md)
+    python -m onboard export-ros2 RECORDING OUT        # a recording as a rosbag2 (MCAP, CDR)
     python -m onboard model merge A.safetensors B.safetensors ... -o fleet.safetensors
+
+``--live [HOST:PORT]`` (sim, run, replay; default 127.0.0.1:8765) serves the run to Foxglove
+(WebSocket) while it is recorded.
+
+``--live [HOST:PORT]`` (sim, run, replay; default 127.0.0.1:8765) serves the run to Foxglove
+(WebSocket) while it is recorded. Exit codes: 0 done, 2 refused (one line on stderr), 3 a
+truncated recording replayed as far as it goes (``onboard.replay``).
 
 Every mode writes into the output directory (``out/`` by default): the overlay video, the MCAP
 recording (live modes), the model (``model.safetensors``, loadable with ``--model`` at the next
@@ -24,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from onboard.config import Config, config_from_dict, load_config
-from onboard.service import EXIT_DEVICE_MISSING, EXIT_USAGE, StopSignals
+from onboard.service import EXIT_DEVICE_MISSING, EXIT_TRUNCATED, EXIT_USAGE, StopSignals
 from onboard.session import LiveDevices, finish_session, log, model_path, run_live
 
 __all__ = ["main", "replay", "run_sim"]
@@ -54,7 +63,8 @@ def _base_config(args: argparse.Namespace) -> Config:
 
 
 def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None,
-            stop: threading.Event | None = None, resumed: bool = False) -> dict[str, Any]:
+            live: tuple[str, int] | None = None, stop: threading.Event | None = None,
+            resumed: bool = False) -> dict[str, Any]:
     """The simulated drive over the real drivers; returns the summary (also in ``summary.json``)."""
     import torch
 
@@ -88,48 +98,17 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
         extra=lambda: {"wall_s": round(time.monotonic() - start, 1), "drive_s": round(vehicle.t_sim, 1),
                        "frames_rendered": vehicle.frames_rendered, "faults": vehicle.injected},
         fps=cfg.sim.camera_fps, duration_s=drive_s)
-    return run_live(cfg, pipeline, sink, devices, mode="sim", stop=stop)
+    return run_live(cfg, pipeline, sink, devices, mode="sim", stop=stop, camera=scene.camera, live=live)
 
-def replay(recording: str | Path, out_dir: str | Path | None = None, *, model: str | None = None,
-           collect: list | None = None, stop: threading.Event | None = None) -> dict[str, Any]:
-    """Feed a recording's inputs to a fresh pipeline (its recorded configuration); same outputs."""
-    import torch
+def replay(recording, out_dir: str | Path | None = None, **kw: Any) -> dict[str, Any]:
+    """:func:`onboard.replay.replay` (a recording's inputs fed to a fresh pipeline)."""
+    from onboard.replay import replay as _replay
 
-    from onboard.outputs import RunOutputs
-    from onboard.pipeline import Pipeline
-    from onboard.recording import read_inputs, read_metadata
-    from onboard.runtime import process
-    from onboard.wiring import camera_model
-
-    torch.set_num_threads(1)
-    meta = read_metadata(recording)
-    cfg = config_from_dict(json.loads(meta["config"])) if "config" in meta else Config()
-    out = Path(out_dir) if out_dir is not None else Path(cfg.output.directory) / "replay"
-    cfg = cfg.replace(output={"directory": str(out)})
-    out.mkdir(parents=True, exist_ok=True)
-    pipeline = Pipeline(cfg, camera_model(cfg))
-    if model:
-        pipeline.load_model(model)
-    outputs = RunOutputs(out, [lr.name for lr in pipeline.learners], video=cfg.output.video,
-                         video_every=cfg.output.video_every, fps=cfg.camera.fps if meta.get("mode") != "sim" else cfg.sim.camera_fps)
-    start = time.monotonic()
-    last_report = start
-    for msg in read_inputs(recording):
-        if stop is not None and stop.is_set():
-            _log(f"replay stopped by a signal after {pipeline.stats.messages} messages")
-            break
-        outs = process(pipeline, msg, None, outputs)
-        if collect is not None:
-            collect.extend(outs)
-        if time.monotonic() - last_report > 5.0:
-            last_report = time.monotonic()
-            _log(f"replay: {outputs.frames} frames, {pipeline.stats.messages} messages")
-    return finish_session(pipeline, outputs, out, cfg, {"mode": "replay", "recording": str(recording),
-                                                  "wall_s": round(time.monotonic() - start, 1)})
+    return _replay(recording, out_dir, **kw)
 
 
 def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None = None,
-                allow_missing: bool = False, startup_timeout_s: float = 5.0,
+                live: tuple[str, int] | None = None, allow_missing: bool = False, startup_timeout_s: float = 5.0,
                 stop: threading.Event | None = None, resumed: bool = False) -> dict[str, Any]:
     """The loop on real hardware: the configured ports, CAN bus and camera, until ``duration``
     or a stop signal. Every device is opened once first; a required one that cannot open ends
@@ -175,7 +154,7 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
         extra=lambda: {"cannot_open": {n: vars(p) for n, p in problems.items()}} if problems else {},
         hint=lambda device: silence_hint(targets[device], cfg), fps=cfg.camera.fps, duration_s=duration)
     return run_live(cfg, pipeline, sink, devices, mode="run", stop=stop, allow_missing=allow_missing,
-                    startup_timeout_s=startup_timeout_s)
+                    startup_timeout_s=startup_timeout_s, camera=camera, live=live)
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="inbc-onboard", description=__doc__.split("\n\n")[0],
@@ -195,11 +174,18 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--startup-timeout", type=float, default=5.0, metavar="S",
                      help="a required device silent this long after the start never delivered (default 5)")
     rep = sub.add_parser("replay", help="feed a recording to a fresh pipeline: the same outputs")
-    rep.add_argument("recording", help="an MCAP file written by sim or run")
+    rep.add_argument("recording", nargs="+", help="an MCAP file written by sim or run (or its parts, in order), "
+                     "or a rosbag2 folder with --topics")
+    rep.add_argument("--topics", help="TOML mapping a rosbag2's topics to the inputs (docs/recording.md)")
+    exp = sub.add_parser("export-ros2", help="write a recording as a rosbag2 (MCAP storage, CDR)")
+    exp.add_argument("recording", help="an MCAP file written by sim or run")
+    exp.add_argument("bag", help="the rosbag2 folder to create")
     for p in (sim, run, rep):
         p.add_argument("--out", help="output directory (default: out/, replay: out/replay/)")
         p.add_argument("--model", help="start from a model saved by an earlier run (model.safetensors)")
         p.add_argument("--no-video", action="store_true", help="do not write the overlay video")
+        p.add_argument("--live", nargs="?", const="", metavar="HOST:PORT",
+                       help="serve the run to Foxglove over WebSocket (default 127.0.0.1:8765)")
     for p in (sim, run):
         p.add_argument("--no-record", action="store_true", help="do not write the MCAP recording")
         p.add_argument("--resume", action="store_true",
@@ -255,28 +241,40 @@ def _resumed(cfg: Config, args: argparse.Namespace) -> str | None:
 
 def main(argv: list[str] | None = None) -> int:
     """Exit codes: 0 the session finished (its duration, the route, the recording's end);
-    2 a bad configuration, argument or input file; 3 a required device cannot open at start-up;
-    4 a required device opened but never delivered (3 and 4: not with ``--allow-missing``);
-    130 / 143 (128 + the signal) the session was finished early by SIGINT / SIGTERM."""
+    2 a bad configuration, argument or input file (one line); 3 ``replay`` of a truncated
+    recording, replayed as far as it goes; 4 a required device cannot open at start-up;
+    5 a required device opened but never delivered (4 and 5: ``run``, not with
+    ``--allow-missing``); 130 / 143 (128 + the signal) finished early by SIGINT / SIGTERM."""
     args = _parser().parse_args(argv)
     if args.command is None:  # the embedded default
         args = _parser().parse_args(["sim", *(argv or [])])
     with StopSignals(say=_log) as signals:
         try:
+            live = None
+            if getattr(args, "live", None) is not None:
+                from onboard.sinks import parse_live
+
+                live = parse_live(args.live)
             if args.command == "model":
                 _model_merge(args)
                 code = 0
-            elif args.command == "replay":
-                replay(args.recording, args.out, model=args.model, stop=signals.stopping)
+            elif args.command == "export-ros2":
+                from onboard.ros2 import export_ros2
+
+                export_ros2(args.recording, args.bag)
                 code = 0
+            elif args.command == "replay":
+                summary = replay(args.recording, args.out, model=args.model, video=False if args.no_video else None,
+                                 topics=args.topics, live=live, stop=signals.stopping)
+                code = EXIT_TRUNCATED if summary["truncated"] else 0
             elif args.command == "run":
                 cfg = _base_config(args)
-                code = run_vehicle(cfg, model=_resumed(cfg, args), duration=args.duration,
+                code = run_vehicle(cfg, model=_resumed(cfg, args), duration=args.duration, live=live,
                                    allow_missing=args.allow_missing, startup_timeout_s=args.startup_timeout,
                                    stop=signals.stopping, resumed=args.resume and not args.model)["exit_code"]
             else:
                 cfg = _base_config(args)
-                code = run_sim(cfg, model=_resumed(cfg, args), faults=not args.no_faults,
+                code = run_sim(cfg, model=_resumed(cfg, args), faults=not args.no_faults, live=live,
                                stop=signals.stopping, resumed=args.resume and not args.model)["exit_code"]
         except ValueError as exc:
             print(f"inbc-onboard: error: {exc}", file=sys.stderr)

@@ -24,12 +24,13 @@ from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 
-__all__ = ["EXIT_DEVICE_MISSING", "EXIT_DEVICE_SILENT", "EXIT_USAGE", "Checkpointer", "StopSignals", "Watchdog"]
+__all__ = ["EXIT_DEVICE_MISSING", "EXIT_DEVICE_SILENT", "EXIT_TRUNCATED", "EXIT_USAGE", "Checkpointer", "StopSignals", "Watchdog"]
 
 #: exit codes of ``python -m onboard`` (besides 0 and 128 + signal number after a stop signal)
 EXIT_USAGE = 2  # a bad configuration, argument or input file
-EXIT_DEVICE_MISSING = 3  # a required device cannot be opened at start-up (without --allow-missing)
-EXIT_DEVICE_SILENT = 4  # a required device opened but never delivered (without --allow-missing)
+EXIT_TRUNCATED = 3  # replay: a truncated recording, replayed as far as it goes (onboard.replay)
+EXIT_DEVICE_MISSING = 4  # run: a required device cannot be opened at start-up (without --allow-missing)
+EXIT_DEVICE_SILENT = 5  # run: a required device opened but never delivered (without --allow-missing)
 
 
 class StopSignals:

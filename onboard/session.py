@@ -15,11 +15,11 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from onboard.config import Config, to_dict
+from onboard.config import Config
 from onboard.health import DeviceMonitor, counters_table
 from inbc.model_file import clean_orphans
 from onboard.service import Checkpointer, Watchdog
@@ -57,14 +57,14 @@ class LiveDevices:
     hint: Callable[[str], str] = lambda device: ""
     fps: float = 5.0
     duration_s: float | None = None
-    metadata: dict[str, str] = field(default_factory=dict)
 
 
 def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, stop: threading.Event,
-             allow_missing: bool = False, startup_timeout_s: float = 5.0, watchdog: Watchdog | None = None) -> dict:
+             allow_missing: bool = False, startup_timeout_s: float = 5.0, watchdog: Watchdog | None = None,
+             camera: Any = None, live: tuple[str, int] | None = None) -> dict:
     """Run a live session to its end and finish it; returns the summary (``exit_code`` in it)."""
-    from onboard.outputs import RunOutputs
-    from onboard.recording import Recorder
+    from onboard.outputs import GridExtent, RunOutputs
+    from onboard.recording import recorder_for
     from onboard.runtime import Runtime
     from onboard.supervisor import Supervisor
 
@@ -73,10 +73,9 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
     model = model_path(cfg, out_dir)
     for orphan in clean_orphans(model.parent):
         log(f"removed {orphan.name}, left by an interrupted save")
-    recorder = Recorder(out_dir / "drive.mcap", metadata={"config": json.dumps(to_dict(cfg)), "mode": mode,
-                                                         **devices.metadata}) if cfg.output.record else None
+    recorder = recorder_for(cfg, out_dir, mode, camera, live)
     outputs = RunOutputs(out_dir, [lr.name for lr in pipeline.learners], video=cfg.output.video,
-                         video_every=cfg.output.video_every, fps=devices.fps)
+                         video_every=cfg.output.video_every, fps=devices.fps, grid=GridExtent.of(cfg.grid))
     monitor = DeviceMonitor(devices.names, devices.required, require_fresh=cfg.perception.require_fresh,
                             stale_after_s=pipeline.stale_after_s, startup_timeout_s=startup_timeout_s, say=log)
     watchdog = watchdog or Watchdog()
@@ -103,7 +102,7 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
              "latency_ms_median": round(1e3 * lat[len(lat) // 2], 1) if lat else None,
              "drivers": devices.counters(), **monitor.summary(), "health_records": supervisor.health_records,
              "checkpoints": supervisor.checkpointer.saved,
-             "recording": str(recorder.path) if recorder is not None else None, **devices.extra()}
+             "recording": [str(p) for p in recorder.paths] if recorder is not None else None, **devices.extra()}
     extra["stopped_by_signal"] = stop.is_set()
     extra["exit_code"] = supervisor.exit_code or 0
     return finish_session(pipeline, outputs, out_dir, cfg, extra)

@@ -73,7 +73,7 @@ def test_a_device_that_cannot_open_is_named_with_the_fix(tmp_path, capsys):
     err = capsys.readouterr().err
     line = next(ln for ln in err.splitlines() if "imu (" in ln)
     assert "no-such-tty" in line and "cannot open: no such device" in line and "Fix:" in line and "imu.port" in line
-    assert "exit 3" in err and "Traceback" not in err
+    assert "exit 4" in err and "Traceback" not in err
     assert not (tmp_path / "out" / "summary.json").exists()  # nothing ran
 
 
@@ -123,7 +123,7 @@ def test_a_device_that_never_delivers_ends_the_run(tmp_path, capsys, dead, hint)
     err = capsys.readouterr().err
     assert code == EXIT_DEVICE_SILENT
     line = next(ln for ln in err.splitlines() if f"{dead} has sent nothing in" in ln)
-    assert "exit 4" in line and hint in line
+    assert "exit 5" in line and hint in line
     summary = _summary(tmp_path)  # the session is still finished
     assert summary["never_delivered"] == [dead] and summary["exit_code"] == EXIT_DEVICE_SILENT
     assert summary["drivers"][dead]["messages"] == 0 and summary["drivers"]["bumper"]["messages"] > 0
