@@ -112,7 +112,7 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
                 stop: threading.Event | None = None, resumed: bool = False) -> dict[str, Any]:
     """The loop on real hardware: the configured ports, CAN bus and camera, until ``duration``
     or a stop signal. Every device is opened once first; a required one that cannot open ends
-    the run before it starts (``exit_code`` 3) unless ``allow_missing``."""
+    the run before it starts (``exit_code`` 4) unless ``allow_missing``."""
     import torch
 
     from drivers.base import MessageSink
@@ -170,7 +170,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--config", required=True, help="vehicle.toml (see onboard/vehicle.example.toml)")
     run.add_argument("--duration", type=float, help="stop after this many seconds (default: SIGINT/SIGTERM)")
     run.add_argument("--allow-missing", action="store_true",
-                     help="keep going when a required device cannot open or never delivers (default: exit 3 / 4)")
+                     help="keep going when a required device cannot open or never delivers (default: exit 4 / 5)")
     run.add_argument("--startup-timeout", type=float, default=5.0, metavar="S",
                      help="a required device silent this long after the start never delivered (default 5)")
     rep = sub.add_parser("replay", help="feed a recording to a fresh pipeline: the same outputs")
