@@ -38,16 +38,15 @@ from dataclasses import replace
 
 import cv2
 import numpy as np
-from sklearn.metrics import roc_auc_score
 
 from bench._common import markdown_table, single_thread, write_json
 from bench.ycor_clustering import (
     CACHE, PAPER_PURITY, VOID, FrameSet, _settings_key, block_frames, frame_features, resegmented_frames,
 )
-from bench.ycor_selfsupervised import TARGET_TPR, Settings, evaluate, tpr_at_fpr
+from bench.ycor_scoring import NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, SKY, metrics, scope_masks
+from bench.ycor_selfsupervised import ORACLE, Settings, evaluate, reference_row_baseline
 from perception.smoothing import superpixel_adjacency
 
-HORIZON = Settings().horizon
 CLASS_NAMES = {1: "smooth trail", 2: "grass", 3: "rough trail", 4: "puddle", 5: "obstacle",
                6: "low vegetation", 7: "high vegetation", 8: "sky"}
 MAGNITUDE_EDGES = np.array([1, 2, 4, 8, 16, 32, 64], dtype=np.float32)  # |Sobel| / 4, grey levels
@@ -147,48 +146,121 @@ def leave_one_group_out(X: np.ndarray, y: np.ndarray, groups: np.ndarray, train_
     return out
 
 
-def _scores(p: np.ndarray, y: np.ndarray, row: np.ndarray) -> dict:
-    below = row >= HORIZON
-    return {"auc": float(roc_auc_score(y, p)), "tpr_at_8fpr": tpr_at_fpr(y, p),
-            "below_auc": float(roc_auc_score(y[below], p[below])), "below_tpr": tpr_at_fpr(y[below], p[below])}
+BOUND_VARIANTS = {  # name -> (with the row feature, trained on the near field only)
+    "GBDT, near-field labels, hist + row": (True, True),
+    "GBDT, near-field labels, hist": (False, True),
+    "GBDT, all labels, hist + row": (True, False),
+    "GBDT, all labels, hist": (False, False),
+}
 
 
-def run(size: int, richer: bool, train_cap: int) -> dict:
+def block_groups(fs: FrameSet) -> np.ndarray:
+    """``(N,)`` the index of each superpixel's block (environment) in ``block_frames(fs.split)``."""
+    groups = np.full(fs.frame.size, -1, np.int64)
+    for b, frames in enumerate(block_frames(fs.split).values()):
+        groups[np.isin(fs.frame, frames)] = b
+    return groups
+
+
+def bound_predictions(fs: FrameSet, train_cap: int = 20000, verbose: bool = True) -> dict[str, np.ndarray]:
+    """Leave-one-block-out GBDT p(traversable) of every superpixel of ``fs`` for each of
+    ``BOUND_VARIANTS`` (NaN where not predicted: ignored classes, and outside the near field for the
+    near-field variants), cached next to the feature cache."""
     from datasets.ycor import traversability_table
 
-    fs = frame_features([size])[size]
+    key = hashlib.sha1(repr((fs.size, fs.resolution, fs.hist.shape, fs.split, _settings_key(), train_cap,
+                             NEAR_FIELD_ROW, sorted(BOUND_VARIANTS.items()))).encode())
+    path = CACHE / f"ycor_bounds_{fs.split}_s{fs.size}_{key.hexdigest()[:12]}.npz"
+    if path.exists():
+        z = np.load(path)
+        return {name: z[f"v{i}"] for i, name in enumerate(BOUND_VARIANTS)}
     row = fs.centroid[:, 1] / fs.resolution[1]
-    groups = np.zeros(fs.frame.size, np.int64)
-    for b, frames in enumerate(block_frames().values()):
-        groups[np.isin(fs.frame, frames)] = b
-    sets = {"hist": fs.hist, "hist + row": np.c_[fs.hist, row]}
-    if richer:
-        sets["hist + richer + row"] = np.c_[fs.hist, richer_features(fs), row]
+    trav = traversability_table().astype(np.int64)[fs.gt]
+    near = (row >= NEAR_FIELD_ROW) & (fs.gt != SKY)
+    groups = block_groups(fs)
+    out = {}
+    for name, (with_row, near_only) in BOUND_VARIANTS.items():
+        t0 = time.perf_counter()
+        X = np.c_[fs.hist, row] if with_row else fs.hist
+        y = np.where(near, trav, -1) if near_only else trav
+        out[name] = leave_one_group_out(X, y, groups, train_cap)
+        if verbose:
+            print(f"  bound {fs.split} {name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    CACHE.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **{f"v{i}": out[name] for i, name in enumerate(BOUND_VARIANTS)})
+    tmp.replace(path)
+    return out
+
+
+def bound_metrics(fs: FrameSet, rows: np.ndarray | None = None, train_cap: int = 20000) -> dict[str, dict]:
+    """Scoped metrics (:mod:`bench.ycor_scoring`) of each bound variant on the superpixels ``rows``
+    of ``fs`` (default: every scored one); a scope a variant does not predict is None."""
+    from datasets.ycor import traversability_table
+
+    trav = traversability_table().astype(np.int64)[fs.gt]
+    rows = np.flatnonzero(trav >= 0) if rows is None else np.asarray(rows)
+    row = fs.centroid[rows, 1] / fs.resolution[1]
+    masks = scope_masks(fs.gt[rows], row)
+    out = {}
+    for name, p in bound_predictions(fs, train_cap).items():
+        pr = p[rows]
+        out[name] = {scope: (metrics(pr[m], trav[rows][m]) if np.isfinite(pr[m]).all() else None)
+                     for scope, m in masks.items()}
+    return out
+
+
+def run(size: int, richer: bool, train_cap: int, split: str = "train") -> dict:
+    from datasets.ycor import traversability_table
+
+    fs = frame_features([size], split=split)[size]
+    row = fs.centroid[:, 1] / fs.resolution[1]
+    groups = block_groups(fs)
     trav = traversability_table().astype(np.int64)[fs.gt]
     keep = trav >= 0
-    results: dict = {"size": size, "train_cap": train_cap, "traversability": {}, "classes": {}}
-    for name, st in (("robot (kNN, self-supervised defaults)", Settings()),
-                     ("kNN, oracle labels of the previous frame",
-                      replace(Settings(), supervision="oracle", representation="samples", window=1))):
-        a = evaluate(fs, st)["all"]
-        results["traversability"][name] = {"auc": a["auc"], "tpr_at_8fpr": a["tpr_at_8fpr"],
-                                           "below_auc": a["below_horizon"]["auc"],
-                                           "below_tpr": a["below_horizon"]["tpr_at_8fpr"]}
+    results: dict = {"size": size, "split": split, "train_cap": train_cap, "traversability": {}, "classes": {}}
+    robot = evaluate(fs, Settings())
+    scored = robot["scored"]["idx"]
+    results["traversability"]["image row (no learning)"] = reference_row_baseline(robot)
+    for name, st in (("robot, PU learner (defaults)", Settings()),
+                     ("robot, kNN (the earlier defaults)", replace(Settings(), learner="knn", horizon_prior=1.0)),
+                     ("kNN, oracle labels of the previous frame", ORACLE)):
+        results["traversability"][name] = (robot if name.startswith("robot, PU") else evaluate(fs, st))["all"]
+    results["traversability"].update(bound_metrics(fs, scored, train_cap))
+    if richer:
+        near = (row >= NEAR_FIELD_ROW) & (fs.gt != SKY)
+        X = np.c_[fs.hist, richer_features(fs), row]
+        p = leave_one_group_out(X, np.where(near, trav, -1), groups, train_cap)[scored]
+        m = scope_masks(fs.gt[scored], row[scored])["near_field"]
+        results["traversability"]["GBDT, near-field labels, hist + richer + row"] = {
+            "near_field": metrics(p[m], trav[scored][m]), "no_sky": None, "all": None}
     gt = np.where(fs.gt == VOID, -1, fs.gt)
+    sets = {"hist": fs.hist, "hist + row": np.c_[fs.hist, row]}
     for name, X in sets.items():
-        t0 = time.perf_counter()
-        p = leave_one_group_out(X, trav, groups, train_cap)
-        results["traversability"][f"GBDT, all labels of the other blocks, {name}"] = _scores(p[keep], trav[keep], row[keep])
         pred = leave_one_group_out(X, gt, groups, train_cap)
         results["classes"][name] = {CLASS_NAMES[c]: float((pred[gt == c] == c).mean()) for c in CLASS_NAMES}
-        print(f"  {name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    del keep
     return results
 
 
+def scope_cells(r: dict | None) -> list:
+    """AUC / TPR cells of every scope (headline first) of one scoped-metrics dict."""
+    cells = []
+    for scope in SCOPES:
+        m = None if r is None else r.get(scope)
+        cells += ["-", "-"] if m is None or m.get("auc") is None else [f"{m['auc']:.3f}", f"{m['tpr_at_8fpr']:.3f}"]
+    return cells
+
+
+SCOPE_HEADERS = [f"{t} {SCOPE_TITLES[s]}" for s in SCOPES for t in ("AUC", "TPR@8%FPR")]
+
+
 def report(results: dict) -> str:
-    out = [f"### Traversability at s = {results['size']}, pooled over the 8 blocks (target TPR {TARGET_TPR})\n"]
-    rows = [[k, v["auc"], v["tpr_at_8fpr"], v["below_auc"], v["below_tpr"]] for k, v in results["traversability"].items()]
-    out.append(markdown_table(["learner", "AUC", "TPR@8%FPR", f"AUC below {HORIZON:g} H", f"TPR below {HORIZON:g} H"], rows))
+    out = [f"### Traversability, {results['split']} blocks, s = {results['size']}, pooled; the superpixels the "
+           "robot scores (frames 1.. of each block)
+"]
+    rows = [[k] + scope_cells(v) for k, v in results["traversability"].items()]
+    out.append(markdown_table(["learner"] + SCOPE_HEADERS, rows))
     out.append(f"\n### Recall of each class, 8-class GBDT, leave one block out (the Table 5 targets: {PAPER_PURITY})\n")
     names = [n for n in CLASS_NAMES.values()]
     rows = [[k] + [v[n] for n in names] for k, v in results["classes"].items()]
@@ -203,9 +275,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--size", type=int, default=30)
     ap.add_argument("--richer", action="store_true", help="also the six extra hand-crafted blocks")
     ap.add_argument("--train-cap", type=int, default=20000, help="most training superpixels per fold")
-    ap.add_argument("--json", default="ycor_bounds")
+    ap.add_argument("--split", choices=("train", "tune"), default="train")
+    ap.add_argument("--json", default=None, help="results name (default ycor_bounds, ycor_bounds_tune)")
     args = ap.parse_args(argv)
-    results = run(args.size, args.richer, args.train_cap)
+    results = run(args.size, args.richer, args.train_cap, args.split)
+    args.json = args.json or ("ycor_bounds" if args.split == "train" else "ycor_bounds_tune")
     print(report(results))
     print(f"\nwrote {write_json(args.json, results)}")
     return 0

@@ -60,6 +60,9 @@ from sklearn.metrics import adjusted_rand_score
 from bench._common import RESULTS, SHARED_DATA, markdown_table, single_thread, write_json
 
 YCOR_ROOT = SHARED_DATA / "ycor" / "train"
+# The benchmark blocks (train) and the blocks for choosing settings (tune; data README).
+SPLITS = {"train": YCOR_ROOT, "tune": SHARED_DATA / "ycor" / "tune"}
+BLOCK_GAP = 10  # ids further apart than this start a new block
 CACHE = RESULTS / "cache"
 SIZES = (20, 30, 50, 100, 150)
 RULER = 10.0
@@ -103,6 +106,11 @@ class FrameSet:
     centroid: np.ndarray
     footprint: np.ndarray
     band: np.ndarray
+    split: str = "train"
+
+    @property
+    def root(self) -> Path:
+        return SPLITS[self.split]
 
     def select(self, mask: np.ndarray) -> FrameSet:
         f = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -177,20 +185,28 @@ def _source_key() -> str:
     return h.hexdigest()[:12]
 
 
-def block_frames() -> dict[str, list[int]]:
-    """YCOR's 8 blocks of neighbouring frames (``datasets.ycor.blocks``), name -> frame ids."""
+def block_frames(split: str = "train") -> dict[str, list[int]]:
+    """The split's blocks of neighbouring frames, ``"first-last"`` -> frame ids: runs of ids no more
+    than ``BLOCK_GAP`` apart (``train``: the README's 8 blocks of 20; ``tune``: 8 blocks of up to 20)."""
     from datasets import ycor
 
-    return {name: [int(i) for i in ids] for name, ids in ycor.blocks(YCOR_ROOT).items()}
+    ids = ycor.list_frames(SPLITS[split])
+    runs: list[list[int]] = []
+    for i in ids:
+        if runs and i - runs[-1][-1] <= BLOCK_GAP:
+            runs[-1].append(int(i))
+        else:
+            runs.append([int(i)])
+    return {f"{r[0]}-{r[-1]}": r for r in runs}
 
 
-def frame_ids() -> list[int]:
-    return [i for ids in block_frames().values() for i in ids]
+def frame_ids(split: str = "train") -> list[int]:
+    return [i for ids in block_frames(split).values() for i in ids]
 
 
 def frame_features(
     sizes: Sequence[int], resolution: tuple[int, int] | None = None, frames: Sequence[int] | None = None,
-    verbose: bool = True, rebuild: bool = False,
+    verbose: bool = True, rebuild: bool = False, split: str = "train",
 ) -> dict[int, FrameSet]:
     """Superpixel features of the YCOR frames for each size, from the cache or built (and cached).
 
@@ -199,11 +215,12 @@ def frame_features(
         resolution: (W, H) to resize to, None for the native 1024x544.
         frames: frame ids (default: all 160).
         rebuild: ignore the cache and rebuild it.
+        split: ``"train"`` (the benchmark blocks) or ``"tune"`` (the blocks for choosing settings).
     """
     from perception import superpixels
     from datasets import ycor
 
-    frames = list(frame_ids() if frames is None else frames)
+    frames = list(frame_ids(split) if frames is None else frames)
     res_tag = "native" if resolution is None else f"{resolution[0]}x{resolution[1]}"
     key, source = _settings_key(), _source_key()
     fid = hashlib.sha1(repr(frames).encode()).hexdigest()[:8]
@@ -220,7 +237,7 @@ def frame_features(
                 size=s, resolution=tuple(int(v) for v in z["resolution"]), frame=z["frame"], hist=z["hist"],
                 block_slices=[tuple(int(v) for v in b) for b in z["block_slices"]], gt=z["gt"],
                 class_counts=z["class_counts"], pixels=z["pixels"], centroid=z["centroid"],
-                footprint=z["footprint"], band=z["band"],
+                footprint=z["footprint"], band=z["band"], split=split,
             )
         else:
             todo.append(s)
@@ -231,7 +248,7 @@ def frame_features(
     blocks: dict[int, list[tuple[int, int]]] = {}
     t0 = time.perf_counter()
     for n, f in enumerate(frames):
-        rgb, classes = ycor.load_frame(YCOR_ROOT, f, size=resolution)
+        rgb, classes = ycor.load_frame(SPLITS[split], f, size=resolution)
         H, W = classes.shape
         foot, band = trapezoid_mask(H, W).ravel(), band_mask(H, W).ravel()
         for s in todo:
@@ -261,7 +278,7 @@ def frame_features(
         tmp = paths[s].with_suffix(".tmp.npz")
         np.savez(tmp, resolution=np.array(res), block_slices=np.array(blocks[s]), source=np.array(source), **cat)
         tmp.replace(paths[s])
-        out[s] = FrameSet(size=s, resolution=res, block_slices=blocks[s], **cat)
+        out[s] = FrameSet(size=s, resolution=res, block_slices=blocks[s], split=split, **cat)
     return out
 
 
@@ -273,7 +290,7 @@ def resegmented_frames(fs: FrameSet):
     from datasets import ycor
 
     for f in dict.fromkeys(fs.frame.tolist()):
-        rgb, _ = ycor.load_frame(YCOR_ROOT, f, size=fs.resolution)
+        rgb, _ = ycor.load_frame(fs.root, f, size=fs.resolution)
         labels = superpixels.segment(rgb, size=fs.size, ruler=RULER, iterations=ITERATIONS)
         rows = np.flatnonzero(fs.frame == f)
         if int(labels.max()) + 1 != rows.size:
@@ -289,7 +306,7 @@ def frame_adjacency(fs: FrameSet, verbose: bool = True):
 
     from perception.smoothing import superpixel_adjacency
 
-    key = hashlib.sha1(repr((CACHE_VERSION, fs.size, fs.resolution, fs.hist.shape, _settings_key())).encode())
+    key = hashlib.sha1(repr((CACHE_VERSION, fs.size, fs.resolution, fs.hist.shape, _settings_key(), fs.split)).encode())
     path = CACHE / f"ycor_adjacency_s{fs.size}_{key.hexdigest()[:12]}.npz"
     if path.exists():
         return sp.load_npz(path).tocsr()

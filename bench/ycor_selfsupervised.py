@@ -74,17 +74,20 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from sklearn.metrics import roc_auc_score, roc_curve
 
 from bench._common import markdown_table, single_thread, write_json
 from bench.ycor_clustering import SIZES, VOID, FrameSet, block_frames, frame_adjacency, frame_features
+from bench.ycor_labels import event_samples, in_hood
+from bench.ycor_scoring import (  # noqa: F401 (tpr_at_fpr, metrics re-exported for the other benchmarks)
+    NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, SKY, image_row_baseline, metrics, scoped_metrics, tpr_at_fpr,
+)
 
-SKY = 8
-NON_TRAVERSABLE_EVENT_CLASSES = (5, 6, 7)  # obstacle, low vegetation, high vegetation
-FPR_OPERATING_POINT = 0.08
-# Targets of issue 3 (reported, never asserted).
-TARGET_AUC = 0.90
-TARGET_TPR = 0.91
+# Targets of issue 12 (reported, never asserted): near field, sky ignored, honest labels.
+TARGET_NEAR_AUC = 0.83
+TARGET_NEAR_TPR = 0.45
+TARGET_AUC = 0.92  # whole frame
+TARGET_TPR = 0.91  # the paper's TPR at 8 % FPR (issue 3)
+SOURCES = ("footprint", "event (blocked)", "event (spurious)", "horizon")
 
 
 @dataclass(frozen=True)
@@ -105,12 +108,20 @@ class Settings:
     horizon_samples: int = 30  # of them, learned per frame (drawn, seeded)
     position_bins: int = 2  # the image-row block (perception.position); 0 = colour and texture only
     smoothing: float = 0.5  # neighbours' share in perception.smoothing (3 steps); 0 = each superpixel alone
+    events: str = "honest"  # "honest" (the zone in the path, whatever is in it) | "classes" (earlier: chosen classes)
+    hood: str = "geometric"  # "geometric" (bench.ycor_labels.HOOD) | "gt" (earlier: void superpixels dropped)
+    learner: str = "pu"  # "pu" (inbc.PULogistic) | "knn" (BhattacharyyaKNN on INBC's clusters)
+    pu_c: float = 0.1  # PULogistic's inverse L2 penalty
+    unlabelled_weight: float = 0.5  # PULogistic: an unlabelled near-field superpixel against a negative
+    horizon_prior: float = 0.01  # p is multiplied by this above the horizon line (1 = no prior)
 
     def tag(self) -> str:
         head = "ORACLE labels " if self.supervision == "oracle" else ""
-        return (f"{head}W={self.window} nc={self.n_components or 'raw'} k={self.k} {self.representation}/{self.weights} "
-                f"a={self.prior_weight:g} events={self.event_rate} horizon={self.horizon:g}x{self.horizon_samples} "
-                f"pos={self.position_bins} smooth={self.smoothing:g}")
+        learner = (f"pu C={self.pu_c:g} u={self.unlabelled_weight:g}" if self.learner == "pu"
+                   else f"knn k={self.k} {self.representation}/{self.weights} a={self.prior_weight:g} nc={self.n_components or 'raw'}")
+        return (f"{head}{learner} W={self.window} events={self.events}:{self.event_rate} "
+                f"horizon={self.horizon:g}x{self.horizon_samples} prior={self.horizon_prior:g} pos={self.position_bins} smooth={self.smoothing:g}"
+                + ("" if self.hood == "geometric" else f" hood={self.hood}"))
 
 
 def learner_features(fs: FrameSet, st: Settings) -> tuple[np.ndarray, list[tuple[int, int]]]:
@@ -126,129 +137,177 @@ def learner_features(fs: FrameSet, st: Settings) -> tuple[np.ndarray, list[tuple
             list(fs.block_slices) + [(start, start + st.position_bins)])
 
 
-def tpr_at_fpr(y: np.ndarray, p: np.ndarray, fpr_max: float = FPR_OPERATING_POINT) -> float:
-    """Highest true positive rate among thresholds whose false positive rate is <= ``fpr_max``."""
-    fpr, tpr, _ = roc_curve(y, p)
-    ok = fpr <= fpr_max + 1e-12
-    return float(tpr[ok].max()) if ok.any() else 0.0
+def labelled_samples(fs: FrameSet, rows: np.ndarray, rng: np.random.Generator,
+                     st: Settings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One frame's training samples: ``(rows of fs, labels 1/0, source index into SOURCES)``.
 
-
-def training_samples(fs: FrameSet, rows: np.ndarray, rng: np.random.Generator, st: Settings) -> tuple[np.ndarray, np.ndarray]:
-    """Rows of the frame's footprint (label 1) and emulated event (label 0) samples.
-
-    With ``st.supervision == "oracle"`` (a reference, not a robot): every superpixel of the frame
-    with its ground-truth traversability (ignored classes left out)."""
+    Footprint (1): superpixels at least ``min_cover`` inside the footprint trapezoid and not in the
+    hood. Events (0, :func:`bench.ycor_labels.event_samples`): the zone of the path, when the path
+    is blocked or a spurious event fires. Horizon (0): ``horizon_samples`` drawn among the
+    superpixels centred above ``horizon`` H. With ``st.supervision == "oracle"`` (a reference, not
+    a robot): every superpixel of the frame with its ground truth (ignored classes left out)."""
     gt = fs.gt[rows]
     if st.supervision == "oracle":
         from datasets.ycor import traversability_table
 
         y = traversability_table().astype(np.int64)[gt]
-        return rows[y >= 0], y[y >= 0]
-    foot = rows[(fs.footprint[rows] >= st.min_cover) & (gt != VOID)]
-    hit = (fs.band[rows] >= st.min_cover) & np.isin(gt, NON_TRAVERSABLE_EVENT_CLASSES)
-    hit &= rng.random(rows.size) < st.event_rate
-    events = rows[hit & ~np.isin(rows, foot)]
+        return rows[y >= 0], y[y >= 0], np.zeros(int((y >= 0).sum()), np.int64)
+    x_frac = fs.centroid[rows, 0] / fs.resolution[0]
+    y_frac = fs.centroid[rows, 1] / fs.resolution[1]
+    masked = (gt == VOID) if st.hood == "gt" else in_hood(x_frac, y_frac)
+    foot = rows[(fs.footprint[rows] >= st.min_cover) & ~masked]
+    idx, cause = event_samples(x_frac, y_frac, fs.class_counts[rows], gt, fs.band[rows], rng, st.event_rate,
+                               st.events, st.min_cover)
+    events = rows[idx]
+    events = events[~np.isin(events, foot) & ~masked[idx]]
     above = np.zeros(0, np.int64)
     if st.horizon > 0 and st.horizon_samples > 0:
-        up = rows[(fs.centroid[rows, 1] < st.horizon * fs.resolution[1]) & (gt != VOID)]
+        up = rows[(y_frac < st.horizon) & ~masked]
         up = up[~np.isin(up, foot) & ~np.isin(up, events)]
         above = np.sort(rng.choice(up, min(st.horizon_samples, up.size), replace=False)) if up.size else above
-    neg = np.r_[events, above]
-    return np.r_[foot, neg], np.r_[np.ones(foot.size, np.int64), np.zeros(neg.size, np.int64)]
+    source = SOURCES.index("event (spurious)" if cause == "spurious" else "event (blocked)")
+    return (np.r_[foot, events, above], np.r_[np.ones(foot.size, np.int64), np.zeros(events.size + above.size, np.int64)],
+            np.r_[np.zeros(foot.size, np.int64), np.full(events.size, source), np.full(above.size, 3)])
+
+
+def training_samples(fs: FrameSet, rows: np.ndarray, rng: np.random.Generator, st: Settings) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and labels of :func:`labelled_samples` (footprint 1, events and horizon 0)."""
+    got, labels, _ = labelled_samples(fs, rows, rng, st)
+    return got, labels
+
+
+def knn_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: np.ndarray, fs: FrameSet) -> np.ndarray:
+    """p(traversable) of ``hist[rows]`` by ``inbc.BhattacharyyaKNN`` on the held samples
+    (``held``: ``rows``, ``labels``, ``ids`` of the samples in the memory window)."""
+    from inbc import BhattacharyyaKNN
+
+    params = dict(k=st.k, weights=st.weights, prior_weight=st.prior_weight, blocks=blocks)
+    if st.representation == "samples":  # ablation: no clusters, each sample votes its own label
+        clf = BhattacharyyaKNN(**params).fit(hist[held["rows"]], held["labels"])
+    else:
+        clf = BhattacharyyaKNN.from_inbc(model, hist[held["rows"]], held["labels"], ids=held["ids"],
+                                         representation=st.representation, **params)
+    return clf.predict_proba(hist[rows])
+
+
+def pu_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: np.ndarray, fs: FrameSet) -> np.ndarray:
+    """p(traversable) of ``hist[rows]`` by ``inbc.PULogistic`` fitted on the held samples and, as
+    unlabelled, the near-field superpixels of the held frames that carry no label."""
+    from inbc import PULogistic
+
+    unlabelled = np.setdiff1d(held["frame_rows"], held["rows"])
+    unlabelled = unlabelled[fs.centroid[unlabelled, 1] >= NEAR_FIELD_ROW * fs.resolution[1]]
+    clf = PULogistic(st.unlabelled_weight, st.pu_c, blocks=blocks)
+    clf.fit(np.r_[hist[held["rows"]], hist[unlabelled]], np.r_[held["labels"], np.full(unlabelled.size, -1)])
+    return clf.predict_proba(hist[rows])
+
+
+LEARNERS = {"knn": knn_scores, "pu": pu_scores}
+
+
+class _Memory:
+    """Per frame of the last ``window``: its samples' rows of fs, labels and INBC ids, and the rows
+    of all its superpixels (``frame_rows``: what the robot saw, labelled or not)."""
+
+    def __init__(self):
+        self.frames: dict[int, dict[str, np.ndarray]] = {}
+
+    def add(self, frame: int, **arrays: np.ndarray) -> None:
+        self.frames[frame] = arrays
+
+    def drop_except(self, recent: set[int]) -> list[dict[str, np.ndarray]]:
+        old = [g for g in self.frames if g not in recent]
+        return [self.frames.pop(g) for g in old]
+
+    def joined(self) -> dict[str, np.ndarray]:
+        keys = next(iter(self.frames.values())).keys()
+        return {k: np.concatenate([f[k] for f in self.frames.values()]) for k in keys}
+
+
+def _label_tally(fs: FrameSet, trav: np.ndarray, rows: np.ndarray, labels: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """``(len(SOURCES), 2)``: per label source, samples whose ground truth is known, and of them right."""
+    y = trav[fs.gt[rows]]
+    known = y >= 0
+    out = np.zeros((len(SOURCES), 2), np.int64)
+    np.add.at(out[:, 0], sources[known], 1)
+    np.add.at(out[:, 1], sources[known], (y[known] == labels[known]).astype(np.int64))
+    return out
 
 
 def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Settings, seed: int,
                     adjacency=None) -> dict:
-    """Emulate one environment; returns the scored (p, y, class) of frames 1.. and timings.
-    ``adjacency``: the ``(N, N)`` superpixel boundary lengths of ``fs`` (needed when
+    """Emulate one environment; returns the scored (p, y, class, row) of frames 1.., label tallies
+    and timings. ``adjacency``: the ``(N, N)`` superpixel boundary lengths of ``fs`` (needed when
     ``st.smoothing > 0``; ``bench.ycor_clustering.frame_adjacency``)."""
-    from inbc import INBC, BhattacharyyaKNN
+    from inbc import INBC
     from perception.projection import FeatureProjector
     from perception.smoothing import smooth_probabilities
 
     if st.smoothing > 0 and adjacency is None:
         raise ValueError("Settings.smoothing > 0 needs the superpixel adjacency")
-
+    if st.learner not in LEARNERS:
+        raise ValueError(f"Settings.learner must be one of {sorted(LEARNERS)}, got {st.learner!r}")
     rng = np.random.default_rng(seed)
     model = INBC(alpha=st.alpha, seed=seed)
     projector = None
-    held_rows: dict[int, np.ndarray] = {}  # frame -> rows of fs that were fed to the model
-    held_ids: dict[int, np.ndarray] = {}
-    held_labels: dict[int, np.ndarray] = {}
-    scores, truth, classes, heights = [], [], [], []
+    memory = _Memory()
+    scored: dict[str, list] = {"p": [], "y": [], "cls": [], "row": [], "idx": []}
     last: tuple[int, np.ndarray] | None = None  # (frame, p of all its superpixels), for an overlay
+    tally = np.zeros((len(SOURCES), 2), np.int64)
     n_samples, n_events, n_clusters, t_update, t_classify = [], [], [], [], []
     hist, blocks = learner_features(fs, st)
     for t, f in enumerate(frames):
         rows = np.flatnonzero(fs.frame == f)
-        if held_rows:
-            ids = np.concatenate(list(held_ids.values()))
-            rws = np.concatenate(list(held_rows.values()))
-            lab = np.concatenate(list(held_labels.values()))
+        if memory.frames:
             t0 = time.perf_counter()
-            params = dict(k=st.k, weights=st.weights, prior_weight=st.prior_weight, blocks=blocks)
-            if st.representation == "samples":  # ablation: no clusters, each sample votes its own label
-                clf = BhattacharyyaKNN(**params).fit(hist[rws], lab)
-            else:
-                clf = BhattacharyyaKNN.from_inbc(model, hist[rws], lab, ids=ids,
-                                                 representation=st.representation, **params)
-            p = clf.predict_proba(hist[rows])
+            p = LEARNERS[st.learner](st, model, hist, blocks, memory.joined(), rows, fs)
+            if st.horizon > 0 and st.horizon_prior != 1.0:  # geometry: above the horizon line is not ground
+                p = np.where(fs.centroid[rows, 1] < st.horizon * fs.resolution[1], st.horizon_prior * p, p)
             if st.smoothing > 0:
                 p = smooth_probabilities(p, adjacency[rows][:, rows], st.smoothing)
             t_classify.append(time.perf_counter() - t0)
             last = (f, p)
             y = trav[fs.gt[rows]]
             keep = y >= 0
-            scores.append(p[keep]), truth.append(y[keep]), classes.append(fs.gt[rows][keep])
-            heights.append(fs.centroid[rows[keep], 1] / fs.resolution[1])
-        sample_rows, sample_labels = training_samples(fs, rows, rng, st)
+            for k, v in (("p", p[keep]), ("y", y[keep]), ("cls", fs.gt[rows][keep]), ("idx", rows[keep]),
+                         ("row", fs.centroid[rows[keep], 1] / fs.resolution[1])):
+                scored[k].append(v)
+        sample_rows, sample_labels, sources = labelled_samples(fs, rows, rng, st)
+        tally += _label_tally(fs, trav, sample_rows, sample_labels, sources)
         if projector is None and st.n_components > 0:
             projector = FeatureProjector(st.n_components).partial_fit(hist[rows])  # warm-up, then frozen
         t0 = time.perf_counter()
         if sample_rows.size:
             Z = hist[sample_rows] if projector is None else projector.transform(hist[sample_rows])
             model.partial_fit(np.asarray(Z, dtype=np.float64))
-            held_ids[f] = np.asarray(model.last_ids_, dtype=np.int64)
-            held_rows[f], held_labels[f] = sample_rows, sample_labels
-        recent = set(frames[max(0, t + 1 - st.window) : t + 1])  # the memory window: the last W frames
-        old = [g for g in held_rows if g not in recent]
+            memory.add(f, rows=sample_rows, labels=sample_labels, ids=np.asarray(model.last_ids_, dtype=np.int64),
+                       frame_rows=rows)  # every superpixel of the frame, labelled or not
+        old = memory.drop_except(set(frames[max(0, t + 1 - st.window) : t + 1]))  # the last W frames
         if old:
-            model.remove(np.concatenate([held_ids.pop(g) for g in old]))
-            for g in old:
-                held_rows.pop(g), held_labels.pop(g)
+            model.remove(np.concatenate([g["ids"] for g in old]))
         t_update.append(time.perf_counter() - t0)
         n_samples.append(int(sample_rows.size))
         n_events.append(int((sample_labels == 0).sum()))
-        n_clusters.append(int(model.n_clusters_) if held_rows else 0)
+        n_clusters.append(int(model.n_clusters_) if memory.frames else 0)
+    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in scored.items()}
     return {
-        "last": last,
-        "p": np.concatenate(scores) if scores else np.zeros(0),
-        "y": np.concatenate(truth) if truth else np.zeros(0, np.int64),
-        "cls": np.concatenate(classes) if classes else np.zeros(0, np.int64),
-        "row": np.concatenate(heights) if heights else np.zeros(0),
+        "last": last, **cat, "y": cat["y"].astype(np.int64), "cls": cat["cls"].astype(np.int64), "idx": cat["idx"].astype(np.int64), "tally": tally,
         "samples_per_frame": float(np.mean(n_samples)),
-        "events_per_frame": float(np.mean(n_events)),
+        "negatives_per_frame": float(np.mean(n_events)),
         "clusters_mean": float(np.mean(n_clusters)),
         "update_ms": float(np.median(t_update) * 1e3) if t_update else None,
         "classify_ms": float(np.median(t_classify) * 1e3) if t_classify else None,
     }
 
 
-def metrics(p: np.ndarray, y: np.ndarray) -> dict:
-    if y.size == 0 or np.unique(y).size < 2:
-        return {"auc": None, "tpr_at_8fpr": None, "n": int(y.size)}
-    return {"auc": float(roc_auc_score(y, p)), "tpr_at_8fpr": tpr_at_fpr(y, p), "n": int(y.size),
-            "positives": int(y.sum())}
-
-
 def save_overlay(frame: int, p: np.ndarray, fs: FrameSet, path) -> bool:
     """Green/red overlay (``perception.overlay``) of a frame's scores; False if the re-segmentation
     does not reproduce the cached superpixels (then nothing is written)."""
-    from bench.ycor_clustering import ITERATIONS, RULER, YCOR_ROOT
+    from bench.ycor_clustering import ITERATIONS, RULER
     from perception import overlay, superpixels
     from datasets import ycor
 
-    rgb, _ = ycor.load_frame(YCOR_ROOT, frame)
+    rgb, _ = ycor.load_frame(fs.root, frame)
     sp = superpixels.segment(rgb, size=fs.size, ruler=RULER, iterations=ITERATIONS)
     if int(sp.max()) + 1 != p.size:
         return False
@@ -256,156 +315,186 @@ def save_overlay(frame: int, p: np.ndarray, fs: FrameSet, path) -> bool:
     return True
 
 
+def label_precision(tally: np.ndarray) -> dict[str, dict]:
+    """Per label source: samples with a known ground truth, and the share whose label is right."""
+    return {name: {"n": int(n), "right": (float(r / n) if n else None)} for name, (n, r) in zip(SOURCES, tally)}
+
+
 def evaluate(fs: FrameSet, st: Settings, overlay_dir=None) -> dict:
+    """Run every block of ``fs``; per block and pooled scores in every scope, label precision."""
     from datasets.ycor import traversability_table
 
     trav = traversability_table().astype(np.int64)
-    out: dict = {"settings": asdict(st), "size": fs.size, "blocks": {}}
-    all_p, all_y, all_c, all_r = [], [], [], []
+    out: dict = {"settings": asdict(st), "size": fs.size, "split": fs.split, "blocks": {}}
+    pooled: dict[str, list] = {"p": [], "y": [], "cls": [], "row": [], "idx": []}
+    tally = np.zeros((len(SOURCES), 2), np.int64)
     adjacency = frame_adjacency(fs) if st.smoothing > 0 else None
-    for b, (name, frames) in enumerate(block_frames().items()):
+    for b, (name, frames) in enumerate(block_frames(fs.split).items()):
         r = run_environment(fs, frames, trav, st, seed=b, adjacency=adjacency)
-        no_sky = r["cls"] != SKY
         out["blocks"][name] = {
-            **metrics(r["p"], r["y"]),
-            "no_sky": metrics(r["p"][no_sky], r["y"][no_sky]),
-            **{k: r[k] for k in ("samples_per_frame", "events_per_frame", "clusters_mean", "update_ms", "classify_ms")},
+            **scoped_metrics(r["p"], r["y"], r["cls"], r["row"]),
+            **{k: r[k] for k in ("samples_per_frame", "negatives_per_frame", "clusters_mean", "update_ms", "classify_ms")},
         }
-        all_p.append(r["p"]), all_y.append(r["y"]), all_c.append(r["cls"]), all_r.append(r["row"])
+        for k in pooled:
+            pooled[k].append(r[k])
+        tally += r["tally"]
         if overlay_dir is not None and r["last"] is not None:
             overlay_dir.mkdir(parents=True, exist_ok=True)
             f, p_last = r["last"]
             save_overlay(f, p_last, fs, overlay_dir / f"ycor_s{fs.size}_iid{f:06d}.png")
-    p, y, c, row = np.concatenate(all_p), np.concatenate(all_y), np.concatenate(all_c), np.concatenate(all_r)
-    out["all"] = metrics(p, y)
-    # the superpixels the horizon rule says nothing about (centred below Settings().horizon), the
-    # same set for every setting so that rows compare
-    below = row >= Settings().horizon
-    out["all"]["below_horizon"] = metrics(p[below], y[below])
+    p, y, c, row, idx = (np.concatenate(pooled[k]) for k in ("p", "y", "cls", "row", "idx"))
+    out["all"] = scoped_metrics(p, y, c, row)
     out["all"]["mean_p_per_class"] = {int(k): float(p[c == k].mean()) for k in np.unique(c)}
-    out["all"]["no_sky"] = metrics(p[c != SKY], y[c != SKY])
-    aucs = [v["auc"] for v in out["blocks"].values() if v["auc"] is not None]
-    out["all"]["mean_block_auc"] = float(np.mean(aucs)) if aucs else None
+    for scope in SCOPES:
+        aucs = [v[scope]["auc"] for v in out["blocks"].values() if v[scope]["auc"] is not None]
+        out["all"][scope]["mean_block_auc"] = float(np.mean(aucs)) if aucs else None
+        out["all"][scope]["min_block_auc"] = float(np.min(aucs)) if aucs else None
+    out["labels"] = label_precision(tally)
+    out["scored"] = {"y": y, "cls": c, "row": row, "idx": idx}  # for the references on the same superpixels (not in the JSON)
     return out
+
+
+def reference_row_baseline(res: dict) -> dict:
+    """The image-row baseline scored on the superpixels ``res`` scored."""
+    s = res["scored"]
+    return scoped_metrics(image_row_baseline(s["row"]), s["y"], s["cls"], s["row"])
+
+
+# The learners measured side by side (the first is the default), and the references.
+COMPARED = {
+    "PU learner (defaults)": Settings(),
+    "PU learner, no horizon rule": Settings(horizon=0.0),
+    "PU learner, no row block": Settings(position_bins=0),
+    "kNN, the earlier defaults": Settings(learner="knn", horizon_prior=1.0),
+    "kNN, the earlier defaults, no horizon rule": Settings(learner="knn", horizon_prior=1.0, horizon=0.0),
+    "kNN, the earlier defaults and event emulation (ground-truth classes, hood by ground truth)":
+        Settings(learner="knn", horizon_prior=1.0, events="classes", hood="gt"),
+    "the paper's method (eq. 22 labels, cluster means, k = 3, plain vote; no horizon, row block, smoothing)":
+        Settings(learner="knn", representation="mean", k=3, prior_weight=0.0, horizon=0.0, horizon_prior=1.0,
+                 position_bins=0, smoothing=0.0),
+}
+ORACLE = Settings(learner="knn", horizon_prior=1.0, supervision="oracle", representation="samples", window=1)
 
 
 def _f(v) -> str:
     return "-" if v is None else f"{v:.3f}"
 
 
+def scope_cells(r: dict) -> list:
+    return [c for s in SCOPES for c in (_f(r[s]["auc"]), _f(r[s]["tpr_at_8fpr"]))]
+
+
+SCOPE_HEADERS = [f"{t} {SCOPE_TITLES[s]}" for s in SCOPES for t in ("AUC", "TPR@8%FPR")]
+
+
 def block_table(res: dict) -> str:
-    headers = ["block", "AUC", "TPR@8%FPR", "AUC no sky", "TPR no sky", "samples/frame", "negatives/frame",
-               "clusters", "scored"]
+    headers = ["block"] + SCOPE_HEADERS + ["samples/frame", "negatives/frame", "clusters", "scored"]
     rows = []
     for name, r in list(res["blocks"].items()) + [("all (pooled)", res["all"])]:
-        rows.append([name, _f(r["auc"]), _f(r["tpr_at_8fpr"]), _f(r["no_sky"]["auc"]), _f(r["no_sky"]["tpr_at_8fpr"]),
-                     f"{r['samples_per_frame']:.1f}" if "samples_per_frame" in r else "",
-                     f"{r['events_per_frame']:.1f}" if "events_per_frame" in r else "",
-                     f"{r['clusters_mean']:.1f}" if "clusters_mean" in r else "", r["n"]])
+        rows.append([name] + scope_cells(r) + [
+            f"{r['samples_per_frame']:.1f}" if "samples_per_frame" in r else "",
+            f"{r['negatives_per_frame']:.1f}" if "negatives_per_frame" in r else "",
+            f"{r['clusters_mean']:.1f}" if "clusters_mean" in r else "", r["all"]["n"]])
     return markdown_table(headers, rows)
 
 
-def summary_row(res: dict) -> list:
+def label_table(res: dict) -> str:
+    rows = [[name, v["n"], _f(v["right"])] for name, v in res["labels"].items()]
+    return markdown_table(["label source", "samples (ground truth known)", "right"], rows)
+
+
+def comparison(fs: FrameSet, bounds: bool = True, train_cap: int = 20000) -> dict:
+    """Every learner of ``COMPARED``, the oracle kNN, the image row and (``bounds``) the supervised
+    bounds of :mod:`bench.ycor_bounds`, all scored on the superpixels the default learner scores."""
+    out: dict = {"split": fs.split, "size": fs.size, "rows": {}}
+    for name, st in COMPARED.items():
+        t0 = time.perf_counter()
+        res = evaluate(fs, st)
+        res["settings_tag"], res["seconds"] = st.tag(), time.perf_counter() - t0
+        out["rows"][name] = res
+        print(f"  {fs.split} {name}: near-field AUC {_f(res['all']['near_field']['auc'])} ({res['seconds']:.0f} s)",
+              file=sys.stderr)
+    default = next(iter(out["rows"].values()))
+    out["rows"]["kNN, oracle labels of the previous frame"] = evaluate(fs, ORACLE)
+    out["references"] = {"image row (no learning; lower = more traversable)": reference_row_baseline(default)}
+    if bounds:
+        from bench.ycor_bounds import bound_metrics
+
+        out["references"].update(bound_metrics(fs, default["scored"]["idx"], train_cap))
+    return out
+
+
+def comparison_table(cmp: dict) -> str:
+    rows = [[name] + scope_cells(r["all"]) + [_f(r["all"]["near_field"]["min_block_auc"])]
+            for name, r in cmp["rows"].items()]
+    for name, r in cmp["references"].items():
+        rows.append([name] + [c for s in SCOPES for c in
+                              ((_f(r[s]["auc"]), _f(r[s]["tpr_at_8fpr"])) if r.get(s) else ("-", "-"))] + ["-"])
+    return markdown_table(["learner (s = %d, %s blocks)" % (cmp["size"], cmp["split"])] + SCOPE_HEADERS
+                          + ["lowest block AUC near field"], rows)
+
+
+def targets_line(res: dict) -> str:
     a = res["all"]
-    return [res["size"], res["settings_tag"], _f(a["auc"]), _f(a["tpr_at_8fpr"]), _f(a["mean_block_auc"]),
-            _f(a["no_sky"]["auc"]), _f(a["no_sky"]["tpr_at_8fpr"]),
-            _f(a["below_horizon"]["auc"]), _f(a["below_horizon"]["tpr_at_8fpr"])]
+    near, whole = a["near_field"], a["all"]
+    checks = [("near-field AUC", near["auc"], TARGET_NEAR_AUC), ("near-field TPR@8%FPR", near["tpr_at_8fpr"], TARGET_NEAR_TPR),
+              ("whole-frame AUC", whole["auc"], TARGET_AUC), ("lowest block near-field AUC", near["min_block_auc"], 0.75)]
+    return "; ".join(f"{n} {_f(v)} vs {t} -> {'met' if v is not None and v >= t else 'missed'}" for n, v, t in checks)
 
 
-SUMMARY_HEADERS = ["s", "settings", "AUC (pooled)", "TPR@8%FPR", "mean block AUC", "AUC no sky", "TPR no sky",
-                   f"AUC below {Settings().horizon:g} H", f"TPR below {Settings().horizon:g} H"]
+def _jsonable(res: dict) -> dict:
+    return {k: v for k, v in res.items() if k not in ("scored", "last")}
 
 
 def sweep_settings(base: Settings) -> list[Settings]:
-    out = [base]
-    out += [replace(base, representation="mean", k=3, prior_weight=0.0)]  # the paper's plain vote on cluster means
-    out += [replace(base, representation="mean", k=3)]
-    out += [replace(base, representation="samples")]  # ablation: the samples vote their own labels
-    out += [replace(base, prior_weight=0.0), replace(base, prior_weight=20.0), replace(base, weights="uniform")]
-    out += [replace(base, n_components=n) for n in (0, 4, 16) if n != base.n_components]
-    out += [replace(base, k=k) for k in (3, 20) if k != base.k]
-    out += [replace(base, window=w) for w in (2, 10, 20) if w != base.window]
-    out += [replace(base, event_rate=r) for r in (0.03, 0.3)]
-    # the geometric prior and the position block, each off, both off (the first session's robot), varied
-    out += [replace(base, horizon=0.0), replace(base, position_bins=0),
-            replace(base, horizon=0.0, position_bins=0, smoothing=0.0)]  # the first two sessions' robot
-    out += [replace(base, horizon=h) for h in (0.2, 0.3) if h != base.horizon]
-    out += [replace(base, horizon_samples=n) for n in (10, 60) if n != base.horizon_samples]
-    out += [replace(base, position_bins=n) for n in (4, 8) if n != base.position_bins]
-    out += [replace(base, smoothing=w) for w in (0.0, 0.3, 0.7) if w != base.smoothing]
-    # reference: the previous frame fully labelled by ground truth (what the features allow)
-    out += [replace(base, supervision="oracle", representation="samples", window=1)]
-    out += [replace(base, supervision="oracle", representation="samples", window=1, position_bins=0, smoothing=0.0)]
+    out = [replace(base, pu_c=c) for c in (0.03, 1.0)] + [replace(base, unlabelled_weight=u) for u in (0.2, 1.0)]
+    out += [replace(base, horizon_prior=1.0), replace(base, smoothing=0.0), replace(base, window=10)]
+    out += [replace(base, event_rate=r) for r in (0.0, 0.3)]
+    knn = COMPARED["kNN, the earlier defaults"]
+    out += [replace(knn, representation="samples"), replace(knn, window=2), replace(knn, horizon_prior=0.01)]
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
     single_thread()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
-    ap.add_argument("--window", type=int, default=Settings.window)
-    ap.add_argument("--n-components", type=int, default=Settings.n_components)
-    ap.add_argument("--k", type=int, default=Settings.k)
-    ap.add_argument("--representation", choices=("mean", "members", "samples"), default=Settings.representation)
-    ap.add_argument("--prior-weight", type=float, default=Settings.prior_weight)
-    ap.add_argument("--weights", choices=("uniform", "distance"), default=Settings.weights)
-    ap.add_argument("--event-rate", type=float, default=Settings.event_rate)
-    ap.add_argument("--alpha", type=float, default=Settings.alpha)
-    ap.add_argument("--horizon", type=float, default=Settings.horizon,
-                    help="fraction of the height above which superpixels are not ground (0: no horizon rule)")
-    ap.add_argument("--horizon-samples", type=int, default=Settings.horizon_samples)
-    ap.add_argument("--position-bins", type=int, default=Settings.position_bins,
-                    help="bins of the image-row block (0: colour and texture only)")
-    ap.add_argument("--smoothing", type=float, default=Settings.smoothing,
-                    help="neighbours' share when smoothing p over the superpixel graph (0: off)")
-    ap.add_argument("--sweep", action="store_true", help="also vary projection, k, representation, window at s=30")
+    ap.add_argument("--quick", action="store_true", help="no supervised bounds, no other sizes")
+    ap.add_argument("--splits", nargs="+", choices=("tune", "train"), default=["tune", "train"])
+    ap.add_argument("--sizes", type=int, nargs="*", default=[],
+                    help="also run the default learner at these superpixel sizes (benchmark blocks)")
+    ap.add_argument("--sweep", action="store_true", help="also vary the learners' settings at s=30")
     ap.add_argument("--rebuild-cache", action="store_true", help="rebuild the cached per-frame features")
     ap.add_argument("--overlays", type=Path, default=None,
                     help="write a green/red overlay PNG of each block's last frame (default settings) here")
     ap.add_argument("--json", default="ycor_selfsupervised")
     args = ap.parse_args(argv)
-    if args.quick:
-        args.sizes = [30]
-    base = Settings(window=args.window, n_components=args.n_components, k=args.k, representation=args.representation,
-                    weights=args.weights, prior_weight=args.prior_weight, event_rate=args.event_rate, alpha=args.alpha,
-                    horizon=args.horizon, horizon_samples=args.horizon_samples, position_bins=args.position_bins,
-                    smoothing=args.smoothing)
-    sets = frame_features(sorted(set(args.sizes) | ({30} if args.sweep else set())), rebuild=args.rebuild_cache)
-    results = {"per_size": {}, "sweep": []}
-    for s in args.sizes:
-        t0 = time.perf_counter()
-        res = evaluate(sets[s], base, overlay_dir=args.overlays)
-        res["settings_tag"] = base.tag()
-        res["seconds"] = time.perf_counter() - t0
-        results["per_size"][s] = res
-        print(f"  s={s}: pooled AUC {_f(res['all']['auc'])} ({res['seconds']:.0f} s)", file=sys.stderr)
-    if args.sweep:
-        for st in sweep_settings(base)[1:]:
-            res = evaluate(sets[30], st)
-            res["settings_tag"] = st.tag()
-            results["sweep"].append(res)
-            print(f"  sweep {st.tag()}: pooled AUC {_f(res['all']['auc'])}", file=sys.stderr)
-    for s, res in results["per_size"].items():
-        print(f"\n### s = {s}, {res['settings_tag']}\n")
-        print(block_table(res))
-    print("\n### Summary over sizes (pooled over the 8 environments)\n")
-    print(markdown_table(SUMMARY_HEADERS, [summary_row(r) for r in results["per_size"].values()]))
-    if results["sweep"]:
-        print("\n### Sweep at s = 30\n")
-        rows = [summary_row(results["per_size"][30])] if 30 in results["per_size"] else []
-        print(markdown_table(SUMMARY_HEADERS, rows + [summary_row(r) for r in results["sweep"]]))
-    robot = [r for r in list(results["per_size"].values()) + results["sweep"]
-             if r["all"]["auc"] is not None and r["settings"]["supervision"] != "oracle"]
-    best = max(robot,
-               key=lambda r: r["all"]["auc"], default=None)
-    if best is not None:
-        a = best["all"]
-        print(f"\nTargets (reported, not asserted), best configuration s={best['size']} {best['settings_tag']}: "
-              f"AUC {_f(a['auc'])} vs {TARGET_AUC} -> {'met' if a['auc'] >= TARGET_AUC else 'missed'}; "
-              f"TPR@8%FPR {_f(a['tpr_at_8fpr'])} vs {TARGET_TPR} -> {'met' if a['tpr_at_8fpr'] >= TARGET_TPR else 'missed'}")
-    path = write_json(args.json, results)
-    print(f"\nwrote {path}")
+    results: dict = {"comparison": {}, "per_size": {}, "sweep": {}}
+    for split in args.splits:
+        fs = frame_features([30], split=split, rebuild=args.rebuild_cache)[30]
+        cmp = comparison(fs, bounds=not args.quick)
+        default = next(iter(cmp["rows"].values()))
+        print(f"\n### Side by side, {split} blocks, s = 30 (pooled over the blocks; near field = centroid at or "
+              f"below {NEAR_FIELD_ROW:g} H, sky ignored)\n")
+        print(comparison_table(cmp))
+        print(f"\n### Default learner per block, {split} blocks: {default['settings_tag']}\n")
+        print(block_table(default))
+        print(f"\n### How often each label source is right ({split} blocks, default learner's run)\n")
+        print(label_table(default))
+        print(f"\nTargets ({split} blocks; reported, not asserted): {targets_line(default)}")
+        results["comparison"][split] = {"rows": {k: _jsonable(v) for k, v in cmp["rows"].items()},
+                                        "references": cmp["references"]}
+        if args.sweep:
+            sweep = {st.tag(): evaluate(fs, st) for st in sweep_settings(Settings())}
+            print(f"\n### Sweep, {split} blocks, s = 30\n")
+            print(markdown_table(["settings"] + SCOPE_HEADERS, [[k] + scope_cells(v["all"]) for k, v in sweep.items()]))
+            results["sweep"][split] = {k: _jsonable(v) for k, v in sweep.items()}
+    if args.sizes:
+        sets = frame_features(args.sizes, rebuild=args.rebuild_cache)
+        for s in args.sizes:
+            results["per_size"][s] = _jsonable(evaluate(sets[s], Settings(), overlay_dir=args.overlays))
+        print("\n### Default learner per superpixel size (benchmark blocks)\n")
+        print(markdown_table(["s"] + SCOPE_HEADERS, [[s] + scope_cells(r["all"]) for s, r in results["per_size"].items()]))
+    print(f"\nwrote {write_json(args.json, results)}")
     return 0
 
 

@@ -8,3 +8,6 @@ __all__ = ["INBC", "NIWPrior"]
 from inbc.classifier import BhattacharyyaKNN, ClusterLabels, bhattacharyya_distance, cluster_labels  # noqa: E402,F401
 
 __all__ += ["BhattacharyyaKNN", "ClusterLabels", "bhattacharyya_distance", "cluster_labels"]
+from inbc.pu_classifier import PULogistic, hellinger_embedding  # noqa: E402,F401
+
+__all__ += ["PULogistic", "hellinger_embedding"]
