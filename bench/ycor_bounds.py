@@ -257,8 +257,7 @@ SCOPE_HEADERS = [f"{t} {SCOPE_TITLES[s]}" for s in SCOPES for t in ("AUC", "TPR@
 
 def report(results: dict) -> str:
     out = [f"### Traversability, {results['split']} blocks, s = {results['size']}, pooled; the superpixels the "
-           "robot scores (frames 1.. of each block)
-"]
+           "robot scores (frames 1.. of each block)\n"]
     rows = [[k] + scope_cells(v) for k, v in results["traversability"].items()]
     out.append(markdown_table(["learner"] + SCOPE_HEADERS, rows))
     out.append(f"\n### Recall of each class, 8-class GBDT, leave one block out (the Table 5 targets: {PAPER_PURITY})\n")

@@ -14,16 +14,20 @@ block order; at least 50), one torch thread, and times each stage separately wit
    first frame);
 4. INBC update: ``INBC.partial_fit`` on the frame's footprint and emulated event samples (as in
    :mod:`bench.ycor_selfsupervised`) and ``remove`` of the samples older than 5 frames;
-5. classification: ``BhattacharyyaKNN.from_inbc`` plus ``predict_proba`` of every superpixel of the
-   frame (before that frame's update, as on the robot), and the smoothing of those scores over the
-   superpixel graph (``perception.smoothing``, adjacency included) when ``Settings.smoothing > 0``.
+5. classification, for each learner of :mod:`bench.ycor_selfsupervised` (every superpixel of the
+   frame, before that frame's update, as on the robot; then the smoothing of the scores over the
+   superpixel graph, ``perception.smoothing``, adjacency included, when ``Settings.smoothing > 0``):
+   ``classification`` = ``BhattacharyyaKNN.from_inbc`` plus ``predict_proba``;
+   ``classification_pu`` = ``PULogistic.predict_proba`` of the model fitted after the last frame;
+6. PU update: ``PULogistic.fit`` on the held samples and the unlabelled near-field superpixels of
+   the held frames (the PU learner's learning step, beside the INBC update).
 
 Image decoding and resizing are not timed. Each stage is timed twice: wall time
 (``time.perf_counter``) and the process's CPU time (``time.process_time``; with one torch thread
 and no other thread working, the CPU the stage used, which is much less sensitive than wall time to
 the other engineers' jobs on the same 2 vCPUs). The table gives the median over frames (and the
 90th percentile) in milliseconds; "sp+feat+cls" is superpixels + features + classification, the figure
-the issue's 50 ms target is about. The machine is shared: figures are inflated and noisy, so
+the issue's 33 ms budget is about (both learners' classification included). The machine is shared: figures are inflated and noisy, so
 compare rows of one run.
 
 Writes ``bench/results/ycor_latency.json``.
@@ -48,6 +52,7 @@ from bench.ycor_clustering import (
     frame_ids,
     trapezoid_mask,
 )
+from bench.ycor_scoring import NEAR_FIELD_ROW
 from bench.ycor_selfsupervised import Settings, training_samples
 
 RESOLUTIONS = {"640x480": (640, 480), "1024x544 (native)": None}
@@ -59,8 +64,8 @@ BACKENDS = {
     # the onboard loop's presets: perception.superpixels.realtime_kwargs() + FeatureConfig.realtime()
     "realtime": {"preset": "realtime"},
 }
-STAGES = ("superpixels", "features", "projection", "inbc_update", "classification")
-TARGET_MS = 50.0
+STAGES = ("superpixels", "features", "projection", "inbc_update", "pu_update", "classification", "classification_pu")
+TARGET_MS = 33.0
 
 
 def frame_set(feat, sp: np.ndarray, classes: np.ndarray, foot: np.ndarray, band: np.ndarray, f: int) -> FrameSet:
@@ -78,7 +83,7 @@ def frame_set(feat, sp: np.ndarray, classes: np.ndarray, foot: np.ndarray, band:
 
 
 def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> dict[str, list[float]]:
-    from inbc import INBC, BhattacharyyaKNN
+    from inbc import INBC, BhattacharyyaKNN, PULogistic
     from perception import superpixels
     from datasets import ycor
     from perception.features import FeatureConfig, superpixel_features
@@ -94,12 +99,13 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
     rng = np.random.default_rng(0)
     model = INBC(alpha=st.alpha, seed=0)
     projector = None
-    held: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # frame -> (ids, hist, labels)
+    held: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}  # frame -> (ids, hist, labels, unlabelled hist)
+    pu = None
     times: dict[str, list[float]] = {k: [] for k in STAGES + ("n_superpixels",)}
     cpu: dict[str, list[float]] = {k: [] for k in STAGES}
     masks = None
     for t, f in enumerate(frames):
-        rgb, classes = ycor.load_frame(YCOR_ROOT, f, size=resolution)
+        rgb, classes = ycor.load_frame(YCOR_ROOT, f, size=resolution)  # not timed
         if masks is None:
             H, W = classes.shape
             masks = (trapezoid_mask(H, W).ravel(), band_mask(H, W).ravel())
@@ -128,6 +134,12 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
                 smooth_probabilities(p, superpixel_adjacency(sp, p.size), st.smoothing)
             times["classification"].append(time.perf_counter() - t3)
             cpu["classification"].append(time.process_time() - c3)
+            t3, c3 = time.perf_counter(), time.process_time()
+            p = pu.predict_proba(feat.hist)
+            if st.smoothing > 0:
+                smooth_probabilities(p, superpixel_adjacency(sp, p.size), st.smoothing)
+            times["classification_pu"].append(time.perf_counter() - t3)
+            cpu["classification_pu"].append(time.process_time() - c3)
         fs = frame_set(feat, sp, classes, *masks, f)
         rows, labels = training_samples(fs, np.arange(fs.gt.size), rng, st)
         if projector is None:
@@ -137,16 +149,25 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
         t5, c5 = time.perf_counter(), time.process_time()
         if rows.size:
             model.partial_fit(np.asarray(Z, dtype=np.float64))
-            held[f] = (np.asarray(model.last_ids_), feat.hist[rows], labels)
+            near = np.flatnonzero(np.asarray(feat.centroids)[:, 1] >= NEAR_FIELD_ROW * rgb.shape[0])
+            held[f] = (np.asarray(model.last_ids_), feat.hist[rows], labels, feat.hist[np.setdiff1d(near, rows)])
         recent = set(frames[max(0, t + 1 - st.window) : t + 1])
         old = [g for g in held if g not in recent]
         if old:
             model.remove(np.concatenate([held.pop(g)[0] for g in old]))
         t6, c6 = time.perf_counter(), time.process_time()
+        if held:
+            unl = np.concatenate([h[3] for h in held.values()])
+            pu = PULogistic(st.unlabelled_weight, st.pu_c, blocks=feat.block_slices).fit(
+                np.concatenate([np.concatenate([h[1] for h in held.values()]), unl]),
+                np.r_[np.concatenate([h[2] for h in held.values()]), np.full(len(unl), -1)])
+        t7, c7 = time.perf_counter(), time.process_time()
         times["projection"].append(t5 - t4)
         times["inbc_update"].append(t6 - t5)
+        times["pu_update"].append(t7 - t6)
         cpu["projection"].append(c5 - c4)
         cpu["inbc_update"].append(c6 - c5)
+        cpu["pu_update"].append(c7 - c6)
     return times, cpu
 
 
@@ -155,10 +176,11 @@ def summarize(times: dict[str, list[float]]) -> dict:
            for k, v in times.items() if k != "n_superpixels" and v}
     n = min(len(times["superpixels"]), len(times["features"]), len(times["classification"]))
     # per-frame sums over the frames that had every stage, then the median of the sums
-    sp_feat_cls = np.array(times["superpixels"][-n:]) + np.array(times["features"][-n:]) + np.array(times["classification"][-n:])
-    total = sp_feat_cls + np.array(times["projection"][-n:]) + np.array(times["inbc_update"][-n:])
-    out["sp+feat+cls"] = {"median_ms": float(np.median(sp_feat_cls) * 1e3), "p90_ms": float(np.percentile(sp_feat_cls, 90) * 1e3), "n": n}
-    out["total"] = {"median_ms": float(np.median(total) * 1e3), "p90_ms": float(np.percentile(total, 90) * 1e3), "n": n}
+    last = {k: np.array(times[k][-n:]) for k in STAGES}
+    sums = {"sp+feat+cls": last["superpixels"] + last["features"] + last["classification"] + last["classification_pu"],
+            "total": sum(last.values())}
+    for k, v in sums.items():
+        out[k] = {"median_ms": float(np.median(v) * 1e3), "p90_ms": float(np.percentile(v, 90) * 1e3), "n": n}
     out["superpixels_per_frame"] = float(np.median(times["n_superpixels"]))
     return out
 

@@ -245,6 +245,13 @@ class LearnerSection:
     # 0.25: in a sliding window the held set turns over all the time, and 0.25 cost 15 ms a frame
     # for no AUC (docs/onboard.md, fourth session)
     consolidate: float = 1.0
+    # the classifier of each memory: "knn" (eq. 22 cluster labels + Bhattacharyya kNN, the paper's)
+    # or "pu" (inbc.PULogistic on the held samples and the unlabelled near-field superpixels of the
+    # memory's frames; docs/ycor-benchmarks.md)
+    classifier: str = "knn"
+    pu_c: float = 0.1  # pu: inverse L2 penalty
+    unlabelled_weight: float = 0.5  # pu: an unlabelled superpixel's weight against a labelled negative
+    unlabelled_max_distance_m: float = 12.0  # pu: unlabelled = superpixels below the row of ground this far (0: all)
 
     def check(self, p: str) -> None:
         if not self.memories_s:
@@ -270,6 +277,11 @@ class LearnerSection:
         if self.covariance_type not in ("auto", "full", "diag"):
             raise ValueError(f"{p}.covariance_type must be 'auto', 'full' or 'diag', got {self.covariance_type!r}")
         _non_negative(f"{p}.consolidate", self.consolidate)
+        if self.classifier not in ("knn", "pu"):
+            raise ValueError(f"{p}.classifier must be 'knn' or 'pu', got {self.classifier!r}")
+        _positive(f"{p}.pu_c", self.pu_c)
+        _non_negative(f"{p}.unlabelled_weight", self.unlabelled_weight)
+        _non_negative(f"{p}.unlabelled_max_distance_m", self.unlabelled_max_distance_m)
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,12 @@
 """One memory horizon of the onboard loop: INBC on projected features, a memory window keyed by
-INBC point ids, and a Bhattacharyya kNN classifier rebuilt on the held samples when they change."""
+INBC point ids, and a classifier rebuilt on the held samples when they change: the Bhattacharyya
+kNN (``classifier="knn"``) or ``inbc.PULogistic`` (``"pu"``), which also learns from the
+unlabelled near-field superpixels of the frames within the memory (:meth:`Learner.observe`)."""
 from __future__ import annotations
 
 import numpy as np
 
-from inbc import INBC, BhattacharyyaKNN
+from inbc import INBC, BhattacharyyaKNN, PULogistic
 from perception.memory import LabelledSample, MemoryWindow
 
 __all__ = ["Learner"]
@@ -15,14 +17,17 @@ class Learner:
 
     def __init__(self, name: str, horizon_s: float, alpha: float, k: int, prior_weight: float,
                  blocks: dict[str, slice], seed: int = 0, representation: str = "mean",
-                 max_references: int = 1500, covariance_type: str = "auto", consolidate: float = 1.0) -> None:
+                 max_references: int = 1500, covariance_type: str = "auto", consolidate: float = 1.0,
+                 classifier: str = "knn", pu_c: float = 0.1, unlabelled_weight: float = 0.5) -> None:
+        self.classifier_kind, self.pu_c, self.unlabelled_weight = classifier, pu_c, unlabelled_weight
+        self._unlabelled: list[tuple[float, np.ndarray]] = []  # (t, near-field histograms) per frame (pu)
         self.representation = representation
         self.max_references = max_references
         self.name = name
         self.memory = MemoryWindow(horizon_s)
         self.model = INBC(alpha=alpha, seed=seed, covariance_type=covariance_type, consolidate=consolidate)
         self.k, self.prior_weight, self.blocks = k, prior_weight, list(blocks.values())
-        self._clf: BhattacharyyaKNN | None = None
+        self._clf: BhattacharyyaKNN | PULogistic | None = None
         self._stale = True  # the classifier no longer matches the memory
 
     def learn(self, samples: list[LabelledSample], projected: np.ndarray) -> None:
@@ -38,7 +43,15 @@ class Learner:
         self.memory.add(samples, keys=keys)
         self._stale = True
 
+    def observe(self, t: float, near_field: np.ndarray) -> None:
+        """A frame's near-field superpixel histograms ``(n, D)``, labelled or not (``pu`` only:
+        its unlabelled samples; kept as long as the memory keeps samples)."""
+        if self.classifier_kind == "pu" and len(near_field):
+            self._unlabelled.append((float(t), np.asarray(near_field)))
+            self._stale = True
+
     def expire(self, now: float) -> None:
+        self._unlabelled = [(t, h) for t, h in self._unlabelled if t >= now - self.memory.horizon_s]
         gone = self.memory.expire(now)
         if len(gone):
             self.model.remove(gone)
@@ -48,7 +61,9 @@ class Learner:
         if self._stale:
             self._stale = False
             self._clf = None
-            if len(self.memory):
+            if len(self.memory) and self.classifier_kind == "pu":
+                self._clf = self._fit_pu()
+            elif len(self.memory):
                 feats, labels, keys = self._references()
                 self._clf = BhattacharyyaKNN.from_inbc(
                     self.model, feats, labels, ids=keys, k=self.k,
@@ -56,12 +71,24 @@ class Learner:
                     blocks=self.blocks)
         return self._clf
 
+    def _fit_pu(self) -> PULogistic:
+        """PULogistic on the held samples (at most ``max_references``, as the kNN's) and as many
+        unlabelled near-field superpixels, evenly spaced over the memory's frames."""
+        feats, labels, _ = self._references()
+        unl = np.concatenate([h for _, h in self._unlabelled]) if self._unlabelled else np.zeros((0, feats.shape[1]))
+        if len(unl) > self.max_references:
+            unl = unl[np.linspace(0, len(unl) - 1, self.max_references).astype(np.int64)]
+        X = np.concatenate([feats, unl]) if len(unl) else feats
+        y = np.r_[labels, np.full(len(unl), -1)].astype(np.int64)
+        return PULogistic(self.unlabelled_weight, self.pu_c, blocks=self.blocks).fit(X, y)
+
     def _references(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The held samples the kNN compares against: all, or (``members`` over
+        """The held samples the classifier learns from: all, or (``members`` or ``pu`` over
         ``max_references``) evenly spaced ones of each label (deterministic), the non-traversable
         ones, rarer and worth more, all of them up to half the budget."""
         feats, labels, keys = self.memory.features, self.memory.labels, self.memory.keys
-        if self.representation == "members" and len(keys) > self.max_references:
+        capped = self.representation == "members" or self.classifier_kind == "pu"
+        if capped and len(keys) > self.max_references:
             pick = np.zeros(len(keys), bool)
             neg, pos = np.flatnonzero(labels == 0), np.flatnonzero(labels != 0)
             n_neg = min(len(neg), self.max_references // 2)

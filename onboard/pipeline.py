@@ -55,7 +55,7 @@ from estimation.slip import SlipConfig
 from estimation.state import VehicleState
 from inbc import INBC
 from onboard.config import Config
-from onboard.evaluation import Evaluator, FrameTruth
+from onboard.evaluation import Evaluator, FrameTruth, near_field_row
 from onboard.learner import Learner
 from perception.features import FeatureConfig, SuperpixelFeatures, superpixel_features
 from perception.footprint import FootprintConfig, FootprintLabeller
@@ -151,7 +151,8 @@ class Pipeline:
         self.feature_dim = self.features_config.dim + self.position_bins  # D of the histograms learned
         self.learners = [Learner(f"{m:g}s", m, lc.alpha, lc.k, lc.prior_weight, blocks, seed=i,
                                  representation=lc.representation, max_references=lc.max_references,
-                                 covariance_type=lc.covariance_type, consolidate=lc.consolidate)
+                                 covariance_type=lc.covariance_type, consolidate=lc.consolidate,
+                                 classifier=lc.classifier, pu_c=lc.pu_c, unlabelled_weight=lc.unlabelled_weight)
                          for i, m in enumerate(lc.memories_s)]
         self.projector = FeatureProjector(lc.n_components)
         self._warmup_left = lc.warmup_frames
@@ -166,6 +167,8 @@ class Pipeline:
         g = config.grid
         self.ground_grid = GroundGrid(camera, g.x_min_m, g.x_max_m, g.y_half_m, g.resolution_m)
         self.evaluator = Evaluator(camera, p.score_max_distance_m)
+        # pu: the superpixels below the row of ground this far ahead are its unlabelled samples
+        self._unlabelled_row = near_field_row(camera, lc.unlabelled_max_distance_m)
         self._restore: list[tuple] = []  # samples of a loaded model, added at the first message
 
     def grid(self, prob_map: np.ndarray) -> np.ndarray:
@@ -300,9 +303,12 @@ class Pipeline:
             got = getattr(segments, "shape", type(segments).__name__)
             raise ValueError(f"CameraFrame {frame.frame_id}: segments must be {shape[:2]} int32, got {got}")
         t = float(frame.t_host)
-        hist = self.features(frame.image, segments).hist
+        feats = self.features(frame.image, segments)
+        hist = feats.hist
+        near = hist if self._unlabelled_row is None else hist[feats.centroids[:, 1] >= self._unlabelled_row]
         for learner in self.learners:
             learner.expire(t)
+            learner.observe(t, near)  # what the pu classifier takes as unlabelled (after this frame is scored)
         probs = {lr.name: lr.predict_proba(hist) for lr in self.learners}
         if self.smoothing > 0:
             adjacency = superpixel_adjacency(segments, len(hist))
