@@ -1,6 +1,6 @@
 """Whole-loop benchmark of the onboard executable: sustained frame rate, frame-to-map latency, memory.
 
-    python -m bench.loop [--live-s 30] [--fps 30 10] [--camera live prerendered] [--long-s 300] [--quick] [--baseline]
+    python -m bench.loop [--live-s 30] [--fps 30 10] [--camera live prerendered] [--long-s 300] [--quick] [--baseline] [--pu]
 
 1. **Live** (``--live-s`` seconds, real time): the simulated vehicle with every driver active
    (encoder ECU on the virtual bus at 50 Hz, VectorNav IMU at 100 Hz, GNSS at 5 Hz and bumper on
@@ -51,7 +51,7 @@ BASELINE_PERCEPTION = {"horizon_samples": 0, "position_bins": 0, "smoothing": 0.
 
 
 def live(seconds: float, fps: float, camera_source: str = "live", presegment: bool = True,
-         perception: dict | None = None) -> dict:
+         perception: dict | None = None, learner: dict | None = None) -> dict:
     from drivers.base import MessageSink
     from onboard.config import Config
     from onboard.pipeline import FrameResult, Pipeline
@@ -59,7 +59,7 @@ def live(seconds: float, fps: float, camera_source: str = "live", presegment: bo
     from onboard.sim import SimulatedVehicle, build_scene
 
     cfg = Config().replace(sim={"env_length_m": 28.0, "camera_fps": fps}, camera={"fps": fps},
-                           perception=perception or {})
+                           perception=perception or {}, learner=learner or {})
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")
     pipe = Pipeline(cfg, scene.camera)
     sink = MessageSink(maxsize=200_000)
@@ -154,13 +154,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--baseline", action="store_true",
                     help="also run each live row with the second session's perception (no horizon samples, "
                          "no image-row block, no smoothing), interleaved, for a side-by-side cost")
+    ap.add_argument("--pu", action="store_true",
+                    help="also run each live row with learner.classifier = 'pu' (inbc.PULogistic), interleaved")
     args = ap.parse_args(argv)
     if args.quick:
         args.live_s, args.fps, args.long_s = 20.0, [30.0], 120.0
     single_thread()
-    variants = [("default", None)] + ([("baseline", BASELINE_PERCEPTION)] if args.baseline else [])
-    rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception), perception=name)
-            for f in args.fps for source in args.camera for name, perception in variants]
+    variants = [("default", None, None)] + ([("baseline", BASELINE_PERCEPTION, None)] if args.baseline else [])
+    variants += [("pu classifier", None, {"classifier": "pu"})] if args.pu else []
+    rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception, learner), perception=name)
+            for f in args.fps for source in args.camera for name, perception, learner in variants]
     results = {"live": rows, "long": long_drive(args.long_s) if args.long_s > 0 else None}
     print("## Live loop, all drivers active, 640x480 (one torch thread)\n")
     print(markdown_table(

@@ -58,6 +58,7 @@ import numpy as np
 from sklearn.metrics import adjusted_rand_score
 
 from bench._common import RESULTS, SHARED_DATA, markdown_table, single_thread, write_json
+from bench.ycor_scoring import NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, scope_masks
 
 YCOR_ROOT = SHARED_DATA / "ycor" / "train"
 # The benchmark blocks (train) and the blocks for choosing settings (tune; data README).
@@ -387,6 +388,7 @@ def run(args: argparse.Namespace) -> dict:
         purities: list[dict[int, float]] = []
         cluster_purities: list[dict[int, float]] = []
         n_classes, n_major = [], []
+        near_purities: list[dict[int, float]] = []
         for draw in range(args.draws):
             rng = np.random.default_rng(draw)
             pool = keep
@@ -394,6 +396,7 @@ def run(args: argparse.Namespace) -> dict:
                 pool = keep[np.isin(fs.frame[keep], envs[draw % len(envs)])]
             idx = rng.choice(pool, size=min(args.n_points, pool.size), replace=False)
             gt = fs.gt[idx]
+            scopes = scope_masks(gt, fs.centroid[idx, 1] / fs.resolution[1])
             Z = project(fs.hist[idx], args.n_components, draw)
             counts = np.bincount(gt, minlength=N_CLASSES)
             k_true = int((counts > 0).sum())
@@ -403,7 +406,8 @@ def run(args: argparse.Namespace) -> dict:
             limit = {name: (args.ap_draws if name == "AP" else args.peer_draws) for name in args.peers}
             methods += [(name, PEERS[name].fit_predict) for name in args.peers if draw < limit[name]]
             for name, fn in methods:
-                rec = per_method.setdefault(name, {"ari": [], "seconds": [], "clusters": [], "errors": []})
+                rec = per_method.setdefault(name, {"ari": [], "seconds": [], "clusters": [], "errors": [],
+                                                   "ari_scopes": {sc: [] for sc in SCOPES}})
                 t0 = time.perf_counter()
                 try:
                     labels = np.asarray(fn(Z, k_true, draw))
@@ -413,21 +417,24 @@ def run(args: argparse.Namespace) -> dict:
                 rec["seconds"].append(time.perf_counter() - t0)
                 rec["ari"].append(float(adjusted_rand_score(gt, labels)))
                 rec["clusters"].append(int(np.unique(labels).size))
+                for sc, m in scopes.items():  # the same clustering, scored on each scope's points
+                    rec["ari_scopes"][sc].append(float(adjusted_rand_score(gt[m], labels[m])))
                 if name == "INBC":
                     pur, cpur = purity_per_class(gt, labels)
                     purities.append(pur), cluster_purities.append(cpur)
+                    near_purities.append(purity_per_class(gt[scopes["near_field"]], labels[scopes["near_field"]])[0])
             ran = [name for name, _ in methods]
             print(f"  s={s} draw {draw + 1}/{args.draws}: "
                   + ", ".join(f"{m} ARI {per_method[m]['ari'][-1]:.3f}" for m in ran if per_method[m]["ari"]), file=sys.stderr)
-        purity, cluster_purity = {}, {}
+        purity, cluster_purity, near_purity = {}, {}, {}
         for name, c in list(TERRAIN.items()) + [("puddle", 4), ("obstacle", 5)]:
-            for src, dst in ((purities, purity), (cluster_purities, cluster_purity)):
+            for src, dst in ((purities, purity), (cluster_purities, cluster_purity), (near_purities, near_purity)):
                 vals = [p[c] for p in src if c in p]
                 dst[name] = {"mean": float(np.mean(vals)) if vals else None,
                              "std": float(np.std(vals)) if vals else None, "draws": len(vals)}
         results["sizes"][s] = {
             "n_superpixels_total": int(fs.gt.size), "n_non_void": int(keep.size),
-            "purity": purity, "cluster_purity": cluster_purity, "classes_present_mean": float(np.mean(n_classes)),
+            "purity": purity, "cluster_purity": cluster_purity, "near_field_purity": near_purity, "classes_present_mean": float(np.mean(n_classes)),
             "major_classes_mean": float(np.mean(n_major)), "methods": per_method,
         }
     return results
@@ -453,6 +460,10 @@ def report(results: dict) -> str:
     out.append(f"### Table 5 analog ({scope} draws): INBC purity per terrain class (mean ± std over draws)\n")
     out.append(markdown_table(headers, rows))
     out.append(f"\n{PAPER_NOTE}\n")
+    rows = [[s] + [_fmt(r["near_field_purity"][k]["mean"]) for k in kinds if k != "sky"] for s, r in sizes.items()]
+    out.append("Near field (the same clusterings scored on the draw's superpixels centred at or below "
+               f"{NEAR_FIELD_ROW:g} H, sky left out): INBC purity per class (mean over draws)\n")
+    out.append(markdown_table(["s"] + [k for k in kinds if k != "sky"], rows) + "\n")
     rows = [[s] + [f"{_fmt(r['cluster_purity'][k]['mean'])} ({r['cluster_purity'][k]['draws']})" for k in kinds]
             for s, r in sizes.items()]
     out.append("Cluster purity (share of class c in the clusters whose majority is c; in brackets the draws "
@@ -475,6 +486,11 @@ def report(results: dict) -> str:
         rows.append(row)
     out.append("### Table 6 analog: ARI against superpixel classes (mean ± std (draws)), median fit seconds, "
                "clusters found\n")
+    out.append(markdown_table(headers, rows))
+    headers = ["s", "method"] + [f"ARI {SCOPE_TITLES[sc]}" for sc in SCOPES]
+    rows = [[s, m] + [_fmt(float(np.mean(v))) if (v := r["methods"][m]["ari_scopes"][sc]) else "-" for sc in SCOPES]
+            for s, r in sizes.items() for m in methods]
+    out.append("\nARI of the same clusterings per scoring scope (near field first; mean over draws)\n")
     out.append(markdown_table(headers, rows))
     if 30 in sizes or "30" in sizes:
         r = sizes.get(30, sizes.get("30"))

@@ -45,10 +45,11 @@ class Learner:
 
     def observe(self, t: float, near_field: np.ndarray) -> None:
         """A frame's near-field superpixel histograms ``(n, D)``, labelled or not (``pu`` only:
-        its unlabelled samples; kept as long as the memory keeps samples)."""
+        its unlabelled samples; kept as long as the memory keeps samples). They do not make the
+        classifier stale: it is refitted, with every frame observed so far, when the labelled
+        samples change (at the labelling rate, not at every frame)."""
         if self.classifier_kind == "pu" and len(near_field):
             self._unlabelled.append((float(t), np.asarray(near_field)))
-            self._stale = True
 
     def expire(self, now: float) -> None:
         self._unlabelled = [(t, h) for t, h in self._unlabelled if t >= now - self.memory.horizon_s]
