@@ -375,6 +375,8 @@ def inbc_fit_predict(Z: np.ndarray, seed: int, **params) -> tuple[np.ndarray, in
 
 
 def run(args: argparse.Namespace) -> dict:
+    # Over 60 lines: one draw loop scores every method on the same projected points and scopes;
+    # splitting it would pass a dozen accumulators around.
     from bench.peers import PEERS
 
     sets = frame_features(args.sizes, rebuild=args.rebuild_cache)
@@ -445,6 +447,7 @@ def _fmt(v: float | None) -> str:
 
 
 def report(results: dict) -> str:
+    # Over 60 lines: one markdown section per table, in the order the docs quote them.
     sizes = results["sizes"]
     out = []
     kinds = list(TERRAIN) + ["puddle", "obstacle"]

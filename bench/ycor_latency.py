@@ -83,6 +83,8 @@ def frame_set(feat, sp: np.ndarray, classes: np.ndarray, foot: np.ndarray, band:
 
 
 def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> dict[str, list[float]]:
+    # One function over 60 lines on purpose: the stages run and are timed inline, in the robot's
+    # order; split into helpers, the timers would no longer sit next to what they time.
     from inbc import INBC, BhattacharyyaKNN, PULogistic
     from perception import superpixels
     from datasets import ycor

@@ -1,67 +1,48 @@
 """Fig. 6 of the paper on real off-road frames (YCOR): self-supervised traversability, per environment.
 
-    python -m bench.ycor_selfsupervised [--quick] [--sizes 20 30 50 100 150] [--window 5]
-                                        [--n-components 8] [--sweep]
+    python -m bench.ycor_selfsupervised [--quick] [--splits tune train] [--sizes 20 50 ...] [--sweep]
 
-Each YCOR block of 20 neighbouring frames is one "environment" the robot enters knowing nothing.
-Frames are taken in id order; for frame t the model (trained on frames t-W..t-1) classifies every
-superpixel of frame t, then learns from frame t's training samples. Frame 0 of a block is only
-learned from. Frames are at their native 1024x544 (the features come from the cache of
-:mod:`bench.ycor_clustering`: SLIC, ruler 10, 10 iterations; default HSV + LBP features).
+Each block of neighbouring frames is one "environment" the robot enters knowing nothing. Frames are
+taken in id order; for frame t the model (trained on frames t-W..t-1) classifies every superpixel
+of frame t, then learns from frame t's training samples. Frame 0 of a block is only learned from.
+Frames are at their native 1024x544 (features from the cache of :mod:`bench.ycor_clustering`:
+SLIC, ruler 10, 10 iterations; default HSV + LBP features). Both splits run by default: ``tune``
+(``ycor/tune/``, where the settings were chosen) and ``train`` (``ycor/train/``, the benchmark).
 
-Training samples: only what a robot could know.
+Training samples: only what a robot could have (:mod:`bench.ycor_labels`).
 - Footprint (traversable, whatever the ground truth says): the superpixels with at least half
-  their pixels in the trapezoid at the bottom centre of the image where the vehicle drives next,
-  above the hood (``bench.ycor_clustering.FOOTPRINT``: rows 0.72 H to 0.90 H, x from 0.40-0.60 W at
-  the top to 0.32-0.68 W at the bottom), and not mostly void.
-- Emulated bumper/slip events (non-traversable): of the superpixels with at least half their
-  pixels in the band just ahead of the footprint (rows 0.55 H to 0.72 H, full width), those whose
-  ground truth is obstacle, low vegetation or high vegetation, each kept with probability
-  ``--event-rate`` (0.1; seeded), as if the robot had driven there and hit it or spun. This is the
-  only place ground truth enters training, sparsely, and never for the frame being scored.
-- The horizon rule (non-traversable; ``--horizon``, ``--horizon-samples``): superpixels whose
-  centroid lies in the top 25 % of the image (above 0.25 H), not mostly void, of which 30 per frame
-  are drawn (seeded). A robot knows this from geometry, not from looking: with the camera's
-  extrinsics and the IMU's attitude the ground plane's horizon is a line in the image, and what
-  lies above it is not ground the vehicle can reach. YCOR publishes no calibration, so the line is
-  a fixed row; the YCOR camera's horizon sits at about 0.3-0.4 H in these frames and 0.25 H leaves
-  a margin for pitch and slopes. 2.2 % of the superpixels centred there are traversable classes
-  (their label is then wrong, as a footprint label on grass-covered rock is).
+  their pixels in the trapezoid where the vehicle drives next (``bench.ycor_clustering.FOOTPRINT``),
+  not centred in the fixed hood region (``bench.ycor_labels.HOOD``: geometry, not ground truth).
+- Emulated bumper/slip events (non-traversable): per frame a zone of the vehicle's corridor at a
+  sampled distance ahead of the footprint; the event fires when the zone is mostly obstacle or
+  vegetation in the ground truth (the robot would hit it or spin), or by a coin at ``event_rate``
+  (0.1) anyway, and then every superpixel centred in the zone is a negative, whatever its class.
+  ``events="classes"`` is the earlier emulation (superpixels of chosen classes across a band), kept
+  to show what it lent the robot.
+- The horizon rule (non-traversable; ``horizon``, ``horizon_samples``): 30 superpixels per frame
+  drawn among those centred above 0.25 H. With ``horizon_prior`` (0.01) the learner's p of every
+  superpixel centred above that line is also multiplied by 0.01: the same geometry used at
+  prediction time.
 
-Learner: each superpixel's colour and texture histograms, plus (``--position-bins``, 2) the
-image-row block of :mod:`perception.position` (a soft 2-bin histogram of the centroid's row, one
-more block of the Bhattacharyya distance). The histograms of the samples are projected by ``perception.projection.FeatureProjector``
-(``--n-components``, fitted on all superpixels of the environment's first frame, label-free, then
-frozen so held points and new ones share the axes) and fed to ``inbc.INBC.partial_fit``; the
-samples of frames older than ``--window`` frames are ``remove``d (the memory window). The
-classifier is ``inbc.BhattacharyyaKNN.from_inbc`` on the raw histograms of the held samples and
-scores ``p(traversable)`` for each superpixel of the next frame. Defaults (the best of the sweep,
-see docs/ycor-benchmarks.md): ``representation="members"`` (every held sample is a reference
-carrying its INBC cluster's eq. 22 label), ``k=10``, distance weights, pseudo-vote
-``prior_weight=5`` (ties broken, unfamiliar terrain pulled to 0.5), per-block Bhattacharyya
-distance. The sweep also runs the paper's plain vote over cluster means (``mean``, k=3, a=0) and
-an ablation without clusters (``samples``: each sample votes its own label).
+Learners (``Settings.learner``):
+- ``"pu"`` (default): ``inbc.PULogistic``, a positive-unlabelled logistic regression on the
+  Hellinger embedding of the histograms (colour, texture and the 2-bin image-row block of
+  :mod:`perception.position`): the held samples, plus the near-field superpixels of the held frames
+  that carry no label as unlabelled (``unlabelled_weight`` 0.5, ``pu_c`` 0.1).
+- ``"knn"``: ``inbc.BhattacharyyaKNN.from_inbc`` on INBC's clusters of the held samples (INBC on
+  ``FeatureProjector(8)`` projections; ``members`` references, ``k=10``, distance weights,
+  pseudo-vote 5), and with ``representation="mean", k=3, prior_weight=0`` the paper's method.
+Both are smoothed over the superpixel graph (``smoothing`` 0.5, :mod:`perception.smoothing`).
 
-Scoring: ground truth of a superpixel = ``datasets.ycor.traversability_of`` its majority class
-(smooth trail, grass, rough trail traversable; obstacle, vegetation and sky not; void and puddle
-ignored). ROC AUC (``sklearn.metrics.roc_auc_score``, traversable = positive, one point per
-superpixel) per block and pooled over all blocks, and the TPR at 8% FPR: the highest TPR of a
-threshold whose FPR is at most 0.08 (``sklearn.metrics.roc_curve``). Also given without sky (sky
-is an easy negative), and for the superpixels centred below 0.25 H only, where the horizon rule
-gives no label: the figure the appearance learner earns on the ground itself.
+Scoring (:mod:`bench.ycor_scoring`): one point per superpixel, void and puddle ignored; pooled ROC
+AUC and TPR at 8 % FPR in three scopes, near field first (centroid at or below 0.5 H, sky
+ignored), no sky, all. In the same run, on the same superpixels: the image-row baseline, the kNN
+with oracle labels of the previous frame, and the supervised bounds of :mod:`bench.ycor_bounds`
+(leave-one-block-out GBDT, trained on every near-field label or every label, with and without the
+row). Also reported: how often each label source is right.
 
-Smoothing (``--smoothing``, 0.5): each frame's scores are smoothed over the superpixel adjacency
-graph by :func:`perception.smoothing.smooth_probabilities` (3 steps of
-``q <- (1 - w) p + w A q``): terrain is spatially coherent, the kNN scores each superpixel alone.
-The adjacency of the cached superpixels comes from re-segmenting the frames once
-(``bench.ycor_clustering.frame_adjacency``, cached).
-
-``--overlays DIR`` writes, for each block, the last frame tinted green (traversable) to red
-(``perception.overlay``), to look at.
-
-``--sweep`` (at s = 30): the projection (none = the raw 50-bin histograms, 4, 8, 16 components),
-``k`` and the cluster representation, and the window length. ``--quick``: s = 30, default settings
-only (about a minute once the feature cache exists).
+``--quick``: the learners side by side without the supervised bounds. ``--overlays DIR`` writes,
+for each block, the last frame tinted green (traversable) to red (``perception.overlay``).
 
 Prints markdown tables and writes ``bench/results/ycor_selfsupervised.json``.
 """
@@ -234,6 +215,15 @@ def _label_tally(fs: FrameSet, trav: np.ndarray, rows: np.ndarray, labels: np.nd
     return out
 
 
+def _record(scored: dict[str, list], fs: FrameSet, trav: np.ndarray, rows: np.ndarray, p: np.ndarray) -> None:
+    """Append a frame's scored superpixels (ignored classes left out) to ``scored``."""
+    y = trav[fs.gt[rows]]
+    keep = y >= 0
+    for k, v in (("p", p[keep]), ("y", y[keep]), ("cls", fs.gt[rows][keep]), ("idx", rows[keep]),
+                 ("row", fs.centroid[rows[keep], 1] / fs.resolution[1])):
+        scored[k].append(v)
+
+
 def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Settings, seed: int,
                     adjacency=None) -> dict:
     """Emulate one environment; returns the scored (p, y, class, row) of frames 1.., label tallies
@@ -267,11 +257,7 @@ def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Setti
                 p = smooth_probabilities(p, adjacency[rows][:, rows], st.smoothing)
             t_classify.append(time.perf_counter() - t0)
             last = (f, p)
-            y = trav[fs.gt[rows]]
-            keep = y >= 0
-            for k, v in (("p", p[keep]), ("y", y[keep]), ("cls", fs.gt[rows][keep]), ("idx", rows[keep]),
-                         ("row", fs.centroid[rows[keep], 1] / fs.resolution[1])):
-                scored[k].append(v)
+            _record(scored, fs, trav, rows, p)
         sample_rows, sample_labels, sources = labelled_samples(fs, rows, rng, st)
         tally += _label_tally(fs, trav, sample_rows, sample_labels, sources)
         if projector is None and st.n_components > 0:
