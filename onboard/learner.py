@@ -56,7 +56,9 @@ class Learner:
         gone = self.memory.expire(now)
         if len(gone):
             self.model.remove(gone)
-            self._stale = True
+            # pu is refitted when samples arrive (at the labelling rate), not as each one expires:
+            # a refit costs milliseconds, and the window slides at every frame
+            self._stale = self._stale or self.classifier_kind != "pu" or not len(self.memory)
 
     def classifier(self) -> BhattacharyyaKNN | None:
         if self._stale:
