@@ -1,32 +1,33 @@
-"""What the superpixel features allow on YCOR: supervised upper bounds for issue 3's targets.
+"""What the superpixel features allow on YCOR: the supervised bounds the robot is measured against.
 
-    python -m bench.ycor_bounds [--size 30] [--richer] [--train-cap 20000]
+    python -m bench.ycor_bounds [--size 30] [--split train|tune] [--richer] [--train-cap 20000]
 
-The self-supervised robot (:mod:`bench.ycor_selfsupervised`) and INBC's purity
-(:mod:`bench.ycor_clustering`) are scored against two targets taken from the paper: a TPR of 91 %
-at 8 % FPR, and Table 5 purities of 0.84 to 0.99. This benchmark asks how far the *features* let
-any learner go, by training a strong supervised classifier on every label of the other
-environments:
+A strong supervised classifier trained on every label of the other environments shows how far the
+*features* let any learner go:
 
 - the classifier is scikit-learn's ``HistGradientBoostingClassifier`` (200 iterations, seed 0),
-  trained leave-one-block-out: each YCOR block (environment) is scored by a model fitted on the
-  ground truth of the other seven (at most ``--train-cap`` superpixels, drawn with seed 0);
-- traversability: ROC AUC and TPR at 8 % FPR, pooled over the blocks, scored exactly as the
-  self-supervised benchmark scores the robot (void and puddle ignored; also below 0.25 H);
+  trained leave-one-block-out: each block (environment) is scored by a model fitted on the ground
+  truth of the other blocks (at most ``--train-cap`` superpixels, drawn with seed 0);
+- variants (:data:`BOUND_VARIANTS`): trained on the near-field labels only (centroid at or below
+  0.5 H, sky left out; the reference of issue 12) or on every label, each with and without the
+  centroid's image row as a feature; out-of-fold predictions are cached next to the feature
+  cache (:func:`bound_predictions`), so :mod:`bench.ycor_selfsupervised` reports them beside the
+  robot in every run;
+- traversability: ROC AUC and TPR at 8 % FPR in the scopes of :mod:`bench.ycor_scoring` (near
+  field, no sky, all), pooled, on the superpixels the robot scores;
 - terrain classes: the recall of each YCOR class by an 8-class model trained the same way. A
   class's purity in the Table 5 analog is the recall of a "majority class of the cluster"
   classifier, so a supervised recall far below a purity target says the features cannot reach it;
-- in the same run, for reference: the robot (``Settings()`` defaults) and the kNN with oracle
-  labels of the previous frame, from :mod:`bench.ycor_selfsupervised`.
+- in the same run, for reference: the robot (PU learner and kNN), the kNN with oracle labels of
+  the previous frame and the image row, from :mod:`bench.ycor_selfsupervised`.
 
-Feature sets: the cached colour and texture histograms the robot uses (``hist``), plus the image
-row of the centroid (``+row``), and with ``--richer`` six more hand-crafted blocks computed here
-with OpenCV (:func:`richer_blocks`: gradient magnitude and orientation histograms, riu2 LBP at
-2x and 4x scale, a CIELAB a*b* histogram, colour moments, and the boundary-weighted mean of the
-neighbours' histograms). They exist only to ask whether more hand-crafted cues would close the
-gap; the perception code does not compute them.
+``--richer`` adds six more hand-crafted blocks computed here with OpenCV (:func:`richer_blocks`:
+gradient magnitude and orientation histograms, riu2 LBP at 2x and 4x scale, a CIELAB a*b*
+histogram, colour moments, and the boundary-weighted mean of the neighbours' histograms), trained
+on the near field. They exist only to ask whether more hand-crafted cues would close the gap; the
+perception code does not compute them.
 
-Prints markdown tables and writes ``bench/results/ycor_bounds.json``.
+Prints markdown tables and writes ``bench/results/ycor_bounds.json`` (``ycor_bounds_tune.json``).
 """
 from __future__ import annotations
 
@@ -217,7 +218,6 @@ def run(size: int, richer: bool, train_cap: int, split: str = "train") -> dict:
     row = fs.centroid[:, 1] / fs.resolution[1]
     groups = block_groups(fs)
     trav = traversability_table().astype(np.int64)[fs.gt]
-    keep = trav >= 0
     results: dict = {"size": size, "split": split, "train_cap": train_cap, "traversability": {}, "classes": {}}
     robot = evaluate(fs, Settings())
     scored = robot["scored"]["idx"]
@@ -239,7 +239,6 @@ def run(size: int, richer: bool, train_cap: int, split: str = "train") -> dict:
     for name, X in sets.items():
         pred = leave_one_group_out(X, gt, groups, train_cap)
         results["classes"][name] = {CLASS_NAMES[c]: float((pred[gt == c] == c).mean()) for c in CLASS_NAMES}
-    del keep
     return results
 
 
