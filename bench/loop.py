@@ -46,12 +46,12 @@ def rss_mb() -> float:
 
 
 #: ``--baseline``: the perception of the second session (no horizon samples, no image-row block,
-#: no smoothing of the map)
-BASELINE_PERCEPTION = {"horizon_samples": 0, "position_bins": 0, "smoothing": 0.0}
+#: no smoothing of the map), as section -> key overrides of the configuration
+BASELINE_PERCEPTION = {"footprint": {"horizon_samples": 0}, "perception": {"position_bins": 0, "smoothing": 0.0}}
 
 
 def live(seconds: float, fps: float, camera_source: str = "live", presegment: bool = True,
-         perception: dict | None = None, learner: dict | None = None) -> dict:
+         perception: dict | None = None) -> dict:
     from drivers.base import MessageSink
     from onboard.config import Config
     from onboard.pipeline import FrameResult, Pipeline
@@ -59,7 +59,7 @@ def live(seconds: float, fps: float, camera_source: str = "live", presegment: bo
     from onboard.sim import SimulatedVehicle, build_scene
 
     cfg = Config().replace(sim={"env_length_m": 28.0, "camera_fps": fps}, camera={"fps": fps},
-                           perception=perception or {}, learner=learner or {})
+                           **(perception or {}))
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")
     pipe = Pipeline(cfg, scene.camera)
     sink = MessageSink(maxsize=200_000)
@@ -160,10 +160,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.live_s, args.fps, args.long_s = 20.0, [30.0], 120.0
     single_thread()
-    variants = [("default", None, None)] + ([("baseline", BASELINE_PERCEPTION, None)] if args.baseline else [])
-    variants += [("pu classifier", None, {"classifier": "pu"})] if args.pu else []
-    rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception, learner), perception=name)
-            for f in args.fps for source in args.camera for name, perception, learner in variants]
+    variants = [("default", None)] + ([("baseline", BASELINE_PERCEPTION)] if args.baseline else [])
+    variants += [("pu classifier", {"learner": {"classifier": "pu"}})] if args.pu else []
+    rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception), perception=name)
+            for f in args.fps for source in args.camera for name, perception in variants]
     results = {"live": rows, "long": long_drive(args.long_s) if args.long_s > 0 else None}
     print("## Live loop, all drivers active, 640x480 (one torch thread)\n")
     print(markdown_table(

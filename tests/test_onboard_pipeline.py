@@ -3,6 +3,7 @@ records and replays."""
 from __future__ import annotations
 
 import numpy as np
+import torch
 import pytest
 
 from drivers.messages import CameraFrame, DeviceStatus, ImuSample, LinkState
@@ -73,26 +74,26 @@ def test_learns_the_new_environment(t3_drive):
 def test_learners_hold_the_image_row_block_and_samples_from_above_the_horizon(t3_drive, config, scene):
     pipe, _, _, _ = t3_drive
     p = config.perception
-    assert p.horizon_samples > 0 and p.position_bins > 0  # the defaults this test is about
+    assert config.footprint.horizon_samples > 0 and p.position_bins > 0  # the defaults this test is about
     D = pipe.features_config.dim + p.position_bins
     for lr in pipe.learners:
         assert lr.memory.features.shape[1] == D == pipe.feature_dim
         np.testing.assert_allclose(lr.memory.features[:, -p.position_bins:].sum(1), 1.0, atol=1e-5)
     # every kept frame gives horizon_samples non-traversable samples, all from superpixels lying
     # mostly above the 5-degree line (where no footprint or event can reach)
-    above = scene.camera.above_horizon_mask(p.horizon_margin_deg)
+    above = scene.camera.above_horizon_mask(config.footprint.horizon_margin_deg)
     lab = pipe.labeller
     fid = lab.frame_ids[-1]
     seg = lab.frame_segments(fid)
     share = np.bincount(seg.ravel(), weights=above.ravel()) / np.bincount(seg.ravel())
     samples = lab.label_above_horizon(fid)
-    assert len(samples) == p.horizon_samples
+    assert len(samples) == config.footprint.horizon_samples
     assert all(s.label == 0 and share[s.segment] >= 0.5 and s.feature.shape == (D,) for s in samples)
     # and they reach the learners (nothing is paused on this drive): 2 per labelled frame at 2 Hz
     st = pipe.stats
-    assert st.samples_discarded_stale == 0 and st.samples_above_horizon >= p.horizon_samples * 0.8 * st.frames
+    assert st.samples_discarded_stale == 0 and st.samples_above_horizon >= config.footprint.horizon_samples * 0.8 * st.frames
     assert st.samples_non_traversable > st.samples_above_horizon  # the events' samples come on top
-    off = Pipeline(config.replace(perception={"horizon_samples": 0, "position_bins": 0}), scene.camera)
+    off = Pipeline(config.replace(footprint={"horizon_samples": 0}, perception={"position_bins": 0}), scene.camera)
     assert off.labeller.config.horizon_samples == 0 and off.feature_dim == pipe.features_config.dim
 
 
@@ -213,6 +214,48 @@ def test_model_saved_and_loaded_classifies_the_same(t3_drive, scene, config, tmp
         fresh.load_model(tmp_path / "missing.safetensors")
 
 
+def test_a_corrupt_or_inconsistent_model_is_refused_and_the_pipeline_kept(t3_drive, scene, config, tmp_path):
+    from inbc.model_file import ModelFileError, save
+
+    pipe = t3_drive[0]
+    sd = pipe.state_dict()
+    fresh = Pipeline(config, scene.camera)
+    projector = fresh.projector
+    name = pipe.learners[0].name
+    cases = [
+        ({k: v for k, v in sd.items() if k != f"{name}.memory.frames"}, f"lacks '{name}.memory.frames'"),
+        ({**sd, f"{name}.memory.keys": sd[f"{name}.memory.keys"] + 1}, "keys are not the INBC point ids"),
+        ({**sd, f"{name}.inbc.state.n_clusters": torch.tensor(10**9)}, "1000000000 clusters"),
+    ]
+    for i, (bad, problem) in enumerate(cases):
+        path = save(tmp_path / f"bad{i}.safetensors", bad)
+        with pytest.raises(ModelFileError, match=problem):
+            fresh.load_model(path)
+        assert fresh.projector is projector  # unchanged
+    path = pipe.save_model(tmp_path / "model.safetensors")
+    blob = bytearray(path.read_bytes())
+    blob[-5] ^= 1
+    path.write_bytes(bytes(blob))
+    with pytest.raises(ModelFileError, match="checksum"):
+        fresh.load_model(path)
+
+
+def test_a_model_merged_with_itself_loads_with_doubled_clusters(t3_drive, scene, config, tmp_path):
+    from onboard.cli import main
+
+    pipe = t3_drive[0]
+    path = pipe.save_model(tmp_path / "model.safetensors")
+    fleet = tmp_path / "fleet.safetensors"
+    assert main(["model", "merge", str(path), str(path), "-o", str(fleet)]) == 0
+    fresh = Pipeline(config, scene.camera)
+    fresh.load_model(fleet)  # loads and validates like any model
+    for lr, (_, model, feats, labels, keys, frames) in zip(pipe.learners, fresh._restore):
+        assert model.n_clusters_ == lr.model.n_clusters_
+        np.testing.assert_array_equal(np.sort(model.cluster_sizes_), np.sort(2 * lr.model.cluster_sizes_))
+        assert len(keys) == 2 * len(lr.memory) and np.array_equal(np.sort(keys), model.point_ids_)
+    assert main(["model", "merge", str(tmp_path / "none.safetensors"), "-o", str(fleet)]) == 2
+
+
 def _features(pipe, frame):
     from perception.superpixels import segment
 
@@ -252,7 +295,7 @@ def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):
     live_m = [o.auc for o in live if isinstance(o, FrameMetrics)]
     assert live_m == [o.auc for o in again if isinstance(o, FrameMetrics)]
     assert (tmp_path / "replay" / "fig7_auc_memory_5s.png").is_file()
-    # what Foxglove needs: its schemas on the output channels, JSON everywhere
+    # what Foxglove needs: its schemas on the output channels (tests/test_onboard_recording.py: all of them)
     from mcap.reader import make_reader
 
     with path.open("rb") as f:
@@ -261,5 +304,4 @@ def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):
     assert schemas["foxglove.Grid"] == "/traversability/grid"
     assert {"/camera", "/overlay"} == {c.topic for c in summary_rec.channels.values()
                                        if summary_rec.schemas[c.schema_id].name == "foxglove.CompressedImage"}
-    assert all(c.message_encoding == "json" for c in summary_rec.channels.values())
     assert summary["frames"] == len(live_frames)
