@@ -87,7 +87,7 @@ OTHER_VALUES = {
     "slip.per": '"side"', "footprint.event_width_m": "0.8", "features.hsv_bins": "[6, 3, 4]",
     "features.hsv_layout": '"hsv"', "features.lbp_mapping": '"uniform"', "features.lbp_interpolation": '"bilinear"',
     "features.color_backend": '"kornia"', "perception.superpixel_backend": '"slic"',
-    "perception.require_fresh": '["imu"]', "learner.memories_s": "[10.0]", "learner.representation": '"mean"',
+    "perception.require_fresh": '["imu"]', "learner.memories_s": "[10.0]", "learner.representation": '"mean"', "learner.classifier": '"pu"',
     "learner.covariance_type": '"full"', "output.directory": '"elsewhere"', "output.model": '"m.safetensors"',
     "imu.protocol": '"witmotion"', "gnss.enabled": "false", "bumper.enabled": "false",
 }

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from onboard.config import Config
 from onboard.learner import Learner
 from perception.memory import LabelledSample
 
@@ -49,14 +48,13 @@ def test_pu_learner_forgets_unlabelled_frames_with_its_memory():
     assert [t for t, _ in lr._unlabelled] == [4.0]
 
 
-@pytest.mark.parametrize("key, value, match", [
-    ("classifier", "svm", "classifier must be 'knn' or 'pu'"),
-    ("pu_c", 0.0, "pu_c"),
-    ("unlabelled_weight", -1.0, "unlabelled_weight"),
-])
-def test_config_rejects_a_bad_classifier_setting(key, value, match):
-    import dataclasses
+@pytest.mark.parametrize("line", ['classifier = "svm"', "pu_c = 0.0", "unlabelled_weight = -1.0"])
+def test_config_rejects_a_bad_classifier_setting_naming_the_key(tmp_path, line):
+    from onboard.config import ConfigError, load_config
 
-    cfg = Config()
-    with pytest.raises(ValueError, match=match):
-        dataclasses.replace(cfg.learner, **{key: value}).check("learner")
+    path = tmp_path / "v.toml"
+    path.write_text(f"[learner]\n{line}\n")
+    with pytest.raises(ConfigError, match="learner." + line.split()[0]):
+        load_config(path)
+    path.write_text('[learner]\nclassifier = "pu"\n')
+    assert load_config(path).learner.classifier == "pu"
