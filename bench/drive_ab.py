@@ -17,28 +17,12 @@ Prints markdown tables and writes ``bench/results/<json>.json``.
 from __future__ import annotations
 
 import argparse
-import ast
 import tempfile
 import time
 from typing import Any
 
 from bench._common import SHARED_DATA, markdown_table, single_thread, write_json
-
-
-def parse_variant(text: str) -> dict[str, dict[str, Any]]:
-    """``"perception.smoothing=0, learner.consolidate=1.0"`` -> ``{"perception": {"smoothing": 0}, ...}``."""
-    out: dict[str, dict[str, Any]] = {}
-    for item in filter(None, (part.strip() for part in text.split(","))):
-        key, sep, value = item.partition("=")
-        section, dot, name = key.strip().partition(".")
-        if not sep or not dot or not section or not name:
-            raise ValueError(f"variant item {item!r}: expected section.key=value")
-        try:
-            parsed = ast.literal_eval(value.strip())
-        except (ValueError, SyntaxError):
-            parsed = value.strip()  # a bare string such as seeds
-        out.setdefault(section, {})[name] = parsed
-    return out
+from onboard.variants import parse_variant  # noqa: F401 (re-exported: the syntax is the product's)
 
 
 def run(variants: dict[str, dict[str, dict[str, Any]]], t_end: float | None) -> dict:

@@ -86,21 +86,30 @@ def _window_sums(mask: np.ndarray, size: int, stride: int) -> tuple[np.ndarray, 
     return total, y0, x0
 
 
-def extract_patches(ycor_root: Path, kinds: list[Terrain] | None = None, *, size: int = 64,
-                    count: int = 16, min_purity: float = 0.97, max_clipped: float = 0.05,
-                    seed: int = 0) -> dict[Terrain, np.ndarray]:
-    """Cut ``count`` ``(size, size, 3)`` patches per kind from the YCOR frames (one pass).
+def candidate_windows(ycor_root: Path, kinds: list[Terrain] | None = None, *, size: int = 64,
+                      min_purity: float = 0.97, max_clipped: float = 0.05,
+                      cache_dir: Path | None = None) -> dict[Terrain, np.ndarray]:
+    """Every qualifying ``size`` window per kind as ``(N, 3)`` int32 rows ``(frame, y, x)``, in frame
+    order (one pass over the YCOR frames, about 20 s of CPU; cached as ``.npz`` beside the textures,
+    so each new texture seed only loads the frames its patches come from).
 
     A window qualifies when at least ``min_purity`` of its pixels carry the kind's YCOR class and
     at most ``max_clipped`` are over- or under-exposed (all channels >= 250 or <= 5).
 
     Raises:
         FileNotFoundError: ``ycor_root`` holds no YCOR frames.
-        ValueError: too few qualifying windows for a kind.
     """
     kinds = list(Terrain) if kinds is None else kinds
     if not Path(ycor_root).is_dir() or not (frames := ycor.list_frames(ycor_root)):
         raise FileNotFoundError(f"no YCOR frames (iid*/rgb.jpg, labels.png) under {ycor_root}")
+    cache_dir = default_cache_dir() if cache_dir is None else Path(cache_dir)
+    names = ",".join(k.name for k in kinds)
+    spec = f"{Path(ycor_root).resolve()}|{frames}|{names}|{size}|{min_purity}|{max_clipped}|w1"
+    key = hashlib.sha1(spec.encode()).hexdigest()[:12]
+    path = cache_dir / f"windows-{key}.npz"
+    if path.is_file():
+        with np.load(path) as cached:
+            return {k: cached[k.name] for k in kinds}
     area = size * size
     found: dict[Terrain, list[np.ndarray]] = {k: [] for k in kinds}
     for frame in frames:
@@ -113,16 +122,38 @@ def extract_patches(ycor_root: Path, kinds: list[Terrain] | None = None, *, size
                 mask[: mask.shape[0] // 2] = False
             total, y0, x0 = _window_sums(mask, size, size // 2)
             keep = (total >= min_purity * area) & (bad <= max_clipped * area)
-            found[kind] += [rgb[y:y + size, x:x + size] for y, x in zip(y0[keep], x0[keep])]
-    rng = np.random.default_rng(seed)
-    out = {}
-    for kind in kinds:
-        if len(found[kind]) < count:
-            raise ValueError(f"only {len(found[kind])} qualifying {size}px windows of YCOR class "
-                             f"{YCOR_SOURCE[kind]} for {kind.name}; need {count}")
-        pick = rng.choice(len(found[kind]), size=count, replace=False)
-        out[kind] = np.stack([found[kind][i] for i in pick])
+            found[kind].append(np.stack([np.full(int(keep.sum()), frame), y0[keep], x0[keep]], axis=1))
+    out = {k: np.concatenate(v).astype(np.int32) for k, v in found.items()}
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **{k.name: v for k, v in out.items()})
+    os.replace(tmp, path)
     return out
+
+
+def extract_patches(ycor_root: Path, kinds: list[Terrain] | None = None, *, size: int = 64,
+                    count: int = 16, min_purity: float = 0.97, max_clipped: float = 0.05,
+                    seed: int = 0, cache_dir: Path | None = None) -> dict[Terrain, np.ndarray]:
+    """Cut ``count`` ``(size, size, 3)`` patches per kind from the YCOR frames, drawn with ``seed``
+    from the :func:`candidate_windows` (so another seed draws patches from other frames).
+
+    Raises:
+        FileNotFoundError: ``ycor_root`` holds no YCOR frames.
+        ValueError: too few qualifying windows for a kind.
+    """
+    kinds = list(Terrain) if kinds is None else kinds
+    windows = candidate_windows(ycor_root, kinds, size=size, min_purity=min_purity, max_clipped=max_clipped,
+                                cache_dir=cache_dir)
+    rng = np.random.default_rng(seed)
+    picks = {}
+    for kind in kinds:
+        if len(windows[kind]) < count:
+            raise ValueError(f"only {len(windows[kind])} qualifying {size}px windows of YCOR class "
+                             f"{YCOR_SOURCE[kind]} for {kind.name}; need {count}")
+        picks[kind] = windows[kind][rng.choice(len(windows[kind]), size=count, replace=False)]
+    needed = np.unique(np.concatenate(list(picks.values()))[:, 0])
+    images = {int(f): ycor.load_frame(ycor_root, int(f))[0] for f in needed}
+    return {kind: np.stack([images[f][y:y + size, x:x + size] for f, y, x in rows]) for kind, rows in picks.items()}
 
 
 def mosaic(patches: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -169,7 +200,7 @@ def load_textures(ycor_root: Path, *, patch: int = 64, count: int = 16, seed: in
     path = cache_dir / f"textures-{key}.npy"
     if path.is_file():
         return TextureSet(np.load(path))
-    patches = extract_patches(ycor_root, size=patch, count=count, seed=seed)
+    patches = extract_patches(ycor_root, size=patch, count=count, seed=seed, cache_dir=cache_dir)
     stack = np.stack([mosaic(patches[kind], seed + int(kind)) for kind in Terrain])
     cache_dir.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npy")
