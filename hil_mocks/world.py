@@ -2,13 +2,14 @@
 
 The world is a grid of ``Terrain`` kinds (``resolution_m`` per cell, x east, y north, origin at
 cell (0, 0)) plus upright obstacles (trees and bushes as vertical cylinders) and a shadow map.
-``build_route_world`` lays out the paper's environments one after another along x:
+``build_route_world`` lays out the paper's environments one after another along x, in the order
+given (``route_order``: a fixed order or one drawn from a seed; T1, T2, T3 by default):
 
 - T1: mainly paved road with tree shadows and trees beside it,
 - T2: leaves and low grass, with tall grass beside the track,
 - T3: a dirt road with bushes, dense vegetation and mud patches,
 
-and a route that drives out through T1, T2, T3 on one lane, turns round and comes back on the other
+and a route that drives out through them on one lane, turns round and comes back on the other
 lane, so the learner returns to environments it knew. The route deliberately grazes a few bushes
 (the bumper closes) and crosses mud (the wheels slip), the robot's only non-traversable evidence.
 """
@@ -131,79 +132,127 @@ def _detour(x: np.ndarray, x0: float, x1: float) -> np.ndarray:
     return 0.5 - 0.5 * np.cos(np.pi * np.minimum(up, down))
 
 
+ENVIRONMENTS = ("T1", "T2", "T3")
+
+
+def route_order(spec: str, seed: int = 0) -> tuple[str, ...]:
+    """The environments' order along the route: ``"T1,T2,T3"`` (any order, each at most once, at
+    least one) or ``"shuffle"``: all three in an order drawn from ``seed``."""
+    if spec.strip() == "shuffle":
+        return tuple(ENVIRONMENTS[i] for i in np.random.default_rng([seed, 1729]).permutation(len(ENVIRONMENTS)))
+    order = tuple(part.strip() for part in spec.split(","))
+    if not order or any(e not in ENVIRONMENTS for e in order) or len(set(order)) != len(order):
+        raise ValueError(f"route must be 'shuffle' or distinct names of {', '.join(ENVIRONMENTS)} "
+                         f"separated by commas, got {spec!r}")
+    return order
+
+
+@dataclass
+class _Layout:
+    """What the environment builders share: the grid being filled, its size and the track."""
+
+    kinds: np.ndarray
+    shadow: np.ndarray
+    res: float
+    rng: np.random.Generator
+    width_x: float
+    width_y: float
+    obstacles: list[Obstacle] = field(default_factory=list)
+
+    @property
+    def mid(self) -> float:
+        return self.width_y / 2
+
+
+def _build_t1(w: _Layout, env: Environment) -> None:
+    """T1: paved road (4 m wide) between grass verges, rows of trees casting shadows on the road."""
+    mid, trees = w.mid, []
+    _fill_rect(w.kinds, w.res, env.x0, env.x1, 0, w.width_y, Terrain.LEAVES)
+    _fill_rect(w.kinds, w.res, env.x0, env.x1, mid - 2.0, mid + 2.0, Terrain.PAVED)
+    for x in np.arange(env.x0 + 2.0, env.x1, 6.0):
+        for side in (-1, 1):
+            ox, oy = x + w.rng.uniform(-1, 1), mid + side * w.rng.uniform(3.5, 5.0)
+            trees.append(Obstacle(ox, oy, w.rng.uniform(0.25, 0.4), w.rng.uniform(5, 8), Terrain.TREE))
+    hh, ww = w.kinds.shape
+    yy, xx = (np.mgrid[0:hh, 0:ww] + 0.5) * w.res
+    for ob in trees:  # crowns' shadows, cast towards +y (sun in the south)
+        crown = ((xx - ob.x) ** 2 / 2.5 ** 2 + (yy - (ob.y + 2.5)) ** 2 / 1.8 ** 2) <= 1.0
+        w.shadow[crown] = np.minimum(w.shadow[crown], 0.45)
+    w.obstacles += trees
+
+
+def _build_t2(w: _Layout, env: Environment) -> None:
+    """T2: leaves and low grass everywhere, a faint track, tall grass clumps off the track."""
+    mid = w.mid
+    _fill_blobs(w.kinds, w.res, w.rng, env.x0, env.x1, mid + 3.0, w.width_y, Terrain.TALL_GRASS, 25, (1.0, 2.5))
+    _fill_blobs(w.kinds, w.res, w.rng, env.x0, env.x1, 0, mid - 3.0, Terrain.TALL_GRASS, 25, (1.0, 2.5))
+    for x in np.arange(env.x0 + 3.0, env.x1, 9.0):
+        for side in (-1, 1):
+            w.obstacles.append(Obstacle(x + w.rng.uniform(-2, 2), mid + side * w.rng.uniform(5.0, 8.0),
+                                        w.rng.uniform(0.3, 0.5), w.rng.uniform(6, 9), Terrain.TREE))
+
+
+def _build_t3(w: _Layout, env: Environment) -> Obstacle:
+    """T3: dirt road (3.5 m) with dense vegetation beside it, bushes at the road edge, mud across
+    each lane, and a bush right on the outbound lane (the robot grazes it on the way out)."""
+    mid = w.mid
+    _fill_rect(w.kinds, w.res, env.x0, env.x1, 0, w.width_y, Terrain.TALL_GRASS)
+    _fill_rect(w.kinds, w.res, env.x0, env.x1, mid - 1.75, mid + 1.75, Terrain.DIRT)
+    for x in np.arange(env.x0 + 4.0, env.x1 - 4.0, 5.0):
+        for side in (-1, 1):
+            w.obstacles.append(Obstacle(x + w.rng.uniform(-1, 1), mid + side * w.rng.uniform(2.3, 3.0),
+                                        w.rng.uniform(0.4, 0.7), w.rng.uniform(0.8, 1.4), Terrain.BUSH))
+    # mud 8 m in and 14 m before the end (the turn-around) when T3 is last; kept inside T3 elsewhere
+    first, last = np.clip([env.x0 + 8.0, env.x1 - 14.0], env.x0 + 1.0, env.x1 - 1.5)
+    for k, x in enumerate(np.linspace(first, last, 3)):
+        lane = mid - 0.9 if k % 2 == 0 else mid + 0.9
+        _fill_blobs(w.kinds, w.res, w.rng, x, x + 0.5, lane - 0.2, lane + 0.2, Terrain.MUD, 1, (1.2, 1.5))
+    return Obstacle(env.x0 + 0.5 * (env.x1 - env.x0), mid - 0.9 + 0.75, 0.5, 1.0, Terrain.BUSH)
+
+
+_BUILDERS = {"T1": _build_t1, "T2": _build_t2, "T3": _build_t3}
+
+
 def build_route_world(env_length_m: float = 45.0, speed_mps: float = 1.5, resolution_m: float = 0.1,
-                      seed: int = 0) -> tuple[TerrainWorld, Route]:
-    """The T1 -> T2 -> T3 world and an out-and-back route through it.
+                      seed: int = 0, order: tuple[str, ...] = ENVIRONMENTS) -> tuple[TerrainWorld, Route]:
+    """The world of the environments in ``order`` (default T1 -> T2 -> T3) and an out-and-back
+    route through it.
 
     The track runs along y = ``mid``; the outbound lane is at ``mid - 0.9`` and the return lane
-    at ``mid + 0.9``. The total drive is about ``6 * env_length_m / speed_mps`` seconds.
+    at ``mid + 0.9``. The first environment also covers the 6 m behind the start, the last the
+    12 m turn-around; each is ``env_length_m`` long otherwise. The total drive is about
+    ``2 * len(order) * env_length_m / speed_mps`` seconds. ``seed`` draws the obstacles, grass
+    clumps and mud patches.
     """
     if env_length_m <= 5 or speed_mps <= 0 or resolution_m <= 0:
         raise ValueError("env_length_m must be > 5 m, speed_mps and resolution_m > 0")
-    rng = np.random.default_rng(seed)
+    order = route_order(",".join(order))  # validates
     lead = 6.0  # ground behind the start, so the first frames see terrain
-    width_x = lead + 3 * env_length_m + 12.0
+    width_x = lead + len(order) * env_length_m + 12.0
     width_y = 30.0
     res = resolution_m
     kinds = np.full((int(width_y / res), int(width_x / res)), Terrain.LEAVES, dtype=np.uint8)
-    shadow = np.ones(kinds.shape, dtype=np.float32)
-    mid = width_y / 2
-    envs = [Environment("T1", 0.0, lead + env_length_m),
-            Environment("T2", lead + env_length_m, lead + 2 * env_length_m),
-            Environment("T3", lead + 2 * env_length_m, width_x)]
-    obstacles: list[Obstacle] = []
-
-    # T1: paved road (4 m wide) between grass verges, rows of trees casting shadows on the road.
-    t1 = envs[0]
-    _fill_rect(kinds, res, t1.x0, t1.x1, 0, width_y, Terrain.LEAVES)
-    _fill_rect(kinds, res, t1.x0, t1.x1, mid - 2.0, mid + 2.0, Terrain.PAVED)
-    for x in np.arange(t1.x0 + 2.0, t1.x1, 6.0):
-        for side in (-1, 1):
-            ox, oy = x + rng.uniform(-1, 1), mid + side * rng.uniform(3.5, 5.0)
-            obstacles.append(Obstacle(ox, oy, rng.uniform(0.25, 0.4), rng.uniform(5, 8), Terrain.TREE))
-    hh, ww = kinds.shape
-    yy, xx = (np.mgrid[0:hh, 0:ww] + 0.5) * res
-    for ob in obstacles:  # crowns' shadows, cast towards +y (sun in the south)
-        crown = ((xx - ob.x) ** 2 / 2.5 ** 2 + (yy - (ob.y + 2.5)) ** 2 / 1.8 ** 2) <= 1.0
-        shadow[crown] = np.minimum(shadow[crown], 0.45)
-
-    # T2: leaves and low grass everywhere, a faint track, tall grass clumps off the track.
-    t2 = envs[1]
-    _fill_blobs(kinds, res, rng, t2.x0, t2.x1, mid + 3.0, width_y, Terrain.TALL_GRASS, 25, (1.0, 2.5))
-    _fill_blobs(kinds, res, rng, t2.x0, t2.x1, 0, mid - 3.0, Terrain.TALL_GRASS, 25, (1.0, 2.5))
-    for x in np.arange(t2.x0 + 3.0, t2.x1, 9.0):
-        for side in (-1, 1):
-            obstacles.append(Obstacle(x + rng.uniform(-2, 2), mid + side * rng.uniform(5.0, 8.0),
-                                      rng.uniform(0.3, 0.5), rng.uniform(6, 9), Terrain.TREE))
-
-    # T3: dirt road (3.5 m) with dense vegetation beside it, bushes at the road edge, mud.
-    t3 = envs[2]
-    _fill_rect(kinds, res, t3.x0, width_x, 0, width_y, Terrain.TALL_GRASS)
-    _fill_rect(kinds, res, t3.x0, width_x, mid - 1.75, mid + 1.75, Terrain.DIRT)
-    for x in np.arange(t3.x0 + 4.0, width_x - 4.0, 5.0):
-        for side in (-1, 1):
-            obstacles.append(Obstacle(x + rng.uniform(-1, 1), mid + side * rng.uniform(2.3, 3.0),
-                                      rng.uniform(0.4, 0.7), rng.uniform(0.8, 1.4), Terrain.BUSH))
-    for k, x in enumerate(np.linspace(t3.x0 + 8.0, width_x - 14.0, 3)):  # mud across each lane
-        lane = mid - 0.9 if k % 2 == 0 else mid + 0.9
-        _fill_blobs(kinds, res, rng, x, x + 0.5, lane - 0.2, lane + 0.2, Terrain.MUD, 1, (1.2, 1.5))
+    w = _Layout(kinds, np.ones(kinds.shape, dtype=np.float32), res, np.random.default_rng(seed), width_x, width_y)
+    bounds = [0.0, *(lead + (i + 1) * env_length_m for i in range(len(order) - 1)), width_x]
+    envs = [Environment(name, bounds[i], bounds[i + 1]) for i, name in enumerate(order)]
+    grazed = [bush for env in envs if (bush := _BUILDERS[env.name](w, env)) is not None]
 
     # Route: out on the lower lane, a loop at the far end, back on the upper lane. In T1 the
     # robot leaves the road for a stretch of each verge (between the road edge at 2 m and the
     # tree line at >= 3.1 m from the centre line), so that it learns, as a robot exploring would,
     # that the grass it has driven on is traversable; without it the verges are traversable by
     # the ground truth but nothing the robot knows says so.
+    mid = w.mid
     x_start, x_turn = 2.0, width_x - 6.0
     out_y, back_y = mid - 0.9, mid + 0.9
     xs = np.arange(x_start, x_turn, 0.5)
-    L1 = t1.x1 - t1.x0
-    out = np.c_[xs, out_y + (-VERGE_LANE_M + 0.9) * _detour(xs, t1.x0 + 0.25 * L1, t1.x0 + 0.55 * L1)]
+    out, back = np.c_[xs, np.full(len(xs), out_y)], np.c_[xs[::-1], np.full(len(xs), back_y)]
+    t1 = next((env for env in envs if env.name == "T1"), None)
+    if t1 is not None:
+        L1 = t1.x1 - t1.x0
+        out[:, 1] += (-VERGE_LANE_M + 0.9) * _detour(xs, t1.x0 + 0.25 * L1, t1.x0 + 0.55 * L1)
+        back[:, 1] += (VERGE_LANE_M - 0.9) * _detour(xs[::-1], t1.x0 + 0.45 * L1, t1.x0 + 0.75 * L1)
     angles = np.linspace(-np.pi / 2, np.pi / 2, 25)
     loop = np.c_[x_turn + 0.9 * np.cos(angles), mid + 0.9 * np.sin(angles)]
-    xb = xs[::-1]
-    back = np.c_[xb, back_y + (VERGE_LANE_M - 0.9) * _detour(xb, t1.x0 + 0.45 * L1, t1.x0 + 0.75 * L1)]
-    # Graze a bush in T3 on the way out: a bush right on the outbound lane.
-    bx = t3.x0 + 0.5 * (width_x - t3.x0)
-    obstacles.append(Obstacle(bx, out_y + 0.75, 0.5, 1.0, Terrain.BUSH))
-    world = TerrainWorld(kinds, res, obstacles, shadow, envs)
+    world = TerrainWorld(kinds, res, w.obstacles + grazed, w.shadow, envs)
     return world, Route(np.vstack([out, loop, back]), speed_mps)

@@ -311,11 +311,19 @@ class SimSection:
     speed_mps: float = 1.5
     camera_fps: float = 4.0
     max_duration_s: float = 170.0
-    seed: int = 0
+    seed: int = 0  # draws the world's layout, the textures' YCOR patches, the sensor noise
+    # the environments' order along the route ("T3,T1": any, each at most once) or "shuffle":
+    # all three in an order drawn from the seed
+    route: str = "T1,T2,T3"
     faults: bool = True
     gnss: bool = True
 
     def check(self, p: str) -> None:
+        names = [part.strip() for part in self.route.split(",")]
+        if self.route.strip() != "shuffle" and (len(set(names)) != len(names)
+                                                 or not set(names) <= {"T1", "T2", "T3"}):
+            raise ValueError(f"{p}.route must be 'shuffle' or distinct names of T1, T2, T3 separated by "
+                             f"commas, got {self.route!r}")
         if not self.env_length_m > 5:
             raise ValueError(f"{p}.env_length_m must be > 5, got {self.env_length_m!r}")
         _positive(f"{p}.speed_mps", self.speed_mps)
