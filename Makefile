@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet --upgrade pip
 	# torch first, pinned: the CPU build lies on this disk.
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[test,bench]'
+	$(BIN)/pip install --quiet -e '.[test,bench,fleet]'
 	# fast-slic (the fastest superpixel backend) only builds with Cython preinstalled and no
 	# build isolation, so it cannot be a declared dependency.
 	$(BIN)/pip install --quiet cython

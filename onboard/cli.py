@@ -2,8 +2,10 @@
 
     python -m onboard                       # = sim: the simulated drive (T1, T2, T3 and back)
     python -m onboard sim [--duration S] [--camera-fps F] [--model M] [--out DIR] [--config TOML]
+                          [--seed N] [--route T1,T2,T3|shuffle] [--env-length M] [--direct]
     python -m onboard run --config vehicle.toml [--model M] [--duration S]
     python -m onboard replay RECORDING [--out DIR]
+    python -m onboard fleet RECORDINGS... [--variant K=V,...] [--workers N] [--address A] [--sequential]
 
 Every mode writes into the output directory (``out/`` by default): the overlay video, the MCAP
 recording (live modes), the model (``model.safetensors``, loadable with ``--model`` at the next
@@ -38,6 +40,9 @@ def _base_config(args: argparse.Namespace) -> Config:
         overrides.setdefault("sim", {})["env_length_m"] = args.env_length
     if getattr(args, "duration", None) is not None:
         overrides.setdefault("sim", {})["max_duration_s"] = args.duration
+    for key in ("seed", "route"):
+        if getattr(args, key, None) is not None:
+            overrides.setdefault("sim", {})[key] = getattr(args, key)
     if getattr(args, "out", None):
         overrides.setdefault("output", {})["directory"] = args.out
     if getattr(args, "no_video", False):
@@ -127,8 +132,9 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
 
 
 def replay(recording: str | Path, out_dir: str | Path | None = None, *, model: str | None = None,
-           collect: list | None = None) -> dict[str, Any]:
-    """Feed a recording's inputs to a fresh pipeline (its recorded configuration); same outputs."""
+           collect: list | None = None, overrides: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """Feed a recording's inputs to a fresh pipeline (its recorded configuration, with
+    ``overrides`` on top: ``{"perception": {"smoothing": 0.0}}``); same outputs."""
     import torch
 
     from onboard.outputs import RunOutputs
@@ -141,7 +147,7 @@ def replay(recording: str | Path, out_dir: str | Path | None = None, *, model: s
     meta = read_metadata(recording)
     cfg = config_from_dict(json.loads(meta["config"])) if "config" in meta else Config()
     out = Path(out_dir) if out_dir is not None else Path(cfg.output.directory) / "replay"
-    cfg = cfg.replace(output={"directory": str(out)})
+    cfg = cfg.replace(**{**(overrides or {}), "output": {**(overrides or {}).get("output", {}), "directory": str(out)}})
     out.mkdir(parents=True, exist_ok=True)
     pipeline = Pipeline(cfg, default_camera(cfg))
     if model:
@@ -233,6 +239,10 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--camera-fps", type=float, help="camera frame rate of the simulated camera")
     sim.add_argument("--env-length", type=float, help="length of each environment T1, T2, T3 (m)")
     sim.add_argument("--no-faults", action="store_true", help="no IMU stall, bumper unplug, CAN garbage")
+    sim.add_argument("--seed", type=int, help="draws the world's layout, the textures' YCOR patches, the noise")
+    sim.add_argument("--route", help="the environments' order, e.g. T2,T3,T1, or shuffle (drawn from the seed)")
+    sim.add_argument("--direct", action="store_true", help="no drivers, no real-time pacing: the drive recorded "
+                     "straight from the truth (deterministic, as fast as the CPU allows; no faults), then replayed")
     run = sub.add_parser("run", help="on a vehicle: drivers from the configuration")
     run.add_argument("--config", required=True, help="vehicle.toml (see onboard/vehicle.example.toml)")
     run.add_argument("--duration", type=float, help="stop after this many seconds (default: Ctrl-C)")
@@ -244,6 +254,9 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--no-video", action="store_true", help="do not write the overlay video")
     for p in (sim, run):
         p.add_argument("--no-record", action="store_true", help="do not write the MCAP recording")
+    from onboard.fleet import add_arguments as fleet_arguments
+
+    fleet_arguments(sub.add_parser("fleet", help="replay many recordings (x variants) on Ray: one table, one JSON"))
     return ap
 
 
@@ -256,6 +269,14 @@ def main(argv: list[str] | None = None) -> int:
             replay(args.recording, args.out, model=args.model)
         elif args.command == "run":
             run_vehicle(_base_config(args), model=args.model, duration=args.duration)
+        elif args.command == "fleet":
+            from onboard.fleet import main as fleet_main
+
+            fleet_main(args)
+        elif args.direct:
+            from onboard.fleet_data import run_direct
+
+            run_direct(_base_config(args), model=args.model)
         else:
             run_sim(_base_config(args), model=args.model, faults=not args.no_faults)
     except ValueError as exc:

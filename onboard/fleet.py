@@ -99,7 +99,7 @@ class _MetricsOnly(list):
     """The ``collect`` list given to ``replay``: keeps the frames' metrics, drops the images."""
 
     def extend(self, outs) -> None:  # noqa: D102
-        from onboard.pipeline import FrameMetrics
+        from onboard.evaluation import FrameMetrics
 
         super().extend(o for o in outs if isinstance(o, FrameMetrics))
 
@@ -107,9 +107,13 @@ class _MetricsOnly(list):
 def _import_replay_modules() -> None:
     """Import what a replay uses before its clocks start, so that a fresh Ray worker's first task
     does not count seconds of imports as CPU per frame (the sequential path imports once)."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # what onboard.outputs draws with
     import matplotlib.pyplot  # noqa: F401
     import sklearn.metrics  # noqa: F401
 
+    import onboard.evaluation  # noqa: F401
     import onboard.outputs  # noqa: F401
     import onboard.pipeline  # noqa: F401
     import onboard.recording  # noqa: F401
@@ -236,6 +240,10 @@ def run_fleet(recordings: list[str | Path], out: str | Path, *, variants: dict[s
 
     if not recordings:
         raise ValueError("no recordings given")
+    try:
+        import threadpoolctl  # noqa: F401 - every replay, sequential too, runs its BLAS on one thread
+    except ImportError:
+        raise ValueError("fleet replay needs threadpoolctl: pip install 'inbc-traversability[fleet]'") from None
     for name, over in (variants or {}).items():
         check_variant(over, f"--variant {name!r}")
     out = Path(out)

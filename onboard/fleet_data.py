@@ -7,16 +7,19 @@ The drive is a deterministic function of the configuration: ``sim.seed`` draws t
 layout, the textures' YCOR patches and the sensor noise, ``sim.route`` orders T1/T2/T3 and
 ``sim.env_length_m`` / ``sim.max_duration_s`` make it short.
 
+:func:`run_direct` (``python -m onboard sim --direct``) records such a drive into the output
+directory and replays it there: the outputs of ``sim``, without drivers, faults or pacing.
 :func:`simulate_fleet` records ``n`` such drives, one per seed, for fleet tests and benchmarks.
 """
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 from onboard.config import Config, to_dict
 
-__all__ = ["record_direct", "simulate_fleet"]
+__all__ = ["record_direct", "run_direct", "simulate_fleet"]
 
 
 def record_direct(config: Config, path: str | Path, *, scene=None) -> dict:
@@ -59,3 +62,16 @@ def simulate_fleet(directory: str | Path, n: int, config: Config | None = None, 
         record_direct(cfg, path)
         paths.append(path)
     return paths
+
+
+def run_direct(config: Config, *, model: str | None = None) -> dict:
+    """``sim --direct``: record the drive to ``<output.directory>/drive.mcap``, then replay it into
+    the same directory (figures, summary, model); returns the replay's summary."""
+    from onboard.cli import replay
+
+    out = Path(config.output.directory)
+    out.mkdir(parents=True, exist_ok=True)
+    info = record_direct(config, out / "drive.mcap")
+    print(f"[onboard] recorded {info['frames']} frames, {info['drive_s']:.0f} s of drive (route {info['route']}, "
+          f"seed {config.sim.seed}) to {info['path']}; replaying it", file=sys.stderr, flush=True)
+    return replay(info["path"], out, model=model)

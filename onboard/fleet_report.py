@@ -22,18 +22,13 @@ from typing import Any
 
 import numpy as np
 
+from onboard.evaluation import finite_auc
+
 __all__ = ["deterministic_numbers", "reduce", "report"]
 
 # machine-dependent fields of a task result, and of the fleet
 _TIMING = ("cpu_s", "wall_s", "max_rss_mb", "pid", "frame_ms_median", "cpu_ms_per_frame", "out_dir")
 _FLEET_TIMING = ("mode", "workers", "address", "wall_s")
-
-
-def _pooled_auc(y: np.ndarray, p: np.ndarray) -> float | None:
-    from sklearn.metrics import roc_auc_score
-
-    keep = np.isfinite(p)
-    return float(roc_auc_score(y[keep], p[keep])) if keep.any() and len(set(y[keep].tolist())) == 2 else None
 
 
 def _median_reached(values: list[float | None]) -> dict[str, Any]:
@@ -63,7 +58,7 @@ def _pooled(variant: str, results: list[dict[str, Any]]) -> dict[str, Any]:
     auc = {}
     for m in memories:
         p = np.concatenate([r["p"][m] for r in ok]) if ok else np.zeros(0)
-        auc[m] = _pooled_auc(y, p) if y.size else None
+        auc[m] = finite_auc(y, p)
     changes = [row for r in ok for row in _changes(r)]
     by_segment = {}
     for seg in dict.fromkeys(row["segment"] for row in changes):

@@ -39,7 +39,7 @@ from hil_mocks.render import FrameRenderer
 from hil_mocks.sim_sensors import SensorModel, direct_messages
 from hil_mocks.terrain import Terrain, TextureSet, load_textures, traversable_mask
 from hil_mocks.vehicle import VehicleGeometry, VehicleSimulator, VehicleTruth
-from hil_mocks.world import Route, TerrainWorld, build_route_world
+from hil_mocks.world import Route, TerrainWorld, build_route_world, route_order
 from onboard.config import Config
 from onboard.evaluation import FrameTruth
 from perception.geometry import CameraModel
@@ -83,13 +83,15 @@ def default_camera(config: Config) -> CameraModel:
 
 def build_scene(config: Config, textures: TextureSet | None = None, ycor_root: Path | None = None,
                 camera: CameraModel | None = None) -> Scene:
-    """World, route, camera and renderer for ``config.sim`` (textures from YCOR, cached)."""
+    """World, route, camera and renderer for ``config.sim`` (textures from YCOR, cached): ``sim.seed``
+    draws the layout and the textures' YCOR patches, ``sim.route`` orders the environments."""
+    s, v = config.sim, config.vehicle
     if textures is None:
         from datasets.paths import SHARED_DATA
 
-        textures = load_textures(ycor_root or SHARED_DATA / "ycor" / "train")
-    s, v = config.sim, config.vehicle
-    world, route = build_route_world(env_length_m=s.env_length_m, speed_mps=s.speed_mps, seed=s.seed)
+        textures = load_textures(ycor_root or SHARED_DATA / "ycor" / "train", seed=s.seed)
+    world, route = build_route_world(env_length_m=s.env_length_m, speed_mps=s.speed_mps, seed=s.seed,
+                                     order=route_order(s.route, s.seed))
     camera = camera or default_camera(config)
     geometry = VehicleGeometry(length_m=v.length_m, width_m=v.width_m, track_m=v.track_m,
                                wheel_radius_m=v.wheel_radius_m, ticks_per_rev=v.ticks_per_rev)

@@ -1,0 +1,85 @@
+"""``python -m onboard fleet``: recordings replayed on local Ray give the sequential numbers bit for
+bit; a recording that fails is reported and the others go on; variants reach the pipeline."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from onboard.cli import main
+from onboard.config import Config
+from onboard.fleet_data import simulate_fleet
+from onboard.fleet_report import deterministic_numbers
+
+pytest.importorskip("ray")  # the fleet extra (the Makefile installs it with the tests)
+
+# two tiny drives: 6 m environments, 8 s each (about 32 camera frames), routes drawn from the seeds
+TINY = Config().replace(sim={"env_length_m": 6.0, "max_duration_s": 8.0})
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory, shared_data):
+    return [str(p) for p in simulate_fleet(tmp_path_factory.mktemp("fleet"), 2, TINY, first_seed=1)]
+
+
+def _fleet(argv, capsys) -> dict:
+    assert main(["fleet", *argv]) == 0
+    out = capsys.readouterr()
+    assert "[fleet] 3/3 done, 0 running, 1 failed" in out.err  # progress: done, running, failed
+    return out.out
+
+
+def test_fleet_on_local_ray_gives_the_sequential_numbers(recordings, tmp_path, capsys):
+    missing = str(tmp_path / "gone.mcap")
+    seq_text = _fleet([*recordings, missing, "--sequential", "--out", str(tmp_path / "seq")], capsys)
+    ray_text = _fleet([*recordings, missing, "--workers", "2", "--out", str(tmp_path / "ray")], capsys)
+    seq = json.loads((tmp_path / "seq" / "fleet.json").read_text())
+    on_ray = json.loads((tmp_path / "ray" / "fleet.json").read_text())
+    assert (seq["mode"], on_ray["mode"]) == ("sequential", "ray")
+    assert deterministic_numbers(seq) == deterministic_numbers(on_ray)  # bit for bit (floats through JSON)
+
+    ok = [r for r in on_ray["recordings"] if r["status"] == "ok"]
+    assert [r["name"] for r in ok] == ["drive-1", "drive-2"]
+    assert len({r["pid"] for r in ok}) == 2  # two workers, one task each
+    assert all(r["frames"] > 20 and r["cpu_ms_per_frame"] > 0 for r in ok)
+    assert all(set(r["pooled_auc"]) == {"5s", "100s"} for r in ok)
+    # the two seeds drew different drives
+    assert ok[0]["environment_changes"] != ok[1]["environment_changes"]
+    assert ok[0]["pooled_auc"] != ok[1]["pooled_auc"]
+    for r in ok:  # each task wrote its own outputs
+        assert (tmp_path / "ray" / r["name"] / "summary.json").is_file()
+
+    pooled = on_ray["pooled"][0]
+    assert pooled["recordings"] == 2 and pooled["failed"] == 1
+    assert pooled["frames"] == sum(r["frames"] for r in ok)
+    assert 0.0 <= pooled["pooled_auc"]["5s"] <= 1.0
+    assert pooled["adapt_s"]["5s"]["of"] >= 2  # each drive changes environment at least once
+    [failure] = on_ray["failures"]
+    assert failure["recording"] == missing and "recording not found" in failure["error"]
+    for text in (seq_text, ray_text):
+        assert "| drive-1 | default | ok |" in text and "| gone | default | failed |" in text
+        assert "### Failures" in text
+
+
+def test_a_variant_runs_beside_the_recorded_configuration(recordings, tmp_path, capsys):
+    assert main(["fleet", recordings[0], "--sequential", "--out", str(tmp_path),
+                 "--variant", "perception.smoothing=0.0"]) == 0
+    capsys.readouterr()
+    fleet = json.loads((tmp_path / "fleet.json").read_text())
+    default, variant = fleet["recordings"]
+    assert (default["variant"], variant["variant"]) == ("default", "perception.smoothing=0.0")
+    assert variant["overrides"]["perception"] == {"smoothing": 0.0}
+    assert default["frames"] == variant["frames"]
+    assert default["rows"] != variant["rows"]  # the map is no longer smoothed
+    assert [p["variant"] for p in fleet["pooled"]] == ["default", "perception.smoothing=0.0"]
+    assert (tmp_path / "drive-1" / "default" / "summary.json").is_file()
+
+
+@pytest.mark.parametrize("variant, field", [("perception.smoothing=2.0", "perception.smoothing"),
+                                            ("smoothing=0", "section.key=value"),
+                                            ("perception.nonsense=1", "perception.nonsense")])
+def test_a_bad_variant_is_one_error_line_before_anything_runs(recordings, tmp_path, capsys, variant, field):
+    assert main(["fleet", recordings[0], "--out", str(tmp_path), "--variant", variant]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("inbc-onboard: error:") and field in err[0]
+    assert not (tmp_path / "fleet.json").exists()
