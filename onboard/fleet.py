@@ -126,18 +126,21 @@ def replay_task(task: FleetTask) -> dict[str, Any]:
 
     Returns the task's fields, ``status`` ("ok" / "failed"), ``error`` (one line), ``frames``,
     ``cpu_s`` (this thread's CPU time for the whole replay: reading and decoding, the pipeline,
-    the figures), ``wall_s``, ``max_rss_mb`` (the process's high-water mark), the summary ``rows``
+    the figures), ``wall_s``, ``import_s`` (the imports before it: seconds in a fresh worker,
+    nothing after its first task), ``max_rss_mb`` (the process's high-water mark), the summary ``rows``
     (``onboard.outputs.RunOutputs.summary``) and, for pooling, the near-field truth ``y`` and
     ``p`` per memory of every scored superpixel, concatenated in frame order.
     """
+    t_import = time.monotonic()
     import numpy as np
 
     from onboard.cli import replay
 
     _import_replay_modules()
+    import_s = time.monotonic() - t_import
     out = Path(task.out_dir)
     result: dict[str, Any] = {**asdict(task), "status": "failed", "error": None, "frames": 0,
-                              "cpu_s": 0.0, "wall_s": 0.0, "rows": [], "pid": os.getpid()}
+                              "cpu_s": 0.0, "wall_s": 0.0, "import_s": import_s, "rows": [], "pid": os.getpid()}
     metrics = _MetricsOnly()
     t0, c0 = time.monotonic(), time.thread_time()
     try:

@@ -27,7 +27,7 @@ from onboard.evaluation import finite_auc
 __all__ = ["deterministic_numbers", "reduce", "report"]
 
 # machine-dependent fields of a task result, and of the fleet
-_TIMING = ("cpu_s", "wall_s", "max_rss_mb", "pid", "frame_ms_median", "cpu_ms_per_frame", "out_dir")
+_TIMING = ("cpu_s", "wall_s", "import_s", "max_rss_mb", "pid", "frame_ms_median", "cpu_ms_per_frame", "out_dir")
 _FLEET_TIMING = ("mode", "workers", "address", "wall_s")
 
 
