@@ -2,6 +2,7 @@
 drives would take on a cluster.
 
     python -m bench.fleet [--drives 8] [--workers 2] [--env-length 6] [--duration 20] [--json fleet]
+    python -m bench.fleet --reproject      # the projection again from bench/results/fleet.json
 
 The drives are ``onboard.fleet_data.simulate_fleet``'s (seeds 1..N, routes drawn from the seeds,
 textures from other YCOR frames per seed), recorded straight from the truth. They are replayed
@@ -19,6 +20,7 @@ the machine's load average is recorded beside the figures.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import statistics
@@ -27,7 +29,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench._common import markdown_table, single_thread, write_json
+from bench._common import RESULTS, markdown_table, single_thread, write_json
 
 
 def _quiet(*_: Any) -> None:
@@ -133,9 +135,11 @@ def default_drive_s() -> float:
 
 def project(res: dict[str, Any], drive_s: float, fps: float = 4.0, n: int = 1000, nodes=(1, 4, 16, 64),
             cores: int = 16, ram_gb: float = 64.0) -> list[dict[str, Any]]:
-    """Hours for ``n`` drives on ``nodes`` x ``cores``-core nodes, of the bench's length and of the
-    default drive (``drive_s`` at ``fps``: the measured CPU per frame x its frames), in waves of
-    ``workers per node x nodes`` tasks; workers per node = min(cores, RAM / worker memory)."""
+    """Hours for ``n`` drives on ``nodes`` x ``cores``-core nodes, of the bench's length (its median
+    CPU per drive) and of the default drive (``drive_s`` at ``fps``: the measured CPU per frame x
+    its frames), in waves of ``workers per node x nodes`` tasks after Ray's start and one worker
+    start; workers per node = min(cores, RAM / worker memory). A task takes its CPU time: each
+    worker has its own core on such a node (on the shared bench machine wall time was 2-3x CPU)."""
     d = res["per_drive"]
     per_frame_s = d["cpu_ms_per_frame_sequential"] / 1e3
     overhead = max(res["overhead_per_task_s"], 0.0)
@@ -143,7 +147,7 @@ def project(res: dict[str, Any], drive_s: float, fps: float = 4.0, n: int = 1000
     per_node = max(1, min(cores, int(ram_gb / rss_gb)))
     rows = []
     for label, task_s, mb in (
-            (f"bench drive ({d['frames_median']:.0f} frames)", d["wall_s_median_sequential"], d["recording_mb_median"]),
+            (f"bench drive ({d['frames_median']:.0f} frames)", d["cpu_s_median_sequential"], d["recording_mb_median"]),
             (f"default {drive_s:.0f} s drive ({drive_s * fps:.0f} frames)", drive_s * fps * per_frame_s,
              d["recording_mb_median"] * drive_s * fps / d["frames_median"])):
         for k in nodes:
@@ -190,7 +194,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--env-length", type=float, default=6.0, help="metres per environment")
     ap.add_argument("--duration", type=float, default=20.0, help="seconds per drive")
     ap.add_argument("--json", default="fleet")
+    ap.add_argument("--reproject", action="store_true",
+                    help="no replays: the projection again from the measurements in bench/results/<json>.json")
     args = ap.parse_args(argv)
+    if args.reproject:
+        res = json.loads((RESULTS / f"{args.json}.json").read_text())
+        res = {k: v for k, v in res.items() if k != "projection"}  # measured_at and machine kept
+        proj = project(res, default_drive_s())
+        print(report(res, proj))
+        print(f"\nwrote {write_json(args.json, {**res, 'projection': proj})} (measured values kept)")
+        return 0
     single_thread()
     with tempfile.TemporaryDirectory(prefix="bench_fleet_") as tmp:
         res = measure(args.drives, args.workers, args.env_length, args.duration, Path(tmp))

@@ -7,7 +7,7 @@ from bench.fleet import project
 
 def _measured(rss_mb: float) -> dict:
     return {"ray_init_s": 10.0, "worker_start_s": 5.0, "overhead_per_task_s": 0.5,
-            "per_drive": {"frames_median": 80, "wall_s_median_sequential": 10.0, "cpu_ms_per_frame_sequential": 100.0,
+            "per_drive": {"frames_median": 80, "cpu_s_median_sequential": 10.0, "cpu_ms_per_frame_sequential": 100.0,
                           "recording_mb_median": 8.0, "worker_max_rss_mb": rss_mb}}
 
 
