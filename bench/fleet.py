@@ -181,7 +181,8 @@ def report(res: dict[str, Any], proj: list[dict[str, Any]]) -> str:
             f"{m} {v:.3f}" for m, v in res["pooled"]["pooled_auc"].items() if v is not None)],
         ["median s to AUC 0.8 after an environment change (reached)", ", ".join(
             f"{m} {a['median_s']} ({a['reached']}/{a['of']})" for m, a in res["pooled"]["adapt_s"].items())],
-        ["load average (1 min) before / after sequential / after Ray", " / ".join(f"{x:.1f}" for x in res["load_average_1min"])],
+        ["load average (1 min) before / after sequential / after Ray",
+         " / ".join(f"{x:.1f}" for x in res["load_average_1min"])],
     ])
     projection = markdown_table(["drive", "nodes", "workers per node", "hours for 1,000", "read MB/s per node",
                                  "total GB"],

@@ -55,7 +55,8 @@ class FleetTask:
     out_dir: str = ""
 
 
-def make_tasks(recordings: list[str | Path], out: str | Path, variants: dict[str, dict] | None = None) -> list[FleetTask]:
+def make_tasks(recordings: list[str | Path], out: str | Path,
+               variants: dict[str, dict] | None = None) -> list[FleetTask]:
     """Tasks for every recording x configuration (``default`` first), in that order."""
     variants = {"default": {}, **(variants or {})}
     names: list[str] = []

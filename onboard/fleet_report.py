@@ -67,7 +67,8 @@ def _pooled(variant: str, results: list[dict[str, Any]]) -> dict[str, Any]:
     return {"variant": variant, "recordings": len(ok), "failed": len(results) - len(ok), "frames": frames,
             "superpixels": int(y.size), "cpu_ms_per_frame": 1e3 * cpu / frames if frames else None,
             "pooled_auc": auc, "memories": memories,
-            "adapt_s": {m: _median_reached([row["adapt_s"] for row in changes if row["memory"] == m]) for m in memories},
+            "adapt_s": {m: _median_reached([row["adapt_s"] for row in changes if row["memory"] == m])
+                        for m in memories},
             "adapt_s_by_segment": by_segment}
 
 
