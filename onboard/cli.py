@@ -241,8 +241,9 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--no-faults", action="store_true", help="no IMU stall, bumper unplug, CAN garbage")
     sim.add_argument("--seed", type=int, help="draws the world's layout, the textures' YCOR patches, the noise")
     sim.add_argument("--route", help="the environments' order, e.g. T2,T3,T1, or shuffle (drawn from the seed)")
-    sim.add_argument("--direct", action="store_true", help="no drivers, no real-time pacing: the drive recorded "
-                     "straight from the truth (deterministic, as fast as the CPU allows; no faults), then replayed")
+    sim.add_argument("--direct", action="store_true",
+                     help="no drivers, no real-time pacing: the drive recorded straight from the truth to "
+                          "OUT/drive.mcap (deterministic, as fast as the CPU allows; no faults), then replayed")
     run = sub.add_parser("run", help="on a vehicle: drivers from the configuration")
     run.add_argument("--config", required=True, help="vehicle.toml (see onboard/vehicle.example.toml)")
     run.add_argument("--duration", type=float, help="stop after this many seconds (default: Ctrl-C)")

@@ -39,8 +39,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["FleetTask", "add_arguments", "main", "make_tasks", "replay_task", "run_fleet", "run_ray",
-           "run_sequential"]
+__all__ = ["FleetTask", "add_arguments", "expand_recordings", "main", "make_tasks", "replay_task", "run_fleet",
+           "run_ray", "run_sequential"]
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,14 @@ class FleetTask:
     variant: str  # "default" or the variant's text
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     out_dir: str = ""
+
+
+def expand_recordings(paths: list[str | Path]) -> list[str]:
+    """The recordings named: files as given, folders as the ``*.mcap`` under them (sorted)."""
+    out: list[str] = []
+    for path in map(Path, paths):
+        out += sorted(str(p) for p in path.rglob("*.mcap")) if path.is_dir() else [str(path)]
+    return out
 
 
 def make_tasks(recordings: list[str | Path], out: str | Path,
@@ -242,8 +250,9 @@ def run_fleet(recordings: list[str | Path], out: str | Path, *, variants: dict[s
     from onboard.fleet_report import reduce, report
     from onboard.variants import check_variant
 
+    recordings = expand_recordings(recordings)
     if not recordings:
-        raise ValueError("no recordings given")
+        raise ValueError("no recordings given (a folder given holds no .mcap)")
     try:
         import threadpoolctl  # noqa: F401 - every replay, sequential too, runs its BLAS on one thread
     except ImportError:
@@ -271,7 +280,7 @@ def run_fleet(recordings: list[str | Path], out: str | Path, *, variants: dict[s
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``fleet`` subcommand's arguments (``onboard.cli`` adds the subparser)."""
-    p.add_argument("recordings", nargs="+", help="MCAP recordings written by sim or run")
+    p.add_argument("recordings", nargs="+", help="MCAP recordings written by sim or run, or folders of them")
     p.add_argument("--address", help="an existing Ray cluster (default: local Ray on this machine)")
     p.add_argument("--variant", action="append", default=[],
                    help='comma-separated section.key=value overrides, e.g. "perception.smoothing=0"; '

@@ -83,3 +83,17 @@ def test_a_bad_variant_is_one_error_line_before_anything_runs(recordings, tmp_pa
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("inbc-onboard: error:") and field in err[0]
     assert not (tmp_path / "fleet.json").exists()
+
+
+def test_a_folder_names_the_recordings_under_it(tmp_path):
+    from onboard.fleet import expand_recordings, make_tasks
+
+    for name in ("b/2.mcap", "a/1.mcap", "a/notes.txt"):
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_bytes(b"")
+    found = expand_recordings([tmp_path, tmp_path / "x.mcap"])
+    assert found == [str(tmp_path / "a/1.mcap"), str(tmp_path / "b/2.mcap"), str(tmp_path / "x.mcap")]
+    tasks = make_tasks([tmp_path / "a/1.mcap", tmp_path / "b/1.mcap"], tmp_path / "out", {"v": {"learner": {"k": 3}}})
+    assert [(t.name, t.variant) for t in tasks] == [("1", "default"), ("1", "v"), ("1-1", "default"), ("1-1", "v")]
+    assert len({t.out_dir for t in tasks}) == 4  # each task its own outputs
+    assert tasks[1].overrides == {"learner": {"k": 3}, "output": {"video": False}}
