@@ -67,10 +67,7 @@ def make_tasks(recordings: list[str | Path], out: str | Path,
                variants: dict[str, dict] | None = None) -> list[FleetTask]:
     """Tasks for every recording x configuration (``default`` first), in that order."""
     variants = {"default": {}, **(variants or {})}
-    names: list[str] = []
-    for rec in recordings:
-        stem = Path(rec).stem
-        names.append(stem if stem not in names else f"{stem}-{len(names)}")
+    names = _names(recordings)
     tasks = []
     for i, (rec, name) in enumerate(zip(recordings, names)):
         for j, (variant, over) in enumerate(variants.items()):
@@ -79,6 +76,17 @@ def make_tasks(recordings: list[str | Path], out: str | Path,
             over = {**over, "output": {"video": False, **over.get("output", {})}}
             tasks.append(FleetTask(len(tasks), str(rec), name, variant, over, str(sub)))
     return tasks
+
+
+def _names(recordings: list[str | Path]) -> list[str]:
+    """Each recording's name in tables and output folders: its file stem, with its folder's name
+    in front where stems repeat (``fleet/3/drive.mcap`` -> ``3-drive``), its index where that repeats too."""
+    stems = [Path(r).stem for r in recordings]
+    names: list[str] = []
+    for rec, stem in zip(recordings, stems):
+        name = stem if stems.count(stem) == 1 else f"{Path(rec).parent.name}-{stem}"
+        names.append(name if name not in names else f"{name}-{len(names)}")
+    return names
 
 
 def _slug(variant: str, j: int) -> str:

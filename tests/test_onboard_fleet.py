@@ -94,6 +94,8 @@ def test_a_folder_names_the_recordings_under_it(tmp_path):
     found = expand_recordings([tmp_path, tmp_path / "x.mcap"])
     assert found == [str(tmp_path / "a/1.mcap"), str(tmp_path / "b/2.mcap"), str(tmp_path / "x.mcap")]
     tasks = make_tasks([tmp_path / "a/1.mcap", tmp_path / "b/1.mcap"], tmp_path / "out", {"v": {"learner": {"k": 3}}})
-    assert [(t.name, t.variant) for t in tasks] == [("1", "default"), ("1", "v"), ("1-1", "default"), ("1-1", "v")]
+    assert [(t.name, t.variant) for t in tasks] == [("a-1", "default"), ("a-1", "v"), ("b-1", "default"), ("b-1", "v")]
+    again = make_tasks([tmp_path / "a/1.mcap", tmp_path / "a/1.mcap", tmp_path / "x.mcap"], tmp_path / "out")
+    assert [t.name for t in again] == ["a-1", "a-1-1", "x"]
     assert len({t.out_dir for t in tasks}) == 4  # each task its own outputs
     assert tasks[1].overrides == {"learner": {"k": 3}, "output": {"video": False}}
