@@ -2,13 +2,14 @@
 one table and one JSON.
 
     python -m onboard fleet RECORDINGS... [--address ADDR] [--variant K=V[,K=V...] ...] [--out DIR]
-                                          [--workers N] [--sequential]
+                                          [--workers N] [--sequential] [--model M]
 
 A task is one (recording, configuration) pair: :func:`replay_task` runs ``onboard.cli.replay`` on
 it, one pipeline on one thread (torch, BLAS and OpenCV pools at one thread), into its own output
 directory ``OUT/<recording>[/<variant>]`` (figures, summary, model, ``replay.log`` with what the
 replay printed), and returns its numbers. The configurations are the recording's own
-(``default``) and one per ``--variant`` (``onboard.variants`` syntax, applied on top of it).
+(``default``) and one per ``--variant`` (``onboard.variants`` syntax, applied on top of it);
+with ``--model`` every task starts from that model (``replay --model``) instead of empty.
 
 On Ray (``ray``, the ``fleet`` extra) each task is a remote function with ``num_cpus=1`` and no
 retries; local Ray (``--workers`` CPUs) by default, an existing cluster with ``--address`` (the
@@ -53,6 +54,7 @@ class FleetTask:
     variant: str  # "default" or the variant's text
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     out_dir: str = ""
+    model: str | None = None  # start from this model (None: empty)
 
 
 def expand_recordings(paths: list[str | Path]) -> list[str]:
@@ -63,8 +65,8 @@ def expand_recordings(paths: list[str | Path]) -> list[str]:
     return out
 
 
-def make_tasks(recordings: list[str | Path], out: str | Path,
-               variants: dict[str, dict] | None = None) -> list[FleetTask]:
+def make_tasks(recordings: list[str | Path], out: str | Path, variants: dict[str, dict] | None = None,
+               model: str | Path | None = None) -> list[FleetTask]:
     """Tasks for every recording x configuration (``default`` first), in that order."""
     variants = {"default": {}, **(variants or {})}
     names = _names(recordings)
@@ -74,7 +76,8 @@ def make_tasks(recordings: list[str | Path], out: str | Path,
             sub = Path(out) / name if len(variants) == 1 else Path(out) / name / _slug(variant, j)
             # video off: a fleet wants numbers; a variant may turn it back on
             over = {**over, "output": {"video": False, **over.get("output", {})}}
-            tasks.append(FleetTask(len(tasks), str(rec), name, variant, over, str(sub)))
+            tasks.append(FleetTask(len(tasks), str(rec), name, variant, over, str(sub),
+                                   None if model is None else str(model)))
     return tasks
 
 
@@ -164,7 +167,7 @@ def replay_task(task: FleetTask) -> dict[str, Any]:
         out.mkdir(parents=True, exist_ok=True)
         with (out / "replay.log").open("w") as log, contextlib.redirect_stdout(log), \
                 contextlib.redirect_stderr(log), _one_thread():
-            summary = replay(task.recording, out, overrides=task.overrides, collect=metrics)
+            summary = replay(task.recording, out, model=task.model, overrides=task.overrides, collect=metrics)
         result.update(status="ok", frames=summary["frames"], rows=summary["rows"],
                       frame_ms_median=summary.get("frame_ms_median"),
                       environment_changes=summary.get("environment_changes", []))
@@ -253,7 +256,7 @@ def run_ray(tasks: list[FleetTask], *, workers: int = 2, address: str | None = N
 
 def run_fleet(recordings: list[str | Path], out: str | Path, *, variants: dict[str, dict] | None = None,
               workers: int = 2, address: str | None = None, sequential: bool = False,
-              progress: Progress = print_progress) -> dict[str, Any]:
+              model: str | Path | None = None, progress: Progress = print_progress) -> dict[str, Any]:
     """Replay ``recordings`` (x ``variants``), reduce, write ``out/fleet.json`` and ``out/fleet.md``."""
     from onboard.fleet_report import reduce, report
     from onboard.variants import check_variant
@@ -269,7 +272,9 @@ def run_fleet(recordings: list[str | Path], out: str | Path, *, variants: dict[s
         check_variant(over, f"--variant {name!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    tasks = make_tasks(recordings, out, variants)
+    if model is not None and not Path(model).is_file():
+        raise ValueError(f"--model: file not found: {model}")
+    tasks = make_tasks(recordings, out, variants, model)
     t0 = time.monotonic()
     results = run_sequential(tasks, progress) if sequential else \
         run_ray(tasks, workers=workers, address=address, progress=progress)
@@ -296,6 +301,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="out/fleet", help="output directory (default: out/fleet)")
     p.add_argument("--workers", type=int, default=2, help="tasks in flight (local Ray: its CPUs); default 2")
     p.add_argument("--sequential", action="store_true", help="no Ray: one task after the other here")
+    p.add_argument("--model", help="every replay starts from this model (model.safetensors) instead of empty")
 
 
 def main(args: argparse.Namespace) -> dict[str, Any]:
@@ -305,4 +311,4 @@ def main(args: argparse.Namespace) -> dict[str, Any]:
     for text in args.variant:
         variants[text] = parse_variant(text)
     return run_fleet(args.recordings, args.out, variants=variants, workers=args.workers,
-                     address=args.address, sequential=args.sequential)
+                     address=args.address, sequential=args.sequential, model=args.model)

@@ -72,7 +72,15 @@ def test_a_variant_runs_beside_the_recorded_configuration(recordings, tmp_path, 
     assert default["frames"] == variant["frames"]
     assert default["rows"] != variant["rows"]  # the map is no longer smoothed
     assert [p["variant"] for p in fleet["pooled"]] == ["default", "perception.smoothing=0.0"]
-    assert (tmp_path / "drive-1" / "default" / "summary.json").is_file()
+    model = tmp_path / "drive-1" / "default" / "model.safetensors"
+    assert model.is_file()
+
+    # the same recording again, starting from what it learned the first time
+    assert main(["fleet", recordings[0], "--sequential", "--out", str(tmp_path / "warm"), "--model", str(model)]) == 0
+    capsys.readouterr()
+    [warm] = json.loads((tmp_path / "warm" / "fleet.json").read_text())["recordings"]
+    assert warm["status"] == "ok" and warm["model"] == str(model)
+    assert warm["frames"] == default["frames"] and warm["rows"] != default["rows"]
 
 
 @pytest.mark.parametrize("variant, field", [("perception.smoothing=2.0", "perception.smoothing"),
@@ -99,3 +107,9 @@ def test_a_folder_names_the_recordings_under_it(tmp_path):
     assert [t.name for t in again] == ["a-1", "a-1-1", "x"]
     assert len({t.out_dir for t in tasks}) == 4  # each task its own outputs
     assert tasks[1].overrides == {"learner": {"k": 3}, "output": {"video": False}}
+
+
+def test_a_missing_model_is_one_error_line(recordings, tmp_path, capsys):
+    assert main(["fleet", recordings[0], "--out", str(tmp_path), "--model", str(tmp_path / "none.safetensors")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"inbc-onboard: error: --model: file not found: {tmp_path / 'none.safetensors'}"]
