@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -51,14 +50,13 @@ import torch
 from drivers.messages import BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds
 from estimation.estimator import EstimatorConfig, SpeedPoseEstimator
 from estimation.events import EventDetector
-from estimation.slip import SlipConfig
 from estimation.state import VehicleState
 from inbc import INBC
 from onboard.config import Config
 from onboard.evaluation import Evaluator, FrameTruth
 from onboard.learner import Learner
-from perception.features import FeatureConfig, SuperpixelFeatures, superpixel_features
-from perception.footprint import FootprintConfig, FootprintLabeller
+from perception.features import SuperpixelFeatures, superpixel_features
+from perception.footprint import FootprintLabeller
 from perception.geometry import CameraModel
 from perception.grid import GroundGrid
 from perception.memory import LabelledSample
@@ -126,23 +124,12 @@ class Pipeline:
         self.config = config
         self.camera = camera
         self.stale_after_s = float(stale_after_s)
-        p, lc, v = config.perception, config.learner, config.vehicle
-        self.features_config = FeatureConfig(lbp_interpolation=p.lbp_interpolation, color_backend=p.color_backend)
-        e = config.estimator
-        self.estimator = SpeedPoseEstimator(estimator or EstimatorConfig(
-            track_width=v.track_m, accel_noise=e.accel_noise, gyro_noise=e.gyro_noise,
-            accel_bias_walk=e.accel_bias_walk, gate_probability=e.gate_probability))
-        self.events = EventDetector(SlipConfig(track_width=v.track_m))
-        label_rate = min(config.camera.fps, p.label_fps) if p.label_fps > 0 else config.camera.fps
-        self.labeller = FootprintLabeller(camera, FootprintConfig(
-            length_m=v.length_m, width_m=v.width_m, rear_overhang_m=v.rear_overhang_m,
-            min_coverage=p.min_coverage, event_min_coverage=p.min_coverage,
-            max_distance_m=p.label_max_distance_m, horizon_s=p.label_horizon_s,
-            # at most label_fps frames a second, with 10 % slack so that a camera at exactly that
-            # rate with jittered stamps keeps every frame
-            min_frame_interval_s=0.9 / p.label_fps if p.label_fps > 0 else 0.0,
-            max_frames=max(10, int(p.label_horizon_s * label_rate * 1.5) + 2),
-            horizon_samples=p.horizon_samples, horizon_margin_deg=p.horizon_margin_deg))
+        p, lc = config.perception, config.learner
+        # the rooms' own configs, as the configuration holds them (onboard.config)
+        self.features_config = config.features
+        self.estimator = SpeedPoseEstimator(estimator or config.estimator)
+        self.events = EventDetector(slip=config.slip, bumper=config.bumper_events)
+        self.labeller = FootprintLabeller(camera, config.footprint)
         self.position_bins = p.position_bins
         self.smoothing = p.smoothing
         blocks = self.features_config.block_slices()
@@ -192,7 +179,13 @@ class Pipeline:
         shape = (self.camera.height, self.camera.width, 3)
         if not isinstance(frame.image, np.ndarray) or frame.image.shape != shape or frame.image.dtype != np.uint8:
             got = getattr(frame.image, "shape", type(frame.image).__name__)
-            raise ValueError(f"CameraFrame {frame.frame_id}: image must be {shape} uint8 (the calibrated camera's), got {got}")
+            hint = ""
+            if isinstance(got, tuple) and len(got) == 3 and got[2] == 3:  # another size: say what to do
+                from calibration.files import resize_fix
+
+                hint = "; " + resize_fix(self.camera.info, got[1], got[0])
+            raise ValueError(f"CameraFrame {frame.frame_id}: image must be {shape} uint8 (the calibrated camera's), "
+                             f"got {got}{hint}")
         return shape
 
     def segment(self, image: np.ndarray) -> np.ndarray:
@@ -349,52 +342,43 @@ class Pipeline:
         return out
 
     def save_model(self, path) -> Path:
-        """Write :meth:`state_dict` as one safetensors file, atomically (temporary file + rename)."""
-        from safetensors.torch import save_file
+        """Write :meth:`state_dict` with :func:`inbc.model_file.save`: safetensors, atomic (fsync'd
+        temporary file, rename, fsync of the folder), checksummed, finite values only, mode from
+        the umask."""
+        from inbc import model_file
 
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        save_file({k: v.contiguous() for k, v in self.state_dict().items()}, str(tmp),
-                  metadata={"learners": ",".join(lr.name for lr in self.learners)})
-        os.chmod(tmp, 0o644)  # safetensors creates 0600; a model is meant to be shared
-        os.replace(tmp, path)
-        return path
+        return model_file.save(path, self.state_dict(), metadata={"learners": ",".join(lr.name for lr in self.learners)})
 
     def load_model(self, path) -> None:
         """Resume from :meth:`save_model`: the projector is fixed, each learner's memory refilled.
 
         Restored samples take the time of the first message fed after loading (they age out of
-        the memory window from then on). Learners absent from the file start empty; a file from
-        another feature layout raises ``ValueError``.
+        the memory window from then on). Learners absent from the file start empty. The file is
+        checked by :func:`inbc.model_file.load` before anything is allocated, then every part
+        against the others (:mod:`onboard.model_io`); any problem raises one
+        ``inbc.model_file.ModelFileError`` (a ``ValueError``) naming the file and the problem, and
+        the pipeline is left unchanged.
         """
-        from safetensors.torch import load_file
+        from inbc.model_file import ModelFileError, load
+        from onboard.model_io import read_learner, read_projector
 
         path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"model file not found: {path}")
-        sd = load_file(str(path))
-        proj = {k.split(".", 1)[1]: v for k, v in sd.items() if k.startswith("projector.")}
-        if not proj:
-            raise ValueError(f"{path}: not an onboard model (no projector)")
-        projector = FeatureProjector.from_state_dict(proj)
+        sd, _ = load(path)
+        projector = read_projector(path, sd)
         if projector.n_features_in_ != self.feature_dim:
-            raise ValueError(f"{path}: model features have {projector.n_features_in_} bins, "
-                             f"this configuration makes {self.feature_dim}")
+            raise ModelFileError(path, f"model features have {projector.n_features_in_} bins, "
+                                       f"this configuration makes {self.feature_dim}")
+        restore = []
+        for lr in self.learners:
+            part = read_learner(path, sd, lr.name, self.feature_dim, projector.n_components)
+            if part is not None:
+                model, mem = part
+                restore.append((lr, model, mem["features"], mem["labels"], mem["keys"], mem["frames"]))
         self.projector = projector
         self._warmup_left = 0
-        self._restore = []
-        for lr in self.learners:
-            pre = f"{lr.name}."
-            inbc_sd = {k[len(pre) + 5:]: v for k, v in sd.items() if k.startswith(pre + "inbc.")}
-            if not inbc_sd:
-                continue
-            model = INBC().load_state_dict(inbc_sd)
-            feats = sd[pre + "memory.features"].numpy()
-            labels = sd[pre + "memory.labels"].numpy()
-            keys = sd[pre + "memory.keys"].numpy()
-            frames = sd[pre + "memory.frames"].numpy()
-            self._restore.append((lr, model, feats, labels, keys, frames))
+        self._restore = restore
 
     def _restore_memory(self, t: float) -> None:
         for lr, model, feats, labels, keys, frames in self._restore:

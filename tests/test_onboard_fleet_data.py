@@ -28,7 +28,7 @@ def test_route_order_is_fixed_or_drawn_from_the_seed():
 
 def test_config_names_the_field_of_a_bad_route():
     assert Config().replace(sim={"route": "shuffle"}).sim.route == "shuffle"
-    with pytest.raises(ValueError, match="sim.route"):
+    with pytest.raises(ValueError, match="sim: route must be"):
         Config().replace(sim={"route": "T1,T5"})
 
 
