@@ -40,8 +40,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["FleetTask", "add_arguments", "expand_recordings", "main", "make_tasks", "replay_task", "run_fleet",
-           "run_ray", "run_sequential"]
+__all__ = ["FleetTask", "MetricsOnly", "add_arguments", "expand_recordings", "main", "make_tasks", "one_thread",
+           "replay_task", "run_fleet", "run_ray", "run_sequential"]
 
 
 @dataclass(frozen=True)
@@ -97,7 +97,7 @@ def _slug(variant: str, j: int) -> str:
 
 
 @contextlib.contextmanager
-def _one_thread() -> Iterator[None]:
+def one_thread() -> Iterator[None]:
     """torch, the BLAS/OpenMP pools and OpenCV on one thread for the task, restored after it (so
     the sequential path and a Ray worker compute alike)."""
     import cv2
@@ -115,7 +115,7 @@ def _one_thread() -> Iterator[None]:
         cv2.setNumThreads(cv_threads)
 
 
-class _MetricsOnly(list):
+class MetricsOnly(list):
     """The ``collect`` list given to ``replay``: keeps the frames' metrics, drops the images."""
 
     def extend(self, outs) -> None:  # noqa: D102
@@ -161,12 +161,12 @@ def replay_task(task: FleetTask) -> dict[str, Any]:
     out = Path(task.out_dir)
     result: dict[str, Any] = {**asdict(task), "status": "failed", "error": None, "frames": 0,
                               "cpu_s": 0.0, "wall_s": 0.0, "import_s": import_s, "rows": [], "pid": os.getpid()}
-    metrics = _MetricsOnly()
+    metrics = MetricsOnly()
     t0, c0 = time.monotonic(), time.thread_time()
     try:
         out.mkdir(parents=True, exist_ok=True)
         with (out / "replay.log").open("w") as log, contextlib.redirect_stdout(log), \
-                contextlib.redirect_stderr(log), _one_thread():
+                contextlib.redirect_stderr(log), one_thread():
             summary = replay(task.recording, out, model=task.model, overrides=task.overrides, collect=metrics)
         result.update(status="ok", frames=summary["frames"], rows=summary["rows"],
                       frame_ms_median=summary.get("frame_ms_median"),
