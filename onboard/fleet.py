@@ -4,8 +4,8 @@ one table and one JSON.
     python -m onboard fleet RECORDINGS... [--address ADDR] [--variant K=V[,K=V...] ...] [--out DIR]
                                           [--workers N] [--sequential] [--model M]
 
-A task is one (recording, configuration) pair: :func:`replay_task` runs ``onboard.cli.replay`` on
-it, one pipeline on one thread (torch, BLAS and OpenCV pools at one thread), into its own output
+A task is one (recording, configuration) pair: :func:`replay_task` runs ``onboard.cli.replay``
+(``onboard.replay.replay``) on it, one pipeline on one thread (torch, BLAS and OpenCV pools at one thread), into its own output
 directory ``OUT/<recording>[/<variant>]`` (figures, summary, model, ``replay.log`` with what the
 replay printed), and returns its numbers. The configurations are the recording's own
 (``default``) and one per ``--variant`` (``onboard.variants`` syntax, applied on top of it);
@@ -137,6 +137,7 @@ def _import_replay_modules() -> None:
     import onboard.outputs  # noqa: F401
     import onboard.pipeline  # noqa: F401
     import onboard.recording  # noqa: F401
+    import onboard.replay  # noqa: F401
     import onboard.runtime  # noqa: F401
     import onboard.sim  # noqa: F401
 
@@ -169,6 +170,7 @@ def replay_task(task: FleetTask) -> dict[str, Any]:
                 contextlib.redirect_stderr(log), one_thread():
             summary = replay(task.recording, out, model=task.model, overrides=task.overrides, collect=metrics)
         result.update(status="ok", frames=summary["frames"], rows=summary["rows"],
+                      truncated=summary.get("truncated", []),
                       frame_ms_median=summary.get("frame_ms_median"),
                       environment_changes=summary.get("environment_changes", []))
     except Exception as exc:  # noqa: BLE001 - a failed recording is reported, never raised

@@ -34,9 +34,9 @@ import torch
 from drivers.base import MessageSink
 from drivers.messages import CameraFrame
 from onboard.outputs import RunOutputs
-from onboard.evaluation import FrameMetrics, FrameTruth
+from onboard.evaluation import FrameTruth
 from onboard.pipeline import FrameResult, Pipeline, SegmentedFrame
-from onboard.recording import Recorder, decode_jpeg, encode_jpeg
+from onboard.recording import Recorder, decode_jpeg, encode_jpeg, quantize_t
 
 __all__ = ["Runtime", "RuntimeStats", "presegment", "process"]
 
@@ -67,16 +67,12 @@ def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: Ru
         if stats is not None:
             stats.frames_presegmented += 1
     outs = pipeline.feed(msg)
+    if outputs is not None:
+        outputs.add_input(msg)
     for out in outs:
         view = outputs.add(out) if outputs is not None else None
         if recorder is not None:
-            if isinstance(out, FrameResult):
-                g = pipeline.config.grid
-                recorder.write_grid(out, g.x_min_m, g.y_half_m, g.resolution_m)
-                if view is not None:
-                    recorder.write_overlay(out.t, view)
-            elif isinstance(out, FrameMetrics):
-                recorder.write_metrics(out)
+            recorder.write_outputs([out], pipeline, view)
     return outs
 
 
@@ -86,7 +82,8 @@ def presegment(pipeline: Pipeline, frame: CameraFrame, recorder: Recorder | None
     recording the original writes the same bytes)."""
     pipeline.check_image(frame)  # a bad frame is left to the pipeline, which says what is wrong
     if recorder is not None:
-        frame = dataclasses.replace(frame, image=decode_jpeg(encode_jpeg(frame.image, recorder.jpeg_quality)))
+        frame = dataclasses.replace(frame, t_host=quantize_t(frame.t_host),
+                                    image=decode_jpeg(encode_jpeg(frame.image, recorder.jpeg_quality)))
     return SegmentedFrame(frame, pipeline.segment(frame.image))
 
 
