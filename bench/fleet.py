@@ -54,7 +54,7 @@ def _empty_task_ms(ray, n: int = 50) -> float:
 
 def _read_s(path: Path) -> float:
     """Seconds to read and decode a recording's inputs alone (MCAP, JSON, JPEG, PNG truth)."""
-    from onboard.recording import read_inputs
+    from onboard.replay_source import read_inputs
 
     t0 = time.perf_counter()
     for _ in read_inputs(path):
