@@ -2,10 +2,12 @@
 
     python -m onboard                       # = sim: the simulated drive (T1, T2, T3 and back)
     python -m onboard sim [--duration S] [--camera-fps F] [--model M] [--out DIR] [--config TOML]
+                          [--seed N] [--route T1,T2,T3|shuffle] [--env-length M] [--direct]
     python -m onboard run --config vehicle.toml [--model M] [--duration S]
     python -m onboard replay RECORDING [PART ...] [--out DIR] [--no-video] [--live [HOST:PORT]]
     python -m onboard replay BAG --topics FILE.toml   # a rosbag2 (see docs/recording.md)
     python -m onboard export-ros2 RECORDING OUT        # a recording as a rosbag2 (MCAP, CDR)
+    python -m onboard fleet RECORDINGS... [--variant K=V,...] [--workers N] [--address A] [--sequential]
     python -m onboard model merge A.safetensors B.safetensors ... -o fleet.safetensors
 
 ``--live [HOST:PORT]`` (sim, run, replay; default 127.0.0.1:8765) serves the run to Foxglove
@@ -48,6 +50,9 @@ def _base_config(args: argparse.Namespace) -> Config:
         overrides.setdefault("sim", {})["env_length_m"] = args.env_length
     if getattr(args, "duration", None) is not None:
         overrides.setdefault("sim", {})["max_duration_s"] = args.duration
+    for key in ("seed", "route"):
+        if getattr(args, key, None) is not None:
+            overrides.setdefault("sim", {})[key] = getattr(args, key)
     if getattr(args, "out", None):
         overrides.setdefault("output", {})["directory"] = args.out
     if getattr(args, "no_video", False):
@@ -195,6 +200,11 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--camera-fps", type=float, help="camera frame rate of the simulated camera")
     sim.add_argument("--env-length", type=float, help="length of each environment T1, T2, T3 (m)")
     sim.add_argument("--no-faults", action="store_true", help="no IMU stall, bumper unplug, CAN garbage")
+    sim.add_argument("--seed", type=int, help="draws the world's layout, the textures' YCOR patches, the noise")
+    sim.add_argument("--route", help="the environments' order, e.g. T2,T3,T1, or shuffle (drawn from the seed)")
+    sim.add_argument("--direct", action="store_true",
+                     help="no drivers, no real-time pacing: the drive recorded straight from the truth to "
+                          "OUT/drive.mcap (deterministic, as fast as the CPU allows; no faults), then replayed")
     run = sub.add_parser("run", help="on a vehicle: drivers from the configuration")
     run.add_argument("--config", required=True, help="vehicle.toml (see onboard/vehicle.example.toml)")
     run.add_argument("--duration", type=float, help="stop after this many seconds (default: Ctrl-C)")
@@ -213,6 +223,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="serve the run to Foxglove over WebSocket (default 127.0.0.1:8765)")
     for p in (sim, run):
         p.add_argument("--no-record", action="store_true", help="do not write the MCAP recording")
+    from onboard.fleet import add_arguments as fleet_arguments
+
+    fleet_arguments(sub.add_parser("fleet", help="replay many recordings (x variants) on Ray: one table, one JSON"))
     mdl = sub.add_parser("model", help="model files: merge the models of several drives (the fleet model)")
     merge = mdl.add_subparsers(dest="model_command", required=True).add_parser(
         "merge", help="pool the INBC clusters of model files and run the merge test across them")
@@ -249,6 +262,14 @@ def main(argv: list[str] | None = None) -> int:
             export_ros2(args.recording, args.bag)
         elif args.command == "run":
             run_vehicle(_base_config(args), model=args.model, duration=args.duration, live=live)
+        elif args.command == "fleet":
+            from onboard.fleet import main as fleet_main
+
+            fleet_main(args)
+        elif args.direct:
+            from onboard.fleet_data import run_direct
+
+            run_direct(_base_config(args), model=args.model)
         else:
             run_sim(_base_config(args), model=args.model, faults=not args.no_faults, live=live)
     except ValueError as exc:
