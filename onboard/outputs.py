@@ -187,8 +187,10 @@ class RunOutputs:
         def f(v):
             return "-" if v is None else v
 
-        return markdown_table(["segment", "memory", "frames", "mean AUC", "median AUC", "pooled AUC",
-                               "mean AUC (full frame)", "s to AUC 0.8"],
+        # the near field (superpixels below the row of flat ground perception.score_max_distance_m
+        # ahead) is where the robot decides where to drive: it leads; the whole frame comes last
+        return markdown_table(["segment", "memory", "frames", "near-field mean AUC", "near-field median AUC",
+                               "near-field pooled AUC", "mean AUC (full frame)", "s to near-field AUC 0.8"],
                               [[r["segment"], r["memory"], r["frames"], f(r["mean_auc"]), f(r["median_auc"]),
                                 f(r["pooled_auc"]), f(r["mean_auc_full_frame"]), f(r["adapt_s"])]
                                for r in summary["rows"]])
