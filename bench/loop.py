@@ -45,8 +45,8 @@ def rss_mb() -> float:
     return float("nan")  # pragma: no cover - not Linux
 
 
-#: ``--baseline``: the perception of the second session (no horizon samples, no image-row block,
-#: no smoothing of the map), as section -> key overrides of the configuration
+#: ``--baseline``: the perception without horizon samples, the image-row block or the smoothing of
+#: the map, as section -> key overrides of the configuration
 BASELINE_PERCEPTION = {"footprint": {"horizon_samples": 0}, "perception": {"position_bins": 0, "smoothing": 0.0}}
 
 
@@ -152,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--long-s", type=float, default=300.0)
     ap.add_argument("--quick", action="store_true", help="live 20 s at 30 Hz, long drive 120 s")
     ap.add_argument("--baseline", action="store_true",
-                    help="also run each live row with the second session's perception (no horizon samples, "
+                    help="also run each live row with the baseline perception (no horizon samples, "
                          "no image-row block, no smoothing), interleaved, for a side-by-side cost")
     ap.add_argument("--pu", action="store_true",
                     help="also run each live row with learner.classifier = 'pu' (inbc.PULogistic), interleaved")

@@ -72,8 +72,8 @@ def boundary_recall(classes: np.ndarray, sp: np.ndarray, tolerance: int = 2) -> 
 
 def timed(fn, *args, **kwargs):
     """``(result, (wall ms, CPU ms))``. CPU time of this single-threaded process is what the call
-    would take on an idle core; wall time is what it took here, with the other engineers' jobs
-    sharing the 2 vCPUs."""
+    would take on an idle core; wall time is what it took here, with other jobs sharing the
+    2 vCPUs."""
     c0, t0 = time.process_time(), time.perf_counter()
     out = fn(*args, **kwargs)
     return out, ((time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3)

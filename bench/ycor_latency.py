@@ -25,7 +25,7 @@ block order; at least 50), one torch thread, and times each stage separately wit
 Image decoding and resizing are not timed. Each stage is timed twice: wall time
 (``time.perf_counter``) and the process's CPU time (``time.process_time``; with one torch thread
 and no other thread working, the CPU the stage used, which is much less sensitive than wall time to
-the other engineers' jobs on the same 2 vCPUs). The table gives the median over frames (and the
+other jobs on the same 2 vCPUs). The table gives the median over frames (and the
 90th percentile) in milliseconds; "sp+feat+cls" is superpixels + features + classification, the figure
 the issue's 33 ms budget is about (both learners' classification included). The machine is shared: figures are inflated and noisy, so
 compare rows of one run.
