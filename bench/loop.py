@@ -1,6 +1,6 @@
 """Whole-loop benchmark of the onboard executable: sustained frame rate, frame-to-map latency, memory.
 
-    python -m bench.loop [--live-s 30] [--fps 30 10] [--camera live prerendered] [--long-s 300] [--quick] [--baseline]
+    python -m bench.loop [--live-s 30] [--fps 30 10] [--camera live prerendered] [--long-s 300] [--quick] [--baseline] [--pu]
 
 1. **Live** (``--live-s`` seconds, real time): the simulated vehicle with every driver active
    (encoder ECU on the virtual bus at 50 Hz, VectorNav IMU at 100 Hz, GNSS at 5 Hz and bumper on
@@ -45,8 +45,8 @@ def rss_mb() -> float:
     return float("nan")  # pragma: no cover - not Linux
 
 
-#: ``--baseline``: the perception of the second session (no horizon samples, no image-row block,
-#: no smoothing of the map), as section -> key overrides of the configuration
+#: ``--baseline``: the perception without horizon samples, the image-row block or the smoothing of
+#: the map, as section -> key overrides of the configuration
 BASELINE_PERCEPTION = {"footprint": {"horizon_samples": 0}, "perception": {"position_bins": 0, "smoothing": 0.0}}
 
 
@@ -152,13 +152,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--long-s", type=float, default=300.0)
     ap.add_argument("--quick", action="store_true", help="live 20 s at 30 Hz, long drive 120 s")
     ap.add_argument("--baseline", action="store_true",
-                    help="also run each live row with the second session's perception (no horizon samples, "
+                    help="also run each live row with the baseline perception (no horizon samples, "
                          "no image-row block, no smoothing), interleaved, for a side-by-side cost")
+    ap.add_argument("--pu", action="store_true",
+                    help="also run each live row with learner.classifier = 'pu' (inbc.PULogistic), interleaved")
     args = ap.parse_args(argv)
     if args.quick:
         args.live_s, args.fps, args.long_s = 20.0, [30.0], 120.0
     single_thread()
     variants = [("default", None)] + ([("baseline", BASELINE_PERCEPTION)] if args.baseline else [])
+    variants += [("pu classifier", {"learner": {"classifier": "pu"}})] if args.pu else []
     rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception), perception=name)
             for f in args.fps for source in args.camera for name, perception in variants]
     results = {"live": rows, "long": long_drive(args.long_s) if args.long_s > 0 else None}

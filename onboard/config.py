@@ -138,6 +138,15 @@ class LearnerSection:
     # 0.25: in a sliding window the held set turns over all the time, and 0.25 cost 15 ms a frame
     # for no AUC (docs/onboard.md)
     consolidate: float = field(default=1.0, metadata={"range": (0.0, 100.0)})
+    # the classifier of each memory: "knn" (eq. 22 cluster labels + Bhattacharyya kNN, the paper's)
+    # or "pu" (inbc.PULogistic on the held samples and the unlabelled near-field superpixels of the
+    # memory's frames; docs/ycor-benchmarks.md)
+    classifier: str = field(default="knn", metadata={"choices": ("knn", "pu")})
+    pu_c: float = field(default=0.1, metadata={"range": (1e-4, 1e4), "doc": "pu: inverse L2 penalty"})
+    unlabelled_weight: float = field(default=0.5, metadata={
+        "range": (0.0, 100.0), "doc": "pu: an unlabelled superpixel's weight against a labelled negative"})
+    unlabelled_max_distance_m: float = field(default=12.0, metadata={
+        "range": (0.0, 1000.0), "unit": "m", "doc": "pu: unlabelled = superpixels below the row of ground this far (0: all)"})
 
     def __post_init__(self) -> None:
         if not self.memories_s:
@@ -200,13 +209,22 @@ class SimSection:
     speed_mps: float = field(default=1.5, metadata={"range": (0.1, 10.0), "unit": "m/s"})
     camera_fps: float = field(default=4.0, metadata={"range": (0.1, 60.0), "unit": "Hz"})
     max_duration_s: float = field(default=170.0, metadata={"range": (1.0, 86_400.0), "unit": "s"})
-    seed: int = field(default=0, metadata={"range": (0, 2**32 - 1)})
+    seed: int = field(default=0, metadata={"range": (0, 2**32 - 1),
+                                           "doc": "the world's layout, the textures' YCOR patches, the noise"})
+    route: str = field(default="T1,T2,T3", metadata={
+        "doc": "the environments' order (each at most once) or \"shuffle\" (an order drawn from the seed)"})
     faults: bool = True  # IMU stall, bumper unplug, CAN garbage
     gnss: bool = True
     imu_rate_hz: float = field(default=100.0, metadata={"range": (1.0, 1000.0), "unit": "Hz"})
     gnss_rate_hz: float = field(default=5.0, metadata={"range": (0.1, 50.0), "unit": "Hz"})
     can_rate_hz: float = field(default=50.0, metadata={"range": (1.0, 1000.0), "unit": "Hz",
                                                        "doc": "the simulated encoder ECU's frame rate"})
+
+    def __post_init__(self) -> None:
+        names = [part.strip() for part in self.route.split(",")]
+        if self.route.strip() != "shuffle" and (len(set(names)) != len(names) or not set(names) <= {"T1", "T2", "T3"}):
+            raise ValueError(f"route must be 'shuffle' or distinct names of T1, T2, T3 separated by commas, "
+                             f"got {self.route!r}")
 
 
 def _label_frames(footprint_horizon_s: float, label_fps: float, camera_fps: float) -> tuple[float, int]:

@@ -74,14 +74,17 @@ def _feed(inputs: Iterator[Any], pipeline: Any, outputs: Any, viewer: Any, colle
 def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | None = None, *,
            model: str | None = None, collect: list | None = None, video: bool | None = None,
            topics: str | Path | None = None, live: tuple[str, int] | None = None,
-           config: Config | None = None, stop: Any = None) -> dict[str, Any]:
+           config: Config | None = None, overrides: dict[str, dict[str, Any]] | None = None,
+           stop: Any = None) -> dict[str, Any]:
     """Replay ``recordings`` (one MCAP file, the parts of one, or a rosbag2 folder with ``topics``).
 
     The pipeline runs on the recorded configuration (``config`` for a rosbag2: default
-    ``Config()``); ``video=False`` writes no overlay video; ``live`` also shows the replay in
-    Foxglove; ``stop`` (an event set by SIGINT/SIGTERM) ends it early, the session finished.
-    Returns the summary (also in ``summary.json``); ``summary["truncated"]`` lists the
-    parts that ended early (exit code 3). Raises ``ValueError`` (exit code 2) for what it refuses.
+    ``Config()``), with ``overrides`` on top (``{"perception": {"smoothing": 0.0}}``, as
+    ``python -m onboard fleet --variant`` gives them); ``video=False`` writes no overlay video;
+    ``live`` also shows the replay in Foxglove; ``stop`` (an event set by SIGINT/SIGTERM) ends it
+    early, the session finished. Returns the summary (also in ``summary.json``);
+    ``summary["truncated"]`` lists the parts that ended early (exit code 3). Raises ``ValueError``
+    (exit code 2) for what it refuses.
     """
     import torch
 
@@ -106,10 +109,10 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
         meta, inputs, notes = _mcap_source(paths)
         cfg = config_from_dict(json.loads(meta["config"]), legacy=True) if "config" in meta else (config or Config())
     out = Path(out_dir) if out_dir is not None else Path(cfg.output.directory) / "replay"
-    overrides: dict[str, Any] = {"directory": str(out)}
+    output: dict[str, Any] = {**(overrides or {}).get("output", {}), "directory": str(out)}
     if video is not None:
-        overrides["video"] = bool(video)
-    cfg = cfg.replace(output=overrides)
+        output["video"] = bool(video)
+    cfg = cfg.replace(**{**(overrides or {}), "output": output})
     out.mkdir(parents=True, exist_ok=True)
     camera = camera_model(cfg)
     pipeline = Pipeline(cfg, camera)
