@@ -83,11 +83,28 @@ class Sampler:
         self._thread.join(self.period_s + 1.0)
 
 
+class LapOutputs:
+    """What the runtime hands on, kept small: the metrics and a count of the maps (holding every
+    ``FrameResult``, with its image and superpixels, would itself grow by 2 MB a frame)."""
+
+    def __init__(self) -> None:
+        self.metrics: list = []
+        self.frames = 0
+
+    def extend(self, outs) -> None:
+        from onboard.evaluation import FrameMetrics
+        from onboard.pipeline import FrameResult
+
+        for out in outs:
+            self.frames += isinstance(out, FrameResult)
+            if isinstance(out, FrameMetrics):
+                self.metrics.append(out)
+
+
 def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float) -> dict:
     from drivers.base import MessageSink
     from onboard.config import Config
-    from onboard.evaluation import FrameMetrics
-    from onboard.pipeline import FrameResult, Pipeline
+    from onboard.pipeline import Pipeline
     from onboard.recording import Recorder
     from onboard.runtime import Runtime
     from onboard.sim import SimFaults, SimulatedVehicle, build_scene
@@ -105,7 +122,7 @@ def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float) -> dict:
         sampler = Sampler(sink, latencies, sample_s).start()
         try:
             while time.monotonic() < deadline:
-                outs: list = []
+                outs = LapOutputs()
                 vehicle = SimulatedVehicle(scene, cfg, sink, faults=SimFaults.default_for(lap_s),
                                            max_duration_s=lap_s, seed=len(laps))
                 runtime = Runtime(pipeline, sink, recorder=recorder, progress=None, collect=outs)
@@ -115,17 +132,15 @@ def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float) -> dict:
                     runtime.run(done=vehicle.done.is_set)
                 finally:
                     vehicle.stop()
-                frames = [o for o in outs if isinstance(o, FrameResult)]
-                aucs = [m.auc.get("5s") for m in outs if isinstance(m, FrameMetrics)]
-                aucs = [a for a in aucs if a is not None]
-                lap_lat = runtime.stats.latency_s[-len(frames):] if frames else []
-                laps.append({"lap": len(laps), "frames": len(frames), "frames_dropped": runtime.stats.frames_dropped,
+                frames = outs.frames
+                aucs = [a for a in (m.auc.get("5s") for m in outs.metrics) if a is not None]
+                lap_lat = latencies[-frames:] if frames else []
+                laps.append({"lap": len(laps), "frames": frames, "frames_dropped": runtime.stats.frames_dropped,
                              "latency_ms_median": float(1e3 * np.median(lap_lat)) if lap_lat else None,
                              "auc_5s_mean": float(np.mean(aucs)) if aucs else None,
                              "faults": dict(vehicle.injected), "rss_mb": rss_mb(), "fds": open_fds()})
-                print(f"lap {len(laps)}: {len(frames)} frames, RSS {rss_mb():.0f} MB, fds {open_fds()}, "
+                print(f"lap {len(laps)}: {frames} frames, RSS {rss_mb():.0f} MB, fds {open_fds()}, "
                       f"{max(0.0, deadline - time.monotonic()) / 60:.1f} min left", flush=True)
-                del outs, frames
         finally:
             sampler.stop()
             recorder.close()
