@@ -2,12 +2,33 @@
 INBC point ids, and a Bhattacharyya kNN classifier rebuilt on the held samples when they change."""
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from inbc import INBC, BhattacharyyaKNN
 from perception.memory import LabelledSample, MemoryWindow
 
-__all__ = ["Learner"]
+if TYPE_CHECKING:
+    from onboard.fleet_prior import FleetPrior
+
+__all__ = ["Learner", "select_references"]
+
+
+def select_references(feats: np.ndarray, labels: np.ndarray, keys: np.ndarray, representation: str,
+                      max_references: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The held samples a kNN compares against: all, or (``members`` over ``max_references``)
+    evenly spaced ones of each label (deterministic), the non-traversable ones, rarer and worth
+    more, all of them up to half the budget."""
+    if representation == "members" and len(keys) > max_references:
+        pick = np.zeros(len(keys), bool)
+        neg, pos = np.flatnonzero(labels == 0), np.flatnonzero(labels != 0)
+        n_neg = min(len(neg), max_references // 2)
+        for rows, n in ((neg, n_neg), (pos, max_references - n_neg)):
+            if len(rows) and n > 0:
+                pick[rows[np.linspace(0, len(rows) - 1, min(n, len(rows))).astype(np.int64)]] = True
+        return feats[pick], labels[pick], keys[pick]
+    return np.array(feats), labels, keys  # a writable copy for torch.from_numpy
 
 
 class Learner:
@@ -24,6 +45,7 @@ class Learner:
         self.k, self.prior_weight, self.blocks = k, prior_weight, list(blocks.values())
         self._clf: BhattacharyyaKNN | None = None
         self._stale = True  # the classifier no longer matches the memory
+        self.prior: FleetPrior | None = None  # the long-term memory (onboard.fleet_prior), frozen
 
     def learn(self, samples: list[LabelledSample], projected: np.ndarray) -> None:
         if not samples:
@@ -57,22 +79,13 @@ class Learner:
         return self._clf
 
     def _references(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The held samples the kNN compares against: all, or (``members`` over
-        ``max_references``) evenly spaced ones of each label (deterministic), the non-traversable
-        ones, rarer and worth more, all of them up to half the budget."""
-        feats, labels, keys = self.memory.features, self.memory.labels, self.memory.keys
-        if self.representation == "members" and len(keys) > self.max_references:
-            pick = np.zeros(len(keys), bool)
-            neg, pos = np.flatnonzero(labels == 0), np.flatnonzero(labels != 0)
-            n_neg = min(len(neg), self.max_references // 2)
-            for rows, n in ((neg, n_neg), (pos, self.max_references - n_neg)):
-                if len(rows) and n > 0:
-                    pick[rows[np.linspace(0, len(rows) - 1, min(n, len(rows))).astype(np.int64)]] = True
-            return feats[pick], labels[pick], keys[pick]
-        return np.array(feats), labels, keys  # a writable copy for torch.from_numpy
+        return select_references(self.memory.features, self.memory.labels, self.memory.keys,
+                                 self.representation, self.max_references)
 
     def predict_proba(self, hist: np.ndarray) -> np.ndarray:
         clf = self.classifier()
+        if self.prior is not None:
+            return self.prior.predict_proba(hist, clf)
         if clf is None:
             return np.full(len(hist), np.nan)
         return clf.predict_proba(hist)
