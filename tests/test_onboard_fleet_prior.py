@@ -168,3 +168,16 @@ def test_the_config_key() -> None:
     assert config_from_dict({"learner": {"fleet_prior": True}}).learner.fleet_prior is True
     with pytest.raises(ValueError, match="learner.fleet_prior must be true or false"):
         config_from_dict({"learner": {"fleet_prior": "yes"}})
+
+
+def test_the_cli_option_sets_the_key_and_needs_a_model(capsys) -> None:
+    from onboard.cli import _base_config, _parser, main
+
+    for mode in (["sim"], ["run", "--config", "v.toml"]):
+        args = _parser().parse_args([*mode, "--model", "fleet.safetensors", "--fleet-prior"])
+        if mode[0] == "sim":
+            assert _base_config(args).learner.fleet_prior is True
+        assert args.fleet_prior is True
+    assert _base_config(_parser().parse_args(["sim"])).learner.fleet_prior is False
+    assert main(["replay", "drive.mcap", "--fleet-prior"]) == 2
+    assert "--fleet-prior needs --model" in capsys.readouterr().err
