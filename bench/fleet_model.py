@@ -63,13 +63,14 @@ def train(seed: int, env_length: float, out: Path) -> dict[str, Any]:
             "held": {lr.name: len(lr.memory) for lr in pipe.learners}}
 
 
-def _rule_maps(result, pipes: dict, margins: list[float], smoothing: float) -> dict[str, np.ndarray]:
-    """Every (start, rule, learner) map of one frame, from each pipeline's priors' last query."""
+def _rule_maps(segments: np.ndarray, pipes: dict, margins: list[float], smoothing: float) -> dict[str, np.ndarray]:
+    """Every (start, rule, learner) ``(S,)`` map of one frame (superpixels ``segments``), from
+    each pipeline's priors' last query."""
     from perception.smoothing import smooth_probabilities, superpixel_adjacency
 
     adjacency = None
     out = {}
-    for start, (pipe, res) in pipes.items():
+    for start, pipe in pipes.items():
         for lr in pipe.learners:
             p_win, d_win, p_pri, d_pri = lr.prior.last_
             rules = {"none": np.full(len(p_pri), np.nan) if p_win is None else p_win}
@@ -79,7 +80,7 @@ def _rule_maps(result, pipes: dict, margins: list[float], smoothing: float) -> d
             for rule, p in rules.items():
                 if smoothing > 0 and np.isfinite(p).all():
                     if adjacency is None:
-                        adjacency = superpixel_adjacency(result.segments, len(p))
+                        adjacency = superpixel_adjacency(segments, len(p))
                     p = smooth_probabilities(p, adjacency, smoothing)
                 out[f"{start}|{rule}|{lr.name}"] = p
     return out
@@ -117,7 +118,7 @@ def test_drive(seed: int, env_length: float, fleet: Path, margins: list[float]) 
             first = results["empty"]
             for name, pipe in pipes.items():
                 share[name].append(pipe.learners[-1].prior.last_share_)
-            maps = _rule_maps(first, {k: (pipes[k], results[k]) for k in pipes}, margins, cfg.perception.smoothing)
+            maps = _rule_maps(first.segments, pipes, margins, cfg.perception.smoothing)
             if outputs is None:
                 names = list(maps)
                 outputs = RunOutputs(tempfile.mkdtemp(prefix="fleet_model_"), names, video=False)
@@ -154,9 +155,10 @@ def _scores(outputs, names: list[str]) -> dict[str, Any]:
     return {"segments": segments, "auc_after_30s": after}
 
 
-def verdict(results: dict[str, Any], rule: str, memory: str) -> dict[str, Any]:
-    """The issue's target for the merged start (with ``rule``) against the empty start without the prior."""
-    m, e = f"merged|{rule}|{memory}", f"empty|none|{memory}"
+def verdict(results: dict[str, Any], start: str, rule: str, memory: str) -> dict[str, Any]:
+    """The issue's target for a start with the fleet model (``merged`` memory, or ``empty`` with
+    the prior) under ``rule`` against the empty start without the prior."""
+    m, e = f"{start}|{rule}|{memory}", f"empty|none|{memory}"
     per_change = []
     for seg in results["segments"]:
         cm, ce = seg["columns"][m], seg["columns"][e]
@@ -167,7 +169,7 @@ def verdict(results: dict[str, Any], rule: str, memory: str) -> dict[str, Any]:
         per_change.append({"segment": seg["segment"], "better": bool(better)})
     am, ae = results["auc_after_30s"][m], results["auc_after_30s"][e]
     no_worse = am is not None and ae is not None and am >= ae - TOLERANCE
-    return {"rule": rule, "memory": memory, "per_change": per_change, "after_30s_no_worse": bool(no_worse),
+    return {"start": start, "rule": rule, "memory": memory, "per_change": per_change, "after_30s_no_worse": bool(no_worse),
             "met": bool(no_worse and all(c["better"] for c in per_change))}
 
 
@@ -191,12 +193,12 @@ def report(results: dict[str, Any]) -> str:
                   + markdown_table(head, auc),
                   f"### {memory} memory: seconds to AUC 0.8 (3-frame running mean) after each change\n\n"
                   + markdown_table(head, adapt)]
-    rows = [[v["memory"], v["rule"], " ".join(f"{c['segment']}:{'yes' if c['better'] else 'no'}"
+    rows = [[v["memory"], f"{v['start']}|{v['rule']}", " ".join(f"{c['segment']}:{'yes' if c['better'] else 'no'}"
                                               for c in v["per_change"]),
              "yes" if v["after_30s_no_worse"] else "no", "MET" if v["met"] else "not met"]
             for v in results["verdicts"]]
-    parts.append("### Target: merged start better on every change, no worse after 30 s\n\n"
-                 + markdown_table(["memory", "rule (merged start)", "better on the change", "no worse after 30 s",
+    parts.append("### Target: better than the empty start without the prior on every change, no worse after 30 s\n\n"
+                 + markdown_table(["memory", "start|rule", "better on the change", "no worse after 30 s",
                                    "target"], rows))
     cost = [[k, v, t["prior_share_long_memory"][k]] for k, v in t["cpu_ms_per_frame"].items()]
     parts.append(f"### Test drive: {t['frames']} frames; cost with the prior on (Pipeline.feed, CPU)\n\n"
@@ -228,7 +230,8 @@ def main(argv: list[str] | None = None) -> int:
                "margins": args.margins, "training": trained, "merge": merged, "test": test}
     memories = sorted({c.split("|")[2] for c in test["columns"]}, key=lambda s: float(s[:-1]))
     rules = ["none"] + [f"margin {m:g}" for m in args.margins]
-    results["verdicts"] = [verdict(test, rule, mem) for mem in memories for rule in rules]
+    results["verdicts"] = [verdict(test, start, rule, mem) for mem in memories for start in ("merged", "empty")
+                           for rule in rules if (start, rule) != ("empty", "none")]
     print(report(results))
     print(f"\nwrote {write_json(args.json, results)}")
     return 0
