@@ -128,8 +128,22 @@ def test_drive(seed: int, env_length: float, fleet: Path, margins: list[float]) 
             if metrics is not None:
                 outputs.add(metrics)
     return {"frames": frames, "cpu_ms_per_frame": {k: v / max(frames, 1) * 1e3 for k, v in cpu.items()},
+            "prior_query_ms": _query_ms(pipes["empty"], first), "superpixels_last_frame": int(first.segments.max()) + 1,
             "prior_share_long_memory": {k: float(np.mean(v)) for k, v in share.items()},
             "columns": names, **_scores(outputs, names)}
+
+
+def _query_ms(pipe, result, repeats: int = 20) -> float:
+    """Median CPU ms of one prior query (``knn_vote`` on the prior) for a frame's superpixels."""
+    from onboard.fleet_prior import knn_vote
+
+    hist = pipe.features(result.image, result.segments).hist
+    times = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        knn_vote(pipe.learners[0].prior.knn, hist)
+        times.append(time.process_time() - t0)
+    return float(np.median(times) * 1e3)
 
 
 def _scores(outputs, names: list[str]) -> dict[str, Any]:
@@ -201,6 +215,9 @@ def report(results: dict[str, Any]) -> str:
                  + markdown_table(["memory", "start|rule", "better on the change", "no worse after 30 s",
                                    "target"], rows))
     cost = [[k, v, t["prior_share_long_memory"][k]] for k, v in t["cpu_ms_per_frame"].items()]
+    if "prior_query_ms" in t:
+        parts.append(f"One prior query (kNN on {t['superpixels_last_frame']} superpixels): "
+                     f"{t['prior_query_ms']:.2f} ms CPU, once per learner and frame.")
     parts.append(f"### Test drive: {t['frames']} frames; cost with the prior on (Pipeline.feed, CPU)\n\n"
                  + markdown_table(["start", "CPU ms per frame", f"share the prior answered (margin {results['margins'][0]:g}, long memory)"],
                                   cost))
