@@ -8,7 +8,7 @@
 
 Every mode writes into the output directory (``out/`` by default): the overlay video, the MCAP
 recording (live modes), the model (``model.safetensors``, loadable with ``--model`` at the next
-start; ``--fleet-prior`` also keeps it as a frozen fleet prior, docs/fleet-model.md) and, when ground truth is present (the simulation), the paper's Figs. 7 and 8, ROC curves
+start; ``--fleet-prior M`` keeps a model as a frozen fleet prior, docs/fleet-model.md) and, when ground truth is present (the simulation), the paper's Figs. 7 and 8, ROC curves
 and ``summary.json``; the summary table is printed at the end.
 """
 from __future__ import annotations
@@ -45,8 +45,8 @@ def _base_config(args: argparse.Namespace) -> Config:
         overrides.setdefault("output", {})["video"] = False
     if getattr(args, "no_record", False):
         overrides.setdefault("output", {})["record"] = False
-    if getattr(args, "fleet_prior", False):
-        overrides.setdefault("learner", {})["fleet_prior"] = True
+    if getattr(args, "fleet_prior", None):
+        overrides.setdefault("learner", {})["fleet_prior"] = args.fleet_prior
     return cfg.replace(**overrides) if overrides else cfg
 
 
@@ -130,7 +130,7 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
 
 
 def replay(recording: str | Path, out_dir: str | Path | None = None, *, model: str | None = None,
-           collect: list | None = None, fleet_prior: bool = False) -> dict[str, Any]:
+           collect: list | None = None, fleet_prior: str | None = None) -> dict[str, Any]:
     """Feed a recording's inputs to a fresh pipeline (its recorded configuration); same outputs."""
     import torch
 
@@ -144,7 +144,7 @@ def replay(recording: str | Path, out_dir: str | Path | None = None, *, model: s
     meta = read_metadata(recording)
     cfg = config_from_dict(json.loads(meta["config"])) if "config" in meta else Config()
     out = Path(out_dir) if out_dir is not None else Path(cfg.output.directory) / "replay"
-    cfg = cfg.replace(output={"directory": str(out)}, **({"learner": {"fleet_prior": True}} if fleet_prior else {}))
+    cfg = cfg.replace(output={"directory": str(out)}, **({"learner": {"fleet_prior": str(fleet_prior)}} if fleet_prior else {}))
     out.mkdir(parents=True, exist_ok=True)
     pipeline = Pipeline(cfg, default_camera(cfg))
     if model:
@@ -245,8 +245,9 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--out", help="output directory (default: out/, replay: out/replay/)")
         p.add_argument("--model", help="start from a model saved by an earlier run (model.safetensors)")
         p.add_argument("--no-video", action="store_true", help="do not write the overlay video")
-        p.add_argument("--fleet-prior", action="store_true",
-                       help="also keep --model as a frozen fleet prior (learner.fleet_prior, docs/fleet-model.md)")
+        p.add_argument("--fleet-prior", metavar="MODEL",
+                       help="keep MODEL (e.g. fleet.safetensors) as a frozen fleet prior, the long-term memory "
+                            "(learner.fleet_prior, docs/fleet-model.md)")
     for p in (sim, run):
         p.add_argument("--no-record", action="store_true", help="do not write the MCAP recording")
     mdl = sub.add_parser("model", help="model files: merge the models of several drives (the fleet model)")
@@ -262,8 +263,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:  # the embedded default
         args = _parser().parse_args(["sim", *(argv or [])])
     try:
-        if getattr(args, "fleet_prior", False) and not args.model:
-            raise ValueError("--fleet-prior needs --model (the fleet model to keep as the prior)")
         if args.command == "model":
             from onboard.model_merge import merge_model_files
 

@@ -245,9 +245,10 @@ class LearnerSection:
     # 0.25: in a sliding window the held set turns over all the time, and 0.25 cost 15 ms a frame
     # for no AUC (docs/onboard.md, fourth session)
     consolidate: float = 1.0
-    # the long-term memory: `--model FILE` also keeps FILE as a frozen fleet prior that every
-    # learner's kNN consults where its window has no evidence (onboard.fleet_prior, docs/fleet-model.md)
-    fleet_prior: bool = False
+    # the long-term memory: a model file (e.g. fleet.safetensors) kept as a frozen fleet prior
+    # that every learner's kNN consults where its window has no evidence; "" = none
+    # (onboard.fleet_prior, docs/fleet-model.md)
+    fleet_prior: str = ""
 
     def check(self, p: str) -> None:
         if not self.memories_s:

@@ -27,7 +27,7 @@ from onboard.model_io import learner_names, read_learner, read_projector
 
 __all__ = ["DEFAULT_MARGIN", "FleetPrior", "knn_vote"]
 
-DEFAULT_MARGIN = 0.05  # Bhattacharyya distance; measured in docs/fleet-model.md
+DEFAULT_MARGIN = 0.1  # Bhattacharyya distance; measured in docs/fleet-model.md
 
 
 def knn_vote(clf: BhattacharyyaKNN, hist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

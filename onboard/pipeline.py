@@ -166,6 +166,8 @@ class Pipeline:
         self.ground_grid = GroundGrid(camera, g.x_min_m, g.x_max_m, g.y_half_m, g.resolution_m)
         self.evaluator = Evaluator(camera, p.score_max_distance_m)
         self._restore: list[tuple] = []  # samples of a loaded model, added at the first message
+        if lc.fleet_prior:
+            self.load_fleet_prior(lc.fleet_prior)
 
     def grid(self, prob_map: np.ndarray) -> np.ndarray:
         """``(X, Y)`` float32 bird's-eye grid of an ``(H, W)`` map (:class:`~perception.grid.GroundGrid`)."""
@@ -371,7 +373,6 @@ class Pipeline:
         from onboard.model_io import read_learner, read_projector
 
         path = Path(path)
-        prior = self._read_fleet_prior(path) if self.config.learner.fleet_prior else None
         sd, _ = load(path)
         projector = read_projector(path, sd)
         if projector.n_features_in_ != self.feature_dim:
@@ -386,28 +387,20 @@ class Pipeline:
         self.projector = projector
         self._warmup_left = 0
         self._restore = restore
-        if prior is not None:
-            self._set_fleet_prior(prior)
 
     def load_fleet_prior(self, path, margin: float | None = None) -> None:
         """Keep the model file ``path`` as the learners' frozen fleet prior (``onboard.fleet_prior``;
-        ``learner.fleet_prior = true`` does this in :meth:`load_model`), without touching their
-        memory, projector or INBC models. ``margin``: the rule's (default ``DEFAULT_MARGIN``).
-        Raises ``inbc.model_file.ModelFileError`` as :meth:`load_model`; nothing changes then."""
-        self._set_fleet_prior(self._read_fleet_prior(Path(path), margin))
-
-    def _read_fleet_prior(self, path: Path, margin: float | None = None):
+        the key ``learner.fleet_prior`` does this when the pipeline is built), without touching
+        their memory, projector or INBC models. ``margin``: the rule's (default
+        ``DEFAULT_MARGIN``). Raises ``inbc.model_file.ModelFileError`` as :meth:`load_model`;
+        nothing changes then."""
         from onboard.fleet_prior import DEFAULT_MARGIN, FleetPrior
 
         lc = self.config.learner
-        return FleetPrior.from_file(path, self.feature_dim, k=lc.k, prior_weight=lc.prior_weight,
-                                    blocks=self.learners[0].blocks, representation=lc.representation,
-                                    max_references=lc.max_references,
-                                    margin=DEFAULT_MARGIN if margin is None else margin)
-
-    def _set_fleet_prior(self, prior) -> None:
-        from onboard.fleet_prior import FleetPrior
-
+        prior = FleetPrior.from_file(path, self.feature_dim, k=lc.k, prior_weight=lc.prior_weight,
+                                     blocks=self.learners[0].blocks, representation=lc.representation,
+                                     max_references=lc.max_references,
+                                     margin=DEFAULT_MARGIN if margin is None else margin)
         for lr in self.learners:  # one kNN, a FleetPrior each (its last_ is per learner)
             lr.prior = FleetPrior(prior.knn, prior.margin, prior.source)
 

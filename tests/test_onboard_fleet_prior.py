@@ -99,9 +99,7 @@ def test_an_empty_robot_with_the_prior_answers_from_the_first_frame(drive, confi
     plain = Pipeline(config, scene.camera)
     (out,) = plain.feed(frame)
     assert np.isnan(out.p["100s"]).all()  # no memory, no answer
-    cfg = config.replace(learner={"fleet_prior": True})
-    fresh = Pipeline(cfg, scene.camera)
-    fresh.load_fleet_prior(path)
+    fresh = Pipeline(config.replace(learner={"fleet_prior": str(path)}), scene.camera)  # the key loads it
     assert all(len(lr.memory) == 0 for lr in fresh.learners)  # the prior does not fill the memory
     (out,) = fresh.feed(frame)
     hist = fresh.features(frame.image, out.segments).hist
@@ -114,8 +112,8 @@ def test_an_empty_robot_with_the_prior_answers_from_the_first_frame(drive, confi
 
 def test_the_memory_forgets_the_loaded_model_the_prior_is_never_updated_or_forgotten(drive, config) -> None:
     scene, trained, messages, path = drive
-    pipe = Pipeline(config.replace(learner={"fleet_prior": True}), scene.camera)
-    pipe.load_model(path)  # the key: the loaded model is also kept as the prior
+    pipe = Pipeline(config.replace(learner={"fleet_prior": str(path)}), scene.camera)
+    pipe.load_model(path)  # starts from the model, and keeps it as the prior
     priors = [lr.prior for lr in pipe.learners]
     refs = priors[0].knn.references_.clone()
     labels = priors[0].knn.reference_labels_.copy()
@@ -147,12 +145,9 @@ def test_the_prior_loads_like_any_model_and_bad_files_or_keys_are_refused(drive,
     only_projector = save(tmp_path / "empty.safetensors", {k: v for k, v in sd.items() if k.startswith("projector.")})
     with pytest.raises(ModelFileError, match="no learner holds samples"):
         fresh.load_fleet_prior(only_projector)
-    keyed = Pipeline(config.replace(learner={"fleet_prior": True}), scene.camera)
-    projector = keyed.projector
     with pytest.raises(ModelFileError, match="keys are not the INBC point ids"):
-        keyed.load_model(bad)
-    assert keyed.projector is projector and all(lr.prior is None for lr in keyed.learners)  # unchanged
-    assert all(lr.prior is None for lr in fresh.learners)
+        Pipeline(config.replace(learner={"fleet_prior": str(bad)}), scene.camera)
+    assert all(lr.prior is None for lr in fresh.learners)  # unchanged
     # a merged fleet file is a prior like any model: twice the samples of a model merged with itself
     from onboard.model_merge import merge_model_files
 
@@ -164,20 +159,21 @@ def test_the_prior_loads_like_any_model_and_bad_files_or_keys_are_refused(drive,
 
 
 def test_the_config_key() -> None:
-    assert Config().learner.fleet_prior is False
-    assert config_from_dict({"learner": {"fleet_prior": True}}).learner.fleet_prior is True
-    with pytest.raises(ValueError, match="learner.fleet_prior must be true or false"):
-        config_from_dict({"learner": {"fleet_prior": "yes"}})
+    assert Config().learner.fleet_prior == ""
+    assert config_from_dict({"learner": {"fleet_prior": "fleet.safetensors"}}).learner.fleet_prior == "fleet.safetensors"
+    with pytest.raises(ValueError, match="learner.fleet_prior must be a string"):
+        config_from_dict({"learner": {"fleet_prior": True}})
 
 
-def test_the_cli_option_sets_the_key_and_needs_a_model(capsys) -> None:
+def test_the_cli_option_sets_the_key_and_a_missing_file_is_one_error_line(capsys, tmp_path) -> None:
     from onboard.cli import _base_config, _parser, main
 
-    for mode in (["sim"], ["run", "--config", "v.toml"]):
-        args = _parser().parse_args([*mode, "--model", "fleet.safetensors", "--fleet-prior"])
-        if mode[0] == "sim":
-            assert _base_config(args).learner.fleet_prior is True
-        assert args.fleet_prior is True
-    assert _base_config(_parser().parse_args(["sim"])).learner.fleet_prior is False
-    assert main(["replay", "drive.mcap", "--fleet-prior"]) == 2
-    assert "--fleet-prior needs --model" in capsys.readouterr().err
+    for mode in (["sim"], ["run", "--config", "v.toml"], ["replay", "drive.mcap"]):
+        assert _parser().parse_args([*mode, "--fleet-prior", "fleet.safetensors"]).fleet_prior == "fleet.safetensors"
+    args = _parser().parse_args(["sim", "--fleet-prior", "fleet.safetensors"])
+    assert _base_config(args).learner.fleet_prior == "fleet.safetensors"
+    assert _base_config(_parser().parse_args(["sim"])).learner.fleet_prior == ""
+    missing = tmp_path / "missing.safetensors"
+    assert main(["sim", "--fleet-prior", str(missing), "--out", str(tmp_path / "out"), "--duration", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("inbc-onboard: error:") and "missing.safetensors" in err[-1] and "not found" in err[-1]
