@@ -1,7 +1,7 @@
 """A robot that starts with the fleet model against one that starts empty, on a simulated drive.
 
     python -m bench.fleet_model [--train-seeds 1 2] [--test-seed 0] [--env-length 20]
-                                [--margins 0 0.05 0.1 inf] [--json fleet_model]
+                                [--margins 0.1 0.05 0 inf] [--json fleet_model]
 
 1. Drives of the ``--train-seeds`` (``sim.seed``: the world's layout, the YCOR patches the
    textures are drawn from, the sensor noise) are fed directly (``onboard.sim.direct_drive``) to
@@ -229,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--train-seeds", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--test-seed", type=int, default=0)
     ap.add_argument("--env-length", type=float, default=20.0, help="sim.env_length_m of every drive")
-    ap.add_argument("--margins", type=float, nargs="+", default=[0.05, 0.0, 0.1, math.inf])
+    ap.add_argument("--margins", type=float, nargs="+", default=[0.1, 0.05, 0.0, math.inf])
     ap.add_argument("--json", default="fleet_model")
     args = ap.parse_args(argv)
     if args.test_seed in args.train_seeds:
