@@ -86,7 +86,7 @@ def _rule_maps(segments: np.ndarray, pipes: dict, margins: list[float], smoothin
     return out
 
 
-def test_drive(seed: int, env_length: float, fleet: Path, margins: list[float]) -> dict[str, Any]:
+def measure_drive(seed: int, env_length: float, fleet: Path, margins: list[float]) -> dict[str, Any]:
     """The test drive fed to an empty and a merged start; every rule scored (module docstring)."""
     import dataclasses
 
@@ -242,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
         trained = [train(s, args.env_length, p) for s, p in zip(args.train_seeds, paths)]
         merged = merge_model_files(paths, Path(tmp) / "fleet.safetensors")
         merged.pop("model")
-        test = test_drive(args.test_seed, args.env_length, Path(tmp) / "fleet.safetensors", args.margins)
+        test = measure_drive(args.test_seed, args.env_length, Path(tmp) / "fleet.safetensors", args.margins)
     results = {"env_length_m": args.env_length, "train_seeds": args.train_seeds, "test_seed": args.test_seed,
                "margins": args.margins, "training": trained, "merge": merged, "test": test}
     memories = sorted({c.split("|")[2] for c in test["columns"]}, key=lambda s: float(s[:-1]))
