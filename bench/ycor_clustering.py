@@ -58,8 +58,12 @@ import numpy as np
 from sklearn.metrics import adjusted_rand_score
 
 from bench._common import RESULTS, SHARED_DATA, markdown_table, single_thread, write_json
+from bench.ycor_scoring import NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, scope_masks
 
 YCOR_ROOT = SHARED_DATA / "ycor" / "train"
+# The benchmark blocks (train) and the blocks for choosing settings (tune; data README).
+SPLITS = {"train": YCOR_ROOT, "tune": SHARED_DATA / "ycor" / "tune"}
+BLOCK_GAP = 10  # ids further apart than this start a new block
 CACHE = RESULTS / "cache"
 SIZES = (20, 30, 50, 100, 150)
 RULER = 10.0
@@ -103,6 +107,11 @@ class FrameSet:
     centroid: np.ndarray
     footprint: np.ndarray
     band: np.ndarray
+    split: str = "train"
+
+    @property
+    def root(self) -> Path:
+        return SPLITS[self.split]
 
     def select(self, mask: np.ndarray) -> FrameSet:
         f = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -177,20 +186,28 @@ def _source_key() -> str:
     return h.hexdigest()[:12]
 
 
-def block_frames() -> dict[str, list[int]]:
-    """YCOR's 8 blocks of neighbouring frames (``datasets.ycor.blocks``), name -> frame ids."""
+def block_frames(split: str = "train") -> dict[str, list[int]]:
+    """The split's blocks of neighbouring frames, ``"first-last"`` -> frame ids: runs of ids no more
+    than ``BLOCK_GAP`` apart (``train``: the README's 8 blocks of 20; ``tune``: 8 blocks of up to 20)."""
     from datasets import ycor
 
-    return {name: [int(i) for i in ids] for name, ids in ycor.blocks(YCOR_ROOT).items()}
+    ids = ycor.list_frames(SPLITS[split])
+    runs: list[list[int]] = []
+    for i in ids:
+        if runs and i - runs[-1][-1] <= BLOCK_GAP:
+            runs[-1].append(int(i))
+        else:
+            runs.append([int(i)])
+    return {f"{r[0]}-{r[-1]}": r for r in runs}
 
 
-def frame_ids() -> list[int]:
-    return [i for ids in block_frames().values() for i in ids]
+def frame_ids(split: str = "train") -> list[int]:
+    return [i for ids in block_frames(split).values() for i in ids]
 
 
 def frame_features(
     sizes: Sequence[int], resolution: tuple[int, int] | None = None, frames: Sequence[int] | None = None,
-    verbose: bool = True, rebuild: bool = False,
+    verbose: bool = True, rebuild: bool = False, split: str = "train",
 ) -> dict[int, FrameSet]:
     """Superpixel features of the YCOR frames for each size, from the cache or built (and cached).
 
@@ -199,11 +216,12 @@ def frame_features(
         resolution: (W, H) to resize to, None for the native 1024x544.
         frames: frame ids (default: all 160).
         rebuild: ignore the cache and rebuild it.
+        split: ``"train"`` (the benchmark blocks) or ``"tune"`` (the blocks for choosing settings).
     """
     from perception import superpixels
     from datasets import ycor
 
-    frames = list(frame_ids() if frames is None else frames)
+    frames = list(frame_ids(split) if frames is None else frames)
     res_tag = "native" if resolution is None else f"{resolution[0]}x{resolution[1]}"
     key, source = _settings_key(), _source_key()
     fid = hashlib.sha1(repr(frames).encode()).hexdigest()[:8]
@@ -220,7 +238,7 @@ def frame_features(
                 size=s, resolution=tuple(int(v) for v in z["resolution"]), frame=z["frame"], hist=z["hist"],
                 block_slices=[tuple(int(v) for v in b) for b in z["block_slices"]], gt=z["gt"],
                 class_counts=z["class_counts"], pixels=z["pixels"], centroid=z["centroid"],
-                footprint=z["footprint"], band=z["band"],
+                footprint=z["footprint"], band=z["band"], split=split,
             )
         else:
             todo.append(s)
@@ -231,7 +249,7 @@ def frame_features(
     blocks: dict[int, list[tuple[int, int]]] = {}
     t0 = time.perf_counter()
     for n, f in enumerate(frames):
-        rgb, classes = ycor.load_frame(YCOR_ROOT, f, size=resolution)
+        rgb, classes = ycor.load_frame(SPLITS[split], f, size=resolution)
         H, W = classes.shape
         foot, band = trapezoid_mask(H, W).ravel(), band_mask(H, W).ravel()
         for s in todo:
@@ -261,7 +279,7 @@ def frame_features(
         tmp = paths[s].with_suffix(".tmp.npz")
         np.savez(tmp, resolution=np.array(res), block_slices=np.array(blocks[s]), source=np.array(source), **cat)
         tmp.replace(paths[s])
-        out[s] = FrameSet(size=s, resolution=res, block_slices=blocks[s], **cat)
+        out[s] = FrameSet(size=s, resolution=res, block_slices=blocks[s], split=split, **cat)
     return out
 
 
@@ -273,7 +291,7 @@ def resegmented_frames(fs: FrameSet):
     from datasets import ycor
 
     for f in dict.fromkeys(fs.frame.tolist()):
-        rgb, _ = ycor.load_frame(YCOR_ROOT, f, size=fs.resolution)
+        rgb, _ = ycor.load_frame(fs.root, f, size=fs.resolution)
         labels = superpixels.segment(rgb, size=fs.size, ruler=RULER, iterations=ITERATIONS)
         rows = np.flatnonzero(fs.frame == f)
         if int(labels.max()) + 1 != rows.size:
@@ -289,7 +307,7 @@ def frame_adjacency(fs: FrameSet, verbose: bool = True):
 
     from perception.smoothing import superpixel_adjacency
 
-    key = hashlib.sha1(repr((CACHE_VERSION, fs.size, fs.resolution, fs.hist.shape, _settings_key())).encode())
+    key = hashlib.sha1(repr((CACHE_VERSION, fs.size, fs.resolution, fs.hist.shape, _settings_key(), fs.split)).encode())
     path = CACHE / f"ycor_adjacency_s{fs.size}_{key.hexdigest()[:12]}.npz"
     if path.exists():
         return sp.load_npz(path).tocsr()
@@ -357,6 +375,8 @@ def inbc_fit_predict(Z: np.ndarray, seed: int, **params) -> tuple[np.ndarray, in
 
 
 def run(args: argparse.Namespace) -> dict:
+    # Over 60 lines: one draw loop scores every method on the same projected points and scopes;
+    # splitting it would pass a dozen accumulators around.
     from bench.peers import PEERS
 
     sets = frame_features(args.sizes, rebuild=args.rebuild_cache)
@@ -370,6 +390,7 @@ def run(args: argparse.Namespace) -> dict:
         purities: list[dict[int, float]] = []
         cluster_purities: list[dict[int, float]] = []
         n_classes, n_major = [], []
+        near_purities: list[dict[int, float]] = []
         for draw in range(args.draws):
             rng = np.random.default_rng(draw)
             pool = keep
@@ -377,6 +398,7 @@ def run(args: argparse.Namespace) -> dict:
                 pool = keep[np.isin(fs.frame[keep], envs[draw % len(envs)])]
             idx = rng.choice(pool, size=min(args.n_points, pool.size), replace=False)
             gt = fs.gt[idx]
+            scopes = scope_masks(gt, fs.centroid[idx, 1] / fs.resolution[1])
             Z = project(fs.hist[idx], args.n_components, draw)
             counts = np.bincount(gt, minlength=N_CLASSES)
             k_true = int((counts > 0).sum())
@@ -386,7 +408,8 @@ def run(args: argparse.Namespace) -> dict:
             limit = {name: (args.ap_draws if name == "AP" else args.peer_draws) for name in args.peers}
             methods += [(name, PEERS[name].fit_predict) for name in args.peers if draw < limit[name]]
             for name, fn in methods:
-                rec = per_method.setdefault(name, {"ari": [], "seconds": [], "clusters": [], "errors": []})
+                rec = per_method.setdefault(name, {"ari": [], "seconds": [], "clusters": [], "errors": [],
+                                                   "ari_scopes": {sc: [] for sc in SCOPES}})
                 t0 = time.perf_counter()
                 try:
                     labels = np.asarray(fn(Z, k_true, draw))
@@ -396,21 +419,24 @@ def run(args: argparse.Namespace) -> dict:
                 rec["seconds"].append(time.perf_counter() - t0)
                 rec["ari"].append(float(adjusted_rand_score(gt, labels)))
                 rec["clusters"].append(int(np.unique(labels).size))
+                for sc, m in scopes.items():  # the same clustering, scored on each scope's points
+                    rec["ari_scopes"][sc].append(float(adjusted_rand_score(gt[m], labels[m])))
                 if name == "INBC":
                     pur, cpur = purity_per_class(gt, labels)
                     purities.append(pur), cluster_purities.append(cpur)
+                    near_purities.append(purity_per_class(gt[scopes["near_field"]], labels[scopes["near_field"]])[0])
             ran = [name for name, _ in methods]
             print(f"  s={s} draw {draw + 1}/{args.draws}: "
                   + ", ".join(f"{m} ARI {per_method[m]['ari'][-1]:.3f}" for m in ran if per_method[m]["ari"]), file=sys.stderr)
-        purity, cluster_purity = {}, {}
+        purity, cluster_purity, near_purity = {}, {}, {}
         for name, c in list(TERRAIN.items()) + [("puddle", 4), ("obstacle", 5)]:
-            for src, dst in ((purities, purity), (cluster_purities, cluster_purity)):
+            for src, dst in ((purities, purity), (cluster_purities, cluster_purity), (near_purities, near_purity)):
                 vals = [p[c] for p in src if c in p]
                 dst[name] = {"mean": float(np.mean(vals)) if vals else None,
                              "std": float(np.std(vals)) if vals else None, "draws": len(vals)}
         results["sizes"][s] = {
             "n_superpixels_total": int(fs.gt.size), "n_non_void": int(keep.size),
-            "purity": purity, "cluster_purity": cluster_purity, "classes_present_mean": float(np.mean(n_classes)),
+            "purity": purity, "cluster_purity": cluster_purity, "near_field_purity": near_purity, "classes_present_mean": float(np.mean(n_classes)),
             "major_classes_mean": float(np.mean(n_major)), "methods": per_method,
         }
     return results
@@ -421,6 +447,7 @@ def _fmt(v: float | None) -> str:
 
 
 def report(results: dict) -> str:
+    # Over 60 lines: one markdown section per table, in the order the docs quote them.
     sizes = results["sizes"]
     out = []
     kinds = list(TERRAIN) + ["puddle", "obstacle"]
@@ -436,6 +463,10 @@ def report(results: dict) -> str:
     out.append(f"### Table 5 analog ({scope} draws): INBC purity per terrain class (mean ± std over draws)\n")
     out.append(markdown_table(headers, rows))
     out.append(f"\n{PAPER_NOTE}\n")
+    rows = [[s] + [_fmt(r["near_field_purity"][k]["mean"]) for k in kinds if k != "sky"] for s, r in sizes.items()]
+    out.append("Near field (the same clusterings scored on the draw's superpixels centred at or below "
+               f"{NEAR_FIELD_ROW:g} H, sky left out): INBC purity per class (mean over draws)\n")
+    out.append(markdown_table(["s"] + [k for k in kinds if k != "sky"], rows) + "\n")
     rows = [[s] + [f"{_fmt(r['cluster_purity'][k]['mean'])} ({r['cluster_purity'][k]['draws']})" for k in kinds]
             for s, r in sizes.items()]
     out.append("Cluster purity (share of class c in the clusters whose majority is c; in brackets the draws "
@@ -458,6 +489,11 @@ def report(results: dict) -> str:
         rows.append(row)
     out.append("### Table 6 analog: ARI against superpixel classes (mean ± std (draws)), median fit seconds, "
                "clusters found\n")
+    out.append(markdown_table(headers, rows))
+    headers = ["s", "method"] + [f"ARI {SCOPE_TITLES[sc]}" for sc in SCOPES]
+    rows = [[s, m] + [_fmt(float(np.mean(v))) if (v := r["methods"][m]["ari_scopes"][sc]) else "-" for sc in SCOPES]
+            for s, r in sizes.items() for m in methods]
+    out.append("\nARI of the same clusterings per scoring scope (near field first; mean over draws)\n")
     out.append(markdown_table(headers, rows))
     if 30 in sizes or "30" in sizes:
         r = sizes.get(30, sizes.get("30"))

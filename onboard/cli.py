@@ -2,14 +2,25 @@
 
     python -m onboard                       # = sim: the simulated drive (T1, T2, T3 and back)
     python -m onboard sim [--duration S] [--camera-fps F] [--model M] [--out DIR] [--config TOML]
+                          [--seed N] [--route T1,T2,T3|shuffle] [--env-length M] [--direct]
     python -m onboard run --config vehicle.toml [--model M] [--duration S]
-    python -m onboard replay RECORDING [--out DIR]
+    python -m onboard replay RECORDING [PART ...] [--out DIR] [--no-video] [--live [HOST:PORT]]
+    python -m onboard replay BAG --topics FILE.toml   # a rosbag2 (see docs/recording.md)
+    python -m onboard export-ros2 RECORDING OUT        # a recording as a rosbag2 (MCAP, CDR)
+    python -m onboard fleet RECORDINGS... [--variant K=V,...] [--workers N] [--address A] [--sequential]
     python -m onboard model merge A.safetensors B.safetensors ... -o fleet.safetensors
+
+``--live [HOST:PORT]`` (sim, run, replay; default 127.0.0.1:8765) serves the run to Foxglove
+(WebSocket) while it is recorded. Exit codes: 0 done, 2 refused (one line on stderr), 3 a
+truncated recording replayed as far as it goes (``onboard.replay``).
 
 Every mode writes into the output directory (``out/`` by default): the overlay video, the MCAP
 recording (live modes), the model (``model.safetensors``, loadable with ``--model`` at the next
 start; ``--fleet-prior M`` keeps a model as a frozen fleet prior, docs/fleet-model.md) and, when ground truth is present (the simulation), the paper's Figs. 7 and 8, ROC curves
 and ``summary.json``; the summary table is printed at the end.
+
+Exit status 2: a configuration (``--config``, ``onboard/vehicle.example.toml``) or recording that
+cannot be used, printed as one line ``inbc-onboard: error: <file>: <key>: <problem>``.
 """
 from __future__ import annotations
 
@@ -20,7 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from onboard.config import Config, config_from_dict, load_config, to_dict
+from onboard.config import Config, load_config
 
 __all__ = ["main", "replay", "run_sim"]
 
@@ -39,6 +50,9 @@ def _base_config(args: argparse.Namespace) -> Config:
         overrides.setdefault("sim", {})["env_length_m"] = args.env_length
     if getattr(args, "duration", None) is not None:
         overrides.setdefault("sim", {})["max_duration_s"] = args.duration
+    for key in ("seed", "route"):
+        if getattr(args, key, None) is not None:
+            overrides.setdefault("sim", {})[key] = getattr(args, key)
     if getattr(args, "out", None):
         overrides.setdefault("output", {})["directory"] = args.out
     if getattr(args, "no_video", False):
@@ -74,14 +88,15 @@ def _finish(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[str, Any]
     return summary
 
 
-def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None) -> dict[str, Any]:
+def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None,
+            live: tuple[str, int] | None = None) -> dict[str, Any]:
     """The simulated drive over the real drivers; returns the summary (also in ``summary.json``)."""
     import torch
 
     from drivers.base import MessageSink
-    from onboard.outputs import RunOutputs
+    from onboard.outputs import GridExtent, RunOutputs
     from onboard.pipeline import Pipeline
-    from onboard.recording import Recorder
+    from onboard.recording import recorder_for
     from onboard.runtime import Runtime
     from onboard.sim import SimFaults, SimulatedVehicle, build_scene
 
@@ -99,10 +114,9 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
         pipeline.load_model(model)
         _log(f"model loaded from {model}")
     sink = MessageSink(maxsize=200_000)
-    recorder = Recorder(out_dir / "drive.mcap", metadata={"config": json.dumps(to_dict(cfg)), "mode": "sim"}) \
-        if cfg.output.record else None
+    recorder = recorder_for(cfg, out_dir, "sim", scene.camera, live)
     outputs = RunOutputs(out_dir, [lr.name for lr in pipeline.learners], video=cfg.output.video,
-                         video_every=cfg.output.video_every, fps=cfg.sim.camera_fps)
+                         video_every=cfg.output.video_every, fps=cfg.sim.camera_fps, grid=GridExtent.of(cfg.grid))
     use_faults = cfg.sim.faults if faults is None else faults
     vehicle = SimulatedVehicle(scene, cfg, sink, faults=SimFaults.default_for(drive_s) if use_faults else None,
                                max_duration_s=drive_s, seed=cfg.sim.seed)
@@ -124,92 +138,44 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
         "latency_ms_median": round(1e3 * lat[len(lat) // 2], 1) if lat else None,
         "drivers": {n: d.stats.snapshot() for n, d in vehicle.drivers.items()},
         "faults": vehicle.injected,
-        "recording": str(recorder.path) if recorder is not None else None,
+        "recording": [str(p) for p in recorder.paths] if recorder is not None else None,
     }
     return _finish(pipeline, outputs, out_dir, cfg, extra)
 
 
-def replay(recording: str | Path, out_dir: str | Path | None = None, *, model: str | None = None,
-           collect: list | None = None, fleet_prior: str | None = None) -> dict[str, Any]:
-    """Feed a recording's inputs to a fresh pipeline (its recorded configuration); same outputs."""
-    import torch
+def replay(recording, out_dir: str | Path | None = None, **kw: Any) -> dict[str, Any]:
+    """:func:`onboard.replay.replay` (a recording's inputs fed to a fresh pipeline)."""
+    from onboard.replay import replay as _replay
 
-    from onboard.outputs import RunOutputs
-    from onboard.pipeline import Pipeline
-    from onboard.recording import read_inputs, read_metadata
-    from onboard.runtime import process
-    from onboard.sim import default_camera
-
-    torch.set_num_threads(1)
-    meta = read_metadata(recording)
-    cfg = config_from_dict(json.loads(meta["config"])) if "config" in meta else Config()
-    out = Path(out_dir) if out_dir is not None else Path(cfg.output.directory) / "replay"
-    cfg = cfg.replace(output={"directory": str(out)}, **({"learner": {"fleet_prior": str(fleet_prior)}} if fleet_prior else {}))
-    out.mkdir(parents=True, exist_ok=True)
-    pipeline = Pipeline(cfg, default_camera(cfg))
-    if model:
-        pipeline.load_model(model)
-    outputs = RunOutputs(out, [lr.name for lr in pipeline.learners], video=cfg.output.video,
-                         video_every=cfg.output.video_every, fps=cfg.camera.fps if meta.get("mode") != "sim" else cfg.sim.camera_fps)
-    start = time.monotonic()
-    last_report = start
-    for msg in read_inputs(recording):
-        outs = process(pipeline, msg, None, outputs)
-        if collect is not None:
-            collect.extend(outs)
-        if time.monotonic() - last_report > 5.0:
-            last_report = time.monotonic()
-            _log(f"replay: {outputs.frames} frames, {pipeline.stats.messages} messages")
-    return _finish(pipeline, outputs, out, cfg, {"mode": "replay", "recording": str(recording),
-                                                  "wall_s": round(time.monotonic() - start, 1)})
+    return _replay(recording, out_dir, **kw)
 
 
-def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None = None) -> dict[str, Any]:
+def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None = None,
+                live: tuple[str, int] | None = None) -> dict[str, Any]:
     """The loop on real hardware: the configured ports, CAN bus and camera, until Ctrl-C."""
     import torch
 
     from drivers.base import MessageSink
-    from drivers.bumper import BumperConfig, BumperDriver
-    from drivers.camera import CameraDriver, ImageFolderSource, VideoCaptureSource
-    from drivers.can_wheels import CanWheelsConfig, CanWheelsDriver
-    from drivers.gnss import GnssConfig, GnssDriver
-    from drivers.vectornav import VectorNavConfig, VectorNavDriver
-    from onboard.outputs import RunOutputs
+    from onboard.camera_setup import camera_model, frame_size_of
+    from onboard.config_drivers import make_drivers
+    from onboard.outputs import GridExtent, RunOutputs
     from onboard.pipeline import Pipeline
-    from onboard.recording import Recorder
+    from onboard.recording import recorder_for
     from onboard.runtime import Runtime
-    from onboard.sim import default_camera
 
     torch.set_num_threads(1)
     out_dir = Path(cfg.output.directory)
     out_dir.mkdir(parents=True, exist_ok=True)
-    camera = default_camera(cfg)
+    camera = camera_model(cfg, frame_size_of(cfg.camera.source))
     pipeline = Pipeline(cfg, camera)
     if model:
         pipeline.load_model(model)
     sink = MessageSink(maxsize=200_000)
     c = cfg
-    can_kw: dict[str, Any] = {"channel": c.can.channel, "interface": c.can.interface, "name": "wheels",
-                              "ticks_per_rev": float(c.vehicle.ticks_per_rev), "wheel_radius_m": c.vehicle.wheel_radius_m,
-                              "stale_timeout_s": c.can.stale_timeout_s}
-    if c.can.dbc:
-        can_kw["dbc"] = c.can.dbc
-    drivers = [
-        VectorNavDriver(VectorNavConfig(port=c.imu.port, baudrate=c.imu.baudrate, stale_timeout_s=c.imu.stale_timeout_s), sink=sink),
-        BumperDriver(BumperConfig(port=c.bumper.port, baudrate=c.bumper.baudrate,
-                                  stale_timeout_s=c.bumper.stale_timeout_s, emit_every_message=True), sink=sink),
-        CanWheelsDriver(CanWheelsConfig(**can_kw), sink=sink),
-    ]
-    if c.gnss.enabled:
-        drivers.append(GnssDriver(GnssConfig(port=c.gnss.port, baudrate=c.gnss.baudrate), sink=sink))
-    src = c.camera.source
-    source = (VideoCaptureSource(int(src), width=camera.width, height=camera.height, fps=c.camera.fps) if src.isdigit()
-              else ImageFolderSource(src, fps=c.camera.fps) if Path(src).is_dir() else VideoCaptureSource(src, fps=c.camera.fps))
-    drivers.append(CameraDriver(source, sink=sink))
-    recorder = Recorder(out_dir / "drive.mcap", metadata={"config": json.dumps(to_dict(cfg)), "mode": "run"}) \
-        if cfg.output.record else None
+    drivers = list(make_drivers(cfg, sink, camera_size=(camera.width, camera.height)).values())
+    recorder = recorder_for(cfg, out_dir, "run", camera, live)
     outputs = RunOutputs(out_dir, [lr.name for lr in pipeline.learners], video=cfg.output.video,
-                         video_every=cfg.output.video_every, fps=c.camera.fps)
+                         video_every=cfg.output.video_every, fps=c.camera.fps, grid=GridExtent.of(cfg.grid))
     runtime = Runtime(pipeline, sink, recorder=recorder, outputs=outputs)
     end = None if duration is None else time.monotonic() + duration
     try:
@@ -236,11 +202,21 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--camera-fps", type=float, help="camera frame rate of the simulated camera")
     sim.add_argument("--env-length", type=float, help="length of each environment T1, T2, T3 (m)")
     sim.add_argument("--no-faults", action="store_true", help="no IMU stall, bumper unplug, CAN garbage")
+    sim.add_argument("--seed", type=int, help="draws the world's layout, the textures' YCOR patches, the noise")
+    sim.add_argument("--route", help="the environments' order, e.g. T2,T3,T1, or shuffle (drawn from the seed)")
+    sim.add_argument("--direct", action="store_true",
+                     help="no drivers, no real-time pacing: the drive recorded straight from the truth to "
+                          "OUT/drive.mcap (deterministic, as fast as the CPU allows; no faults), then replayed")
     run = sub.add_parser("run", help="on a vehicle: drivers from the configuration")
     run.add_argument("--config", required=True, help="vehicle.toml (see onboard/vehicle.example.toml)")
     run.add_argument("--duration", type=float, help="stop after this many seconds (default: Ctrl-C)")
     rep = sub.add_parser("replay", help="feed a recording to a fresh pipeline: the same outputs")
-    rep.add_argument("recording", help="an MCAP file written by sim or run")
+    rep.add_argument("recording", nargs="+", help="an MCAP file written by sim or run (or its parts, in order), "
+                     "or a rosbag2 folder with --topics")
+    rep.add_argument("--topics", help="TOML mapping a rosbag2's topics to the inputs (docs/recording.md)")
+    exp = sub.add_parser("export-ros2", help="write a recording as a rosbag2 (MCAP storage, CDR)")
+    exp.add_argument("recording", help="an MCAP file written by sim or run")
+    exp.add_argument("bag", help="the rosbag2 folder to create")
     for p in (sim, run, rep):
         p.add_argument("--out", help="output directory (default: out/, replay: out/replay/)")
         p.add_argument("--model", help="start from a model saved by an earlier run (model.safetensors)")
@@ -248,8 +224,13 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--fleet-prior", metavar="MODEL",
                        help="keep MODEL (e.g. fleet.safetensors) as a frozen fleet prior, the long-term memory "
                             "(learner.fleet_prior, docs/fleet-model.md)")
+        p.add_argument("--live", nargs="?", const="", metavar="HOST:PORT",
+                       help="serve the run to Foxglove over WebSocket (default 127.0.0.1:8765)")
     for p in (sim, run):
         p.add_argument("--no-record", action="store_true", help="do not write the MCAP recording")
+    from onboard.fleet import add_arguments as fleet_arguments
+
+    fleet_arguments(sub.add_parser("fleet", help="replay many recordings (x variants) on Ray: one table, one JSON"))
     mdl = sub.add_parser("model", help="model files: merge the models of several drives (the fleet model)")
     merge = mdl.add_subparsers(dest="model_command", required=True).add_parser(
         "merge", help="pool the INBC clusters of model files and run the merge test across them")
@@ -263,6 +244,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:  # the embedded default
         args = _parser().parse_args(["sim", *(argv or [])])
     try:
+        live = None
+        if getattr(args, "live", None) is not None:
+            from onboard.sinks import parse_live
+
+            live = parse_live(args.live)
         if args.command == "model":
             from onboard.model_merge import merge_model_files
 
@@ -272,11 +258,26 @@ def main(argv: list[str] | None = None) -> int:
                       f"{lr['samples']} samples")
             print(f"projection {summary['projection']}; wrote {summary['model']}")
         elif args.command == "replay":
-            replay(args.recording, args.out, model=args.model, fleet_prior=args.fleet_prior)
+            summary = replay(args.recording, args.out, model=args.model, video=False if args.no_video else None,
+                             topics=args.topics, live=live,
+                             overrides={"learner": {"fleet_prior": args.fleet_prior}} if args.fleet_prior else None)
+            return 3 if summary["truncated"] else 0
+        elif args.command == "export-ros2":
+            from onboard.ros2 import export_ros2
+
+            export_ros2(args.recording, args.bag)
         elif args.command == "run":
-            run_vehicle(_base_config(args), model=args.model, duration=args.duration)
+            run_vehicle(_base_config(args), model=args.model, duration=args.duration, live=live)
+        elif args.command == "fleet":
+            from onboard.fleet import main as fleet_main
+
+            fleet_main(args)
+        elif args.direct:
+            from onboard.fleet_data import run_direct
+
+            run_direct(_base_config(args), model=args.model)
         else:
-            run_sim(_base_config(args), model=args.model, faults=not args.no_faults)
+            run_sim(_base_config(args), model=args.model, faults=not args.no_faults, live=live)
     except ValueError as exc:
         print(f"inbc-onboard: error: {exc}", file=sys.stderr)
         return 2

@@ -73,7 +73,7 @@ class FleetPrior:
         if not len(keys):
             raise ValueError("a fleet prior needs labelled samples")
         f, y, ids = select_references(np.asarray(feats), np.asarray(labels), np.asarray(keys),
-                                      representation, max_references)
+                                      representation == "members", max_references)
         knn = BhattacharyyaKNN.from_inbc(model, f, y, ids=ids, k=k, representation=representation,
                                          weights="distance", prior_weight=prior_weight, blocks=blocks)
         return cls(knn, margin, source)
@@ -112,6 +112,9 @@ class FleetPrior:
         if window is None:
             self.last_, self.last_share_ = (None, None, p_prior, d_prior), 1.0
             return p_prior
+        if not isinstance(window, BhattacharyyaKNN):  # a PU window gives no distance: rule 1 only
+            self.last_, self.last_share_ = (None, None, p_prior, d_prior), 0.0
+            return window.predict_proba(hist)
         p_window, d_window = knn_vote(window, hist)
         self.last_ = (p_window, d_window, p_prior, d_prior)
         use = d_window > d_prior + self.margin

@@ -1,12 +1,14 @@
 """One memory horizon of the onboard loop: INBC on projected features, a memory window keyed by
-INBC point ids, and a Bhattacharyya kNN classifier rebuilt on the held samples when they change."""
+INBC point ids, and a classifier rebuilt on the held samples when they change: the Bhattacharyya
+kNN (``classifier="knn"``) or ``inbc.PULogistic`` (``"pu"``), which also learns from the
+unlabelled near-field superpixels of the frames within the memory (:meth:`Learner.observe`)."""
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from inbc import INBC, BhattacharyyaKNN
+from inbc import INBC, BhattacharyyaKNN, PULogistic
 from perception.memory import LabelledSample, MemoryWindow
 
 if TYPE_CHECKING:
@@ -15,12 +17,12 @@ if TYPE_CHECKING:
 __all__ = ["Learner", "select_references"]
 
 
-def select_references(feats: np.ndarray, labels: np.ndarray, keys: np.ndarray, representation: str,
+def select_references(feats: np.ndarray, labels: np.ndarray, keys: np.ndarray, capped: bool,
                       max_references: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The held samples a kNN compares against: all, or (``members`` over ``max_references``)
-    evenly spaced ones of each label (deterministic), the non-traversable ones, rarer and worth
-    more, all of them up to half the budget."""
-    if representation == "members" and len(keys) > max_references:
+    """The held samples a classifier learns from: all, or (``capped`` and over
+    ``max_references``) evenly spaced ones of each label (deterministic), the non-traversable
+    ones, rarer and worth more, all of them up to half the budget."""
+    if capped and len(keys) > max_references:
         pick = np.zeros(len(keys), bool)
         neg, pos = np.flatnonzero(labels == 0), np.flatnonzero(labels != 0)
         n_neg = min(len(neg), max_references // 2)
@@ -36,14 +38,17 @@ class Learner:
 
     def __init__(self, name: str, horizon_s: float, alpha: float, k: int, prior_weight: float,
                  blocks: dict[str, slice], seed: int = 0, representation: str = "mean",
-                 max_references: int = 1500, covariance_type: str = "auto", consolidate: float = 1.0) -> None:
+                 max_references: int = 1500, covariance_type: str = "auto", consolidate: float = 1.0,
+                 classifier: str = "knn", pu_c: float = 0.1, unlabelled_weight: float = 0.5) -> None:
+        self.classifier_kind, self.pu_c, self.unlabelled_weight = classifier, pu_c, unlabelled_weight
+        self._unlabelled: list[tuple[float, np.ndarray]] = []  # (t, near-field histograms) per frame (pu)
         self.representation = representation
         self.max_references = max_references
         self.name = name
         self.memory = MemoryWindow(horizon_s)
         self.model = INBC(alpha=alpha, seed=seed, covariance_type=covariance_type, consolidate=consolidate)
         self.k, self.prior_weight, self.blocks = k, prior_weight, list(blocks.values())
-        self._clf: BhattacharyyaKNN | None = None
+        self._clf: BhattacharyyaKNN | PULogistic | None = None
         self._stale = True  # the classifier no longer matches the memory
         self.prior: FleetPrior | None = None  # the long-term memory (onboard.fleet_prior), frozen
 
@@ -60,17 +65,30 @@ class Learner:
         self.memory.add(samples, keys=keys)
         self._stale = True
 
+    def observe(self, t: float, near_field: np.ndarray) -> None:
+        """A frame's near-field superpixel histograms ``(n, D)``, labelled or not (``pu`` only:
+        its unlabelled samples; kept as long as the memory keeps samples). They do not make the
+        classifier stale: it is refitted, with every frame observed so far, when the labelled
+        samples change (at the labelling rate, not at every frame)."""
+        if self.classifier_kind == "pu" and len(near_field):
+            self._unlabelled.append((float(t), np.asarray(near_field)))
+
     def expire(self, now: float) -> None:
+        self._unlabelled = [(t, h) for t, h in self._unlabelled if t >= now - self.memory.horizon_s]
         gone = self.memory.expire(now)
         if len(gone):
             self.model.remove(gone)
-            self._stale = True
+            # pu is refitted when samples arrive (at the labelling rate), not as each one expires:
+            # a refit costs milliseconds, and the window slides at every frame
+            self._stale = self._stale or self.classifier_kind != "pu" or not len(self.memory)
 
     def classifier(self) -> BhattacharyyaKNN | None:
         if self._stale:
             self._stale = False
             self._clf = None
-            if len(self.memory):
+            if len(self.memory) and self.classifier_kind == "pu":
+                self._clf = self._fit_pu()
+            elif len(self.memory):
                 feats, labels, keys = self._references()
                 self._clf = BhattacharyyaKNN.from_inbc(
                     self.model, feats, labels, ids=keys, k=self.k,
@@ -78,9 +96,23 @@ class Learner:
                     blocks=self.blocks)
         return self._clf
 
+    def _fit_pu(self) -> PULogistic:
+        """PULogistic on the held samples (at most ``max_references``, as the kNN's) and as many
+        unlabelled near-field superpixels, evenly spaced over the memory's frames."""
+        feats, labels, _ = self._references()
+        unl = np.concatenate([h for _, h in self._unlabelled]) if self._unlabelled else np.zeros((0, feats.shape[1]))
+        if len(unl) > self.max_references:
+            unl = unl[np.linspace(0, len(unl) - 1, self.max_references).astype(np.int64)]
+        X = np.concatenate([feats, unl]) if len(unl) else feats
+        y = np.r_[labels, np.full(len(unl), -1)].astype(np.int64)
+        return PULogistic(self.unlabelled_weight, self.pu_c, blocks=self.blocks).fit(X, y)
+
     def _references(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The held samples the classifier learns from (:func:`select_references`; capped for
+        ``members`` and ``pu``)."""
+        capped = self.representation == "members" or self.classifier_kind == "pu"
         return select_references(self.memory.features, self.memory.labels, self.memory.keys,
-                                 self.representation, self.max_references)
+                                 capped, self.max_references)
 
     def predict_proba(self, hist: np.ndarray) -> np.ndarray:
         clf = self.classifier()

@@ -25,6 +25,7 @@ capture schedule (:class:`CaptureSchedule`) and the same frames:
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -39,7 +40,7 @@ from hil_mocks.render import FrameRenderer
 from hil_mocks.sim_sensors import SensorModel, direct_messages
 from hil_mocks.terrain import Terrain, TextureSet, load_textures, traversable_mask
 from hil_mocks.vehicle import VehicleGeometry, VehicleSimulator, VehicleTruth
-from hil_mocks.world import Route, TerrainWorld, build_route_world
+from hil_mocks.world import Route, TerrainWorld, build_route_world, route_order
 from onboard.config import Config
 from onboard.evaluation import FrameTruth
 from perception.geometry import CameraModel
@@ -75,25 +76,25 @@ class Scene:
 
 
 def default_camera(config: Config) -> CameraModel:
-    from calibration import default_camera_info, default_extrinsics
+    """The configured camera (``onboard.camera_setup.camera_model``)."""
+    from onboard.camera_setup import camera_model
 
-    c = config.camera
-    return CameraModel.from_files(c.camera_info or default_camera_info(), c.extrinsics or default_extrinsics())
+    return camera_model(config)
 
 
 def build_scene(config: Config, textures: TextureSet | None = None, ycor_root: Path | None = None,
                 camera: CameraModel | None = None) -> Scene:
-    """World, route, camera and renderer for ``config.sim`` (textures from YCOR, cached)."""
+    """World, route, camera and renderer for ``config.sim`` (textures from YCOR, cached): ``sim.seed``
+    draws the layout and the textures' YCOR patches, ``sim.route`` orders the environments."""
+    s, v = config.sim, config.vehicle
     if textures is None:
         from datasets.paths import SHARED_DATA
 
-        textures = load_textures(ycor_root or SHARED_DATA / "ycor" / "train")
-    s, v = config.sim, config.vehicle
-    world, route = build_route_world(env_length_m=s.env_length_m, speed_mps=s.speed_mps, seed=s.seed)
+        textures = load_textures(ycor_root or SHARED_DATA / "ycor" / "train", seed=s.seed)
+    world, route = build_route_world(env_length_m=s.env_length_m, speed_mps=s.speed_mps, seed=s.seed,
+                                     order=route_order(s.route, s.seed))
     camera = camera or default_camera(config)
-    geometry = VehicleGeometry(length_m=v.length_m, width_m=v.width_m, track_m=v.track_m,
-                               wheel_radius_m=v.wheel_radius_m, ticks_per_rev=v.ticks_per_rev)
-    return Scene(world, route, camera, FrameRenderer(camera, world, textures, seed=s.seed), geometry)
+    return Scene(world, route, camera, FrameRenderer(camera, world, textures, seed=s.seed), v)
 
 
 def _render(scene: Scene, truth: VehicleTruth, t: float, frame_id: int,
@@ -324,8 +325,9 @@ class SimulatedVehicle:
 
     def _build(self) -> None:
         from drivers.bumper import BumperConfig as BumperDriverConfig, BumperDriver
-        from drivers.can_wheels import CanWheelsConfig, CanWheelsDriver
-        from drivers.gnss import GnssConfig, GnssDriver
+        from drivers.can_protocol import ENCODER_DBC, ENCODER_MESSAGE
+        from drivers.can_wheels import CanWheelsDriver
+        from drivers.gnss import GnssDriver
         from drivers.vectornav import VectorNavConfig, VectorNavDriver
         from hil_mocks.encoder_ecu import EncoderEcu
         from hil_mocks.faults import Fault, FaultKind, FaultSchedule
@@ -345,36 +347,36 @@ class SimulatedVehicle:
         for dev in devices.values():
             self._closers.append(dev.close)
         self.emulators["imu"] = ImuEmulator(
-            devices["imu"], rate_hz=c.imu.rate_hz,
+            devices["imu"], rate_hz=c.sim.imu_rate_hz,
             accel=lambda t: sensors.imu_device_axes(track.latest)[0],
             gyro=lambda t: sensors.imu_device_axes(track.latest)[1],
             faults=FaultSchedule(imu_faults, seed=1))
         self.emulators["bumper"] = BumperEmulator(
             devices["bumper"], mask=lambda t: int(track.latest.bumper), heartbeat_hz=20.0, rate_hz=50.0,
             faults=FaultSchedule(bumper_faults, seed=2))
-        if c.sim.gnss and c.gnss.enabled:
+        if c.sim.gnss and c.gnss is not None:
             self.emulators["gnss"] = GnssEmulator(
-                devices["gnss"], rate_hz=c.gnss.rate_hz,
+                devices["gnss"], rate_hz=c.sim.gnss_rate_hz,
                 lat=lambda t: sensors.gnss(track.latest)["lat"], lon=lambda t: sensors.gnss(track.latest)["lon"],
                 speed_mps=lambda t: sensors.gnss(track.latest)["speed_mps"],
                 course_deg=lambda t: sensors.gnss(track.latest)["course_deg"])
         v = c.vehicle
-        self.ecu = EncoderEcu(self.channel, speeds=lambda t: track.latest.wheel_mps, rate_hz=c.can.rate_hz,
+        self.ecu = EncoderEcu(self.channel, speeds=lambda t: track.latest.wheel_mps, rate_hz=c.sim.can_rate_hz,
                               ticks_per_rev=float(v.ticks_per_rev), wheel_radius_m=v.wheel_radius_m)
         self._closers.append(self.ecu.close)
 
         sink = self.sink
-        self.drivers["imu"] = VectorNavDriver(VectorNavConfig(port=devices["imu"].path,
-                                                              stale_timeout_s=c.imu.stale_timeout_s), sink=sink)
-        self.drivers["bumper"] = BumperDriver(BumperDriverConfig(port=devices["bumper"].path,
-                                                                 stale_timeout_s=c.bumper.stale_timeout_s,
-                                                                 emit_every_message=True), sink=sink)
+        # the configured drivers' own settings on the emulators' ports and bus; the simulated IMU
+        # speaks VectorNav and the simulated ECU is the reference encoder ECU
+        imu = c.imu if isinstance(c.imu, VectorNavConfig) else VectorNavConfig(port="sim")
+        self.drivers["imu"] = VectorNavDriver(dataclasses.replace(imu, port=devices["imu"].path), sink=sink)
+        bumper = c.bumper or BumperDriverConfig(port="sim", emit_every_message=True)
+        self.drivers["bumper"] = BumperDriver(dataclasses.replace(bumper, port=devices["bumper"].path), sink=sink)
         if "gnss" in self.emulators:
-            self.drivers["gnss"] = GnssDriver(GnssConfig(port=devices["gnss"].path), sink=sink)
-        self.drivers["wheels"] = CanWheelsDriver(CanWheelsConfig(
-            channel=self.channel, interface="virtual", ticks_per_rev=float(v.ticks_per_rev),
-            wheel_radius_m=v.wheel_radius_m, stale_timeout_s=c.can.stale_timeout_s, name="wheels",
-            emit_ticks=False), sink=sink)
+            self.drivers["gnss"] = GnssDriver(dataclasses.replace(c.gnss, port=devices["gnss"].path), sink=sink)
+        self.drivers["wheels"] = CanWheelsDriver(dataclasses.replace(
+            c.can, channel=self.channel, interface="virtual", bus_kwargs={}, dbc=ENCODER_DBC, dbc_strict=True,
+            mapping=None, encoder_message=ENCODER_MESSAGE, emit_ticks=False), sink=sink)
 
     def prerender(self) -> PrerenderedCamera:
         """Render the drive's frames now (``camera_source="prerendered"``; ``start()`` calls it)."""
@@ -449,7 +451,7 @@ class SimulatedVehicle:
 
         c = self.config
         camera = LiveCamera(self.scene, c.sim.camera_fps) if self.camera_source == "live" else None
-        ecu_period = 1.0 / c.can.rate_hz
+        ecu_period = 1.0 / c.sim.can_rate_hz
         next_ecu = 0.0
         garbage = sorted(self.faults.can_garbage)
         rng = random.Random(7)

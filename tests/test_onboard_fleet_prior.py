@@ -161,7 +161,7 @@ def test_the_prior_loads_like_any_model_and_bad_files_or_keys_are_refused(drive,
 def test_the_config_key() -> None:
     assert Config().learner.fleet_prior == ""
     assert config_from_dict({"learner": {"fleet_prior": "fleet.safetensors"}}).learner.fleet_prior == "fleet.safetensors"
-    with pytest.raises(ValueError, match="learner.fleet_prior must be a string"):
+    with pytest.raises(ValueError, match="learner.fleet_prior: must be a string"):
         config_from_dict({"learner": {"fleet_prior": True}})
 
 
@@ -177,3 +177,17 @@ def test_the_cli_option_sets_the_key_and_a_missing_file_is_one_error_line(capsys
     assert main(["sim", "--fleet-prior", str(missing), "--out", str(tmp_path / "out"), "--duration", "1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("inbc-onboard: error:") and "missing.safetensors" in err[-1] and "not found" in err[-1]
+
+
+def test_a_window_classifier_without_distances_answers_itself() -> None:
+    """A ``pu`` window (``inbc.PULogistic``) has no nearest distance: the prior answers only an empty window."""
+    rng = np.random.default_rng(2)
+    prior = FleetPrior(_knn(_hist(rng, 30, 0), np.ones(30, np.int64)), margin=0.1)
+
+    class Window:
+        def predict_proba(self, h):
+            return np.full(len(h), 0.25)
+
+    q = _hist(rng, 5, 3)
+    np.testing.assert_array_equal(prior.predict_proba(q, Window()), 0.25)
+    assert prior.last_share_ == 0.0
