@@ -15,7 +15,8 @@
 
 Every mode writes into the output directory (``out/`` by default): the overlay video, the MCAP
 recording (live modes), the model (``model.safetensors``, loadable with ``--model`` at the next
-start; live modes also checkpoint it every ``output.checkpoint_s``), ``summary.json`` and, when
+start; live modes also checkpoint it every ``output.checkpoint_s``; ``--fleet-prior M`` keeps a
+model as a frozen fleet prior, docs/fleet-model.md), ``summary.json`` and, when
 ground truth is present (the simulation), the paper's Figs. 7 and 8 and ROC curves; the summary
 is printed at the end. SIGINT and SIGTERM finish the session the same way (exit 130 / 143); the
 exit codes are listed in :func:`main`.
@@ -60,6 +61,8 @@ def _base_config(args: argparse.Namespace) -> Config:
         overrides.setdefault("output", {})["video"] = False
     if getattr(args, "no_record", False):
         overrides.setdefault("output", {})["record"] = False
+    if getattr(args, "fleet_prior", None):
+        overrides.setdefault("learner", {})["fleet_prior"] = args.fleet_prior
     return cfg.replace(**overrides) if overrides else cfg
 
 
@@ -190,6 +193,9 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--out", help="output directory (default: out/, replay: out/replay/)")
         p.add_argument("--model", help="start from a model saved by an earlier run (model.safetensors)")
         p.add_argument("--no-video", action="store_true", help="do not write the overlay video")
+        p.add_argument("--fleet-prior", metavar="MODEL",
+                       help="keep MODEL (e.g. fleet.safetensors) as a frozen fleet prior, the long-term memory "
+                            "(learner.fleet_prior, docs/fleet-model.md)")
         p.add_argument("--live", nargs="?", const="", metavar="HOST:PORT",
                        help="serve the run to Foxglove over WebSocket (default 127.0.0.1:8765)")
     for p in (sim, run):
@@ -273,8 +279,10 @@ def main(argv: list[str] | None = None) -> int:
                 export_ros2(args.recording, args.bag)
                 code = 0
             elif args.command == "replay":
+                fleet_prior = getattr(args, "fleet_prior", None)
                 summary = replay(args.recording, args.out, model=args.model, video=False if args.no_video else None,
-                                 topics=args.topics, live=live, stop=signals.stopping)
+                                 topics=args.topics, live=live, stop=signals.stopping,
+                                 overrides={"learner": {"fleet_prior": fleet_prior}} if fleet_prior else None)
                 code = EXIT_TRUNCATED if summary["truncated"] else 0
             elif args.command == "fleet":
                 from onboard.fleet import main as fleet_main

@@ -147,6 +147,9 @@ class LearnerSection:
         "range": (0.0, 100.0), "doc": "pu: an unlabelled superpixel's weight against a labelled negative"})
     unlabelled_max_distance_m: float = field(default=12.0, metadata={
         "range": (0.0, 1000.0), "unit": "m", "doc": "pu: unlabelled = superpixels below the row of ground this far (0: all)"})
+    fleet_prior: str = field(default="", metadata={
+        "doc": "the long-term memory: a model file (e.g. fleet.safetensors) kept as a frozen fleet prior that "
+               "every learner's kNN consults where its window has no evidence; \"\" = none (docs/fleet-model.md)"})
 
     def __post_init__(self) -> None:
         if not self.memories_s:

@@ -157,6 +157,8 @@ class Pipeline:
         # pu: the superpixels below the row of ground this far ahead are its unlabelled samples
         self._unlabelled_row = near_field_row(camera, lc.unlabelled_max_distance_m)
         self._restore: list[tuple] = []  # samples of a loaded model, added at the first message
+        if lc.fleet_prior:
+            self.load_fleet_prior(lc.fleet_prior)
 
     def grid(self, prob_map: np.ndarray) -> np.ndarray:
         """``(X, Y)`` float32 bird's-eye grid of an ``(H, W)`` map (:class:`~perception.grid.GroundGrid`)."""
@@ -385,6 +387,22 @@ class Pipeline:
         self.projector = projector
         self._warmup_left = 0
         self._restore = restore
+
+    def load_fleet_prior(self, path, margin: float | None = None) -> None:
+        """Keep the model file ``path`` as the learners' frozen fleet prior (``onboard.fleet_prior``;
+        the key ``learner.fleet_prior`` does this when the pipeline is built), without touching
+        their memory, projector or INBC models. ``margin``: the rule's (default
+        ``DEFAULT_MARGIN``). Raises ``inbc.model_file.ModelFileError`` as :meth:`load_model`;
+        nothing changes then."""
+        from onboard.fleet_prior import DEFAULT_MARGIN, FleetPrior
+
+        lc = self.config.learner
+        prior = FleetPrior.from_file(path, self.feature_dim, k=lc.k, prior_weight=lc.prior_weight,
+                                     blocks=self.learners[0].blocks, representation=lc.representation,
+                                     max_references=lc.max_references,
+                                     margin=DEFAULT_MARGIN if margin is None else margin)
+        for lr in self.learners:  # one kNN, a FleetPrior each (its last_ is per learner)
+            lr.prior = FleetPrior(prior.knn, prior.margin, prior.source)
 
     def _restore_memory(self, t: float) -> None:
         for lr, model, feats, labels, keys, frames in self._restore:
