@@ -24,16 +24,15 @@ exit codes are listed in :func:`main`.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
-from onboard.config import Config, config_from_dict, load_config
+from onboard.config import Config, load_config
 from onboard.service import EXIT_DEVICE_MISSING, EXIT_TRUNCATED, EXIT_USAGE, StopSignals
-from onboard.session import LiveDevices, finish_session, log, model_path, run_live
+from onboard.session import LiveDevices, log, model_path, run_live
 
 __all__ = ["main", "replay", "run_sim"]
 

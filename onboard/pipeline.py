@@ -51,7 +51,6 @@ from drivers.messages import BumperState, CameraFrame, DeviceStatus, GnssFix, Im
 from estimation.estimator import EstimatorConfig, SpeedPoseEstimator
 from estimation.events import EventDetector
 from estimation.state import VehicleState
-from inbc import INBC
 from onboard.config import Config
 from onboard.evaluation import Evaluator, FrameTruth, near_field_row
 from onboard.learner import Learner
