@@ -30,6 +30,14 @@ def _forge(path: Path, tensors: dict[str, torch.Tensor], metadata: dict[str, str
     return path
 
 
+def write(name: str, content: bytes) -> Callable[[Path], Path]:
+    """An entry's writer: ``content`` as ``folder / name``."""
+    def go(folder: Path) -> Path:
+        (folder / name).write_bytes(content)
+        return folder / name
+    return go
+
+
 def model_corpus(good: Path) -> list[Entry]:
     """Corrupt onboard models made from the good one ``good``."""
     blob = good.read_bytes()
@@ -37,12 +45,6 @@ def model_corpus(good: Path) -> list[Entry]:
     metadata = {k: v for k, v in metadata.items() if k != CHECKSUM_KEY}
     inbc_key = next(k for k in tensors if ".inbc." in k and tensors[k].is_floating_point() and tensors[k].numel() > 1)
     count_key = next((k for k in tensors if k.endswith("n_clusters") or k.endswith("state.n_clusters")), None)
-
-    def write(name: str, data: bytes) -> Callable[[Path], Path]:
-        def go(folder: Path) -> Path:
-            (folder / name).write_bytes(data)
-            return folder / name
-        return go
 
     def nan_points(folder: Path) -> Path:
         bad = dict(tensors)
@@ -85,12 +87,6 @@ def model_corpus(good: Path) -> list[Entry]:
 def recording_corpus(good: Path) -> list[Entry]:
     data = good.read_bytes()
 
-    def write(name: str, content: bytes) -> Callable[[Path], Path]:
-        def go(folder: Path) -> Path:
-            (folder / name).write_bytes(content)
-            return folder / name
-        return go
-
     return [
         ("text named .mcap", write("text.mcap", b"hello, not a recording\n" * 10), ("text.mcap",)),
         ("empty recording", write("empty.mcap", b""), ("empty.mcap",)),
@@ -101,12 +97,6 @@ def recording_corpus(good: Path) -> list[Entry]:
 
 
 def config_corpus() -> list[Entry]:
-    def write(name: str, content: bytes) -> Callable[[Path], Path]:
-        def go(folder: Path) -> Path:
-            (folder / name).write_bytes(content)
-            return folder / name
-        return go
-
     return [
         ("tiny grid cells", write("grid.toml", b"[grid]\nresolution_m = 1e-9\n"), ("grid.toml", "grid.resolution_m")),
         ("huge world", write("world.toml", b"[sim]\nenv_length_m = 1e9\n"), ("world.toml", "sim.env_length_m")),
