@@ -20,7 +20,7 @@ from inbc.model_file import CHECKSUM_KEY, _digest, load, save
 Entry = tuple[str, Callable[[Path], Path], tuple[str, ...]]
 
 
-def _forge(path: Path, tensors: dict[str, torch.Tensor], metadata: dict[str, str]) -> Path:
+def forge(path: Path, tensors: dict[str, torch.Tensor], metadata: dict[str, str]) -> Path:
     """Valid safetensors with a valid checksum around tensors ``save`` itself would refuse."""
     blob = st_save(tensors)
     n = int.from_bytes(blob[:8], "little")
@@ -50,14 +50,14 @@ def model_corpus(good: Path) -> list[Entry]:
         bad = dict(tensors)
         bad[inbc_key] = bad[inbc_key].clone()
         bad[inbc_key].view(-1)[0] = float("nan")
-        return _forge(folder / "nan.safetensors", bad, metadata)
+        return forge(folder / "nan.safetensors", bad, metadata)
 
     def nan_projector(folder: Path) -> Path:
         key = next(k for k in tensors if k.startswith("projector.") and tensors[k].is_floating_point())
         bad = dict(tensors)
         bad[key] = bad[key].clone()
         bad[key].view(-1)[0] = float("inf")
-        return _forge(folder / "nan_projector.safetensors", bad, metadata)
+        return forge(folder / "nan_projector.safetensors", bad, metadata)
 
     def missing_key(folder: Path) -> Path:
         key = next(k for k in tensors if k.endswith("memory.frames"))

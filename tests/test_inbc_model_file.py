@@ -11,11 +11,11 @@ import sys
 import numpy as np
 import pytest
 import torch
-from safetensors.torch import save as st_save
 from safetensors.torch import save_file
 
 from inbc import INBC
-from inbc.model_file import CHECKSUM_KEY, TMP_SUFFIX, ModelFileError, _digest, clean_orphans, load, save
+from bad_inputs import forge
+from inbc.model_file import TMP_SUFFIX, ModelFileError, clean_orphans, load, save
 
 
 def _model() -> INBC:
@@ -31,12 +31,7 @@ def _resave(path, sd, metadata=None):
 
 def _forge(path, sd):
     """A file forged by hand (save() itself refuses NaN): valid safetensors with a valid checksum."""
-    blob = st_save(sd)
-    n = int.from_bytes(blob[:8], "little")
-    table = json.loads(blob[8 : 8 + n])
-    table.pop("__metadata__", None)
-    save_file(sd, str(path), metadata={CHECKSUM_KEY: _digest(table, blob[8 + n :])})
-    return path
+    return forge(path, sd, {})
 
 
 def test_round_trip_keeps_tensors_and_metadata(tmp_path) -> None:

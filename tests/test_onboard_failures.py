@@ -160,14 +160,10 @@ def test_a_device_that_goes_stale_mid_run_is_printed_and_counted(tmp_path, capsy
     assert all(re.search(r"t \d+/7 s ETA \d+ s", ln) for ln in progress)
 
 
-def test_under_systemd_it_notifies_ready_pings_the_watchdog_and_says_stopping(tmp_path, monkeypatch):
-    import socket
-
-    path = str(tmp_path / "notify")
-    server = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    server.bind(path)
+def test_under_systemd_it_notifies_ready_pings_the_watchdog_and_says_stopping(tmp_path, monkeypatch,
+                                                                              notify_socket):
+    server = notify_socket
     server.settimeout(0.5)
-    monkeypatch.setenv("NOTIFY_SOCKET", path)
     monkeypatch.setenv("WATCHDOG_USEC", "1000000")  # WatchdogSec=1: a ping every 0.5 s
     with vehicle(tmp_path) as config:
         assert main(["run", "--config", str(config), "--duration", "3"]) == 0
@@ -177,7 +173,6 @@ def test_under_systemd_it_notifies_ready_pings_the_watchdog_and_says_stopping(tm
             got.append(server.recv(1024).decode())
     except TimeoutError:
         pass
-    server.close()
     states = [g.split("\n")[0] for g in got]
     assert states[0] == "READY=1" and states[-1] == "STOPPING=1"
     assert states.count("WATCHDOG=1") >= 4  # 3 s at one ping per 0.5 s

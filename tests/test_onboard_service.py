@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import time
 
 import pytest
@@ -14,12 +13,9 @@ from onboard.health import DeviceMonitor, counters_table, fmt_eta
 from onboard.service import Checkpointer, StopSignals, Watchdog
 
 
-def test_watchdog_speaks_sd_notify(tmp_path, monkeypatch):
-    path = str(tmp_path / "notify")
-    server = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    server.bind(path)
+def test_watchdog_speaks_sd_notify(monkeypatch, notify_socket):
+    server = notify_socket
     server.settimeout(2.0)
-    monkeypatch.setenv("NOTIFY_SOCKET", path)
     monkeypatch.setenv("WATCHDOG_USEC", "4000000")
     now = [0.0]
     dog = Watchdog(clock=lambda: now[0])
@@ -35,7 +31,6 @@ def test_watchdog_speaks_sd_notify(tmp_path, monkeypatch):
     assert server.recv(256) == b"WATCHDOG=1"
     dog.stopping()
     assert server.recv(256) == b"STOPPING=1"
-    server.close()
 
 
 def test_watchdog_is_silent_off_systemd(monkeypatch):
