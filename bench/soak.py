@@ -1,6 +1,6 @@
 """Soak benchmark: the simulated vehicle driven for a long time with faults injected throughout.
 
-    python -m bench.soak [--minutes 30] [--lap-s 120] [--sample-s 5] [--quick]
+    python -m bench.soak [--minutes 30] [--lap-s 120] [--sample-s 5] [--arenas 2] [--quick]
 
 One pipeline and one recorder live for the whole run, as on a vehicle; the simulated vehicle
 (real drivers on pseudo-terminals and the virtual CAN bus, its emulators, the sim thread) drives
@@ -16,7 +16,9 @@ the caches fill, is left out of the fits): the slope of a least-squares line
 through RSS (MB per hour), file descriptors and threads (per hour), the latency drift (ms per
 hour of the per-sample medians), the queue depth's maximum, and per lap: frames, median latency
 and the near-field AUC of the 5 s memory. Markdown on stdout, ``bench/results/soak.json``. One
-torch thread. Targets (reported, never asserted): memory flat within noise.
+torch thread. glibc's malloc arenas are capped at ``--arenas`` (2), as ``python -m onboard`` caps
+them (:mod:`onboard.malloc_arenas`); ``--arenas 0`` leaves glibc's own limit (8 per core). Targets
+(reported, never asserted): memory flat within noise.
 """
 from __future__ import annotations
 
@@ -30,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from bench._common import markdown_table, single_thread, write_json
+from onboard.malloc_arenas import DEFAULT_ARENAS, limit_malloc_arenas
 
 
 def rss_mb() -> float:
@@ -190,11 +193,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sample-s", type=float, default=5.0, help="sampling period, seconds")
     ap.add_argument("--warmup-min", type=float, default=5.0, help="left out of the slopes (default 5)")
     ap.add_argument("--quick", action="store_true", help="4 minutes, 40 s laps, 1 min warm-up (a smoke run)")
+    ap.add_argument("--arenas", type=int, default=DEFAULT_ARENAS,
+                    help=f"glibc malloc arenas, as python -m onboard caps them (default {DEFAULT_ARENAS}; 0: glibc's own)")
     args = ap.parse_args(argv)
     if args.quick:
         args.minutes, args.lap_s, args.sample_s, args.warmup_min = 4.0, 40.0, 2.0, 1.0
     single_thread()
+    arenas = limit_malloc_arenas(args.arenas) if args.arenas > 0 else None
     result = run(args.minutes, args.lap_s, args.sample_s, 60.0 * args.warmup_min)
+    result["malloc_arenas"] = arenas
     print(report(result))
     path = write_json("soak" + ("_quick" if args.quick else ""), result)
     print(f"\nwrote {path}")

@@ -1,0 +1,72 @@
+"""onboard.malloc_arenas: glibc's malloc arenas are capped in the onboard process.
+
+Each probe runs in a fresh interpreter (the cap must be set before threads allocate), starts 8
+threads that allocate at once and counts the heaps that glibc's ``malloc_info`` reports."""
+from __future__ import annotations
+
+import os
+import platform
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from onboard.malloc_arenas import limit_malloc_arenas
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="malloc arenas are glibc's")
+
+PROBE = r"""
+import ctypes, ctypes.util, re, sys, threading
+{setup}
+libc = ctypes.CDLL(ctypes.util.find_library("c"))
+libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
+libc.free.argtypes = [ctypes.c_void_p]
+barrier = threading.Barrier(8)
+def work():
+    barrier.wait()
+    for p in [libc.malloc(256) for _ in range(20000)]:
+        libc.free(p)
+threads = [threading.Thread(target=work) for _ in range(8)]
+for t in threads: t.start()
+for t in threads: t.join()
+buf, size = ctypes.c_char_p(), ctypes.c_size_t()
+libc.open_memstream.restype = ctypes.c_void_p
+stream = libc.open_memstream(ctypes.byref(buf), ctypes.byref(size))
+libc.malloc_info.argtypes, libc.fclose.argtypes = [ctypes.c_int, ctypes.c_void_p], [ctypes.c_void_p]
+libc.malloc_info(0, stream)
+libc.fclose(stream)
+print("heaps", len(re.findall(r"<heap nr=", buf.value.decode())))
+"""
+
+
+def heaps(setup: str, env: dict[str, str] | None = None) -> int:
+    env = {k: v for k, v in os.environ.items() if k != "MALLOC_ARENA_MAX"} | (env or {})
+    out = subprocess.run([sys.executable, "-c", PROBE.format(setup=setup)], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=120, check=True).stdout
+    return int(re.search(r"heaps (\d+)", out).group(1))
+
+
+def test_without_the_cap_threads_take_more_arenas():
+    assert heaps("") > 2  # the probe can tell: glibc's own limit is 8 per core
+
+
+def test_the_cap_holds_the_arenas():
+    assert heaps("from onboard.malloc_arenas import limit_malloc_arenas; assert limit_malloc_arenas(2) == 2") <= 2
+
+
+def test_the_onboard_entry_point_sets_the_cap():
+    setup = ("from onboard.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass")
+    assert heaps(setup) <= 2
+
+
+def test_the_environment_wins(monkeypatch):
+    monkeypatch.setenv("MALLOC_ARENA_MAX", "4")
+    assert limit_malloc_arenas(2) == 4
+
+
+def test_bad_cap_is_refused():
+    with pytest.raises(ValueError, match="arenas must be >= 1"):
+        limit_malloc_arenas(0)
