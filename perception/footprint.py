@@ -223,7 +223,8 @@ class FootprintLabeller:
     def add_frame(self, frame_id: int, t: float, segments: np.ndarray, features: np.ndarray) -> bool:
         """Remember a frame: ``segments`` ``(H, W)`` superpixel ids in ``[0, S)``, ``features``
         ``(S, D)`` (row ``i`` describes superpixel ``i``). Returns False (and keeps nothing) for a
-        frame within ``min_frame_interval_s`` of the last one kept."""
+        frame within ``min_frame_interval_s`` of the last one kept, or older than ``horizon_s``
+        before the latest pose (a pipeline running behind its poses: nothing left to label in it)."""
         segments = np.asarray(segments)
         features = np.asarray(features)
         if segments.shape != (self.camera.height, self.camera.width):
@@ -241,6 +242,8 @@ class FootprintLabeller:
         if self._frames and t < self._frames[-1].t:
             raise ValueError(f"t: frame {frame_id} at {t} is older than the previous frame ({self._frames[-1].t})")
         if t - self._last_kept_t < self.config.min_frame_interval_s:
+            return False
+        if t < self._latest_t - self.config.horizon_s:  # a late frame: already out of the history
             return False
         self._last_kept_t = float(t)
         # copies: a segmenter may reuse its output buffers for the next frame

@@ -305,3 +305,17 @@ def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):
     assert {"/camera", "/overlay"} == {c.topic for c in summary_rec.channels.values()
                                        if summary_rec.schemas[c.schema_id].name == "foxglove.CompressedImage"}
     assert summary["frames"] == len(live_frames)
+
+
+def test_a_frame_processed_long_after_its_poses_is_scored_not_a_crash(scene, config):
+    """A pipeline running behind (a deep queue): the frame arrives more than the labeller's
+    history after the latest pose; it is scored and kept out of the labeller's history."""
+    pipe = Pipeline(config, scene.camera)
+    messages = list(direct_drive(scene, config, t_end=config.footprint.horizon_s + 3.0))
+    frames = [m for m in messages if isinstance(m, CameraFrame)]
+    for msg in messages:
+        if not isinstance(msg, CameraFrame):
+            pipe.feed(msg)
+    out = pipe.feed(frames[0])
+    assert any(isinstance(o, FrameResult) for o in out)
+    assert frames[0].frame_id not in pipe.labeller.frame_ids

@@ -343,3 +343,14 @@ def test_above_horizon_samples_come_only_from_superpixels_over_the_horizon(camer
         FootprintConfig(horizon_samples=-1)
     with pytest.raises(ValueError, match="horizon_margin_deg"):
         FootprintConfig(horizon_margin_deg=90.0)
+
+
+def test_a_frame_older_than_the_history_behind_the_latest_pose_is_not_kept(camera):
+    lab = FootprintLabeller(camera, FootprintConfig(horizon_s=2.0))
+    seg, feats = block_segments()
+    lab.add_state(VehicleState(t=10.0, x=0.0, y=0.0, yaw=0.0, speed=1.0))
+    assert lab.add_frame(0, 7.5, seg, feats) is False  # 2.5 s behind the poses: a pipeline running late
+    assert lab.frame_ids == []
+    assert lab.add_frame(1, 8.5, seg, feats) is True
+    assert lab.frame_ids == [1]
+    assert lab.label_above_horizon(1) is not None
