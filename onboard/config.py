@@ -145,6 +145,9 @@ class LearnerSection:
     pu_c: float = field(default=0.1, metadata={"range": (1e-4, 1e4), "doc": "pu: inverse L2 penalty"})
     unlabelled_weight: float = field(default=0.5, metadata={
         "range": (0.0, 100.0), "doc": "pu: an unlabelled superpixel's weight against a labelled negative"})
+    pu_refit_s: float = field(default=0.5, metadata={
+        "range": (0.0, 60.0), "unit": "s",
+        "doc": "pu: refit at most this often, in message time (0: whenever the labelled samples change)"})
     unlabelled_max_distance_m: float = field(default=12.0, metadata={
         "range": (0.0, 1000.0), "unit": "m", "doc": "pu: unlabelled = superpixels below the row of ground this far (0: all)"})
     fleet_prior: str = field(default="", metadata={

@@ -39,8 +39,11 @@ class Learner:
     def __init__(self, name: str, horizon_s: float, alpha: float, k: int, prior_weight: float,
                  blocks: dict[str, slice], seed: int = 0, representation: str = "mean",
                  max_references: int = 1500, covariance_type: str = "auto", consolidate: float = 1.0,
-                 classifier: str = "knn", pu_c: float = 0.1, unlabelled_weight: float = 0.5) -> None:
+                 classifier: str = "knn", pu_c: float = 0.1, unlabelled_weight: float = 0.5,
+                 pu_refit_s: float = 0.0) -> None:
         self.classifier_kind, self.pu_c, self.unlabelled_weight = classifier, pu_c, unlabelled_weight
+        # pu: refit at most every pu_refit_s of message time (deterministic: the clock is the stream's)
+        self.pu_refit_s, self._now, self._fitted_at = pu_refit_s, -np.inf, -np.inf
         self._unlabelled: list[tuple[float, np.ndarray]] = []  # (t, near-field histograms) per frame (pu)
         self.representation = representation
         self.max_references = max_references
@@ -74,6 +77,7 @@ class Learner:
             self._unlabelled.append((float(t), np.asarray(near_field)))
 
     def expire(self, now: float) -> None:
+        self._now = max(self._now, float(now))
         self._unlabelled = [(t, h) for t, h in self._unlabelled if t >= now - self.memory.horizon_s]
         gone = self.memory.expire(now)
         if len(gone):
@@ -82,12 +86,12 @@ class Learner:
             # a refit costs milliseconds, and the window slides at every frame
             self._stale = self._stale or self.classifier_kind != "pu" or not len(self.memory)
 
-    def classifier(self) -> BhattacharyyaKNN | None:
-        if self._stale:
+    def classifier(self) -> BhattacharyyaKNN | PULogistic | None:
+        if self._stale and self._refit_due():
             self._stale = False
             self._clf = None
             if len(self.memory) and self.classifier_kind == "pu":
-                self._clf = self._fit_pu()
+                self._clf, self._fitted_at = self._fit_pu(), self._now
             elif len(self.memory):
                 feats, labels, keys = self._references()
                 self._clf = BhattacharyyaKNN.from_inbc(
@@ -96,13 +100,31 @@ class Learner:
                     blocks=self.blocks)
         return self._clf
 
+    def _refit_due(self) -> bool:
+        """kNN: always (rebuilt whenever stale). pu: when it has no classifier to keep, its memory
+        emptied, or ``pu_refit_s`` has passed since the last fit."""
+        if self.classifier_kind != "pu" or self.pu_refit_s <= 0 or self._clf is None or not len(self.memory):
+            return True
+        return self._now - self._fitted_at >= self.pu_refit_s
+
+    def _unlabelled_rows(self, n_features: int) -> np.ndarray:
+        """At most ``max_references`` of the observed near-field superpixels, evenly spaced over
+        the memory's frames; gathered without joining every frame's rows first."""
+        sizes = np.array([len(h) for _, h in self._unlabelled], np.int64)
+        total = int(sizes.sum())
+        if total == 0:
+            return np.zeros((0, n_features))
+        pick = np.arange(total) if total <= self.max_references else \
+            np.linspace(0, total - 1, self.max_references).astype(np.int64)
+        starts = np.cumsum(sizes) - sizes
+        frame = np.searchsorted(starts, pick, side="right") - 1
+        return np.stack([self._unlabelled[f][1][i] for f, i in zip(frame, pick - starts[frame])])
+
     def _fit_pu(self) -> PULogistic:
         """PULogistic on the held samples (at most ``max_references``, as the kNN's) and as many
         unlabelled near-field superpixels, evenly spaced over the memory's frames."""
         feats, labels, _ = self._references()
-        unl = np.concatenate([h for _, h in self._unlabelled]) if self._unlabelled else np.zeros((0, feats.shape[1]))
-        if len(unl) > self.max_references:
-            unl = unl[np.linspace(0, len(unl) - 1, self.max_references).astype(np.int64)]
+        unl = self._unlabelled_rows(feats.shape[1])
         X = np.concatenate([feats, unl]) if len(unl) else feats
         y = np.r_[labels, np.full(len(unl), -1)].astype(np.int64)
         return PULogistic(self.unlabelled_weight, self.pu_c, blocks=self.blocks).fit(X, y)

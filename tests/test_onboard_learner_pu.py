@@ -58,3 +58,36 @@ def test_config_rejects_a_bad_classifier_setting_naming_the_key(tmp_path, line):
         load_config(path)
     path.write_text('[learner]\nclassifier = "pu"\n')
     assert load_config(path).learner.classifier == "pu"
+
+
+def test_pu_learner_refits_at_most_every_pu_refit_s_of_message_time():
+    rng = np.random.default_rng(2)
+    lr = Learner("5s", 5.0, alpha=1.0, k=5, prior_weight=10.0, blocks=BLOCKS, classifier="pu", pu_refit_s=0.5)
+    foot = _hist(rng, TRAIL, 60)
+    lr.expire(0.0)
+    lr.observe(0.0, np.r_[_hist(rng, TRAIL, 20), _hist(rng, GRASS, 20)])
+    lr.learn([LabelledSample(h, 1, 0.0, 0) for h in foot[:20]], foot[:20, :3])
+    first = lr.classifier()
+    assert first is not None and lr.classifier() is first
+    lr.expire(0.3)  # new labels 0.3 s later: the fit of t = 0 is kept
+    lr.learn([LabelledSample(h, 1, 0.3, 1) for h in foot[20:40]], foot[20:40, :3])
+    assert lr.classifier() is first
+    lr.expire(0.6)  # 0.6 s after the last fit: refitted, on every sample held
+    second = lr.classifier()
+    assert second is not first
+    lr.expire(0.7)  # nothing new since: kept
+    assert lr.classifier() is second
+
+
+def test_pu_unlabelled_rows_are_evenly_spaced_over_the_frames_observed():
+    rng = np.random.default_rng(3)
+    lr = Learner("5s", 5.0, alpha=1.0, k=5, prior_weight=10.0, blocks=BLOCKS, classifier="pu", max_references=10)
+    frames = [_hist(rng, GRASS, n) for n in (7, 0, 13, 5)]
+    for t, h in enumerate(frames):
+        lr.observe(float(t), h)
+    joined = np.concatenate([h for h in frames if len(h)])
+    np.testing.assert_array_equal(lr._unlabelled_rows(8), joined[np.linspace(0, len(joined) - 1, 10).astype(np.int64)])
+    few = Learner("5s", 5.0, alpha=1.0, k=5, prior_weight=10.0, blocks=BLOCKS, classifier="pu", max_references=100)
+    for t, h in enumerate(frames):
+        few.observe(float(t), h)
+    np.testing.assert_array_equal(few._unlabelled_rows(8), joined)
