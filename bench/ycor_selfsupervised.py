@@ -39,7 +39,10 @@ AUC and TPR at 8 % FPR in three scopes, near field first (centroid at or below 0
 ignored), no sky, all. In the same run, on the same superpixels: the image-row baseline, the kNN
 with oracle labels of the previous frame, and the supervised bounds of :mod:`bench.ycor_bounds`
 (leave-one-block-out GBDT, trained on every near-field label or every label, with and without the
-row). Also reported: how often each label source is right.
+row). Also reported: how often each label source is right; the near field by class (grass, and
+grass and low vegetation, left out: :mod:`bench.ycor_by_class`) and the classes under the
+footprint samples; and the PU learner with a fleet prior (:mod:`bench.ycor_fleet`: a PU model of
+the other split's robot labels, its log-odds mixed half and half with each environment's).
 
 ``--quick``: the learners side by side without the supervised bounds. ``--overlays DIR`` writes,
 for each block, the last frame tinted green (traversable) to red (``perception.overlay``).
@@ -95,11 +98,14 @@ class Settings:
     pu_c: float = 0.1  # PULogistic's inverse L2 penalty
     unlabelled_weight: float = 0.5  # PULogistic: an unlabelled near-field superpixel against a negative
     horizon_prior: float = 0.01  # p is multiplied by this above the horizon line (1 = no prior)
+    fleet_prior_weight: float = 0.0  # pu: share of a fleet prior's log-odds (bench.ycor_fleet; needs evaluate(prior=))
 
     def tag(self) -> str:
         head = "ORACLE labels " if self.supervision == "oracle" else ""
         learner = (f"pu C={self.pu_c:g} u={self.unlabelled_weight:g}" if self.learner == "pu"
                    else f"knn k={self.k} {self.representation}/{self.weights} a={self.prior_weight:g} nc={self.n_components or 'raw'}")
+        if self.fleet_prior_weight > 0:
+            learner += f" fleet={self.fleet_prior_weight:g}"
         return (f"{head}{learner} W={self.window} events={self.events}:{self.event_rate} "
                 f"horizon={self.horizon:g}x{self.horizon_samples} prior={self.horizon_prior:g} pos={self.position_bins} smooth={self.smoothing:g}"
                 + ("" if self.hood == "geometric" else f" hood={self.hood}"))
@@ -157,7 +163,8 @@ def training_samples(fs: FrameSet, rows: np.ndarray, rng: np.random.Generator, s
     return got, labels
 
 
-def knn_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: np.ndarray, fs: FrameSet) -> np.ndarray:
+def knn_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: np.ndarray, fs: FrameSet,
+               prior=None) -> np.ndarray:
     """p(traversable) of ``hist[rows]`` by ``inbc.BhattacharyyaKNN`` on the held samples
     (``held``: ``rows``, ``labels``, ``ids`` of the samples in the memory window)."""
     from inbc import BhattacharyyaKNN
@@ -171,16 +178,22 @@ def knn_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: 
     return clf.predict_proba(hist[rows])
 
 
-def pu_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: np.ndarray, fs: FrameSet) -> np.ndarray:
+def pu_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: np.ndarray, fs: FrameSet,
+              prior=None) -> np.ndarray:
     """p(traversable) of ``hist[rows]`` by ``inbc.PULogistic`` fitted on the held samples and, as
-    unlabelled, the near-field superpixels of the held frames that carry no label."""
+    unlabelled, the near-field superpixels of the held frames that carry no label. With ``prior``
+    (a fitted ``PULogistic``, :func:`bench.ycor_fleet.fleet_prior`) and ``st.fleet_prior_weight``
+    ``a``: the log-odds are ``(1 - a)`` this environment's plus ``a`` the prior's."""
     from inbc import PULogistic
 
     unlabelled = np.setdiff1d(held["frame_rows"], held["rows"])
     unlabelled = unlabelled[fs.centroid[unlabelled, 1] >= NEAR_FIELD_ROW * fs.resolution[1]]
     clf = PULogistic(st.unlabelled_weight, st.pu_c, blocks=blocks)
     clf.fit(np.r_[hist[held["rows"]], hist[unlabelled]], np.r_[held["labels"], np.full(unlabelled.size, -1)])
-    return clf.predict_proba(hist[rows])
+    a = st.fleet_prior_weight
+    if prior is None or a <= 0:
+        return clf.predict_proba(hist[rows])
+    return 1.0 / (1.0 + np.exp(-((1 - a) * clf.decision_function(hist[rows]) + a * prior.decision_function(hist[rows]))))
 
 
 LEARNERS = {"knn": knn_scores, "pu": pu_scores}
@@ -225,7 +238,7 @@ def _record(scored: dict[str, list], fs: FrameSet, trav: np.ndarray, rows: np.nd
 
 
 def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Settings, seed: int,
-                    adjacency=None) -> dict:
+                    adjacency=None, prior=None) -> dict:
     """Emulate one environment; returns the scored (p, y, class, row) of frames 1.., label tallies
     and timings. ``adjacency``: the ``(N, N)`` superpixel boundary lengths of ``fs`` (needed when
     ``st.smoothing > 0``; ``bench.ycor_clustering.frame_adjacency``)."""
@@ -250,7 +263,7 @@ def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Setti
         rows = np.flatnonzero(fs.frame == f)
         if memory.frames:
             t0 = time.perf_counter()
-            p = LEARNERS[st.learner](st, model, hist, blocks, memory.joined(), rows, fs)
+            p = LEARNERS[st.learner](st, model, hist, blocks, memory.joined(), rows, fs, prior=prior)
             if st.horizon > 0 and st.horizon_prior != 1.0:  # geometry: above the horizon line is not ground
                 p = np.where(fs.centroid[rows, 1] < st.horizon * fs.resolution[1], st.horizon_prior * p, p)
             if st.smoothing > 0:
@@ -306,8 +319,11 @@ def label_precision(tally: np.ndarray) -> dict[str, dict]:
     return {name: {"n": int(n), "right": (float(r / n) if n else None)} for name, (n, r) in zip(SOURCES, tally)}
 
 
-def evaluate(fs: FrameSet, st: Settings, overlay_dir=None) -> dict:
-    """Run every block of ``fs``; per block and pooled scores in every scope, label precision."""
+def evaluate(fs: FrameSet, st: Settings, overlay_dir=None, prior=None) -> dict:
+    """Run every block of ``fs``; per block and pooled scores in every scope, label precision.
+    ``prior``: the fleet prior of ``st.fleet_prior_weight`` (:func:`bench.ycor_fleet.fleet_prior`)."""
+    if st.fleet_prior_weight > 0 and prior is None:
+        raise ValueError("Settings.fleet_prior_weight > 0 needs evaluate(prior=bench.ycor_fleet.fleet_prior(...))")
     from datasets.ycor import traversability_table
 
     trav = traversability_table().astype(np.int64)
@@ -316,7 +332,7 @@ def evaluate(fs: FrameSet, st: Settings, overlay_dir=None) -> dict:
     tally = np.zeros((len(SOURCES), 2), np.int64)
     adjacency = frame_adjacency(fs) if st.smoothing > 0 else None
     for b, (name, frames) in enumerate(block_frames(fs.split).items()):
-        r = run_environment(fs, frames, trav, st, seed=b, adjacency=adjacency)
+        r = run_environment(fs, frames, trav, st, seed=b, adjacency=adjacency, prior=prior)
         out["blocks"][name] = {
             **scoped_metrics(r["p"], r["y"], r["cls"], r["row"]),
             **{k: r[k] for k in ("samples_per_frame", "negatives_per_frame", "clusters_mean", "update_ms", "classify_ms")},
@@ -336,7 +352,7 @@ def evaluate(fs: FrameSet, st: Settings, overlay_dir=None) -> dict:
         out["all"][scope]["mean_block_auc"] = float(np.mean(aucs)) if aucs else None
         out["all"][scope]["min_block_auc"] = float(np.min(aucs)) if aucs else None
     out["labels"] = label_precision(tally)
-    out["scored"] = {"y": y, "cls": c, "row": row, "idx": idx}  # for the references on the same superpixels (not in the JSON)
+    out["scored"] = {"p": p, "y": y, "cls": c, "row": row, "idx": idx}  # for the references on the same superpixels (not in the JSON)
     return out
 
 
@@ -389,13 +405,25 @@ def label_table(res: dict) -> str:
     return markdown_table(["label source", "samples (ground truth known)", "right"], rows)
 
 
-def comparison(fs: FrameSet, bounds: bool = True, train_cap: int = 20000) -> dict:
+FLEET_NAME = "PU learner + fleet prior (PU on the other split's robot labels, a = 0.5)"
+FLEET = Settings(fleet_prior_weight=0.5)  # a = 0.5: the two log-odds weigh the same (not tuned)
+
+
+def comparison(fs: FrameSet, bounds: bool = True, train_cap: int = 20000, fleet_fs: FrameSet | None = None) -> dict:
     """Every learner of ``COMPARED``, the oracle kNN, the image row and (``bounds``) the supervised
-    bounds of :mod:`bench.ycor_bounds`, all scored on the superpixels the default learner scores."""
+    bounds of :mod:`bench.ycor_bounds`, all scored on the superpixels the default learner scores.
+    ``fleet_fs``: another split, whose robot labels make the fleet prior of the ``FLEET`` row."""
     out: dict = {"split": fs.split, "size": fs.size, "rows": {}}
-    for name, st in COMPARED.items():
+    compared = dict(COMPARED)
+    prior = None
+    if fleet_fs is not None:
+        from bench.ycor_fleet import fleet_prior
+
+        compared = {**dict(list(COMPARED.items())[:1]), FLEET_NAME: FLEET, **dict(list(COMPARED.items())[1:])}
+        prior = fleet_prior(fleet_fs, FLEET)
+    for name, st in compared.items():
         t0 = time.perf_counter()
-        res = evaluate(fs, st)
+        res = evaluate(fs, st, prior=prior if st.fleet_prior_weight > 0 else None)
         res["settings_tag"], res["seconds"] = st.tag(), time.perf_counter() - t0
         out["rows"][name] = res
         print(f"  {fs.split} {name}: near-field AUC {_f(res['all']['near_field']['auc'])} ({res['seconds']:.0f} s)",
@@ -418,6 +446,18 @@ def comparison_table(cmp: dict) -> str:
                               ((_f(r[s]["auc"]), _f(r[s]["tpr_at_8fpr"])) if r.get(s) else ("-", "-"))] + ["-"])
     return markdown_table(["learner (s = %d, %s blocks)" % (cmp["size"], cmp["split"])] + SCOPE_HEADERS
                           + ["lowest block AUC near field"], rows)
+
+
+def by_class_table(cmp: dict) -> str:
+    """The near field with grass, and grass and low vegetation, left out (:mod:`bench.ycor_by_class`)."""
+    from bench.ycor_by_class import LEFT_OUT, by_class
+
+    rows = []
+    for name, r in cmp["rows"].items():
+        got = by_class(r["scored"])
+        r["all"]["by_class"] = got
+        rows.append([name] + [c for scope in LEFT_OUT for c in (_f(got[scope]["auc"]), _f(got[scope]["tpr_at_8fpr"]))])
+    return markdown_table(["learner"] + [f"{t} {scope}" for scope in LEFT_OUT for t in ("AUC", "TPR@8%FPR")], rows)
 
 
 def targets_line(res: dict) -> str:
@@ -457,7 +497,8 @@ def main(argv: list[str] | None = None) -> int:
     results: dict = {"comparison": {}, "per_size": {}, "sweep": {}}
     for split in args.splits:
         fs = frame_features([30], split=split, rebuild=args.rebuild_cache)[30]
-        cmp = comparison(fs, bounds=not args.quick)
+        other = frame_features([30], split="train" if split == "tune" else "tune", verbose=False)[30]
+        cmp = comparison(fs, bounds=not args.quick, fleet_fs=other)
         default = next(iter(cmp["rows"].values()))
         print(f"\n### Side by side, {split} blocks, s = 30 (pooled over the blocks; near field = centroid at or "
               f"below {NEAR_FIELD_ROW:g} H, sky ignored)\n")
@@ -466,6 +507,13 @@ def main(argv: list[str] | None = None) -> int:
         print(block_table(default))
         print(f"\n### How often each label source is right ({split} blocks, default learner's run)\n")
         print(label_table(default))
+        print(f"\n### The near field by class ({split} blocks): trail against the rest, without grass or low vegetation\n")
+        print(by_class_table(cmp))
+        from bench.ycor_by_class import footprint_classes
+
+        foot = footprint_classes(fs, Settings())
+        results.setdefault("footprint_classes", {})[split] = foot
+        print("\nFootprint samples by ground-truth class: " + ", ".join(f"{k} {v:.1%}" for k, v in foot.items()))
         print(f"\nTargets ({split} blocks; reported, not asserted): {targets_line(default)}")
         results["comparison"][split] = {"rows": {k: _jsonable(v) for k, v in cmp["rows"].items()},
                                         "references": cmp["references"]}
