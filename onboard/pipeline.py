@@ -105,10 +105,13 @@ class PipelineStats:
 @dataclass(frozen=True, slots=True, eq=False)
 class SegmentedFrame:
     """A camera frame with its superpixels computed ahead (by :meth:`Pipeline.segment` on this
-    very image, e.g. on a worker thread); fed like the frame, with the same results."""
+    very image, e.g. on a worker thread) and, optionally, their features (by
+    :meth:`Pipeline.features` on the same image and superpixels); fed like the frame, with the
+    same results."""
 
     frame: CameraFrame
     segments: np.ndarray = field(repr=False)  # (H, W) int32
+    features: SuperpixelFeatures | None = field(default=None, repr=False)
 
     @property
     def t_host(self) -> float:
@@ -222,7 +225,7 @@ class Pipeline:
         return [self._on_frame(frame, None)]
 
     def _on_segmented(self, message: SegmentedFrame) -> list[Any]:
-        return [self._on_frame(message.frame, message.segments)]
+        return [self._on_frame(message.frame, message.segments, message.features)]
 
     def _on_truth(self, truth: FrameTruth) -> list[Any]:
         metrics = self.evaluator.score(truth)
@@ -280,14 +283,17 @@ class Pipeline:
 
     def features(self, image: np.ndarray, segments: np.ndarray) -> SuperpixelFeatures:
         """What the learners see of a frame's superpixels: the colour and texture histograms, then
-        (``perception.position_bins``) the image-row block; ``hist`` is ``(S, feature_dim)``."""
+        (``perception.position_bins``) the image-row block; ``hist`` is ``(S, feature_dim)``.
+        A pure function of the image and superpixels, like :meth:`segment` (a runtime may compute
+        it ahead on another thread and feed it in a :class:`SegmentedFrame`)."""
         with torch.inference_mode():
             feats = superpixel_features(image, segments, self.features_config)
         if self.position_bins:
             feats = with_position(feats, image.shape[0], self.position_bins)
         return feats
 
-    def _on_frame(self, frame: CameraFrame, segments: np.ndarray | None = None) -> FrameResult:
+    def _on_frame(self, frame: CameraFrame, segments: np.ndarray | None = None,
+                  feats: SuperpixelFeatures | None = None) -> FrameResult:
         start = time.perf_counter()
         shape = self.check_image(frame)
         if frame.t_host < self._last_frame_t:
@@ -298,7 +304,11 @@ class Pipeline:
             got = getattr(segments, "shape", type(segments).__name__)
             raise ValueError(f"CameraFrame {frame.frame_id}: segments must be {shape[:2]} int32, got {got}")
         t = float(frame.t_host)
-        feats = self.features(frame.image, segments)
+        if feats is None:
+            feats = self.features(frame.image, segments)
+        elif feats.hist.shape != (int(segments.max()) + 1, self.feature_dim):
+            raise ValueError(f"CameraFrame {frame.frame_id}: features must be ({int(segments.max()) + 1}, "
+                             f"{self.feature_dim}), one row per superpixel; got {tuple(feats.hist.shape)}")
         hist = feats.hist
         near = hist if self._unlabelled_row is None else hist[feats.centroids[:, 1] >= self._unlabelled_row]
         for learner in self.learners:

@@ -2,7 +2,7 @@
 
 Every driver (and the simulated camera) delivers into one shared, bounded
 :class:`~drivers.base.MessageSink`. :class:`Runtime` takes messages off it on the calling thread
-(the only thread that touches torch, with ``torch.set_num_threads(1)``), records each one as it
+(with ``torch.set_num_threads(1)``), records each one as it
 will be replayed, feeds it to the :class:`~onboard.pipeline.Pipeline` and hands the outputs to
 :class:`~onboard.outputs.RunOutputs` and the recorder.
 
@@ -11,12 +11,12 @@ Camera frames that queue up while the pipeline is busy are dropped, all but the 
 are counted and are not recorded, so the recording holds exactly what the pipeline saw and a
 replay reproduces the run's outputs.
 
-Superpixels ahead (``presegment``, on by default): when a batch taken off the queue holds a
-frame, a worker thread segments it (OpenCV, which releases the GIL; no torch) while the pipeline
-thread works through the messages queued before it, so on two cores the segmentation mostly
-overlaps the learning those messages cause. Segmentation is a pure function of the image, and
-with a recorder the worker segments the JPEG round trip that the pipeline will be fed, so the
-outputs and the recording are those of a run without it.
+Superpixels and features ahead (``presegment``, on by default): when a batch taken off the queue
+holds a frame, a worker thread segments it (OpenCV) and computes its superpixel features (Kornia on
+CPU tensors; both release the GIL in their kernels) while the pipeline thread works through the
+messages queued before it, so on two cores they mostly overlap the learning those messages cause.
+Both are pure functions of the image, and with a recorder the worker works on the JPEG round trip
+that the pipeline will be fed, so the outputs and the recording are those of a run without it.
 """
 from __future__ import annotations
 
@@ -79,14 +79,15 @@ def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: Ru
 
 
 def presegment(pipeline: Pipeline, frame: CameraFrame, recorder: Recorder | None) -> SegmentedFrame:
-    """``frame`` as :func:`process` will feed it, with its superpixels: the frame itself, or with a
+    """``frame`` as :func:`process` will feed it, with its superpixels and their features: the frame itself, or with a
     recorder its JPEG round trip (what replay reads back; the recorder encodes the same way, so
     recording the original writes the same bytes)."""
     pipeline.check_image(frame)  # a bad frame is left to the pipeline, which says what is wrong
     if recorder is not None:
         frame = dataclasses.replace(frame, t_host=quantize_t(frame.t_host),
                                     image=decode_jpeg(encode_jpeg(frame.image, recorder.jpeg_quality)))
-    return SegmentedFrame(frame, pipeline.segment(frame.image))
+    segments = pipeline.segment(frame.image)
+    return SegmentedFrame(frame, segments, pipeline.features(frame.image, segments))
 
 
 def _result(job: Future) -> SegmentedFrame | None:

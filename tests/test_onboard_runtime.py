@@ -2,6 +2,7 @@
 give the outputs (and the recording) of a run without them."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import queue
 
@@ -116,3 +117,23 @@ def test_presegmented_frames_are_segmented_from_the_image_the_pipeline_is_fed(co
     with pytest.raises(ValueError, match="segments must be"):
         pipe.feed(SegmentedFrame(CameraFrame(t_host=frame.t_host + 2.0, image=frame.image, frame_id=100),
                                  np.zeros((4, 4), np.int32)))
+
+
+def test_features_computed_ahead_are_the_pipelines_and_wrong_ones_are_refused(config, batches):
+    """The worker's features equal the pipeline's own for the same image and superpixels, the
+    frame fed with them gives the same map, and features that do not fit the superpixels are
+    refused with the frame named."""
+    from onboard.runtime import presegment
+
+    scene, cut = batches
+    frame = next(m for batch in cut for m in batch if isinstance(m, CameraFrame))
+    pipe = Pipeline(config, scene.camera)
+    ahead = presegment(pipe, frame, None)
+    assert ahead.features is not None
+    np.testing.assert_array_equal(ahead.features.hist, pipe.features(frame.image, ahead.segments).hist)
+    plain, fed = Pipeline(config, scene.camera).feed(frame), pipe.feed(ahead)
+    np.testing.assert_array_equal(plain[0].p["5s"], fed[0].p["5s"])
+    wrong = SegmentedFrame(CameraFrame(t_host=frame.t_host + 1.0, image=frame.image, frame_id=101), ahead.segments,
+                           dataclasses.replace(ahead.features, hist=ahead.features.hist[:-1]))
+    with pytest.raises(ValueError, match="CameraFrame 101: features must be"):
+        pipe.feed(wrong)
