@@ -18,7 +18,8 @@ What each message does:
   ``perception.smoothing`` is the neighbours' share, 0 turns it off); the frame is
   handed to the labeller for later labelling. Out comes a :class:`FrameResult`: per-superpixel
   p(traversable) per learner, the primary learner's bird's-eye grid in the base frame.
-- ``SegmentedFrame``: a ``CameraFrame`` with its superpixels computed ahead; as the frame.
+- ``SegmentedFrame``: a ``CameraFrame`` with its superpixels (and optionally their features)
+  computed ahead; as the frame.
 - ``FrameTruth`` (simulation only, sent right after its frame): the evaluator
   (``onboard.evaluation``) scores that frame's map against the rendered ground truth
   (``FrameMetrics``, ROC AUC per learner on superpixels, sky ignored).
