@@ -2,8 +2,7 @@
 
 Every driver (and the simulated camera) delivers into one shared, bounded
 :class:`~drivers.base.MessageSink`. :class:`Runtime` takes messages off it on the calling thread
-(with ``torch.set_num_threads(1)``), records each one as it
-will be replayed, feeds it to the :class:`~onboard.pipeline.Pipeline` and hands the outputs to
+(with ``torch.set_num_threads(1)``), records each one as it will be replayed, feeds it to the :class:`~onboard.pipeline.Pipeline` and hands the outputs to
 :class:`~onboard.outputs.RunOutputs` and the recorder.
 
 Camera frames that queue up while the pipeline is busy are dropped, all but the newest
@@ -79,9 +78,9 @@ def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: Ru
 
 
 def presegment(pipeline: Pipeline, frame: CameraFrame, recorder: Recorder | None) -> SegmentedFrame:
-    """``frame`` as :func:`process` will feed it, with its superpixels and their features: the frame itself, or with a
-    recorder its JPEG round trip (what replay reads back; the recorder encodes the same way, so
-    recording the original writes the same bytes)."""
+    """``frame`` as :func:`process` will feed it, with its superpixels and their features: the
+    frame itself, or with a recorder its JPEG round trip (what replay reads back; the recorder
+    encodes the same way, so recording the original writes the same bytes)."""
     pipeline.check_image(frame)  # a bad frame is left to the pipeline, which says what is wrong
     if recorder is not None:
         frame = dataclasses.replace(frame, t_host=quantize_t(frame.t_host),
