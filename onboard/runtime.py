@@ -2,8 +2,9 @@
 
 Every driver (and the simulated camera) delivers into one shared, bounded
 :class:`~drivers.base.MessageSink`. :class:`Runtime` takes messages off it on the calling thread
-(with ``torch.set_num_threads(1)``), records each one as it will be replayed, feeds it to the :class:`~onboard.pipeline.Pipeline` and hands the outputs to
-:class:`~onboard.outputs.RunOutputs` and the recorder.
+(with ``torch.set_num_threads(1)``), records each one as it will be replayed, feeds it to the
+:class:`~onboard.pipeline.Pipeline` and hands the outputs to :class:`~onboard.outputs.RunOutputs`
+and the recorder.
 
 Camera frames that queue up while the pipeline is busy are dropped, all but the newest
 (proprioception is never dropped: it is cheap and the estimator needs all of it); dropped frames
