@@ -13,13 +13,12 @@ from __future__ import annotations
 import numpy as np
 
 from bench.ycor_clustering import FrameSet
-from bench.ycor_scoring import NEAR_FIELD_ROW
 
 
 def honest_samples(fs: FrameSet, st, seed: int = 0) -> tuple[np.ndarray, np.ndarray, list]:
     """``(X (n, D'), labels (n,) 1 / 0 / -1 unlabelled, blocks)``: every frame's robot labels and
     its unlabelled near-field superpixels, in the learner's features of ``st``."""
-    from bench.ycor_selfsupervised import labelled_samples, learner_features
+    from bench.ycor_selfsupervised import labelled_samples, learner_features, unlabelled_near_field
 
     hist, blocks = learner_features(fs, st)
     rng = np.random.default_rng(seed)
@@ -27,8 +26,7 @@ def honest_samples(fs: FrameSet, st, seed: int = 0) -> tuple[np.ndarray, np.ndar
     for f in np.unique(fs.frame):  # in id order, as the blocks run
         rows = np.flatnonzero(fs.frame == f)
         got, labels, _ = labelled_samples(fs, rows, rng, st)
-        unl = np.setdiff1d(rows, got)
-        unl = unl[fs.centroid[unl, 1] >= NEAR_FIELD_ROW * fs.resolution[1]]
+        unl = unlabelled_near_field(fs, rows, got)
         X += [hist[got], hist[unl]]
         y += [labels, np.full(unl.size, -1, np.int64)]
     return np.concatenate(X), np.concatenate(y), blocks

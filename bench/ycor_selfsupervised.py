@@ -178,22 +178,30 @@ def knn_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: 
     return clf.predict_proba(hist[rows])
 
 
+def unlabelled_near_field(fs: FrameSet, seen: np.ndarray, labelled: np.ndarray) -> np.ndarray:
+    """Rows of ``seen`` not in ``labelled`` whose centroid lies in the near field: what the PU
+    learner takes as unlabelled."""
+    rows = np.setdiff1d(seen, labelled)
+    return rows[fs.centroid[rows, 1] >= NEAR_FIELD_ROW * fs.resolution[1]]
+
+
 def pu_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: np.ndarray, fs: FrameSet,
               prior=None) -> np.ndarray:
     """p(traversable) of ``hist[rows]`` by ``inbc.PULogistic`` fitted on the held samples and, as
     unlabelled, the near-field superpixels of the held frames that carry no label. With ``prior``
     (a fitted ``PULogistic``, :func:`bench.ycor_fleet.fleet_prior`) and ``st.fleet_prior_weight``
     ``a``: the log-odds are ``(1 - a)`` this environment's plus ``a`` the prior's."""
+    from scipy.special import expit
+
     from inbc import PULogistic
 
-    unlabelled = np.setdiff1d(held["frame_rows"], held["rows"])
-    unlabelled = unlabelled[fs.centroid[unlabelled, 1] >= NEAR_FIELD_ROW * fs.resolution[1]]
+    unlabelled = unlabelled_near_field(fs, held["frame_rows"], held["rows"])
     clf = PULogistic(st.unlabelled_weight, st.pu_c, blocks=blocks)
     clf.fit(np.r_[hist[held["rows"]], hist[unlabelled]], np.r_[held["labels"], np.full(unlabelled.size, -1)])
     a = st.fleet_prior_weight
     if prior is None or a <= 0:
         return clf.predict_proba(hist[rows])
-    return 1.0 / (1.0 + np.exp(-((1 - a) * clf.decision_function(hist[rows]) + a * prior.decision_function(hist[rows]))))
+    return expit((1 - a) * clf.decision_function(hist[rows]) + a * prior.decision_function(hist[rows]))
 
 
 LEARNERS = {"knn": knn_scores, "pu": pu_scores}
@@ -362,9 +370,13 @@ def reference_row_baseline(res: dict) -> dict:
     return scoped_metrics(image_row_baseline(s["row"]), s["y"], s["cls"], s["row"])
 
 
+FLEET_NAME = "PU learner + fleet prior (PU on the other split's robot labels, a = 0.5)"
+FLEET = Settings(fleet_prior_weight=0.5)  # a = 0.5: the two log-odds weigh the same (not tuned)
+
 # The learners measured side by side (the first is the default), and the references.
 COMPARED = {
     "PU learner (defaults)": Settings(),
+    FLEET_NAME: FLEET,  # only with comparison(fleet_fs=...)
     "PU learner, no horizon rule": Settings(horizon=0.0),
     "PU learner, no row block": Settings(position_bins=0),
     "kNN, the earlier defaults": Settings(learner="knn", horizon_prior=1.0),
@@ -405,31 +417,31 @@ def label_table(res: dict) -> str:
     return markdown_table(["label source", "samples (ground truth known)", "right"], rows)
 
 
-FLEET_NAME = "PU learner + fleet prior (PU on the other split's robot labels, a = 0.5)"
-FLEET = Settings(fleet_prior_weight=0.5)  # a = 0.5: the two log-odds weigh the same (not tuned)
-
-
 def comparison(fs: FrameSet, bounds: bool = True, train_cap: int = 20000, fleet_fs: FrameSet | None = None) -> dict:
     """Every learner of ``COMPARED``, the oracle kNN, the image row and (``bounds``) the supervised
     bounds of :mod:`bench.ycor_bounds`, all scored on the superpixels the default learner scores.
     ``fleet_fs``: another split, whose robot labels make the fleet prior of the ``FLEET`` row."""
     out: dict = {"split": fs.split, "size": fs.size, "rows": {}}
-    compared = dict(COMPARED)
+    from bench.ycor_by_class import by_class
+
     prior = None
     if fleet_fs is not None:
         from bench.ycor_fleet import fleet_prior
 
-        compared = {**dict(list(COMPARED.items())[:1]), FLEET_NAME: FLEET, **dict(list(COMPARED.items())[1:])}
         prior = fleet_prior(fleet_fs, FLEET)
-    for name, st in compared.items():
+    for name, st in COMPARED.items():
+        if st.fleet_prior_weight > 0 and prior is None:
+            continue
         t0 = time.perf_counter()
         res = evaluate(fs, st, prior=prior if st.fleet_prior_weight > 0 else None)
+        res["all"]["by_class"] = by_class(res["scored"])
         res["settings_tag"], res["seconds"] = st.tag(), time.perf_counter() - t0
         out["rows"][name] = res
         print(f"  {fs.split} {name}: near-field AUC {_f(res['all']['near_field']['auc'])} ({res['seconds']:.0f} s)",
               file=sys.stderr)
     default = next(iter(out["rows"].values()))
-    out["rows"]["kNN, oracle labels of the previous frame"] = evaluate(fs, ORACLE)
+    out["rows"]["kNN, oracle labels of the previous frame"] = oracle = evaluate(fs, ORACLE)
+    oracle["all"]["by_class"] = by_class(oracle["scored"])
     out["references"] = {"image row (no learning; lower = more traversable)": reference_row_baseline(default)}
     if bounds:
         from bench.ycor_bounds import bound_metrics
@@ -450,12 +462,11 @@ def comparison_table(cmp: dict) -> str:
 
 def by_class_table(cmp: dict) -> str:
     """The near field with grass, and grass and low vegetation, left out (:mod:`bench.ycor_by_class`)."""
-    from bench.ycor_by_class import LEFT_OUT, by_class
+    from bench.ycor_by_class import LEFT_OUT
 
     rows = []
     for name, r in cmp["rows"].items():
-        got = by_class(r["scored"])
-        r["all"]["by_class"] = got
+        got = r["all"]["by_class"]
         rows.append([name] + [c for scope in LEFT_OUT for c in (_f(got[scope]["auc"]), _f(got[scope]["tpr_at_8fpr"]))])
     return markdown_table(["learner"] + [f"{t} {scope}" for scope in LEFT_OUT for t in ("AUC", "TPR@8%FPR")], rows)
 
