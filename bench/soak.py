@@ -1,6 +1,6 @@
 """Soak benchmark: the simulated vehicle driven for a long time with faults injected throughout.
 
-    python -m bench.soak [--minutes 30] [--lap-s 120] [--sample-s 5] [--arenas 2] [--quick]
+    python -m bench.soak [--minutes 30] [--lap-s 120] [--sample-s 5] [--arenas 2] [--no-record] [--quick]
 
 One pipeline and one recorder live for the whole run, as on a vehicle; the simulated vehicle
 (real drivers on pseudo-terminals and the virtual CAN bus, its emulators, the sim thread) drives
@@ -8,8 +8,9 @@ lap after lap of the route, each lap with one of each fault (IMU stall, bumper u
 garbage: ``SimFaults.default_for``), and its drivers and emulators are opened and closed each lap
 (so a leaked file descriptor or thread shows up as a slope). A sampler thread records, every
 ``--sample-s`` seconds: the process's resident memory (``/proc/self/status`` VmRSS), open file
-descriptors (``/proc/self/fd``), live threads, the shared queue's depth and drops, and the
-frame-to-map latency of the frames processed since the previous sample.
+descriptors (``/proc/self/fd``), live threads, the shared queue's depth and drops, glibc's heap
+(in use and free, :func:`onboard.malloc_tuning.heap_stats`) and the frame-to-map latency of the
+frames processed since the previous sample.
 
 Reported (the warm-up, ``--warmup-min`` or the first lap if longer, while the 100 s memory and
 the caches fill, is left out of the fits): the slope of a least-squares line
@@ -17,8 +18,9 @@ through RSS (MB per hour), file descriptors and threads (per hour), the latency 
 hour of the per-sample medians), the queue depth's maximum, and per lap: frames, median latency
 and the near-field AUC of the 5 s memory. Markdown on stdout, ``bench/results/soak.json``. One
 torch thread. glibc's malloc arenas are capped at ``--arenas`` (2), as ``python -m onboard`` caps
-them (:mod:`onboard.malloc_arenas`); ``--arenas 0`` leaves glibc's own limit (8 per core). Targets
-(reported, never asserted): memory flat within noise.
+them (:mod:`onboard.malloc_tuning`); ``--arenas 0`` leaves glibc's own limit (8 per core).
+``--no-record`` runs without the recorder. Per lap, the storage of the torch tensors Python holds
+is summed too. Targets (reported, never asserted): memory flat within noise.
 """
 from __future__ import annotations
 
@@ -32,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from bench._common import markdown_table, single_thread, write_json
-from onboard.malloc_arenas import DEFAULT_ARENAS, limit_malloc_arenas
+from onboard.malloc_tuning import DEFAULT_ARENAS, heap_stats, limit_malloc_arenas
 
 
 def rss_mb() -> float:
@@ -44,6 +46,23 @@ def rss_mb() -> float:
 
 def open_fds() -> int:
     return len(os.listdir("/proc/self/fd"))
+
+
+def torch_live_mb() -> float:
+    """MB of the storages of the torch tensors Python holds (each storage once)."""
+    import gc
+    import warnings
+
+    import torch
+
+    seen: dict[int, int] = {}
+    with warnings.catch_warnings():  # isinstance on torch's deprecated module aliases warns
+        warnings.simplefilter("ignore")
+        for obj in gc.get_objects():
+            if isinstance(obj, torch.Tensor) and not obj.is_meta:
+                storage = obj.untyped_storage()
+                seen[storage.data_ptr()] = storage.nbytes()
+    return sum(seen.values()) / 2**20
 
 
 def slope_per_hour(t_s: np.ndarray, y: np.ndarray) -> float | None:
@@ -72,7 +91,10 @@ class Sampler:
     def sample(self) -> None:
         new = self.latencies[self._seen:]
         self._seen += len(new)
+        heap = heap_stats() or {}
         self.rows.append({"t_s": time.monotonic() - self._t0, "rss_mb": rss_mb(), "fds": open_fds(),
+                          "heap_in_use_mb": heap.get("in_use", float("nan")),
+                          "heap_free_mb": heap.get("free", float("nan")),
                           "threads": threading.active_count(), "queue": len(self.sink),
                           "drops": int(self.sink.stats.snapshot().get("drops", 0)),
                           "latency_ms": float(1e3 * np.median(new)) if new else float("nan")})
@@ -104,7 +126,7 @@ class LapOutputs:
                 self.metrics.append(out)
 
 
-def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float) -> dict:
+def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float, record: bool = True) -> dict:
     from drivers.base import MessageSink
     from onboard.config import Config
     from onboard.pipeline import Pipeline
@@ -121,7 +143,7 @@ def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float) -> dict:
     laps: list[dict] = []
     deadline = time.monotonic() + 60.0 * minutes
     with tempfile.TemporaryDirectory(prefix="inbc-soak-") as tmp:
-        recorder = Recorder(Path(tmp) / "soak.mcap", metadata={"mode": "soak"})
+        recorder = Recorder(Path(tmp) / "soak.mcap", metadata={"mode": "soak"}) if record else None
         sampler = Sampler(sink, latencies, sample_s).start()
         try:
             while time.monotonic() < deadline:
@@ -141,13 +163,15 @@ def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float) -> dict:
                 laps.append({"lap": len(laps), "frames": frames, "frames_dropped": runtime.stats.frames_dropped,
                              "latency_ms_median": float(1e3 * np.median(lap_lat)) if lap_lat else None,
                              "auc_5s_mean": float(np.mean(aucs)) if aucs else None,
-                             "faults": dict(vehicle.injected), "rss_mb": rss_mb(), "fds": open_fds()})
+                             "faults": dict(vehicle.injected), "rss_mb": rss_mb(), "fds": open_fds(),
+                             "torch_mb": torch_live_mb()})
                 print(f"lap {len(laps)}: {frames} frames, RSS {rss_mb():.0f} MB, fds {open_fds()}, "
                       f"{max(0.0, deadline - time.monotonic()) / 60:.1f} min left", flush=True)
         finally:
             sampler.stop()
-            recorder.close()
-        size_mb = (Path(tmp) / "soak.mcap").stat().st_size / 1e6
+            if recorder is not None:
+                recorder.close()
+        size_mb = (Path(tmp) / "soak.mcap").stat().st_size / 1e6 if record else 0.0
     return summarise(sampler.rows, laps, lap_s, size_mb, max(warmup_s, lap_s))
 
 
@@ -155,11 +179,18 @@ def summarise(rows: list[dict], laps: list[dict], lap_s: float, recording_mb: fl
     t = np.array([r["t_s"] for r in rows])
     after = t >= warmup_s
     fit = {key: slope_per_hour(t[after], np.array([r[key] for r in rows], dtype=float)[after])
-           for key in ("rss_mb", "fds", "threads", "latency_ms")}
+           for key in ("rss_mb", "heap_in_use_mb", "heap_free_mb", "fds", "threads", "latency_ms")}
     return {"samples": rows, "laps": laps, "lap_s": lap_s, "recording_mb": recording_mb, "warmup_s": warmup_s,
             "duration_min": float(t[-1] / 60) if len(t) else 0.0, "slopes_per_hour": fit,
             "queue_max": max((r["queue"] for r in rows), default=0),
             "rss_first_mb": rows[0]["rss_mb"] if rows else None, "rss_last_mb": rows[-1]["rss_mb"] if rows else None}
+
+
+def _first_last(result: dict, key: str) -> str:
+    rows = result["samples"]
+    if not rows or not np.isfinite(rows[0].get(key, np.nan)):
+        return "-"
+    return f"{rows[0][key]:.0f} -> {rows[-1][key]:.0f} MB"
 
 
 def report(result: dict) -> str:
@@ -170,6 +201,8 @@ def report(result: dict) -> str:
 
     rows = [["resident memory", f"{result['rss_first_mb']:.0f} -> {result['rss_last_mb']:.0f} MB",
              fmt(s["rss_mb"], "MB/h")],
+            ["heap in use (glibc)", _first_last(result, "heap_in_use_mb"), fmt(s.get("heap_in_use_mb"), "MB/h")],
+            ["heap free, held by the arenas", _first_last(result, "heap_free_mb"), fmt(s.get("heap_free_mb"), "MB/h")],
             ["open file descriptors", f"{result['samples'][0]['fds']} -> {result['samples'][-1]['fds']}",
              fmt(s["fds"], "/h")],
             ["threads", f"{result['samples'][0]['threads']} -> {result['samples'][-1]['threads']}",
@@ -192,6 +225,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lap-s", type=float, default=120.0, help="longest lap, seconds (default: the route)")
     ap.add_argument("--sample-s", type=float, default=5.0, help="sampling period, seconds")
     ap.add_argument("--warmup-min", type=float, default=5.0, help="left out of the slopes (default 5)")
+    ap.add_argument("--no-record", action="store_true", help="no recorder (its memory told from the pipeline's)")
+    ap.add_argument("--json", default=None, help="results name under bench/results (default soak, soak_quick)")
     ap.add_argument("--quick", action="store_true", help="4 minutes, 40 s laps, 1 min warm-up (a smoke run)")
     ap.add_argument("--arenas", type=int, default=DEFAULT_ARENAS,
                     help=f"glibc malloc arenas, as python -m onboard caps them (default {DEFAULT_ARENAS}; 0: glibc's own)")
@@ -200,10 +235,10 @@ def main(argv: list[str] | None = None) -> int:
         args.minutes, args.lap_s, args.sample_s, args.warmup_min = 4.0, 40.0, 2.0, 1.0
     single_thread()
     arenas = limit_malloc_arenas(args.arenas) if args.arenas > 0 else None
-    result = run(args.minutes, args.lap_s, args.sample_s, 60.0 * args.warmup_min)
-    result["malloc_arenas"] = arenas
+    result = run(args.minutes, args.lap_s, args.sample_s, 60.0 * args.warmup_min, not args.no_record)
+    result["malloc_arenas"], result["recorder"] = arenas, not args.no_record
     print(report(result))
-    path = write_json("soak" + ("_quick" if args.quick else ""), result)
+    path = write_json(args.json or "soak" + ("_quick" if args.quick else ""), result)
     print(f"\nwrote {path}")
     return 0
 

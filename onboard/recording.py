@@ -188,14 +188,18 @@ class Recorder:
 
     # -- inputs ---------------------------------------------------------------------------------
 
-    def write_input(self, msg: Any) -> Any:
-        """Record one pipeline input; returns the message as replay will read it back."""
+    def write_input(self, msg: Any, jpeg: bytes | None = None) -> Any:
+        """Record one pipeline input; returns the message as replay will read it back.
+
+        ``jpeg``: a camera frame's image already encoded by :func:`encode_jpeg` at this
+        recorder's ``jpeg_quality`` (the runtime's worker encodes it ahead): recorded as it is,
+        and the frame is returned undecoded (the caller holds the decoded image)."""
         if not isinstance(msg, (CameraFrame, FrameTruth, GnssFix, *PLAIN_TOPICS)):
             raise ValueError(f"cannot record a {type(msg).__name__}")
         msg = replace(msg, t_host=quantize_t(msg.t_host))
         t = msg.t_host
         if isinstance(msg, CameraFrame):
-            return self._write_camera(msg)
+            return self._write_camera(msg, jpeg)
         if isinstance(msg, FrameTruth):
             ok, png = cv2.imencode(".png", (np.asarray(msg.traversable, np.int16) + 1).astype(np.uint8))
             self._json("/truth", "inbc.FrameTruth", {
@@ -212,9 +216,9 @@ class Recorder:
                      name=msg.device)
         return msg
 
-    def _write_camera(self, msg: CameraFrame) -> CameraFrame:
+    def _write_camera(self, msg: CameraFrame, jpeg: bytes | None = None) -> CameraFrame:
         t = msg.t_host
-        data = encode_jpeg(msg.image, self.jpeg_quality)
+        data = encode_jpeg(msg.image, self.jpeg_quality) if jpeg is None else jpeg
         self._json("/camera/frame", "inbc.CameraFrameInfo", {"t_host": t, "t_device": msg.t_device,
                                                               "frame_index": msg.frame_id, "source": msg.source}, t)
         self.sinks.log("/camera", fch.CompressedImageChannel, fm.CompressedImage(
@@ -222,7 +226,7 @@ class Recorder:
         if self.camera is not None and t - self._last_calibration >= 1.0:
             self._last_calibration = t
             self._write_calibration(t)
-        return replace(msg, image=decode_jpeg(data))
+        return replace(msg, image=decode_jpeg(data)) if jpeg is None else msg
 
     def _write_calibration(self, t: float) -> None:
         c = self.camera

@@ -11,12 +11,13 @@ Camera frames that queue up while the pipeline is busy are dropped, all but the 
 are counted and are not recorded, so the recording holds exactly what the pipeline saw and a
 replay reproduces the run's outputs.
 
-Superpixels and features ahead (``presegment``, on by default): when a batch taken off the queue
-holds a frame, a worker thread segments it (OpenCV) and computes its superpixel features (Kornia on
-CPU tensors; both release the GIL in their kernels) while the pipeline thread works through the
-messages queued before it, so on two cores they mostly overlap the learning those messages cause.
-Both are pure functions of the image, and with a recorder the worker works on the JPEG round trip
-that the pipeline will be fed, so the outputs and the recording are those of a run without it.
+Superpixels and features ahead (``presegment``, on by default): a worker thread segments each
+kept frame (OpenCV) and computes its superpixel features (Kornia on CPU tensors; both release the
+GIL in their kernels) as soon as it is taken off the queue. When the pipeline thread reaches a
+frame, it first takes what arrived meanwhile, so the worker starts on the next frame while this
+one is classified and learned from: the two cores work on consecutive frames. Both are pure
+functions of the image, and with a recorder the worker works on the JPEG round trip that the
+pipeline will be fed, so the outputs and the recording are those of a run without it.
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ import dataclasses
 import queue
 import sys
 import time
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -40,7 +42,7 @@ from onboard.pipeline import FrameResult, Pipeline, SegmentedFrame
 from onboard.recording import Recorder, decode_jpeg, encode_jpeg, quantize_t
 from onboard.supervisor import Supervisor
 
-__all__ = ["Runtime", "RuntimeStats", "presegment", "process"]
+__all__ = ["Ahead", "Runtime", "RuntimeStats", "presegment", "process"]
 
 
 @dataclass
@@ -56,16 +58,17 @@ class RuntimeStats:
 
 
 def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: RunOutputs | None,
-            ahead: SegmentedFrame | None = None, stats: RuntimeStats | None = None) -> list[Any]:
+            ahead: Ahead | None = None, stats: RuntimeStats | None = None) -> list[Any]:
     """Record one input, feed it, hand its outputs on (shared by live runs and replay).
 
-    ``ahead``: :func:`presegment` of this camera frame; the frame is recorded as it came and
-    ``ahead`` is fed in its place (counted in ``stats``).
+    ``ahead``: :func:`presegment` of this camera frame; the frame is recorded as it came (from
+    the JPEG the worker encoded) and ``ahead``'s frame is fed in its place (counted in ``stats``).
     """
     if recorder is not None:
-        msg = recorder.write_input(msg)
+        recorded = recorder.write_input(msg, jpeg=ahead.jpeg if ahead is not None else None)
+        msg = recorded if ahead is None else msg
     if ahead is not None:
-        msg = ahead
+        msg = ahead.segmented
         if stats is not None:
             stats.frames_presegmented += 1
     outs = pipeline.feed(msg)
@@ -78,19 +81,29 @@ def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: Ru
     return outs
 
 
-def presegment(pipeline: Pipeline, frame: CameraFrame, recorder: Recorder | None) -> SegmentedFrame:
+@dataclass(frozen=True, slots=True, eq=False)
+class Ahead:
+    """What the worker computed for a frame: the frame as the pipeline is fed it, with its
+    superpixels and features, and (with a recorder) the JPEG the recorder writes."""
+
+    segmented: SegmentedFrame
+    jpeg: bytes | None = None
+
+
+def presegment(pipeline: Pipeline, frame: CameraFrame, recorder: Recorder | None) -> Ahead:
     """``frame`` as :func:`process` will feed it, with its superpixels and their features: the
     frame itself, or with a recorder its JPEG round trip (what replay reads back; the recorder
-    encodes the same way, so recording the original writes the same bytes)."""
+    writes these very bytes)."""
     pipeline.check_image(frame)  # a bad frame is left to the pipeline, which says what is wrong
+    jpeg = None
     if recorder is not None:
-        frame = dataclasses.replace(frame, t_host=quantize_t(frame.t_host),
-                                    image=decode_jpeg(encode_jpeg(frame.image, recorder.jpeg_quality)))
+        jpeg = encode_jpeg(frame.image, recorder.jpeg_quality)
+        frame = dataclasses.replace(frame, t_host=quantize_t(frame.t_host), image=decode_jpeg(jpeg))
     segments = pipeline.segment(frame.image)
-    return SegmentedFrame(frame, segments, pipeline.features(frame.image, segments))
+    return Ahead(SegmentedFrame(frame, segments, pipeline.features(frame.image, segments)), jpeg)
 
 
-def _result(job: Future) -> SegmentedFrame | None:
+def _result(job: Future) -> Ahead | None:
     try:
         return job.result()
     except Exception:  # noqa: BLE001 - a bad frame: the pipeline meets it again and says what is wrong
@@ -133,20 +146,25 @@ class Runtime:
     def stop(self) -> None:
         self._stop = True
 
-    def _select(self, batch: list[Any]) -> list[Any]:
-        """Drop every queued camera frame but the newest (and the truth of dropped frames)."""
-        frames = [i for i, m in enumerate(batch) if isinstance(m, CameraFrame)]
-        keep = []
-        for i, m in enumerate(batch):
-            if isinstance(m, CameraFrame) and i != frames[-1]:
-                self.stats.frames_dropped += 1
-                self._dropped_ids.add(m.frame_id)
-                continue
-            if isinstance(m, FrameTruth) and m.frame_id in self._dropped_ids:
-                self._dropped_ids.discard(m.frame_id)
-                continue
-            keep.append(m)
-        return keep
+    def _take(self, msgs: list[Any], pending: deque[Any], ahead: dict[int, Future],
+              workers: ThreadPoolExecutor | None) -> None:
+        """Queue ``msgs`` behind ``pending``, all camera frames but the newest dropped (with their
+        truth), and start the worker on that newest frame. ``pending`` holds no frame when this is
+        called: it is called when ``pending`` is empty, and as the frame it held is fed."""
+        frames = [m for m in msgs if isinstance(m, CameraFrame)]
+        for old in frames[:-1]:
+            self.stats.frames_dropped += 1
+            self._dropped_ids.add(old.frame_id)
+        pending.extend(m for m in msgs if (not isinstance(m, CameraFrame) or m is frames[-1])
+                       and not self._dropped_truth(m))
+        if workers is not None and frames:
+            ahead[id(frames[-1])] = workers.submit(presegment, self.pipeline, frames[-1], self.recorder)
+
+    def _dropped_truth(self, msg: Any) -> bool:
+        if isinstance(msg, FrameTruth) and msg.frame_id in self._dropped_ids:
+            self._dropped_ids.discard(msg.frame_id)
+            return True
+        return False
 
     def run(self, done: Callable[[], bool] = lambda: False, drain_s: float = 0.5) -> RuntimeStats:
         torch.set_num_threads(1)
@@ -162,29 +180,34 @@ class Runtime:
         last_report = self._t_start
         finishing_at: float | None = None
         sup = self.supervisor
-        while not self._stop:
-            if finishing_at is None and done():
-                finishing_at = self.clock() + drain_s  # let the last messages in flight arrive
-                if sup is not None:
-                    sup.monitor.ending = True  # devices going quiet now is the end, not a fault
-            if finishing_at is not None and self.clock() >= finishing_at and not len(self.sink):
-                break
-            try:
-                first = self.sink.get(timeout=0.05)
-            except queue.Empty:
-                if sup is not None and sup.tick(0, self.line):
-                    break
-                continue
-            batch = self._select([first, *self.sink.drain()])
-            frame = next((m for m in batch if isinstance(m, CameraFrame)), None)  # the one kept
-            ahead: Future | None = None
-            if workers is not None and frame is not None:
-                ahead = workers.submit(presegment, self.pipeline, frame, self.recorder)
-            for msg in batch:
+        pending: deque[Any] = deque()  # taken off the queue, not yet fed, in order
+        ahead: dict[int, Future] = {}  # id(frame) -> the worker's job on it
+        try:
+            while not self._stop:
+                if not pending:
+                    if finishing_at is None and done():
+                        finishing_at = self.clock() + drain_s  # let the last messages in flight arrive
+                        if sup is not None:
+                            sup.monitor.ending = True  # devices going quiet now is the end, not a fault
+                    if finishing_at is not None and self.clock() >= finishing_at and not len(self.sink):
+                        break
+                    try:
+                        first = self.sink.get(timeout=0.05)
+                    except queue.Empty:
+                        if sup is not None and sup.tick(0, self.line):
+                            break
+                        continue
+                    self._take([first, *self.sink.drain()], pending, ahead, workers)
+                msg = pending.popleft()
+                job = ahead.pop(id(msg), None)
+                if job is not None:
+                    # one frame ahead: what arrived meanwhile is queued now, and the worker starts on
+                    # its newest frame while this one is fed (both cores busy)
+                    self._take(self.sink.drain(), pending, ahead, workers)
                 self.stats.messages += 1
                 if sup is not None:
                     sup.on_message(msg)
-                pre = _result(ahead) if ahead is not None and msg is frame else None
+                pre = _result(job) if job is not None else None
                 outs = process(self.pipeline, msg, self.recorder, self.outputs, pre, self.stats)
                 if self.collect is not None:
                     self.collect.extend(outs)
@@ -194,12 +217,19 @@ class Runtime:
                     if isinstance(out, FrameResult):
                         self.stats.frames += 1
                         self.stats.latency_s.append(self.clock() - out.t)
-            now = self.clock()
-            if self.progress is not None and now - last_report >= self.progress_every_s:
-                last_report = now
-                self.report()
-            if sup is not None and sup.tick(len(self.sink), self.line):
-                break
+                if pending and not isinstance(msg, CameraFrame):
+                    continue  # a loop turn ends after each frame and when the queue is worked through
+                now = self.clock()
+                if self.progress is not None and now - last_report >= self.progress_every_s:
+                    last_report = now
+                    self.report()
+                if sup is not None and sup.tick(len(self.sink), self.line):
+                    break
+        finally:
+            # a stop: what was taken and not fed is not recorded either, as what is left queued
+            self.stats.frames_dropped += sum(isinstance(m, CameraFrame) for m in pending)
+            for job in ahead.values():
+                job.cancel()
         return self.stats
 
     def line(self) -> str:

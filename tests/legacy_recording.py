@@ -100,10 +100,11 @@ class LegacyRecorder:
 
     # -- inputs ---------------------------------------------------------------------------------
 
-    def write_input(self, msg: Any) -> Any:
-        """Record one pipeline input; returns the message as replay will read it back."""
+    def write_input(self, msg: Any, jpeg: bytes | None = None) -> Any:
+        """Record one pipeline input; returns the message as replay will read it back (``jpeg``:
+        the frame already encoded, as the runtime's worker hands it)."""
         if isinstance(msg, CameraFrame):
-            data = encode_jpeg(msg.image, self.jpeg_quality)
+            data = encode_jpeg(msg.image, self.jpeg_quality) if jpeg is None else jpeg
             self._add("/camera", "foxglove.CompressedImage", {
                 "timestamp": _stamp(msg.t_host), "frame_id": msg.source, "format": "jpeg",
                 "data": base64.b64encode(data).decode(), "t_host": msg.t_host, "frame_index": msg.frame_id,

@@ -128,7 +128,7 @@ def test_features_computed_ahead_are_the_pipelines_and_wrong_ones_are_refused(co
     scene, cut = batches
     frame = next(m for batch in cut for m in batch if isinstance(m, CameraFrame))
     pipe = Pipeline(config, scene.camera)
-    ahead = presegment(pipe, frame, None)
+    ahead = presegment(pipe, frame, None).segmented
     assert ahead.features is not None
     np.testing.assert_array_equal(ahead.features.hist, pipe.features(frame.image, ahead.segments).hist)
     plain, fed = Pipeline(config, scene.camera).feed(frame), pipe.feed(ahead)
@@ -137,3 +137,63 @@ def test_features_computed_ahead_are_the_pipelines_and_wrong_ones_are_refused(co
                            dataclasses.replace(ahead.features, hist=ahead.features.hist[:-1]))
     with pytest.raises(ValueError, match="CameraFrame 101: features must be"):
         pipe.feed(wrong)
+
+
+class ArrivalSink(BatchSink):
+    """Messages arriving in chunks: ``get`` starts the next chunk; ``drain`` hands the rest of the
+    current one, or when it is handed already, the next whole chunk (time has passed)."""
+
+    def drain(self) -> list:
+        if self._rest:
+            return super().drain()
+        return self._batches.pop(0) if self._batches else []
+
+
+def test_the_worker_segments_the_next_frame_while_this_one_is_fed(monkeypatch, config, batches):
+    """Pipelined: before a frame is fed, the worker has started on the frame that arrived
+    meanwhile (it would wait here forever if it had not); the outputs are those of a run
+    without the worker, and of the frames arriving together only the newest is kept."""
+    import threading
+
+    import onboard.runtime as runtime_module
+    scene, cut = batches
+    chunks = [list(b) for b in cut if any(isinstance(m, CameraFrame) for m in b)][:7]
+    frame_ids = [[m.frame_id for m in c if isinstance(m, CameraFrame)] for c in chunks]
+    kept = [ids[-1] for ids in frame_ids if ids]
+    started: list[int] = []
+    seen = threading.Condition()
+    real_presegment = runtime_module.presegment
+
+    def logged_presegment(pipeline, frame, recorder):
+        with seen:
+            started.append(frame.frame_id)
+            seen.notify_all()
+        return real_presegment(pipeline, frame, recorder)
+
+    def run(presegment: bool):
+        pipe = Pipeline(config, scene.camera)
+        real_feed = pipe.feed
+
+        def feed(msg):
+            if presegment and isinstance(msg, SegmentedFrame) and msg.frame.frame_id != kept[-1]:
+                following = kept[kept.index(msg.frame.frame_id) + 1]
+                with seen:
+                    assert seen.wait_for(lambda: following in started, timeout=30.0), \
+                        f"frame {msg.frame.frame_id} fed before the worker started on {following}"
+            return real_feed(msg)
+
+        pipe.feed = feed
+        outs: list = []
+        runtime = Runtime(pipe, ArrivalSink(chunks), progress=None, collect=outs, presegment=presegment)
+        runtime.run(done=lambda: True, drain_s=0.0)
+        return runtime, [o for o in outs if isinstance(o, FrameResult)]
+
+    monkeypatch.setattr(runtime_module, "presegment", logged_presegment)
+    ahead_rt, ahead = run(True)
+    plain_rt, plain = run(False)
+    assert started == kept and [r.frame_id for r in ahead] == [r.frame_id for r in plain] == kept
+    assert ahead_rt.stats.frames_dropped == plain_rt.stats.frames_dropped == sum(
+        len(ids) - 1 for ids in frame_ids) > 5
+    for x, y in zip(ahead, plain):
+        for learner in x.p:
+            np.testing.assert_array_equal(x.p[learner], y.p[learner])

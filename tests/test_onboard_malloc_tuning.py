@@ -1,7 +1,9 @@
-"""onboard.malloc_arenas: glibc's malloc arenas are capped in the onboard process.
+"""onboard.malloc_tuning: glibc's malloc arenas are capped in the onboard process, and the heap's
+statistics tell memory in use from free memory.
 
-Each probe runs in a fresh interpreter (the cap must be set before threads allocate), starts 8
-threads that allocate at once and counts the heaps that glibc's ``malloc_info`` reports."""
+Each arena probe runs in a fresh interpreter (the cap must be set before threads allocate), starts
+8 threads that allocate at once and counts the heaps that glibc's ``malloc_info`` reports. The
+statistics probe, in a fresh interpreter too, fills the heap and frees most of it."""
 from __future__ import annotations
 
 import os
@@ -13,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from onboard.malloc_arenas import limit_malloc_arenas
+from onboard.malloc_tuning import heap_stats, limit_malloc_arenas
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="malloc arenas are glibc's")
@@ -54,7 +56,7 @@ def test_without_the_cap_threads_take_more_arenas():
 
 
 def test_the_cap_holds_the_arenas():
-    assert heaps("from onboard.malloc_arenas import limit_malloc_arenas; assert limit_malloc_arenas(2) == 2") <= 2
+    assert heaps("from onboard.malloc_tuning import heap_stats, limit_malloc_arenas; assert limit_malloc_arenas(2) == 2") <= 2
 
 
 def test_the_onboard_entry_point_sets_the_cap():
@@ -70,3 +72,31 @@ def test_the_environment_wins(monkeypatch):
 def test_bad_cap_is_refused():
     with pytest.raises(ValueError, match="arenas must be >= 1"):
         limit_malloc_arenas(0)
+
+
+STATS_PROBE = r"""
+import ctypes, ctypes.util, json
+from onboard.malloc_tuning import heap_stats
+libc = ctypes.CDLL(ctypes.util.find_library("c"))
+libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
+libc.free.argtypes = [ctypes.c_void_p]
+before = heap_stats()
+blocks = [libc.malloc(4000) for _ in range(50000)]  # 200 MB of small blocks, on the heap
+full = heap_stats()
+for i, p in enumerate(blocks):
+    if i % 64:  # keep one block in 64: holes the heap cannot give back from its top
+        libc.free(p)
+print(json.dumps({"before": before, "full": full, "holes": heap_stats()}))
+"""
+
+
+def test_heap_stats_tell_memory_in_use_from_free_memory():
+    import json
+    out = subprocess.run([sys.executable, "-c", STATS_PROBE], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    r = json.loads(out)
+    assert set(r["full"]) == {"in_use", "free", "mmapped"}
+    assert r["full"]["in_use"] > r["before"]["in_use"] + 185  # MB: the 50,000 blocks of 4,000 bytes
+    # freed in the middle of the heap: no longer in use, held by the arenas as free memory
+    assert r["holes"]["in_use"] < r["full"]["in_use"] - 180
+    assert r["holes"]["free"] > r["full"]["free"] + 180
