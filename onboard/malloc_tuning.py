@@ -38,6 +38,8 @@ def _libc() -> ctypes.CDLL | None:
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
         libc.mallopt.argtypes, libc.mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+        if hasattr(libc, "mallinfo2"):  # glibc 2.33 and later
+            libc.mallinfo2.restype = _Mallinfo2
     except (OSError, AttributeError):  # not glibc
         return None
     return libc
@@ -64,6 +66,5 @@ def heap_stats() -> dict[str, float] | None:
     libc = _libc()
     if libc is None or not hasattr(libc, "mallinfo2"):
         return None
-    libc.mallinfo2.restype = _Mallinfo2
     info, mb = libc.mallinfo2(), float(1 << 20)
     return {"in_use": info.uordblks / mb, "free": info.fordblks / mb, "mmapped": info.hblkhd / mb}

@@ -64,13 +64,14 @@ def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: Ru
     ``ahead``: :func:`presegment` of this camera frame; the frame is recorded as it came (from
     the JPEG the worker encoded) and ``ahead``'s frame is fed in its place (counted in ``stats``).
     """
-    if recorder is not None:
-        recorded = recorder.write_input(msg, jpeg=ahead.jpeg if ahead is not None else None)
-        msg = recorded if ahead is None else msg
     if ahead is not None:
+        if recorder is not None:
+            recorder.write_input(msg, jpeg=ahead.jpeg)
         msg = ahead.segmented
         if stats is not None:
             stats.frames_presegmented += 1
+    elif recorder is not None:
+        msg = recorder.write_input(msg)
     outs = pipeline.feed(msg)
     if outputs is not None:
         outputs.add_input(msg)
