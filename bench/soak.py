@@ -20,7 +20,8 @@ and the near-field AUC of the 5 s memory. Markdown on stdout, ``bench/results/so
 torch thread. glibc's malloc arenas are capped at ``--arenas`` (2), as ``python -m onboard`` caps
 them (:mod:`onboard.malloc_tuning`); ``--arenas 0`` leaves glibc's own limit (8 per core).
 ``--no-record`` runs without the recorder. Per lap, the storage of the torch tensors Python holds
-is summed too. Targets (reported, never asserted): memory flat within noise.
+is summed too, and the heap's free memory is sorted by the size of its free chunks
+(:func:`onboard.malloc_tuning.heap_free_by_size`). Targets (reported, never asserted): memory flat within noise.
 """
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from bench._common import markdown_table, single_thread, write_json
-from onboard.malloc_tuning import DEFAULT_ARENAS, heap_stats, limit_malloc_arenas
+from onboard.malloc_tuning import DEFAULT_ARENAS, heap_free_by_size, heap_stats, limit_malloc_arenas
 
 
 def rss_mb() -> float:
@@ -164,7 +165,7 @@ def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float, record: 
                              "latency_ms_median": float(1e3 * np.median(lap_lat)) if lap_lat else None,
                              "auc_5s_mean": float(np.mean(aucs)) if aucs else None,
                              "faults": dict(vehicle.injected), "rss_mb": rss_mb(), "fds": open_fds(),
-                             "torch_mb": torch_live_mb()})
+                             "torch_mb": torch_live_mb(), "heap_free_by_size_mb": heap_free_by_size()})
                 print(f"lap {len(laps)}: {frames} frames, RSS {rss_mb():.0f} MB, fds {open_fds()}, "
                       f"{max(0.0, deadline - time.monotonic()) / 60:.1f} min left", flush=True)
         finally:

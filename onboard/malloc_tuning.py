@@ -8,11 +8,12 @@ the frame rate. This is what ``MALLOC_ARENA_MAX=2`` does from the environment; `
 from inside, before the threads start, so ``python -m onboard`` gets it without a wrapper.
 
 Statistics: ``mallinfo2`` tells the memory in use from the free memory the arenas hold, so a
-growing resident set can be told apart as allocations kept or as fragmentation (``bench.soak``
-samples it; docs/onboard.md, "Soak").
+growing resident set can be told apart as allocations kept or as fragmentation; ``malloc_info``
+sorts the free memory by the size of its free chunks (``bench.soak`` samples both;
+docs/onboard.md, "Soak").
 
-No maintained Python library exposes ``mallopt`` or ``mallinfo2``; ``ctypes`` calls glibc
-directly. Elsewhere (musl, macOS) both functions do nothing and say so.
+No maintained Python library exposes ``mallopt``, ``mallinfo2`` or ``malloc_info``; ``ctypes``
+calls glibc directly. Elsewhere (musl, macOS) both functions do nothing and say so.
 """
 from __future__ import annotations
 
@@ -20,11 +21,16 @@ import ctypes
 import ctypes.util
 import functools
 import os
+import xml.etree.ElementTree as ET
 
 M_ARENA_MAX = -8  # <malloc.h>
 DEFAULT_ARENAS = 2
 
-__all__ = ["DEFAULT_ARENAS", "heap_stats", "limit_malloc_arenas"]
+__all__ = ["DEFAULT_ARENAS", "FREE_CHUNK_CLASSES", "heap_free_by_size", "heap_stats", "limit_malloc_arenas"]
+
+#: ``heap_free_by_size`` classes: (name, smallest chunk in bytes, largest + 1)
+FREE_CHUNK_CLASSES = (("below 4 KB", 0, 4096), ("4-64 KB", 4096, 65536), ("64 KB-1 MB", 65536, 1 << 20),
+                      ("1 MB and more", 1 << 20, 1 << 62))
 
 
 class _Mallinfo2(ctypes.Structure):
@@ -40,6 +46,10 @@ def _libc() -> ctypes.CDLL | None:
         libc.mallopt.argtypes, libc.mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
         if hasattr(libc, "mallinfo2"):  # glibc 2.33 and later
             libc.mallinfo2.restype = _Mallinfo2
+        libc.open_memstream.restype = ctypes.c_void_p
+        libc.open_memstream.argtypes = (ctypes.POINTER(ctypes.c_char_p), ctypes.POINTER(ctypes.c_size_t))
+        libc.malloc_info.argtypes, libc.malloc_info.restype = (ctypes.c_int, ctypes.c_void_p), ctypes.c_int
+        libc.fclose.argtypes, libc.free.argtypes = (ctypes.c_void_p,), (ctypes.c_void_p,)
     except (OSError, AttributeError):  # not glibc
         return None
     return libc
@@ -68,3 +78,40 @@ def heap_stats() -> dict[str, float] | None:
         return None
     info, mb = libc.mallinfo2(), float(1 << 20)
     return {"in_use": info.uordblks / mb, "free": info.fordblks / mb, "mmapped": info.hblkhd / mb}
+
+
+def heap_free_by_size() -> dict[str, float] | None:
+    """The free memory of glibc's arenas in MB, by the size of its free chunks
+    (:data:`FREE_CHUNK_CLASSES`), plus ``"top and unsorted"``: each arena's top chunk (free memory
+    at the end of the heap, given back to the system once it passes the trim threshold) and the
+    chunks freed since the last sort. From ``malloc_info``'s XML, summed over the arenas; None
+    where the C library is not glibc.
+
+    Free memory in small chunks between chunks in use is fragmentation no trim gives back; free
+    memory in large chunks is memory a burst used and the heap keeps for the next one."""
+    libc = _libc()
+    if libc is None:
+        return None
+    buf, size = ctypes.c_char_p(), ctypes.c_size_t()
+    stream = libc.open_memstream(ctypes.byref(buf), ctypes.byref(size))
+    if not stream:
+        return None
+    try:
+        libc.malloc_info(0, stream)
+    finally:
+        libc.fclose(stream)  # flushes into buf
+    try:
+        root = ET.fromstring(ctypes.string_at(buf, size.value))
+    finally:
+        libc.free(ctypes.cast(buf, ctypes.c_void_p))
+    out = dict.fromkeys([name for name, _, _ in FREE_CHUNK_CLASSES] + ["top and unsorted"], 0.0)
+    mb = float(1 << 20)
+    for heap in root.iter("heap"):
+        binned = 0
+        for chunk in heap.iterfind("sizes/size"):
+            low, total = int(chunk.get("from")), int(chunk.get("total"))
+            binned += total
+            out[next(name for name, a, b in FREE_CHUNK_CLASSES if a <= low < b)] += total / mb
+        free = sum(int(t.get("size")) for t in heap.iterfind("total") if t.get("type") in ("fast", "rest"))
+        out["top and unsorted"] += max(free - binned, 0) / mb
+    return out

@@ -12,7 +12,7 @@ PNG sequence under ``overlay/`` when no MP4 encoder is available) is written fra
 from __future__ import annotations
 
 import json
-from collections import defaultdict
+from collections import defaultdict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,6 +28,10 @@ from onboard.pipeline import FrameResult
 from onboard.views import GridExtent, compose_view, grid_image
 
 __all__ = ["RunOutputs", "compose_view", "grid_image", "GridExtent"]
+
+
+#: pipeline times per frame a run keeps: 100,000 frames are 1.9 hours at 15 frames/s, 3 MB
+FRAME_TIMES_KEPT = 100_000
 
 
 @dataclass
@@ -48,7 +52,8 @@ class RunOutputs:
         self.fps = fps
         self.metrics: list[FrameMetrics] = []
         self.frames = 0
-        self.process_s: list[float] = []
+        # the pipeline's time of the latest FRAME_TIMES_KEPT frames (the summary's median and p95 are theirs)
+        self.process_s: deque[float] = deque(maxlen=FRAME_TIMES_KEPT)
         self.paused_frames = 0
         self._video: cv2.VideoWriter | None = None
         self._video_on = video

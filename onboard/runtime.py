@@ -42,7 +42,11 @@ from onboard.pipeline import FrameResult, Pipeline, SegmentedFrame
 from onboard.recording import Recorder, decode_jpeg, encode_jpeg, quantize_t
 from onboard.supervisor import Supervisor
 
-__all__ = ["Ahead", "Runtime", "RuntimeStats", "presegment", "process"]
+__all__ = ["LATENCIES_KEPT", "Ahead", "Runtime", "RuntimeStats", "presegment", "process"]
+
+#: frame-to-map latencies a run keeps (the latest; its summary's median is theirs): 100,000 frames
+#: are 1.9 hours at 15 frames/s and 3 MB, so a run of any length holds a bounded record
+LATENCIES_KEPT = 100_000
 
 
 @dataclass
@@ -51,10 +55,12 @@ class RuntimeStats:
     frames: int = 0
     frames_dropped: int = 0
     frames_presegmented: int = 0  # frames fed with the superpixels the worker computed ahead
-    latency_s: list[float] | None = None  # frame capture (t_host) -> its map, host clock
+    # frame capture (t_host) -> its map, host clock, of the latest LATENCIES_KEPT frames; a caller
+    # may pass its own container (anything with append)
+    latency_s: deque[float] | list[float] | None = None
 
     def __post_init__(self) -> None:
-        self.latency_s = [] if self.latency_s is None else self.latency_s
+        self.latency_s = deque(maxlen=LATENCIES_KEPT) if self.latency_s is None else self.latency_s
 
 
 def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: RunOutputs | None,

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from onboard.malloc_tuning import heap_stats, limit_malloc_arenas
+from onboard.malloc_tuning import FREE_CHUNK_CLASSES, heap_free_by_size, heap_stats, limit_malloc_arenas
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="malloc arenas are glibc's")
@@ -100,3 +100,37 @@ def test_heap_stats_tell_memory_in_use_from_free_memory():
     # freed in the middle of the heap: no longer in use, held by the arenas as free memory
     assert r["holes"]["in_use"] < r["full"]["in_use"] - 180
     assert r["holes"]["free"] > r["full"]["free"] + 180
+
+
+SIZES_PROBE = r"""
+import ctypes, ctypes.util, json
+from onboard.malloc_tuning import heap_free_by_size
+libc = ctypes.CDLL(ctypes.util.find_library("c"))
+libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
+libc.free.argtypes = [ctypes.c_void_p]
+libc.mallopt(-3, 1 << 22)  # M_MMAP_THRESHOLD: blocks below 4 MB from the heap
+before = heap_free_by_size()
+pairs = [(libc.malloc(200_000), libc.malloc(8192)) for _ in range(200)]  # an 8 KB block after each large one
+for big, small in pairs:
+    libc.free(big)  # 200 holes of 200 KB, each held apart from the next by a small block in use
+print(json.dumps({"before": before, "holes": heap_free_by_size()}))
+"""
+
+
+def test_heap_free_by_size_puts_the_holes_in_their_class():
+    import json
+    out = subprocess.run([sys.executable, "-c", SIZES_PROBE], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    r = json.loads(out)
+    assert list(r["holes"]) == [name for name, _, _ in FREE_CHUNK_CLASSES] + ["top and unsorted"]
+    grown = {k: r["holes"][k] - r["before"][k] for k in r["holes"]}
+    # 200 x 200 KB = 38 MB freed; the holes stay in chunks of 64 KB-1 MB (the last ones may join
+    # the top chunk and go back to the system)
+    assert grown["64 KB-1 MB"] > 30.0
+    assert abs(grown["below 4 KB"]) < 1.0 and abs(grown["4-64 KB"]) < 1.0  # (a few neighbours may coalesce)
+
+
+def test_heap_free_by_size_matches_the_free_total():
+    sizes, stats = heap_free_by_size(), heap_stats()
+    assert sizes is not None and stats is not None
+    assert abs(sum(sizes.values()) - stats["free"]) < 0.05 * stats["free"] + 1.0

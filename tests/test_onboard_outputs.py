@@ -81,3 +81,17 @@ def test_run_outputs_record_events_pause_reasons_and_pooled_curves(tmp_path):
     assert [c[4] for c in curves] == [300, 300, 600]  # superpixels pooled per curve
     files = out.plot()
     assert [p.name for p in files] == ["fig7_auc_memory_5s.png", "roc_curves.png"] and all(p.stat().st_size for p in files)
+
+
+def test_run_outputs_keep_the_latest_frame_times_only(tmp_path, monkeypatch):
+    import onboard.outputs as outputs_module
+
+    monkeypatch.setattr(outputs_module, "FRAME_TIMES_KEPT", 3)
+    out = RunOutputs(tmp_path, ["5s"], video=False, fps=4.0)
+    for i in range(6):
+        out.add(FrameResult(frame_id=i, t=10.0 + i, image=np.zeros((8, 8, 3), np.uint8),
+                            segments=np.zeros((8, 8), np.int32), p={"5s": np.zeros(1)}, grid=_grid(),
+                            process_s=0.01 * (i + 1)))
+    assert out.frames == 6
+    assert list(out.process_s) == [0.04, 0.05, 0.06]  # the latest three frames' times
+    assert out.summary()["frame_ms_median"] == 50.0

@@ -197,3 +197,20 @@ def test_the_worker_segments_the_next_frame_while_this_one_is_fed(monkeypatch, c
     for x, y in zip(ahead, plain):
         for learner in x.p:
             np.testing.assert_array_equal(x.p[learner], y.p[learner])
+
+
+def test_a_run_keeps_a_bounded_record_of_latencies(monkeypatch, config, batches):
+    import onboard.runtime as runtime_module
+
+    scene, cut = batches
+    def run(kept: int) -> Runtime:
+        monkeypatch.setattr(runtime_module, "LATENCIES_KEPT", kept)
+        runtime = Runtime(Pipeline(config, scene.camera), BatchSink(cut), progress=None, presegment=False,
+                          clock=lambda: 100.0)  # latency = 100 - the frame's time: one per frame
+        runtime.run(done=lambda: True, drain_s=0.0)
+        return runtime
+
+    everything, bounded = run(1000), run(3)
+    assert bounded.stats.frames == everything.stats.frames == len(everything.stats.latency_s) > 5
+    assert list(bounded.stats.latency_s) == list(everything.stats.latency_s)[-3:]  # the latest three
+    assert len(set(everything.stats.latency_s)) == len(everything.stats.latency_s)
