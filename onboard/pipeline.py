@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 import torch
 
 from drivers.messages import BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds
@@ -107,12 +108,13 @@ class PipelineStats:
 class SegmentedFrame:
     """A camera frame with its superpixels computed ahead (by :meth:`Pipeline.segment` on this
     very image, e.g. on a worker thread) and, optionally, their features (by
-    :meth:`Pipeline.features` on the same image and superpixels); fed like the frame, with the
-    same results."""
+    :meth:`Pipeline.features` on the same image and superpixels) and their adjacency (by
+    :meth:`Pipeline.adjacency`); fed like the frame, with the same results."""
 
     frame: CameraFrame
     segments: np.ndarray = field(repr=False)  # (H, W) int32
     features: SuperpixelFeatures | None = field(default=None, repr=False)
+    adjacency: sp.csr_matrix | None = field(default=None, repr=False)  # (S, S), with smoothing on
 
     @property
     def t_host(self) -> float:
@@ -226,7 +228,7 @@ class Pipeline:
         return [self._on_frame(frame, None)]
 
     def _on_segmented(self, message: SegmentedFrame) -> list[Any]:
-        return [self._on_frame(message.frame, message.segments, message.features)]
+        return [self._on_frame(message.frame, message.segments, message.features, message.adjacency)]
 
     def _on_truth(self, truth: FrameTruth) -> list[Any]:
         metrics = self.evaluator.score(truth)
@@ -293,8 +295,13 @@ class Pipeline:
             feats = with_position(feats, image.shape[0], self.position_bins)
         return feats
 
+    def adjacency(self, segments: np.ndarray, n: int) -> sp.csr_matrix | None:
+        """The ``(n, n)`` boundary lengths between the superpixels the map is smoothed over; None
+        when smoothing is off. A pure function of the superpixels, like :meth:`features`."""
+        return superpixel_adjacency(segments, n) if self.smoothing > 0 else None
+
     def _on_frame(self, frame: CameraFrame, segments: np.ndarray | None = None,
-                  feats: SuperpixelFeatures | None = None) -> FrameResult:
+                  feats: SuperpixelFeatures | None = None, adjacency: sp.csr_matrix | None = None) -> FrameResult:
         start = time.perf_counter()
         shape = self.check_image(frame)
         if frame.t_host < self._last_frame_t:
@@ -317,7 +324,11 @@ class Pipeline:
             learner.observe(t, near)  # what the pu classifier takes as unlabelled (after this frame is scored)
         probs = {lr.name: lr.predict_proba(hist) for lr in self.learners}
         if self.smoothing > 0:
-            adjacency = superpixel_adjacency(segments, len(hist))
+            if adjacency is None:
+                adjacency = self.adjacency(segments, len(hist))
+            elif adjacency.shape != (len(hist), len(hist)):
+                raise ValueError(f"CameraFrame {frame.frame_id}: adjacency must be ({len(hist)}, {len(hist)}), "
+                                 f"one row per superpixel; got {adjacency.shape}")
             probs = {name: smooth_probabilities(p, adjacency, self.smoothing) if np.isfinite(p).all() else p
                      for name, p in probs.items()}  # all NaN: the learner knows nothing yet
         if self.labeller.add_frame(frame.frame_id, t, segments, hist):

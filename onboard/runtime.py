@@ -12,8 +12,9 @@ are counted and are not recorded, so the recording holds exactly what the pipeli
 replay reproduces the run's outputs.
 
 Superpixels and features ahead (``presegment``, on by default): a worker thread segments each
-kept frame (OpenCV) and computes its superpixel features (Kornia on CPU tensors; both release the
-GIL in their kernels) as soon as it is taken off the queue. When the pipeline thread reaches a
+kept frame (OpenCV), computes its superpixel features (Kornia on CPU tensors; both release the
+GIL in their kernels) and the superpixels' adjacency the map is smoothed over, as soon as it is
+taken off the queue. When the pipeline thread reaches a
 frame, it first takes what arrived meanwhile, so the worker starts on the next frame while this
 one is classified and learned from: the two cores work on consecutive frames. Both are pure
 functions of the image, and with a recorder the worker works on the JPEG round trip that the
@@ -107,7 +108,8 @@ def presegment(pipeline: Pipeline, frame: CameraFrame, recorder: Recorder | None
         jpeg = encode_jpeg(frame.image, recorder.jpeg_quality)
         frame = dataclasses.replace(frame, t_host=quantize_t(frame.t_host), image=decode_jpeg(jpeg))
     segments = pipeline.segment(frame.image)
-    return Ahead(SegmentedFrame(frame, segments, pipeline.features(frame.image, segments)), jpeg)
+    features = pipeline.features(frame.image, segments)
+    return Ahead(SegmentedFrame(frame, segments, features, pipeline.adjacency(segments, len(features.hist))), jpeg)
 
 
 def _result(job: Future) -> Ahead | None:

@@ -137,6 +137,16 @@ def test_features_computed_ahead_are_the_pipelines_and_wrong_ones_are_refused(co
                            dataclasses.replace(ahead.features, hist=ahead.features.hist[:-1]))
     with pytest.raises(ValueError, match="CameraFrame 101: features must be"):
         pipe.feed(wrong)
+    # the adjacency the map is smoothed over, computed ahead too; one of another frame is refused
+    from perception.smoothing import superpixel_adjacency
+
+    n = len(ahead.features.hist)
+    assert ahead.adjacency is not None and ahead.adjacency.shape == (n, n)
+    assert (ahead.adjacency != superpixel_adjacency(ahead.segments, n)).nnz == 0
+    other = dataclasses.replace(ahead, frame=CameraFrame(t_host=frame.t_host + 2.0, image=frame.image, frame_id=102),
+                                adjacency=superpixel_adjacency(ahead.segments, n + 1))
+    with pytest.raises(ValueError, match="CameraFrame 102: adjacency must be"):
+        pipe.feed(other)
 
 
 class ArrivalSink(BatchSink):
