@@ -18,7 +18,9 @@ through RSS (MB per hour), file descriptors and threads (per hour), the latency 
 hour of the per-sample medians), the queue depth's maximum, and per lap: frames, median latency
 and the near-field AUC of the 5 s memory. Markdown on stdout, ``bench/results/soak.json``. One
 torch thread. glibc's malloc arenas are capped at ``--arenas`` (2), as ``python -m onboard`` caps
-them (:mod:`onboard.malloc_tuning`); ``--arenas 0`` leaves glibc's own limit (8 per core).
+them (:mod:`onboard.malloc_tuning`); ``--arenas 0`` leaves glibc's own limit (8 per core). Blocks
+of 1 MB and more are mapped on their own (``--mmap-threshold``, as ``python -m onboard`` fixes it;
+0 leaves glibc's own threshold, which rises as large blocks are freed).
 ``--no-record`` runs without the recorder. Per lap, the storage of the torch tensors Python holds
 is summed too, and the heap's free memory is sorted by the size of its free chunks
 (:func:`onboard.malloc_tuning.heap_free_by_size`). Targets (reported, never asserted): memory flat within noise.
@@ -35,7 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from bench._common import markdown_table, single_thread, write_json
-from onboard.malloc_tuning import DEFAULT_ARENAS, heap_free_by_size, heap_stats, limit_malloc_arenas
+from onboard.malloc_tuning import (DEFAULT_ARENAS, DEFAULT_MMAP_THRESHOLD, fix_mmap_threshold, heap_free_by_size,
+                                   heap_stats, limit_malloc_arenas)
 
 
 def rss_mb() -> float:
@@ -231,13 +234,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="4 minutes, 40 s laps, 1 min warm-up (a smoke run)")
     ap.add_argument("--arenas", type=int, default=DEFAULT_ARENAS,
                     help=f"glibc malloc arenas, as python -m onboard caps them (default {DEFAULT_ARENAS}; 0: glibc's own)")
+    ap.add_argument("--mmap-threshold", type=int, default=DEFAULT_MMAP_THRESHOLD,
+                    help=f"bytes: larger blocks mapped on their own, as python -m onboard fixes it "
+                         f"(default {DEFAULT_MMAP_THRESHOLD}; 0: glibc's own, which rises as large blocks are freed)")
     args = ap.parse_args(argv)
     if args.quick:
         args.minutes, args.lap_s, args.sample_s, args.warmup_min = 4.0, 40.0, 2.0, 1.0
     single_thread()
     arenas = limit_malloc_arenas(args.arenas) if args.arenas > 0 else None
+    threshold = fix_mmap_threshold(args.mmap_threshold) if args.mmap_threshold > 0 else None
     result = run(args.minutes, args.lap_s, args.sample_s, 60.0 * args.warmup_min, not args.no_record)
-    result["malloc_arenas"], result["recorder"] = arenas, not args.no_record
+    result["malloc_arenas"], result["mmap_threshold"], result["recorder"] = arenas, threshold, not args.no_record
     print(report(result))
     path = write_json(args.json or "soak" + ("_quick" if args.quick else ""), result)
     print(f"\nwrote {path}")

@@ -7,6 +7,10 @@ arena while the live Python objects stay flat. Two arenas keep that away at no m
 the frame rate. This is what ``MALLOC_ARENA_MAX=2`` does from the environment; ``mallopt`` sets it
 from inside, before the threads start, so ``python -m onboard`` gets it without a wrapper.
 
+Mapped blocks: glibc raises its threshold for mapping a block on its own as large blocks are
+freed, until the frames' large arrays all come from the heap and fragment it;
+:func:`fix_mmap_threshold` keeps it at 1 MB (``python -m onboard`` does).
+
 Statistics: ``mallinfo2`` tells the memory in use from the free memory the arenas hold, so a
 growing resident set can be told apart as allocations kept or as fragmentation; ``malloc_info``
 sorts the free memory by the size of its free chunks (``bench.soak`` samples both;
@@ -24,9 +28,13 @@ import os
 import xml.etree.ElementTree as ET
 
 M_ARENA_MAX = -8  # <malloc.h>
+M_MMAP_THRESHOLD = -3
 DEFAULT_ARENAS = 2
+#: blocks of this size and larger are mapped on their own and unmapped when freed (1 MB)
+DEFAULT_MMAP_THRESHOLD = 1 << 20
 
-__all__ = ["DEFAULT_ARENAS", "FREE_CHUNK_CLASSES", "heap_free_by_size", "heap_stats", "limit_malloc_arenas"]
+__all__ = ["DEFAULT_ARENAS", "DEFAULT_MMAP_THRESHOLD", "FREE_CHUNK_CLASSES", "fix_mmap_threshold", "heap_free_by_size",
+           "heap_stats", "limit_malloc_arenas"]
 
 #: ``heap_free_by_size`` classes: (name, smallest chunk in bytes, largest + 1)
 FREE_CHUNK_CLASSES = (("below 4 KB", 0, 4096), ("4-64 KB", 4096, 65536), ("64 KB-1 MB", 65536, 1 << 20),
@@ -67,6 +75,28 @@ def limit_malloc_arenas(arenas: int = DEFAULT_ARENAS) -> int | None:
     if libc is None:
         return None
     return arenas if libc.mallopt(M_ARENA_MAX, arenas) == 1 else None
+
+
+def fix_mmap_threshold(nbytes: int = DEFAULT_MMAP_THRESHOLD) -> int | None:
+    """Map blocks of ``nbytes`` and more on their own, for good; returns the threshold in force,
+    or None where the C library is not glibc. ``MALLOC_MMAP_THRESHOLD_`` in the environment wins
+    (glibc has read it at start-up) and is returned as it is.
+
+    glibc starts at 128 KB and raises the threshold to the size of each mapped block freed (up to
+    32 MB), so after the first large temporary array every block below that size comes from the
+    heap. The frames' superpixel maps (1.2 MB at 640x480) live for seconds in the labeller and
+    the metrics while the frames' temporaries come and go around them, and the heap keeps the
+    holes between them. Fixed at 1 MB, the soak's resident memory is 50-80 MB lower at the same
+    frame rate; it still grows (docs/onboard.md, "Soak")."""
+    if nbytes < 1:
+        raise ValueError(f"nbytes must be >= 1, got {nbytes}")
+    env = os.environ.get("MALLOC_MMAP_THRESHOLD_", "").strip()
+    if env.isdigit():
+        return int(env)
+    libc = _libc()
+    if libc is None:
+        return None
+    return nbytes if libc.mallopt(M_MMAP_THRESHOLD, nbytes) == 1 else None
 
 
 def heap_stats() -> dict[str, float] | None:

@@ -134,3 +134,48 @@ def test_heap_free_by_size_matches_the_free_total():
     sizes, stats = heap_free_by_size(), heap_stats()
     assert sizes is not None and stats is not None
     assert abs(sum(sizes.values()) - stats["free"]) < 0.05 * stats["free"] + 1.0
+
+
+THRESHOLD_PROBE = r"""
+import ctypes, ctypes.util, json
+{setup}
+from onboard.malloc_tuning import heap_stats
+libc = ctypes.CDLL(ctypes.util.find_library("c"))
+libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
+libc.free.argtypes = [ctypes.c_void_p]
+libc.free(libc.malloc(8 << 20))  # a large temporary: glibc's own threshold rises to 8 MB
+before = heap_stats()["mmapped"]
+block = libc.malloc(3 << 19)  # 1.5 MB, like a frame's superpixel map
+print(json.dumps({{"mapped_mb": heap_stats()["mmapped"] - before}}))
+"""
+
+
+def mapped_mb(setup: str) -> float:
+    import json
+    env = {k: v for k, v in os.environ.items() if k != "MALLOC_MMAP_THRESHOLD_"}
+    out = subprocess.run([sys.executable, "-c", THRESHOLD_PROBE.format(setup=setup)], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=120, check=True).stdout
+    return json.loads(out.strip().splitlines()[-1])["mapped_mb"]  # after what the probe's setup prints
+
+
+def test_without_a_fixed_threshold_a_large_temporary_sends_later_blocks_to_the_heap():
+    assert mapped_mb("") < 0.1  # the probe can tell: the 1.5 MB block came from the heap
+
+
+def test_the_fixed_threshold_maps_large_blocks_after_large_temporaries():
+    setup = "from onboard.malloc_tuning import fix_mmap_threshold; assert fix_mmap_threshold() == 1 << 20"
+    assert 1.4 < mapped_mb(setup) < 1.6
+
+
+def test_the_onboard_entry_point_fixes_the_threshold():
+    setup = ("from onboard.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass")
+    assert 1.4 < mapped_mb(setup) < 1.6
+
+
+def test_the_environment_threshold_wins(monkeypatch):
+    from onboard.malloc_tuning import fix_mmap_threshold
+
+    monkeypatch.setenv("MALLOC_MMAP_THRESHOLD_", "262144")
+    assert fix_mmap_threshold() == 262144
+    with pytest.raises(ValueError, match="nbytes must be >= 1"):
+        fix_mmap_threshold(0)
