@@ -1,6 +1,6 @@
 """Soak benchmark: the simulated vehicle driven for a long time with faults injected throughout.
 
-    python -m bench.soak [--minutes 30] [--lap-s 120] [--sample-s 5] [--arenas 2] [--no-record] [--quick]
+    python -m bench.soak [--minutes 30] [--lap-s 120] [--sample-s 5] [--arenas 2] [--mmap-threshold 1048576] [--no-record] [--quick]
 
 One pipeline and one recorder live for the whole run, as on a vehicle; the simulated vehicle
 (real drivers on pseudo-terminals and the virtual CAN bus, its emulators, the sim thread) drives
