@@ -17,7 +17,7 @@ sorts the free memory by the size of its free chunks (``bench.soak`` samples bot
 docs/onboard.md, "Soak").
 
 No maintained Python library exposes ``mallopt``, ``mallinfo2`` or ``malloc_info``; ``ctypes``
-calls glibc directly. Elsewhere (musl, macOS) both functions do nothing and say so.
+calls glibc directly. Elsewhere (musl, macOS) every function does nothing and returns None.
 """
 from __future__ import annotations
 

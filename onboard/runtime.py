@@ -16,7 +16,7 @@ kept frame (OpenCV), computes its superpixel features (Kornia on CPU tensors; bo
 GIL in their kernels) and the superpixels' adjacency the map is smoothed over, as soon as it is
 taken off the queue. When the pipeline thread reaches a
 frame, it first takes what arrived meanwhile, so the worker starts on the next frame while this
-one is classified and learned from: the two cores work on consecutive frames. Both are pure
+one is classified and learned from: the two cores work on consecutive frames. All three are pure
 functions of the image, and with a recorder the worker works on the JPEG round trip that the
 pipeline will be fed, so the outputs and the recording are those of a run without it.
 """

@@ -213,6 +213,7 @@ def test_a_run_keeps_a_bounded_record_of_latencies(monkeypatch, config, batches)
     import onboard.runtime as runtime_module
 
     scene, cut = batches
+
     def run(kept: int) -> Runtime:
         monkeypatch.setattr(runtime_module, "LATENCIES_KEPT", kept)
         runtime = Runtime(Pipeline(config, scene.camera), BatchSink(cut), progress=None, presegment=False,
