@@ -1,4 +1,4 @@
-"""glibc's malloc in a process that runs for hours: a cap on its arenas, and its statistics.
+"""glibc's malloc in a process that runs for hours: arenas capped, large blocks mapped, free pages trimmed, statistics.
 
 Arenas: glibc gives each thread that allocates under contention its own arena (up to 8 per core)
 and keeps the freed memory of every arena mapped. The onboard process starts driver threads (and
@@ -11,13 +11,18 @@ Mapped blocks: glibc raises its threshold for mapping a block on its own as larg
 freed, until the frames' large arrays all come from the heap and fragment it;
 :func:`fix_mmap_threshold` keeps it at 1 MB (``python -m onboard`` does).
 
+Free pages: even so the heap keeps the holes between the frames' long-lived arrays resident, and
+at full frame rate its size grows by steps with the memory in use flat; :func:`trim_heap`
+(``malloc_trim``) gives their pages back, and the runtime calls it every 10 s
+(:class:`HeapTrimmer`). With both, the soak's resident memory is flat (docs/onboard.md, "Soak").
+
 Statistics: ``mallinfo2`` tells the memory in use from the free memory the arenas hold, so a
 growing resident set can be told apart as allocations kept or as fragmentation; ``malloc_info``
 sorts the free memory by the size of its free chunks (``bench.soak`` samples both;
 docs/onboard.md, "Soak").
 
-No maintained Python library exposes ``mallopt``, ``mallinfo2`` or ``malloc_info``; ``ctypes``
-calls glibc directly. Elsewhere (musl, macOS) every function does nothing and returns None.
+No maintained Python library exposes ``mallopt``, ``malloc_trim``, ``mallinfo2`` or
+``malloc_info``; ``ctypes`` calls glibc directly. Elsewhere (musl, macOS) every function does nothing and returns None.
 """
 from __future__ import annotations
 
@@ -25,6 +30,7 @@ import ctypes
 import ctypes.util
 import functools
 import os
+import time
 import xml.etree.ElementTree as ET
 
 M_ARENA_MAX = -8  # <malloc.h>
@@ -33,8 +39,8 @@ DEFAULT_ARENAS = 2
 #: blocks of this size and larger are mapped on their own and unmapped when freed (1 MB)
 DEFAULT_MMAP_THRESHOLD = 1 << 20
 
-__all__ = ["DEFAULT_ARENAS", "DEFAULT_MMAP_THRESHOLD", "FREE_CHUNK_CLASSES", "fix_mmap_threshold", "heap_free_by_size",
-           "heap_stats", "limit_malloc_arenas"]
+__all__ = ["DEFAULT_ARENAS", "DEFAULT_MMAP_THRESHOLD", "FREE_CHUNK_CLASSES", "HeapTrimmer", "fix_mmap_threshold",
+           "heap_free_by_size", "heap_stats", "limit_malloc_arenas", "trim_heap"]
 
 #: ``heap_free_by_size`` classes: (name, smallest chunk in bytes, largest + 1)
 FREE_CHUNK_CLASSES = (("below 4 KB", 0, 4096), ("4-64 KB", 4096, 65536), ("64 KB-1 MB", 65536, 1 << 20),
@@ -58,6 +64,7 @@ def _libc() -> ctypes.CDLL | None:
         libc.open_memstream.argtypes = (ctypes.POINTER(ctypes.c_char_p), ctypes.POINTER(ctypes.c_size_t))
         libc.malloc_info.argtypes, libc.malloc_info.restype = (ctypes.c_int, ctypes.c_void_p), ctypes.c_int
         libc.fclose.argtypes, libc.free.argtypes = (ctypes.c_void_p,), (ctypes.c_void_p,)
+        libc.malloc_trim.argtypes, libc.malloc_trim.restype = (ctypes.c_size_t,), ctypes.c_int
     except (OSError, AttributeError):  # not glibc
         return None
     return libc
@@ -87,7 +94,8 @@ def fix_mmap_threshold(nbytes: int = DEFAULT_MMAP_THRESHOLD) -> int | None:
     heap. The frames' superpixel maps (1.2 MB at 640x480) live for seconds in the labeller and
     the metrics while the frames' temporaries come and go around them, and the heap keeps the
     holes between them. Fixed at 1 MB, the soak's resident memory is 50-80 MB lower at the same
-    frame rate; it still grows (docs/onboard.md, "Soak")."""
+    frame rate; it still grows until the heap is trimmed as well (:func:`trim_heap`;
+    docs/onboard.md, "Soak")."""
     if nbytes < 1:
         raise ValueError(f"nbytes must be >= 1, got {nbytes}")
     env = os.environ.get("MALLOC_MMAP_THRESHOLD_", "").strip()
@@ -145,3 +153,43 @@ def heap_free_by_size() -> dict[str, float] | None:
         free = sum(int(t.get("size")) for t in heap.iterfind("total") if t.get("type") in ("fast", "rest"))
         out["top and unsorted"] += max(free - binned, 0) / mb
     return out
+
+
+def trim_heap() -> bool | None:
+    """Give the free pages of every arena back to the system (glibc's ``malloc_trim(0)``): the
+    top of each heap and every whole page inside its free chunks (``madvise(MADV_DONTNEED)``; the
+    addresses stay the heap's, and a page reused later is faulted in again, zeroed). Returns
+    whether memory was released, or None where the C library is not glibc.
+
+    The heap keeps holes of 64 KB-1 MB between the frames' long-lived arrays and grows by steps
+    at full frame rate, with its memory in use flat; the holes' pages are what this releases."""
+    libc = _libc()
+    if libc is None:
+        return None
+    return bool(libc.malloc_trim(0))
+
+
+class HeapTrimmer:
+    """Calls :func:`trim_heap` at most every ``period_s`` seconds, from the loop that calls
+    :meth:`maybe_trim` (the runtime's, once per loop turn); ``period_s`` of 0 never trims.
+    ``trims`` counts the calls and ``trim_s`` sums their time."""
+
+    def __init__(self, period_s: float, clock=None) -> None:
+        if not period_s >= 0:
+            raise ValueError(f"period_s must be >= 0, got {period_s}")
+        self.period_s, self.clock = period_s, clock or time.monotonic
+        self._last = self.clock()
+        self.trims, self.trim_s = 0, 0.0
+
+    def maybe_trim(self) -> bool:
+        """Trim when ``period_s`` has passed since the last trim (or the start); returns whether it trimmed."""
+        if self.period_s <= 0:
+            return False
+        now = self.clock()
+        if now - self._last < self.period_s:
+            return False
+        trim_heap()
+        self._last = self.clock()
+        self.trims += 1
+        self.trim_s += self._last - now
+        return True

@@ -19,6 +19,11 @@ frame, it first takes what arrived meanwhile, so the worker starts on the next f
 one is classified and learned from: the two cores work on consecutive frames. All three are pure
 functions of the image, and with a recorder the worker works on the JPEG round trip that the
 pipeline will be fed, so the outputs and the recording are those of a run without it.
+
+The heap's free pages (``heap_trim_s``, every 10 s by default): glibc keeps the holes between the
+frames' long-lived arrays mapped and resident, so at full frame rate the resident memory grows
+by steps while the memory in use stays flat; the loop gives those pages back
+(:class:`~onboard.malloc_tuning.HeapTrimmer`, docs/onboard.md, "Soak").
 """
 from __future__ import annotations
 
@@ -37,17 +42,20 @@ import torch
 from drivers.base import MessageSink
 from drivers.messages import CameraFrame
 from onboard.health import fmt_eta
+from onboard.malloc_tuning import HeapTrimmer
 from onboard.outputs import RunOutputs
 from onboard.evaluation import FrameTruth
 from onboard.pipeline import FrameResult, Pipeline, SegmentedFrame
 from onboard.recording import Recorder, decode_jpeg, encode_jpeg, quantize_t
 from onboard.supervisor import Supervisor
 
-__all__ = ["LATENCIES_KEPT", "Ahead", "Runtime", "RuntimeStats", "presegment", "process"]
+__all__ = ["HEAP_TRIM_S", "LATENCIES_KEPT", "Ahead", "Runtime", "RuntimeStats", "presegment", "process"]
 
 #: frame-to-map latencies a run keeps (the latest; its summary's median is theirs): 100,000 frames
 #: are 1.9 hours at 15 frames/s and 3 MB, so a run of any length holds a bounded record
 LATENCIES_KEPT = 100_000
+#: seconds between two trims of the heap's free pages (``Runtime(heap_trim_s=...)``; 0: never)
+HEAP_TRIM_S = 10.0
 
 
 @dataclass
@@ -131,7 +139,8 @@ class Runtime:
     ``supervisor`` (:class:`~onboard.supervisor.Supervisor`): sees every message and output and
     is ticked once per loop turn (device events, health, checkpoints, the watchdog); the loop
     ends when it says so (a stop signal, a required device silent). ``duration_s``: the run's
-    expected length, for the progress line's ETA.
+    expected length, for the progress line's ETA. ``heap_trim_s``: seconds between two trims of
+    the heap's free pages, once per loop turn (:data:`HEAP_TRIM_S`; 0: never); ``heap`` counts them.
     """
 
     def __init__(self, pipeline: Pipeline, sink: MessageSink, *, recorder: Recorder | None = None,
@@ -139,7 +148,7 @@ class Runtime:
                  progress: TextIO | None = STDERR, progress_every_s: float = 2.0,
                  collect: list | None = None,
                  presegment: bool = True, supervisor: Supervisor | None = None,
-                 duration_s: float | None = None) -> None:
+                 duration_s: float | None = None, heap_trim_s: float = HEAP_TRIM_S) -> None:
         self.pipeline, self.sink, self.recorder, self.outputs = pipeline, sink, recorder, outputs
         self.presegment = presegment
         self.clock = clock
@@ -149,6 +158,7 @@ class Runtime:
         self.duration_s = duration_s
         self.collect = collect  # when given, every pipeline output is appended to it
         self.stats = RuntimeStats()
+        self.heap = HeapTrimmer(heap_trim_s, clock)
         self._stop = False
         self._dropped_ids: set[int] = set()
 
@@ -232,6 +242,7 @@ class Runtime:
                 if self.progress is not None and now - last_report >= self.progress_every_s:
                     last_report = now
                     self.report()
+                self.heap.maybe_trim()
                 if sup is not None and sup.tick(len(self.sink), self.line):
                     break
         finally:

@@ -179,3 +179,54 @@ def test_the_environment_threshold_wins(monkeypatch):
     assert fix_mmap_threshold() == 262144
     with pytest.raises(ValueError, match="nbytes must be >= 1"):
         fix_mmap_threshold(0)
+
+
+TRIM_PROBE = r"""
+import ctypes, ctypes.util, json
+from onboard.malloc_tuning import heap_stats, trim_heap
+def rss_mb():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+libc = ctypes.CDLL(ctypes.util.find_library("c"))
+libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
+libc.free.argtypes = [ctypes.c_void_p]
+libc.mallopt(-3, 1 << 22)  # M_MMAP_THRESHOLD: blocks below 4 MB from the heap
+pairs = [(libc.malloc(200_000), libc.malloc(8192)) for _ in range(200)]
+for big, _ in pairs:
+    ctypes.memset(big, 1, 200_000)  # resident
+for big, _ in pairs:
+    libc.free(big)  # 38 MB of holes between small blocks in use: no trim of the top reaches them
+held, heap = rss_mb(), heap_stats()
+released = trim_heap()
+print(json.dumps({"held": held, "trimmed": rss_mb(), "released": released, "heap": heap, "after": heap_stats()}))
+"""
+
+
+def test_trim_heap_gives_back_the_pages_of_the_holes():
+    import json
+    out = subprocess.run([sys.executable, "-c", TRIM_PROBE], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    r = json.loads(out)
+    assert r["released"] is True
+    assert r["trimmed"] < r["held"] - 30.0  # MB: the holes' pages are no longer resident
+    assert abs(r["after"]["in_use"] - r["heap"]["in_use"]) < 1.0  # nothing in use was touched
+
+
+def test_heap_trimmer_trims_once_per_period(monkeypatch):
+    import onboard.malloc_tuning as mt
+
+    calls: list[float] = []
+    now = [100.0]
+    monkeypatch.setattr(mt, "trim_heap", lambda: calls.append(now[0]) or True)
+    trimmer = mt.HeapTrimmer(10.0, clock=lambda: now[0])
+    for t in (100.0, 105.0, 109.9, 110.0, 115.0, 120.5, 121.0):
+        now[0] = t
+        trimmer.maybe_trim()
+    assert calls == [110.0, 120.5]  # 10 s after the start, then 10 s after the last trim
+    assert trimmer.trims == 2
+    never = mt.HeapTrimmer(0.0, clock=lambda: now[0])
+    now[0] = 1e6
+    assert never.maybe_trim() is False and never.trims == 0
+    with pytest.raises(ValueError, match="period_s must be >= 0"):
+        mt.HeapTrimmer(-1.0)

@@ -225,3 +225,19 @@ def test_a_run_keeps_a_bounded_record_of_latencies(monkeypatch, config, batches)
     assert bounded.stats.frames == everything.stats.frames == len(everything.stats.latency_s) > 5
     assert list(bounded.stats.latency_s) == list(everything.stats.latency_s)[-3:]  # the latest three
     assert len(set(everything.stats.latency_s)) == len(everything.stats.latency_s)
+
+
+@pytest.mark.parametrize("period_s, trims", [(1e-9, True), (0.0, False)])
+def test_the_runtime_trims_the_heap_each_period(config, batches, monkeypatch, period_s, trims):
+    """The loop gives the heap's free pages back once per loop turn when the period has passed,
+    and never with a period of 0."""
+    import onboard.malloc_tuning as mt
+
+    calls: list[int] = []
+    monkeypatch.setattr(mt, "trim_heap", lambda: calls.append(1) or True)
+    scene, cut = batches
+    runtime = Runtime(Pipeline(config, scene.camera), BatchSink(cut), progress=None, presegment=False,
+                      heap_trim_s=period_s)
+    runtime.run(done=lambda: True, drain_s=0.0)
+    assert runtime.stats.frames > 0
+    assert (len(calls) > 0) is trims and runtime.heap.trims == len(calls)
