@@ -25,6 +25,14 @@ def single_thread() -> None:
 
 
 
+def rss_mb() -> float:
+    """The process's resident memory in MB (``/proc/self/status`` VmRSS); NaN off Linux."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")  # pragma: no cover - not Linux
+
+
 def write_json(name: str, payload: dict) -> Path:
     """Write ``bench/results/<name>.json`` atomically, with the machine it was measured on."""
     RESULTS.mkdir(parents=True, exist_ok=True)

@@ -31,18 +31,10 @@ from __future__ import annotations
 import argparse
 import os
 import time
-from pathlib import Path
 
 import numpy as np
 
-from bench._common import SHARED_DATA, markdown_table, single_thread, write_json
-
-
-def rss_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")  # pragma: no cover - not Linux
+from bench._common import SHARED_DATA, markdown_table, rss_mb, single_thread, write_json
 
 
 #: ``--baseline``: the perception without horizon samples, the image-row block or the smoothing of

@@ -40,17 +40,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bench._common import markdown_table, single_thread, write_json
+from bench._common import markdown_table, rss_mb, single_thread, write_json
 from onboard.malloc_tuning import (DEFAULT_ARENAS, DEFAULT_MMAP_THRESHOLD, fix_mmap_threshold, heap_free_by_size,
                                    heap_stats, limit_malloc_arenas)
 from onboard.runtime import HEAP_TRIM_S
-
-
-def rss_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")  # pragma: no cover - not Linux
 
 
 def open_fds() -> int:

@@ -22,7 +22,8 @@ sorts the free memory by the size of its free chunks (``bench.soak`` samples bot
 docs/onboard.md, "Soak").
 
 No maintained Python library exposes ``mallopt``, ``malloc_trim``, ``mallinfo2`` or
-``malloc_info``; ``ctypes`` calls glibc directly. Elsewhere (musl, macOS) every function does nothing and returns None.
+``malloc_info``; ``ctypes`` calls glibc directly. Elsewhere (musl, macOS) every function does
+nothing and returns None, and a :class:`HeapTrimmer` keeps its schedule without effect.
 """
 from __future__ import annotations
 
@@ -32,6 +33,7 @@ import functools
 import os
 import time
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 
 M_ARENA_MAX = -8  # <malloc.h>
 M_MMAP_THRESHOLD = -3
@@ -174,7 +176,7 @@ class HeapTrimmer:
     :meth:`maybe_trim` (the runtime's, once per loop turn); ``period_s`` of 0 never trims.
     ``trims`` counts the calls and ``trim_s`` sums their time."""
 
-    def __init__(self, period_s: float, clock=None) -> None:
+    def __init__(self, period_s: float, clock: Callable[[], float] | None = None) -> None:
         if not period_s >= 0:
             raise ValueError(f"period_s must be >= 0, got {period_s}")
         self.period_s, self.clock = period_s, clock or time.monotonic
