@@ -24,7 +24,9 @@
    the second half (MB per minute of drive), and the held samples.
 
 Targets of the issue (reported, never asserted): 30 Hz goal, 10 Hz floor, memory flat.
-Prints markdown tables and writes ``bench/results/loop.json``. One torch thread.
+Prints markdown tables and writes ``bench/results/loop.json``. One torch thread; glibc's malloc
+set up as ``python -m onboard`` sets it (2 arenas, :mod:`onboard.malloc_tuning`);
+``--mmap-threshold`` fixes glibc's threshold for mapping blocks on their own.
 """
 from __future__ import annotations
 
@@ -35,6 +37,7 @@ import time
 import numpy as np
 
 from bench._common import SHARED_DATA, markdown_table, rss_mb, single_thread, write_json
+from onboard.malloc_tuning import fix_mmap_threshold, limit_malloc_arenas
 
 
 #: ``--baseline``: the perception without horizon samples, the image-row block or the smoothing of
@@ -148,10 +151,16 @@ def main(argv: list[str] | None = None) -> int:
                          "no image-row block, no smoothing), interleaved, for a side-by-side cost")
     ap.add_argument("--pu", action="store_true",
                     help="also run each live row with learner.classifier = 'pu' (inbc.PULogistic), interleaved")
+    ap.add_argument("--mmap-threshold", type=int, default=0,
+                    help="bytes: blocks of this size and more mapped on their own (default 0: glibc's own "
+                         "threshold, as python -m onboard leaves it)")
     args = ap.parse_args(argv)
     if args.quick:
         args.live_s, args.fps, args.long_s = 20.0, [30.0], 120.0
     single_thread()
+    limit_malloc_arenas()  # as python -m onboard, before the drivers' threads
+    if args.mmap_threshold > 0:
+        fix_mmap_threshold(args.mmap_threshold)
     variants = [("default", None)] + ([("baseline", BASELINE_PERCEPTION)] if args.baseline else [])
     variants += [("pu classifier", {"learner": {"classifier": "pu"}})] if args.pu else []
     rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception), perception=name)

@@ -1,6 +1,6 @@
 """Soak benchmark: the simulated vehicle driven for a long time with faults injected throughout.
 
-    python -m bench.soak [--minutes 30] [--lap-s 120] [--sample-s 5] [--arenas 2] [--mmap-threshold 1048576] [--heap-trim-s 10] [--abba] [--no-record] [--quick]
+    python -m bench.soak [--minutes 30] [--lap-s 120] [--sample-s 5] [--arenas 2] [--mmap-threshold 0] [--heap-trim-s 10] [--abba] [--no-record] [--quick]
 
 One pipeline and one recorder live for the whole run, as on a vehicle; the simulated vehicle
 (real drivers on pseudo-terminals and the virtual CAN bus, its emulators, the sim thread) drives
@@ -19,9 +19,9 @@ through RSS (MB per hour, with a 95 % interval from a block bootstrap, and RSS m
 hour of the per-sample medians), the queue depth's maximum, and per lap: frames, median latency
 and the near-field AUC of the 5 s memory. Markdown on stdout, ``bench/results/soak.json``. One
 torch thread. glibc's malloc arenas are capped at ``--arenas`` (2), as ``python -m onboard`` caps
-them (:mod:`onboard.malloc_tuning`); ``--arenas 0`` leaves glibc's own limit (8 per core). Blocks
-of 1 MB and more are mapped on their own (``--mmap-threshold``, as ``python -m onboard`` fixes it;
-0 leaves glibc's own threshold, which rises as large blocks are freed). The runtime gives the
+them (:mod:`onboard.malloc_tuning`); ``--arenas 0`` leaves glibc's own limit (8 per core).
+glibc's threshold for mapping a block on its own is its own, which rises as large blocks are
+freed, as in ``python -m onboard``; ``--mmap-threshold`` fixes it (e.g. 1048576). The runtime gives the
 heap's free pages back every ``--heap-trim-s`` seconds, as ``python -m onboard``'s does (0: never);
 ``--abba`` alternates laps trimmed and not (after a warm-up lap, in the order ABBA) and reports
 the frames per lap of each, the trims' cost in frame rate.
@@ -300,9 +300,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="4 minutes, 40 s laps, 1 min warm-up (a smoke run)")
     ap.add_argument("--arenas", type=int, default=DEFAULT_ARENAS,
                     help=f"glibc malloc arenas, as python -m onboard caps them (default {DEFAULT_ARENAS}; 0: glibc's own)")
-    ap.add_argument("--mmap-threshold", type=int, default=DEFAULT_MMAP_THRESHOLD,
-                    help=f"bytes: larger blocks mapped on their own, as python -m onboard fixes it "
-                         f"(default {DEFAULT_MMAP_THRESHOLD}; 0: glibc's own, which rises as large blocks are freed)")
+    ap.add_argument("--mmap-threshold", type=int, default=0,
+                    help=f"bytes: blocks of this size and more mapped on their own, e.g. {DEFAULT_MMAP_THRESHOLD} "
+                         f"(default 0: glibc's own, which rises as large blocks are freed, as python -m onboard leaves it)")
     ap.add_argument("--heap-trim-s", type=float, default=HEAP_TRIM_S,
                     help=f"seconds between two trims of the heap's free pages, as python -m onboard's runtime "
                          f"(default {HEAP_TRIM_S:g}; 0: never)")

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from onboard.config import Config, load_config
-from onboard.malloc_tuning import fix_mmap_threshold, limit_malloc_arenas
+from onboard.malloc_tuning import limit_malloc_arenas
 from onboard.service import EXIT_DEVICE_MISSING, EXIT_TRUNCATED, EXIT_USAGE, StopSignals
 from onboard.session import LiveDevices, log, model_path, run_live
 
@@ -261,7 +261,6 @@ def main(argv: list[str] | None = None) -> int:
     5 a required device opened but never delivered (4 and 5: ``run``, not with
     ``--allow-missing``); 130 / 143 (128 + the signal) finished early by SIGINT / SIGTERM."""
     limit_malloc_arenas()  # before any driver thread starts (onboard.malloc_tuning)
-    fix_mmap_threshold()  # before the frames' large arrays (onboard.malloc_tuning)
     args = _parser().parse_args(argv)
     if args.command is None:  # the embedded default
         args = _parser().parse_args(["sim", *(argv or [])])

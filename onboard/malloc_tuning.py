@@ -7,14 +7,16 @@ arena while the live Python objects stay flat. Two arenas keep that away at no m
 the frame rate. This is what ``MALLOC_ARENA_MAX=2`` does from the environment; ``mallopt`` sets it
 from inside, before the threads start, so ``python -m onboard`` gets it without a wrapper.
 
-Mapped blocks: glibc raises its threshold for mapping a block on its own as large blocks are
-freed, until the frames' large arrays all come from the heap and fragment it;
-:func:`fix_mmap_threshold` keeps it at 1 MB (``python -m onboard`` does).
+Free pages: glibc raises its threshold for mapping a block on its own as large blocks are freed,
+so the frames' large arrays come from the heap, and the heap keeps the holes between the
+long-lived ones resident; at full frame rate its size grows by steps with the memory in use
+flat. :func:`trim_heap` (``malloc_trim``) gives their pages back, and the runtime calls it every
+10 s (:class:`HeapTrimmer`): the soak's resident memory is flat (docs/onboard.md, "Soak").
 
-Free pages: even so the heap keeps the holes between the frames' long-lived arrays resident, and
-at full frame rate its size grows by steps with the memory in use flat; :func:`trim_heap`
-(``malloc_trim``) gives their pages back, and the runtime calls it every 10 s
-(:class:`HeapTrimmer`). With both, the soak's resident memory is flat (docs/onboard.md, "Soak").
+Mapped blocks: :func:`fix_mmap_threshold` keeps the threshold fixed (``bench.soak`` and
+``bench.loop`` ``--mmap-threshold``). ``python -m onboard`` leaves glibc's own: fixed at 1 MB,
+every frame's temporaries of 1 MB and more are mapped and faulted in afresh, and the loop
+processes a third fewer frames at 30 Hz offered (``bench.loop``).
 
 Statistics: ``mallinfo2`` tells the memory in use from the free memory the arenas hold, so a
 growing resident set can be told apart as allocations kept or as fragmentation; ``malloc_info``
@@ -95,9 +97,9 @@ def fix_mmap_threshold(nbytes: int = DEFAULT_MMAP_THRESHOLD) -> int | None:
     32 MB), so after the first large temporary array every block below that size comes from the
     heap. The frames' superpixel maps (1.2 MB at 640x480) live for seconds in the labeller and
     the metrics while the frames' temporaries come and go around them, and the heap keeps the
-    holes between them. Fixed at 1 MB, the soak's resident memory is 50-80 MB lower at the same
-    frame rate; it still grows until the heap is trimmed as well (:func:`trim_heap`;
-    docs/onboard.md, "Soak")."""
+    holes between them. Fixed at 1 MB, the soak's resident memory is 50-80 MB lower, but the
+    loop at 30 Hz offered processes a third fewer frames, and it still grows until the heap is
+    trimmed (:func:`trim_heap`); ``python -m onboard`` does not fix it (docs/onboard.md, "Soak")."""
     if nbytes < 1:
         raise ValueError(f"nbytes must be >= 1, got {nbytes}")
     env = os.environ.get("MALLOC_MMAP_THRESHOLD_", "").strip()

@@ -167,9 +167,11 @@ def test_the_fixed_threshold_maps_large_blocks_after_large_temporaries():
     assert 1.4 < mapped_mb(setup) < 1.6
 
 
-def test_the_onboard_entry_point_fixes_the_threshold():
+def test_the_onboard_entry_point_leaves_glibcs_threshold():
+    """Fixed at 1 MB the loop loses a third of its frames (docs/onboard.md, "Soak"); the entry
+    point leaves glibc's threshold to rise, and the runtime trims the heap instead."""
     setup = ("from onboard.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass")
-    assert 1.4 < mapped_mb(setup) < 1.6
+    assert mapped_mb(setup) < 0.1
 
 
 def test_the_environment_threshold_wins(monkeypatch):
