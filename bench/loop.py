@@ -1,6 +1,7 @@
 """Whole-loop benchmark of the onboard executable: sustained frame rate, frame-to-map latency, memory.
 
-    python -m bench.loop [--live-s 30] [--fps 30 10] [--camera live prerendered] [--long-s 300] [--quick] [--baseline] [--pu]
+    python -m bench.loop [--live-s 30] [--fps 30 10] [--camera live prerendered] [--long-s 300] [--quick]
+                         [--baseline] [--pu] [--variant "learner.memories_s=[5.0]"] [--rounds 3]
 
 1. **Live** (``--live-s`` seconds, real time): the simulated vehicle with every driver active
    (encoder ECU on the virtual bus at 50 Hz, VectorNav IMU at 100 Hz, GNSS at 5 Hz and bumper on
@@ -9,7 +10,9 @@
    processed per second, drops, latency from frame capture (``t_host``) to its traversability
    map (median, p95), the pipeline thread's time per frame (``FrameResult.process_s``: with the
    runtime's ``presegment`` worker on, the default, the superpixels were computed ahead on the
-   worker thread and are not in it; ``--no-presegment`` puts them back) and the load average.
+   worker thread and are not in it; ``--no-presegment`` puts them back), the CPU each group of
+   threads used per second of the drive (``/proc/self/task/*/stat``, sampled every 0.5 s: the
+   pipeline thread, the worker, the simulator's threads, the drivers') and the load average.
    One row per camera source, side by side in the same run:
 
    - ``live``: the simulator renders each frame in the process when it is due (what
@@ -23,6 +26,10 @@
    memory is sampled every 10 s of sim time; reported: first, last, the slope of a line fitted to
    the second half (MB per minute of drive), and the held samples.
 
+``--baseline``, ``--pu`` and each ``--variant`` (``section.key=value`` overrides, as
+``bench.drive_ab`` takes them) add rows with another perception; ``--rounds`` repeats every row,
+interleaved, and prints the medians over the rounds.
+
 Targets of the issue (reported, never asserted): 30 Hz goal, 10 Hz floor, memory flat.
 Prints markdown tables and writes ``bench/results/loop.json``. One torch thread; glibc's malloc
 set up as ``python -m onboard`` sets it (2 arenas, :mod:`onboard.malloc_tuning`);
@@ -32,17 +39,78 @@ from __future__ import annotations
 
 import argparse
 import os
+import threading
 import time
 
 import numpy as np
 
 from bench._common import SHARED_DATA, markdown_table, rss_mb, single_thread, write_json
 from onboard.malloc_tuning import fix_mmap_threshold, limit_malloc_arenas
+from onboard.variants import check_variant, parse_variant
 
 
 #: ``--baseline``: the perception without horizon samples, the image-row block or the smoothing of
 #: the map, as section -> key overrides of the configuration
 BASELINE_PERCEPTION = {"footprint": {"horizon_samples": 0}, "perception": {"position_bins": 0, "smoothing": 0.0}}
+
+
+#: thread name prefix -> the group its CPU is reported in (the rest: "other")
+THREAD_GROUPS = (("MainThread", "pipeline"), ("presegment", "worker"), ("sim-", "simulator"), ("emu-", "simulator"),
+                 ("driver-", "drivers"), ("Notifier", "drivers"))
+_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+
+
+def _thread_cpu_s() -> dict[int, float]:
+    """CPU seconds (user + system) of each live thread of this process, by native thread id."""
+    out = {}
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{tid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:  # the thread ended meanwhile
+            continue
+        out[int(tid)] = (int(fields[11]) + int(fields[12])) * _TICK_S
+    return out
+
+
+class ThreadCpu:
+    """CPU per group of threads (:data:`THREAD_GROUPS`) between :meth:`start` and :meth:`stop`,
+    sampled every ``every_s`` so that threads that end before the stop are counted up to their
+    last sample."""
+
+    def __init__(self, every_s: float = 0.5) -> None:
+        self.every_s = every_s
+        self._base: dict[int, float] = {}
+        self._last: dict[int, float] = {}
+        self._names: dict[int, str] = {}
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="bench-thread-cpu", daemon=True)
+
+    def _sample(self) -> None:
+        self._names.update({t.native_id: t.name for t in threading.enumerate()})
+        self._last.update(_thread_cpu_s())
+
+    def _loop(self) -> None:
+        while not self._done.wait(self.every_s):
+            self._sample()
+
+    def start(self) -> None:
+        self._base = _thread_cpu_s()
+        self._last = dict(self._base)
+        self._thread.start()
+
+    def stop(self) -> dict[str, float]:
+        self._done.set()
+        self._thread.join()
+        self._sample()
+        groups: dict[str, float] = {}
+        for tid, cpu in self._last.items():
+            name = self._names.get(tid, "")
+            if name == "bench-thread-cpu":
+                continue
+            group = next((g for prefix, g in THREAD_GROUPS if name.startswith(prefix)), "other")
+            groups[group] = groups.get(group, 0.0) + cpu - self._base.get(tid, 0.0)
+        return groups
 
 
 def live(seconds: float, fps: float, camera_source: str = "live", presegment: bool = True,
@@ -67,11 +135,14 @@ def live(seconds: float, fps: float, camera_source: str = "live", presegment: bo
         prerender_s = time.perf_counter() - start
     runtime = Runtime(pipe, sink, progress=None, collect=outs, presegment=presegment)
     load_before = os.getloadavg()[0]
+    cpu = ThreadCpu()
+    cpu.start()
     with vehicle:
         t0 = time.monotonic()
         runtime.run(done=vehicle.done.is_set)
         wall = time.monotonic() - t0
         drivers = {n: d.stats.snapshot()["messages"] for n, d in vehicle.drivers.items()}
+    cpu_s = cpu.stop()
     frames = [o for o in outs if isinstance(o, FrameResult)]
     lat = np.asarray(runtime.stats.latency_s) * 1e3
     proc = np.asarray([f.process_s for f in frames]) * 1e3
@@ -86,6 +157,7 @@ def live(seconds: float, fps: float, camera_source: str = "live", presegment: bo
         "latency_ms_p95": float(np.percentile(lat, 95)) if lat.size else None,
         "pipeline_ms_median": float(np.median(proc)) if proc.size else None,
         "driver_messages_per_s": {n: round(c / wall, 1) for n, c in drivers.items()},
+        "cpu_per_s": {g: round(c / wall, 3) for g, c in sorted(cpu_s.items())},
     }
 
 
@@ -151,6 +223,9 @@ def main(argv: list[str] | None = None) -> int:
                          "no image-row block, no smoothing), interleaved, for a side-by-side cost")
     ap.add_argument("--pu", action="store_true",
                     help="also run each live row with learner.classifier = 'pu' (inbc.PULogistic), interleaved")
+    ap.add_argument("--variant", action="append", default=[], metavar="OVERRIDES",
+                    help='another perception, interleaved: "section.key=value, ..." (e.g. "learner.memories_s=[5.0]")')
+    ap.add_argument("--rounds", type=int, default=1, help="every row this many times, interleaved; medians printed")
     ap.add_argument("--mmap-threshold", type=int, default=0,
                     help="bytes: blocks of this size and more mapped on their own (default 0: glibc's own "
                          "threshold, as python -m onboard leaves it)")
@@ -163,16 +238,40 @@ def main(argv: list[str] | None = None) -> int:
         fix_mmap_threshold(args.mmap_threshold)
     variants = [("default", None)] + ([("baseline", BASELINE_PERCEPTION)] if args.baseline else [])
     variants += [("pu classifier", {"learner": {"classifier": "pu"}})] if args.pu else []
-    rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception), perception=name)
-            for f in args.fps for source in args.camera for name, perception in variants]
+    for text in args.variant:
+        try:
+            overrides = parse_variant(text)
+            check_variant(overrides, "--variant")
+        except ValueError as exc:
+            ap.error(str(exc))
+        variants.append((text, overrides))
+    if args.rounds < 1:
+        ap.error("--rounds must be at least 1")
+    rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception), perception=name, round=r + 1)
+            for r in range(args.rounds) for f in args.fps for source in args.camera for name, perception in variants]
     results = {"live": rows, "long": long_drive(args.long_s) if args.long_s > 0 else None}
     print("## Live loop, all drivers active, 640x480 (one torch thread)\n")
     print(markdown_table(
-        ["camera", "perception", "camera Hz", "offered fps", "processed fps", "dropped", "latency median ms",
-         "latency p95 ms", "pipeline ms/frame", "load avg (1 min)"],
-        [[r["camera_source"], r["perception"], r["camera_fps"], r["offered_fps"], r["processed_fps"], r["frames_dropped"],
-          _ms(r["latency_ms_median"]), _ms(r["latency_ms_p95"]), _ms(r["pipeline_ms_median"]),
+        ["round", "camera", "perception", "camera Hz", "offered fps", "processed fps", "dropped", "latency median ms",
+         "latency p95 ms", "pipeline ms/frame", "CPU per s: pipeline / worker / sim / drivers / other",
+         "load avg (1 min)"],
+        [[r["round"], r["camera_source"], r["perception"], r["camera_fps"], r["offered_fps"], r["processed_fps"],
+          r["frames_dropped"], _ms(r["latency_ms_median"]), _ms(r["latency_ms_p95"]), _ms(r["pipeline_ms_median"]),
+          " / ".join(f"{r['cpu_per_s'].get(g, 0.0):.2f}" for g in ("pipeline", "worker", "simulator", "drivers", "other")),
           " -> ".join(f"{v:.2f}" for v in r["load_avg_1min"])] for r in results["live"]]))
+    if args.rounds > 1:
+        keys = list(dict.fromkeys((r["camera_source"], r["perception"], r["camera_fps"]) for r in rows))
+        by_key = {k: [r for r in rows if (r["camera_source"], r["perception"], r["camera_fps"]) == k] for k in keys}
+        results["medians"] = [{"camera_source": k[0], "perception": k[1], "camera_fps": k[2],
+                               "processed_fps_median": float(np.median([r["processed_fps"] for r in rs])),
+                               "pipeline_ms_median": float(np.median([r["pipeline_ms_median"] for r in rs])),
+                               "processed_fps_rounds": [r["processed_fps"] for r in rs]} for k, rs in by_key.items()]
+        print(f"\n## Medians over {args.rounds} rounds\n")
+        print(markdown_table(["camera", "perception", "camera Hz", "processed fps (median)", "rounds",
+                              "pipeline ms/frame (median)"],
+                             [[m["camera_source"], m["perception"], m["camera_fps"], f"{m['processed_fps_median']:.1f}",
+                               ", ".join(f"{v:.1f}" for v in m["processed_fps_rounds"]),
+                               f"{m['pipeline_ms_median']:.1f}"] for m in results["medians"]]))
     write_json("loop", results)
     if results["long"] is None:
         return 0

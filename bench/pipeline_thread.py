@@ -1,6 +1,6 @@
 """The pipeline thread's CPU per frame, with the worker's part done ahead as the runtime does it.
 
-    python -m bench.pipeline_thread [--seconds 40] [--fps 10] [--rounds 3]
+    python -m bench.pipeline_thread [--seconds 40] [--fps 10] [--rounds 3] [--variant "learner.knn_refit_s=0" ...]
 
 ``bench.loop`` measures the whole loop in real time, and its rate moves with whatever else the
 shared machine runs. This measures the part that limits it: the work left on the pipeline thread
@@ -14,6 +14,8 @@ interleaved, ``--rounds`` times each; medians reported:
 - ``worker ahead``: what the runtime feeds (``SegmentedFrame`` with features and adjacency).
 - ``adjacency on the pipeline thread``: the same frames without the adjacency, which the pipeline
   then computes itself.
+- each ``--variant`` (``section.key=value`` overrides, as ``bench.drive_ab`` takes them): the
+  worker-ahead frames fed to a pipeline with that configuration.
 
 The per-frame figure includes the sensor messages between frames (learning, the estimator, the
 footprint), as on the vehicle. Markdown on stdout, ``bench/results/pipeline_thread.json``. One
@@ -29,6 +31,7 @@ import time
 import numpy as np
 
 from bench._common import markdown_table, single_thread, write_json
+from onboard.variants import check_variant, parse_variant
 
 VARIANTS = ("worker ahead", "adjacency on the pipeline thread")
 WARMUP_S = 10.0
@@ -49,9 +52,11 @@ def drive_messages(seconds: float, fps: float):
     return cfg, scene, msgs
 
 
-def cpu_ms_per_frame(cfg, scene, msgs: list, variant: str) -> tuple[float, int]:
+def cpu_ms_per_frame(cfg, scene, msgs: list, variant: str, overrides: dict | None = None) -> tuple[float, int]:
     from onboard.pipeline import FrameResult, Pipeline, SegmentedFrame
 
+    if overrides:
+        cfg = cfg.replace(**overrides)
     if variant == "adjacency on the pipeline thread":
         msgs = [dataclasses.replace(m, adjacency=None) if isinstance(m, SegmentedFrame) else m for m in msgs]
     pipe = Pipeline(cfg, scene.camera)
@@ -69,19 +74,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=40.0, help="drive length, s (the first 10 s are warm-up)")
     ap.add_argument("--fps", type=float, default=10.0, help="camera rate of the drive (default 10)")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--variant", action="append", default=[], metavar="OVERRIDES",
+                    help='another configuration, worker ahead: "section.key=value, ..."')
     args = ap.parse_args(argv)
     if args.seconds <= WARMUP_S + 1:
         ap.error(f"--seconds must exceed the {WARMUP_S:g} s warm-up")
+    variants: dict[str, tuple[str, dict | None]] = {v: (v, None) for v in VARIANTS}
+    for text in args.variant:
+        try:
+            overrides = parse_variant(text)
+            check_variant(overrides, "--variant")
+        except ValueError as exc:
+            ap.error(str(exc))
+        variants[text] = ("worker ahead", overrides)
     single_thread()
     cfg, scene, msgs = drive_messages(args.seconds, args.fps)
-    runs: dict[str, list[float]] = {v: [] for v in VARIANTS}
+    runs: dict[str, list[float]] = {v: [] for v in variants}
     frames = 0
     for r in range(args.rounds):
-        for v in VARIANTS:
-            ms, frames = cpu_ms_per_frame(cfg, scene, msgs, v)
+        for v, (feed, overrides) in variants.items():
+            ms, frames = cpu_ms_per_frame(cfg, scene, msgs, feed, overrides)
             runs[v].append(ms)
             print(f"round {r + 1}: {v}: {ms:.1f} ms/frame", flush=True)
-    rows = [[v, f"{np.median(runs[v]):.1f}", ", ".join(f"{x:.1f}" for x in runs[v])] for v in VARIANTS]
+    rows = [[v, f"{np.median(runs[v]):.1f}", ", ".join(f"{x:.1f}" for x in runs[v])] for v in variants]
     print(f"\nPipeline thread, CPU ms per frame ({frames} frames at {args.fps:g} Hz after a {WARMUP_S:g} s warm-up, "
           f"load average {os.getloadavg()[0]:.1f})")
     print(markdown_table(["variant", "median", "rounds"], rows))

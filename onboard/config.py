@@ -148,6 +148,9 @@ class LearnerSection:
     pu_refit_s: float = field(default=0.5, metadata={
         "range": (0.0, 60.0), "unit": "s",
         "doc": "pu: refit at most this often, in message time (0: whenever the labelled samples change)"})
+    knn_refit_s: float = field(default=0.25, metadata={
+        "range": (0.0, 60.0), "unit": "s",
+        "doc": "knn: rebuilt at most this often, in message time (0: whenever the held samples change)"})
     unlabelled_max_distance_m: float = field(default=12.0, metadata={
         "range": (0.0, 1000.0), "unit": "m", "doc": "pu: unlabelled = superpixels below the row of ground this far (0: all)"})
     fleet_prior: str = field(default="", metadata={

@@ -1,7 +1,8 @@
 """One memory horizon of the onboard loop: INBC on projected features, a memory window keyed by
-INBC point ids, and a classifier rebuilt on the held samples when they change: the Bhattacharyya
-kNN (``classifier="knn"``) or ``inbc.PULogistic`` (``"pu"``), which also learns from the
-unlabelled near-field superpixels of the frames within the memory (:meth:`Learner.observe`)."""
+INBC point ids, and a classifier rebuilt on the held samples when they change, at most once per
+refit period of message time: the Bhattacharyya kNN (``classifier="knn"``, ``knn_refit_s``) or
+``inbc.PULogistic`` (``"pu"``, ``pu_refit_s``), which also learns from the unlabelled near-field
+superpixels of the frames within the memory (:meth:`Learner.observe`)."""
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
@@ -14,7 +15,11 @@ from perception.memory import LabelledSample, MemoryWindow
 if TYPE_CHECKING:
     from onboard.fleet_prior import FleetPrior
 
-__all__ = ["Learner", "select_references"]
+__all__ = ["REFIT_SLACK_S", "Learner", "select_references"]
+
+#: frames on a 10 ms capture clock are a period apart only to rounding (0.25 s at 4 Hz may be
+#: 0.2499999...): a refit period is taken as met this close to it
+REFIT_SLACK_S = 1e-3
 
 
 def select_references(feats: np.ndarray, labels: np.ndarray, keys: np.ndarray, capped: bool,
@@ -40,10 +45,11 @@ class Learner:
                  blocks: dict[str, slice], seed: int = 0, representation: str = "mean",
                  max_references: int = 1500, covariance_type: str = "auto", consolidate: float = 1.0,
                  classifier: str = "knn", pu_c: float = 0.1, unlabelled_weight: float = 0.5,
-                 pu_refit_s: float = 0.0) -> None:
+                 pu_refit_s: float = 0.0, knn_refit_s: float = 0.0) -> None:
         self.classifier_kind, self.pu_c, self.unlabelled_weight = classifier, pu_c, unlabelled_weight
-        # pu: refit at most every pu_refit_s of message time (deterministic: the clock is the stream's)
-        self.pu_refit_s, self._now, self._fitted_at = pu_refit_s, -np.inf, -np.inf
+        # refit at most every pu_refit_s / knn_refit_s of message time (deterministic: the clock is
+        # the stream's)
+        self.pu_refit_s, self.knn_refit_s, self._now, self._fitted_at = pu_refit_s, knn_refit_s, -np.inf, -np.inf
         self._unlabelled: list[tuple[float, np.ndarray]] = []  # (t, near-field histograms) per frame (pu)
         self.representation = representation
         self.max_references = max_references
@@ -94,18 +100,26 @@ class Learner:
                 self._clf, self._fitted_at = self._fit_pu(), self._now
             elif len(self.memory):
                 feats, labels, keys = self._references()
+                self._fitted_at = self._now
                 self._clf = BhattacharyyaKNN.from_inbc(
                     self.model, feats, labels, ids=keys, k=self.k,
                     representation=self.representation, weights="distance", prior_weight=self.prior_weight,
                     blocks=self.blocks)
         return self._clf
 
+    def refit(self) -> None:
+        """Make the classifier again at its next use, whatever the refit period (as a model loaded
+        from these samples makes it)."""
+        self._stale, self._clf = True, None
+
     def _refit_due(self) -> bool:
-        """kNN: always (rebuilt whenever stale). pu: when it has no classifier to keep, its memory
-        emptied, or ``pu_refit_s`` has passed since the last fit."""
-        if self.classifier_kind != "pu" or self.pu_refit_s <= 0 or self._clf is None or not len(self.memory):
+        """When a stale classifier is made again: when there is none to keep, the memory emptied,
+        or the refit period (``knn_refit_s`` / ``pu_refit_s``; 0: at once) has passed since the
+        last fit, to within :data:`REFIT_SLACK_S`."""
+        period = self.pu_refit_s if self.classifier_kind == "pu" else self.knn_refit_s
+        if period <= 0 or self._clf is None or not len(self.memory):
             return True
-        return self._now - self._fitted_at >= self.pu_refit_s
+        return self._now - self._fitted_at >= period - REFIT_SLACK_S
 
     def _unlabelled_rows(self, n_features: int) -> np.ndarray:
         """At most ``max_references`` of the observed near-field superpixels, evenly spaced over

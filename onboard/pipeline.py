@@ -145,7 +145,7 @@ class Pipeline:
                                  representation=lc.representation, max_references=lc.max_references,
                                  covariance_type=lc.covariance_type, consolidate=lc.consolidate,
                                  classifier=lc.classifier, pu_c=lc.pu_c, unlabelled_weight=lc.unlabelled_weight,
-                                 pu_refit_s=lc.pu_refit_s)
+                                 pu_refit_s=lc.pu_refit_s, knn_refit_s=lc.knn_refit_s)
                          for i, m in enumerate(lc.memories_s)]
         self.projector = FeatureProjector(lc.n_components)
         self._warmup_left = lc.warmup_frames

@@ -162,6 +162,38 @@ def test_a_learner_rebuilds_its_classifier_only_when_its_samples_changed():
     assert len(learner.memory) == 0 and learner.classifier() is None
 
 
+def test_a_knn_learner_is_rebuilt_at_most_once_per_refit_period_of_message_time():
+    from perception.memory import LabelledSample
+
+    rng = np.random.default_rng(1)
+    learner = Learner("10s", 10.0, alpha=1.0, k=3, prior_weight=1.0, blocks={"a": slice(0, 6), "b": slice(6, 10)},
+                      representation="members", knn_refit_s=0.25)
+
+    def learn(t: float, n: int = 8) -> None:
+        h = rng.random((n, 10))
+        h[:, :6] /= h[:, :6].sum(1, keepdims=True)
+        h[:, 6:] /= h[:, 6:].sum(1, keepdims=True)
+        learner.expire(t)
+        learner.learn([LabelledSample(f, int(i % 3 != 0), t, 0) for i, f in enumerate(h)], rng.normal(size=(n, 2)))
+
+    learn(0.0)
+    first = learner.classifier()  # none to keep: built at once
+    learn(0.1)
+    assert learner.classifier() is first and len(first.references_) == 8  # stale, kept within 0.25 s
+    learn(0.2499999)  # a 4 Hz frame a period later, to rounding: rebuilt, on every sample held
+    second = learner.classifier()
+    assert second is not first and len(second.references_) == 24
+    learner.expire(0.3)
+    assert learner.classifier() is second  # nothing new
+    learn(0.35)
+    assert learner.classifier() is second  # stale, within the period
+    learner.refit()  # at once, whatever the period
+    third = learner.classifier()
+    assert third is not second and len(third.references_) == 32
+    learner.expire(100.0)  # the memory emptied: no classifier at once, whatever the period
+    assert len(learner.memory) == 0 and learner.classifier() is None
+
+
 def test_superpixel_truth_majority_and_sky():
     seg = np.array([[0, 0, 1, 1], [0, 0, 1, 1], [2, 2, 2, 2]])
     trav = np.array([[1, 1, -1, -1], [1, 0, -1, 0], [0, 0, 1, 0]], dtype=np.int8)
@@ -206,6 +238,7 @@ def test_model_saved_and_loaded_classifies_the_same(t3_drive, scene, config, tmp
     weight = config.perception.smoothing
     assert weight > 0  # the default this test is about: the map is the kNN's p smoothed over the graph
     for lr in pipe.learners:
+        lr.refit()  # on the samples it holds now, as the loaded model is (not one fitted up to knn_refit_s ago)
         raw = lr.predict_proba(hist)
         expected = smooth_probabilities(raw, superpixel_adjacency(seg, len(hist)), weight)
         np.testing.assert_allclose(out.p[lr.name], expected)

@@ -1,0 +1,35 @@
+"""bench.loop's per-thread CPU accounting and its command line."""
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from bench import loop
+
+
+def _spin(seconds: float) -> None:
+    end = time.process_time() + seconds  # process time: the spinning thread's own share counts
+    x = 0
+    while time.process_time() < end:
+        x += 1
+
+
+def test_thread_cpu_counts_each_group_including_threads_that_ended():
+    cpu = loop.ThreadCpu(every_s=0.05)
+    cpu.start()
+    worker = threading.Thread(target=_spin, args=(0.4,), name="presegment_0")
+    worker.start()
+    worker.join()  # ended before the stop: counted up to its last sample
+    time.sleep(0.2)
+    groups = cpu.stop()
+    assert groups.get("worker", 0.0) >= 0.2
+    assert groups.get("simulator", 0.0) == 0.0 and groups.get("drivers", 0.0) == 0.0
+    assert groups.get("pipeline", 0.0) < 0.2  # the main thread slept and joined
+
+
+def test_a_bad_variant_is_named_on_the_command_line(capsys):
+    with pytest.raises(SystemExit):
+        loop.main(["--variant", "learner.no_such_key=1", "--long-s", "0"])
+    assert "no_such_key" in capsys.readouterr().err
