@@ -11,7 +11,7 @@
    map (median, p95), the pipeline thread's time per frame (``FrameResult.process_s``: with the
    runtime's ``presegment`` worker on, the default, the superpixels were computed ahead on the
    worker thread and are not in it; ``--no-presegment`` puts them back), the CPU each group of
-   threads used per second of the drive (``/proc/self/task/*/stat``, sampled every 0.5 s: the
+   threads used per second of the drive (``/proc/self/task/*/stat``, sampled every 0.1 s: the
    pipeline thread, the worker, the simulator's threads, the drivers') and the load average.
    One row per camera source, side by side in the same run:
 
@@ -78,7 +78,7 @@ class ThreadCpu:
     sampled every ``every_s`` so that threads that end before the stop are counted up to their
     last sample."""
 
-    def __init__(self, every_s: float = 0.5) -> None:
+    def __init__(self, every_s: float = 0.1) -> None:
         self.every_s = every_s
         self._base: dict[int, float] = {}
         self._last: dict[int, float] = {}

@@ -223,7 +223,7 @@ def run(size: int, richer: bool, train_cap: int, split: str = "train") -> dict:
     scored = robot["scored"]["idx"]
     results["traversability"]["image row (no learning)"] = reference_row_baseline(robot)
     for name, st in (("robot, PU learner (defaults)", Settings()),
-                     ("robot, kNN (the earlier defaults)", replace(Settings(), learner="knn", horizon_prior=1.0)),
+                     ("robot, kNN (the earlier defaults)", replace(Settings(), learner="knn", horizon_prior=1.0, window=5)),
                      ("kNN, oracle labels of the previous frame", ORACLE)):
         results["traversability"][name] = (robot if name.startswith("robot, PU") else evaluate(fs, st))["all"]
     results["traversability"].update(bound_metrics(fs, scored, train_cap))

@@ -78,7 +78,7 @@ SOURCES = ("footprint", "event (blocked)", "event (spurious)", "horizon")
 class Settings:
     """One configuration of the emulated robot and its learner."""
 
-    window: int = 5  # frames held in memory
+    window: int = 3  # frames held in memory (3 chosen on tune's near field: docs/ycor-benchmarks.md)
     n_components: int = 8  # 0 = no projection (INBC on the raw histograms)
     k: int = 10
     representation: str = "members"  # "mean" | "members" | "samples" (ablation: no clusters)
@@ -379,13 +379,13 @@ COMPARED = {
     FLEET_NAME: FLEET,  # only with comparison(fleet_fs=...)
     "PU learner, no horizon rule": Settings(horizon=0.0),
     "PU learner, no row block": Settings(position_bins=0),
-    "kNN, the earlier defaults": Settings(learner="knn", horizon_prior=1.0),
-    "kNN, the earlier defaults, no horizon rule": Settings(learner="knn", horizon_prior=1.0, horizon=0.0),
+    "kNN, the earlier defaults": Settings(learner="knn", horizon_prior=1.0, window=5),
+    "kNN, the earlier defaults, no horizon rule": Settings(learner="knn", horizon_prior=1.0, horizon=0.0, window=5),
     "kNN, the earlier defaults and event emulation (ground-truth classes, hood by ground truth)":
-        Settings(learner="knn", horizon_prior=1.0, events="classes", hood="gt"),
+        Settings(learner="knn", horizon_prior=1.0, events="classes", hood="gt", window=5),
     "the paper's method (eq. 22 labels, cluster means, k = 3, plain vote; no horizon, row block, smoothing)":
         Settings(learner="knn", representation="mean", k=3, prior_weight=0.0, horizon=0.0, horizon_prior=1.0,
-                 position_bins=0, smoothing=0.0),
+                 position_bins=0, smoothing=0.0, window=5),
 }
 ORACLE = Settings(learner="knn", horizon_prior=1.0, supervision="oracle", representation="samples", window=1)
 
@@ -485,7 +485,8 @@ def _jsonable(res: dict) -> dict:
 
 def sweep_settings(base: Settings) -> list[Settings]:
     out = [replace(base, pu_c=c) for c in (0.03, 1.0)] + [replace(base, unlabelled_weight=u) for u in (0.2, 1.0)]
-    out += [replace(base, horizon_prior=1.0), replace(base, smoothing=0.0), replace(base, window=10)]
+    out += [replace(base, horizon_prior=1.0), replace(base, smoothing=0.0)]
+    out += [replace(base, window=w) for w in (1, 2, 5, 10)]
     out += [replace(base, event_rate=r) for r in (0.0, 0.3)]
     knn = COMPARED["kNN, the earlier defaults"]
     out += [replace(knn, representation="samples"), replace(knn, window=2), replace(knn, horizon_prior=0.01)]

@@ -10,10 +10,11 @@ from bench import loop
 
 
 def _spin(seconds: float) -> None:
-    end = time.process_time() + seconds  # process time: the spinning thread's own share counts
+    end = time.thread_time() + seconds  # this thread's own CPU, whatever else the process runs
     x = 0
-    while time.process_time() < end:
+    while time.thread_time() < end:
         x += 1
+    time.sleep(0.3)  # idle before it ends: sampled at least once more with all its CPU
 
 
 def test_thread_cpu_counts_each_group_including_threads_that_ended():
@@ -24,7 +25,7 @@ def test_thread_cpu_counts_each_group_including_threads_that_ended():
     worker.join()  # ended before the stop: counted up to its last sample
     time.sleep(0.2)
     groups = cpu.stop()
-    assert groups.get("worker", 0.0) >= 0.2
+    assert groups.get("worker", 0.0) >= 0.38  # its 0.4 s, to the 10 ms clock tick
     assert groups.get("simulator", 0.0) == 0.0 and groups.get("drivers", 0.0) == 0.0
     assert groups.get("pipeline", 0.0) < 0.2  # the main thread slept and joined
 
