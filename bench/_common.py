@@ -25,6 +25,21 @@ def single_thread() -> None:
 
 
 
+def parse_variants(ap, texts: list[str]) -> dict[str, dict]:
+    """``--variant`` texts (``"section.key=value, ..."``) -> their overrides by text, each checked
+    against the configuration; a bad one ends the command line with ``ap.error`` naming the field."""
+    from onboard.variants import check_variant, parse_variant
+
+    out = {}
+    for text in texts:
+        try:
+            out[text] = parse_variant(text)
+            check_variant(out[text], "--variant")
+        except ValueError as exc:
+            ap.error(str(exc))
+    return out
+
+
 def rss_mb() -> float:
     """The process's resident memory in MB (``/proc/self/status`` VmRSS); NaN off Linux."""
     for line in Path("/proc/self/status").read_text().splitlines():

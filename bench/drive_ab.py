@@ -21,7 +21,7 @@ import tempfile
 import time
 from typing import Any
 
-from bench._common import SHARED_DATA, markdown_table, single_thread, write_json
+from bench._common import SHARED_DATA, markdown_table, parse_variants, single_thread, write_json
 from onboard.variants import parse_variant  # noqa: F401 (re-exported: the syntax is the product's)
 
 
@@ -83,9 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default="drive_ab")
     args = ap.parse_args(argv)
     single_thread()
-    variants = {"default": {}}
-    for text in args.variant:
-        variants[text] = parse_variant(text)
+    variants = {"default": {}, **parse_variants(ap, args.variant)}
     results = run(variants, args.t_end)
     print(report(results))
     print(f"\nwrote {write_json(args.json, results)}")

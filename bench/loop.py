@@ -44,9 +44,8 @@ import time
 
 import numpy as np
 
-from bench._common import SHARED_DATA, markdown_table, rss_mb, single_thread, write_json
+from bench._common import SHARED_DATA, markdown_table, parse_variants, rss_mb, single_thread, write_json
 from onboard.malloc_tuning import fix_mmap_threshold, limit_malloc_arenas
-from onboard.variants import check_variant, parse_variant
 
 
 #: ``--baseline``: the perception without horizon samples, the image-row block or the smoothing of
@@ -238,13 +237,7 @@ def main(argv: list[str] | None = None) -> int:
         fix_mmap_threshold(args.mmap_threshold)
     variants = [("default", None)] + ([("baseline", BASELINE_PERCEPTION)] if args.baseline else [])
     variants += [("pu classifier", {"learner": {"classifier": "pu"}})] if args.pu else []
-    for text in args.variant:
-        try:
-            overrides = parse_variant(text)
-            check_variant(overrides, "--variant")
-        except ValueError as exc:
-            ap.error(str(exc))
-        variants.append((text, overrides))
+    variants += list(parse_variants(ap, args.variant).items())
     if args.rounds < 1:
         ap.error("--rounds must be at least 1")
     rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception), perception=name, round=r + 1)

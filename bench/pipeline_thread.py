@@ -30,8 +30,7 @@ import time
 
 import numpy as np
 
-from bench._common import markdown_table, single_thread, write_json
-from onboard.variants import check_variant, parse_variant
+from bench._common import markdown_table, parse_variants, single_thread, write_json
 
 VARIANTS = ("worker ahead", "adjacency on the pipeline thread")
 WARMUP_S = 10.0
@@ -80,13 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.seconds <= WARMUP_S + 1:
         ap.error(f"--seconds must exceed the {WARMUP_S:g} s warm-up")
     variants: dict[str, tuple[str, dict | None]] = {v: (v, None) for v in VARIANTS}
-    for text in args.variant:
-        try:
-            overrides = parse_variant(text)
-            check_variant(overrides, "--variant")
-        except ValueError as exc:
-            ap.error(str(exc))
-        variants[text] = ("worker ahead", overrides)
+    variants.update({text: ("worker ahead", over) for text, over in parse_variants(ap, args.variant).items()})
     single_thread()
     cfg, scene, msgs = drive_messages(args.seconds, args.fps)
     runs: dict[str, list[float]] = {v: [] for v in variants}
