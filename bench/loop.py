@@ -56,6 +56,8 @@ BASELINE_PERCEPTION = {"footprint": {"horizon_samples": 0}, "perception": {"posi
 #: thread name prefix -> the group its CPU is reported in (the rest: "other")
 THREAD_GROUPS = (("MainThread", "pipeline"), ("presegment", "worker"), ("sim-", "simulator"), ("emu-", "simulator"),
                  ("driver-", "drivers"), ("Notifier", "drivers"))
+#: the groups as the table prints them
+CPU_GROUPS = tuple(dict.fromkeys(g for _, g in THREAD_GROUPS)) + ("other",)
 _TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 
 
@@ -231,15 +233,15 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.quick:
         args.live_s, args.fps, args.long_s = 20.0, [30.0], 120.0
+    if args.rounds < 1:
+        ap.error("--rounds must be at least 1")
+    variants = [("default", None)] + ([("baseline", BASELINE_PERCEPTION)] if args.baseline else [])
+    variants += [("pu classifier", {"learner": {"classifier": "pu"}})] if args.pu else []
+    variants += list(parse_variants(ap, args.variant).items())  # checked before the process is set up
     single_thread()
     limit_malloc_arenas()  # as python -m onboard, before the drivers' threads
     if args.mmap_threshold > 0:
         fix_mmap_threshold(args.mmap_threshold)
-    variants = [("default", None)] + ([("baseline", BASELINE_PERCEPTION)] if args.baseline else [])
-    variants += [("pu classifier", {"learner": {"classifier": "pu"}})] if args.pu else []
-    variants += list(parse_variants(ap, args.variant).items())
-    if args.rounds < 1:
-        ap.error("--rounds must be at least 1")
     rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception), perception=name, round=r + 1)
             for r in range(args.rounds) for f in args.fps for source in args.camera for name, perception in variants]
     results = {"live": rows, "long": long_drive(args.long_s) if args.long_s > 0 else None}
@@ -250,11 +252,12 @@ def main(argv: list[str] | None = None) -> int:
          "load avg (1 min)"],
         [[r["round"], r["camera_source"], r["perception"], r["camera_fps"], r["offered_fps"], r["processed_fps"],
           r["frames_dropped"], _ms(r["latency_ms_median"]), _ms(r["latency_ms_p95"]), _ms(r["pipeline_ms_median"]),
-          " / ".join(f"{r['cpu_per_s'].get(g, 0.0):.2f}" for g in ("pipeline", "worker", "simulator", "drivers", "other")),
+          " / ".join(f"{r['cpu_per_s'].get(g, 0.0):.2f}" for g in CPU_GROUPS),
           " -> ".join(f"{v:.2f}" for v in r["load_avg_1min"])] for r in results["live"]]))
     if args.rounds > 1:
-        keys = list(dict.fromkeys((r["camera_source"], r["perception"], r["camera_fps"]) for r in rows))
-        by_key = {k: [r for r in rows if (r["camera_source"], r["perception"], r["camera_fps"]) == k] for k in keys}
+        by_key: dict[tuple, list[dict]] = {}
+        for r in rows:  # the same row of every round, in the order of the first
+            by_key.setdefault((r["camera_source"], r["perception"], r["camera_fps"]), []).append(r)
         results["medians"] = [{"camera_source": k[0], "perception": k[1], "camera_fps": k[2],
                                "processed_fps_median": float(np.median([r["processed_fps"] for r in rs])),
                                "pipeline_ms_median": float(np.median([r["pipeline_ms_median"] for r in rs])),

@@ -94,13 +94,11 @@ class Learner:
 
     def classifier(self) -> BhattacharyyaKNN | PULogistic | None:
         if self._stale and self._refit_due():
-            self._stale = False
-            self._clf = None
+            self._stale, self._clf, self._fitted_at = False, None, self._now
             if len(self.memory) and self.classifier_kind == "pu":
-                self._clf, self._fitted_at = self._fit_pu(), self._now
+                self._clf = self._fit_pu()
             elif len(self.memory):
                 feats, labels, keys = self._references()
-                self._fitted_at = self._now
                 self._clf = BhattacharyyaKNN.from_inbc(
                     self.model, feats, labels, ids=keys, k=self.k,
                     representation=self.representation, weights="distance", prior_weight=self.prior_weight,

@@ -30,7 +30,11 @@ def test_thread_cpu_counts_each_group_including_threads_that_ended():
     assert groups.get("pipeline", 0.0) < 0.2  # the main thread slept and joined
 
 
-def test_a_bad_variant_is_named_on_the_command_line(capsys):
+def test_a_bad_variant_is_named_on_the_command_line_before_the_process_is_set_up(capsys, monkeypatch):
+    def untouched() -> None:
+        raise AssertionError("malloc set up before the arguments were checked")
+
+    monkeypatch.setattr(loop, "limit_malloc_arenas", untouched)
     with pytest.raises(SystemExit):
         loop.main(["--variant", "learner.no_such_key=1", "--long-s", "0"])
     assert "no_such_key" in capsys.readouterr().err
