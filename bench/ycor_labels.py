@@ -21,6 +21,11 @@ branch). Then every superpixel centred in the zone becomes a negative, whatever 
 is what the onboard labeller does with the zone ahead of the vehicle. The ground truth decides only
 whether the robot meets an obstacle, never which superpixels are labelled.
 
+Driven through (:func:`driven_through`, an option of the benchmark): a frame with no event whose
+corridor between ``DRIVEN_ROWS`` is not blocked is ground the robot drives over in the next second
+without a bump or a slip, so in hindsight every superpixel centred there is traversable, whatever
+its class, as the footprint is.
+
 ``mode="classes"`` reproduces the earlier emulation (for comparison only): superpixels of the band
 0.55-0.72 H, full width, whose ground truth is obstacle or vegetation, each kept with probability
 ``false_rate``.
@@ -38,6 +43,7 @@ IGNORED_CLASSES = (0, 4)  # void, puddle: neither block nor clear the path
 CLASS_EVENT_CLASSES = BLOCKING_CLASSES  # mode="classes"
 CLASS_EVENT_BAND = (0.55, 0.72)
 EVENT_MODES = ("honest", "classes")
+DRIVEN_ROWS = (0.55, 0.72)  # the corridor from the event zones' top to the footprint's
 
 
 def in_hood(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -92,3 +98,14 @@ def event_samples(x: np.ndarray, y: np.ndarray, class_counts: np.ndarray, gt: np
     if zone_blocked(class_counts[zone]):
         return zone, "blocked"
     return (zone, "spurious") if coin else (zone[:0], None)
+
+
+def driven_through(x: np.ndarray, y: np.ndarray, class_counts: np.ndarray) -> np.ndarray:
+    """Indices of the superpixels centred in the corridor between ``DRIVEN_ROWS`` (hood masked),
+    or none when that stretch is blocked (:func:`zone_blocked`: the robot would have hit or spun
+    there). The caller labels them traversable only in a frame where no event fired."""
+    x, y = np.asarray(x), np.asarray(y)
+    stretch = np.flatnonzero(in_corridor(x, y, *DRIVEN_ROWS) & ~in_hood(x, y))
+    if stretch.size == 0 or zone_blocked(np.asarray(class_counts)[stretch]):
+        return stretch[:0]
+    return stretch

@@ -19,6 +19,9 @@ Training samples: only what a robot could have (:mod:`bench.ycor_labels`).
   (0.1) anyway, and then every superpixel centred in the zone is a negative, whatever its class.
   ``events="classes"`` is the earlier emulation (superpixels of chosen classes across a band), kept
   to show what it lent the robot.
+- Driven through (traversable; ``driven``, off by default): in a frame with no event, the
+  corridor between the event zones and the footprint (0.55-0.72 H), which the robot drives over
+  without a bump or a slip, whatever its class (:func:`bench.ycor_labels.driven_through`).
 - The horizon rule (non-traversable; ``horizon``, ``horizon_samples``): 30 superpixels per frame
   drawn among those centred above 0.25 H. With ``horizon_prior`` (0.01) the learner's p of every
   superpixel centred above that line is also multiplied by 0.01: the same geometry used at
@@ -28,7 +31,10 @@ Learners (``Settings.learner``):
 - ``"pu"`` (default): ``inbc.PULogistic``, a positive-unlabelled logistic regression on the
   Hellinger embedding of the histograms (colour, texture and the 2-bin image-row block of
   :mod:`perception.position`): the held samples, plus the near-field superpixels of the held frames
-  that carry no label as unlabelled (``unlabelled_weight`` 0.5, ``pu_c`` 0.1).
+  that carry no label as unlabelled (``unlabelled_weight`` 0.5, ``pu_c`` 0.03).
+- ``"density"``: INBC's own posterior predictives: the ratio of the traversable to the
+  non-traversable mixture of its clusters' Student-t predictives, each cluster weighted by its
+  share of the class's samples (:func:`class_density_log_ratio`), in INBC's projection.
 - ``"knn"``: ``inbc.BhattacharyyaKNN.from_inbc`` on INBC's clusters of the held samples (INBC on
   ``FeatureProjector(8)`` projections; ``members`` references, ``k=10``, distance weights,
   pseudo-vote 5), and with ``representation="mean", k=3, prior_weight=0`` the paper's method.
@@ -61,7 +67,7 @@ import numpy as np
 
 from bench._common import markdown_table, single_thread, write_json
 from bench.ycor_clustering import SIZES, VOID, FrameSet, block_frames, frame_adjacency, frame_features
-from bench.ycor_labels import event_samples, in_hood
+from bench.ycor_labels import driven_through, event_samples, in_hood
 from bench.ycor_scoring import (  # noqa: F401 (tpr_at_fpr, metrics re-exported for the other benchmarks)
     NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, SKY, image_row_baseline, metrics, scoped_metrics, tpr_at_fpr,
 )
@@ -71,7 +77,7 @@ TARGET_NEAR_AUC = 0.83
 TARGET_NEAR_TPR = 0.45
 TARGET_AUC = 0.92  # whole frame
 TARGET_TPR = 0.91  # the paper's TPR at 8 % FPR (issue 3)
-SOURCES = ("footprint", "event (blocked)", "event (spurious)", "horizon")
+SOURCES = ("footprint", "event (blocked)", "event (spurious)", "horizon", "driven through")
 
 
 @dataclass(frozen=True)
@@ -95,17 +101,22 @@ class Settings:
     events: str = "honest"  # "honest" (the zone in the path, whatever is in it) | "classes" (earlier: chosen classes)
     hood: str = "geometric"  # "geometric" (bench.ycor_labels.HOOD) | "gt" (earlier: void superpixels dropped)
     learner: str = "pu"  # "pu" (inbc.PULogistic) | "knn" (BhattacharyyaKNN on INBC's clusters)
-    pu_c: float = 0.1  # PULogistic's inverse L2 penalty
+    pu_c: float = 0.03  # PULogistic's inverse L2 penalty (chosen on tune's near field: docs/ycor-benchmarks.md)
     unlabelled_weight: float = 0.5  # PULogistic: an unlabelled near-field superpixel against a negative
     horizon_prior: float = 0.01  # p is multiplied by this above the horizon line (1 = no prior)
     fleet_prior_weight: float = 0.0  # pu: share of a fleet prior's log-odds (bench.ycor_fleet; needs evaluate(prior=))
+    driven: bool = False  # also the corridor ahead driven through with no event, traversable (bench.ycor_labels.driven_through)
 
     def tag(self) -> str:
         head = "ORACLE labels " if self.supervision == "oracle" else ""
         learner = (f"pu C={self.pu_c:g} u={self.unlabelled_weight:g}" if self.learner == "pu"
                    else f"knn k={self.k} {self.representation}/{self.weights} a={self.prior_weight:g} nc={self.n_components or 'raw'}")
+        if self.learner == "density":
+            learner = f"density ratio nc={self.n_components or 'raw'}"
         if self.fleet_prior_weight > 0:
             learner += f" fleet={self.fleet_prior_weight:g}"
+        if self.driven:
+            learner += " +driven"
         return (f"{head}{learner} W={self.window} events={self.events}:{self.event_rate} "
                 f"horizon={self.horizon:g}x{self.horizon_samples} prior={self.horizon_prior:g} pos={self.position_bins} smooth={self.smoothing:g}"
                 + ("" if self.hood == "geometric" else f" hood={self.hood}"))
@@ -130,7 +141,9 @@ def labelled_samples(fs: FrameSet, rows: np.ndarray, rng: np.random.Generator,
 
     Footprint (1): superpixels at least ``min_cover`` inside the footprint trapezoid and not in the
     hood. Events (0, :func:`bench.ycor_labels.event_samples`): the zone of the path, when the path
-    is blocked or a spurious event fires. Horizon (0): ``horizon_samples`` drawn among the
+    is blocked or a spurious event fires. Driven through (1, ``st.driven``): in a frame with no
+    event, the corridor ahead (:func:`bench.ycor_labels.driven_through`). Horizon (0):
+    ``horizon_samples`` drawn among the
     superpixels centred above ``horizon`` H. With ``st.supervision == "oracle"`` (a reference, not
     a robot): every superpixel of the frame with its ground truth (ignored classes left out)."""
     gt = fs.gt[rows]
@@ -147,14 +160,21 @@ def labelled_samples(fs: FrameSet, rows: np.ndarray, rng: np.random.Generator,
                                st.events, st.min_cover)
     events = rows[idx]
     events = events[~np.isin(events, foot) & ~masked[idx]]
+    driven = np.zeros(0, np.int64)
+    if st.driven and cause is None:  # no bump or slip: in hindsight, the corridor ahead was driven over
+        stretch = driven_through(x_frac, y_frac, fs.class_counts[rows])
+        driven = rows[stretch[~masked[stretch]]]
+        driven = driven[~np.isin(driven, foot)]
     above = np.zeros(0, np.int64)
     if st.horizon > 0 and st.horizon_samples > 0:
         up = rows[(y_frac < st.horizon) & ~masked]
         up = up[~np.isin(up, foot) & ~np.isin(up, events)]
         above = np.sort(rng.choice(up, min(st.horizon_samples, up.size), replace=False)) if up.size else above
     source = SOURCES.index("event (spurious)" if cause == "spurious" else "event (blocked)")
-    return (np.r_[foot, events, above], np.r_[np.ones(foot.size, np.int64), np.zeros(events.size + above.size, np.int64)],
-            np.r_[np.zeros(foot.size, np.int64), np.full(events.size, source), np.full(above.size, 3)])
+    return (np.r_[foot, driven, events, above],
+            np.r_[np.ones(foot.size + driven.size, np.int64), np.zeros(events.size + above.size, np.int64)],
+            np.r_[np.zeros(foot.size, np.int64), np.full(driven.size, SOURCES.index("driven through")),
+                  np.full(events.size, source), np.full(above.size, SOURCES.index("horizon"))])
 
 
 def training_samples(fs: FrameSet, rows: np.ndarray, rng: np.random.Generator, st: Settings) -> tuple[np.ndarray, np.ndarray]:
@@ -164,7 +184,7 @@ def training_samples(fs: FrameSet, rows: np.ndarray, rng: np.random.Generator, s
 
 
 def knn_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: np.ndarray, fs: FrameSet,
-               prior=None) -> np.ndarray:
+               prior=None, projector=None) -> np.ndarray:
     """p(traversable) of ``hist[rows]`` by ``inbc.BhattacharyyaKNN`` on the held samples
     (``held``: ``rows``, ``labels``, ``ids`` of the samples in the memory window)."""
     from inbc import BhattacharyyaKNN
@@ -186,7 +206,7 @@ def unlabelled_near_field(fs: FrameSet, seen: np.ndarray, labelled: np.ndarray) 
 
 
 def pu_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: np.ndarray, fs: FrameSet,
-              prior=None) -> np.ndarray:
+              prior=None, projector=None) -> np.ndarray:
     """p(traversable) of ``hist[rows]`` by ``inbc.PULogistic`` fitted on the held samples and, as
     unlabelled, the near-field superpixels of the held frames that carry no label. With ``prior``
     (a fitted ``PULogistic``, :func:`bench.ycor_fleet.fleet_prior`) and ``st.fleet_prior_weight``
@@ -204,7 +224,48 @@ def pu_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: n
     return expit((1 - a) * clf.decision_function(hist[rows]) + a * prior.decision_function(hist[rows]))
 
 
-LEARNERS = {"knn": knn_scores, "pu": pu_scores}
+def class_density_log_ratio(log_pred: np.ndarray, n_pos: np.ndarray, n_neg: np.ndarray) -> np.ndarray:
+    """``(n,)`` log of the traversable over the non-traversable class density of ``n`` queries.
+
+    Each class density is the mixture of the clusters' predictives weighted by the share of that
+    class's labelled samples the cluster holds, ``sum_k (n_pos_k / N_pos) p(x | X_k)``, so the
+    ratio does not lean on the rarer class being rare. ``log_pred``: ``(n, K)`` ``log p(x | X_k)``
+    (``-inf`` allowed); ``n_pos``, ``n_neg``: ``(K,)`` labelled samples of each class per cluster.
+    With no sample of one class the ratio is 0 (p = 0.5) everywhere."""
+    from scipy.special import logsumexp
+
+    n_pos, n_neg = np.asarray(n_pos, np.float64), np.asarray(n_neg, np.float64)
+    if n_pos.sum() <= 0 or n_neg.sum() <= 0:
+        return np.zeros(log_pred.shape[0])
+    with np.errstate(divide="ignore"):
+        lp = logsumexp(log_pred + np.log(n_pos / n_pos.sum()), axis=1)
+        ln = logsumexp(log_pred + np.log(n_neg / n_neg.sum()), axis=1)
+    return np.nan_to_num(lp - ln, nan=0.0, posinf=50.0, neginf=-50.0)
+
+
+def density_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: np.ndarray, fs: FrameSet,
+                   prior=None, projector=None) -> np.ndarray:
+    """p(traversable) of ``hist[rows]`` from INBC's own posterior predictives: the class density
+    ratio of :func:`class_density_log_ratio` under the clusters of the held samples, in the
+    projection INBC clusters (``projector``; None: the raw histograms)."""
+    from scipy.special import expit
+
+    ids, cluster_of_held = np.asarray(model.point_ids_), np.asarray(model.labels_)
+    order = np.argsort(ids, kind="stable")
+    cluster = cluster_of_held[order][np.searchsorted(ids[order], held["ids"])]
+    K = model.n_clusters_
+    n_pos = np.bincount(cluster, weights=(held["labels"] == 1).astype(np.float64), minlength=K)
+    n_neg = np.bincount(cluster, weights=(held["labels"] == 0).astype(np.float64), minlength=K)
+    Z = np.asarray(hist[rows] if projector is None else projector.transform(hist[rows]), dtype=np.float64)
+    # log p(x | X_k) from the public queries: log p(k | x) + log p(x) + log N - log N_k
+    sizes = np.asarray(model.cluster_sizes_, np.float64)
+    with np.errstate(divide="ignore"):
+        log_pred = (np.log(model.predict_proba(Z)) + model.score_samples(Z)[:, None]
+                    + np.log(sizes.sum()) - np.log(sizes)[None, :])
+    return expit(class_density_log_ratio(log_pred, n_pos, n_neg))
+
+
+LEARNERS = {"knn": knn_scores, "pu": pu_scores, "density": density_scores}
 
 
 class _Memory:
@@ -271,7 +332,8 @@ def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Setti
         rows = np.flatnonzero(fs.frame == f)
         if memory.frames:
             t0 = time.perf_counter()
-            p = LEARNERS[st.learner](st, model, hist, blocks, memory.joined(), rows, fs, prior=prior)
+            p = LEARNERS[st.learner](st, model, hist, blocks, memory.joined(), rows, fs, prior=prior,
+                                     projector=projector)
             if st.horizon > 0 and st.horizon_prior != 1.0:  # geometry: above the horizon line is not ground
                 p = np.where(fs.centroid[rows, 1] < st.horizon * fs.resolution[1], st.horizon_prior * p, p)
             if st.smoothing > 0:
@@ -379,6 +441,7 @@ COMPARED = {
     FLEET_NAME: FLEET,  # only with comparison(fleet_fs=...)
     "PU learner, no horizon rule": Settings(horizon=0.0),
     "PU learner, no row block": Settings(position_bins=0),
+    "INBC density ratio (its clusters' predictives, traversable against non-traversable)": Settings(learner="density"),
     "kNN, the earlier defaults": Settings(learner="knn", horizon_prior=1.0, window=5),
     "kNN, the earlier defaults, no horizon rule": Settings(learner="knn", horizon_prior=1.0, horizon=0.0, window=5),
     "kNN, the earlier defaults and event emulation (ground-truth classes, hood by ground truth)":
@@ -413,7 +476,7 @@ def block_table(res: dict) -> str:
 
 
 def label_table(res: dict) -> str:
-    rows = [[name, v["n"], _f(v["right"])] for name, v in res["labels"].items()]
+    rows = [[name, v["n"], _f(v["right"])] for name, v in res["labels"].items() if v["n"] or name != "driven through"]
     return markdown_table(["label source", "samples (ground truth known)", "right"], rows)
 
 
@@ -484,10 +547,12 @@ def _jsonable(res: dict) -> dict:
 
 
 def sweep_settings(base: Settings) -> list[Settings]:
-    out = [replace(base, pu_c=c) for c in (0.03, 1.0)] + [replace(base, unlabelled_weight=u) for u in (0.2, 1.0)]
+    out = [replace(base, pu_c=c) for c in (0.01, 0.1, 1.0)] + [replace(base, unlabelled_weight=u) for u in (0.2, 1.0)]
     out += [replace(base, horizon_prior=1.0), replace(base, smoothing=0.0)]
     out += [replace(base, window=w) for w in (1, 2, 5, 10)]
     out += [replace(base, event_rate=r) for r in (0.0, 0.3)]
+    out += [replace(base, driven=True)]
+    out += [replace(base, learner="density", n_components=c) for c in (16, 0)] + [replace(base, learner="density", window=5)]
     knn = COMPARED["kNN, the earlier defaults"]
     out += [replace(knn, representation="samples"), replace(knn, window=2), replace(knn, horizon_prior=0.01)]
     return out

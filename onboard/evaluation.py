@@ -121,6 +121,53 @@ def finite_auc(y: np.ndarray, p: np.ndarray) -> float | None:
     return roc_auc(y, p)
 
 
+class PooledROC:
+    """The pooled ROC of scores in [0, 1] from per-bin counts of each class, so that a run of any
+    length keeps ``2 * bins`` counts instead of every scored superpixel.
+
+    Scores in one bin count as ties (half a pair each), so the AUC is exact when the scores are
+    distinct bins apart and otherwise differs from :func:`roc_auc` by at most half the share of
+    positive-negative pairs that share a bin (within 1e-3 of it for 20,000 continuous scores at
+    4096 bins, tested). Non-finite scores are left out, as :func:`finite_auc` leaves them.
+    """
+
+    def __init__(self, bins: int = 4096) -> None:
+        if bins < 2:
+            raise ValueError(f"bins must be >= 2, got {bins}")
+        self.bins = bins
+        self.counts = np.zeros((2, bins), np.int64)  # [negatives, positives] per bin
+
+    @property
+    def n(self) -> int:
+        return int(self.counts.sum())
+
+    def add(self, y: np.ndarray, p: np.ndarray) -> None:
+        """Count ``(n,)`` truths (0, 1) and scores ``(n,)``; scores outside [0, 1] go to the end bins."""
+        y, p = np.asarray(y), np.asarray(p, dtype=np.float64)
+        if y.shape != p.shape:
+            raise ValueError(f"y and p must have one shape, got {y.shape} and {p.shape}")
+        keep = np.isfinite(p) & ((y == 0) | (y == 1))
+        b = np.clip((p[keep] * self.bins).astype(np.int64), 0, self.bins - 1)
+        np.add.at(self.counts, (y[keep].astype(np.int64), b), 1)
+
+    def auc(self) -> float | None:
+        """ROC AUC, ties within a bin counted half; None without both classes."""
+        neg, pos = self.counts
+        n_neg, n_pos = int(neg.sum()), int(pos.sum())
+        if n_neg == 0 or n_pos == 0:
+            return None
+        below = np.cumsum(neg) - neg  # negatives in lower bins
+        return float((pos * (below + 0.5 * neg)).sum() / (n_pos * n_neg))
+
+    def roc(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(fpr, tpr)`` from the highest threshold down, starting at (0, 0)."""
+        neg, pos = self.counts[:, ::-1]
+        used = (neg + pos) > 0
+        fpr = np.r_[0.0, np.cumsum(neg[used]) / max(int(neg.sum()), 1)]
+        tpr = np.r_[0.0, np.cumsum(pos[used]) / max(int(pos.sum()), 1)]
+        return fpr, tpr
+
+
 class Evaluator:
     """Scores frames against their ground truth; fed the pipeline's results, then the truths."""
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +22,7 @@ import numpy as np
 
 from drivers.messages import DeviceStatus, LinkState
 from estimation.state import TerrainEvent
-from onboard.evaluation import FrameMetrics, finite_auc
+from onboard.evaluation import FrameMetrics, PooledROC
 from onboard.figures import auc_figure, paused_spans, roc_figure
 from onboard.pipeline import FrameResult
 from onboard.views import GridExtent, compose_view, grid_image
@@ -41,7 +41,12 @@ class _Curve:
 
 
 class RunOutputs:
-    """Collects a run's outputs and writes the files into ``directory``."""
+    """Collects a run's outputs and writes the files into ``directory``.
+
+    ``metrics`` keeps each scored frame's AUCs, not its scores: those are counted into the pooled
+    ROCs (:class:`onboard.evaluation.PooledROC`) of its drive segment, its environment and the
+    whole drive, so a long run with ground truth holds a bounded amount of them.
+    """
 
     def __init__(self, directory: str | Path, learners: list[str], *, video: bool = True, video_every: int = 1,
                  fps: float = 5.0, grid: GridExtent | None = None) -> None:
@@ -50,7 +55,10 @@ class RunOutputs:
         self.learners = learners
         self.video_every = video_every
         self.fps = fps
-        self.metrics: list[FrameMetrics] = []
+        self.metrics: list[FrameMetrics] = []  # per frame: AUCs, no scores
+        self._segment_roc: list[dict[str, PooledROC]] = []  # aligned with segments()
+        self._env_roc: dict[str, dict[str, PooledROC]] = {}
+        self._all_roc: dict[str, PooledROC] = {}
         self.frames = 0
         # the pipeline's time of the latest FRAME_TIMES_KEPT frames (the summary's median and p95 are theirs)
         self.process_s: deque[float] = deque(maxlen=FRAME_TIMES_KEPT)
@@ -73,7 +81,7 @@ class RunOutputs:
     def add(self, out: Any) -> np.ndarray | None:
         """Take one pipeline output; returns the composed overlay view for a frame (else None)."""
         if isinstance(out, FrameMetrics):
-            self.metrics.append(out)
+            self._pool(out)
             self._last_auc, self._env = out.auc, out.environment
             return None
         if isinstance(out, TerrainEvent):
@@ -95,6 +103,17 @@ class RunOutputs:
         if self._video_on and (self.frames - 1) % self.video_every == 0:
             self._write_video(view)
         return view
+
+    def _pool(self, m: FrameMetrics) -> None:
+        """Count a frame's scores into its pooled ROCs; keep the frame's metrics without them."""
+        if not self.metrics or self.metrics[-1].environment != m.environment:
+            self._segment_roc.append({})
+        groups = (self._segment_roc[-1], self._env_roc.setdefault(m.environment, {}), self._all_roc)
+        for name, p in m.p.items():
+            for group in groups:
+                group.setdefault(name, PooledROC()).add(m.y, p)
+        # fresh empty arrays: a zero-length slice would keep the frame's arrays alive
+        self.metrics.append(replace(m, y=np.zeros(0, m.y.dtype), p={k: np.zeros(0, v.dtype) for k, v in m.p.items()}))
 
     def add_input(self, msg: Any) -> None:
         """Take one pipeline input: the device link states say why labelling pauses."""
@@ -161,14 +180,13 @@ class RunOutputs:
         AUC, and ``adapt_s``: seconds from entering the segment until a 3-frame running mean of the
         AUC first reaches ``adapt_auc``."""
         rows = []
-        for label, ms in [*self.segments(), ("all", self.metrics)]:
+        pooled_rocs = [*self._segment_roc, self._all_roc]
+        for (label, ms), rocs in zip([*self.segments(), ("all", self.metrics)], pooled_rocs):
             for name in self.learners:
                 scored = [m for m in ms if m.auc.get(name) is not None]
                 aucs = [m.auc[name] for m in scored]
                 fulls = [m.auc_full[name] for m in ms if m.auc_full.get(name) is not None]
-                y = np.concatenate([m.y for m in ms]) if ms else np.zeros(0)
-                p = np.concatenate([m.p[name] for m in ms]) if ms else np.zeros(0)
-                pooled = finite_auc(y, p)
+                pooled = rocs[name].auc() if name in rocs else None
                 adapt = None
                 if label != "all" and len(aucs) >= 3:
                     run = np.convolve(aucs, np.ones(3) / 3, mode="valid")
@@ -218,24 +236,17 @@ class RunOutputs:
 
     def roc_curves(self) -> dict[str, list[tuple[str, np.ndarray, np.ndarray, float, int]]]:
         """learner -> ``[(environment or "all", fpr, tpr, pooled AUC, superpixels)]``."""
-        from sklearn.metrics import roc_curve
-
-        envs = sorted({m.environment for m in self.metrics})
         out: dict[str, list] = {}
+        groups = [*sorted(self._env_roc.items()), ("all", self._all_roc)]
         for name in self.learners:
             rows = out[name] = []
-            for env in [*envs, "all"]:
-                ms = [m for m in self.metrics if env == "all" or m.environment == env]
-                if not ms:
-                    continue
-                y = np.concatenate([m.y for m in ms])
-                p = np.concatenate([m.p[name] for m in ms])
-                keep = np.isfinite(p)
-                auc = finite_auc(y, p)
+            for env, rocs in groups:
+                roc = rocs.get(name)
+                auc = roc.auc() if roc is not None else None
                 if auc is None:
                     continue
-                fpr, tpr, _ = roc_curve(y[keep], p[keep])
-                rows.append((env, fpr, tpr, auc, int(keep.sum())))
+                fpr, tpr = roc.roc()
+                rows.append((env, fpr, tpr, auc, roc.n))
         return out
 
     def finish(self) -> dict[str, Any]:

@@ -96,3 +96,30 @@ def test_labelled_samples_tag_blocked_events_as_such():
     got, lab, src = labelled_samples(fs, np.arange(fs.gt.size), np.random.default_rng(1), Settings(horizon=0.0))
     ev = src == SOURCES.index("event (blocked)")
     assert ev.any() and (lab[ev] == 0).all() and (fs.gt[got[ev]] == 5).mean() > 0.5
+
+
+def test_driven_through_labels_the_clear_corridor_ahead_only_when_no_event_fired():
+    from bench.ycor_labels import DRIVEN_ROWS, driven_through
+
+    classes = np.full((N, N), 1)
+    classes[22:29, 21:23] = 6  # a tuft of low vegetation inside the corridor: driven over, labelled like the trail
+    classes[:, :8] = 7  # trees outside the corridor
+    fs = _grid(classes)
+    x, y = _frac(fs)
+    idx = driven_through(x, y, fs.class_counts)
+    assert idx.size and in_corridor(x[idx], y[idx], *DRIVEN_ROWS).all()
+    assert (fs.gt[idx] == 6).any() and not (fs.gt[idx] == 7).any()
+    rows = np.arange(fs.gt.size)
+    quiet = Settings(event_rate=0.0, horizon=0.0, driven=True)
+    got, lab, src = labelled_samples(fs, rows, np.random.default_rng(0), quiet)
+    drove = src == SOURCES.index("driven through")
+    assert set(got[drove]) == set(idx) - set(got[src == SOURCES.index("footprint")]) and (lab[drove] == 1).all()
+    # off by default; and a frame whose event fired (a spurious coin) gets none
+    _, _, src = labelled_samples(fs, rows, np.random.default_rng(0), Settings(event_rate=0.0, horizon=0.0))
+    assert not (src == SOURCES.index("driven through")).any()
+    _, _, src = labelled_samples(fs, rows, np.random.default_rng(0), Settings(event_rate=1.0, horizon=0.0, driven=True))
+    assert (src == SOURCES.index("event (spurious)")).any() and not (src == SOURCES.index("driven through")).any()
+    # a blocked stretch is not driven through
+    classes[22:29, 12:28] = 5
+    fs = _grid(classes)
+    assert driven_through(*_frac(fs), fs.class_counts).size == 0

@@ -72,3 +72,43 @@ def test_superpixel_truth_rejects_bad_masks():
         superpixel_truth(seg, np.zeros((2, 2), np.int8), 1)
     with pytest.raises(ValueError, match="integer mask"):
         superpixel_truth(seg, np.zeros((2, 3), np.float32), 1)
+
+
+def test_pooled_roc_is_exact_on_distinct_bins_and_close_on_continuous_scores():
+    from sklearn.metrics import roc_curve
+
+    from onboard.evaluation import PooledROC
+
+    rng = np.random.default_rng(0)
+    # scores on the bin grid (ties between equal scores, none between bins): exact, and the same curve
+    y = rng.integers(0, 2, 3000).astype(np.int8)
+    p = (rng.integers(0, 64, y.size) + 0.5 * y + 0.25) / 64
+    roc = PooledROC(bins=128)
+    roc.add(y[:1000], p[:1000])
+    roc.add(y[1000:], p[1000:])  # pooled over two frames as over one
+    assert roc.n == y.size and roc.auc() == pytest.approx(roc_auc(y, p), abs=1e-12)
+    fpr, tpr = roc.roc()
+    want_fpr, want_tpr, _ = roc_curve(y, p, drop_intermediate=False)
+    assert np.allclose(fpr, want_fpr) and np.allclose(tpr, want_tpr)
+    # continuous scores: within 1e-3 at the default 4096 bins
+    y = rng.integers(0, 2, 20000).astype(np.int8)
+    p = 1 / (1 + np.exp(-(rng.normal(size=y.size) + 1.2 * y)))
+    roc = PooledROC()
+    roc.add(y, p)
+    assert abs(roc.auc() - roc_auc(y, p)) < 1e-3
+    assert PooledROC(bins=8).auc() is None  # nothing counted: no AUC
+
+
+def test_pooled_roc_leaves_out_what_finite_auc_leaves_out():
+    from onboard.evaluation import PooledROC, finite_auc
+
+    roc = PooledROC()
+    y = np.array([0, 1, 1, 0, 1], np.int8)
+    p = np.array([0.1, 0.9, np.nan, 0.95, 0.3])
+    roc.add(y, p)
+    assert roc.n == 4 and roc.auc() == pytest.approx(finite_auc(y, p))
+    one_class = PooledROC()
+    one_class.add(np.ones(5, np.int8), np.linspace(0, 1, 5))
+    assert one_class.auc() is None
+    with pytest.raises(ValueError, match="one shape"):
+        roc.add(np.zeros(3), np.zeros(4))

@@ -95,3 +95,28 @@ def test_run_outputs_keep_the_latest_frame_times_only(tmp_path, monkeypatch):
     assert out.frames == 6
     assert list(out.process_s) == [0.04, 0.05, 0.06]  # the latest three frames' times
     assert out.summary()["frame_ms_median"] == 50.0
+
+
+def test_run_outputs_pool_the_scores_and_keep_only_each_frames_aucs(tmp_path):
+    from onboard.evaluation import roc_auc
+
+    out = RunOutputs(tmp_path, ["5s"], video=False, fps=4.0)
+    rng = np.random.default_rng(1)
+    ys, ps = [], []
+    for i in range(40):
+        y = rng.integers(0, 2, 200).astype(np.int8)
+        p = 1 / (1 + np.exp(-(rng.normal(size=200) + y)))
+        ys.append(y), ps.append(p)
+        out.add(FrameMetrics(frame_id=i, t=float(i), environment=("T1", "T2", "T1")[i // 15], y=y, p={"5s": p},
+                             auc={"5s": roc_auc(y, p)}))
+    # the frames keep their AUCs, not their scores
+    assert all(m.y.size == 0 and m.p["5s"].size == 0 for m in out.metrics)
+    assert [m.auc["5s"] for m in out.metrics] == [roc_auc(y, p) for y, p in zip(ys, ps)]
+    rows = {r["segment"]: r for r in out.summary()["rows"]}
+    assert list(rows) == ["T1 out", "T2 out", "T1 back", "all"]
+    cuts = {"T1 out": slice(0, 15), "T2 out": slice(15, 30), "T1 back": slice(30, 40), "all": slice(0, 40)}
+    for label, cut in cuts.items():  # pooled over the segment's frames, as if every score were kept
+        want = roc_auc(np.concatenate(ys[cut]), np.concatenate(ps[cut]))
+        assert abs(rows[label]["pooled_auc"] - want) < 1e-3, label
+    t1 = next(c for c in out.roc_curves()["5s"] if c[0] == "T1")  # both visits of T1 in one curve
+    assert t1[4] == 25 * 200

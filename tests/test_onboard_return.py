@@ -42,8 +42,6 @@ def test_no_auc_drop_on_returning_with_the_100s_memory(segments, env):
     out = _mean_auc(segments[f"{env} out"], "100s")
     back = _mean_auc(segments[f"{env} back"], "100s")
     assert back >= out - 0.05, (env, round(out, 3), round(back, 3))
-    # the return is scored on the same footing: both visits hold traversable and non-traversable
-    assert all(0 < m.y.sum() < m.y.size for m in segments[f"{env} back"] if m.auc["100s"] is not None)
 
 
 def test_a_fast_camera_is_classified_every_frame_but_labelled_at_label_fps(shared_data):
