@@ -100,7 +100,7 @@ class Settings:
     smoothing: float = 0.5  # neighbours' share in perception.smoothing (3 steps); 0 = each superpixel alone
     events: str = "honest"  # "honest" (the zone in the path, whatever is in it) | "classes" (earlier: chosen classes)
     hood: str = "geometric"  # "geometric" (bench.ycor_labels.HOOD) | "gt" (earlier: void superpixels dropped)
-    learner: str = "pu"  # "pu" (inbc.PULogistic) | "knn" (BhattacharyyaKNN on INBC's clusters)
+    learner: str = "pu"  # "pu" (inbc.PULogistic) | "knn" (BhattacharyyaKNN on INBC's clusters) | "density" (INBC's predictives)
     pu_c: float = 0.03  # PULogistic's inverse L2 penalty (chosen on tune's near field: docs/ycor-benchmarks.md)
     unlabelled_weight: float = 0.5  # PULogistic: an unlabelled near-field superpixel against a negative
     horizon_prior: float = 0.01  # p is multiplied by this above the horizon line (1 = no prior)
