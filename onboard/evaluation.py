@@ -148,7 +148,13 @@ class PooledROC:
             raise ValueError(f"y and p must have one shape, got {y.shape} and {p.shape}")
         keep = np.isfinite(p) & ((y == 0) | (y == 1))
         b = np.clip((p[keep] * self.bins).astype(np.int64), 0, self.bins - 1)
-        np.add.at(self.counts, (y[keep].astype(np.int64), b), 1)
+        self.counts += np.bincount(y[keep].astype(np.int64) * self.bins + b, minlength=2 * self.bins).reshape(2, -1)
+
+    def merge(self, other: PooledROC) -> None:
+        """Add the counts of ``other`` (the same bins): the ROC of both sets of scores pooled."""
+        if other.bins != self.bins:
+            raise ValueError(f"cannot merge {other.bins} bins into {self.bins}")
+        self.counts += other.counts
 
     def auc(self) -> float | None:
         """ROC AUC, ties within a bin counted half; None without both classes."""

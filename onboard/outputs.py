@@ -110,8 +110,10 @@ class RunOutputs:
             self._segment_roc.append({})
         groups = (self._segment_roc[-1], self._env_roc.setdefault(m.environment, {}), self._all_roc)
         for name, p in m.p.items():
+            frame = PooledROC()
+            frame.add(m.y, p)  # binned once, counted into each group
             for group in groups:
-                group.setdefault(name, PooledROC()).add(m.y, p)
+                group.setdefault(name, PooledROC()).merge(frame)
         # fresh empty arrays: a zero-length slice would keep the frame's arrays alive
         self.metrics.append(replace(m, y=np.zeros(0, m.y.dtype), p={k: np.zeros(0, v.dtype) for k, v in m.p.items()}))
 

@@ -544,7 +544,7 @@ def superpixel_features(
     columns.append(torch.from_numpy(np.take(lbp_columns, raw.reshape(-1).numpy())))  # uint8 -> column
 
     # int32 codes when they fit: the (H*W,) additions and bincounts read half the memory
-    # (2 against 3-5 ms for four columns at 640x480, one thread)
+    # (docs/ycor-benchmarks.md, "Cost of the PU learner")
     code_dtype = torch.int32 if n * dim < 2**31 else torch.int64
     base = flat.to(code_dtype) * dim
     counts = torch.zeros(n * dim, dtype=torch.int64)

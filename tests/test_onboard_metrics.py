@@ -112,3 +112,10 @@ def test_pooled_roc_leaves_out_what_finite_auc_leaves_out():
     assert one_class.auc() is None
     with pytest.raises(ValueError, match="one shape"):
         roc.add(np.zeros(3), np.zeros(4))
+    with pytest.raises(ValueError, match="cannot merge"):
+        roc.merge(PooledROC(bins=8))
+    pooled = PooledROC()
+    pooled.merge(roc)
+    pooled.merge(one_class)  # the ROC of both sets of scores pooled
+    assert pooled.n == 9 and pooled.auc() == pytest.approx(finite_auc(np.r_[y, np.ones(5, np.int8)],
+                                                                      np.r_[p, np.linspace(0, 1, 5)]), abs=1e-3)
