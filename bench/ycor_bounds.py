@@ -44,7 +44,7 @@ from bench._common import markdown_table, single_thread, write_json
 from bench.ycor_clustering import (
     CACHE, PAPER_PURITY, VOID, FrameSet, _settings_key, block_frames, frame_features, resegmented_frames,
 )
-from bench.ycor_scoring import NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, SKY, metrics, scope_masks
+from bench.ycor_scoring import NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, SKY, metrics, per_block_metrics, scope_masks
 from bench.ycor_selfsupervised import ORACLE, Settings, evaluate, reference_row_baseline
 from perception.smoothing import superpixel_adjacency
 
@@ -196,18 +196,25 @@ def bound_predictions(fs: FrameSet, train_cap: int = 20000, verbose: bool = True
 
 def bound_metrics(fs: FrameSet, rows: np.ndarray | None = None, train_cap: int = 20000) -> dict[str, dict]:
     """Scoped metrics (:mod:`bench.ycor_scoring`) of each bound variant on the superpixels ``rows``
-    of ``fs`` (default: every scored one); a scope a variant does not predict is None."""
+    of ``fs`` (default: every scored one), pooled with each scope's block mean and minimum, and per
+    block (``"blocks"``); a scope a variant does not predict is None."""
     from datasets.ycor import traversability_table
 
     trav = traversability_table().astype(np.int64)[fs.gt]
     rows = np.flatnonzero(trav >= 0) if rows is None else np.asarray(rows)
     row = fs.centroid[rows, 1] / fs.resolution[1]
     masks = scope_masks(fs.gt[rows], row)
+    groups, names = block_groups(fs)[rows], list(block_frames(fs.split))
     out = {}
     for name, p in bound_predictions(fs, train_cap).items():
         pr = p[rows]
-        out[name] = {scope: (metrics(pr[m], trav[rows][m]) if np.isfinite(pr[m]).all() else None)
-                     for scope, m in masks.items()}
+        got = per_block_metrics(np.nan_to_num(pr), trav[rows], fs.gt[rows], row, groups, names)
+        for scope, m in masks.items():  # a scope the variant does not predict (NaN) is None, pooled and per block
+            if not np.isfinite(pr[m]).all():
+                got[scope] = None
+                for block in got["blocks"].values():
+                    block[scope] = None
+        out[name] = got
     return out
 
 

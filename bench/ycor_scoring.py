@@ -62,6 +62,31 @@ def scoped_metrics(p: np.ndarray, y: np.ndarray, classes: np.ndarray, row: np.nd
     return {name: metrics(p[m], y[m]) for name, m in scope_masks(classes, row).items()}
 
 
+def block_summary(blocks: dict[str, dict[str, dict]]) -> dict[str, dict]:
+    """``{scope: {"mean_block_auc", "min_block_auc"}}`` over the blocks' :func:`scoped_metrics`
+    (a block without both classes in a scope is left out of it; None when none has them)."""
+    out = {}
+    for scope in SCOPES:
+        aucs = [v[scope]["auc"] for v in blocks.values() if v.get(scope) and v[scope]["auc"] is not None]
+        out[scope] = {"mean_block_auc": float(np.mean(aucs)) if aucs else None,
+                      "min_block_auc": float(np.min(aucs)) if aucs else None}
+    return out
+
+
+def per_block_metrics(p: np.ndarray, y: np.ndarray, classes: np.ndarray, row: np.ndarray,
+                      blocks: np.ndarray, names: list[str]) -> dict:
+    """Pooled :func:`scoped_metrics` with each scope's block mean and minimum, and ``"blocks"``:
+    ``{name: scoped_metrics}`` of the superpixels whose ``blocks`` index is that name's position."""
+    p, y, classes, row, blocks = (np.asarray(a) for a in (p, y, classes, row, blocks))
+    per = {name: scoped_metrics(p[blocks == b], y[blocks == b], classes[blocks == b], row[blocks == b])
+           for b, name in enumerate(names)}
+    out = scoped_metrics(p, y, classes, row)
+    for scope, summary in block_summary(per).items():
+        out[scope].update(summary)
+    out["blocks"] = per
+    return out
+
+
 def image_row_baseline(row: np.ndarray) -> np.ndarray:
     """The no-learning reference: lower in the image = more traversable (``p = row``)."""
     return np.asarray(row, dtype=np.float64)

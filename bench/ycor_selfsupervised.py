@@ -69,7 +69,8 @@ from bench._common import markdown_table, single_thread, write_json
 from bench.ycor_clustering import SIZES, VOID, FrameSet, block_frames, frame_adjacency, frame_features
 from bench.ycor_labels import driven_through, event_samples, in_hood
 from bench.ycor_scoring import (  # noqa: F401 (tpr_at_fpr, metrics re-exported for the other benchmarks)
-    NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, SKY, image_row_baseline, metrics, scoped_metrics, tpr_at_fpr,
+    NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, SKY, block_summary, image_row_baseline, metrics, per_block_metrics,
+    scoped_metrics, tpr_at_fpr,
 )
 
 # Targets of issue 12 (reported, never asserted): near field, sky ignored, honest labels.
@@ -398,7 +399,7 @@ def evaluate(fs: FrameSet, st: Settings, overlay_dir=None, prior=None) -> dict:
 
     trav = traversability_table().astype(np.int64)
     out: dict = {"settings": asdict(st), "size": fs.size, "split": fs.split, "blocks": {}}
-    pooled: dict[str, list] = {"p": [], "y": [], "cls": [], "row": [], "idx": []}
+    pooled: dict[str, list] = {"p": [], "y": [], "cls": [], "row": [], "idx": [], "block": []}
     tally = np.zeros((len(SOURCES), 2), np.int64)
     adjacency = frame_adjacency(fs) if st.smoothing > 0 else None
     for b, (name, frames) in enumerate(block_frames(fs.split).items()):
@@ -407,29 +408,28 @@ def evaluate(fs: FrameSet, st: Settings, overlay_dir=None, prior=None) -> dict:
             **scoped_metrics(r["p"], r["y"], r["cls"], r["row"]),
             **{k: r[k] for k in ("samples_per_frame", "negatives_per_frame", "clusters_mean", "update_ms", "classify_ms")},
         }
-        for k in pooled:
+        for k in ("p", "y", "cls", "row", "idx"):
             pooled[k].append(r[k])
+        pooled["block"].append(np.full(len(r["p"]), b, np.int64))
         tally += r["tally"]
         if overlay_dir is not None and r["last"] is not None:
             overlay_dir.mkdir(parents=True, exist_ok=True)
             f, p_last = r["last"]
             save_overlay(f, p_last, fs, overlay_dir / f"ycor_s{fs.size}_iid{f:06d}.png")
-    p, y, c, row, idx = (np.concatenate(pooled[k]) for k in ("p", "y", "cls", "row", "idx"))
+    p, y, c, row, idx, block = (np.concatenate(pooled[k]) for k in ("p", "y", "cls", "row", "idx", "block"))
     out["all"] = scoped_metrics(p, y, c, row)
     out["all"]["mean_p_per_class"] = {int(k): float(p[c == k].mean()) for k in np.unique(c)}
-    for scope in SCOPES:
-        aucs = [v[scope]["auc"] for v in out["blocks"].values() if v[scope]["auc"] is not None]
-        out["all"][scope]["mean_block_auc"] = float(np.mean(aucs)) if aucs else None
-        out["all"][scope]["min_block_auc"] = float(np.min(aucs)) if aucs else None
+    for scope, summary in block_summary(out["blocks"]).items():
+        out["all"][scope].update(summary)
     out["labels"] = label_precision(tally)
-    out["scored"] = {"p": p, "y": y, "cls": c, "row": row, "idx": idx}  # for the references on the same superpixels (not in the JSON)
+    out["scored"] = {"p": p, "y": y, "cls": c, "row": row, "idx": idx, "block": block}  # for the references on the same superpixels (not in the JSON)
     return out
 
 
 def reference_row_baseline(res: dict) -> dict:
-    """The image-row baseline scored on the superpixels ``res`` scored."""
+    """The image-row baseline scored on the superpixels ``res`` scored, pooled and per block."""
     s = res["scored"]
-    return scoped_metrics(image_row_baseline(s["row"]), s["y"], s["cls"], s["row"])
+    return per_block_metrics(image_row_baseline(s["row"]), s["y"], s["cls"], s["row"], s["block"], list(res["blocks"]))
 
 
 FLEET_NAME = "PU learner + fleet prior (PU on the other split's robot labels, a = 0.5)"
@@ -518,9 +518,36 @@ def comparison_table(cmp: dict) -> str:
             for name, r in cmp["rows"].items()]
     for name, r in cmp["references"].items():
         rows.append([name] + [c for s in SCOPES for c in
-                              ((_f(r[s]["auc"]), _f(r[s]["tpr_at_8fpr"])) if r.get(s) else ("-", "-"))] + ["-"])
+                              ((_f(r[s]["auc"]), _f(r[s]["tpr_at_8fpr"])) if r.get(s) else ("-", "-"))]
+                    + [_f(r["near_field"].get("min_block_auc"))])
     return markdown_table(["learner (s = %d, %s blocks)" % (cmp["size"], cmp["split"])] + SCOPE_HEADERS
                           + ["lowest block AUC near field"], rows)
+
+
+BLOCK_COLUMNS = ("PU learner (defaults)", FLEET_NAME, "kNN, the earlier defaults", "kNN, oracle labels of the previous frame",
+                 "image row (no learning; lower = more traversable)", "GBDT, near-field labels, hist + row")
+
+
+def block_comparison_table(cmp: dict) -> str:
+    """Near-field AUC block by block: the default learner beside the references on the same
+    superpixels (``BLOCK_COLUMNS`` that ran), so a block's shortfall reads against what every
+    label, or the row alone, reaches there."""
+    runs = {**cmp["rows"], **cmp["references"]}
+    cols = [c for c in BLOCK_COLUMNS if c in runs and runs[c] is not None]
+
+    def blocks(name: str) -> dict:
+        r = runs[name]
+        return r["blocks"] if "blocks" in r else {}
+
+    def auc(name: str, block: str) -> str:
+        got = blocks(name).get(block)
+        return _f(got["near_field"]["auc"]) if got and got.get("near_field") else "-"
+
+    first = next(iter(cmp["rows"].values()))
+    rows = [[b] + [auc(c, b) for c in cols] for b in first["blocks"]]
+    rows.append(["lowest"] + [_f((runs[c]["all"] if c in cmp["rows"] else runs[c])["near_field"].get("min_block_auc"))
+                              for c in cols])
+    return markdown_table(["block (near-field AUC)"] + cols, rows)
 
 
 def by_class_table(cmp: dict) -> str:
@@ -582,6 +609,8 @@ def main(argv: list[str] | None = None) -> int:
         print(comparison_table(cmp))
         print(f"\n### Default learner per block, {split} blocks: {default['settings_tag']}\n")
         print(block_table(default))
+        print(f"\n### Near field block by block, {split} blocks: the learners beside the references\n")
+        print(block_comparison_table(cmp))
         print(f"\n### How often each label source is right ({split} blocks, default learner's run)\n")
         print(label_table(default))
         print(f"\n### The near field by class ({split} blocks): trail against the rest, without grass or low vegetation\n")

@@ -52,3 +52,51 @@ def test_leave_one_group_out_skips_ignored_rows_and_predicts_classes():
     assert (pred[y >= 0] == y[y >= 0]).mean() > 0.95
     with pytest.raises(ValueError):
         leave_one_group_out(X[:, :0], y, groups, train_cap=50)
+
+
+def test_bound_metrics_score_each_block_and_leave_unpredicted_scopes_none(monkeypatch):
+    from types import SimpleNamespace
+
+    import bench.ycor_bounds as B
+
+    # two blocks of two frames; every superpixel trail (1, traversable) or low vegetation (6, not)
+    frame = np.repeat([0, 1, 2, 3], 4)
+    gt = np.tile([1, 1, 6, 6], 4)
+    row = np.tile([0.6, 0.7, 0.8, 0.9], 4)
+    row[:2] = 0.1  # two far-field superpixels in the first frame
+    fs = SimpleNamespace(split="x", frame=frame, gt=gt, centroid=np.c_[np.zeros(16), row * 100],
+                         resolution=(100, 100))
+    right = np.where(gt == 1, 0.9, 0.1)
+    wrong_in_b = right.copy()
+    wrong_in_b[8:] = 1 - right[8:]  # the second block ranked backwards
+    near_only = np.where(row >= 0.5, wrong_in_b, np.nan)
+    monkeypatch.setattr(B, "block_frames", lambda split: {"a": [0, 1], "b": [2, 3]})
+    monkeypatch.setattr(B, "bound_predictions", lambda fs, cap: {"everywhere": wrong_in_b, "near field only": near_only})
+    got = B.bound_metrics(fs)
+    for name in ("everywhere", "near field only"):
+        r = got[name]
+        assert r["blocks"]["a"]["near_field"]["auc"] == 1.0 and r["blocks"]["b"]["near_field"]["auc"] == 0.0
+        assert r["near_field"]["min_block_auc"] == 0.0 and r["near_field"]["mean_block_auc"] == 0.5
+    assert got["everywhere"]["all"]["n"] == 16
+    # the near-field variant predicts nothing above the near field: its whole-frame scopes are None
+    assert got["near field only"]["all"] is None and got["near field only"]["blocks"]["a"]["all"] is None
+
+
+def test_block_comparison_table_sets_each_block_beside_the_references():
+    from bench.ycor_selfsupervised import block_comparison_table
+
+    def scoped(auc):
+        return {"near_field": {"auc": auc, "tpr_at_8fpr": 0.5, "n": 10}}
+
+    learner = {"blocks": {"a": scoped(0.9), "b": scoped(0.6)},
+               "all": {"near_field": {"auc": 0.8, "min_block_auc": 0.6}}}
+    bound = {**scoped(0.87), "blocks": {"a": scoped(0.95), "b": scoped(0.63)}}
+    bound["near_field"]["min_block_auc"] = 0.63
+    cmp = {"rows": {"PU learner (defaults)": learner},
+           "references": {"GBDT, near-field labels, hist + row": bound}}
+    lines = block_comparison_table(cmp).splitlines()
+    assert "PU learner (defaults)" in lines[0] and "GBDT, near-field labels, hist + row" in lines[0]
+    assert "kNN, the earlier defaults" not in lines[0]  # a column that did not run is left out
+    cells = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in lines[2:]}
+    assert cells["a"] == ["0.900", "0.950"] and cells["b"] == ["0.600", "0.630"]
+    assert cells["lowest"] == ["0.600", "0.630"]

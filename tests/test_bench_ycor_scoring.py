@@ -4,7 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.ycor_scoring import NEAR_FIELD_ROW, SKY, image_row_baseline, metrics, scope_masks, scoped_metrics, tpr_at_fpr
+from bench.ycor_scoring import (
+    NEAR_FIELD_ROW, SKY, block_summary, image_row_baseline, metrics, per_block_metrics, scope_masks, scoped_metrics,
+    tpr_at_fpr,
+)
 
 
 def test_near_field_is_the_lower_half_without_sky():
@@ -43,3 +46,24 @@ def test_tpr_at_fpr_and_the_row_baseline():
     assert tpr_at_fpr(y, p, 0.25) == 1.0
     row = np.array([0.2, 0.9])
     np.testing.assert_array_equal(image_row_baseline(row), row)
+
+
+def test_per_block_metrics_report_the_worst_block_that_pooling_hides():
+    # block 0 is ranked right, block 1 backwards; pooled, block 0's many superpixels dominate
+    row = np.full(12, 0.8)
+    classes = np.ones(12, np.int64)
+    y = np.array([1, 1, 1, 1, 0, 0, 0, 0, 1, 1, 0, 0])
+    p = np.array([0.9, 0.8, 0.9, 0.8, 0.1, 0.2, 0.1, 0.2, 0.3, 0.3, 0.7, 0.7])
+    blocks = np.array([0] * 8 + [1] * 4)
+    r = per_block_metrics(p, y, classes, row, blocks, ["a", "b"])
+    assert r["blocks"]["a"]["near_field"]["auc"] == 1.0 and r["blocks"]["b"]["near_field"]["auc"] == 0.0
+    assert r["near_field"]["min_block_auc"] == 0.0 and r["near_field"]["mean_block_auc"] == 0.5
+    assert r["near_field"]["auc"] > 0.5 and r["near_field"]["n"] == 12
+
+
+def test_block_summary_leaves_out_blocks_without_both_classes():
+    one_class = scoped_metrics(np.array([0.5, 0.6]), np.array([1, 1]), np.array([1, 1]), np.array([0.8, 0.9]))
+    ranked = scoped_metrics(np.array([0.1, 0.9]), np.array([0, 1]), np.array([1, 1]), np.array([0.8, 0.9]))
+    s = block_summary({"one class": one_class, "ranked": ranked})
+    assert s["near_field"] == {"mean_block_auc": 1.0, "min_block_auc": 1.0}
+    assert block_summary({"one class": one_class})["near_field"]["min_block_auc"] is None
