@@ -35,7 +35,6 @@ import argparse
 import hashlib
 import sys
 import time
-from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -45,7 +44,7 @@ from bench.ycor_clustering import (
     CACHE, PAPER_PURITY, VOID, FrameSet, _settings_key, block_frames, frame_features, resegmented_frames,
 )
 from bench.ycor_scoring import NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, SKY, metrics, per_block_metrics, scope_masks
-from bench.ycor_selfsupervised import ORACLE, Settings, evaluate, reference_row_baseline
+from bench.ycor_selfsupervised import EARLIER_KNN, ORACLE, Settings, evaluate, reference_row_baseline
 from perception.smoothing import superpixel_adjacency
 
 CLASS_NAMES = {1: "smooth trail", 2: "grass", 3: "rough trail", 4: "puddle", 5: "obstacle",
@@ -230,7 +229,7 @@ def run(size: int, richer: bool, train_cap: int, split: str = "train") -> dict:
     scored = robot["scored"]["idx"]
     results["traversability"]["image row (no learning)"] = reference_row_baseline(robot)
     for name, st in (("robot, PU learner (defaults)", Settings()),
-                     ("robot, kNN (the earlier defaults)", replace(Settings(), learner="knn", horizon_prior=1.0, window=5)),
+                     ("robot, kNN (the earlier defaults)", EARLIER_KNN),
                      ("kNN, oracle labels of the previous frame", ORACLE)):
         results["traversability"][name] = (robot if name.startswith("robot, PU") else evaluate(fs, st))["all"]
     results["traversability"].update(bound_metrics(fs, scored, train_cap))

@@ -14,20 +14,24 @@ block order; at least 50), one torch thread, and times each stage separately wit
    first frame);
 4. INBC update: ``INBC.partial_fit`` on the frame's footprint and emulated event samples (as in
    :mod:`bench.ycor_selfsupervised`) and ``remove`` of the samples older than 5 frames;
-5. classification, for each learner of :mod:`bench.ycor_selfsupervised` (every superpixel of the
-   frame, before that frame's update, as on the robot; then the smoothing of the scores over the
+5. look-alike graph: ``perception.feature_spreading.look_alike_graph`` of the frame's colour and
+   texture histograms and its ``spreading_solver`` (when ``Settings.spreading > 0``; the runtime
+   builds both on its worker);
+6. classification, for each learner of :mod:`bench.ycor_selfsupervised` (every superpixel of the
+   frame, before that frame's update, as on the robot; then ``spread_scores`` over the look-alike
+   graph when ``Settings.spreading > 0``, then the smoothing of the scores over the
    superpixel graph, ``perception.smoothing``, adjacency included, when ``Settings.smoothing > 0``):
    ``classification`` = ``BhattacharyyaKNN.from_inbc`` plus ``predict_proba``;
    ``classification_pu`` = ``PULogistic.predict_proba`` of the model fitted after the last frame;
-6. PU update: ``PULogistic.fit`` on the held samples and the unlabelled near-field superpixels of
+7. PU update: ``PULogistic.fit`` on the held samples and the unlabelled near-field superpixels of
    the held frames (the PU learner's learning step, beside the INBC update).
 
 Image decoding and resizing are not timed. Each stage is timed twice: wall time
 (``time.perf_counter``) and the process's CPU time (``time.process_time``; with one torch thread
 and no other thread working, the CPU the stage used, which is much less sensitive than wall time to
 other jobs on the same 2 vCPUs). The table gives the median over frames (and the
-90th percentile) in milliseconds; "sp+feat+cls" is superpixels + features + classification, the figure
-the issue's 33 ms budget is about (both learners' classification included). The machine is shared: figures are inflated and noisy, so
+90th percentile) in milliseconds; "sp+feat+cls" is superpixels + features + look-alike graph +
+classification, the figure the issue's 33 ms budget is about (both learners' classification included). The machine is shared: figures are inflated and noisy, so
 compare rows of one run.
 
 Writes ``bench/results/ycor_latency.json``.
@@ -64,7 +68,8 @@ BACKENDS = {
     # the onboard loop's presets: perception.superpixels.realtime_kwargs() + FeatureConfig.realtime()
     "realtime": {"preset": "realtime"},
 }
-STAGES = ("superpixels", "features", "projection", "inbc_update", "pu_update", "classification", "classification_pu")
+STAGES = ("superpixels", "features", "look_alike_graph", "projection", "inbc_update", "pu_update", "classification",
+          "classification_pu")
 TARGET_MS = 33.0
 
 
@@ -86,7 +91,9 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
     # One function over 60 lines on purpose: the stages run and are timed inline, in the robot's
     # order; split into helpers, the timers would no longer sit next to what they time.
     from inbc import INBC, BhattacharyyaKNN, PULogistic
+    from inbc.pu_classifier import hellinger_embedding
     from perception import superpixels
+    from perception.feature_spreading import look_alike_graph, spread_scores, spreading_solver
     from datasets import ycor
     from perception.features import FeatureConfig, superpixel_features
     from perception.position import with_position
@@ -123,6 +130,17 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
         cpu["superpixels"].append(c1 - c0)
         cpu["features"].append(c2 - c1)
         times["n_superpixels"].append(float(feat.hist.shape[0]))
+        look_alikes = None
+        if st.spreading > 0:
+            t3, c3 = time.perf_counter(), time.process_time()
+            graph = look_alike_graph(hellinger_embedding(feat.hist[:, : feature_config.dim],
+                                                         feature_config.block_slices()), st.spreading_k)
+            look_alikes = spreading_solver(graph, st.spreading)
+            times["look_alike_graph"].append(time.perf_counter() - t3)
+            cpu["look_alike_graph"].append(time.process_time() - c3)
+        else:
+            times["look_alike_graph"].append(0.0)
+            cpu["look_alike_graph"].append(0.0)
         if held:
             ids = np.concatenate([h[0] for h in held.values()])
             hist = np.concatenate([h[1] for h in held.values()])
@@ -132,12 +150,16 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
                                              weights=st.weights, prior_weight=st.prior_weight,
                                              blocks=feat.block_slices)
             p = clf.predict_proba(feat.hist)
+            if look_alikes is not None:  # then the smoothing, as bench.ycor_selfsupervised does
+                p = spread_scores(p, look_alikes, st.spreading_weight)
             if st.smoothing > 0:  # over the superpixel graph, as bench.ycor_selfsupervised does
                 smooth_probabilities(p, superpixel_adjacency(sp, p.size), st.smoothing)
             times["classification"].append(time.perf_counter() - t3)
             cpu["classification"].append(time.process_time() - c3)
             t3, c3 = time.perf_counter(), time.process_time()
             p = pu.predict_proba(feat.hist)
+            if look_alikes is not None:
+                p = spread_scores(p, look_alikes, st.spreading_weight)
             if st.smoothing > 0:
                 smooth_probabilities(p, superpixel_adjacency(sp, p.size), st.smoothing)
             times["classification_pu"].append(time.perf_counter() - t3)
@@ -179,7 +201,8 @@ def summarize(times: dict[str, list[float]]) -> dict:
     n = min(len(times["superpixels"]), len(times["features"]), len(times["classification"]))
     # per-frame sums over the frames that had every stage, then the median of the sums
     last = {k: np.array(times[k][-n:]) for k in STAGES}
-    sums = {"sp+feat+cls": last["superpixels"] + last["features"] + last["classification"] + last["classification_pu"],
+    sums = {"sp+feat+cls": last["superpixels"] + last["features"] + last["look_alike_graph"] + last["classification"]
+            + last["classification_pu"],
             "total": sum(last.values())}
     for k, v in sums.items():
         out[k] = {"median_ms": float(np.median(v) * 1e3), "p90_ms": float(np.percentile(v, 90) * 1e3), "n": n}

@@ -107,6 +107,9 @@ class Settings:
     horizon_prior: float = 0.01  # p is multiplied by this above the horizon line (1 = no prior)
     fleet_prior_weight: float = 0.0  # pu: share of a fleet prior's log-odds (bench.ycor_fleet; needs evaluate(prior=))
     driven: bool = False  # also the corridor ahead driven through with no event, traversable (bench.ycor_labels.driven_through)
+    spreading: float = 0.99  # alpha of perception.feature_spreading over the frame's look-alike superpixels (0 = off; chosen on tune: docs/ycor-benchmarks.md)
+    spreading_k: int = 10  # neighbours of each superpixel in that graph
+    spreading_weight: float = 0.5  # share of the spread seeds in the log-odds
 
     def tag(self) -> str:
         head = "ORACLE labels " if self.supervision == "oracle" else ""
@@ -118,6 +121,8 @@ class Settings:
             learner += f" fleet={self.fleet_prior_weight:g}"
         if self.driven:
             learner += " +driven"
+        if self.spreading > 0:
+            learner += f" +spread a={self.spreading:g} k={self.spreading_k} w={self.spreading_weight:g}"
         return (f"{head}{learner} W={self.window} events={self.events}:{self.event_rate} "
                 f"horizon={self.horizon:g}x{self.horizon_samples} prior={self.horizon_prior:g} pos={self.position_bins} smooth={self.smoothing:g}"
                 + ("" if self.hood == "geometric" else f" hood={self.hood}"))
@@ -313,6 +318,8 @@ def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Setti
     and timings. ``adjacency``: the ``(N, N)`` superpixel boundary lengths of ``fs`` (needed when
     ``st.smoothing > 0``; ``bench.ycor_clustering.frame_adjacency``)."""
     from inbc import INBC
+    from inbc.pu_classifier import hellinger_embedding
+    from perception.feature_spreading import look_alike_graph, spread_scores, spreading_solver
     from perception.projection import FeatureProjector
     from perception.smoothing import smooth_probabilities
 
@@ -335,6 +342,9 @@ def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Setti
             t0 = time.perf_counter()
             p = LEARNERS[st.learner](st, model, hist, blocks, memory.joined(), rows, fs, prior=prior,
                                      projector=projector)
+            if st.spreading > 0:  # over the frame's look-alike superpixels (colour and texture, no row block)
+                graph = look_alike_graph(hellinger_embedding(fs.hist[rows], fs.block_slices), st.spreading_k)
+                p = spread_scores(p, spreading_solver(graph, st.spreading), st.spreading_weight)
             if st.horizon > 0 and st.horizon_prior != 1.0:  # geometry: above the horizon line is not ground
                 p = np.where(fs.centroid[rows, 1] < st.horizon * fs.resolution[1], st.horizon_prior * p, p)
             if st.smoothing > 0:
@@ -436,21 +446,25 @@ FLEET_NAME = "PU learner + fleet prior (PU on the other split's robot labels, a 
 FLEET = Settings(fleet_prior_weight=0.5)  # a = 0.5: the two log-odds weigh the same (not tuned)
 
 # The learners measured side by side (the first is the default), and the references.
+EARLIER_KNN = Settings(learner="knn", horizon_prior=1.0, window=5, spreading=0.0)
 COMPARED = {
     "PU learner (defaults)": Settings(),
     FLEET_NAME: FLEET,  # only with comparison(fleet_fs=...)
+    "PU learner, no spreading over look-alikes": Settings(spreading=0.0),
     "PU learner, no horizon rule": Settings(horizon=0.0),
     "PU learner, no row block": Settings(position_bins=0),
     "INBC density ratio (its clusters' predictives, traversable against non-traversable)": Settings(learner="density"),
-    "kNN, the earlier defaults": Settings(learner="knn", horizon_prior=1.0, window=5),
-    "kNN, the earlier defaults, no horizon rule": Settings(learner="knn", horizon_prior=1.0, horizon=0.0, window=5),
+    "kNN, the earlier defaults, with spreading over look-alikes": replace(EARLIER_KNN, spreading=Settings.spreading),
+    "kNN, the earlier defaults": EARLIER_KNN,
+    "kNN, the earlier defaults, no horizon rule": replace(EARLIER_KNN, horizon=0.0),
     "kNN, the earlier defaults and event emulation (ground-truth classes, hood by ground truth)":
-        Settings(learner="knn", horizon_prior=1.0, events="classes", hood="gt", window=5),
+        replace(EARLIER_KNN, events="classes", hood="gt"),
     "the paper's method (eq. 22 labels, cluster means, k = 3, plain vote; no horizon, row block, smoothing)":
         Settings(learner="knn", representation="mean", k=3, prior_weight=0.0, horizon=0.0, horizon_prior=1.0,
-                 position_bins=0, smoothing=0.0, window=5),
+                 position_bins=0, smoothing=0.0, window=5, spreading=0.0),
 }
-ORACLE = Settings(learner="knn", horizon_prior=1.0, supervision="oracle", representation="samples", window=1)
+ORACLE = Settings(learner="knn", horizon_prior=1.0, supervision="oracle", representation="samples", window=1,
+                  spreading=0.0)
 
 
 def _f(v) -> str:
@@ -524,7 +538,8 @@ def comparison_table(cmp: dict) -> str:
                           + ["lowest block AUC near field"], rows)
 
 
-BLOCK_COLUMNS = ("PU learner (defaults)", FLEET_NAME, "kNN, the earlier defaults", "kNN, oracle labels of the previous frame",
+BLOCK_COLUMNS = ("PU learner (defaults)", "PU learner, no spreading over look-alikes", FLEET_NAME, "kNN, the earlier defaults",
+                 "kNN, oracle labels of the previous frame",
                  "image row (no learning; lower = more traversable)", "GBDT, near-field labels, hist + row")
 
 
@@ -579,8 +594,10 @@ def sweep_settings(base: Settings) -> list[Settings]:
     out += [replace(base, window=w) for w in (1, 2, 5, 10)]
     out += [replace(base, event_rate=r) for r in (0.0, 0.3)]
     out += [replace(base, driven=True)]
+    out += [replace(base, spreading=a) for a in (0.9, 0.999)] + [replace(base, spreading_k=k) for k in (5, 20)]
+    out += [replace(base, spreading_weight=w) for w in (0.25, 0.75)]
     out += [replace(base, learner="density", n_components=c) for c in (16, 0)] + [replace(base, learner="density", window=5)]
-    knn = COMPARED["kNN, the earlier defaults"]
+    knn = EARLIER_KNN
     out += [replace(knn, representation="samples"), replace(knn, window=2), replace(knn, horizon_prior=0.01)]
     return out
 

@@ -108,6 +108,14 @@ class PerceptionSection:
                                                     "doc": "image-row block next to the histograms (0: none)"})
     smoothing: float = field(default=0.5, metadata={"range": (0.0, 0.99),
                                                     "doc": "neighbours' share when p is smoothed (0: off)"})
+    # label spreading over the frame's look-alike superpixels (perception.feature_spreading); 0.99
+    # and a weight of 0.25 raise both memories on the simulated drive (docs/onboard.md), where the
+    # YCOR benchmark's 0.5 cost the 5 s memory 0.005
+    spreading: float = field(default=0.99, metadata={"range": (0.0, 0.9999),
+                                                     "doc": "how far scores spread over look-alike superpixels (0: off)"})
+    spreading_k: int = field(default=10, metadata={"range": (1, 200), "doc": "neighbours in the look-alike graph"})
+    spreading_weight: float = field(default=0.25, metadata={"range": (0.0, 1.0),
+                                                            "doc": "share of the spread seeds in the log-odds"})
     require_fresh: tuple[str, ...] = field(default=("imu", "wheels", "bumper"), metadata={"choices": DEVICES})
     score_max_distance_m: float = field(default=12.0, metadata={"range": (0.0, 200.0), "unit": "m",
                                                                 "doc": "metrics: the near field (0: all)"})

@@ -53,9 +53,11 @@ from drivers.messages import BumperState, CameraFrame, DeviceStatus, GnssFix, Im
 from estimation.estimator import EstimatorConfig, SpeedPoseEstimator
 from estimation.events import EventDetector
 from estimation.state import VehicleState
+from inbc.pu_classifier import hellinger_embedding
 from onboard.config import Config
 from onboard.evaluation import Evaluator, FrameTruth, near_field_row
 from onboard.learner import Learner
+from perception.feature_spreading import SpreadingSolver, look_alike_graph, spread_scores, spreading_solver
 from perception.features import SuperpixelFeatures, superpixel_features
 from perception.footprint import FootprintLabeller
 from perception.geometry import CameraModel
@@ -108,13 +110,15 @@ class PipelineStats:
 class SegmentedFrame:
     """A camera frame with its superpixels computed ahead (by :meth:`Pipeline.segment` on this
     very image, e.g. on a worker thread) and, optionally, their features (by
-    :meth:`Pipeline.features` on the same image and superpixels) and their adjacency (by
-    :meth:`Pipeline.adjacency`); fed like the frame, with the same results."""
+    :meth:`Pipeline.features` on the same image and superpixels), their adjacency (by
+    :meth:`Pipeline.adjacency`) and the spreading over their look-alikes (by
+    :meth:`Pipeline.look_alikes`); fed like the frame, with the same results."""
 
     frame: CameraFrame
     segments: np.ndarray = field(repr=False)  # (H, W) int32
     features: SuperpixelFeatures | None = field(default=None, repr=False)
     adjacency: sp.csr_matrix | None = field(default=None, repr=False)  # (S, S), with smoothing on
+    look_alikes: SpreadingSolver | None = field(default=None, repr=False)  # for S superpixels, with spreading on
 
     @property
     def t_host(self) -> float:
@@ -137,6 +141,7 @@ class Pipeline:
         self.labeller = FootprintLabeller(camera, config.footprint)
         self.position_bins = p.position_bins
         self.smoothing = p.smoothing
+        self.spreading, self.spreading_k, self.spreading_weight = p.spreading, p.spreading_k, p.spreading_weight
         blocks = self.features_config.block_slices()
         if self.position_bins:
             blocks["position"] = slice(self.features_config.dim, self.features_config.dim + self.position_bins)
@@ -228,7 +233,8 @@ class Pipeline:
         return [self._on_frame(frame, None)]
 
     def _on_segmented(self, message: SegmentedFrame) -> list[Any]:
-        return [self._on_frame(message.frame, message.segments, message.features, message.adjacency)]
+        return [self._on_frame(message.frame, message.segments, message.features, message.adjacency,
+                               message.look_alikes)]
 
     def _on_truth(self, truth: FrameTruth) -> list[Any]:
         metrics = self.evaluator.score(truth)
@@ -300,8 +306,43 @@ class Pipeline:
         when smoothing is off. A pure function of the superpixels, like :meth:`features`."""
         return superpixel_adjacency(segments, n) if self.smoothing > 0 else None
 
+    def look_alikes(self, feats: SuperpixelFeatures) -> SpreadingSolver | None:
+        """The spreading over the frame's look-alike superpixels (their colour and texture blocks,
+        not the row block), factorised; None when spreading is off. A pure function of the
+        features, like :meth:`adjacency`."""
+        if self.spreading <= 0:
+            return None
+        hist = np.asarray(feats.hist, dtype=np.float64)[:, : self.features_config.dim]
+        graph = look_alike_graph(hellinger_embedding(hist, self.features_config.block_slices()), self.spreading_k)
+        return spreading_solver(graph, self.spreading)
+
+    def _spread_and_smooth(self, frame: CameraFrame, probs: dict[str, np.ndarray], feats: SuperpixelFeatures,
+                           segments: np.ndarray, adjacency: sp.csr_matrix | None,
+                           look_alikes: SpreadingSolver | None) -> dict[str, np.ndarray]:
+        """Each learner's ``(S,)`` p spread over the look-alikes, then smoothed over the adjacency
+        (either step when on); a learner that knows nothing yet (all NaN) is left as it is."""
+        n = len(feats.hist)
+        if self.spreading > 0:
+            if look_alikes is None:
+                look_alikes = self.look_alikes(feats)
+            elif look_alikes.n != n:
+                raise ValueError(f"CameraFrame {frame.frame_id}: look_alikes must be for {n} superpixels, "
+                                 f"one per superpixel; got {look_alikes.n}")
+            probs = {name: spread_scores(p, look_alikes, self.spreading_weight) if np.isfinite(p).all() else p
+                     for name, p in probs.items()}
+        if self.smoothing > 0:
+            if adjacency is None:
+                adjacency = self.adjacency(segments, n)
+            elif adjacency.shape != (n, n):
+                raise ValueError(f"CameraFrame {frame.frame_id}: adjacency must be ({n}, {n}), "
+                                 f"one row per superpixel; got {adjacency.shape}")
+            probs = {name: smooth_probabilities(p, adjacency, self.smoothing) if np.isfinite(p).all() else p
+                     for name, p in probs.items()}
+        return probs
+
     def _on_frame(self, frame: CameraFrame, segments: np.ndarray | None = None,
-                  feats: SuperpixelFeatures | None = None, adjacency: sp.csr_matrix | None = None) -> FrameResult:
+                  feats: SuperpixelFeatures | None = None, adjacency: sp.csr_matrix | None = None,
+                  look_alikes: SpreadingSolver | None = None) -> FrameResult:
         start = time.perf_counter()
         shape = self.check_image(frame)
         if frame.t_host < self._last_frame_t:
@@ -322,15 +363,8 @@ class Pipeline:
         for learner in self.learners:
             learner.expire(t)
             learner.observe(t, near)  # what the pu classifier takes as unlabelled (after this frame is scored)
-        probs = {lr.name: lr.predict_proba(hist) for lr in self.learners}
-        if self.smoothing > 0:
-            if adjacency is None:
-                adjacency = self.adjacency(segments, len(hist))
-            elif adjacency.shape != (len(hist), len(hist)):
-                raise ValueError(f"CameraFrame {frame.frame_id}: adjacency must be ({len(hist)}, {len(hist)}), "
-                                 f"one row per superpixel; got {adjacency.shape}")
-            probs = {name: smooth_probabilities(p, adjacency, self.smoothing) if np.isfinite(p).all() else p
-                     for name, p in probs.items()}  # all NaN: the learner knows nothing yet
+        probs = self._spread_and_smooth(frame, {lr.name: lr.predict_proba(hist) for lr in self.learners},
+                                        feats, segments, adjacency, look_alikes)
         if self.labeller.add_frame(frame.frame_id, t, segments, hist):
             above = self.labeller.label_above_horizon(frame.frame_id)
             self.stats.samples_above_horizon += len(above)

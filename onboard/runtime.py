@@ -117,7 +117,8 @@ def presegment(pipeline: Pipeline, frame: CameraFrame, recorder: Recorder | None
         frame = dataclasses.replace(frame, t_host=quantize_t(frame.t_host), image=decode_jpeg(jpeg))
     segments = pipeline.segment(frame.image)
     features = pipeline.features(frame.image, segments)
-    return Ahead(SegmentedFrame(frame, segments, features, pipeline.adjacency(segments, len(features.hist))), jpeg)
+    return Ahead(SegmentedFrame(frame, segments, features, pipeline.adjacency(segments, len(features.hist)),
+                                pipeline.look_alikes(features)), jpeg)
 
 
 def _result(job: Future) -> Ahead | None:

@@ -16,6 +16,7 @@ from onboard.config import Config, config_from_dict
 from onboard.fleet_prior import FleetPrior, knn_vote
 from onboard.pipeline import FrameResult, Pipeline
 from onboard.sim import build_scene, direct_drive
+from perception.feature_spreading import spread_scores
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
 
 BLOCKS = [slice(0, 4), slice(4, 8)]
@@ -102,11 +103,13 @@ def test_an_empty_robot_with_the_prior_answers_from_the_first_frame(drive, confi
     fresh = Pipeline(config.replace(learner={"fleet_prior": str(path)}), scene.camera)  # the key loads it
     assert all(len(lr.memory) == 0 for lr in fresh.learners)  # the prior does not fill the memory
     (out,) = fresh.feed(frame)
-    hist = fresh.features(frame.image, out.segments).hist
+    feats = fresh.features(frame.image, out.segments)
+    hist = feats.hist
     adjacency = superpixel_adjacency(out.segments, len(hist))
     for lr in fresh.learners:
         assert lr.prior.last_share_ == 1.0
-        expected = smooth_probabilities(lr.prior.knn.predict_proba(hist), adjacency, config.perception.smoothing)
+        spread = spread_scores(lr.prior.knn.predict_proba(hist), fresh.look_alikes(feats), config.perception.spreading_weight)
+        expected = smooth_probabilities(spread, adjacency, config.perception.smoothing)
         np.testing.assert_allclose(out.p[lr.name], expected)
 
 

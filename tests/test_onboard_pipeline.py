@@ -13,6 +13,7 @@ from onboard.evaluation import FrameMetrics, FrameTruth, superpixel_truth
 from onboard.learner import Learner
 from onboard.pipeline import FrameResult, Pipeline
 from onboard.sim import build_scene, direct_drive
+from perception.feature_spreading import spread_scores
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
 
 ENV_M = 12.0
@@ -236,15 +237,37 @@ def test_model_saved_and_loaded_classifies_the_same(t3_drive, scene, config, tmp
     (out,) = fresh.feed(CameraFrame(t_host=frame.t_host + 100.0, image=frame.image, frame_id=0))
     hist, seg = _features(pipe, frame)
     weight = config.perception.smoothing
-    assert weight > 0  # the default this test is about: the map is the kNN's p smoothed over the graph
+    assert weight > 0 and config.perception.spreading > 0  # the defaults this test is about
+    solver = fresh.look_alikes(fresh.features(frame.image, seg))
     for lr in pipe.learners:
         lr.refit()  # on the samples it holds now, as the loaded model is (not one fitted up to knn_refit_s ago)
         raw = lr.predict_proba(hist)
-        expected = smooth_probabilities(raw, superpixel_adjacency(seg, len(hist)), weight)
+        # the kNN's p spread over the look-alikes, then smoothed over the adjacency graph
+        spread = spread_scores(raw, solver, config.perception.spreading_weight)
+        expected = smooth_probabilities(spread, superpixel_adjacency(seg, len(hist)), weight)
         np.testing.assert_allclose(out.p[lr.name], expected)
-        assert np.abs(out.p[lr.name] - raw).max() > 1e-3  # the smoothing did something
+        assert np.abs(out.p[lr.name] - spread).max() > 1e-3  # the smoothing did something
     with pytest.raises(ValueError, match="not found"):
         fresh.load_model(tmp_path / "missing.safetensors")
+
+
+def test_spreading_follows_its_settings_and_zero_turns_it_off(t3_drive, scene, config, tmp_path):
+    pipe, _, _, messages = t3_drive
+    path = pipe.save_model(tmp_path / "model.safetensors")
+    frame = next(m for m in reversed(messages) if isinstance(m, CameraFrame))
+    hist, seg = _features(pipe, frame)
+    feats = pipe.features(frame.image, seg)
+    solver = Pipeline(config.replace(perception={"spreading": 0.9}), scene.camera).look_alikes(feats)
+    assert solver.n == len(hist) and solver.alpha == 0.9
+    off = Pipeline(config.replace(perception={"spreading": 0.0}), scene.camera)
+    assert off.look_alikes(feats) is None
+    off.load_model(path)
+    (out,) = off.feed(CameraFrame(t_host=frame.t_host + 100.0, image=frame.image, frame_id=0))
+    for lr in pipe.learners:
+        lr.refit()
+        raw = lr.predict_proba(hist)  # spreading off: the kNN's p, only smoothed
+        expected = smooth_probabilities(raw, superpixel_adjacency(seg, len(hist)), config.perception.smoothing)
+        np.testing.assert_allclose(out.p[lr.name], expected)
 
 
 def test_a_corrupt_or_inconsistent_model_is_refused_and_the_pipeline_kept(t3_drive, scene, config, tmp_path):

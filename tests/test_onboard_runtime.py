@@ -149,6 +149,29 @@ def test_features_computed_ahead_are_the_pipelines_and_wrong_ones_are_refused(co
         pipe.feed(other)
 
 
+def test_look_alikes_computed_ahead_are_the_pipelines_and_wrong_ones_refused(config, batches):
+    from onboard.runtime import presegment
+
+    scene, cut = batches
+    frame = next(m for batch in cut for m in batch if isinstance(m, CameraFrame))
+    spreading = config.replace(perception={"spreading": 0.9})  # not the default 0.99: the settings are followed
+    pipe = Pipeline(spreading, scene.camera)
+    ahead = presegment(pipe, frame, None).segmented
+    n = len(ahead.features.hist)
+    assert ahead.look_alikes.alpha == 0.9
+    assert ahead.look_alikes is not None and ahead.look_alikes.n == n
+    np.testing.assert_array_equal(ahead.look_alikes.degree, pipe.look_alikes(ahead.features).degree)
+    plain, fed = Pipeline(spreading, scene.camera).feed(frame), pipe.feed(ahead)
+    np.testing.assert_array_equal(plain[0].p["5s"], fed[0].p["5s"])
+    off = Pipeline(config.replace(perception={"spreading": 0.0}), scene.camera)
+    assert presegment(off, frame, None).segmented.look_alikes is None  # spreading off: nothing to build
+    other_frame = dataclasses.replace(ahead.features, hist=ahead.features.hist[:-1])
+    other = dataclasses.replace(ahead, frame=CameraFrame(t_host=frame.t_host + 2.0, image=frame.image, frame_id=103),
+                                look_alikes=pipe.look_alikes(other_frame))
+    with pytest.raises(ValueError, match="CameraFrame 103: look_alikes must be for"):
+        pipe.feed(other)
+
+
 class ArrivalSink(BatchSink):
     """Messages arriving in chunks: ``get`` starts the next chunk; ``drain`` hands the rest of the
     current one, or when it is handed already, the next whole chunk (time has passed)."""
