@@ -82,9 +82,15 @@ def look_alike_graph(embedding: np.ndarray, k: int = 10) -> sp.csr_matrix:
     idx = np.where(self_first[:, None], idx[:, 1:], idx[:, :-1])
     scale = float(np.median(dist))
     w = np.exp(-((dist / scale) ** 2)) if scale > 0 else (dist == 0).astype(np.float64)
+    if n <= DENSE_MAX:  # symmetrised in a dense (N, N) array: 0.3 ms against 1.6 in sparse operations
+        D = np.zeros((n, n))
+        D[np.repeat(np.arange(n), k), idx.ravel()] = w.ravel()
+        D = np.maximum(D, D.T)
+        np.fill_diagonal(D, 0.0)  # a duplicate can rank before the point itself
+        return sp.csr_matrix(D)
     W = sp.csr_matrix((w.ravel(), (np.repeat(np.arange(n), k), idx.ravel())), shape=(n, n))
     W = W.maximum(W.T).tocsr()
-    W = (W - sp.diags(W.diagonal())).tocsr()  # a duplicate can rank before the point itself
+    W = (W - sp.diags(W.diagonal())).tocsr()
     W.eliminate_zeros()
     return W
 
@@ -120,18 +126,25 @@ def spreading_solver(graph: sp.spmatrix, alpha: float = 0.99) -> SpreadingSolver
         raise ValueError(f"alpha must be in [0, 1), got {alpha}")
     if graph.ndim != 2 or graph.shape[0] != graph.shape[1]:
         raise ValueError(f"graph must be (N, N), got {graph.shape}")
+    n = graph.shape[0]
+    # D - alpha W is symmetric and strictly diagonally dominant for alpha < 1; an isolated
+    # superpixel gets a self-loop of weight 1: (D - alpha W)_ii = 1 - alpha, so f_i = y0_i
+    if n <= DENSE_MAX:  # dense numpy throughout: 0.8 ms for 322 superpixels against 1.6 with sparse steps
+        W = graph.toarray() if sp.issparse(graph) else np.array(graph, dtype=np.float64)
+        if (W < 0).any():
+            raise ValueError("graph weights must be non-negative")
+        W[np.diag_indices(n)] += W.sum(1) <= 0
+        degree = W.sum(1)
+        system = -alpha * W
+        system[np.diag_indices(n)] += degree
+        solve = partial(cho_solve, cho_factor(system, check_finite=False), check_finite=False)
+        return SpreadingSolver(float(alpha), degree, solve)
     W = sp.csr_matrix(graph, dtype=np.float64)
     if W.nnz and (W.data < 0).any():
         raise ValueError("graph weights must be non-negative")
-    isolated = np.asarray(W.sum(1)).ravel() <= 0
-    W = W + sp.diags(isolated.astype(np.float64))  # a self-loop: (D - alpha W)_ii = 1 - alpha, f_i = y0_i
+    W = W + sp.diags((np.asarray(W.sum(1)).ravel() <= 0).astype(np.float64))
     degree = np.asarray(W.sum(1)).ravel()
-    system = sp.diags(degree) - alpha * W  # symmetric, strictly diagonally dominant for alpha < 1
-    if degree.size <= DENSE_MAX:
-        solve = partial(cho_solve, cho_factor(system.toarray(), check_finite=False), check_finite=False)
-    else:
-        solve = splu(system.tocsc()).solve
-    return SpreadingSolver(float(alpha), degree, solve)
+    return SpreadingSolver(float(alpha), degree, splu((sp.diags(degree) - alpha * W).tocsc()).solve)
 
 
 def spread_scores(p: np.ndarray, solver: SpreadingSolver, weight: float = 0.5) -> np.ndarray:

@@ -105,3 +105,16 @@ def test_spreading_rejects_bad_input():
         spreading_solver(sp.csr_matrix(-np.ones((2, 2))), alpha=0.5)
     with pytest.raises(ValueError, match="graph must"):
         spreading_solver(sp.csr_matrix((2, 3)), alpha=0.5)
+
+
+def test_dense_and_sparse_paths_agree(monkeypatch):
+    import perception.feature_spreading as F
+
+    rng = np.random.default_rng(5)
+    Z, p = rng.random((60, 4)), rng.random(60)
+    W = F.look_alike_graph(Z, k=6)
+    q = F.spread_scores(p, F.spreading_solver(W, 0.95), 0.5)
+    monkeypatch.setattr(F, "DENSE_MAX", 10)  # 60 superpixels now take the sparse steps
+    W_sparse = F.look_alike_graph(Z, k=6)
+    assert abs(W_sparse - W).max() < 1e-15 and W_sparse.diagonal().max() == 0.0
+    np.testing.assert_allclose(F.spread_scores(p, F.spreading_solver(W_sparse, 0.95), 0.5), q, rtol=1e-10)
