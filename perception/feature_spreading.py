@@ -44,7 +44,7 @@ from sklearn.neighbors import NearestNeighbors
 __all__ = ["DENSE_MAX", "SpreadingSolver", "look_alike_graph", "spreading_solver", "spread_scores"]
 
 _EPS = 1e-4  # scores are clipped to [EPS, 1 - EPS] before their log-odds
-# superpixels up to which the system is factorised dense: Cholesky of 322 x 322 took 0.5 ms, the
+# superpixels up to which the system is factorised dense: Cholesky of 322 x 322 took 0.7 ms, the
 # sparse LU of the same graph 3.8 ms (fill-in); dense memory and time grow as N^2 and N^3
 DENSE_MAX = 1500
 
@@ -82,7 +82,7 @@ def look_alike_graph(embedding: np.ndarray, k: int = 10) -> sp.csr_matrix:
     idx = np.where(self_first[:, None], idx[:, 1:], idx[:, :-1])
     scale = float(np.median(dist))
     w = np.exp(-((dist / scale) ** 2)) if scale > 0 else (dist == 0).astype(np.float64)
-    if n <= DENSE_MAX:  # symmetrised in a dense (N, N) array: 0.3 ms against 1.6 in sparse operations
+    if n <= DENSE_MAX:  # symmetrised in a dense (N, N) array: the graph of 322 in 2.9 ms against 3.3 in sparse steps
         D = np.zeros((n, n))
         D[np.repeat(np.arange(n), k), idx.ravel()] = w.ravel()
         D = np.maximum(D, D.T)
@@ -129,7 +129,7 @@ def spreading_solver(graph: sp.spmatrix, alpha: float = 0.99) -> SpreadingSolver
     n = graph.shape[0]
     # D - alpha W is symmetric and strictly diagonally dominant for alpha < 1; an isolated
     # superpixel gets a self-loop of weight 1: (D - alpha W)_ii = 1 - alpha, so f_i = y0_i
-    if n <= DENSE_MAX:  # dense numpy throughout: 0.8 ms for 322 superpixels against 1.6 with sparse steps
+    if n <= DENSE_MAX:  # dense numpy throughout: 0.9 ms for 322 superpixels against 1.6 with sparse steps
         W = graph.toarray() if sp.issparse(graph) else np.array(graph, dtype=np.float64)
         if (W < 0).any():
             raise ValueError("graph weights must be non-negative")
