@@ -31,8 +31,8 @@ Image decoding and resizing are not timed. Each stage is timed twice: wall time
 and no other thread working, the CPU the stage used, which is much less sensitive than wall time to
 other jobs on the same 2 vCPUs). The table gives the median over frames (and the
 90th percentile) in milliseconds; "sp+feat+cls" is superpixels + features + look-alike graph +
-classification, the figure the issue's 33 ms budget is about (both learners' classification included). The machine is shared: figures are inflated and noisy, so
-compare rows of one run.
+classification, the figure the issue's 33 ms budget is about (both learners' classification
+included). The machine is shared: figures are inflated and noisy, so compare rows of one run.
 
 Writes ``bench/results/ycor_latency.json``.
 """

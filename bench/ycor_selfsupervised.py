@@ -38,7 +38,10 @@ Learners (``Settings.learner``):
 - ``"knn"``: ``inbc.BhattacharyyaKNN.from_inbc`` on INBC's clusters of the held samples (INBC on
   ``FeatureProjector(8)`` projections; ``members`` references, ``k=10``, distance weights,
   pseudo-vote 5), and with ``representation="mean", k=3, prior_weight=0`` the paper's method.
-Both are smoothed over the superpixel graph (``smoothing`` 0.5, :mod:`perception.smoothing`).
+Every learner's scores spread over each frame's look-alike superpixels (``spreading`` 0.99,
+``spreading_weight`` 0.5, :mod:`perception.feature_spreading`: label spreading on the frame's
+feature-space kNN graph, no labels), then are smoothed over the superpixel graph (``smoothing``
+0.5, :mod:`perception.smoothing`).
 
 Scoring (:mod:`bench.ycor_scoring`): one point per superpixel, void and puddle ignored; pooled ROC
 AUC and TPR at 8 % FPR in three scopes, near field first (centroid at or below 0.5 H, sky
@@ -548,20 +551,11 @@ def block_comparison_table(cmp: dict) -> str:
     superpixels (``BLOCK_COLUMNS`` that ran), so a block's shortfall reads against what every
     label, or the row alone, reaches there."""
     runs = {**cmp["rows"], **cmp["references"]}
-    cols = [c for c in BLOCK_COLUMNS if c in runs and runs[c] is not None]
-
-    def blocks(name: str) -> dict:
-        r = runs[name]
-        return r["blocks"] if "blocks" in r else {}
-
-    def auc(name: str, block: str) -> str:
-        got = blocks(name).get(block)
-        return _f(got["near_field"]["auc"]) if got and got.get("near_field") else "-"
-
-    first = next(iter(cmp["rows"].values()))
-    rows = [[b] + [auc(c, b) for c in cols] for b in first["blocks"]]
-    rows.append(["lowest"] + [_f((runs[c]["all"] if c in cmp["rows"] else runs[c])["near_field"].get("min_block_auc"))
-                              for c in cols])
+    cols = [c for c in BLOCK_COLUMNS if runs.get(c)]
+    names = list(next(iter(cmp["rows"].values()))["blocks"])
+    auc = {c: [(runs[c]["blocks"][b].get("near_field") or {}).get("auc") for b in names] for c in cols}
+    rows = [[b] + [_f(auc[c][i]) for c in cols] for i, b in enumerate(names)]
+    rows.append(["lowest"] + [_f(min((a for a in auc[c] if a is not None), default=None)) for c in cols])
     return markdown_table(["block (near-field AUC)"] + cols, rows)
 
 

@@ -13,13 +13,14 @@ What each message does:
   labels the zone ahead of the robot in earlier frames non-traversable.
 - ``CameraFrame``: superpixels (``perception.superpixels``), HSV + LBP histograms
   (``perception.features``); every learner forgets what left its memory window, then classifies
-  each superpixel (eq. 22 cluster labels + Bhattacharyya kNN, ``inbc.classifier``), and the scores
-  are smoothed over the superpixel graph (module ``perception.smoothing``; the config key
-  ``perception.smoothing`` is the neighbours' share, 0 turns it off); the frame is
+  each superpixel (eq. 22 cluster labels + Bhattacharyya kNN, ``inbc.classifier``), the scores
+  spread over the frame's look-alike superpixels (``perception.feature_spreading``; the config key
+  ``perception.spreading``, 0 turns it off), then are smoothed over the superpixel graph (module
+  ``perception.smoothing``; ``perception.smoothing`` is the neighbours' share, 0 turns it off); the frame is
   handed to the labeller for later labelling. Out comes a :class:`FrameResult`: per-superpixel
   p(traversable) per learner, the primary learner's bird's-eye grid in the base frame.
-- ``SegmentedFrame``: a ``CameraFrame`` with its superpixels (and optionally their features)
-  computed ahead; as the frame.
+- ``SegmentedFrame``: a ``CameraFrame`` with its superpixels (and optionally their features,
+  adjacency and look-alikes) computed ahead; as the frame.
 - ``FrameTruth`` (simulation only, sent right after its frame): the evaluator
   (``onboard.evaluation``) scores that frame's map against the rendered ground truth
   (``FrameMetrics``, ROC AUC per learner on superpixels, sky ignored).
@@ -312,8 +313,9 @@ class Pipeline:
         features, like :meth:`adjacency`."""
         if self.spreading <= 0:
             return None
-        hist = np.asarray(feats.hist, dtype=np.float64)[:, : self.features_config.dim]
-        graph = look_alike_graph(hellinger_embedding(hist, self.features_config.block_slices()), self.spreading_k)
+        colour_texture = feats.hist[:, : self.features_config.dim]
+        graph = look_alike_graph(hellinger_embedding(colour_texture, self.features_config.block_slices()),
+                                 self.spreading_k)
         return spreading_solver(graph, self.spreading)
 
     def _spread_and_smooth(self, frame: CameraFrame, probs: dict[str, np.ndarray], feats: SuperpixelFeatures,
