@@ -80,11 +80,20 @@ class Watchdog:
         if os.environ.get("NOTIFY_SOCKET"):
             import sdnotify
 
-            self._notifier = sdnotify.SystemdNotifier()
+            # debug=True: the notifier raises instead of swallowing, so a full socket is counted.
+            try:
+                self._notifier = sdnotify.SystemdNotifier(debug=True)
+            except OSError:  # NOTIFY_SOCKET names no socket: not under systemd after all
+                self._notifier = None
+            else:
+                # Never block the loop on systemd: a datagram that does not fit the socket's
+                # queue is dropped (the next ping carries the same news).
+                self._notifier.socket.setblocking(False)
             usec = os.environ.get("WATCHDOG_USEC", "")
             if usec.isdigit() and int(usec) > 0:
                 self.interval_s = min(1.0, int(usec) / 2e6)
         self._last = -float("inf")
+        self.dropped = 0
 
     @property
     def active(self) -> bool:
@@ -92,7 +101,10 @@ class Watchdog:
 
     def notify(self, state: str) -> None:
         if self._notifier is not None:
-            self._notifier.notify(state)
+            try:
+                self._notifier.notify(state)
+            except OSError:  # full (BlockingIOError) or gone: dropped, never waited for
+                self.dropped += 1
 
     def ready(self, status: str = "") -> None:
         self.notify("READY=1" + (f"\nSTATUS={status}" if status else ""))

@@ -5,6 +5,8 @@ from __future__ import annotations
 import contextlib
 import json
 import re
+import threading
+import time
 
 import cv2
 import numpy as np
@@ -163,16 +165,27 @@ def test_a_device_that_goes_stale_mid_run_is_printed_and_counted(tmp_path, capsy
 def test_under_systemd_it_notifies_ready_pings_the_watchdog_and_says_stopping(tmp_path, monkeypatch,
                                                                               notify_socket):
     server = notify_socket
-    server.settimeout(0.5)
+    server.settimeout(0.2)
     monkeypatch.setenv("WATCHDOG_USEC", "1000000")  # WatchdogSec=1: a ping every 0.5 s
-    with vehicle(tmp_path) as config:
-        assert main(["run", "--config", str(config), "--duration", "3"]) == 0
-    got = []
+    got: list[str] = []
+    done = threading.Event()
+
+    def drain() -> None:  # read while the program runs, as systemd does
+        while not done.is_set():
+            try:
+                got.append(server.recv(1024).decode())
+            except TimeoutError:
+                continue
+
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
     try:
-        while True:
-            got.append(server.recv(1024).decode())
-    except TimeoutError:
-        pass
+        with vehicle(tmp_path) as config:
+            assert main(["run", "--config", str(config), "--duration", "3"]) == 0
+        time.sleep(0.3)
+    finally:
+        done.set()
+        reader.join(timeout=5)
     states = [g.split("\n")[0] for g in got]
     assert states[0] == "READY=1" and states[-1] == "STOPPING=1"
     assert states.count("WATCHDOG=1") >= 4  # 3 s at one ping per 0.5 s

@@ -33,6 +33,25 @@ def test_watchdog_speaks_sd_notify(monkeypatch, notify_socket):
     assert server.recv(256) == b"STOPPING=1"
 
 
+def test_watchdog_drops_notifications_when_the_socket_is_full(monkeypatch, notify_socket):
+    """Nobody reads the socket: its queue fills, and every later notification returns at once,
+    counted as dropped, instead of blocking the loop in ``sendall``."""
+    monkeypatch.setenv("WATCHDOG_USEC", "1000000")
+    dog = Watchdog(clock=lambda: 0.0)
+    for _ in range(2000):  # far past any max_dgram_qlen
+        dog.notify("WATCHDOG=1\nSTATUS=" + "x" * 200)
+    assert dog.dropped > 0
+    notify_socket.settimeout(1.0)
+    assert notify_socket.recv(512).startswith(b"WATCHDOG=1")  # what fitted was delivered
+
+
+def test_watchdog_with_a_notify_socket_that_is_gone(monkeypatch, tmp_path):
+    monkeypatch.setenv("NOTIFY_SOCKET", str(tmp_path / "no-such-socket"))
+    dog = Watchdog()
+    assert not dog.active
+    dog.ready()  # no error, nothing waited for
+
+
 def test_watchdog_is_silent_off_systemd(monkeypatch):
     monkeypatch.delenv("NOTIFY_SOCKET", raising=False)
     dog = Watchdog()
