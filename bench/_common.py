@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from datasets.paths import PROJECT_ROOT as ROOT, SHARED_DATA  # noqa: F401 (re-exported)
-from onboard.tables import markdown_table  # noqa: F401 (re-exported)
+from onboard.report.tables import markdown_table  # noqa: F401 (re-exported)
 
 RESULTS = ROOT / "bench" / "results"
 
@@ -28,7 +28,7 @@ def single_thread() -> None:
 def parse_variants(ap, texts: list[str]) -> dict[str, dict]:
     """``--variant`` texts (``"section.key=value, ..."``) -> their overrides by text, each checked
     against the configuration; a bad one ends the command line with ``ap.error`` naming the field."""
-    from onboard.variants import check_variant, parse_variant
+    from onboard.config.variants import check_variant, parse_variant
 
     out = {}
     for text in texts:

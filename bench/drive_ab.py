@@ -3,11 +3,11 @@
     python -m bench.drive_ab [--variant "perception.smoothing=0" ...] [--t-end 60] [--json drive_ab]
 
 Each ``--variant`` is a comma-separated list of ``section.key=value`` overrides of the default
-``onboard.config.Config`` (values are Python literals); the defaults always run first, as
-``default``. Every configuration gets its own ``onboard.pipeline.Pipeline`` and all of them are fed
-the same messages of ``onboard.sim.direct_drive`` one message at a time, in turn, so the machine's
+``onboard.config.vehicle.Config`` (values are Python literals); the defaults always run first, as
+``default``. Every configuration gets its own ``onboard.core.pipeline.Pipeline`` and all of them are fed
+the same messages of ``onboard.simulation.drive.direct_drive`` one message at a time, in turn, so the machine's
 load falls on all of them alike. For each: the mean near-field AUC per drive segment and memory
-(``onboard.outputs.RunOutputs``, the table ``make demo`` prints) and the process CPU time spent in
+(``onboard.report.outputs.RunOutputs``, the table ``make demo`` prints) and the process CPU time spent in
 ``Pipeline.feed`` per camera frame (all messages included: learning happens on the state
 messages). No drivers, no threads, no real-time pacing: this measures the pipeline, not the loop
 (``bench.loop`` does that).
@@ -22,16 +22,16 @@ import time
 from typing import Any
 
 from bench._common import SHARED_DATA, markdown_table, parse_variants, single_thread, write_json
-from onboard.variants import parse_variant  # noqa: F401 (re-exported: the syntax is the product's)
+from onboard.config.variants import parse_variant  # noqa: F401 (re-exported: the syntax is the product's)
 
 
 def run(variants: dict[str, dict[str, dict[str, Any]]], t_end: float | None) -> dict:
     from drivers.messages import CameraFrame
-    from onboard.config import Config
-    from onboard.outputs import RunOutputs
-    from onboard.evaluation import FrameMetrics
-    from onboard.pipeline import Pipeline
-    from onboard.sim import build_scene, direct_drive
+    from onboard.config.vehicle import Config
+    from onboard.report.outputs import RunOutputs
+    from onboard.report.evaluation import FrameMetrics
+    from onboard.core.pipeline import Pipeline
+    from onboard.simulation.drive import build_scene, direct_drive
 
     base = Config()
     scene = build_scene(base, ycor_root=SHARED_DATA / "ycor" / "train")

@@ -4,13 +4,13 @@ drives would take on a cluster.
     python -m bench.fleet [--drives 8] [--workers 2] [--env-length 6] [--duration 20] [--json fleet]
     python -m bench.fleet --reproject      # the projection again from bench/results/fleet.json
 
-The drives are ``onboard.fleet_data.simulate_fleet``'s (seeds 1..N, routes drawn from the seeds,
+The drives are ``onboard.fleet.drives.simulate_fleet``'s (seeds 1..N, routes drawn from the seeds,
 textures from other YCOR frames per seed), recorded straight from the truth. They are replayed
-with ``onboard.fleet`` twice: one after the other in this process (``run_sequential``) and as Ray
+with ``onboard.fleet.ray_replay`` twice: one after the other in this process (``run_sequential``) and as Ray
 tasks on a local Ray with ``--workers`` CPUs (``run_ray``; Ray is started before the clock, its
 start is timed apart). Reported: the wall-time ratio, the per-task overhead (worker time not
 spent inside a task, and the round trip of an empty task), whether the numbers are the same bit
-for bit (``onboard.fleet_report.deterministic_numbers``), the per-drive cost (wall, CPU, frames,
+for bit (``onboard.fleet.report.deterministic_numbers``), the per-drive cost (wall, CPU, frames,
 recording size, reading and decoding alone, worker memory), and the projected time for 1,000
 drives on K nodes from the measured per-drive cost.
 
@@ -54,7 +54,7 @@ def _empty_task_ms(ray, n: int = 50) -> float:
 
 def _read_s(path: Path) -> float:
     """Seconds to read and decode a recording's inputs alone (MCAP, JSON, JPEG, PNG truth)."""
-    from onboard.replay_source import read_inputs
+    from onboard.recording.source import read_inputs
 
     t0 = time.perf_counter()
     for _ in read_inputs(path):
@@ -65,10 +65,10 @@ def _read_s(path: Path) -> float:
 def measure(drives: int, workers: int, env_length: float, duration: float, directory: Path) -> dict[str, Any]:
     import ray
 
-    from onboard.config import Config
-    from onboard.fleet import make_tasks, run_ray, run_sequential
-    from onboard.fleet_data import simulate_fleet
-    from onboard.fleet_report import deterministic_numbers, reduce
+    from onboard.config.vehicle import Config
+    from onboard.fleet.ray_replay import make_tasks, run_ray, run_sequential
+    from onboard.fleet.drives import simulate_fleet
+    from onboard.fleet.report import deterministic_numbers, reduce
 
     load = [os.getloadavg()[0]]
     cfg = Config().replace(sim={"env_length_m": env_length, "max_duration_s": duration})
@@ -126,7 +126,7 @@ def measure(drives: int, workers: int, env_length: float, duration: float, direc
 def default_drive_s() -> float:
     """Length of the default simulated drive (``make demo``), seconds."""
     from hil_mocks.world import build_route_world
-    from onboard.config import Config
+    from onboard.config.vehicle import Config
 
     s = Config().sim
     _, route = build_route_world(env_length_m=s.env_length_m, speed_mps=s.speed_mps, seed=s.seed)

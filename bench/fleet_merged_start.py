@@ -4,9 +4,9 @@ against one that starts empty.
     python -m bench.fleet_merged_start [--drives 8] [--env-length 6] [--duration 20] [--target-s 60]
                                        [--json fleet_merged_start]
 
-``--drives`` short simulated drives (``onboard.fleet_data.simulate_fleet``, seeds 1..N, routes
-shuffled) are replayed one after the other (``onboard.fleet.run_sequential``); each leaves its
-``model.safetensors``, and ``onboard.model_merge.merge_model_files`` merges them into one fleet
+``--drives`` short simulated drives (``onboard.fleet.drives.simulate_fleet``, seeds 1..N, routes
+shuffled) are replayed one after the other (``onboard.fleet.ray_replay.run_sequential``); each leaves its
+``model.safetensors``, and ``onboard.fleet.merge.merge_model_files`` merges them into one fleet
 model (time and file size reported). A new drive (seed N+1, its own route, ``--target-s``
 seconds) is then replayed twice with ``onboard.cli.replay``: from the fleet model and from
 nothing. Per drive segment (each environment entered) and memory: the mean per-frame near-field
@@ -32,7 +32,7 @@ from bench._common import markdown_table, single_thread, write_json
 
 def _replay(recording: Path, out: Path, model: Path | None) -> tuple[dict[str, Any], list]:
     from onboard.cli import replay
-    from onboard.fleet import MetricsOnly, one_thread
+    from onboard.fleet.ray_replay import MetricsOnly, one_thread
 
     metrics = MetricsOnly()
     out.mkdir(parents=True, exist_ok=True)
@@ -86,10 +86,10 @@ def compare(empty: tuple[dict, list], merged: tuple[dict, list], first_s: float 
 
 
 def measure(drives: int, env_length: float, duration: float, target_s: float, directory: Path) -> dict[str, Any]:
-    from onboard.config import Config
-    from onboard.fleet import make_tasks, run_sequential
-    from onboard.fleet_data import record_direct, simulate_fleet
-    from onboard.model_merge import merge_model_files
+    from onboard.config.vehicle import Config
+    from onboard.fleet.ray_replay import make_tasks, run_sequential
+    from onboard.fleet.drives import record_direct, simulate_fleet
+    from onboard.fleet.merge import merge_model_files
 
     cfg = Config().replace(sim={"env_length_m": env_length, "max_duration_s": duration})
     recordings = simulate_fleet(directory / "drives", drives, cfg, first_seed=1)

@@ -4,8 +4,8 @@
                                 [--margins 0.1 0.05 0 inf] [--json fleet_model]
 
 1. Drives of the ``--train-seeds`` (``sim.seed``: the world's layout, the YCOR patches the
-   textures are drawn from, the sensor noise) are fed directly (``onboard.sim.direct_drive``) to
-   fresh pipelines; each saves its model; ``onboard.model_merge.merge_model_files`` merges them
+   textures are drawn from, the sensor noise) are fed directly (``onboard.simulation.drive.direct_drive``) to
+   fresh pipelines; each saves its model; ``onboard.fleet.merge.merge_model_files`` merges them
    into the fleet model.
 2. The ``--test-seed`` drive is fed, one message at a time in turn, to two pipelines: one empty,
    one started from the fleet model (``Pipeline.load_model``). Both carry the fleet model as a
@@ -20,7 +20,7 @@
 
 Per drive segment (the environment changes) and memory: the near-field AUC averaged over the
 first 10 s of the segment (a frame a column cannot answer, all p unknown, counts as 0.5), and seconds to AUC 0.8 (3-frame running mean,
-``onboard.outputs.RunOutputs.summary``); the mean AUC after the drive's first 30 s. The issue's
+``onboard.report.outputs.RunOutputs.summary``); the mean AUC after the drive's first 30 s. The issue's
 target, per memory: the merged start better on every environment change (higher first-10-s AUC,
 AUC 0.8 reached no later) and no worse after 30 s (mean AUC at most 0.01 below the empty start's).
 Prints markdown tables and writes ``bench/results/<json>.json``.
@@ -42,15 +42,15 @@ FIRST_S, AFTER_S, TOLERANCE = 10.0, 30.0, 0.01
 
 
 def _config(seed: int, env_length: float):
-    from onboard.config import Config
+    from onboard.config.vehicle import Config
 
     return Config().replace(sim={"seed": seed, "env_length_m": env_length})
 
 
 def train(seed: int, env_length: float, out: Path) -> dict[str, Any]:
     """One training drive fed to a fresh pipeline; its model saved to ``out``."""
-    from onboard.pipeline import Pipeline
-    from onboard.sim import build_scene, direct_drive
+    from onboard.core.pipeline import Pipeline
+    from onboard.simulation.drive import build_scene, direct_drive
 
     cfg = _config(seed, env_length)
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")
@@ -91,10 +91,10 @@ def measure_drive(seed: int, env_length: float, fleet: Path, margins: list[float
     import dataclasses
 
     from drivers.messages import CameraFrame
-    from onboard.evaluation import Evaluator, FrameTruth
-    from onboard.outputs import RunOutputs
-    from onboard.pipeline import FrameResult, Pipeline
-    from onboard.sim import build_scene, direct_drive
+    from onboard.report.evaluation import Evaluator, FrameTruth
+    from onboard.report.outputs import RunOutputs
+    from onboard.core.pipeline import FrameResult, Pipeline
+    from onboard.simulation.drive import build_scene, direct_drive
 
     cfg = _config(seed, env_length)
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")
@@ -135,7 +135,7 @@ def measure_drive(seed: int, env_length: float, fleet: Path, margins: list[float
 
 def _query_ms(pipe, result, repeats: int = 20) -> float:
     """Median CPU ms of one prior query (``knn_vote`` on the prior) for a frame's superpixels."""
-    from onboard.fleet_prior import knn_vote
+    from onboard.core.fleet_prior import knn_vote
 
     hist = pipe.features(result.image, result.segments).hist
     times = []
@@ -235,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.test_seed in args.train_seeds:
         ap.error("--test-seed must not be one of --train-seeds (the fleet model comes from other drives)")
     single_thread()
-    from onboard.model_merge import merge_model_files
+    from onboard.fleet.merge import merge_model_files
 
     with tempfile.TemporaryDirectory(prefix="fleet_model_") as tmp:
         paths = [Path(tmp) / f"seed{s}.safetensors" for s in args.train_seeds]

@@ -32,7 +32,7 @@ interleaved, and prints the medians over the rounds.
 
 Targets of the issue (reported, never asserted): 30 Hz goal, 10 Hz floor, memory flat.
 Prints markdown tables and writes ``bench/results/loop.json``. One torch thread; glibc's malloc
-set up as ``python -m onboard`` sets it (2 arenas, :mod:`onboard.malloc_tuning`);
+set up as ``python -m onboard`` sets it (2 arenas, :mod:`onboard.service.malloc_tuning`);
 ``--mmap-threshold`` fixes glibc's threshold for mapping blocks on their own.
 """
 from __future__ import annotations
@@ -45,7 +45,7 @@ import time
 import numpy as np
 
 from bench._common import SHARED_DATA, markdown_table, parse_variants, rss_mb, single_thread, write_json
-from onboard.malloc_tuning import fix_mmap_threshold, limit_malloc_arenas
+from onboard.service.malloc_tuning import fix_mmap_threshold, limit_malloc_arenas
 
 
 #: ``--baseline``: the perception without horizon samples, the image-row block or the smoothing of
@@ -117,10 +117,10 @@ class ThreadCpu:
 def live(seconds: float, fps: float, camera_source: str = "live", presegment: bool = True,
          perception: dict | None = None) -> dict:
     from drivers.base import MessageSink
-    from onboard.config import Config
-    from onboard.pipeline import FrameResult, Pipeline
-    from onboard.runtime import Runtime
-    from onboard.sim import SimulatedVehicle, build_scene
+    from onboard.config.vehicle import Config
+    from onboard.core.pipeline import FrameResult, Pipeline
+    from onboard.run.runtime import Runtime
+    from onboard.simulation.drive import SimulatedVehicle, build_scene
 
     cfg = Config().replace(sim={"env_length_m": 28.0, "camera_fps": fps}, camera={"fps": fps},
                            **(perception or {}))
@@ -163,9 +163,9 @@ def live(seconds: float, fps: float, camera_source: str = "live", presegment: bo
 
 
 def long_drive(sim_seconds: float) -> dict:
-    from onboard.config import Config
-    from onboard.pipeline import FrameResult, Pipeline
-    from onboard.sim import build_scene, direct_drive
+    from onboard.config.vehicle import Config
+    from onboard.core.pipeline import FrameResult, Pipeline
+    from onboard.simulation.drive import build_scene, direct_drive
 
     cfg = Config().replace(sim={"env_length_m": 28.0, "camera_fps": 4.0}, camera={"fps": 4.0})
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")

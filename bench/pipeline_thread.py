@@ -5,7 +5,7 @@
 ``bench.loop`` measures the whole loop in real time, and its rate moves with whatever else the
 shared machine runs. This measures the part that limits it: the work left on the pipeline thread
 once the runtime's worker has computed a frame's superpixels, features and adjacency
-(:func:`onboard.runtime.presegment`). The simulated drive's messages (``direct_drive``, every
+(:func:`onboard.run.runtime.presegment`). The simulated drive's messages (``direct_drive``, every
 sensor, the camera at ``--fps``) are made first, every frame with its worker's part; then a fresh
 pipeline is fed them in order and the CPU time of the process (``time.process_time``: one thread
 runs) is divided by the frames it processed, the first 10 s (the warm-up) left out. Variants run
@@ -38,10 +38,10 @@ WARMUP_S = 10.0
 
 def drive_messages(seconds: float, fps: float):
     from drivers.messages import CameraFrame
-    from onboard.config import Config
-    from onboard.pipeline import Pipeline
-    from onboard.runtime import presegment
-    from onboard.sim import build_scene, direct_drive
+    from onboard.config.vehicle import Config
+    from onboard.core.pipeline import Pipeline
+    from onboard.run.runtime import presegment
+    from onboard.simulation.drive import build_scene, direct_drive
 
     cfg = Config().replace(sim={"camera_fps": fps}, camera={"fps": fps})
     scene = build_scene(cfg)
@@ -52,7 +52,7 @@ def drive_messages(seconds: float, fps: float):
 
 
 def cpu_ms_per_frame(cfg, scene, msgs: list, variant: str, overrides: dict | None = None) -> tuple[float, int]:
-    from onboard.pipeline import FrameResult, Pipeline, SegmentedFrame
+    from onboard.core.pipeline import FrameResult, Pipeline, SegmentedFrame
 
     if overrides:
         cfg = cfg.replace(**overrides)

@@ -7,7 +7,7 @@ The candump log (``rav4-bus0.candump.log``) is replayed by python-can's log play
 (``can.LogReader`` + ``can.MessageSync``, ``hil_mocks.can_replay``) on a ``virtual`` bus in place
 of ``can0``; the IMU rows (``imu_accel_gyro.csv``, forward-right-down) are sent as ``$VNYMR`` lines
 on a pseudo-terminal in place of ``/dev/ttyUSB0``, each at its logged time. The configured drivers
-(``onboard.wiring.build_drivers``: the Toyota DBC with ``strict = false`` and the
+(``onboard.core.wiring.build_drivers``: the Toyota DBC with ``strict = false`` and the
 ``[can.mapping]`` table, the VectorNav driver) decode them; the configured estimator
 (``[estimator]``, track width from ``[vehicle]``) runs on what they delivered, in arrival order,
 and its speed is compared with the car's own speed signal (``vehicle_speed.csv``).
@@ -32,7 +32,7 @@ from drivers.vectornav import encode_vnymr
 from hil_mocks.can_replay import CanReplayer
 from hil_mocks.pty_device import PtyDevice
 from hil_mocks.serial_emulators import SerialEmulator
-from onboard.config import Config, load_config
+from onboard.config.vehicle import Config, load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 RAV4_DIR = SHARED_DATA / "vehicle-logs" / "comma2k19-rav4"
@@ -79,7 +79,7 @@ def rav4_config(path: Path = RAV4_TOML) -> Config:
 def play(config: Config, speed: float = 1.0, directory: Path = RAV4_DIR, timeout_s: float = 300.0) -> dict:
     """Play the drive through the drivers ``config`` builds; returns their messages (arrival
     order, host times stretched back by ``speed``), the driver counters and the frames sent."""
-    from onboard.wiring import build_drivers
+    from onboard.core.wiring import build_drivers
 
     imu_rows = np.loadtxt(directory / "imu_accel_gyro.csv", delimiter=",", skiprows=1)
     channel = f"rav4-{uuid.uuid4().hex[:8]}"

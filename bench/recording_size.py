@@ -3,7 +3,7 @@ recorded again by today's writer (with the outputs a live run writes: grid, over
 
     python -m bench.recording_size RECORDING [--json recording_size]
 
-The same inputs go through a fresh pipeline (``onboard.runtime.process``, as a live run records
+The same inputs go through a fresh pipeline (``onboard.run.runtime.process``, as a live run records
 them), so both files hold the same frames: the figures compare formats, not drives. Prints a
 markdown table (MB per minute of log time, per topic) and writes ``bench/results/<json>.json``.
 """
@@ -21,7 +21,7 @@ from bench._common import markdown_table, single_thread, write_json
 
 def topic_bytes(path: Path) -> tuple[dict[str, int], float]:
     """Message bytes per topic and the log-time span (s) of a recording."""
-    from onboard.replay_source import iter_messages
+    from onboard.recording.source import iter_messages
 
     sizes: dict[str, int] = defaultdict(int)
     t = []
@@ -32,13 +32,13 @@ def topic_bytes(path: Path) -> tuple[dict[str, int], float]:
 
 
 def rerecord(src: Path, dst: Path) -> None:
-    from onboard.camera_setup import camera_model
-    from onboard.config import Config, config_from_dict
-    from onboard.outputs import RunOutputs
-    from onboard.pipeline import Pipeline
-    from onboard.recording import Recorder
-    from onboard.replay_source import check_recording, read_inputs
-    from onboard.runtime import process
+    from onboard.core.camera_setup import camera_model
+    from onboard.config.vehicle import Config, config_from_dict
+    from onboard.report.outputs import RunOutputs
+    from onboard.core.pipeline import Pipeline
+    from onboard.recording.recorder import Recorder
+    from onboard.recording.source import check_recording, read_inputs
+    from onboard.run.runtime import process
 
     info = check_recording(src)
     cfg = config_from_dict(json.loads(info.metadata["config"]), legacy=True) if "config" in info.metadata else Config()

@@ -9,7 +9,7 @@ garbage: ``SimFaults.default_for``), and its drivers and emulators are opened an
 (so a leaked file descriptor or thread shows up as a slope). A sampler thread records, every
 ``--sample-s`` seconds: the process's resident memory (``/proc/self/status`` VmRSS), open file
 descriptors (``/proc/self/fd``), live threads, the shared queue's depth and drops, glibc's heap
-(in use and free, :func:`onboard.malloc_tuning.heap_stats`) and the frame-to-map latency of the
+(in use and free, :func:`onboard.service.malloc_tuning.heap_stats`) and the frame-to-map latency of the
 frames processed since the previous sample.
 
 Reported (the warm-up, ``--warmup-min`` or the first lap if longer, while the 100 s memory and
@@ -19,7 +19,7 @@ through RSS (MB per hour, with a 95 % interval from a block bootstrap, and RSS m
 hour of the per-sample medians), the queue depth's maximum, and per lap: frames, median latency
 and the near-field AUC of the 5 s memory. Markdown on stdout, ``bench/results/soak.json``. One
 torch thread. glibc's malloc arenas are capped at ``--arenas`` (2), as ``python -m onboard`` caps
-them (:mod:`onboard.malloc_tuning`); ``--arenas 0`` leaves glibc's own limit (8 per core).
+them (:mod:`onboard.service.malloc_tuning`); ``--arenas 0`` leaves glibc's own limit (8 per core).
 glibc's threshold for mapping a block on its own is its own, which rises as large blocks are
 freed, as in ``python -m onboard``; ``--mmap-threshold`` fixes it (e.g. 1048576). The runtime gives the
 heap's free pages back every ``--heap-trim-s`` seconds, as ``python -m onboard``'s does (0: never);
@@ -27,7 +27,7 @@ heap's free pages back every ``--heap-trim-s`` seconds, as ``python -m onboard``
 the frames per lap of each, the trims' cost in frame rate.
 ``--no-record`` runs without the recorder. Per lap, the storage of the torch tensors Python holds
 is summed too, and the heap's free memory is sorted by the size of its free chunks
-(:func:`onboard.malloc_tuning.heap_free_by_size`). Targets (reported, never asserted): memory flat within noise.
+(:func:`onboard.service.malloc_tuning.heap_free_by_size`). Targets (reported, never asserted): memory flat within noise.
 """
 from __future__ import annotations
 
@@ -41,9 +41,9 @@ from pathlib import Path
 import numpy as np
 
 from bench._common import markdown_table, rss_mb, single_thread, write_json
-from onboard.malloc_tuning import (DEFAULT_ARENAS, DEFAULT_MMAP_THRESHOLD, fix_mmap_threshold, heap_free_by_size,
+from onboard.service.malloc_tuning import (DEFAULT_ARENAS, DEFAULT_MMAP_THRESHOLD, fix_mmap_threshold, heap_free_by_size,
                                    heap_stats, limit_malloc_arenas)
-from onboard.runtime import HEAP_TRIM_S
+from onboard.run.runtime import HEAP_TRIM_S
 
 
 def open_fds() -> int:
@@ -153,8 +153,8 @@ class LapOutputs:
         self.frames = 0
 
     def extend(self, outs) -> None:
-        from onboard.evaluation import FrameMetrics
-        from onboard.pipeline import FrameResult
+        from onboard.report.evaluation import FrameMetrics
+        from onboard.core.pipeline import FrameResult
 
         for out in outs:
             self.frames += isinstance(out, FrameResult)
@@ -181,11 +181,11 @@ def abba_frames(laps: list[dict]) -> dict[str, list[int]] | None:
 def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float, record: bool = True,
         heap_trim_s: float = HEAP_TRIM_S, abba: bool = False) -> dict:
     from drivers.base import MessageSink
-    from onboard.config import Config
-    from onboard.pipeline import Pipeline
-    from onboard.recording import Recorder
-    from onboard.runtime import Runtime
-    from onboard.sim import SimFaults, SimulatedVehicle, build_scene
+    from onboard.config.vehicle import Config
+    from onboard.core.pipeline import Pipeline
+    from onboard.recording.recorder import Recorder
+    from onboard.run.runtime import Runtime
+    from onboard.simulation.drive import SimFaults, SimulatedVehicle, build_scene
 
     cfg = Config()
     scene = build_scene(cfg)

@@ -270,7 +270,7 @@ def resize_fix(info: CameraInfo, width: int, height: int) -> str:
     except ValueError as exc:
         return "fix:" + str(exc).split("; fix:", 1)[1]
     return (f"the aspect ratio is the calibration's: start with the intrinsics scaled to {width}x{height} "
-            "(onboard.camera_setup.camera_model(config, frame_size))")
+            "(onboard.core.camera_setup.camera_model(config, frame_size))")
 
 
 def validate_camera_info(info: CameraInfo, source: str = "camera_info") -> None:

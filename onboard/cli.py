@@ -30,10 +30,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from onboard.config import Config, load_config
-from onboard.malloc_tuning import limit_malloc_arenas
-from onboard.service import EXIT_DEVICE_MISSING, EXIT_TRUNCATED, EXIT_USAGE, StopSignals
-from onboard.session import LiveDevices, log, model_path, run_live
+from onboard.config.vehicle import Config, load_config
+from onboard.service.malloc_tuning import limit_malloc_arenas
+from onboard.service.systemd import EXIT_DEVICE_MISSING, EXIT_TRUNCATED, EXIT_USAGE, StopSignals
+from onboard.run.session import LiveDevices, log, model_path, run_live
 
 __all__ = ["main", "replay", "run_sim"]
 
@@ -73,8 +73,8 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
     import torch
 
     from drivers.base import MessageSink
-    from onboard.sim import SimFaults, SimulatedVehicle, build_scene
-    from onboard.wiring import required_devices
+    from onboard.simulation.drive import SimFaults, SimulatedVehicle, build_scene
+    from onboard.core.wiring import required_devices
 
     torch.set_num_threads(1)
     stop = stop if stop is not None else threading.Event()
@@ -105,8 +105,8 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
     return run_live(cfg, pipeline, sink, devices, mode="sim", stop=stop, camera=scene.camera, live=live)
 
 def replay(recording, out_dir: str | Path | None = None, **kw: Any) -> dict[str, Any]:
-    """:func:`onboard.replay.replay` (a recording's inputs fed to a fresh pipeline)."""
-    from onboard.replay import replay as _replay
+    """:func:`onboard.run.replay.replay` (a recording's inputs fed to a fresh pipeline)."""
+    from onboard.run.replay import replay as _replay
 
     return _replay(recording, out_dir, **kw)
 
@@ -120,8 +120,8 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     import torch
 
     from drivers.base import MessageSink
-    from onboard.preflight import check_devices, silence_hint
-    from onboard.wiring import build_drivers, device_targets, required_devices, vehicle_camera
+    from onboard.service.preflight import check_devices, silence_hint
+    from onboard.core.wiring import build_drivers, device_targets, required_devices, vehicle_camera
 
     torch.set_num_threads(1)
     stop = stop if stop is not None else threading.Event()
@@ -202,7 +202,7 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--no-record", action="store_true", help="do not write the MCAP recording")
         p.add_argument("--resume", action="store_true",
                        help="start from the model at output.model when there is one (the last checkpoint)")
-    from onboard.fleet import add_arguments as fleet_arguments
+    from onboard.fleet.ray_replay import add_arguments as fleet_arguments
 
     fleet_arguments(sub.add_parser("fleet", help="replay many recordings (x variants) on Ray: one table, one JSON"))
     mdl = sub.add_parser("model", help="model files: merge the models of several drives (the fleet model)")
@@ -219,7 +219,7 @@ def _pipeline(cfg: Config, camera, model: str | None, resumed: bool):
     restarting on a damaged file; a ``--model`` that does not load stops the run."""
     import os
 
-    from onboard.wiring import build_pipeline
+    from onboard.core.wiring import build_pipeline
 
     try:
         return build_pipeline(cfg, camera, model)
@@ -233,7 +233,7 @@ def _pipeline(cfg: Config, camera, model: str | None, resumed: bool):
 
 
 def _model_merge(args: argparse.Namespace) -> None:
-    from onboard.model_merge import merge_model_files
+    from onboard.fleet.merge import merge_model_files
 
     summary = merge_model_files(args.models, args.out)
     for name, lr in summary["learners"].items():
@@ -260,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     recording, replayed as far as it goes; 4 a required device cannot open at start-up;
     5 a required device opened but never delivered (4 and 5: ``run``, not with
     ``--allow-missing``); 130 / 143 (128 + the signal) finished early by SIGINT / SIGTERM."""
-    limit_malloc_arenas()  # before any driver thread starts (onboard.malloc_tuning)
+    limit_malloc_arenas()  # before any driver thread starts (onboard.service.malloc_tuning)
     args = _parser().parse_args(argv)
     if args.command is None:  # the embedded default
         args = _parser().parse_args(["sim", *(argv or [])])
@@ -268,14 +268,14 @@ def main(argv: list[str] | None = None) -> int:
         try:
             live = None
             if getattr(args, "live", None) is not None:
-                from onboard.sinks import parse_live
+                from onboard.recording.sinks import parse_live
 
                 live = parse_live(args.live)
             if args.command == "model":
                 _model_merge(args)
                 code = 0
             elif args.command == "export-ros2":
-                from onboard.ros2 import export_ros2
+                from onboard.recording.ros2 import export_ros2
 
                 export_ros2(args.recording, args.bag)
                 code = 0
@@ -286,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
                                  overrides={"learner": {"fleet_prior": fleet_prior}} if fleet_prior else None)
                 code = EXIT_TRUNCATED if summary["truncated"] else 0
             elif args.command == "fleet":
-                from onboard.fleet import main as fleet_main
+                from onboard.fleet.ray_replay import main as fleet_main
 
                 fleet_main(args)
                 code = 0
@@ -296,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
                                    allow_missing=args.allow_missing, startup_timeout_s=args.startup_timeout,
                                    stop=signals.stopping, resumed=args.resume and not args.model)["exit_code"]
             elif args.direct:
-                from onboard.fleet_data import run_direct
+                from onboard.fleet.drives import run_direct
 
                 run_direct(_base_config(args), model=args.model)
                 code = 0

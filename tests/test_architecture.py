@@ -53,7 +53,7 @@ def test_drivers_import_only_their_own_messages_and_libraries():
 
 def test_the_vehicle_path_does_not_import_the_simulator():
     """``onboard``'s modules for a real vehicle name no simulator module at import time."""
-    sim_modules = {"onboard.sim", "hil_mocks"}
+    sim_modules = {"onboard.simulation.drive", "hil_mocks"}
     for name in ("pipeline", "runtime", "learner", "evaluation", "config", "recording"):
         path = ROOT / "onboard" / f"{name}.py"
         if not path.exists():

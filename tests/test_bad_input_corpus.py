@@ -11,9 +11,9 @@ import pytest
 
 from bad_inputs import config_corpus, model_corpus, recording_corpus
 from onboard.cli import main
-from onboard.config import Config, to_dict
-from onboard.recording import Recorder
-from onboard.sim import build_scene, direct_drive
+from onboard.config.vehicle import Config, to_dict
+from onboard.recording.recorder import Recorder
+from onboard.simulation.drive import build_scene, direct_drive
 
 
 @pytest.fixture(scope="module")

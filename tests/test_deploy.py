@@ -10,7 +10,7 @@ import tomllib
 import pytest
 
 from datasets.paths import PROJECT_ROOT
-from onboard.config import config_from_dict
+from onboard.config.vehicle import config_from_dict
 
 DEPLOY = PROJECT_ROOT / "deploy"
 

@@ -112,7 +112,7 @@ def test_print_config_writes_a_fragment_onboard_can_read(tmp_path):
     assert cfg["can"]["interface"] == "udp_multicast" and cfg["can"]["bus_kwargs"]["port"] == ends["can"]["bus_kwargs"]["port"]
     assert "gnss" not in cfg
     assert json.loads(config_fragment(ends, "json")) == ends
-    from onboard.config import load_config
+    from onboard.config.vehicle import load_config
 
     loaded = load_config(frag)  # the fragment is a configuration onboard loads as it is
     assert loaded.imu.port == ends["imu"]["port"] and loaded.can.interface == "udp_multicast"

@@ -11,9 +11,9 @@ import pytest
 
 from drivers.base import MessageSink
 from drivers.messages import CameraFrame, ImuSample, WheelSpeeds
-from onboard.config import Config
-from onboard.evaluation import FrameTruth
-from onboard.sim import CaptureSchedule, LiveCamera, PrerenderedCamera, SimulatedVehicle, build_scene, start_vehicle
+from onboard.config.vehicle import Config
+from onboard.report.evaluation import FrameTruth
+from onboard.simulation.drive import CaptureSchedule, LiveCamera, PrerenderedCamera, SimulatedVehicle, build_scene, start_vehicle
 
 FPS = 10.0
 DT = 0.01

@@ -13,8 +13,8 @@ from drivers.vectornav import VectorNavConfig
 from drivers.witmotion import WitMotionConfig
 from estimation.estimator import EstimatorConfig
 from estimation.vehicle import VehicleGeometry
-from onboard.config import SECTIONS, Config, ConfigError, config_from_dict, load_config, to_dict
-from onboard.config_loader import key_of
+from onboard.config.vehicle import SECTIONS, Config, ConfigError, config_from_dict, load_config, to_dict
+from onboard.config.loader import key_of
 from perception.features import FeatureConfig
 from perception.footprint import FootprintConfig
 
@@ -209,7 +209,7 @@ def test_camera_keys_agree_with_the_camera_drivers_defaults(tmp_path):
     import inspect
 
     from drivers.camera import CameraDriver, ImageFolderSource, VideoCaptureSource
-    from onboard.wiring import build_drivers, camera_model
+    from onboard.core.wiring import build_drivers, camera_model
 
     cam = Config().camera
     assert inspect.signature(CameraDriver).parameters["stale_timeout_s"].default == cam.stale_timeout_s
@@ -301,7 +301,7 @@ def test_replace_validates_and_round_trips():
 def test_every_field_of_every_section_is_a_key_or_derived():
     """No field of a section's dataclass is out of reach: each is a key of the example or is set
     from another key (DERIVED)."""
-    from onboard.config import DERIVED
+    from onboard.config.vehicle import DERIVED
 
     tables = to_dict(Config())
     for name in SECTIONS:

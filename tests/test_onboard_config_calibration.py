@@ -15,8 +15,8 @@ from calibration.__main__ import main as calibrate
 from calibration.files import CameraInfo, load_camera_info, scale_camera_info
 from drivers.messages import ImuSample
 from estimation.estimator import SpeedPoseEstimator
-from onboard.camera_setup import camera_model, frame_size_of
-from onboard.config import Config, ConfigError, load_config
+from onboard.core.camera_setup import camera_model, frame_size_of
+from onboard.config.vehicle import Config, ConfigError, load_config
 
 G = 9.80665
 GYRO_BIAS = np.array([0.004, -0.007, 0.0021])
@@ -66,7 +66,7 @@ def test_an_imu_bias_file_from_the_cli_levels_and_debiases_the_estimator(tmp_pat
     assert abs(calibrated.speed) < 0.1 < 1.0 < abs(uncorrected.speed)
     assert abs(calibrated.yaw) < 0.3 * abs(uncorrected.yaw)
     # the recorded configuration names the file, not its applied numbers: it loads to the same
-    from onboard.config import config_from_dict, to_dict
+    from onboard.config.vehicle import config_from_dict, to_dict
 
     assert config_from_dict(to_dict(cfg)) == cfg
 
@@ -150,7 +150,7 @@ def test_an_image_folder_camera_of_any_size(tmp_path):
 
 def test_a_frame_of_another_size_is_refused_by_the_pipeline_with_the_fix():
     from drivers.messages import CameraFrame
-    from onboard.pipeline import Pipeline
+    from onboard.core.pipeline import Pipeline
 
     cfg = Config()
     pipe = Pipeline(cfg, camera_model(cfg))

@@ -14,7 +14,7 @@ import pytest
 
 from drivers.can_wheels import SignalMapping
 from drivers.vectornav import ImuLimits
-from onboard.config import DERIVED, IMU_PROTOCOLS, SECTIONS, Config, ConfigError, load_config
+from onboard.config.vehicle import DERIVED, IMU_PROTOCOLS, SECTIONS, Config, ConfigError, load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -144,7 +144,7 @@ def test_a_separate_process_exits_2_without_a_traceback(tmp_path):
 
 
 def test_a_moved_key_is_refused_with_its_new_place_and_read_from_old_recordings():
-    from onboard.config import config_from_dict
+    from onboard.config.vehicle import config_from_dict
 
     with pytest.raises(ConfigError, match=r"perception\.label_horizon_s: moved to footprint\.horizon_s"):
         config_from_dict({"perception": {"label_horizon_s": 4.0}})

@@ -7,9 +7,9 @@ import json
 import pytest
 
 from onboard.cli import main
-from onboard.config import Config
-from onboard.fleet_data import simulate_fleet
-from onboard.fleet_report import deterministic_numbers
+from onboard.config.vehicle import Config
+from onboard.fleet.drives import simulate_fleet
+from onboard.fleet.report import deterministic_numbers
 
 pytest.importorskip("ray")  # the fleet extra (the Makefile installs it with the tests)
 
@@ -94,7 +94,7 @@ def test_a_bad_variant_is_one_error_line_before_anything_runs(recordings, tmp_pa
 
 
 def test_a_folder_names_the_recordings_under_it(tmp_path):
-    from onboard.fleet import expand_recordings, make_tasks
+    from onboard.fleet.ray_replay import expand_recordings, make_tasks
 
     for name in ("b/2.mcap", "a/1.mcap", "a/notes.txt"):
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)

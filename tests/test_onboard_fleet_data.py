@@ -9,9 +9,9 @@ import pytest
 from hil_mocks.terrain import Terrain, candidate_windows, extract_patches
 from hil_mocks.world import ENVIRONMENTS, build_route_world, route_order
 from onboard.cli import main
-from onboard.config import Config
-from onboard.fleet_data import record_direct
-from onboard.replay_source import read_inputs, read_metadata
+from onboard.config.vehicle import Config
+from onboard.fleet.drives import record_direct
+from onboard.recording.source import read_inputs, read_metadata
 
 
 def test_route_order_is_fixed_or_drawn_from_the_seed():

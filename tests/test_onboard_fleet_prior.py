@@ -1,4 +1,4 @@
-"""The long-term memory (onboard.fleet_prior): a frozen fleet prior answers where the memory window
+"""The long-term memory (onboard.core.fleet_prior): a frozen fleet prior answers where the memory window
 has no evidence, gives way to the window's evidence, is never updated or forgotten, and loads
 from a model file with the checks of any model."""
 from __future__ import annotations
@@ -12,10 +12,10 @@ import pytest
 from drivers.messages import CameraFrame, DeviceStatus, LinkState
 from inbc import BhattacharyyaKNN
 from inbc.model_file import ModelFileError, save
-from onboard.config import Config, config_from_dict
-from onboard.fleet_prior import FleetPrior, knn_vote
-from onboard.pipeline import FrameResult, Pipeline
-from onboard.sim import build_scene, direct_drive
+from onboard.config.vehicle import Config, config_from_dict
+from onboard.core.fleet_prior import FleetPrior, knn_vote
+from onboard.core.pipeline import FrameResult, Pipeline
+from onboard.simulation.drive import build_scene, direct_drive
 from perception.feature_spreading import spread_scores
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
 
@@ -152,7 +152,7 @@ def test_the_prior_loads_like_any_model_and_bad_files_or_keys_are_refused(drive,
         Pipeline(config.replace(learner={"fleet_prior": str(bad)}), scene.camera)
     assert all(lr.prior is None for lr in fresh.learners)  # unchanged
     # a merged fleet file is a prior like any model: twice the samples of a model merged with itself
-    from onboard.model_merge import merge_model_files
+    from onboard.fleet.merge import merge_model_files
 
     merge_model_files([path, path], tmp_path / "fleet.safetensors")
     fresh.load_fleet_prior(tmp_path / "fleet.safetensors", margin=0.1)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from onboard.learner import Learner
+from onboard.core.learner import Learner
 from perception.memory import LabelledSample
 
 BLOCKS = {"a": slice(0, 4), "b": slice(4, 8)}
@@ -50,7 +50,7 @@ def test_pu_learner_forgets_unlabelled_frames_with_its_memory():
 
 @pytest.mark.parametrize("line", ['classifier = "svm"', "pu_c = 0.0", "unlabelled_weight = -1.0"])
 def test_config_rejects_a_bad_classifier_setting_naming_the_key(tmp_path, line):
-    from onboard.config import ConfigError, load_config
+    from onboard.config.vehicle import ConfigError, load_config
 
     path = tmp_path / "v.toml"
     path.write_text(f"[learner]\n{line}\n")

@@ -1,4 +1,4 @@
-"""onboard.malloc_tuning: glibc's malloc arenas are capped in the onboard process, and the heap's
+"""onboard.service.malloc_tuning: glibc's malloc arenas are capped in the onboard process, and the heap's
 statistics tell memory in use from free memory.
 
 Each arena probe runs in a fresh interpreter (the cap must be set before threads allocate), starts
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from onboard.malloc_tuning import FREE_CHUNK_CLASSES, heap_free_by_size, heap_stats, limit_malloc_arenas
+from onboard.service.malloc_tuning import FREE_CHUNK_CLASSES, heap_free_by_size, heap_stats, limit_malloc_arenas
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="malloc arenas are glibc's")
@@ -56,7 +56,7 @@ def test_without_the_cap_threads_take_more_arenas():
 
 
 def test_the_cap_holds_the_arenas():
-    assert heaps("from onboard.malloc_tuning import heap_stats, limit_malloc_arenas; assert limit_malloc_arenas(2) == 2") <= 2
+    assert heaps("from onboard.service.malloc_tuning import heap_stats, limit_malloc_arenas; assert limit_malloc_arenas(2) == 2") <= 2
 
 
 def test_the_onboard_entry_point_sets_the_cap():
@@ -76,7 +76,7 @@ def test_bad_cap_is_refused():
 
 STATS_PROBE = r"""
 import ctypes, ctypes.util, json
-from onboard.malloc_tuning import heap_stats
+from onboard.service.malloc_tuning import heap_stats
 libc = ctypes.CDLL(ctypes.util.find_library("c"))
 libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
 libc.free.argtypes = [ctypes.c_void_p]
@@ -104,7 +104,7 @@ def test_heap_stats_tell_memory_in_use_from_free_memory():
 
 SIZES_PROBE = r"""
 import ctypes, ctypes.util, json
-from onboard.malloc_tuning import heap_free_by_size
+from onboard.service.malloc_tuning import heap_free_by_size
 libc = ctypes.CDLL(ctypes.util.find_library("c"))
 libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
 libc.free.argtypes = [ctypes.c_void_p]
@@ -139,7 +139,7 @@ def test_heap_free_by_size_matches_the_free_total():
 THRESHOLD_PROBE = r"""
 import ctypes, ctypes.util, json
 {setup}
-from onboard.malloc_tuning import heap_stats
+from onboard.service.malloc_tuning import heap_stats
 libc = ctypes.CDLL(ctypes.util.find_library("c"))
 libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
 libc.free.argtypes = [ctypes.c_void_p]
@@ -163,7 +163,7 @@ def test_without_a_fixed_threshold_a_large_temporary_sends_later_blocks_to_the_h
 
 
 def test_the_fixed_threshold_maps_large_blocks_after_large_temporaries():
-    setup = "from onboard.malloc_tuning import fix_mmap_threshold; assert fix_mmap_threshold() == 1 << 20"
+    setup = "from onboard.service.malloc_tuning import fix_mmap_threshold; assert fix_mmap_threshold() == 1 << 20"
     assert 1.4 < mapped_mb(setup) < 1.6
 
 
@@ -175,7 +175,7 @@ def test_the_onboard_entry_point_leaves_glibcs_threshold():
 
 
 def test_the_environment_threshold_wins(monkeypatch):
-    from onboard.malloc_tuning import fix_mmap_threshold
+    from onboard.service.malloc_tuning import fix_mmap_threshold
 
     monkeypatch.setenv("MALLOC_MMAP_THRESHOLD_", "262144")
     assert fix_mmap_threshold() == 262144
@@ -185,7 +185,7 @@ def test_the_environment_threshold_wins(monkeypatch):
 
 TRIM_PROBE = r"""
 import ctypes, ctypes.util, json
-from onboard.malloc_tuning import heap_stats, trim_heap
+from onboard.service.malloc_tuning import heap_stats, trim_heap
 def rss_mb():
     for line in open("/proc/self/status"):
         if line.startswith("VmRSS:"):
@@ -216,7 +216,7 @@ def test_trim_heap_gives_back_the_pages_of_the_holes():
 
 
 def test_heap_trimmer_trims_once_per_period(monkeypatch):
-    import onboard.malloc_tuning as mt
+    import onboard.service.malloc_tuning as mt
 
     calls: list[float] = []
     now = [100.0]

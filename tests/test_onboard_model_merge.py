@@ -1,4 +1,4 @@
-"""onboard.model_merge: model files of drives with different projectors merge in a re-fitted space."""
+"""onboard.fleet.merge: model files of drives with different projectors merge in a re-fitted space."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,7 +7,7 @@ import torch
 
 from inbc import INBC
 from inbc.model_file import ModelFileError, load, save
-from onboard.model_merge import merge_model_files
+from onboard.fleet.merge import merge_model_files
 from perception.projection import FeatureProjector
 
 

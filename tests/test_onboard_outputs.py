@@ -5,11 +5,11 @@ import numpy as np
 
 from drivers.messages import DeviceStatus, LinkState
 from estimation.state import EventKind, TerrainEvent, VehicleState
-from onboard.evaluation import FrameMetrics
-from onboard.figures import PausedSpan, paused_spans
-from onboard.outputs import RunOutputs
-from onboard.pipeline import FrameResult
-from onboard.views import GridExtent, compose_view, grid_panel, panel_width
+from onboard.report.evaluation import FrameMetrics
+from onboard.report.figures import PausedSpan, paused_spans
+from onboard.report.outputs import RunOutputs
+from onboard.core.pipeline import FrameResult
+from onboard.report.views import GridExtent, compose_view, grid_panel, panel_width
 
 
 def _grid() -> np.ndarray:
@@ -84,7 +84,7 @@ def test_run_outputs_record_events_pause_reasons_and_pooled_curves(tmp_path):
 
 
 def test_run_outputs_keep_the_latest_frame_times_only(tmp_path, monkeypatch):
-    import onboard.outputs as outputs_module
+    import onboard.report.outputs as outputs_module
 
     monkeypatch.setattr(outputs_module, "FRAME_TIMES_KEPT", 3)
     out = RunOutputs(tmp_path, ["5s"], video=False, fps=4.0)
@@ -98,7 +98,7 @@ def test_run_outputs_keep_the_latest_frame_times_only(tmp_path, monkeypatch):
 
 
 def test_run_outputs_pool_the_scores_and_keep_only_each_frames_aucs(tmp_path):
-    from onboard.evaluation import roc_auc
+    from onboard.report.evaluation import roc_auc
 
     out = RunOutputs(tmp_path, ["5s"], video=False, fps=4.0)
     rng = np.random.default_rng(1)

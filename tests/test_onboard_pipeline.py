@@ -7,12 +7,12 @@ import torch
 import pytest
 
 from drivers.messages import CameraFrame, DeviceStatus, ImuSample, LinkState
-from onboard.config import Config
-from onboard.outputs import RunOutputs
-from onboard.evaluation import FrameMetrics, FrameTruth, superpixel_truth
-from onboard.learner import Learner
-from onboard.pipeline import FrameResult, Pipeline
-from onboard.sim import build_scene, direct_drive
+from onboard.config.vehicle import Config
+from onboard.report.outputs import RunOutputs
+from onboard.report.evaluation import FrameMetrics, FrameTruth, superpixel_truth
+from onboard.core.learner import Learner
+from onboard.core.pipeline import FrameResult, Pipeline
+from onboard.simulation.drive import build_scene, direct_drive
 from perception.feature_spreading import spread_scores
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
 
@@ -325,9 +325,9 @@ def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):
     import json
 
     from onboard.cli import replay
-    from onboard.config import to_dict
-    from onboard.recording import Recorder, read_inputs
-    from onboard.runtime import process
+    from onboard.config.vehicle import to_dict
+    from onboard.recording.recorder import Recorder, read_inputs
+    from onboard.run.runtime import process
 
     cfg = config.replace(output={"directory": str(tmp_path / "live")})
     pipe = Pipeline(cfg, scene.camera)

@@ -15,15 +15,15 @@ from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
 from drivers.messages import CameraFrame
-from onboard.config import Config, to_dict
-from onboard.outputs import RunOutputs
-from onboard.pipeline import FrameResult, Pipeline
-from onboard.recording import Recorder
-from onboard.replay import replay
-from onboard.replay_source import check_recording, read_inputs
-from onboard.runtime import process
-from onboard.sim import build_scene, direct_drive
-from onboard.sinks import parse_live
+from onboard.config.vehicle import Config, to_dict
+from onboard.report.outputs import RunOutputs
+from onboard.core.pipeline import FrameResult, Pipeline
+from onboard.recording.recorder import Recorder
+from onboard.run.replay import replay
+from onboard.recording.source import check_recording, read_inputs
+from onboard.run.runtime import process
+from onboard.simulation.drive import build_scene, direct_drive
+from onboard.recording.sinks import parse_live
 from legacy_recording import LegacyRecorder
 
 

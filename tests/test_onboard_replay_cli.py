@@ -9,10 +9,10 @@ import pytest
 from mcap.writer import Writer
 
 from onboard.cli import main
-from onboard.config import Config, to_dict
-from onboard.recording import Recorder
-from onboard.replay_source import check_recording
-from onboard.sim import build_scene, direct_drive
+from onboard.config.vehicle import Config, to_dict
+from onboard.recording.recorder import Recorder
+from onboard.recording.source import check_recording
+from onboard.simulation.drive import build_scene, direct_drive
 
 
 @pytest.fixture(scope="module")

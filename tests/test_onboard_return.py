@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from onboard.config import Config
-from onboard.outputs import RunOutputs
-from onboard.evaluation import FrameMetrics
-from onboard.pipeline import Pipeline
-from onboard.sim import build_scene, direct_drive
+from onboard.config.vehicle import Config
+from onboard.report.outputs import RunOutputs
+from onboard.report.evaluation import FrameMetrics
+from onboard.core.pipeline import Pipeline
+from onboard.simulation.drive import build_scene, direct_drive
 
 ENV_M = 8.0  # T1 -> T2 -> T3 and back in about 45 s of drive
 
@@ -47,7 +47,7 @@ def test_no_auc_drop_on_returning_with_the_100s_memory(segments, env):
 def test_a_fast_camera_is_classified_every_frame_but_labelled_at_label_fps(shared_data):
     """12 Hz camera, ``label_fps = 4``: every frame gets a map, the labeller keeps about one frame
     in three (never two within 0.9 / 4 s), so the learners see a third of the samples."""
-    from onboard.pipeline import FrameResult
+    from onboard.core.pipeline import FrameResult
 
     runs = {}
     for label_fps in (4.0, 0.0):

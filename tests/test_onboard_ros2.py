@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from onboard.cli import main
-from onboard.config import Config, to_dict
-from onboard.outputs import RunOutputs
-from onboard.pipeline import FrameResult, Pipeline
-from onboard.recording import Recorder
-from onboard.replay import replay
-from onboard.ros2 import typestore
-from onboard.runtime import process
-from onboard.sim import build_scene, direct_drive
+from onboard.config.vehicle import Config, to_dict
+from onboard.report.outputs import RunOutputs
+from onboard.core.pipeline import FrameResult, Pipeline
+from onboard.recording.recorder import Recorder
+from onboard.run.replay import replay
+from onboard.recording.ros2 import typestore
+from onboard.run.runtime import process
+from onboard.simulation.drive import build_scene, direct_drive
 
 rosbags = pytest.importorskip("rosbags")  # the ros2 extra (in the test extra too)
 

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from drivers.messages import CameraFrame
-from onboard.config import Config, to_dict
-from onboard.evaluation import FrameMetrics, FrameTruth
-from onboard.pipeline import FrameResult, Pipeline, SegmentedFrame
-from onboard.recording import Recorder, read_inputs
-from onboard.runtime import Runtime
-from onboard.sim import build_scene, direct_drive
+from onboard.config.vehicle import Config, to_dict
+from onboard.report.evaluation import FrameMetrics, FrameTruth
+from onboard.core.pipeline import FrameResult, Pipeline, SegmentedFrame
+from onboard.recording.recorder import Recorder, read_inputs
+from onboard.run.runtime import Runtime
+from onboard.simulation.drive import build_scene, direct_drive
 
 
 class BatchSink:
@@ -123,7 +123,7 @@ def test_features_computed_ahead_are_the_pipelines_and_wrong_ones_are_refused(co
     """The worker's features equal the pipeline's own for the same image and superpixels, the
     frame fed with them gives the same map, and features that do not fit the superpixels are
     refused with the frame named."""
-    from onboard.runtime import presegment
+    from onboard.run.runtime import presegment
 
     scene, cut = batches
     frame = next(m for batch in cut for m in batch if isinstance(m, CameraFrame))
@@ -150,7 +150,7 @@ def test_features_computed_ahead_are_the_pipelines_and_wrong_ones_are_refused(co
 
 
 def test_look_alikes_computed_ahead_are_the_pipelines_and_wrong_ones_refused(config, batches):
-    from onboard.runtime import presegment
+    from onboard.run.runtime import presegment
 
     scene, cut = batches
     frame = next(m for batch in cut for m in batch if isinstance(m, CameraFrame))
@@ -188,7 +188,7 @@ def test_the_worker_segments_the_next_frame_while_this_one_is_fed(monkeypatch, c
     without the worker, and of the frames arriving together only the newest is kept."""
     import threading
 
-    import onboard.runtime as runtime_module
+    import onboard.run.runtime as runtime_module
     scene, cut = batches
     chunks = [list(b) for b in cut if any(isinstance(m, CameraFrame) for m in b)][:7]
     frame_ids = [[m.frame_id for m in c if isinstance(m, CameraFrame)] for c in chunks]
@@ -233,7 +233,7 @@ def test_the_worker_segments_the_next_frame_while_this_one_is_fed(monkeypatch, c
 
 
 def test_a_run_keeps_a_bounded_record_of_latencies(monkeypatch, config, batches):
-    import onboard.runtime as runtime_module
+    import onboard.run.runtime as runtime_module
 
     scene, cut = batches
 
@@ -254,7 +254,7 @@ def test_a_run_keeps_a_bounded_record_of_latencies(monkeypatch, config, batches)
 def test_the_runtime_trims_the_heap_each_period(config, batches, monkeypatch, period_s, trims):
     """The loop gives the heap's free pages back once per loop turn when the period has passed,
     and never with a period of 0."""
-    import onboard.malloc_tuning as mt
+    import onboard.service.malloc_tuning as mt
 
     calls: list[int] = []
     monkeypatch.setattr(mt, "trim_heap", lambda: calls.append(1) or True)

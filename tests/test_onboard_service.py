@@ -9,8 +9,8 @@ import time
 import pytest
 
 from drivers.messages import DeviceStatus, ImuSample, LinkState
-from onboard.health import DeviceMonitor, counters_table, fmt_eta
-from onboard.service import Checkpointer, StopSignals, Watchdog
+from onboard.service.health import DeviceMonitor, counters_table, fmt_eta
+from onboard.service.systemd import Checkpointer, StopSignals, Watchdog
 
 
 def test_watchdog_speaks_sd_notify(monkeypatch, notify_socket):

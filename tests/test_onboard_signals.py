@@ -17,9 +17,9 @@ import cv2
 import pytest
 
 from datasets.paths import PROJECT_ROOT
-from onboard.config import load_config
-from onboard.pipeline import Pipeline
-from onboard.wiring import camera_model
+from onboard.config.vehicle import load_config
+from onboard.core.pipeline import Pipeline
+from onboard.core.wiring import camera_model
 
 
 def _python(*args: str, **kw) -> subprocess.Popen:

@@ -12,8 +12,8 @@ import numpy as np
 
 from datasets.paths import PROJECT_ROOT
 from drivers.base import MessageSink
-from onboard.config import Config
-from onboard.wiring import build_drivers, camera_model, device_targets, required_devices
+from onboard.config.vehicle import Config
+from onboard.core.wiring import build_drivers, camera_model, device_targets, required_devices
 
 
 def test_drivers_follow_the_configuration(tmp_path):
@@ -37,7 +37,7 @@ CHILD = """
 import sys
 from onboard.cli import main
 code = main(["run", "--config", sys.argv[1], "--duration", "1", "--startup-timeout", "0.5", "--allow-missing"])
-bad = sorted(m for m in sys.modules if m == "onboard.sim" or m == "hil_mocks" or m.startswith("hil_mocks."))
+bad = sorted(m for m in sys.modules if m == "onboard.simulation.drive" or m == "hil_mocks" or m.startswith("hil_mocks."))
 print("EXIT", code, "SIM_MODULES", bad)
 """
 

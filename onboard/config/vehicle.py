@@ -1,0 +1,519 @@
+"""The onboard configuration: one TOML (or YAML) file whose tables are the rooms' own dataclasses.
+
+=================  =====================================================  ===========================
+table              dataclass (the one declaration of its options)          set from other tables
+=================  =====================================================  ===========================
+``[vehicle]``      ``estimation.vehicle.VehicleGeometry``
+``[camera]``       :class:`CameraSection`
+``[calibration]``  :class:`CalibrationSection` (files of ``python -m calibration``)
+``[imu]``          ``drivers.vectornav.VectorNavConfig`` or                ``protocol`` picks one
+                   ``drivers.witmotion.WitMotionConfig``
+``[gnss]``         ``drivers.gnss.GnssConfig`` (``enabled = false``: none)
+``[bumper]``       ``drivers.bumper.BumperConfig`` (``enabled = false``: none)
+``[can]``          ``drivers.can_wheels.CanWheelsConfig``,                 ``ticks_per_rev``,
+                   ``[can.mapping]`` ``SignalMapping``                     ``wheel_radius_m``
+``[estimator]``    ``estimation.estimator.EstimatorConfig``                ``track_width``; the IMU
+                                                                           calibration
+``[slip]``         ``estimation.slip.SlipConfig``                          ``track_width``
+``[bumper_events]`` ``estimation.events.BumperConfig``
+``[footprint]``    ``perception.footprint.FootprintConfig``                the body, frame limits
+``[features]``     ``perception.features.FeatureConfig``
+``[perception]``   :class:`PerceptionSection` (superpixels, labelling)
+``[learner]``, ``[grid]``, ``[output]``, ``[sim]``: the sections below
+=================  =====================================================  ===========================
+
+Constraints are declared beside each field (``metadata={"range": ..., "unit": ...}``) and read by
+the one loader, :mod:`onboard.config.loader`. Missing keys take the defaults, which are the
+simulated vehicle's, so an empty file is a valid configuration. Every problem is a
+:class:`ConfigError` naming the file and the key. ``onboard/vehicle.example.toml`` lists every key.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from drivers.bumper import BumperConfig
+from drivers.can_wheels import CanWheelsConfig
+from drivers.gnss import GnssConfig
+from drivers.vectornav import VectorNavConfig
+from drivers.witmotion import WitMotionConfig
+from estimation.estimator import EstimatorConfig
+from estimation.events import BumperConfig as BumperEventConfig
+from estimation.slip import SlipConfig
+from estimation.vehicle import VehicleGeometry
+from onboard.config import legacy as config_legacy
+from onboard.config.loader import ConfigError, build, dump, read_tables
+from perception.features import FeatureConfig
+from perception.footprint import FootprintConfig
+from perception.superpixels import BACKENDS
+
+__all__ = [
+    "CalibrationSection", "CameraSection", "Config", "ConfigError", "DEVICES", "GridSection", "IMU_PROTOCOLS",
+    "LearnerSection", "MAX_GRID_CELLS", "MAX_LABEL_FRAMES", "OutputSection", "PerceptionSection", "SimSection",
+    "config_from_dict", "load_config", "to_dict",
+]
+
+#: device names a configuration may list in ``perception.require_fresh``
+DEVICES = ("imu", "wheels", "bumper", "gnss", "camera")
+IMU_PROTOCOLS: dict[str, type] = {"vectornav": VectorNavConfig, "witmotion": WitMotionConfig}
+MAX_GRID_CELLS = 1_000_000  # the grid lookup holds ~40 bytes a cell (40 MB); the default grid is 10,000
+MAX_LABEL_FRAMES = 2_000  # frames the labeller keeps (each holds its (H, W) superpixel map: 1.2 MB at 640x480)
+
+
+@dataclass(frozen=True)
+class CameraSection:
+    """The camera: a V4L2 device index, a video file/URL or a folder of images."""
+
+    source: str = field(default="0", metadata={"doc": "a V4L2 device index, a video file/URL, or a folder of images"})
+    fps: float = field(default=5.0, metadata={"range": (0.1, 120.0), "unit": "Hz"})
+    # the camera driver's options (drivers.camera takes them as arguments; the defaults are its own,
+    # tests/test_onboard_config.py checks that they agree)
+    loop: bool = field(default=False, metadata={"doc": "a video file or image folder starts over at its end"})
+    stale_timeout_s: float = field(default=1.0, metadata={"range": (0.01, 60.0), "unit": "s"})
+    max_retries: int = field(default=5, metadata={"range": (0, 1000), "doc": "reopen attempts of a failed device"})
+
+
+@dataclass(frozen=True)
+class CalibrationSection:
+    """Files written by ``python -m calibration`` (unset: the simulated vehicle's camera, no IMU or
+    wheel correction). Relative paths are from the configuration file's folder."""
+
+    camera_info: Path | None = field(default=None, metadata={"file": True, "doc": "ROS camera_info YAML (intrinsics)"})
+    extrinsics: Path | None = field(default=None, metadata={"file": True, "doc": "camera-to-base YAML"})
+    imu_bias: Path | None = field(default=None, metadata={"file": True,
+                                                          "doc": "imu-bias YAML: gyro/accel bias and tilt -> estimator"})
+    wheel_radius: Path | None = field(default=None, metadata={"file": True,
+                                                              "doc": "wheel-radius YAML: radius_m -> the wheel decoder"})
+
+
+@dataclass(frozen=True)
+class PerceptionSection:
+    """Superpixels, labelling rate and the scoring region."""
+
+    superpixel_size: int = field(default=30, metadata={"range": (4, 400), "unit": "px", "doc": "grid step s"})
+    superpixel_backend: str = field(default="seeds", metadata={"choices": BACKENDS})
+    superpixel_iterations: int = field(default=4, metadata={"range": (1, 100)})
+    superpixel_scale: float = field(default=0.5, metadata={"range": (0.05, 1.0),
+                                                           "doc": "segment at this fraction of the resolution"})
+    # frames per second the labeller keeps (0: every frame). Consecutive frames of a fast camera
+    # see the same ground: a 30 Hz camera would label each patch in ~150 frames and multiply the
+    # learners' samples (and cost) by 7 over 4 Hz for the same evidence. Every frame is classified.
+    label_fps: float = field(default=4.0, metadata={"range": (0.0, 120.0), "unit": "Hz"})
+    position_bins: int = field(default=2, metadata={"range": (0, 64),
+                                                    "doc": "image-row block next to the histograms (0: none)"})
+    smoothing: float = field(default=0.5, metadata={"range": (0.0, 0.99),
+                                                    "doc": "neighbours' share when p is smoothed (0: off)"})
+    # label spreading over the frame's look-alike superpixels (perception.feature_spreading); 0.99
+    # and a weight of 0.25 raise both memories on the simulated drive (docs/onboard.md), where the
+    # YCOR benchmark's 0.5 cost the 5 s memory 0.005
+    spreading: float = field(default=0.99, metadata={"range": (0.0, 0.9999),
+                                                     "doc": "how far scores spread over look-alike superpixels (0: off)"})
+    spreading_k: int = field(default=10, metadata={"range": (1, 200), "doc": "neighbours in the look-alike graph"})
+    spreading_weight: float = field(default=0.25, metadata={"range": (0.0, 1.0),
+                                                            "doc": "share of the spread seeds in the log-odds"})
+    require_fresh: tuple[str, ...] = field(default=("imu", "wheels", "bumper"), metadata={"choices": DEVICES})
+    score_max_distance_m: float = field(default=12.0, metadata={"range": (0.0, 200.0), "unit": "m",
+                                                                "doc": "metrics: the near field (0: all)"})
+
+    def __post_init__(self) -> None:
+        if len(set(self.require_fresh)) != len(self.require_fresh):
+            raise ValueError(f"require_fresh lists a device twice: {list(self.require_fresh)}")
+
+
+@dataclass(frozen=True)
+class LearnerSection:
+    """The learners: one INBC + Bhattacharyya kNN per memory horizon, all on the same stream.
+
+    The first memory is the primary one (its map drives the overlay and the grid).
+    """
+
+    memories_s: tuple[float, ...] = field(default=(5.0, 100.0), metadata={"range": (0.5, 3600.0), "unit": "s"})
+    alpha: float = field(default=1.0, metadata={"range": (1e-3, 1e3), "doc": "Dirichlet-process concentration"})
+    n_components: int = field(default=8, metadata={"range": (1, 50), "doc": "PCA dimensions INBC clusters"})
+    warmup_frames: int = field(default=3, metadata={"range": (1, 1000)})
+    k: int = field(default=5, metadata={"range": (1, 100), "doc": "kNN neighbours"})
+    prior_weight: float = field(default=10.0, metadata={"range": (0.0, 1e4)})
+    representation: str = field(default="members", metadata={"choices": ("members", "mean")})
+    max_references: int = field(default=1500, metadata={"range": (10, 100_000)})
+    max_pending_samples: int = field(default=2000, metadata={"range": (1, 1_000_000)})
+    covariance_type: str = field(default="auto", metadata={"choices": ("auto", "full", "diag")})
+    # INBC consolidates when adds + removes reach this x the held samples (0: never). 1, not INBC's
+    # 0.25: in a sliding window the held set turns over all the time, and 0.25 cost 15 ms a frame
+    # for no AUC (docs/onboard.md)
+    consolidate: float = field(default=1.0, metadata={"range": (0.0, 100.0)})
+    # the classifier of each memory: "knn" (eq. 22 cluster labels + Bhattacharyya kNN, the paper's)
+    # or "pu" (inbc.PULogistic on the held samples and the unlabelled near-field superpixels of the
+    # memory's frames; docs/ycor-benchmarks.md)
+    classifier: str = field(default="knn", metadata={"choices": ("knn", "pu")})
+    pu_c: float = field(default=0.1, metadata={"range": (1e-4, 1e4), "doc": "pu: inverse L2 penalty"})
+    unlabelled_weight: float = field(default=0.5, metadata={
+        "range": (0.0, 100.0), "doc": "pu: an unlabelled superpixel's weight against a labelled negative"})
+    pu_refit_s: float = field(default=0.5, metadata={
+        "range": (0.0, 60.0), "unit": "s",
+        "doc": "pu: refit at most this often, in message time (0: whenever the labelled samples change)"})
+    knn_refit_s: float = field(default=0.25, metadata={
+        "range": (0.0, 60.0), "unit": "s",
+        "doc": "knn: rebuilt at most this often, in message time (0: whenever the held samples change)"})
+    unlabelled_max_distance_m: float = field(default=12.0, metadata={
+        "range": (0.0, 1000.0), "unit": "m", "doc": "pu: unlabelled = superpixels below the row of ground this far (0: all)"})
+    fleet_prior: str = field(default="", metadata={
+        "doc": "the long-term memory: a model file (e.g. fleet.safetensors) kept as a frozen fleet prior that "
+               "every learner's kNN consults where its window has no evidence; \"\" = none (docs/fleet-model.md)"})
+
+    def __post_init__(self) -> None:
+        if not self.memories_s:
+            raise ValueError("memories_s must list at least one horizon")
+        if len(set(self.memories_s)) != len(self.memories_s):
+            raise ValueError(f"memories_s must not repeat a horizon, got {list(self.memories_s)}")
+
+
+@dataclass(frozen=True)
+class GridSection:
+    """The bird's-eye traversability grid in the base frame (what a planner consumes)."""
+
+    x_min_m: float = field(default=0.0, metadata={"range": (-100.0, 100.0), "unit": "m"})
+    x_max_m: float = field(default=10.0, metadata={"range": (-100.0, 200.0), "unit": "m"})
+    y_half_m: float = field(default=5.0, metadata={"range": (0.1, 100.0), "unit": "m"})
+    resolution_m: float = field(default=0.1, metadata={"range": (0.01, 10.0), "unit": "m"})
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(X, Y)`` cells (as ``numpy.arange`` makes them)."""
+        r = self.resolution_m
+        return math.ceil((self.x_max_m - self.x_min_m - r / 2) / r), math.ceil((2 * self.y_half_m - r / 2) / r)
+
+    def __post_init__(self) -> None:
+        if not self.x_max_m > self.x_min_m:
+            raise ValueError(f"x_max_m ({self.x_max_m}) must be > x_min_m ({self.x_min_m})")
+        nx, ny = self.shape
+        if nx * ny > MAX_GRID_CELLS:
+            raise ValueError(f"resolution_m = {self.resolution_m:g} makes {nx} x {ny} = {nx * ny:,} cells "
+                             f"(at most {MAX_GRID_CELLS:,}); raise resolution_m or shrink the extent")
+
+
+@dataclass(frozen=True)
+class OutputSection:
+    directory: str = field(default="out", metadata={"doc": "everything is written here"})
+    record: bool = True  # MCAP recording (Foxglove opens it)
+    video: bool = True  # overlay video
+    video_every: int = field(default=1, metadata={"range": (1, 10_000), "doc": "every n-th frame to the video"})
+    model: str = field(default="model.safetensors", metadata={"doc": "saved at the end, inside directory unless absolute"})
+    checkpoint_s: float = field(default=60.0, metadata={"range": (0.0, 86_400.0), "unit": "s",
+                                                        "doc": "live modes also save the model this often (0: off)"})
+    record_split_mb: float = field(default=0.0, metadata={"range": (0.0, 1e6), "unit": "MB",
+                                                          "doc": "start a new recording part at this size; 0: one file"})
+    record_split_s: float = field(default=0.0, metadata={"range": (0.0, 604_800.0), "unit": "s",
+                                                         "doc": "start a new recording part after this long; 0: one file"})
+    record_min_free_mb: float = field(default=200.0, metadata={"range": (0.0, 1e7), "unit": "MB",
+                                                               "doc": "stop recording (and say so) below this free space"})
+
+    def __post_init__(self) -> None:
+        if not self.directory:
+            raise ValueError("directory must be non-empty")
+
+
+@dataclass(frozen=True)
+class SimSection:
+    """The simulated drive (the embedded default) and its emulated devices' rates."""
+
+    env_length_m: float = field(default=28.0, metadata={"range": (5.5, 1000.0), "unit": "m",
+                                                        "doc": "each environment T1, T2, T3"})
+    speed_mps: float = field(default=1.5, metadata={"range": (0.1, 10.0), "unit": "m/s"})
+    camera_fps: float = field(default=4.0, metadata={"range": (0.1, 60.0), "unit": "Hz"})
+    max_duration_s: float = field(default=170.0, metadata={"range": (1.0, 86_400.0), "unit": "s"})
+    seed: int = field(default=0, metadata={"range": (0, 2**32 - 1),
+                                           "doc": "the world's layout, the textures' YCOR patches, the noise"})
+    route: str = field(default="T1,T2,T3", metadata={
+        "doc": "the environments' order (each at most once) or \"shuffle\" (an order drawn from the seed)"})
+    faults: bool = True  # IMU stall, bumper unplug, CAN garbage
+    gnss: bool = True
+    imu_rate_hz: float = field(default=100.0, metadata={"range": (1.0, 1000.0), "unit": "Hz"})
+    gnss_rate_hz: float = field(default=5.0, metadata={"range": (0.1, 50.0), "unit": "Hz"})
+    can_rate_hz: float = field(default=50.0, metadata={"range": (1.0, 1000.0), "unit": "Hz",
+                                                       "doc": "the simulated encoder ECU's frame rate"})
+
+    def __post_init__(self) -> None:
+        names = [part.strip() for part in self.route.split(",")]
+        if self.route.strip() != "shuffle" and (len(set(names)) != len(names) or not set(names) <= {"T1", "T2", "T3"}):
+            raise ValueError(f"route must be 'shuffle' or distinct names of T1, T2, T3 separated by commas, "
+                             f"got {self.route!r}")
+
+
+def _label_frames(footprint_horizon_s: float, label_fps: float, camera_fps: float) -> tuple[float, int]:
+    """``(min_frame_interval_s, max_frames)`` of the labeller: at most ``label_fps`` frames a second
+    (10 % slack so that a camera at exactly that rate with jittered stamps keeps every frame),
+    enough of them for the horizon."""
+    rate = min(camera_fps, label_fps) if label_fps > 0 else camera_fps
+    return (0.9 / label_fps if label_fps > 0 else 0.0), max(10, int(footprint_horizon_s * rate * 1.5) + 2)
+
+
+#: derived fields: (section, field) -> the keys that set it (named in the error for a stray key)
+DERIVED: dict[str, dict[str, str]] = {
+    "can": {"ticks_per_rev": "vehicle.ticks_per_rev", "wheel_radius_m": "vehicle.wheel_radius_m (or calibration.wheel_radius)"},
+    "bumper": {"emit_every_message": "the pipeline (it reads every message)"},
+    "estimator": {"track_width": "vehicle.track_m"},
+    "slip": {"track_width": "vehicle.track_m"},
+    "footprint": {"length_m": "vehicle.length_m", "width_m": "vehicle.width_m",
+                  "rear_overhang_m": "vehicle.rear_overhang_m",
+                  "min_frame_interval_s": "perception.label_fps", "max_frames": "footprint.horizon_s and perception.label_fps"},
+}
+
+
+def _derive(v: VehicleGeometry, wheel_radius_m: float) -> dict[str, dict[str, Any]]:
+    """The values of :data:`DERIVED` (the labeller's frame limits are set after its table is read:
+    they depend on its ``horizon_s``, so placeholders here)."""
+    return {
+        "can": {"ticks_per_rev": float(v.ticks_per_rev), "wheel_radius_m": wheel_radius_m},
+        "bumper": {"emit_every_message": True},
+        "estimator": {"track_width": v.track_m},
+        "slip": {"track_width": v.track_m},
+        "footprint": {"length_m": v.length_m, "width_m": v.width_m, "rear_overhang_m": v.rear_overhang_m,
+                      "min_frame_interval_s": 0.0, "max_frames": 1},
+    }
+
+
+def _default_footprint() -> FootprintConfig:
+    interval, frames = _label_frames(FootprintConfig().horizon_s, PerceptionSection().label_fps, CameraSection().fps)
+    return FootprintConfig(min_frame_interval_s=interval, max_frames=frames)
+
+
+@dataclass(frozen=True)
+class Config:
+    """Every section (see the module docstring); build from a file with :func:`load_config`."""
+
+    vehicle: VehicleGeometry = field(default_factory=VehicleGeometry)
+    camera: CameraSection = field(default_factory=CameraSection)
+    calibration: CalibrationSection = field(default_factory=CalibrationSection)
+    imu: VectorNavConfig | WitMotionConfig = field(default_factory=lambda: VectorNavConfig(port="/dev/ttyUSB0"),
+                                                   metadata={"tag": "protocol", "variants": IMU_PROTOCOLS})
+    gnss: GnssConfig | None = field(default_factory=lambda: GnssConfig(port="/dev/ttyUSB1"),
+                                    metadata={"switch": "enabled"})
+    bumper: BumperConfig | None = field(default_factory=lambda: BumperConfig(port="/dev/ttyACM0", emit_every_message=True),
+                                        metadata={"switch": "enabled"})
+    can: CanWheelsConfig = field(default_factory=lambda: CanWheelsConfig(
+        ticks_per_rev=float(VehicleGeometry().ticks_per_rev), wheel_radius_m=VehicleGeometry().wheel_radius_m))
+    estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig.small_robot(
+        track_width=VehicleGeometry().track_m))
+    slip: SlipConfig = field(default_factory=lambda: SlipConfig(track_width=VehicleGeometry().track_m))
+    bumper_events: BumperEventConfig = field(default_factory=BumperEventConfig)
+    footprint: FootprintConfig = field(default_factory=_default_footprint)
+    features: FeatureConfig = field(default_factory=FeatureConfig.realtime)
+    perception: PerceptionSection = field(default_factory=PerceptionSection)
+    learner: LearnerSection = field(default_factory=LearnerSection)
+    grid: GridSection = field(default_factory=GridSection)
+    output: OutputSection = field(default_factory=OutputSection)
+    sim: SimSection = field(default_factory=SimSection)
+    #: ``[estimator]`` as written, before ``calibration.imu_bias`` was applied (what :func:`to_dict`
+    #: records, so that a recorded configuration loads to the same one)
+    estimator_table: Mapping[str, Any] | None = field(default=None, compare=False, repr=False,
+                                                      metadata={"toml": False})
+
+    def replace(self, **sections: Any) -> Config:
+        """A copy with whole sections or ``section={"key": value}`` overrides (validated)."""
+        data = to_dict(self)
+        for name, value in sections.items():
+            if name not in data:
+                raise ConfigError(f"unknown section [{name}] (known: {', '.join(sorted(data))})")
+            tag = Config.__dataclass_fields__[name].metadata.get("tag")
+            if dataclasses.is_dataclass(value) or value is None:
+                data[name] = _section_dump(name, value)
+            elif tag in value and value[tag] != data[name].get(tag):
+                data[name] = dict(value)  # another variant (e.g. IMU protocol): its own defaults
+            else:
+                data[name] = {**data[name], **value}
+        return config_from_dict(data)
+
+
+SECTIONS = tuple(f.name for f in fields(Config) if f.metadata.get("toml", True))
+
+
+def _section_dump(name: str, value: Any) -> Any:
+    meta = Config.__dataclass_fields__[name].metadata
+    if "switch" in meta and value is None:
+        return {meta["switch"]: False}
+    out = dump(value, skip=frozenset(DERIVED.get(name, ())))
+    if "switch" in meta:
+        out = {meta["switch"]: True, **out}
+    if "variants" in meta:
+        tag = next(k for k, cls in meta["variants"].items() if type(value) is cls)
+        out = {meta["tag"]: tag, **out}
+    return out
+
+
+def to_dict(cfg: Config) -> dict[str, Any]:
+    """A configuration as the plain tables :func:`config_from_dict` reads (for recording); the
+    calibration files are named, not their applied numbers."""
+    out = {name: _section_dump(name, getattr(cfg, name)) for name in SECTIONS}
+    if cfg.calibration.imu_bias is not None and cfg.estimator_table is not None:
+        out["estimator"] = dict(cfg.estimator_table)
+    return out
+
+
+def _build_section(name: str, table: Any, derived: Mapping[str, Any], ctx: Mapping[str, Any]) -> Any:
+    f = Config.__dataclass_fields__[name]
+    default = f.default_factory()
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{name}: must be a table, got {table!r}")
+    meta = f.metadata
+    if "switch" in meta:
+        table = dict(table)
+        enabled = table.pop(meta["switch"], True)
+        if not isinstance(enabled, bool):
+            raise ConfigError(f"{name}.{meta['switch']}: must be true or false, got {enabled!r}")
+        if not enabled:
+            return None
+    base = default
+    if "variants" in meta:
+        table = dict(table)
+        tag = table.pop(meta["tag"], next(k for k, c in meta["variants"].items() if type(default) is c))
+        cls = meta["variants"].get(tag) if isinstance(tag, str) else None
+        if cls is None:
+            raise ConfigError(f"{name}.{meta['tag']}: must be one of {', '.join(map(repr, meta['variants']))}, got {tag!r}")
+        if type(default) is not cls:
+            base = cls(port=default.port)
+    ctx = {**ctx, "derived_from": {(name, k): v for k, v in DERIVED.get(name, {}).items()}}
+    return build(type(base), table, name, base=base, derived=derived, ctx=ctx)
+
+
+def config_from_dict(data: Mapping[str, Any], *, base_dir: str | Path | None = None,
+                     legacy: bool = False) -> Config:
+    """Build and validate a :class:`Config` from nested mappings (the file's tables); relative
+    calibration and DBC paths are taken from ``base_dir``. ``legacy``: keys of earlier layouts
+    (a recording's configuration) are read at their new place (``onboard.config.legacy``);
+    otherwise such a key is refused with the key it moved to."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"configuration must be a table, got {type(data).__name__}")
+    if legacy:
+        data = config_legacy.upgrade(data)
+    for table, section in data.items():
+        for key in section if isinstance(section, Mapping) else ():
+            if (new := config_legacy.moved_to(f"{table}.{key}")) is not None:
+                raise ConfigError(f"{table}.{key}: moved to {new}")
+    for key in data:
+        if key not in SECTIONS:
+            raise ConfigError(f"unknown section [{key}] (known: {', '.join(SECTIONS)})")
+    ctx = {"base_dir": base_dir}
+    plain = {n: _build_section(n, data.get(n, {}), {}, ctx)
+             for n in ("vehicle", "camera", "calibration", "perception")}
+    wheel_radius = plain["vehicle"].wheel_radius_m
+    if plain["calibration"].wheel_radius is not None:
+        wheel_radius = _wheel_radius(plain["calibration"].wheel_radius, plain["vehicle"])
+    derived = _derive(plain["vehicle"], wheel_radius)
+    sections = dict(plain)
+    for name in SECTIONS:
+        if name not in sections:
+            sections[name] = _build_section(name, data.get(name, {}), derived.get(name, {}), ctx)
+    sections["footprint"] = _with_label_frames(sections["footprint"], sections["perception"], sections["camera"])
+    table = None
+    if sections["calibration"].imu_bias is not None:
+        table = _section_dump("estimator", sections["estimator"])
+        sections["estimator"] = _apply_imu_calibration(sections["estimator"], sections["calibration"].imu_bias)
+    _check_devices(sections)
+    _check_can(sections["can"])
+    return Config(**sections, estimator_table=table)
+
+
+def _with_label_frames(fp: FootprintConfig, p: PerceptionSection, camera: CameraSection) -> FootprintConfig:
+    interval, frames = _label_frames(fp.horizon_s, p.label_fps, camera.fps)
+    if frames > MAX_LABEL_FRAMES:
+        raise ConfigError(f"footprint.horizon_s = {fp.horizon_s:g} s at perception.label_fps / camera.fps "
+                          f"keeps {frames:,} frames (at most {MAX_LABEL_FRAMES:,}); lower one of them")
+    return dataclasses.replace(fp, min_frame_interval_s=interval, max_frames=frames)
+
+
+def _check_devices(s: Mapping[str, Any]) -> None:
+    absent = {name for name in ("gnss", "bumper") if s[name] is None}
+    for dev in s["perception"].require_fresh:
+        if dev in absent:
+            raise ConfigError(f"perception.require_fresh: {dev!r} is listed but [{dev}] enabled = false "
+                              "(labelling would pause for the whole run)")
+
+
+def _wheel_radius(path: Path, vehicle: VehicleGeometry) -> float:
+    from calibration.files import load_wheel_calibration
+
+    try:
+        calib = load_wheel_calibration(path)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"calibration.wheel_radius: {_one_line(exc)}") from None
+    if not math.isclose(calib.ticks_per_rev, vehicle.ticks_per_rev):
+        raise ConfigError(f"calibration.wheel_radius: {path} was measured with ticks_per_rev = "
+                          f"{calib.ticks_per_rev:g} but vehicle.ticks_per_rev = {vehicle.ticks_per_rev}")
+    lo, hi = VehicleGeometry.__dataclass_fields__["wheel_radius_m"].metadata["range"]
+    if not lo <= calib.radius_m <= hi:
+        raise ConfigError(f"calibration.wheel_radius: radius_m = {calib.radius_m:g} m is outside [{lo:g}, {hi:g}] m")
+    return float(calib.radius_m)
+
+
+def _apply_imu_calibration(est: EstimatorConfig, path: Path) -> EstimatorConfig:
+    """The IMU levelled by its measured tilt and its biases as the filter's starting biases.
+
+    The file's biases and tilt are in the IMU's axes after ``imu_to_base`` (forward-left-up), so
+    the rotation sensor -> base becomes ``R_level @ imu_to_base`` with ``R_level = Ry(pitch) Rx(roll)``
+    (the tilt that gravity showed while the vehicle stood on level ground).
+    """
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from calibration.files import load_imu_calibration
+
+    try:
+        calib = load_imu_calibration(path)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"calibration.imu_bias: {_one_line(exc)}") from None
+    level = Rotation.from_euler("xyz", [calib.roll_deg, calib.pitch_deg, 0.0], degrees=True).as_matrix()
+    rot = level @ np.asarray(est.imu_to_base, dtype=float)
+    gyro, accel = level @ calib.gyro_bias, level @ calib.accel_bias
+    try:
+        return dataclasses.replace(est, imu_to_base=tuple(tuple(float(x) for x in row) for row in rot),
+                                   initial_gyro_bias=float(gyro[2]), initial_accel_bias=float(accel[0]))
+    except ValueError as exc:
+        raise ConfigError(f"calibration.imu_bias: {path}: {_one_line(exc)}") from None
+
+
+@functools.lru_cache(maxsize=16)
+def _dbc_problem(path: str, strict: bool, mtime: float, mapping: Any, encoder_message: str) -> str | None:
+    """Why the wheel decoder could not start from this DBC and mapping (None: it can)."""
+    from drivers.can_wheels import CanDriverStats, EncoderFrameDecoder, MappedSpeedDecoder
+    from drivers.can_protocol import load_dbc
+
+    try:
+        db = load_dbc(path, strict=strict)
+    except Exception as exc:  # cantools raises many kinds (ParseError, overlapping signals, ...)
+        hint = "; production DBCs often overlap signals: set can.strict = false" if strict else ""
+        return f"can.dbc: {path}: {_one_line(exc)}{hint}"
+    cfg = CanWheelsConfig(dbc=path, dbc_strict=strict, mapping=mapping, encoder_message=encoder_message)
+    try:
+        (MappedSpeedDecoder if mapping is not None else EncoderFrameDecoder)(cfg, CanDriverStats(), db)
+    except ValueError as exc:
+        where = "can.mapping" if mapping is not None else "can.encoder_message"
+        fix = "" if mapping is not None else "; for a vehicle DBC add a [can.mapping] table"
+        return f"{where}: {_one_line(exc)}{fix}"
+    return None
+
+
+def _check_can(c: CanWheelsConfig) -> None:
+    path = Path(c.dbc)
+    problem = _dbc_problem(str(path), c.dbc_strict, path.stat().st_mtime, c.mapping, c.encoder_message)
+    if problem:
+        raise ConfigError(problem)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a TOML (or ``.yaml``/``.yml``) configuration file; :class:`ConfigError`
+    with one line ``<file>: <key>: <problem>`` for anything wrong."""
+    path = Path(path)
+    data = read_tables(path)
+    try:
+        return config_from_dict(data, base_dir=path.resolve().parent)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None

@@ -1,0 +1,161 @@
+"""One memory horizon of the onboard loop: INBC on projected features, a memory window keyed by
+INBC point ids, and a classifier rebuilt on the held samples when they change, at most once per
+refit period of message time: the Bhattacharyya kNN (``classifier="knn"``, ``knn_refit_s``) or
+``inbc.PULogistic`` (``"pu"``, ``pu_refit_s``), which also learns from the unlabelled near-field
+superpixels of the frames within the memory (:meth:`Learner.observe`)."""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from inbc import INBC, BhattacharyyaKNN, PULogistic
+from perception.memory import LabelledSample, MemoryWindow
+
+if TYPE_CHECKING:
+    from onboard.core.fleet_prior import FleetPrior
+
+__all__ = ["REFIT_SLACK_S", "Learner", "select_references"]
+
+#: frames on a 10 ms capture clock are a period apart only to rounding (0.25 s at 4 Hz may be
+#: 0.2499999...): a refit period is taken as met this close to it
+REFIT_SLACK_S = 1e-3
+
+
+def select_references(feats: np.ndarray, labels: np.ndarray, keys: np.ndarray, capped: bool,
+                      max_references: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The held samples a classifier learns from: all, or (``capped`` and over
+    ``max_references``) evenly spaced ones of each label (deterministic), the non-traversable
+    ones, rarer and worth more, all of them up to half the budget."""
+    if capped and len(keys) > max_references:
+        pick = np.zeros(len(keys), bool)
+        neg, pos = np.flatnonzero(labels == 0), np.flatnonzero(labels != 0)
+        n_neg = min(len(neg), max_references // 2)
+        for rows, n in ((neg, n_neg), (pos, max_references - n_neg)):
+            if len(rows) and n > 0:
+                pick[rows[np.linspace(0, len(rows) - 1, min(n, len(rows))).astype(np.int64)]] = True
+        return feats[pick], labels[pick], keys[pick]
+    return np.array(feats), labels, keys  # a writable copy for torch.from_numpy
+
+
+class Learner:
+    """One memory horizon: INBC on projected features + MemoryWindow + Bhattacharyya kNN."""
+
+    def __init__(self, name: str, horizon_s: float, alpha: float, k: int, prior_weight: float,
+                 blocks: dict[str, slice], seed: int = 0, representation: str = "mean",
+                 max_references: int = 1500, covariance_type: str = "auto", consolidate: float = 1.0,
+                 classifier: str = "knn", pu_c: float = 0.1, unlabelled_weight: float = 0.5,
+                 pu_refit_s: float = 0.0, knn_refit_s: float = 0.0) -> None:
+        self.classifier_kind, self.pu_c, self.unlabelled_weight = classifier, pu_c, unlabelled_weight
+        # refit at most every pu_refit_s / knn_refit_s of message time (deterministic: the clock is
+        # the stream's)
+        self.pu_refit_s, self.knn_refit_s, self._now, self._fitted_at = pu_refit_s, knn_refit_s, -np.inf, -np.inf
+        self._unlabelled: list[tuple[float, np.ndarray]] = []  # (t, near-field histograms) per frame (pu)
+        self.representation = representation
+        self.max_references = max_references
+        self.name = name
+        self.memory = MemoryWindow(horizon_s)
+        self.model = INBC(alpha=alpha, seed=seed, covariance_type=covariance_type, consolidate=consolidate)
+        self.k, self.prior_weight, self.blocks = k, prior_weight, list(blocks.values())
+        self._clf: BhattacharyyaKNN | PULogistic | None = None
+        self._stale = True  # the classifier no longer matches the memory
+        self.prior: FleetPrior | None = None  # the long-term memory (onboard.core.fleet_prior), frozen
+
+    def learn(self, samples: list[LabelledSample], projected: np.ndarray) -> None:
+        if not samples:
+            return
+        self.model.partial_fit(np.asarray(projected, dtype=np.float64))
+        self.memory.add(samples, keys=self.model.last_ids_)
+        self._stale = True
+
+    def restore(self, model: INBC, samples: list[LabelledSample], keys: np.ndarray) -> None:
+        """Take a loaded model and the samples it holds (their INBC point ids in ``keys``)."""
+        self.model = model
+        self.memory.add(samples, keys=keys)
+        self._stale = True
+
+    def observe(self, t: float, near_field: np.ndarray) -> None:
+        """A frame's near-field superpixel histograms ``(n, D)``, labelled or not (``pu`` only:
+        its unlabelled samples; kept as long as the memory keeps samples). They do not make the
+        classifier stale: it is refitted, with every frame observed so far, when the labelled
+        samples change (at the labelling rate, not at every frame)."""
+        if self.classifier_kind == "pu" and len(near_field):
+            self._unlabelled.append((float(t), np.asarray(near_field)))
+
+    def expire(self, now: float) -> None:
+        self._now = max(self._now, float(now))
+        self._unlabelled = [(t, h) for t, h in self._unlabelled if t >= now - self.memory.horizon_s]
+        gone = self.memory.expire(now)
+        if len(gone):
+            self.model.remove(gone)
+            # pu is refitted when samples arrive (at the labelling rate), not as each one expires:
+            # a refit costs milliseconds, and the window slides at every frame
+            self._stale = self._stale or self.classifier_kind != "pu" or not len(self.memory)
+
+    def classifier(self) -> BhattacharyyaKNN | PULogistic | None:
+        if self._stale and self._refit_due():
+            self._stale, self._clf, self._fitted_at = False, None, self._now
+            if len(self.memory) and self.classifier_kind == "pu":
+                self._clf = self._fit_pu()
+            elif len(self.memory):
+                feats, labels, keys = self._references()
+                self._clf = BhattacharyyaKNN.from_inbc(
+                    self.model, feats, labels, ids=keys, k=self.k,
+                    representation=self.representation, weights="distance", prior_weight=self.prior_weight,
+                    blocks=self.blocks)
+        return self._clf
+
+    def refit(self) -> None:
+        """Make the classifier again at its next use, whatever the refit period (as a model loaded
+        from these samples makes it)."""
+        self._stale, self._clf = True, None
+
+    def _refit_due(self) -> bool:
+        """When a stale classifier is made again: when there is none to keep, the memory emptied,
+        or the refit period (``knn_refit_s`` / ``pu_refit_s``; 0: at once) has passed since the
+        last fit, to within :data:`REFIT_SLACK_S`."""
+        period = self.pu_refit_s if self.classifier_kind == "pu" else self.knn_refit_s
+        if period <= 0 or self._clf is None or not len(self.memory):
+            return True
+        return self._now - self._fitted_at >= period - REFIT_SLACK_S
+
+    def _unlabelled_rows(self, n_features: int) -> np.ndarray:
+        """At most ``max_references`` of the observed near-field superpixels, evenly spaced over
+        the memory's frames; gathered without joining every frame's rows first."""
+        sizes = np.array([len(h) for _, h in self._unlabelled], np.int64)
+        total = int(sizes.sum())
+        if total == 0:
+            return np.zeros((0, n_features))
+        pick = np.arange(total) if total <= self.max_references else \
+            np.linspace(0, total - 1, self.max_references).astype(np.int64)
+        starts = np.cumsum(sizes) - sizes
+        frame = np.searchsorted(starts, pick, side="right") - 1
+        return np.stack([self._unlabelled[f][1][i] for f, i in zip(frame, pick - starts[frame])])
+
+    def _fit_pu(self) -> PULogistic:
+        """PULogistic on the held samples (at most ``max_references``, as the kNN's) and as many
+        unlabelled near-field superpixels, evenly spaced over the memory's frames."""
+        feats, labels, _ = self._references()
+        unl = self._unlabelled_rows(feats.shape[1])
+        X = np.concatenate([feats, unl]) if len(unl) else feats
+        y = np.r_[labels, np.full(len(unl), -1)].astype(np.int64)
+        return PULogistic(self.unlabelled_weight, self.pu_c, blocks=self.blocks).fit(X, y)
+
+    def _references(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The held samples the classifier learns from (:func:`select_references`; capped for
+        ``members`` and ``pu``)."""
+        capped = self.representation == "members" or self.classifier_kind == "pu"
+        return select_references(self.memory.features, self.memory.labels, self.memory.keys,
+                                 capped, self.max_references)
+
+    def predict_proba(self, hist: np.ndarray) -> np.ndarray:
+        clf = self.classifier()
+        if self.prior is not None:
+            return self.prior.predict_proba(hist, clf)
+        if clf is None:
+            return np.full(len(hist), np.nan)
+        return clf.predict_proba(hist)
+
+    @property
+    def n_clusters(self) -> int:
+        return int(self.model.n_clusters_) if len(self.memory) else 0

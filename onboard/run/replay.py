@@ -1,0 +1,135 @@
+"""``python -m onboard replay``: feed a recording's inputs to a fresh pipeline; the same outputs.
+
+Exit codes (``onboard.cli.main``):
+
+====  ===========================================================================================
+0     the recording (every part of it) was replayed whole
+2     refused, nothing replayed: not found, not MCAP, a CRC failure or a garbled record, an MCAP
+      file of another program, a rosbag2 without a usable ``--topics`` mapping, a bad option
+3     a truncated recording (no footer: a killed run, a full disk): everything recoverable was
+      replayed and the outputs written; stderr says how much
+====  ===========================================================================================
+
+Sources: MCAP recordings of this program (format 1 or 2, one file or the parts of a split
+recording, in order) or, with ``--topics FILE.toml``, a rosbag2 folder (:mod:`onboard.recording.ros2`).
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from onboard.config.vehicle import Config, config_from_dict
+
+__all__ = ["replay", "EXIT_OK", "EXIT_REFUSED", "EXIT_TRUNCATED"]
+
+EXIT_OK, EXIT_REFUSED, EXIT_TRUNCATED = 0, 2, 3
+
+
+def _log(msg: str) -> None:
+    print(f"[onboard] {msg}", file=sys.stderr, flush=True)
+
+
+def _mcap_source(paths: Sequence[Path]) -> tuple[dict[str, str], Iterator[Any], list[str]]:
+    """The first part's metadata, the inputs of every part in order, and the truncation notes."""
+    from onboard.recording.source import check_recording, read_inputs
+
+    infos = sorted((check_recording(p) for p in paths), key=lambda i: int(i.metadata.get("part", 0)))
+    notes = [f"{i.path}: truncated (no footer) at byte {i.end_byte}: recovered {i.describe()}"
+             for i in infos if not i.complete]
+    for i in infos:
+        _log(f"{i.path}: format {i.format}, {i.describe()}{'' if i.complete else ', TRUNCATED'}")
+
+    def inputs() -> Iterator[Any]:
+        for i in infos:
+            yield from read_inputs(i.path, i.format)
+    return infos[0].metadata, inputs(), notes
+
+
+def _feed(inputs: Iterator[Any], pipeline: Any, outputs: Any, viewer: Any, collect: list | None,
+          stop: Any = None) -> None:
+    """Every input to the pipeline (and the live view), as a live run would; progress every 5 s;
+    ends early when ``stop`` (a ``threading.Event``: SIGINT/SIGTERM) is set."""
+    from onboard.run.runtime import process
+
+    last_report = time.monotonic()
+    for msg in inputs:
+        if stop is not None and stop.is_set():
+            _log(f"replay stopped by a signal after {pipeline.stats.messages} messages")
+            break
+        outs = process(pipeline, msg, None, outputs)
+        if viewer is not None:
+            viewer.write_input(msg)
+            viewer.write_outputs(outs, pipeline)
+        if collect is not None:
+            collect.extend(outs)
+        if time.monotonic() - last_report > 5.0:
+            last_report = time.monotonic()
+            _log(f"replay: {outputs.frames} frames, {pipeline.stats.messages} messages")
+
+
+def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | None = None, *,
+           model: str | None = None, collect: list | None = None, video: bool | None = None,
+           topics: str | Path | None = None, live: tuple[str, int] | None = None,
+           config: Config | None = None, overrides: dict[str, dict[str, Any]] | None = None,
+           stop: Any = None) -> dict[str, Any]:
+    """Replay ``recordings`` (one MCAP file, the parts of one, or a rosbag2 folder with ``topics``).
+
+    The pipeline runs on the recorded configuration (``config`` for a rosbag2: default
+    ``Config()``), with ``overrides`` on top (``{"perception": {"smoothing": 0.0}}``, as
+    ``python -m onboard fleet --variant`` gives them); ``video=False`` writes no overlay video;
+    ``live`` also shows the replay in Foxglove; ``stop`` (an event set by SIGINT/SIGTERM) ends it
+    early, the session finished. Returns the summary (also in ``summary.json``);
+    ``summary["truncated"]`` lists the parts that ended early (exit code 3). Raises ``ValueError``
+    (exit code 2) for what it refuses.
+    """
+    import torch
+
+    from onboard.core.camera_setup import camera_model
+    from onboard.run.session import finish_session as _finish
+    from onboard.report.outputs import GridExtent, RunOutputs
+    from onboard.core.pipeline import Pipeline
+    from onboard.recording.recorder import Recorder
+
+    torch.set_num_threads(1)
+    paths = [Path(recordings)] if isinstance(recordings, (str, Path)) else [Path(p) for p in recordings]
+    if not paths:
+        raise ValueError("replay: no recording given")
+    if topics is not None:
+        from onboard.recording.ros2 import bag_inputs
+
+        if len(paths) != 1:
+            raise ValueError("replay --topics: give one rosbag2 folder")
+        meta, inputs, notes = {}, bag_inputs(paths[0], topics), []
+        cfg = config or Config()
+    else:
+        meta, inputs, notes = _mcap_source(paths)
+        cfg = config_from_dict(json.loads(meta["config"]), legacy=True) if "config" in meta else (config or Config())
+    out = Path(out_dir) if out_dir is not None else Path(cfg.output.directory) / "replay"
+    output: dict[str, Any] = {**(overrides or {}).get("output", {}), "directory": str(out)}
+    if video is not None:
+        output["video"] = bool(video)
+    cfg = cfg.replace(**{**(overrides or {}), "output": output})
+    out.mkdir(parents=True, exist_ok=True)
+    camera = camera_model(cfg)
+    pipeline = Pipeline(cfg, camera)
+    if model:
+        pipeline.load_model(model)
+    fps = cfg.sim.camera_fps if meta.get("mode") == "sim" else cfg.camera.fps
+    outputs = RunOutputs(out, [lr.name for lr in pipeline.learners], video=cfg.output.video,
+                         video_every=cfg.output.video_every, fps=fps, grid=GridExtent.of(cfg.grid))
+    viewer = Recorder(None, live=live, camera=camera) if live is not None else None
+    start = time.monotonic()
+    try:
+        _feed(inputs, pipeline, outputs, viewer, collect, stop)
+    finally:
+        if viewer is not None:
+            viewer.close()
+    for note in notes:
+        _log(note)
+    return _finish(pipeline, outputs, out, cfg, {
+        "mode": "replay", "recording": [str(p) for p in paths], "truncated": notes,
+        "wall_s": round(time.monotonic() - start, 1)})

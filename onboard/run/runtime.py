@@ -1,0 +1,278 @@
+"""The live loop: driver threads put messages on one queue; one thread runs the pipeline.
+
+Every driver (and the simulated camera) delivers into one shared, bounded
+:class:`~drivers.base.MessageSink`. :class:`Runtime` takes messages off it on the calling thread
+(with ``torch.set_num_threads(1)``), records each one as it will be replayed, feeds it to the
+:class:`~onboard.core.pipeline.Pipeline` and hands the outputs to :class:`~onboard.report.outputs.RunOutputs`
+and the recorder.
+
+Camera frames that queue up while the pipeline is busy are dropped, all but the newest
+(proprioception is never dropped: it is cheap and the estimator needs all of it); dropped frames
+are counted and are not recorded, so the recording holds exactly what the pipeline saw and a
+replay reproduces the run's outputs.
+
+Superpixels and features ahead (``presegment``, on by default): a worker thread segments each
+kept frame (OpenCV), computes its superpixel features (Kornia on CPU tensors; both release the
+GIL in their kernels) and the superpixels' adjacency the map is smoothed over, as soon as it is
+taken off the queue. When the pipeline thread reaches a
+frame, it first takes what arrived meanwhile, so the worker starts on the next frame while this
+one is classified and learned from: the two cores work on consecutive frames. All three are pure
+functions of the image, and with a recorder the worker works on the JPEG round trip that the
+pipeline will be fed, so the outputs and the recording are those of a run without it.
+
+The heap's free pages (``heap_trim_s``, every 10 s by default): glibc keeps the holes between the
+frames' long-lived arrays mapped and resident, so at full frame rate the resident memory grows
+by steps while the memory in use stays flat; the loop gives those pages back
+(:class:`~onboard.service.malloc_tuning.HeapTrimmer`, docs/onboard.md, "Soak").
+"""
+from __future__ import annotations
+
+import dataclasses
+import queue
+import sys
+import time
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any, TextIO
+
+import torch
+
+from drivers.base import MessageSink
+from drivers.messages import CameraFrame
+from onboard.service.health import fmt_eta
+from onboard.service.malloc_tuning import HeapTrimmer
+from onboard.report.outputs import RunOutputs
+from onboard.report.evaluation import FrameTruth
+from onboard.core.pipeline import FrameResult, Pipeline, SegmentedFrame
+from onboard.recording.recorder import Recorder, decode_jpeg, encode_jpeg, quantize_t
+from onboard.service.supervisor import Supervisor
+
+__all__ = ["HEAP_TRIM_S", "LATENCIES_KEPT", "Ahead", "Runtime", "RuntimeStats", "presegment", "process"]
+
+#: frame-to-map latencies a run keeps (the latest; its summary's median is theirs): 100,000 frames
+#: are 1.9 hours at 15 frames/s and 3 MB, so a run of any length holds a bounded record
+LATENCIES_KEPT = 100_000
+#: seconds between two trims of the heap's free pages (``Runtime(heap_trim_s=...)``; 0: never)
+HEAP_TRIM_S = 10.0
+
+
+@dataclass
+class RuntimeStats:
+    messages: int = 0
+    frames: int = 0
+    frames_dropped: int = 0
+    frames_presegmented: int = 0  # frames fed with the superpixels the worker computed ahead
+    # frame capture (t_host) -> its map, host clock, of the latest LATENCIES_KEPT frames; a caller
+    # may pass its own container (anything with append)
+    latency_s: deque[float] | list[float] | None = None
+
+    def __post_init__(self) -> None:
+        self.latency_s = deque(maxlen=LATENCIES_KEPT) if self.latency_s is None else self.latency_s
+
+
+def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: RunOutputs | None,
+            ahead: Ahead | None = None, stats: RuntimeStats | None = None) -> list[Any]:
+    """Record one input, feed it, hand its outputs on (shared by live runs and replay).
+
+    ``ahead``: :func:`presegment` of this camera frame; the frame is recorded as it came (from
+    the JPEG the worker encoded) and ``ahead``'s frame is fed in its place (counted in ``stats``).
+    """
+    if ahead is not None:
+        if recorder is not None:
+            recorder.write_input(msg, jpeg=ahead.jpeg)
+        msg = ahead.segmented
+        if stats is not None:
+            stats.frames_presegmented += 1
+    elif recorder is not None:
+        msg = recorder.write_input(msg)
+    outs = pipeline.feed(msg)
+    if outputs is not None:
+        outputs.add_input(msg)
+    for out in outs:
+        view = outputs.add(out) if outputs is not None else None
+        if recorder is not None:
+            recorder.write_outputs([out], pipeline, view)
+    return outs
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Ahead:
+    """What the worker computed for a frame: the frame as the pipeline is fed it, with its
+    superpixels and features, and (with a recorder) the JPEG the recorder writes."""
+
+    segmented: SegmentedFrame
+    jpeg: bytes | None = None
+
+
+def presegment(pipeline: Pipeline, frame: CameraFrame, recorder: Recorder | None) -> Ahead:
+    """``frame`` as :func:`process` will feed it, with its superpixels and their features: the
+    frame itself, or with a recorder its JPEG round trip (what replay reads back; the recorder
+    writes these very bytes)."""
+    pipeline.check_image(frame)  # a bad frame is left to the pipeline, which says what is wrong
+    jpeg = None
+    if recorder is not None:
+        jpeg = encode_jpeg(frame.image, recorder.jpeg_quality)
+        frame = dataclasses.replace(frame, t_host=quantize_t(frame.t_host), image=decode_jpeg(jpeg))
+    segments = pipeline.segment(frame.image)
+    features = pipeline.features(frame.image, segments)
+    return Ahead(SegmentedFrame(frame, segments, features, pipeline.adjacency(segments, len(features.hist)),
+                                pipeline.look_alikes(features)), jpeg)
+
+
+def _result(job: Future) -> Ahead | None:
+    try:
+        return job.result()
+    except Exception:  # noqa: BLE001 - a bad frame: the pipeline meets it again and says what is wrong
+        return None
+
+
+#: Default for ``progress``: the ``sys.stderr`` of the moment the runtime is made, not of import
+#: time (a default argument of ``sys.stderr`` would keep a stream that was replaced since, e.g. by
+#: pytest's capture, and write to it after it closed).
+STDERR: Any = object()
+
+
+class Runtime:
+    """Runs the pipeline on messages from ``sink`` until ``done()`` or ``stop()``.
+
+    ``supervisor`` (:class:`~onboard.service.supervisor.Supervisor`): sees every message and output and
+    is ticked once per loop turn (device events, health, checkpoints, the watchdog); the loop
+    ends when it says so (a stop signal, a required device silent). ``duration_s``: the run's
+    expected length, for the progress line's ETA. ``heap_trim_s``: seconds between two trims of
+    the heap's free pages, once per loop turn (:data:`HEAP_TRIM_S`; 0: never); ``heap`` counts them.
+    """
+
+    def __init__(self, pipeline: Pipeline, sink: MessageSink, *, recorder: Recorder | None = None,
+                 outputs: RunOutputs | None = None, clock: Callable[[], float] = time.monotonic,
+                 progress: TextIO | None = STDERR, progress_every_s: float = 2.0,
+                 collect: list | None = None,
+                 presegment: bool = True, supervisor: Supervisor | None = None,
+                 duration_s: float | None = None, heap_trim_s: float = HEAP_TRIM_S) -> None:
+        self.pipeline, self.sink, self.recorder, self.outputs = pipeline, sink, recorder, outputs
+        self.presegment = presegment
+        self.clock = clock
+        self.progress = sys.stderr if progress is STDERR else progress
+        self.progress_every_s = progress_every_s
+        self.supervisor = supervisor
+        self.duration_s = duration_s
+        self.collect = collect  # when given, every pipeline output is appended to it
+        self.stats = RuntimeStats()
+        self.heap = HeapTrimmer(heap_trim_s, clock)
+        self._stop = False
+        self._dropped_ids: set[int] = set()
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def _take(self, msgs: list[Any], pending: deque[Any], ahead: dict[int, Future],
+              workers: ThreadPoolExecutor | None) -> None:
+        """Queue ``msgs`` behind ``pending``, all camera frames but the newest dropped (with their
+        truth), and start the worker on that newest frame. ``pending`` holds no frame when this is
+        called: it is called when ``pending`` is empty, and as the frame it held is fed."""
+        frames = [m for m in msgs if isinstance(m, CameraFrame)]
+        for old in frames[:-1]:
+            self.stats.frames_dropped += 1
+            self._dropped_ids.add(old.frame_id)
+        pending.extend(m for m in msgs if (not isinstance(m, CameraFrame) or m is frames[-1])
+                       and not self._dropped_truth(m))
+        if workers is not None and frames:
+            ahead[id(frames[-1])] = workers.submit(presegment, self.pipeline, frames[-1], self.recorder)
+
+    def _dropped_truth(self, msg: Any) -> bool:
+        if isinstance(msg, FrameTruth) and msg.frame_id in self._dropped_ids:
+            self._dropped_ids.discard(msg.frame_id)
+            return True
+        return False
+
+    def run(self, done: Callable[[], bool] = lambda: False, drain_s: float = 0.5) -> RuntimeStats:
+        torch.set_num_threads(1)
+        workers = ThreadPoolExecutor(1, thread_name_prefix="presegment") if self.presegment else None
+        try:
+            return self._run(done, drain_s, workers)
+        finally:
+            if workers is not None:
+                workers.shutdown(wait=True)
+
+    def _run(self, done: Callable[[], bool], drain_s: float, workers: ThreadPoolExecutor | None) -> RuntimeStats:
+        self._t_start = self.clock()
+        last_report = self._t_start
+        finishing_at: float | None = None
+        sup = self.supervisor
+        pending: deque[Any] = deque()  # taken off the queue, not yet fed, in order
+        ahead: dict[int, Future] = {}  # id(frame) -> the worker's job on it
+        try:
+            while not self._stop:
+                if not pending:
+                    if finishing_at is None and done():
+                        finishing_at = self.clock() + drain_s  # let the last messages in flight arrive
+                        if sup is not None:
+                            sup.monitor.ending = True  # devices going quiet now is the end, not a fault
+                    if finishing_at is not None and self.clock() >= finishing_at and not len(self.sink):
+                        break
+                    try:
+                        first = self.sink.get(timeout=0.05)
+                    except queue.Empty:
+                        if sup is not None and sup.tick(0, self.line):
+                            break
+                        continue
+                    self._take([first, *self.sink.drain()], pending, ahead, workers)
+                msg = pending.popleft()
+                job = ahead.pop(id(msg), None)
+                if job is not None:
+                    # one frame ahead: what arrived meanwhile is queued now, and the worker starts on
+                    # its newest frame while this one is fed (both cores busy)
+                    self._take(self.sink.drain(), pending, ahead, workers)
+                self.stats.messages += 1
+                if sup is not None:
+                    sup.on_message(msg)
+                pre = _result(job) if job is not None else None
+                outs = process(self.pipeline, msg, self.recorder, self.outputs, pre, self.stats)
+                if self.collect is not None:
+                    self.collect.extend(outs)
+                for out in outs:
+                    if sup is not None:
+                        sup.on_output(out)
+                    if isinstance(out, FrameResult):
+                        self.stats.frames += 1
+                        self.stats.latency_s.append(self.clock() - out.t)
+                if pending and not isinstance(msg, CameraFrame):
+                    continue  # a loop turn ends after each frame and when the queue is worked through
+                now = self.clock()
+                if self.progress is not None and now - last_report >= self.progress_every_s:
+                    last_report = now
+                    self.report()
+                self.heap.maybe_trim()
+                if sup is not None and sup.tick(len(self.sink), self.line):
+                    break
+        finally:
+            # a stop: what was taken and not fed is not recorded either, as what is left queued
+            self.stats.frames_dropped += sum(isinstance(m, CameraFrame) for m in pending)
+            for job in ahead.values():
+                job.cancel()
+        return self.stats
+
+    def line(self) -> str:
+        """The progress line (under 120 characters with its ``[onboard]`` prefix): elapsed of the
+        total and the ETA where the duration is known, frames processed (dropped), samples
+        (+traversable/-non-traversable), the latest AUC per memory where there is truth,
+        PAUSED, CPU per frame and the devices that are not OK."""
+        p = self.pipeline
+        elapsed = self.clock() - getattr(self, "_t_start", self.clock())
+        parts = [f"t {fmt_eta(elapsed, self.duration_s)}",
+                 f"frames {self.stats.frames} (-{self.stats.frames_dropped})",
+                 f"+{p.stats.samples_traversable}/-{p.stats.samples_non_traversable}"]
+        if self.outputs is not None and self.outputs.metrics:
+            m = self.outputs.metrics[-1]
+            parts.append(f"{m.environment} " + " ".join(
+                f"{k}:{'-' if v is None else f'{v:.2f}'}" for k, v in m.auc.items()))
+        if p.labelling_paused:
+            parts.append("PAUSED")
+        health = self.supervisor.health_text() if self.supervisor is not None else ""
+        if health:
+            parts.append(health)
+        return " | ".join(parts)[:109]  # the device list is what a very long line loses
+
+    def report(self) -> None:
+        print(f"[onboard] {self.line()}", file=self.progress, flush=True)

@@ -1,0 +1,144 @@
+"""A session from start to finish: shared by the vehicle (``run``), the simulation (``sim``) and replay.
+
+:func:`run_live` runs the loop of a live session: it opens the recording and the outputs,
+cleans what an interrupted save left, starts the devices, runs the
+:class:`~onboard.run.runtime.Runtime` with a :class:`~onboard.service.supervisor.Supervisor` until the
+devices are done, the duration is up, a stop signal arrives or a required device stays silent,
+then stops the devices and closes the recording (its footer written) whatever happened.
+:func:`finish_session` then writes the model and ``summary.json`` and prints the summary: the
+metrics table, the devices' events and the drivers' counters as tables.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from onboard.config.vehicle import Config
+from onboard.service.health import DeviceMonitor, counters_table
+from inbc.model_file import clean_orphans
+from onboard.service.systemd import Checkpointer, Watchdog
+
+__all__ = ["LiveDevices", "finish_session", "log", "model_path", "run_live"]
+
+
+def log(msg: str) -> None:
+    print(f"[onboard] {msg}", file=sys.stderr, flush=True)
+
+
+def model_path(cfg: Config, out_dir: Path) -> Path:
+    p = Path(cfg.output.model)
+    return p if p.is_absolute() else out_dir / p
+
+
+@dataclass
+class LiveDevices:
+    """The devices of a live session, however they are made (real drivers, the simulated vehicle).
+
+    ``names``: every device; ``required``: those the run cannot do without; ``start``/``stop``:
+    start and stop them all; ``done``: true when they have nothing more to deliver (the simulated
+    route driven); ``counters``: the drivers' counters by device; ``extra``: summary entries;
+    ``hint(device)``: what to check for a device that never delivered; ``status``: a short text
+    for the watchdog's status line.
+    """
+
+    names: list[str]
+    required: list[str]
+    start: Callable[[], None]
+    stop: Callable[[], None]
+    counters: Callable[[], dict[str, dict[str, int]]]
+    done: Callable[[], bool] = lambda: False
+    extra: Callable[[], dict[str, Any]] = dict
+    hint: Callable[[str], str] = lambda device: ""
+    fps: float = 5.0
+    duration_s: float | None = None
+
+
+def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, stop: threading.Event,
+             allow_missing: bool = False, startup_timeout_s: float = 5.0, watchdog: Watchdog | None = None,
+             camera: Any = None, live: tuple[str, int] | None = None) -> dict:
+    """Run a live session to its end and finish it; returns the summary (``exit_code`` in it)."""
+    from onboard.report.outputs import GridExtent, RunOutputs
+    from onboard.recording.recorder import recorder_for
+    from onboard.run.runtime import Runtime
+    from onboard.service.supervisor import Supervisor
+
+    out_dir = Path(cfg.output.directory)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    model = model_path(cfg, out_dir)
+    for orphan in clean_orphans(model.parent):
+        log(f"removed {orphan.name}, left by an interrupted save")
+    recorder = recorder_for(cfg, out_dir, mode, camera, live)
+    outputs = RunOutputs(out_dir, [lr.name for lr in pipeline.learners], video=cfg.output.video,
+                         video_every=cfg.output.video_every, fps=devices.fps, grid=GridExtent.of(cfg.grid))
+    monitor = DeviceMonitor(devices.names, devices.required, require_fresh=cfg.perception.require_fresh,
+                            stale_after_s=pipeline.stale_after_s, startup_timeout_s=startup_timeout_s, say=log)
+    watchdog = watchdog or Watchdog()
+    supervisor = Supervisor(monitor, recorder=recorder, watchdog=watchdog, stop=stop, allow_missing=allow_missing,
+                            checkpointer=Checkpointer(pipeline.save_model, model, cfg.output.checkpoint_s),
+                            hint=devices.hint, say=log)
+    runtime = Runtime(pipeline, sink, recorder=recorder, outputs=outputs, supervisor=supervisor,
+                      duration_s=devices.duration_s)
+    t_start = time.monotonic()
+    try:
+        devices.start()
+        monitor.started = time.monotonic()
+        watchdog.ready(f"{mode}: running")
+        runtime.run(done=devices.done)
+    finally:
+        watchdog.stopping()
+        devices.stop()
+        if recorder is not None:
+            recorder.close()
+    wall = time.monotonic() - t_start
+    lat = sorted(runtime.stats.latency_s)
+    extra = {"mode": mode, "fps": round(runtime.stats.frames / max(wall, 1e-9), 2),
+             "frames_dropped": runtime.stats.frames_dropped,
+             "latency_ms_median": round(1e3 * lat[len(lat) // 2], 1) if lat else None,
+             "drivers": devices.counters(), **monitor.summary(), "health_records": supervisor.health_records,
+             "checkpoints": supervisor.checkpointer.saved,
+             "recording": [str(p) for p in recorder.paths] if recorder is not None else None, **devices.extra()}
+    extra["stopped_by_signal"] = stop.is_set()
+    extra["exit_code"] = supervisor.exit_code or 0
+    return finish_session(pipeline, outputs, out_dir, cfg, extra)
+
+
+def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[str, Any]) -> dict[str, Any]:
+    """Close the video, save the model and ``summary.json``, print the summary; returns it."""
+    summary = outputs.finish()
+    summary.update(extra)
+    st = pipeline.stats
+    summary["samples"] = {"traversable": st.samples_traversable, "non_traversable": st.samples_non_traversable,
+                          "discarded_stale": st.samples_discarded_stale}
+    summary["events"] = st.events
+    try:
+        summary["model"] = str(pipeline.save_model(model_path(cfg, out_dir)))
+    except ValueError as exc:  # nothing learned (e.g. a drive too short to fit the projector)
+        summary["model"] = f"not saved: {exc}"
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    if outputs.metrics:  # ground truth (the simulation, its replays): the AUC table
+        print(outputs.table(summary))
+    s = pipeline.stats
+    print(f"\nframes processed {summary['frames']}, labelling paused on {summary['paused_frames']} "
+          f"({summary.get('labelling_pauses', 0)} pauses); samples +{s.samples_traversable} traversable / "
+          f"-{s.samples_non_traversable} non-traversable, {s.samples_discarded_stale} discarded while inputs "
+          f"were stale; events {s.events}")
+    if summary.get("frame_ms_median") is not None:
+        print(f"pipeline per frame: median {summary['frame_ms_median']:.0f} ms, p95 {summary['frame_ms_p95']:.0f} ms")
+    for key in ("fps", "latency_ms_median", "frames_dropped", "wall_s", "faults", "checkpoints"):
+        if key in summary:
+            print(f"{key}: {summary[key]}")
+    if summary.get("devices"):
+        print("\ndevices (as the loop saw them)\n" + counters_table(
+            {n: {k: v for k, v in d.items() if k != "first_message_s"} for n, d in summary["devices"].items()}))
+    if summary.get("drivers"):
+        print("\ndriver counters\n" + counters_table(summary["drivers"]))
+    if summary.get("never_delivered"):
+        print("never delivered: " + ", ".join(summary["never_delivered"]))
+    print("outputs: " + ", ".join(summary["files"] + [summary["model"]]))
+    return summary
