@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import can
 from cantools.database.can import Database
@@ -27,8 +27,24 @@ from drivers.can_protocol import (
 )
 from drivers.messages import DeviceStatus, LinkState, WheelSpeeds, WheelTicks
 
-if TYPE_CHECKING:
-    from drivers.can_wheels import CanWheelsConfig
+
+
+class DecoderSettings(Protocol):
+    """What a decoder reads of its driver's settings (:class:`drivers.can_wheels.CanWheelsConfig`
+    is one); a protocol, so that this module does not import the driver that imports it."""
+
+    name: str
+    dbc: Any
+    encoder_message: str
+    mapping: Any
+    ticks_per_rev: int
+    wheel_radius_m: float
+    max_gap_s: float
+    max_abs_mps: float
+    max_abs_omega: float
+    emit_ticks: bool
+
+    def load_dbc(self) -> Database: ...
 
 __all__ = ["ANGULAR_UNITS", "CAN_COUNTERS", "EncoderFrameDecoder", "MappedSpeedDecoder", "UNIT_TO_MPS"]
 
@@ -95,7 +111,7 @@ class EncoderFrameDecoder:
     across a reset by the host time between the two frames, so it never wraps or jumps.
     """
 
-    def __init__(self, config: CanWheelsConfig, stats: DriverStats, db: Database | None = None) -> None:
+    def __init__(self, config: DecoderSettings, stats: DriverStats, db: Database | None = None) -> None:
         db = db or config.load_dbc()
         try:
             self.message: DbcMessage = db.get_message_by_name(config.encoder_message)
@@ -218,7 +234,7 @@ class EncoderFrameDecoder:
 class MappedSpeedDecoder:
     """A vehicle DBC's wheel-speed message -> :class:`WheelSpeeds` through a :class:`SignalMapping`."""
 
-    def __init__(self, config: CanWheelsConfig, stats: DriverStats, db: Database | None = None) -> None:
+    def __init__(self, config: DecoderSettings, stats: DriverStats, db: Database | None = None) -> None:
         assert config.mapping is not None
         m = config.mapping
         db = db or config.load_dbc()

@@ -146,3 +146,19 @@ class MemoryWindow:
     @property
     def frame_ids(self) -> np.ndarray:
         return self._view(self._frames)
+
+
+def select_references(feats: np.ndarray, labels: np.ndarray, keys: np.ndarray, capped: bool,
+                      max_references: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The held samples a classifier learns from: all, or (``capped`` and over
+    ``max_references``) evenly spaced ones of each label (deterministic), the non-traversable
+    ones, rarer and worth more, all of them up to half the budget."""
+    if capped and len(keys) > max_references:
+        pick = np.zeros(len(keys), bool)
+        neg, pos = np.flatnonzero(labels == 0), np.flatnonzero(labels != 0)
+        n_neg = min(len(neg), max_references // 2)
+        for rows, n in ((neg, n_neg), (pos, max_references - n_neg)):
+            if len(rows) and n > 0:
+                pick[rows[np.linspace(0, len(rows) - 1, min(n, len(rows))).astype(np.int64)]] = True
+        return feats[pick], labels[pick], keys[pick]
+    return np.array(feats), labels, keys  # a writable copy for torch.from_numpy

@@ -22,7 +22,7 @@ import torch
 
 from inbc import INBC, BhattacharyyaKNN
 from inbc.model_file import ModelFileError, load
-from onboard.core.learner import select_references
+from perception.memory import select_references
 from onboard.core.model_io import learner_names, read_learner, read_projector
 
 __all__ = ["DEFAULT_MARGIN", "FleetPrior", "knn_vote"]

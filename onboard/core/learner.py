@@ -10,32 +10,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from inbc import INBC, BhattacharyyaKNN, PULogistic
-from perception.memory import LabelledSample, MemoryWindow
+from perception.memory import LabelledSample, MemoryWindow, select_references
 
 if TYPE_CHECKING:
     from onboard.core.fleet_prior import FleetPrior
 
-__all__ = ["REFIT_SLACK_S", "Learner", "select_references"]
+__all__ = ["REFIT_SLACK_S", "Learner"]
 
 #: frames on a 10 ms capture clock are a period apart only to rounding (0.25 s at 4 Hz may be
 #: 0.2499999...): a refit period is taken as met this close to it
 REFIT_SLACK_S = 1e-3
-
-
-def select_references(feats: np.ndarray, labels: np.ndarray, keys: np.ndarray, capped: bool,
-                      max_references: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The held samples a classifier learns from: all, or (``capped`` and over
-    ``max_references``) evenly spaced ones of each label (deterministic), the non-traversable
-    ones, rarer and worth more, all of them up to half the budget."""
-    if capped and len(keys) > max_references:
-        pick = np.zeros(len(keys), bool)
-        neg, pos = np.flatnonzero(labels == 0), np.flatnonzero(labels != 0)
-        n_neg = min(len(neg), max_references // 2)
-        for rows, n in ((neg, n_neg), (pos, max_references - n_neg)):
-            if len(rows) and n > 0:
-                pick[rows[np.linspace(0, len(rows) - 1, min(n, len(rows))).astype(np.int64)]] = True
-        return feats[pick], labels[pick], keys[pick]
-    return np.array(feats), labels, keys  # a writable copy for torch.from_numpy
 
 
 class Learner:
