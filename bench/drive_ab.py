@@ -29,7 +29,7 @@ def run(variants: dict[str, dict[str, dict[str, Any]]], t_end: float | None) -> 
     from drivers.messages import CameraFrame
     from onboard.config.vehicle import Config
     from onboard.report.outputs import RunOutputs
-    from onboard.report.evaluation import FrameMetrics
+    from onboard.core.frames import FrameMetrics
     from onboard.core.pipeline import Pipeline
     from onboard.simulation.drive import build_scene, direct_drive
 

@@ -8,7 +8,7 @@ against one that starts empty.
 shuffled) are replayed one after the other (``onboard.fleet.ray_replay.run_sequential``); each leaves its
 ``model.safetensors``, and ``onboard.fleet.merge.merge_model_files`` merges them into one fleet
 model (time and file size reported). A new drive (seed N+1, its own route, ``--target-s``
-seconds) is then replayed twice with ``onboard.cli.replay``: from the fleet model and from
+seconds) is then replayed twice with ``onboard.run.replay.replay``: from the fleet model and from
 nothing. Per drive segment (each environment entered) and memory: the mean per-frame near-field
 AUC over the first 10 s of the segment and the seconds to AUC 0.8 (``adapt_s``); over the
 drive: the mean AUC after its first 30 s. The issue's target: the merged start better on every
@@ -31,7 +31,7 @@ from bench._common import markdown_table, single_thread, write_json
 
 
 def _replay(recording: Path, out: Path, model: Path | None) -> tuple[dict[str, Any], list]:
-    from onboard.cli import replay
+    from onboard.run.replay import replay
     from onboard.fleet.ray_replay import MetricsOnly, one_thread
 
     metrics = MetricsOnly()

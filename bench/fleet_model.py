@@ -91,9 +91,11 @@ def measure_drive(seed: int, env_length: float, fleet: Path, margins: list[float
     import dataclasses
 
     from drivers.messages import CameraFrame
-    from onboard.report.evaluation import Evaluator, FrameTruth
+    from onboard.core.frames import FrameTruth
+    from onboard.core.scoring import Evaluator
     from onboard.report.outputs import RunOutputs
-    from onboard.core.pipeline import FrameResult, Pipeline
+    from onboard.core.frames import FrameResult
+    from onboard.core.pipeline import Pipeline
     from onboard.simulation.drive import build_scene, direct_drive
 
     cfg = _config(seed, env_length)

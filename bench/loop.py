@@ -118,7 +118,8 @@ def live(seconds: float, fps: float, camera_source: str = "live", presegment: bo
          perception: dict | None = None) -> dict:
     from drivers.base import MessageSink
     from onboard.config.vehicle import Config
-    from onboard.core.pipeline import FrameResult, Pipeline
+    from onboard.core.frames import FrameResult
+    from onboard.core.pipeline import Pipeline
     from onboard.run.runtime import Runtime
     from onboard.simulation.drive import SimulatedVehicle, build_scene
 
@@ -164,7 +165,8 @@ def live(seconds: float, fps: float, camera_source: str = "live", presegment: bo
 
 def long_drive(sim_seconds: float) -> dict:
     from onboard.config.vehicle import Config
-    from onboard.core.pipeline import FrameResult, Pipeline
+    from onboard.core.frames import FrameResult
+    from onboard.core.pipeline import Pipeline
     from onboard.simulation.drive import build_scene, direct_drive
 
     cfg = Config().replace(sim={"env_length_m": 28.0, "camera_fps": 4.0}, camera={"fps": 4.0})

@@ -52,7 +52,8 @@ def drive_messages(seconds: float, fps: float):
 
 
 def cpu_ms_per_frame(cfg, scene, msgs: list, variant: str, overrides: dict | None = None) -> tuple[float, int]:
-    from onboard.core.pipeline import FrameResult, Pipeline, SegmentedFrame
+    from onboard.core.frames import FrameResult, SegmentedFrame
+    from onboard.core.pipeline import Pipeline
 
     if overrides:
         cfg = cfg.replace(**overrides)

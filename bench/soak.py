@@ -153,8 +153,8 @@ class LapOutputs:
         self.frames = 0
 
     def extend(self, outs) -> None:
-        from onboard.report.evaluation import FrameMetrics
-        from onboard.core.pipeline import FrameResult
+        from onboard.core.frames import FrameMetrics
+        from onboard.core.frames import FrameResult
 
         for out in outs:
             self.frames += isinstance(out, FrameResult)

@@ -35,7 +35,7 @@ from onboard.service.malloc_tuning import limit_malloc_arenas
 from onboard.service.systemd import EXIT_DEVICE_MISSING, EXIT_TRUNCATED, EXIT_USAGE, StopSignals
 from onboard.run.session import LiveDevices, log, model_path, run_live
 
-__all__ = ["main", "replay", "run_sim"]
+__all__ = ["main", "run_sim"]
 
 
 def _log(msg: str) -> None:
@@ -103,13 +103,6 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
                        "frames_rendered": vehicle.frames_rendered, "faults": vehicle.injected},
         fps=cfg.sim.camera_fps, duration_s=drive_s)
     return run_live(cfg, pipeline, sink, devices, mode="sim", stop=stop, camera=scene.camera, live=live)
-
-def replay(recording, out_dir: str | Path | None = None, **kw: Any) -> dict[str, Any]:
-    """:func:`onboard.run.replay.replay` (a recording's inputs fed to a fresh pipeline)."""
-    from onboard.run.replay import replay as _replay
-
-    return _replay(recording, out_dir, **kw)
-
 
 def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None = None,
                 live: tuple[str, int] | None = None, allow_missing: bool = False, startup_timeout_s: float = 5.0,
@@ -280,6 +273,8 @@ def main(argv: list[str] | None = None) -> int:
                 export_ros2(args.recording, args.bag)
                 code = 0
             elif args.command == "replay":
+                from onboard.run.replay import replay
+
                 fleet_prior = getattr(args, "fleet_prior", None)
                 summary = replay(args.recording, args.out, model=args.model, video=False if args.no_video else None,
                                  topics=args.topics, live=live, stop=signals.stopping,

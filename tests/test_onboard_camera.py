@@ -12,7 +12,7 @@ import pytest
 from drivers.base import MessageSink
 from drivers.messages import CameraFrame, ImuSample, WheelSpeeds
 from onboard.config.vehicle import Config
-from onboard.report.evaluation import FrameTruth
+from onboard.core.frames import FrameTruth
 from onboard.simulation.drive import CaptureSchedule, LiveCamera, PrerenderedCamera, SimulatedVehicle, build_scene, start_vehicle
 
 FPS = 10.0

@@ -12,7 +12,7 @@ from hil_mocks.encoder_ecu import EncoderEcu
 from hil_mocks.pty_device import PtyDevice
 from hil_mocks.serial_emulators import BumperEmulator, GnssEmulator, ImuEmulator
 from onboard.cli import main
-from onboard.recording.recorder import read_inputs
+from onboard.recording.source import read_inputs
 
 
 def test_run_mode_reads_every_configured_device(tmp_path):

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from datasets.paths import PROJECT_ROOT
-from onboard.recording.recorder import read_inputs
+from onboard.recording.source import read_inputs
 
 RUN_S = 25.0
 

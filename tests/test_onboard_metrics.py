@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn.metrics import roc_auc_score
 
-from onboard.report.evaluation import roc_auc, superpixel_truth
+from onboard.core.scoring import roc_auc, superpixel_truth
 
 
 @settings(max_examples=200, deadline=None)
@@ -77,7 +77,7 @@ def test_superpixel_truth_rejects_bad_masks():
 def test_pooled_roc_is_exact_on_distinct_bins_and_close_on_continuous_scores():
     from sklearn.metrics import roc_curve
 
-    from onboard.report.evaluation import PooledROC
+    from onboard.core.scoring import PooledROC
 
     rng = np.random.default_rng(0)
     # scores on the bin grid (ties between equal scores, none between bins): exact, and the same curve
@@ -100,7 +100,7 @@ def test_pooled_roc_is_exact_on_distinct_bins_and_close_on_continuous_scores():
 
 
 def test_pooled_roc_leaves_out_what_finite_auc_leaves_out():
-    from onboard.report.evaluation import PooledROC, finite_auc
+    from onboard.core.scoring import PooledROC, finite_auc
 
     roc = PooledROC()
     y = np.array([0, 1, 1, 0, 1], np.int8)

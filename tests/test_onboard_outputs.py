@@ -5,10 +5,10 @@ import numpy as np
 
 from drivers.messages import DeviceStatus, LinkState
 from estimation.state import EventKind, TerrainEvent, VehicleState
-from onboard.report.evaluation import FrameMetrics
+from onboard.core.frames import FrameMetrics
 from onboard.report.figures import PausedSpan, paused_spans
 from onboard.report.outputs import RunOutputs
-from onboard.core.pipeline import FrameResult
+from onboard.core.frames import FrameResult
 from onboard.report.views import GridExtent, compose_view, grid_panel, panel_width
 
 
@@ -98,7 +98,7 @@ def test_run_outputs_keep_the_latest_frame_times_only(tmp_path, monkeypatch):
 
 
 def test_run_outputs_pool_the_scores_and_keep_only_each_frames_aucs(tmp_path):
-    from onboard.report.evaluation import roc_auc
+    from onboard.core.scoring import roc_auc
 
     out = RunOutputs(tmp_path, ["5s"], video=False, fps=4.0)
     rng = np.random.default_rng(1)

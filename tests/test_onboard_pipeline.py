@@ -9,9 +9,11 @@ import pytest
 from drivers.messages import CameraFrame, DeviceStatus, ImuSample, LinkState
 from onboard.config.vehicle import Config
 from onboard.report.outputs import RunOutputs
-from onboard.report.evaluation import FrameMetrics, FrameTruth, superpixel_truth
+from onboard.core.frames import FrameMetrics, FrameTruth
+from onboard.core.scoring import superpixel_truth
 from onboard.core.learner import Learner
-from onboard.core.pipeline import FrameResult, Pipeline
+from onboard.core.frames import FrameResult
+from onboard.core.pipeline import Pipeline
 from onboard.simulation.drive import build_scene, direct_drive
 from perception.feature_spreading import spread_scores
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
@@ -324,9 +326,10 @@ def _features(pipe, frame):
 def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):
     import json
 
-    from onboard.cli import replay
+    from onboard.run.replay import replay
     from onboard.config.vehicle import to_dict
-    from onboard.recording.recorder import Recorder, read_inputs
+    from onboard.recording.recorder import Recorder
+    from onboard.recording.source import read_inputs
     from onboard.run.runtime import process
 
     cfg = config.replace(output={"directory": str(tmp_path / "live")})

@@ -17,7 +17,8 @@ from mcap_protobuf.decoder import DecoderFactory
 from drivers.messages import CameraFrame
 from onboard.config.vehicle import Config, to_dict
 from onboard.report.outputs import RunOutputs
-from onboard.core.pipeline import FrameResult, Pipeline
+from onboard.core.frames import FrameResult
+from onboard.core.pipeline import Pipeline
 from onboard.recording.recorder import Recorder
 from onboard.run.replay import replay
 from onboard.recording.source import check_recording, read_inputs

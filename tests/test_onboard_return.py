@@ -7,7 +7,7 @@ import pytest
 
 from onboard.config.vehicle import Config
 from onboard.report.outputs import RunOutputs
-from onboard.report.evaluation import FrameMetrics
+from onboard.core.frames import FrameMetrics
 from onboard.core.pipeline import Pipeline
 from onboard.simulation.drive import build_scene, direct_drive
 
@@ -47,7 +47,7 @@ def test_no_auc_drop_on_returning_with_the_100s_memory(segments, env):
 def test_a_fast_camera_is_classified_every_frame_but_labelled_at_label_fps(shared_data):
     """12 Hz camera, ``label_fps = 4``: every frame gets a map, the labeller keeps about one frame
     in three (never two within 0.9 / 4 s), so the learners see a third of the samples."""
-    from onboard.core.pipeline import FrameResult
+    from onboard.core.frames import FrameResult
 
     runs = {}
     for label_fps in (4.0, 0.0):

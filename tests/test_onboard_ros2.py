@@ -10,7 +10,8 @@ import pytest
 from onboard.cli import main
 from onboard.config.vehicle import Config, to_dict
 from onboard.report.outputs import RunOutputs
-from onboard.core.pipeline import FrameResult, Pipeline
+from onboard.core.frames import FrameResult
+from onboard.core.pipeline import Pipeline
 from onboard.recording.recorder import Recorder
 from onboard.run.replay import replay
 from onboard.recording.ros2 import typestore

@@ -11,9 +11,11 @@ import pytest
 
 from drivers.messages import CameraFrame
 from onboard.config.vehicle import Config, to_dict
-from onboard.report.evaluation import FrameMetrics, FrameTruth
-from onboard.core.pipeline import FrameResult, Pipeline, SegmentedFrame
-from onboard.recording.recorder import Recorder, read_inputs
+from onboard.core.frames import FrameMetrics, FrameTruth
+from onboard.core.frames import FrameResult, SegmentedFrame
+from onboard.core.pipeline import Pipeline
+from onboard.recording.recorder import Recorder
+from onboard.recording.source import read_inputs
 from onboard.run.runtime import Runtime
 from onboard.simulation.drive import build_scene, direct_drive
 

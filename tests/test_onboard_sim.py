@@ -8,7 +8,8 @@ import pytest
 from drivers.base import MessageSink
 from drivers.messages import LinkState
 from onboard.config.vehicle import Config
-from onboard.core.pipeline import FrameResult, Pipeline
+from onboard.core.frames import FrameResult
+from onboard.core.pipeline import Pipeline
 from onboard.run.runtime import Runtime
 from onboard.simulation.drive import SimFaults, SimulatedVehicle, build_scene
 
@@ -82,7 +83,7 @@ def test_the_map_adapts_to_a_new_environment_over_the_real_drivers(drive):
     """The paper's adaptation claim with every input through the real drivers: after entering T3
     (labelling paused for the bumper unplug right there), a 3-frame running mean of the 5 s
     learner's near-field AUC reaches 0.8 within 10 s, and the AUC after adaptation is >= 0.9."""
-    from onboard.report.evaluation import FrameMetrics
+    from onboard.core.frames import FrameMetrics
 
     _, _, _, outs, t0, _ = drive
     t3 = [m for m in outs if isinstance(m, FrameMetrics) and m.environment == "T3" and m.auc["5s"] is not None]

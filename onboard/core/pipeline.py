@@ -22,7 +22,7 @@ What each message does:
 - ``SegmentedFrame``: a ``CameraFrame`` with its superpixels (and optionally their features,
   adjacency and look-alikes) computed ahead; as the frame.
 - ``FrameTruth`` (simulation only, sent right after its frame): the evaluator
-  (``onboard.report.evaluation``) scores that frame's map against the rendered ground truth
+  (``onboard.core.scoring``) scores that frame's map against the rendered ground truth
   (``FrameMetrics``, ROC AUC per learner on superpixels, sky ignored).
 - ``DeviceStatus``: link states. Labelling pauses (new samples are discarded, counted in
   ``stats``) while a device in ``perception.require_fresh`` is stale or disconnected, by its
@@ -56,7 +56,8 @@ from estimation.events import EventDetector
 from estimation.state import VehicleState
 from inbc.pu_classifier import hellinger_embedding
 from onboard.config.vehicle import Config
-from onboard.report.evaluation import Evaluator, FrameTruth, near_field_row
+from onboard.core.frames import FrameResult, FrameTruth, SegmentedFrame
+from onboard.core.scoring import Evaluator, near_field_row
 from onboard.core.learner import Learner
 from perception.feature_spreading import SpreadingSolver, look_alike_graph, spread_scores, spreading_solver
 from perception.features import SuperpixelFeatures, superpixel_features
@@ -64,34 +65,12 @@ from perception.footprint import FootprintLabeller
 from perception.geometry import CameraModel
 from perception.grid import GroundGrid
 from perception.memory import LabelledSample
-from perception.overlay import probability_map
 from perception.position import with_position
 from perception.projection import FeatureProjector
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
 from perception.superpixels import segment
 
-__all__ = ["FrameResult", "Pipeline", "PipelineStats", "SegmentedFrame"]
-
-@dataclass(eq=False)
-class FrameResult:
-    """What the pipeline made of one camera frame."""
-
-    frame_id: int
-    t: float
-    image: np.ndarray = field(repr=False)  # (H, W, 3) uint8, the frame itself
-    segments: np.ndarray = field(repr=False)  # (H, W) int32 superpixel ids
-    p: dict[str, np.ndarray] = field(repr=False)  # learner -> (S,) p(traversable), NaN = unknown
-    grid: np.ndarray = field(repr=False)  # (X, Y) float32 primary learner's p in the base grid, NaN = unseen
-    n_held: dict[str, int] = field(default_factory=dict)  # samples in each learner's memory
-    n_clusters: dict[str, int] = field(default_factory=dict)
-    labelling_paused: bool = False
-    process_s: float = 0.0  # wall time spent on this frame (not part of the deterministic output)
-
-    def prob_map(self, learner: str | None = None) -> np.ndarray:
-        """``(H, W)`` float32 p(traversable) of a learner (default: the primary one)."""
-        name = learner or next(iter(self.p))
-        return probability_map(self.segments, self.p[name])
-
+__all__ = ["Pipeline", "PipelineStats"]
 
 @dataclass
 class PipelineStats:
@@ -105,25 +84,6 @@ class PipelineStats:
     samples_above_horizon: int = 0  # of the non-traversable ones, from the horizon rule (before any discard)
     paused_frames: int = 0
     ignored: int = 0
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class SegmentedFrame:
-    """A camera frame with its superpixels computed ahead (by :meth:`Pipeline.segment` on this
-    very image, e.g. on a worker thread) and, optionally, their features (by
-    :meth:`Pipeline.features` on the same image and superpixels), their adjacency (by
-    :meth:`Pipeline.adjacency`) and the spreading over their look-alikes (by
-    :meth:`Pipeline.look_alikes`); fed like the frame, with the same results."""
-
-    frame: CameraFrame
-    segments: np.ndarray = field(repr=False)  # (H, W) int32
-    features: SuperpixelFeatures | None = field(default=None, repr=False)
-    adjacency: sp.csr_matrix | None = field(default=None, repr=False)  # (S, S), with smoothing on
-    look_alikes: SpreadingSolver | None = field(default=None, repr=False)  # for S superpixels, with spreading on
-
-    @property
-    def t_host(self) -> float:
-        return self.frame.t_host
 
 
 class Pipeline:

@@ -67,7 +67,7 @@ def simulate_fleet(directory: str | Path, n: int, config: Config | None = None, 
 def run_direct(config: Config, *, model: str | None = None) -> dict:
     """``sim --direct``: record the drive to ``<output.directory>/drive.mcap``, then replay it into
     the same directory (figures, summary, model); returns the replay's summary."""
-    from onboard.cli import replay
+    from onboard.run.replay import replay
 
     out = Path(config.output.directory)
     out.mkdir(parents=True, exist_ok=True)

@@ -4,7 +4,7 @@ one table and one JSON.
     python -m onboard fleet RECORDINGS... [--address ADDR] [--variant K=V[,K=V...] ...] [--out DIR]
                                           [--workers N] [--sequential] [--model M]
 
-A task is one (recording, configuration) pair: :func:`replay_task` runs ``onboard.cli.replay``
+A task is one (recording, configuration) pair: :func:`replay_task` runs ``onboard.run.replay.replay``
 (``onboard.run.replay.replay``) on it, one pipeline on one thread (torch, BLAS and OpenCV pools at one thread), into its own output
 directory ``OUT/<recording>[/<variant>]`` (figures, summary, model, ``replay.log`` with what the
 replay printed), and returns its numbers. The configurations are the recording's own
@@ -119,7 +119,7 @@ class MetricsOnly(list):
     """The ``collect`` list given to ``replay``: keeps the frames' metrics, drops the images."""
 
     def extend(self, outs) -> None:  # noqa: D102
-        from onboard.report.evaluation import FrameMetrics
+        from onboard.core.frames import FrameMetrics
 
         super().extend(o for o in outs if isinstance(o, FrameMetrics))
 
@@ -133,7 +133,7 @@ def _import_replay_modules() -> None:
     import matplotlib.pyplot  # noqa: F401
     import sklearn.metrics  # noqa: F401
 
-    import onboard.report.evaluation  # noqa: F401
+    import onboard.core.scoring  # noqa: F401
     import onboard.report.outputs  # noqa: F401
     import onboard.core.pipeline  # noqa: F401
     import onboard.recording.recorder  # noqa: F401
@@ -155,7 +155,7 @@ def replay_task(task: FleetTask) -> dict[str, Any]:
     t_import = time.monotonic()
     import numpy as np
 
-    from onboard.cli import replay
+    from onboard.run.replay import replay
 
     _import_replay_modules()
     import_s = time.monotonic() - t_import

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard.report.evaluation import finite_auc
+from onboard.core.scoring import finite_auc
 
 __all__ = ["deterministic_numbers", "reduce", "report"]
 

@@ -57,12 +57,13 @@ from drivers.messages import (
     BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds, WheelTicks,
 )
 from estimation.state import TerrainEvent
-from onboard.report.evaluation import FrameMetrics, FrameTruth
-from onboard.core.pipeline import FrameResult
+from onboard.core.frames import FrameMetrics, FrameTruth
+from onboard.core.frames import FrameResult
+from onboard.recording.jpeg import decode_jpeg, encode_jpeg
 from onboard.recording.schemas import schema
 from onboard.recording.sinks import Sinks
 
-__all__ = ["Recorder", "recorder_for", "read_inputs", "FORMAT", "PLAIN_TOPICS", "encode_jpeg", "decode_jpeg", "quantize_t"]
+__all__ = ["Recorder", "recorder_for", "FORMAT", "PLAIN_TOPICS", "quantize_t"]
 
 FORMAT = "2"
 PLAIN_TOPICS: dict[type, str] = {
@@ -83,20 +84,6 @@ def plain(msg: Any) -> dict[str, Any]:
         v = getattr(msg, f.name)
         out[f.name] = v.value if isinstance(v, Enum) else list(v) if isinstance(v, tuple) else v
     return out
-
-
-def encode_jpeg(image: np.ndarray, quality: int = 90) -> bytes:
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
-    if not ok:  # pragma: no cover - OpenCV failure
-        raise ValueError("JPEG encoding failed")
-    return buf.tobytes()
-
-
-def decode_jpeg(data: bytes) -> np.ndarray:
-    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise ValueError("not a decodable JPEG image")
-    return np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
 
 
 def _json_channel(title: str) -> Callable[..., foxglove.Channel]:
@@ -343,13 +330,6 @@ class Recorder:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def read_inputs(path: str | Path) -> Any:
-    """The pipeline inputs of a recording (:func:`onboard.recording.source.read_inputs`)."""
-    from onboard.recording.source import read_inputs as _read_inputs
-
-    return _read_inputs(path)
 
 
 def recorder_for(config: Any, out_dir: Path, mode: str, camera: Any = None,

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from drivers.messages import BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds
-from onboard.recording.recorder import decode_jpeg
+from onboard.recording.jpeg import decode_jpeg
 
 __all__ = ["export_ros2", "bag_inputs", "typestore", "GRID_MAP_MSGS"]
 

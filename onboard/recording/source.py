@@ -31,8 +31,8 @@ from mcap.stream_reader import CRCValidationError, StreamReader
 from drivers.messages import (
     BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds, WheelTicks,
 )
-from onboard.report.evaluation import FrameTruth
-from onboard.recording.recorder import decode_jpeg
+from onboard.core.frames import FrameTruth
+from onboard.recording.jpeg import decode_jpeg
 
 __all__ = ["RecordingError", "RecordingInfo", "check_recording", "read_inputs", "read_metadata", "iter_messages"]
 

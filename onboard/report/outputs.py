@@ -22,9 +22,10 @@ import numpy as np
 
 from drivers.messages import DeviceStatus, LinkState
 from estimation.state import TerrainEvent
-from onboard.report.evaluation import FrameMetrics, PooledROC
+from onboard.core.frames import FrameMetrics
+from onboard.core.scoring import PooledROC
 from onboard.report.figures import auc_figure, paused_spans, roc_figure
-from onboard.core.pipeline import FrameResult
+from onboard.core.frames import FrameResult
 from onboard.report.views import GridExtent, compose_view, grid_image
 
 __all__ = ["RunOutputs", "compose_view", "grid_image", "GridExtent"]
@@ -44,7 +45,7 @@ class RunOutputs:
     """Collects a run's outputs and writes the files into ``directory``.
 
     ``metrics`` keeps each scored frame's AUCs, not its scores: those are counted into the pooled
-    ROCs (:class:`onboard.report.evaluation.PooledROC`) of its drive segment, its environment and the
+    ROCs (:class:`onboard.core.scoring.PooledROC`) of its drive segment, its environment and the
     whole drive, so a long run with ground truth holds a bounded amount of them.
     """
 

@@ -44,9 +44,11 @@ from drivers.messages import CameraFrame
 from onboard.service.health import fmt_eta
 from onboard.service.malloc_tuning import HeapTrimmer
 from onboard.report.outputs import RunOutputs
-from onboard.report.evaluation import FrameTruth
-from onboard.core.pipeline import FrameResult, Pipeline, SegmentedFrame
-from onboard.recording.recorder import Recorder, decode_jpeg, encode_jpeg, quantize_t
+from onboard.core.frames import FrameTruth
+from onboard.core.frames import FrameResult, SegmentedFrame
+from onboard.core.pipeline import Pipeline
+from onboard.recording.jpeg import decode_jpeg, encode_jpeg
+from onboard.recording.recorder import Recorder, quantize_t
 from onboard.service.supervisor import Supervisor
 
 __all__ = ["HEAP_TRIM_S", "LATENCIES_KEPT", "Ahead", "Runtime", "RuntimeStats", "presegment", "process"]

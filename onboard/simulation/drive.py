@@ -42,7 +42,7 @@ from hil_mocks.terrain import Terrain, TextureSet, load_textures, traversable_ma
 from hil_mocks.vehicle import VehicleGeometry, VehicleSimulator, VehicleTruth
 from hil_mocks.world import Route, TerrainWorld, build_route_world, route_order
 from onboard.config.vehicle import Config
-from onboard.report.evaluation import FrameTruth
+from onboard.core.frames import FrameTruth
 from onboard.core.wiring import build_drivers, camera_model
 from perception.geometry import CameraModel
 

@@ -1,6 +1,6 @@
 """Scoring the pipeline's maps against ground truth (simulation and labelled recordings).
 
-The pipeline hands each :class:`~onboard.core.pipeline.FrameResult` to an :class:`Evaluator`, which
+The pipeline hands each :class:`~onboard.core.frames.FrameResult` to an :class:`Evaluator`, which
 keeps the last few; a :class:`FrameTruth` (sent right after its frame) is scored against the one
 it belongs to, giving :class:`FrameMetrics`: ROC AUC per learner on superpixels, sky ignored, over
 the scored region (the near field: centroids below the image row of flat ground
@@ -10,45 +10,13 @@ AUC.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from onboard.core.frames import IGNORE, FrameMetrics, FrameResult, FrameTruth
 from perception.geometry import CameraModel
 
-if TYPE_CHECKING:  # the pipeline imports this module; only its result type is needed here
-    from onboard.core.pipeline import FrameResult
-
-__all__ = ["Evaluator", "FrameMetrics", "FrameTruth", "IGNORE", "roc_auc", "superpixel_truth"]
-
-IGNORE = -1
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class FrameTruth:
-    """Ground truth of a camera frame (simulation): ``traversable`` ``(H, W)`` int8, 1 traversable,
-    0 not, -1 ignored (sky); ``environment`` the stretch of the world (T1, T2, T3)."""
-
-    t_host: float
-    frame_id: int
-    traversable: np.ndarray = field(repr=False)
-    environment: str = ""
-    source: str = "truth"
-
-
-@dataclass(eq=False)
-class FrameMetrics:
-    """A frame's map scored against its ground truth (superpixels, sky ignored)."""
-
-    frame_id: int
-    t: float
-    environment: str
-    y: np.ndarray = field(repr=False)  # (n,) int8 truth of the scored superpixels
-    p: dict[str, np.ndarray] = field(repr=False)  # learner -> (n,) p(traversable)
-    auc: dict[str, float | None] = field(default_factory=dict)  # scored region (near field)
-    auc_full: dict[str, float | None] = field(default_factory=dict)  # whole frame, sky ignored
-
+__all__ = ["Evaluator", "PooledROC", "finite_auc", "near_field_row", "roc_auc", "superpixel_truth"]
 
 def superpixel_truth(segments: np.ndarray, traversable: np.ndarray, n: int) -> np.ndarray:
     """``(n,)`` int8 per-superpixel truth: majority of its non-ignored pixels (ties traversable),
