@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from drivers.messages import DeviceStatus, LinkState
 from estimation.state import EventKind, TerrainEvent, VehicleState
 from onboard.core.frames import FrameMetrics
 from onboard.report.figures import PausedSpan, paused_spans
@@ -63,12 +62,9 @@ def test_run_outputs_record_events_pause_reasons_and_pooled_curves(tmp_path):
     for i in range(12):
         t = 10.0 + i * 0.25
         paused = 4 <= i < 7
-        if i == 4:
-            out.add_input(DeviceStatus(t_host=t, device="imu", state=LinkState.STALE))
-        if i == 7:
-            out.add_input(DeviceStatus(t_host=t, device="imu", state=LinkState.OK))
         out.add(FrameResult(frame_id=i, t=t, image=np.zeros((8, 8, 3), np.uint8), segments=np.zeros((8, 8), np.int32),
-                            p={"5s": np.zeros(1)}, grid=_grid(), labelling_paused=paused))
+                            p={"5s": np.zeros(1)}, grid=_grid(), labelling_paused=paused,
+                            pause_reason="imu stale" if paused else ""))
         y = rng.integers(0, 2, 50).astype(np.int8)
         out.add(FrameMetrics(frame_id=i, t=t, environment="T1" if i < 6 else "T2", y=y,
                              p={"5s": np.clip(y * 0.6 + rng.random(50) * 0.5, 0, 1)}, auc={"5s": 0.8}))

@@ -205,21 +205,26 @@ def test_superpixel_truth_majority_and_sky():
 
 def test_labelling_pauses_while_the_imu_is_stale(scene, config):
     pipe = Pipeline(config, scene.camera)
-    paused_frames, resumed = [], []
+    paused_frames, resumed, reasons, poses = [], [], set(), []
     for msg in direct_drive(scene, config, t_end=9.0):
         if isinstance(msg, ImuSample) and 4.0 <= msg.t_host < 6.0:
             continue  # the IMU stalls
         for out in pipe.feed(msg):
             if isinstance(out, FrameResult):
                 (paused_frames if out.labelling_paused else resumed).append(out.t)
+                reasons.add(out.pause_reason)
+                poses.append(out.pose)
     assert pipe.stats.samples_discarded_stale > 0
     assert paused_frames and all(4.0 < t <= 6.5 for t in paused_frames)
     assert any(t > 6.5 for t in resumed) and pipe.stats.samples_traversable > 0
+    assert reasons == {"", "imu silent"}  # each frame says why it paused, from the one rule
+    state = pipe.last_state  # the frame carries the pose it was made at: the recorder needs no pipeline
+    assert poses[-1] is not None and np.allclose(poses[-1], (state.x, state.y, state.yaw), atol=1.0)
     # a driver's STALE status pauses labelling too, until it reports OK again
     pipe.feed(DeviceStatus(t_host=9.0, device="bumper", state=LinkState.STALE))
-    assert pipe.labelling_paused
+    assert pipe.labelling_paused and pipe.pause_reason == "bumper stale"
     pipe.feed(DeviceStatus(t_host=9.0, device="bumper", state=LinkState.OK))
-    assert not pipe.labelling_paused
+    assert not pipe.labelling_paused and pipe.pause_reason == ""
 
 
 def test_bad_frames_raise_and_unknown_messages_are_ignored(scene, config):

@@ -57,6 +57,8 @@ class FrameResult:
     n_held: dict[str, int] = field(default_factory=dict)  # samples in each learner's memory
     n_clusters: dict[str, int] = field(default_factory=dict)
     labelling_paused: bool = False
+    pause_reason: str = ""  # why labelling is paused (the required inputs stale or silent), "" when not
+    pose: tuple[float, float, float] | None = None  # the vehicle's (x, y, yaw) in odom at the frame; None before any state
     process_s: float = 0.0  # wall time spent on this frame (not part of the deterministic output)
 
     def prob_map(self, learner: str | None = None) -> np.ndarray:

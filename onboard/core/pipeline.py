@@ -139,14 +139,24 @@ class Pipeline:
     # -- staleness --------------------------------------------------------------------------------
 
     @property
-    def labelling_paused(self) -> bool:
+    def pause_reason(self) -> str:
+        """Why labelling is paused now, "" when it is not: each device of
+        ``perception.require_fresh`` that is stale or disconnected by its driver's word, or whose
+        last message is older than ``stale_after_s`` in message time (or never came)."""
+        why = []
         for dev in self.config.perception.require_fresh:
-            if self.link.get(dev) in (LinkState.STALE, LinkState.DISCONNECTED):
-                return True
+            state = self.link.get(dev)
+            if state in (LinkState.STALE, LinkState.DISCONNECTED):
+                why.append(f"{dev} {state.value}")
+                continue
             seen = self._last_seen.get(dev)
             if seen is None or self._now - seen > self.stale_after_s:
-                return True
-        return False
+                why.append(f"{dev} silent")
+        return ", ".join(why)
+
+    @property
+    def labelling_paused(self) -> bool:
+        return bool(self.pause_reason)
 
     # -- the core -----------------------------------------------------------------------------------
 
@@ -337,14 +347,17 @@ class Pipeline:
             if self._warmup_left == 0:
                 self._learn([])  # nothing new; pending samples go in with the next batch
         grid = self.ground_grid.from_segments(segments, probs[self.learners[0].name])
-        paused = self.labelling_paused
+        why = self.pause_reason
+        paused = bool(why)
+        state = self.last_state
         self.stats.frames += 1
         self.stats.paused_frames += int(paused)
         result = FrameResult(
             frame_id=frame.frame_id, t=t, image=frame.image, segments=segments, p=probs, grid=grid,
             n_held={lr.name: len(lr.memory) for lr in self.learners},
             n_clusters={lr.name: lr.n_clusters for lr in self.learners},
-            labelling_paused=paused, process_s=time.perf_counter() - start)
+            labelling_paused=paused, pause_reason=why,
+            pose=None if state is None else (state.x, state.y, state.yaw), process_s=time.perf_counter() - start)
         self._last_frame_t = t
         self.evaluator.add(result)
         return result

@@ -235,21 +235,20 @@ class Recorder:
 
     # -- outputs --------------------------------------------------------------------------------
 
-    def write_outputs(self, outs: list[Any], pipeline: Any, view: np.ndarray | None = None) -> None:
-        """Everything :meth:`Pipeline.feed` returned for one input (``view``: the frame's overlay)."""
+    def write_outputs(self, outs: list[Any], grid: Any, view: np.ndarray | None = None) -> None:
+        """Everything :meth:`Pipeline.feed` returned for one input; ``grid``: the configuration's
+        ``[grid]`` section (the map's geometry), ``view``: the frame's overlay."""
         for out in outs:
             if isinstance(out, FrameResult):
-                g = pipeline.config.grid
-                state = pipeline.last_state
-                pose = (state.x, state.y, state.yaw) if state is not None else (0.0, 0.0, 0.0)
-                self.write_frame(out, pose, g.x_min_m, g.y_half_m, g.resolution_m)
+                pose = out.pose if out.pose is not None else (0.0, 0.0, 0.0)
+                self.write_frame(out, pose, grid.x_min_m, grid.y_half_m, grid.resolution_m)
                 if view is not None:
                     self.write_overlay(out.t, view)
                 if out.labelling_paused != self._paused:
                     self._paused = out.labelling_paused
-                    why = pause_reason(pipeline) if self._paused else ""
                     self.log(fm.LogLevel.Warning if self._paused else fm.LogLevel.Info,
-                             f"labelling paused: {why}" if self._paused else "labelling resumed", out.t, "labeller")
+                             f"labelling paused: {out.pause_reason}" if self._paused else "labelling resumed",
+                             out.t, "labeller")
             elif isinstance(out, FrameMetrics):
                 self.write_metrics(out)
             elif isinstance(out, TerrainEvent):
@@ -345,13 +344,3 @@ def recorder_for(config: Any, out_dir: Path, mode: str, camera: Any = None,
                     metadata={"config": json.dumps(to_dict(config)), "mode": mode},
                     split_bytes=int(o.record_split_mb * 1e6) or None, split_s=o.record_split_s or None,
                     min_free_bytes=int(o.record_min_free_mb * 1e6))
-
-
-def pause_reason(pipeline: Any) -> str:
-    """Why the pipeline's labelling is paused: the required devices that are stale or silent."""
-    why = []
-    for dev in pipeline.config.perception.require_fresh:
-        state = pipeline.link.get(dev)
-        why.append(f"{dev} {state.value}" if state in (LinkState.STALE, LinkState.DISCONNECTED) else None)
-    named = [w for w in why if w]
-    return ", ".join(named) if named else f"no recent message from {', '.join(pipeline.config.perception.require_fresh)}"

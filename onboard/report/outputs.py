@@ -1,7 +1,7 @@
 """What a run leaves behind: the overlay video, the paper's Figs. 7 and 8, ROC curves, a summary.
 
-:class:`RunOutputs` takes the pipeline's outputs as they come (``add``; device status inputs with
-``add_input``, to say why labelling paused) and writes, at ``finish``: ``fig7_auc_memory_<m0>.png``
+:class:`RunOutputs` takes the pipeline's outputs as they come (``add``; a paused frame carries
+its reason) and writes, at ``finish``: ``fig7_auc_memory_<m0>.png``
 and ``fig8_auc_memory_<m1>.png`` (per-frame ROC AUC over time for each learner, environment
 changes, bumper and slip events and labelling pauses with their reason marked; see
 :mod:`onboard.report.figures`), ``roc_curves.png`` (pooled per environment, per learner),
@@ -20,7 +20,6 @@ from typing import Any
 import cv2
 import numpy as np
 
-from drivers.messages import DeviceStatus, LinkState
 from estimation.state import TerrainEvent
 from onboard.core.frames import FrameMetrics
 from onboard.core.scoring import PooledROC
@@ -75,7 +74,6 @@ class RunOutputs:
         self.paused: list[tuple[float, str]] = []  # (drive time, why) of each paused frame
         self.events: list[tuple[float, str]] = []  # (host time, "bumper" | "slip") of each terrain event
         self.grid_extent = grid or GridExtent()
-        self._links: dict[str, LinkState] = {}
 
     # -- streaming --------------------------------------------------------------------------------
 
@@ -97,7 +95,7 @@ class RunOutputs:
         self.paused_frames += int(out.labelling_paused)
         if out.labelling_paused:
             self.paused_t.append(out.t - self.t0)
-            self.paused.append((out.t - self.t0, self.pause_reason()))
+            self.paused.append((out.t - self.t0, out.pause_reason or "a required input is silent"))
         aucs = " ".join(f"{k}:{'-' if v is None else f'{v:.2f}'}" for k, v in self._last_auc.items())
         text = f"t={out.t - self.t0:6.1f}s {self._env} AUC {aucs}" + (" LABELLING PAUSED" if out.labelling_paused else "")
         view = compose_view(out, text=text, extent=self.grid_extent)
@@ -117,16 +115,6 @@ class RunOutputs:
                 group.setdefault(name, PooledROC()).merge(frame)
         # fresh empty arrays: a zero-length slice would keep the frame's arrays alive
         self.metrics.append(replace(m, y=np.zeros(0, m.y.dtype), p={k: np.zeros(0, v.dtype) for k, v in m.p.items()}))
-
-    def add_input(self, msg: Any) -> None:
-        """Take one pipeline input: the device link states say why labelling pauses."""
-        if isinstance(msg, DeviceStatus):
-            self._links[msg.device] = msg.state
-
-    def pause_reason(self) -> str:
-        bad = [f"{d} {s.value}" for d, s in sorted(self._links.items())
-               if s in (LinkState.STALE, LinkState.DISCONNECTED)]
-        return ", ".join(bad) if bad else "a required input is silent"
 
     def _write_video(self, view: np.ndarray) -> None:
         bgr = cv2.cvtColor(view, cv2.COLOR_RGB2BGR)

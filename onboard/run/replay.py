@@ -63,7 +63,7 @@ def _feed(inputs: Iterator[Any], pipeline: Any, outputs: Any, viewer: Any, colle
         outs = process(pipeline, msg, None, outputs)
         if viewer is not None:
             viewer.write_input(msg)
-            viewer.write_outputs(outs, pipeline)
+            viewer.write_outputs(outs, pipeline.config.grid)
         if collect is not None:
             collect.extend(outs)
         if time.monotonic() - last_report > 5.0:

@@ -90,12 +90,10 @@ def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: Ru
     elif recorder is not None:
         msg = recorder.write_input(msg)
     outs = pipeline.feed(msg)
-    if outputs is not None:
-        outputs.add_input(msg)
     for out in outs:
         view = outputs.add(out) if outputs is not None else None
         if recorder is not None:
-            recorder.write_outputs([out], pipeline, view)
+            recorder.write_outputs([out], pipeline.config.grid, view)
     return outs
 
 
