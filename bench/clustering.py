@@ -315,22 +315,16 @@ def check_targets(datasets: Sequence[Dataset], scores: dict[str, dict[str, Score
 
 
 def scaling_targets() -> list[dict]:
-    """The two speed targets, read from the last ``bench.clustering_scaling`` run if there is one."""
-    import json
-
-    path = RESULTS / "clustering_scaling.json"
-    if not path.is_file():
-        return [{"target": "scaling targets", "measured": "run python -m bench.clustering_scaling", "pass": None}]
-    try:
-        data = json.loads(path.read_text())
-        return [dict(t, measured=f"{t['measured']} (scaling run {data.get('measured_at', '?')})") for t in data["targets"]]
-    except (ValueError, KeyError, TypeError):
-        return [{"target": "scaling targets", "measured": f"unreadable {path}", "pass": None}]
+    """The speed targets are measured by their own run (``python -m bench.clustering_scaling``,
+    ``bench/results/clustering_scaling.json``); a committed verdict is never read into this
+    run's table."""
+    return [{"target": "scaling targets", "measured": "not in this run: python -m bench.clustering_scaling",
+             "pass": None}]
 
 
 def targets_table(targets: list[dict]) -> str:
     mark = {True: "PASS", False: "FAIL", None: "not measured"}
-    return "Targets (issue 2; checked, not asserted)\n\n" + markdown_table(
+    return "Targets (checked, not asserted)\n\n" + markdown_table(
         ["target", "measured", "result"], [[t["target"], t["measured"], mark[t["pass"]]] for t in targets]
     )
 

@@ -60,11 +60,17 @@ def test_a_config_of_the_wrong_type_is_refused():
 
 
 def test_register_adds_a_plug_in(monkeypatch):
-    monkeypatch.setitem(DRIVERS, "vn100-alias", ("drivers.vectornav", "VectorNavDriver"))
+    monkeypatch.setattr(registry, "DRIVERS", dict(DRIVERS))  # the registry is restored afterwards
+    with pytest.raises(ValueError, match="unknown device 'vn100-alias'"):
+        registry.driver_class("vn100-alias")
+    registry.register("vn100-alias", "drivers.vectornav", "VectorNavDriver")
     assert registry.driver_class("vn100-alias") is VectorNavDriver
-    monkeypatch.setitem(DRIVERS, "broken", ("drivers.base", "MessageSink"))
+    assert registry.config_class("vn100-alias") is VectorNavDriver.config_class
+    registry.register("broken", "drivers.base", "MessageSink")
     with pytest.raises(TypeError, match="not a Driver"):
         registry.driver_class("broken")
+    with pytest.raises(ValueError, match="non-empty string"):
+        registry.register("", "drivers.vectornav", "VectorNavDriver")
 
 
 def test_subclasses_declare_counters_and_keep_the_base_stats_and_sink():
