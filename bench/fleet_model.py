@@ -8,8 +8,8 @@
    fresh pipelines; each saves its model; ``onboard.fleet.merge.merge_model_files`` merges them
    into the fleet model.
 2. The ``--test-seed`` drive is fed, one message at a time in turn, to two pipelines: one empty,
-   one started from the fleet model (``Pipeline.load_model``). Both carry the fleet model as a
-   frozen prior (``Pipeline.load_fleet_prior``). What the robot learns never depends on what it
+   one started from the fleet model (``onboard.core.persistence.load_model``). Both carry the fleet model as a
+   frozen prior (``onboard.core.persistence.load_fleet_prior``). What the robot learns never depends on what it
    predicts, so every rule is scored from the same two runs: each learner's prior records, per
    frame, the window's kNN answer and nearest distance and the prior's
    (``FleetPrior.last_``), from which the bench rebuilds the map of each rule (``none``: the
@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from bench._common import SHARED_DATA, markdown_table, single_thread, write_json
+from onboard.core.persistence import load_fleet_prior, load_model, save_model
 
 FIRST_S, AFTER_S, TOLERANCE = 10.0, 30.0, 0.01
 
@@ -58,7 +59,7 @@ def train(seed: int, env_length: float, out: Path) -> dict[str, Any]:
     t0 = time.process_time()
     for msg in direct_drive(scene, cfg, seed=seed):
         pipe.feed(msg)
-    pipe.save_model(out)
+    save_model(pipe, out)
     return {"seed": seed, "frames": pipe.stats.frames, "cpu_s": time.process_time() - t0,
             "held": {lr.name: len(lr.memory) for lr in pipe.learners}}
 
@@ -101,9 +102,9 @@ def measure_drive(seed: int, env_length: float, fleet: Path, margins: list[float
     cfg = _config(seed, env_length)
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")
     pipes = {"empty": Pipeline(cfg, scene.camera), "merged": Pipeline(cfg, scene.camera)}
-    pipes["merged"].load_model(fleet)
+    load_model(pipes["merged"], fleet)
     for pipe in pipes.values():
-        pipe.load_fleet_prior(fleet, margin=margins[0])
+        load_fleet_prior(pipe, fleet, margin=margins[0])
     evaluator = Evaluator(scene.camera, cfg.perception.score_max_distance_m)
     names: list[str] = []
     outputs: RunOutputs | None = None

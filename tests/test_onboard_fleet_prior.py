@@ -19,6 +19,7 @@ from onboard.core.pipeline import Pipeline
 from onboard.simulation.drive import build_scene, direct_drive
 from perception.feature_spreading import spread_scores
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
+from onboard.core.persistence import load_fleet_prior, load_model, save_model
 
 BLOCKS = [slice(0, 4), slice(4, 8)]
 
@@ -83,7 +84,7 @@ def drive(config, shared_data, tmp_path_factory):
     messages = list(direct_drive(scene, config, t_end=20.0))
     for msg in messages:
         pipe.feed(msg)
-    path = pipe.save_model(tmp_path_factory.mktemp("fleet") / "model.safetensors")
+    path = save_model(pipe, tmp_path_factory.mktemp("fleet") / "model.safetensors")
     return scene, pipe, messages, path
 
 
@@ -117,7 +118,7 @@ def test_an_empty_robot_with_the_prior_answers_from_the_first_frame(drive, confi
 def test_the_memory_forgets_the_loaded_model_the_prior_is_never_updated_or_forgotten(drive, config) -> None:
     scene, trained, messages, path = drive
     pipe = Pipeline(config.replace(learner={"fleet_prior": str(path)}), scene.camera)
-    pipe.load_model(path)  # starts from the model, and keeps it as the prior
+    load_model(pipe, path)  # starts from the model, and keeps it as the prior
     priors = [lr.prior for lr in pipe.learners]
     refs = priors[0].knn.references_.clone()
     labels = priors[0].knn.reference_labels_.copy()
@@ -141,14 +142,14 @@ def test_the_prior_loads_like_any_model_and_bad_files_or_keys_are_refused(drive,
     scene, trained, messages, path = drive
     fresh = Pipeline(config, scene.camera)
     with pytest.raises(ModelFileError, match="not found"):
-        fresh.load_fleet_prior(tmp_path / "missing.safetensors")
+        load_fleet_prior(fresh, tmp_path / "missing.safetensors")
     sd = trained.state_dict()
     bad = save(tmp_path / "bad.safetensors", {**sd, "100s.memory.keys": sd["100s.memory.keys"] + 1})
     with pytest.raises(ModelFileError, match="keys are not the INBC point ids"):
-        fresh.load_fleet_prior(bad)
+        load_fleet_prior(fresh, bad)
     only_projector = save(tmp_path / "empty.safetensors", {k: v for k, v in sd.items() if k.startswith("projector.")})
     with pytest.raises(ModelFileError, match="no learner holds samples"):
-        fresh.load_fleet_prior(only_projector)
+        load_fleet_prior(fresh, only_projector)
     with pytest.raises(ModelFileError, match="keys are not the INBC point ids"):
         Pipeline(config.replace(learner={"fleet_prior": str(bad)}), scene.camera)
     assert all(lr.prior is None for lr in fresh.learners)  # unchanged
@@ -156,7 +157,7 @@ def test_the_prior_loads_like_any_model_and_bad_files_or_keys_are_refused(drive,
     from onboard.fleet.merge import merge_model_files
 
     merge_model_files([path, path], tmp_path / "fleet.safetensors")
-    fresh.load_fleet_prior(tmp_path / "fleet.safetensors", margin=0.1)
+    load_fleet_prior(fresh, tmp_path / "fleet.safetensors", margin=0.1)
     n = len(trained.learners[1].memory)
     assert fresh.learners[0].prior.n_references == min(2 * n, config.learner.max_references)
     assert fresh.learners[0].prior.margin == 0.1

@@ -17,6 +17,7 @@ from onboard.core.pipeline import Pipeline
 from onboard.simulation.drive import build_scene, direct_drive
 from perception.feature_spreading import spread_scores
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
+from onboard.core.persistence import load_model, save_model
 
 ENV_M = 12.0
 
@@ -237,9 +238,9 @@ def test_bad_frames_raise_and_unknown_messages_are_ignored(scene, config):
 
 def test_model_saved_and_loaded_classifies_the_same(t3_drive, scene, config, tmp_path):
     pipe, results, _, messages = t3_drive
-    path = pipe.save_model(tmp_path / "model.safetensors")
+    path = save_model(pipe, tmp_path / "model.safetensors")
     fresh = Pipeline(config, scene.camera)
-    fresh.load_model(path)
+    load_model(fresh, path)
     frame = next(m for m in reversed(messages) if isinstance(m, CameraFrame))
     (out,) = fresh.feed(CameraFrame(t_host=frame.t_host + 100.0, image=frame.image, frame_id=0))
     hist, seg = _features(pipe, frame)
@@ -255,12 +256,12 @@ def test_model_saved_and_loaded_classifies_the_same(t3_drive, scene, config, tmp
         np.testing.assert_allclose(out.p[lr.name], expected)
         assert np.abs(out.p[lr.name] - spread).max() > 1e-3  # the smoothing did something
     with pytest.raises(ValueError, match="not found"):
-        fresh.load_model(tmp_path / "missing.safetensors")
+        load_model(fresh, tmp_path / "missing.safetensors")
 
 
 def test_spreading_follows_its_settings_and_zero_turns_it_off(t3_drive, scene, config, tmp_path):
     pipe, _, _, messages = t3_drive
-    path = pipe.save_model(tmp_path / "model.safetensors")
+    path = save_model(pipe, tmp_path / "model.safetensors")
     frame = next(m for m in reversed(messages) if isinstance(m, CameraFrame))
     hist, seg = _features(pipe, frame)
     feats = pipe.features(frame.image, seg)
@@ -268,7 +269,7 @@ def test_spreading_follows_its_settings_and_zero_turns_it_off(t3_drive, scene, c
     assert solver.n == len(hist) and solver.alpha == 0.9
     off = Pipeline(config.replace(perception={"spreading": 0.0}), scene.camera)
     assert off.look_alikes(feats) is None
-    off.load_model(path)
+    load_model(off, path)
     (out,) = off.feed(CameraFrame(t_host=frame.t_host + 100.0, image=frame.image, frame_id=0))
     for lr in pipe.learners:
         lr.refit()
@@ -293,25 +294,25 @@ def test_a_corrupt_or_inconsistent_model_is_refused_and_the_pipeline_kept(t3_dri
     for i, (bad, problem) in enumerate(cases):
         path = save(tmp_path / f"bad{i}.safetensors", bad)
         with pytest.raises(ModelFileError, match=problem):
-            fresh.load_model(path)
+            load_model(fresh, path)
         assert fresh.projector is projector  # unchanged
-    path = pipe.save_model(tmp_path / "model.safetensors")
+    path = save_model(pipe, tmp_path / "model.safetensors")
     blob = bytearray(path.read_bytes())
     blob[-5] ^= 1
     path.write_bytes(bytes(blob))
     with pytest.raises(ModelFileError, match="checksum"):
-        fresh.load_model(path)
+        load_model(fresh, path)
 
 
 def test_a_model_merged_with_itself_loads_with_doubled_clusters(t3_drive, scene, config, tmp_path):
     from onboard.cli import main
 
     pipe = t3_drive[0]
-    path = pipe.save_model(tmp_path / "model.safetensors")
+    path = save_model(pipe, tmp_path / "model.safetensors")
     fleet = tmp_path / "fleet.safetensors"
     assert main(["model", "merge", str(path), str(path), "-o", str(fleet)]) == 0
     fresh = Pipeline(config, scene.camera)
-    fresh.load_model(fleet)  # loads and validates like any model
+    load_model(fresh, fleet)  # loads and validates like any model
     for lr, (_, model, feats, labels, keys, frames) in zip(pipe.learners, fresh._restore):
         assert model.n_clusters_ == lr.model.n_clusters_
         np.testing.assert_array_equal(np.sort(model.cluster_sizes_), np.sort(2 * lr.model.cluster_sizes_))

@@ -20,6 +20,7 @@ from datasets.paths import PROJECT_ROOT
 from onboard.config.vehicle import load_config
 from onboard.core.pipeline import Pipeline
 from onboard.core.wiring import camera_model
+from onboard.core.persistence import load_model
 
 
 def _python(*args: str, **kw) -> subprocess.Popen:
@@ -82,7 +83,7 @@ checkpoint_s = 2.0
     assert ok and video.get(cv2.CAP_PROP_FRAME_COUNT) >= 10
     video.release()
     cfg = load_config(config)
-    Pipeline(cfg, camera_model(cfg)).load_model(out / "model.safetensors")
+    load_model(Pipeline(cfg, camera_model(cfg)), out / "model.safetensors")
     if sig == signal.SIGTERM:  # what systemd sends: the recording replays
         rep = _python("replay", str(out / "drive.mcap"), "--out", str(tmp_path / "replay"), "--no-video")
         rep_out, rep_err = rep.communicate(timeout=300)

@@ -81,7 +81,7 @@ class FleetPrior:
     @classmethod
     def from_file(cls, path: str | Path, n_bins: int, **params) -> FleetPrior:
         """The prior of a model file: its learner holding the most samples (in a merged file the
-        longest memory: every drive's last 100 s), checked as ``Pipeline.load_model`` checks it.
+        longest memory: every drive's last 100 s), checked as ``onboard.core.persistence.load_model`` checks it.
 
         Raises:
             inbc.model_file.ModelFileError: the file is not a valid model, has no samples, or its

@@ -56,6 +56,7 @@ from estimation.events import EventDetector
 from estimation.state import VehicleState
 from inbc.pu_classifier import hellinger_embedding
 from onboard.config.vehicle import Config
+from onboard.core.fleet_prior import DEFAULT_MARGIN, FleetPrior
 from onboard.core.frames import FrameResult, FrameTruth, SegmentedFrame
 from onboard.core.scoring import Evaluator, near_field_row
 from onboard.core.learner import Learner
@@ -130,7 +131,7 @@ class Pipeline:
         self._unlabelled_row = near_field_row(camera, lc.unlabelled_max_distance_m)
         self._restore: list[tuple] = []  # samples of a loaded model, added at the first message
         if lc.fleet_prior:
-            self.load_fleet_prior(lc.fleet_prior)
+            self.set_fleet_prior(self.fleet_prior_from_file(lc.fleet_prior))
 
     def grid(self, prob_map: np.ndarray) -> np.ndarray:
         """``(X, Y)`` float32 bird's-eye grid of an ``(H, W)`` map (:class:`~perception.grid.GroundGrid`)."""
@@ -380,60 +381,28 @@ class Pipeline:
             out[f"{lr.name}.memory.frames"] = torch.from_numpy(lr.memory.frame_ids.astype(np.int64))
         return out
 
-    def save_model(self, path) -> Path:
-        """Write :meth:`state_dict` with :func:`inbc.model_file.save`: safetensors, atomic (fsync'd
-        temporary file, rename, fsync of the folder), checksummed, finite values only, mode from
-        the umask."""
-        from inbc import model_file
-
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        return model_file.save(path, self.state_dict(), metadata={"learners": ",".join(lr.name for lr in self.learners)})
-
-    def load_model(self, path) -> None:
-        """Resume from :meth:`save_model`: the projector is fixed, each learner's memory refilled.
-
-        Restored samples take the time of the first message fed after loading (they age out of
-        the memory window from then on). Learners absent from the file start empty. The file is
-        checked by :func:`inbc.model_file.load` before anything is allocated, then every part
-        against the others (:mod:`onboard.core.model_io`); any problem raises one
-        ``inbc.model_file.ModelFileError`` (a ``ValueError``) naming the file and the problem, and
-        the pipeline is left unchanged.
-        """
-        from inbc.model_file import ModelFileError, load
-        from onboard.core.model_io import read_learner, read_projector
-
-        path = Path(path)
-        sd, _ = load(path)
-        projector = read_projector(path, sd)
-        if projector.n_features_in_ != self.feature_dim:
-            raise ModelFileError(path, f"model features have {projector.n_features_in_} bins, "
-                                       f"this configuration makes {self.feature_dim}")
-        restore = []
-        for lr in self.learners:
-            part = read_learner(path, sd, lr.name, self.feature_dim, projector.n_components)
-            if part is not None:
-                model, mem = part
-                restore.append((lr, model, mem["features"], mem["labels"], mem["keys"], mem["frames"]))
+    def restore(self, projector: FeatureProjector, parts: list[tuple]) -> None:
+        """Take a saved model's projector, and per learner ``(learner, model, features, labels,
+        keys, frames)`` to refill its memory with at the first message fed
+        (:func:`onboard.core.persistence.load_model` checks them first)."""
         self.projector = projector
         self._warmup_left = 0
-        self._restore = restore
+        self._restore = parts
 
-    def load_fleet_prior(self, path, margin: float | None = None) -> None:
-        """Keep the model file ``path`` as the learners' frozen fleet prior (``onboard.core.fleet_prior``;
-        the key ``learner.fleet_prior`` does this when the pipeline is built), without touching
-        their memory, projector or INBC models. ``margin``: the rule's (default
-        ``DEFAULT_MARGIN``). Raises ``inbc.model_file.ModelFileError`` as :meth:`load_model`;
-        nothing changes then."""
-        from onboard.core.fleet_prior import DEFAULT_MARGIN, FleetPrior
-
-        lc = self.config.learner
-        prior = FleetPrior.from_file(path, self.feature_dim, k=lc.k, prior_weight=lc.prior_weight,
-                                     blocks=self.learners[0].blocks, representation=lc.representation,
-                                     max_references=lc.max_references,
-                                     margin=DEFAULT_MARGIN if margin is None else margin)
-        for lr in self.learners:  # one kNN, a FleetPrior each (its last_ is per learner)
+    def set_fleet_prior(self, prior: FleetPrior) -> None:
+        """Keep ``prior`` as every learner's frozen long-term memory (one kNN, a
+        :class:`~onboard.core.fleet_prior.FleetPrior` each: its ``last_`` is per learner)."""
+        for lr in self.learners:
             lr.prior = FleetPrior(prior.knn, prior.margin, prior.source)
+
+    def fleet_prior_from_file(self, path: str | Path, margin: float | None = None) -> FleetPrior:
+        """The fleet prior a model file makes for this pipeline's features and learner settings;
+        raises ``inbc.model_file.ModelFileError`` naming the file."""
+        lc = self.config.learner
+        return FleetPrior.from_file(path, self.feature_dim, k=lc.k, prior_weight=lc.prior_weight,
+                                    blocks=self.learners[0].blocks, representation=lc.representation,
+                                    max_references=lc.max_references,
+                                    margin=DEFAULT_MARGIN if margin is None else margin)
 
     def _restore_memory(self, t: float) -> None:
         for lr, model, feats, labels, keys, frames in self._restore:

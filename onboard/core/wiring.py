@@ -123,9 +123,10 @@ def camera_source(config: Config, size: tuple[int, int] | None = None) -> Any:
 
 def build_pipeline(config: Config, camera: CameraModel, model: str | Path | None = None):
     """The pipeline for ``config`` and ``camera``, resumed from ``model`` when given."""
+    from onboard.core.persistence import load_model
     from onboard.core.pipeline import Pipeline
 
     pipeline = Pipeline(config, camera)
     if model:
-        pipeline.load_model(model)
+        load_model(pipeline, model)
     return pipeline

@@ -91,6 +91,7 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     from onboard.core.camera_setup import camera_model
     from onboard.run.session import finish_session as _finish
     from onboard.report.outputs import GridExtent, RunOutputs
+    from onboard.core.persistence import load_model
     from onboard.core.pipeline import Pipeline
     from onboard.recording.recorder import Recorder
 
@@ -117,7 +118,7 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     camera = camera_model(cfg)
     pipeline = Pipeline(cfg, camera)
     if model:
-        pipeline.load_model(model)
+        load_model(pipeline, model)
     fps = cfg.sim.camera_fps if meta.get("mode") == "sim" else cfg.camera.fps
     outputs = RunOutputs(out, [lr.name for lr in pipeline.learners], video=cfg.output.video,
                          video_every=cfg.output.video_every, fps=fps, grid=GridExtent.of(cfg.grid))

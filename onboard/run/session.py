@@ -15,6 +15,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from functools import partial
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,8 +64,9 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
              allow_missing: bool = False, startup_timeout_s: float = 5.0, watchdog: Watchdog | None = None,
              camera: Any = None, live: tuple[str, int] | None = None) -> dict:
     """Run a live session to its end and finish it; returns the summary (``exit_code`` in it)."""
-    from onboard.report.outputs import GridExtent, RunOutputs
+    from onboard.core.persistence import save_model
     from onboard.recording.recorder import recorder_for
+    from onboard.report.outputs import GridExtent, RunOutputs
     from onboard.run.runtime import Runtime
     from onboard.service.supervisor import Supervisor
 
@@ -80,7 +82,7 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
                             stale_after_s=pipeline.stale_after_s, startup_timeout_s=startup_timeout_s, say=log)
     watchdog = watchdog or Watchdog()
     supervisor = Supervisor(monitor, recorder=recorder, watchdog=watchdog, stop=stop, allow_missing=allow_missing,
-                            checkpointer=Checkpointer(pipeline.save_model, model, cfg.output.checkpoint_s),
+                            checkpointer=Checkpointer(partial(save_model, pipeline), model, cfg.output.checkpoint_s),
                             hint=devices.hint, say=log)
     runtime = Runtime(pipeline, sink, recorder=recorder, outputs=outputs, supervisor=supervisor,
                       duration_s=devices.duration_s)
@@ -110,6 +112,8 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
 
 def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[str, Any]) -> dict[str, Any]:
     """Close the video, save the model and ``summary.json``, print the summary; returns it."""
+    from onboard.core.persistence import save_model
+
     summary = outputs.finish()
     summary.update(extra)
     st = pipeline.stats
@@ -117,7 +121,7 @@ def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[st
                           "discarded_stale": st.samples_discarded_stale}
     summary["events"] = st.events
     try:
-        summary["model"] = str(pipeline.save_model(model_path(cfg, out_dir)))
+        summary["model"] = str(save_model(pipeline, model_path(cfg, out_dir)))
     except ValueError as exc:  # nothing learned (e.g. a drive too short to fit the projector)
         summary["model"] = f"not saved: {exc}"
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))

@@ -11,7 +11,7 @@
   one-line ``STATUS=``, ``STOPPING=1``. Without ``NOTIFY_SOCKET`` (not under systemd) it does
   nothing.
 - :class:`Checkpointer`: saves the model every ``output.checkpoint_s`` seconds through
-  ``Pipeline.save_model`` (``inbc.model_file``: fsync'd temporary file, rename, fsync of the
+  ``onboard.core.persistence.save_model`` (``inbc.model_file``: fsync'd temporary file, rename, fsync of the
   folder), so a SIGKILL or a power loss loses at most one period.
 """
 from __future__ import annotations
