@@ -25,6 +25,7 @@ from collections.abc import Callable
 from typing import Any, ClassVar, TypedDict
 
 from drivers.messages import DeviceStatus, LinkState
+from drivers.settings import check_number
 
 __all__ = [
     "Backoff",
@@ -33,25 +34,11 @@ __all__ = [
     "DriverStats",
     "MessageSink",
     "StaleWatchdog",
-    "require_non_negative",
-    "require_positive",
 ]
 
 log = logging.getLogger(__name__)
 
 Clock = Callable[[], float]
-
-
-def require_positive(field: str, value: float) -> None:
-    """Raise ``ValueError`` naming ``field`` unless ``value`` is a finite number > 0."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{field} must be a finite number > 0, got {value!r}")
-
-
-def require_non_negative(field: str, value: float) -> None:
-    """Raise ``ValueError`` naming ``field`` unless ``value`` is a finite number >= 0."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-        raise ValueError(f"{field} must be a finite number >= 0, got {value!r}")
 
 
 class DriverStats:
@@ -242,7 +229,7 @@ class StaleWatchdog:
         clock: Clock = time.monotonic,
         stats: DriverStats | None = None,
     ) -> None:
-        require_positive("timeout_s", timeout_s)
+        check_number("timeout_s", timeout_s, positive=True)
         self.device = device
         self.timeout_s = float(timeout_s)
         self._emit = emit
@@ -293,8 +280,8 @@ class Backoff:
     """Exponential reconnect delays: ``initial``, ``initial*factor``, ... capped at ``maximum`` (s)."""
 
     def __init__(self, initial: float = 0.05, factor: float = 2.0, maximum: float = 2.0) -> None:
-        require_positive("initial", initial)
-        require_positive("maximum", maximum)
+        check_number("initial", initial, positive=True)
+        check_number("maximum", maximum, positive=True)
         if not (isinstance(factor, (int, float)) and math.isfinite(factor) and factor >= 1.0):
             raise ValueError(f"factor must be a finite number >= 1, got {factor!r}")
         if maximum < initial:

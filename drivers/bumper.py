@@ -18,12 +18,14 @@ Heartbeats that change nothing produce no message; they keep the stale watchdog 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Unpack
 
-from drivers.base import DriverOptions, require_non_negative
+from drivers.base import DriverOptions
 from drivers.messages import BumperState, LinkState
 from drivers.serial_port import FrameError, SerialConfig, SerialLineDriver, nmea_sentence
+from drivers.settings import check_number
 
 __all__ = [
     "BumperConfig",
@@ -87,9 +89,8 @@ class Debouncer:
     """
 
     def __init__(self, count: int = 2, window_ms: int = 20) -> None:
-        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
-            raise ValueError(f"debounce_count must be an int >= 1, got {count!r}")
-        require_non_negative("debounce_ms", window_ms)
+        check_number("debounce_count", count, (1, math.inf), integer=True)
+        check_number("debounce_ms", window_ms, (0, math.inf))
         self.count = count
         self.window_ms = window_ms
         self.state: int | None = None
@@ -128,13 +129,6 @@ class BumperConfig(SerialConfig):
     num_switches: int = field(default=8, metadata={"range": (1, 16)})
     emit_every_message: bool = False
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if isinstance(self.debounce_count, bool) or not isinstance(self.debounce_count, int) or self.debounce_count < 1:
-            raise ValueError(f"debounce_count must be an int >= 1, got {self.debounce_count!r}")
-        require_non_negative("debounce_ms", self.debounce_ms)
-        if not isinstance(self.num_switches, int) or not 1 <= self.num_switches <= 16:
-            raise ValueError(f"num_switches must be an int within 1..16, got {self.num_switches!r}")
 
 
 class BumperDriver(SerialLineDriver):

@@ -29,8 +29,9 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
-from drivers.base import Backoff, Driver, DriverStats, MessageSink, require_positive
+from drivers.base import Backoff, Driver, DriverStats, MessageSink
 from drivers.messages import CameraFrame, LinkState
+from drivers.settings import check_number
 
 __all__ = ["CameraDriver", "CameraError", "FrameSource", "ImageFolderSource", "VideoCaptureSource"]
 
@@ -246,7 +247,7 @@ class ImageFolderSource(_SourceBase):
         if not self.folder.is_dir():
             raise FileNotFoundError(f"image folder not found: {self.folder}")
         if fps is not None:
-            require_positive("fps", fps)
+            check_number("fps", fps, positive=True)
         sfx = {s.lower() for s in suffixes}
         self.files = sorted((p for p in self.folder.iterdir() if p.is_file() and p.suffix.lower() in sfx),
                             key=_natural_key)

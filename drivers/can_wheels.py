@@ -44,7 +44,7 @@ from typing import Any, Unpack
 import can
 from cantools.database.can import Database
 
-from drivers.base import Backoff, Driver, DriverOptions, DriverStats, require_positive
+from drivers.base import Backoff, Driver, DriverOptions, DriverStats
 from drivers.can_decoders import (
     ANGULAR_UNITS,
     CAN_COUNTERS,
@@ -56,6 +56,7 @@ from drivers.can_decoders import (
 from drivers.can_protocol import ENCODER_DBC, ENCODER_MESSAGE, load_dbc
 from drivers.errors import DeviceOpenError, can_open_error
 from drivers.messages import DeviceStatus, LinkState
+from drivers.settings import check_settings
 
 __all__ = [
     "CanDriverStats",
@@ -112,29 +113,14 @@ class SignalMapping:
                 f"mapping.signals must be 4 signal names (fl, fr, rl, rr), got {self.signals!r}"
             )
         object.__setattr__(self, "signals", sig)
+        check_settings(self)
         if self.unit is not None and norm_unit(self.unit) not in UNIT_TO_MPS | ANGULAR_UNITS:
             raise ValueError(
                 f"mapping.unit {self.unit!r} is not a known speed unit; "
                 f"use one of {sorted(UNIT_TO_MPS | ANGULAR_UNITS)}"
             )
-        if not isinstance(self.scale, (int, float)) or not math.isfinite(self.scale) or self.scale == 0:
-            raise ValueError(f"mapping.scale must be a finite non-zero number, got {self.scale!r}")
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> SignalMapping:
-        """From a config mapping ``{message, signals: {fl, fr, rl, rr} or [..4], unit?, scale?}``."""
-        unknown = set(d) - {"message", "signals", "unit", "scale"}
-        if unknown:
-            raise ValueError(f"mapping: unknown field(s) {sorted(unknown)}")
-        if "message" not in d or "signals" not in d:
-            raise ValueError("mapping needs 'message' and 'signals'")
-        signals = d["signals"]
-        if isinstance(signals, Mapping):
-            missing = [w for w in ("fl", "fr", "rl", "rr") if w not in signals]
-            if missing:
-                raise ValueError(f"mapping.signals is missing wheel(s) {missing}")
-            signals = tuple(signals[w] for w in ("fl", "fr", "rl", "rr"))
-        return cls(d["message"], tuple(signals), d.get("unit"), d.get("scale", 1.0))
+        if self.scale == 0:
+            raise ValueError("mapping.scale must be non-zero")
 
 
 @dataclass(frozen=True)
@@ -173,11 +159,7 @@ class CanWheelsConfig:
     name: str = field(default="wheels", metadata={"toml": False})
 
     def __post_init__(self) -> None:
-        if not isinstance(self.interface, str) or self.interface not in can.interfaces.VALID_INTERFACES:
-            raise ValueError(
-                f"interface {self.interface!r} is not a python-can interface; "
-                f"known: {sorted(can.interfaces.VALID_INTERFACES)}"
-            )
+        check_settings(self)
         if self.channel is None or self.channel == "":
             raise ValueError("channel must name the bus (e.g. 'can0', or any name for 'virtual')")
         if not isinstance(self.bus_kwargs, Mapping):
@@ -187,29 +169,12 @@ class CanWheelsConfig:
             raise ValueError(f"bus_kwargs must not repeat {sorted(clash)}; set them as fields")
         if self.mapping is not None and not isinstance(self.mapping, SignalMapping):
             raise ValueError(f"mapping must be a SignalMapping or None, got {type(self.mapping).__name__}")
-        for name in ("ticks_per_rev", "wheel_radius_m", "max_gap_s", "max_abs_omega", "max_abs_mps",
-                     "stale_timeout_s", "poll_s", "reconnect_initial_s", "reconnect_max_s"):
-            require_positive(name, getattr(self, name))
         if self.reconnect_max_s < self.reconnect_initial_s:
             raise ValueError("reconnect_max_s must be >= reconnect_initial_s")
-        if isinstance(self.queue_size, bool) or not isinstance(self.queue_size, int) or self.queue_size < 1:
-            raise ValueError(f"queue_size must be an int >= 1, got {self.queue_size!r}")
         if not self.name:
             raise ValueError("name must be a non-empty string")
         if not Path(self.dbc).is_file():
             raise ValueError(f"dbc: file not found: {self.dbc}")
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> CanWheelsConfig:
-        """From a config mapping (e.g. YAML); ``mapping`` may be a nested mapping."""
-        known = set(cls.__dataclass_fields__)
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"CanWheelsConfig: unknown field(s) {sorted(unknown)}")
-        d = dict(d)
-        if isinstance(d.get("mapping"), Mapping):
-            d["mapping"] = SignalMapping.from_dict(d["mapping"])
-        return cls(**d)
 
     def load_dbc(self) -> Database:
         return load_dbc(Path(self.dbc), strict=self.dbc_strict)

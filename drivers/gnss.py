@@ -38,7 +38,7 @@ from typing import Any, Unpack
 
 from pynmeagps import NMEAMessage, NMEAReader
 
-from drivers.base import DriverOptions, require_positive
+from drivers.base import DriverOptions
 from drivers.messages import GnssFix
 from drivers.serial_port import SerialConfig, SerialLineDriver
 
@@ -263,7 +263,6 @@ class GnssConfig(SerialConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        require_positive("epoch_timeout_s", self.epoch_timeout_s)
         if not isinstance(self.epoch_sentences, tuple) or not self.epoch_sentences or not set(self.epoch_sentences) <= set(_SUPPORTED):
             raise ValueError(f"epoch_sentences must be a non-empty tuple drawn from {_SUPPORTED}, got {self.epoch_sentences!r}")
 

@@ -5,7 +5,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from drivers.base import require_positive
+from drivers.settings import check_settings
 
 __all__ = ["G", "ImuLimits"]
 
@@ -33,8 +33,7 @@ class ImuLimits:
     pressure_kpa: tuple[float, float] = field(default=(1.0, 200.0), metadata={"range": (0.0, 10_000.0), "unit": "kPa"})
 
     def __post_init__(self) -> None:
-        for name in ("max_accel_mps2", "max_gyro_rps", "max_mag_gauss"):
-            require_positive(name, getattr(self, name))
+        check_settings(self)
 
     def check(
         self,

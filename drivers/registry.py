@@ -8,24 +8,23 @@ driver's dependencies. Each driver class declares its configuration dataclass
     from drivers.registry import make_driver
     imu = make_driver("vectornav", {"port": "/dev/ttyUSB0", "baudrate": 921600}, sink)
 
-A configuration is either an instance of the driver's ``config_class`` or a mapping of its
-fields (as read from TOML/YAML: lists become tuples, nested mappings become nested config
-dataclasses, ``CanWheelsConfig.from_dict`` handles the CAN mapping table). Bad input raises one
-``ValueError`` naming the device and the field. A new driver is added with :func:`register`.
+A configuration is either an instance of the driver's ``config_class`` or a table of its keys,
+as read from TOML/YAML and built by the one builder, :func:`drivers.settings_tables.build`
+(lists become tuples, nested tables nested config dataclasses, ``[can.mapping]`` a
+``SignalMapping``). Bad input raises one ``ValueError`` naming the device and the key
+(``bumper.debounce_count: 0 is outside [1, 1000]``). A new driver is added with :func:`register`.
 
 The camera is not in the table: :class:`~drivers.camera.CameraDriver` is built from a frame
 source (a device, a file or a folder), not from a configuration dataclass.
 """
 from __future__ import annotations
 
-import dataclasses
 import importlib
-import types
-import typing
 from collections.abc import Mapping
 from typing import Any, Unpack
 
 from drivers.base import Driver, DriverOptions, MessageSink
+from drivers.settings_tables import build
 
 __all__ = ["DRIVERS", "config_class", "driver_class", "make_config", "make_driver", "register"]
 
@@ -66,47 +65,12 @@ def config_class(name: str) -> type:
     return cls
 
 
-def _coerce(kind: Any, value: Any, where: str) -> Any:
-    """A TOML/YAML value as the field's type wants it: a list as a tuple, a mapping as a dataclass."""
-    origin = typing.get_origin(kind)
-    if origin is tuple and isinstance(value, list):
-        return tuple(value)
-    candidates = typing.get_args(kind) if origin in (typing.Union, types.UnionType) else (kind,)
-    for c in candidates:
-        if dataclasses.is_dataclass(c) and isinstance(value, Mapping):
-            return _build(c, value, where)
-    return value
-
-
-def _build(cls: type, values: Mapping[str, Any], where: str) -> Any:
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(values) - set(fields))
-    if unknown:
-        raise ValueError(f"{where}: unknown option(s) {unknown}; known: {', '.join(fields)}")
-    missing = [n for n, f in fields.items() if n not in values and f.default is dataclasses.MISSING
-               and f.default_factory is dataclasses.MISSING]
-    if missing:
-        raise ValueError(f"{where}: missing option(s) {missing}")
-    hints = typing.get_type_hints(cls)
-    kwargs = {k: _coerce(hints.get(k), v, f"{where}.{k}") for k, v in values.items()}
-    try:
-        return cls(**kwargs)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{where}: {exc}") from None
-
-
 def make_config(name: str, values: Mapping[str, Any]) -> Any:
     """The driver's configuration from a mapping of its fields; ``ValueError`` names the field."""
     cls = config_class(name)
     if not isinstance(values, Mapping):
         raise ValueError(f"{name}: the configuration must be a table of options, got {type(values).__name__}")
-    from_dict = getattr(cls, "from_dict", None)
-    if from_dict is not None:
-        try:
-            return from_dict(values)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{name}: {exc}") from None
-    return _build(cls, values, name)
+    return build(cls, values, name)
 
 
 def make_driver(name: str, config: Any, sink: MessageSink | None = None, **options: Unpack[DriverOptions]) -> Driver:

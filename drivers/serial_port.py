@@ -33,9 +33,10 @@ from typing import Any, Unpack
 
 import serial
 
-from drivers.base import Backoff, Driver, DriverOptions, require_positive
+from drivers.base import Backoff, Driver, DriverOptions
 from drivers.errors import DeviceOpenError, serial_open_error
 from drivers.messages import LinkState
+from drivers.settings import check_settings
 
 __all__ = [
     "ChecksumError",
@@ -171,7 +172,7 @@ class SerialConfig:
     ``reconnect_initial_s`` / ``reconnect_max_s``: the reconnect backoff.
     """
 
-    # "range"/"unit" metadata: the physical limits the onboard configuration loader checks
+    # "range"/"unit" metadata: the physical limits (drivers.settings checks them)
     port: str
     baudrate: int = field(default=115200, metadata={"range": (300, 4_000_000), "unit": "baud"})
     read_timeout_s: float = field(default=0.02, metadata={"range": (0.001, 5.0), "unit": "s"})
@@ -183,16 +184,11 @@ class SerialConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.port, str) or not self.port:
             raise ValueError(f"port must be a non-empty string, got {self.port!r}")
-        if isinstance(self.baudrate, bool) or not isinstance(self.baudrate, int) or self.baudrate <= 0:
-            raise ValueError(f"baudrate must be a positive int, got {self.baudrate!r}")
-        for name in ("read_timeout_s", "stale_timeout_s", "reconnect_initial_s", "reconnect_max_s"):
-            require_positive(name, getattr(self, name))
+        check_settings(self)
         if self.reconnect_max_s < self.reconnect_initial_s:
             raise ValueError(
                 f"reconnect_max_s ({self.reconnect_max_s}) must be >= reconnect_initial_s ({self.reconnect_initial_s})"
             )
-        if isinstance(self.max_line_bytes, bool) or not isinstance(self.max_line_bytes, int) or self.max_line_bytes < 8:
-            raise ValueError(f"max_line_bytes must be an int >= 8, got {self.max_line_bytes!r}")
 
 
 # --------------------------------------------------------------------------------------------

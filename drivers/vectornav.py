@@ -133,13 +133,11 @@ class VectorNavConfig(SerialConfig):
     """
 
     stale_timeout_s: float = field(default=0.3, metadata={"range": (0.005, 60.0), "unit": "s"})
-    frame: Literal["base", "sensor"] = "base"
+    frame: Literal["base", "sensor"] = field(default="base", metadata={"choices": ("base", "sensor")})
     limits: ImuLimits = ImuLimits()
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.frame not in ("base", "sensor"):
-            raise ValueError(f"frame must be 'base' or 'sensor', got {self.frame!r}")
         if not isinstance(self.limits, ImuLimits):
             raise ValueError(f"limits must be an ImuLimits, got {type(self.limits).__name__}")
 

@@ -40,7 +40,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Unpack
 
-from drivers.base import DriverOptions, require_positive
+from drivers.base import DriverOptions
 from drivers.imu_limits import G, ImuLimits
 from drivers.messages import ImuSample
 from drivers.serial_port import SerialConfig, SerialDriver
@@ -155,10 +155,6 @@ class WitMotionConfig(SerialConfig):
         super().__post_init__()
         if not isinstance(self.limits, ImuLimits):
             raise ValueError(f"limits must be an ImuLimits, got {type(self.limits).__name__}")
-        require_positive("accel_range_g", self.accel_range_g)
-        require_positive("gyro_range_dps", self.gyro_range_dps)
-        if self.complete_on not in (GYRO, ANGLE, MAG):
-            raise ValueError(f"complete_on must be 0x52, 0x53 or 0x54, got {self.complete_on!r}")
 
 
 class WitMotionDriver(SerialDriver):

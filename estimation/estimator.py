@@ -46,6 +46,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import chi2
 
 from drivers.messages import GnssFix, ImuSample, WheelSpeeds
+from drivers.settings import check_settings
 from estimation.state import STATE_ORDER, VehicleState
 
 IX, IY, IYAW, IV, IBA, IBG = range(6)
@@ -86,7 +87,7 @@ class EstimatorConfig:
     (see docs/estimation.md).
     """
 
-    # ranges: what a physical IMU, wheel or GNSS receiver can mean (the onboard loader checks them)
+    # ranges: what a physical IMU, wheel or GNSS receiver can mean (drivers.settings checks them)
     accel_noise: float = field(default=0.3, metadata={"range": (1e-4, 10.0), "unit": "(m/s^2)/sqrt(Hz)",
                                                       "doc": "forward accel white noise incl. vibration"})
     gyro_noise: float = field(default=0.002, metadata={"range": (1e-5, 1.0), "unit": "(rad/s)/sqrt(Hz)"})
@@ -145,28 +146,7 @@ class EstimatorConfig:
         return cls(**{"accel_noise": 0.05, "accel_bias_walk": 0.01, **overrides})  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
-        positive = (
-            "accel_noise", "gyro_noise", "accel_bias_walk", "gyro_bias_walk", "position_noise",
-            "wheel_speed_std", "gnss_speed_std", "gnss_position_std", "gnss_course_std_deg",
-            "initial_speed_std", "initial_accel_bias_std", "initial_gyro_bias_std",
-            "imu_timeout_s", "stale_accel_noise", "stale_gyro_noise", "max_dt", "gate_reset_s", "max_gap_s",
-        )
-        for name in positive:
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"EstimatorConfig.{name} must be a finite number > 0, got {v!r}")
-        for name in ("wheel_speed_rel_std", "track_width", "gnss_min_course_speed", "max_lag_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"EstimatorConfig.{name} must be a finite number >= 0, got {v!r}")
-        if not (0.0 < self.gate_probability < 1.0):
-            raise ValueError(f"EstimatorConfig.gate_probability must be in (0, 1), got {self.gate_probability!r}")
-        if self.world_frame not in ("odom", "enu"):
-            raise ValueError(f"EstimatorConfig.world_frame must be 'odom' or 'enu', got {self.world_frame!r}")
-        if self.initial_speed is not None and not math.isfinite(self.initial_speed):
-            raise ValueError(f"EstimatorConfig.initial_speed must be finite or None, got {self.initial_speed!r}")
-        if not (math.isfinite(self.initial_accel_bias) and math.isfinite(self.initial_gyro_bias)):
-            raise ValueError("EstimatorConfig.initial_accel_bias and initial_gyro_bias must be finite")
+        check_settings(self)
         rot = np.asarray(self.imu_to_base, dtype=float)
         if rot.shape != (3, 3) or not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6) or np.linalg.det(rot) < 0:
             raise ValueError("EstimatorConfig.imu_to_base must be a 3x3 rotation matrix (sensor -> base)")

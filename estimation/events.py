@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from drivers.messages import BumperState, WheelSpeeds
+from drivers.settings import check_settings
 from estimation.slip import SlipConfig, SlipDetector
 from estimation.state import EventKind, TerrainEvent, VehicleState
 
@@ -24,10 +25,7 @@ class BumperConfig:
                                                     "doc": "the switch must stay open this long before a new press can fire"})
 
     def __post_init__(self) -> None:
-        for name in ("debounce_s", "release_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"BumperConfig.{name} must be a finite number >= 0, got {v!r}")
+        check_settings(self)
 
 
 class BumperDetector:

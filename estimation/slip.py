@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass, field
 
 from drivers.messages import WheelSpeeds
+from drivers.settings import check_settings
 from estimation.state import EventKind, TerrainEvent, VehicleState
 
 WHEEL_NAMES = ("fl", "fr", "rl", "rr")
@@ -50,16 +51,7 @@ class SlipConfig:
     per: str = field(default="wheel", metadata={"choices": ("wheel", "side"), "doc": "ratio per wheel, or per side (mean of its wheels)"})
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.threshold) and 0.0 < self.threshold < 1.0):
-            raise ValueError(f"SlipConfig.threshold must be in (0, 1), got {self.threshold!r}")
-        for name in ("min_duration_s", "min_wheel_speed", "max_speed_std", "max_state_age_s", "max_gap_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"SlipConfig.{name} must be a finite number > 0, got {v!r}")
-        if not (math.isfinite(self.track_width) and self.track_width >= 0):
-            raise ValueError(f"SlipConfig.track_width must be a finite number >= 0, got {self.track_width!r}")
-        if self.per not in ("wheel", "side"):
-            raise ValueError(f"SlipConfig.per must be 'wheel' or 'side', got {self.per!r}")
+        check_settings(self)
 
 
 class SlipDetector:

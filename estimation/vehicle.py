@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from drivers.settings import check_settings
+
 __all__ = ["VehicleGeometry"]
 
 
@@ -25,6 +27,7 @@ class VehicleGeometry:
     ticks_per_rev: int = field(default=1024, metadata={"range": (1, 1 << 24), "doc": "encoder counts per wheel turn"})
 
     def __post_init__(self) -> None:
+        check_settings(self)
         if not 0 <= self.rear_overhang_m < self.length_m:
             raise ValueError(f"rear_overhang_m ({self.rear_overhang_m}) must be >= 0 and below length_m ({self.length_m})")
 

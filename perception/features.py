@@ -43,6 +43,8 @@ import kornia
 import numpy as np
 import torch
 
+from drivers.settings import check_settings
+
 from .superpixels import check_rgb_image
 
 try:  # kornia >= 0.8.3 moved it; kornia.utils still has it (deprecated)
@@ -406,6 +408,9 @@ class FeatureConfig:
     lbp_interpolation: Literal["bilinear", "nearest"] = "bilinear"
     #: colour conversions (HSV and grey levels): Kornia on float tensors, or OpenCV on uint8
     color_backend: Literal["kornia", "opencv"] = "kornia"
+
+    def __post_init__(self) -> None:
+        check_settings(self)
 
     def block_slices(self) -> dict[str, slice]:
         """Column ranges of the blocks of ``SuperpixelFeatures.hist``."""

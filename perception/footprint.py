@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from drivers.settings import check_settings
 from perception.geometry import CameraModel, Pose2D, base_to_world
 from perception.memory import NON_TRAVERSABLE, TRAVERSABLE, LabelledSample
 
@@ -75,26 +76,7 @@ class FootprintConfig:
     horizon_margin_deg: float = field(default=5.0, metadata={"range": (-89.0, 89.0), "unit": "deg"})
 
     def __post_init__(self) -> None:
-        positive = ("length_m", "width_m", "event_length_m", "max_distance_m", "horizon_s",
-                    "sweep_step_m", "sweep_step_rad", "max_pose_gap_s")
-        for name in positive:
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"FootprintConfig.{name} must be > 0, got {value!r}")
-        if self.event_width_m is not None and not self.event_width_m > 0:
-            raise ValueError(f"FootprintConfig.event_width_m must be > 0, got {self.event_width_m!r}")
-        for name in ("min_coverage", "event_min_coverage"):
-            value = getattr(self, name)
-            if not 0 < value <= 1:
-                raise ValueError(f"FootprintConfig.{name} must be in (0, 1], got {value!r}")
-        if self.max_frames < 1:
-            raise ValueError(f"FootprintConfig.max_frames must be >= 1, got {self.max_frames!r}")
-        if not (math.isfinite(self.min_frame_interval_s) and self.min_frame_interval_s >= 0):
-            raise ValueError(f"FootprintConfig.min_frame_interval_s must be >= 0, got {self.min_frame_interval_s!r}")
-        if self.horizon_samples < 0:
-            raise ValueError(f"FootprintConfig.horizon_samples must be >= 0, got {self.horizon_samples!r}")
-        if not (math.isfinite(self.horizon_margin_deg) and -90 < self.horizon_margin_deg < 90):
-            raise ValueError(f"FootprintConfig.horizon_margin_deg must be in (-90, 90), got {self.horizon_margin_deg!r}")
+        check_settings(self)
 
     def footprint_base(self) -> np.ndarray:
         """``(4, 2)`` the robot's rectangle in ``base``, counter-clockwise."""

@@ -31,6 +31,8 @@ from drivers.can_wheels import (
     SignalMapping,
 )
 from drivers.messages import DeviceStatus, LinkState, WheelSpeeds, WheelTicks
+from drivers.registry import make_config
+from drivers.settings_tables import build
 from hil_mocks.encoder_ecu import EncoderEcu, UnpluggableAdapter
 
 TPR = 2048.0
@@ -264,16 +266,15 @@ def test_signal_mapping_converts_units_from_any_dbc(shared_data):
         (SignalMapping("WHEEL_SPEEDS", order), (10.0, 20.0, 5.0, 0.0)),  # km/h read from the DBC
         (SignalMapping(0xAA, order, unit="mph", scale=2.0), tuple(2 * 0.44704 * v for v in kmh.values())),
     ]:
-        cfg = CanWheelsConfig.from_dict(
-            {"channel": "c", "interface": "virtual", "dbc": str(shared_data / "dbc" / "_toyota_2017.dbc"),
-             "dbc_strict": False, "mapping": mapping}
+        cfg = make_config(
+            "can_wheels", {"channel": "c", "interface": "virtual", "dbc": str(shared_data / "dbc" / "_toyota_2017.dbc"),
+                           "strict": False, "mapping": mapping}
         )
         (s,) = MappedSpeedDecoder(cfg, CanDriverStats()).decode(frame_, t_host=1.0)
         assert s.wheel_mps == pytest.approx(expect, abs=0.01 * 0.45)  # DBC resolution 0.01 km/h
         assert s.t_device == 12.5 and s.omega is None
-    rad = SignalMapping.from_dict(
-        {"message": "WHEEL_SPEEDS", "signals": dict(zip(("fl", "fr", "rl", "rr"), order)), "unit": "rad/s"}
-    )
+    rad = build(SignalMapping, {"message": "WHEEL_SPEEDS", "signals": dict(zip(("fl", "fr", "rl", "rr"), order)),
+                                "unit": "rad/s"}, "mapping")
     cfg = CanWheelsConfig(channel="c", interface="virtual", dbc=shared_data / "dbc" / "_toyota_2017.dbc",
                           dbc_strict=False, mapping=rad, wheel_radius_m=0.5)
     (s,) = MappedSpeedDecoder(cfg, CanDriverStats()).decode(frame_, t_host=1.0)

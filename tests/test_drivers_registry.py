@@ -39,11 +39,11 @@ def test_nested_tables_and_lists_become_config_types():
     ("name", "table", "message"),
     [
         ("gps", {}, "unknown device 'gps'; known: bumper, can_wheels, nmea, vectornav, witmotion"),
-        ("vectornav", {"port": "/dev/null", "baud": 9600}, "vectornav: unknown option(s) ['baud']"),
-        ("vectornav", {}, "vectornav: missing option(s) ['port']"),
-        ("bumper", {"port": "/dev/null", "debounce_count": 0}, "bumper: debounce_count must be an int >= 1"),
-        ("vectornav", {"port": "/dev/null", "limits": {"max_gyro_rps": -1}}, "vectornav.limits: max_gyro_rps"),
-        ("can_wheels", {"channel": "x", "interface": "nope"}, "can_wheels: interface 'nope'"),
+        ("vectornav", {"port": "/dev/null", "baud": 9600}, "vectornav.baud: unknown key (known: baudrate,"),
+        ("vectornav", {}, "vectornav.port: required"),
+        ("bumper", {"port": "/dev/null", "debounce_count": 0}, "bumper.debounce_count: 0 is outside [1, 1000]"),
+        ("vectornav", {"port": "/dev/null", "limits": {"max_gyro_rps": -1}}, "vectornav.limits.max_gyro_rps: -1.0 is outside"),
+        ("can_wheels", {"channel": "x", "interface": "nope"}, "can_wheels.interface: must be one of 'canalystii',"),
     ],
 )
 def test_bad_tables_give_one_error_naming_the_device_and_field(name, table, message):

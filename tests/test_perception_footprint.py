@@ -327,7 +327,7 @@ def test_above_horizon_samples_come_only_from_superpixels_over_the_horizon(camer
     for s in got:
         np.testing.assert_array_equal(s.feature, feats[s.segment])
     assert [s.segment for s in labelled(7)] == [s.segment for s in got]  # deterministic
-    assert {s.segment for s in labelled(10_000)} == expected  # all of them when fewer than asked
+    assert {s.segment for s in labelled(1000)} == expected  # all of them when fewer than asked (1000: the range's top)
     off = FootprintLabeller(camera, CONFIG)
     off.add_frame(0, 0.0, seg, feats)
     assert off.label_above_horizon(0) == []

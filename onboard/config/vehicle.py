@@ -40,6 +40,7 @@ from typing import Any
 from drivers.bumper import BumperConfig
 from drivers.can_wheels import CanWheelsConfig
 from drivers.gnss import GnssConfig
+from drivers.settings import check_settings
 from drivers.vectornav import VectorNavConfig
 from drivers.witmotion import WitMotionConfig
 from estimation.estimator import EstimatorConfig
@@ -76,6 +77,9 @@ class CameraSection:
     loop: bool = field(default=False, metadata={"doc": "a video file or image folder starts over at its end"})
     stale_timeout_s: float = field(default=1.0, metadata={"range": (0.01, 60.0), "unit": "s"})
     max_retries: int = field(default=5, metadata={"range": (0, 1000), "doc": "reopen attempts of a failed device"})
+
+    def __post_init__(self) -> None:
+        check_settings(self)
 
 
 @dataclass(frozen=True)
@@ -121,6 +125,7 @@ class PerceptionSection:
                                                                 "doc": "metrics: the near field (0: all)"})
 
     def __post_init__(self) -> None:
+        check_settings(self)
         if len(set(self.require_fresh)) != len(self.require_fresh):
             raise ValueError(f"require_fresh lists a device twice: {list(self.require_fresh)}")
 
@@ -166,6 +171,7 @@ class LearnerSection:
                "every learner's kNN consults where its window has no evidence; \"\" = none (docs/fleet-model.md)"})
 
     def __post_init__(self) -> None:
+        check_settings(self)
         if not self.memories_s:
             raise ValueError("memories_s must list at least one horizon")
         if len(set(self.memories_s)) != len(self.memories_s):
@@ -188,6 +194,7 @@ class GridSection:
         return math.ceil((self.x_max_m - self.x_min_m - r / 2) / r), math.ceil((2 * self.y_half_m - r / 2) / r)
 
     def __post_init__(self) -> None:
+        check_settings(self)
         if not self.x_max_m > self.x_min_m:
             raise ValueError(f"x_max_m ({self.x_max_m}) must be > x_min_m ({self.x_min_m})")
         nx, ny = self.shape
@@ -213,6 +220,7 @@ class OutputSection:
                                                                "doc": "stop recording (and say so) below this free space"})
 
     def __post_init__(self) -> None:
+        check_settings(self)
         if not self.directory:
             raise ValueError("directory must be non-empty")
 
@@ -238,6 +246,7 @@ class SimSection:
                                                        "doc": "the simulated encoder ECU's frame rate"})
 
     def __post_init__(self) -> None:
+        check_settings(self)
         names = [part.strip() for part in self.route.split(",")]
         if self.route.strip() != "shuffle" and (len(set(names)) != len(names) or not set(names) <= {"T1", "T2", "T3"}):
             raise ValueError(f"route must be 'shuffle' or distinct names of T1, T2, T3 separated by commas, "
