@@ -137,19 +137,23 @@ class CanWheelsConfig:
     """
 
     # metadata: the onboard configuration's keys and physical ranges (``strict`` in the file)
-    channel: str | int = field(default="can0", metadata={"range": (0, 1024)})  # a name, or an adapter's index
-    interface: str = field(default="socketcan", metadata={"choices": tuple(sorted(can.interfaces.VALID_INTERFACES))})
+    channel: str | int = field(default="can0", metadata={
+        "range": (0, 1024), "doc": "the bus name (SocketCAN: the interface name), or an adapter's index"})
+    interface: str = field(default="socketcan", metadata={
+        "choices": tuple(sorted(can.interfaces.VALID_INTERFACES)),
+        "doc": "any python-can interface: socketcan | virtual | udp_multicast | pcan | ..."})
     bus_kwargs: Mapping[str, Any] = field(default_factory=dict)
-    dbc: str | Path = field(default=ENCODER_DBC, metadata={"file": True})
+    dbc: str | Path = field(default=ENCODER_DBC, metadata={"file": True, "doc": '"": drivers/dbc/encoder_ecu.dbc'})
     dbc_strict: bool = field(default=True, metadata={"key": "strict"})
-    mapping: SignalMapping | None = None
-    encoder_message: str = ENCODER_MESSAGE
+    mapping: SignalMapping | None = field(default=None, metadata={
+        "doc": '"": the reference encoder ECU; a [can.mapping] table for a vehicle DBC'})
+    encoder_message: str = field(default=ENCODER_MESSAGE, metadata={"doc": "the reference ECU's message in the DBC"})
     ticks_per_rev: float = field(default=2048.0, metadata={"range": (1.0, 1 << 24)})
     wheel_radius_m: float = field(default=0.165, metadata={"range": (0.01, 2.0), "unit": "m"})
     max_gap_s: float = field(default=0.5, metadata={"range": (0.001, 60.0), "unit": "s"})
     max_abs_omega: float = field(default=400.0, metadata={"range": (1.0, 10_000.0), "unit": "rad/s"})
     max_abs_mps: float = field(default=100.0, metadata={"range": (0.1, 1000.0), "unit": "m/s"})
-    emit_ticks: bool = True
+    emit_ticks: bool = field(default=True, metadata={"doc": "also publish raw WheelTicks (the reference ECU)"})
     # 10 frames of the reference ECU at 50 Hz: 0.1 s paused labelling on a loaded host's scheduling jitter
     stale_timeout_s: float = field(default=0.2, metadata={"range": (0.005, 60.0), "unit": "s"})
     poll_s: float = field(default=0.02, metadata={"range": (0.001, 5.0), "unit": "s"})

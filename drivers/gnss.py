@@ -258,7 +258,8 @@ class GnssConfig(SerialConfig):
     stale_timeout_s: float = field(default=2.0, metadata={"range": (0.005, 60.0), "unit": "s"})
     # NMEA 0183 caps a sentence at 82 characters
     max_line_bytes: int = field(default=128, metadata={"range": (8, 65536), "unit": "bytes"})
-    epoch_sentences: tuple[str, ...] = ("RMC", "GGA")
+    epoch_sentences: tuple[str, ...] = field(default=("RMC", "GGA"), metadata={
+        "choices": _SUPPORTED, "doc": "sentence types that complete an epoch"})
     epoch_timeout_s: float = field(default=0.2, metadata={"range": (0.001, 10.0), "unit": "s"})
 
     def __post_init__(self) -> None:

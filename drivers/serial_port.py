@@ -173,7 +173,7 @@ class SerialConfig:
     """
 
     # "range"/"unit" metadata: the physical limits (drivers.settings checks them)
-    port: str
+    port: str = field(metadata={"doc": "device path, a /dev/serial/by-id link, or a pyserial URL"})
     baudrate: int = field(default=115200, metadata={"range": (300, 4_000_000), "unit": "baud"})
     read_timeout_s: float = field(default=0.02, metadata={"range": (0.001, 5.0), "unit": "s"})
     stale_timeout_s: float = field(default=0.5, metadata={"range": (0.005, 60.0), "unit": "s"})

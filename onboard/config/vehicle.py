@@ -120,7 +120,8 @@ class PerceptionSection:
     spreading_k: int = field(default=10, metadata={"range": (1, 200), "doc": "neighbours in the look-alike graph"})
     spreading_weight: float = field(default=0.25, metadata={"range": (0.0, 1.0),
                                                             "doc": "share of the spread seeds in the log-odds"})
-    require_fresh: tuple[str, ...] = field(default=("imu", "wheels", "bumper"), metadata={"choices": DEVICES})
+    require_fresh: tuple[str, ...] = field(default=("imu", "wheels", "bumper"), metadata={
+        "choices": DEVICES, "doc": "labelling pauses while one is stale"})
     score_max_distance_m: float = field(default=12.0, metadata={"range": (0.0, 200.0), "unit": "m",
                                                                 "doc": "metrics: the near field (0: all)"})
 
