@@ -316,8 +316,9 @@ class BhattacharyyaKNN:
 
     Args:
         k: number of neighbours, ``>= 1``. With the mean representation the paper's setting is
-            small (a handful of clusters); 3 is the default.
-        representation: ``"mean"`` or ``"members"``.
+            small (a handful of clusters); 3 is this library's default (the onboard learners
+            pass ``learner.k``).
+        representation: ``"mean"`` (this library's default, the paper's) or ``"members"``.
         weights: ``"uniform"`` or ``"distance"``.
         blocks: histogram blocks passed to :func:`bhattacharyya_distance`.
         threshold: eq. 22's non-traversable share for cluster labels.

@@ -154,6 +154,8 @@ def spread_scores(p: np.ndarray, solver: SpreadingSolver, weight: float = 0.5) -
         p: ``(N,)`` p(traversable) of the frame's superpixels.
         solver: the frame's :func:`spreading_solver`.
         weight: share of the spread seeds in the result's log-odds, in ``[0, 1]`` (0: ``p``).
+            0.5 is this library's default (the YCOR benchmark's setting); the onboard pipeline
+            passes ``perception.spreading_weight``.
 
     Returns:
         ``(N,)`` float64 ``expit((1 - weight) logit p + weight logit f)``, ``f`` the spread of the

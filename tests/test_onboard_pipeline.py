@@ -135,7 +135,7 @@ def test_a_learner_rebuilds_its_classifier_only_when_its_samples_changed():
 
     rng = np.random.default_rng(0)
     learner = Learner("10s", 10.0, alpha=1.0, k=3, prior_weight=1.0, blocks={"a": slice(0, 6), "b": slice(6, 10)},
-                      representation="members", max_references=15)
+                      representation="members", max_references=15, knn_refit_s=0.0)
 
     def batch(t: float, n: int = 10) -> tuple[list, np.ndarray]:
         h = rng.random((n, 10))

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from inbc import INBC, BhattacharyyaKNN, PULogistic
+from onboard.config.vehicle import LearnerSection
 from perception.memory import LabelledSample, MemoryWindow, select_references
 
 if TYPE_CHECKING:
@@ -20,16 +21,22 @@ __all__ = ["REFIT_SLACK_S", "Learner"]
 #: frames on a 10 ms capture clock are a period apart only to rounding (0.25 s at 4 Hz may be
 #: 0.2499999...): a refit period is taken as met this close to it
 REFIT_SLACK_S = 1e-3
+_DEFAULTS = LearnerSection()
 
 
 class Learner:
-    """One memory horizon: INBC on projected features + MemoryWindow + Bhattacharyya kNN."""
+    """One memory horizon: INBC on projected features + MemoryWindow + Bhattacharyya kNN.
+
+    The settings are ``[learner]``'s (:class:`onboard.config.vehicle.LearnerSection`), and so are
+    the defaults of those given here by keyword.
+    """
 
     def __init__(self, name: str, horizon_s: float, alpha: float, k: int, prior_weight: float,
-                 blocks: dict[str, slice], seed: int = 0, representation: str = "mean",
-                 max_references: int = 1500, covariance_type: str = "auto", consolidate: float = 1.0,
-                 classifier: str = "knn", pu_c: float = 0.1, unlabelled_weight: float = 0.5,
-                 pu_refit_s: float = 0.0, knn_refit_s: float = 0.0) -> None:
+                 blocks: dict[str, slice], seed: int = 0, representation: str = _DEFAULTS.representation,
+                 max_references: int = _DEFAULTS.max_references, covariance_type: str = _DEFAULTS.covariance_type,
+                 consolidate: float = _DEFAULTS.consolidate, classifier: str = _DEFAULTS.classifier,
+                 pu_c: float = _DEFAULTS.pu_c, unlabelled_weight: float = _DEFAULTS.unlabelled_weight,
+                 pu_refit_s: float = _DEFAULTS.pu_refit_s, knn_refit_s: float = _DEFAULTS.knn_refit_s) -> None:
         self.classifier_kind, self.pu_c, self.unlabelled_weight = classifier, pu_c, unlabelled_weight
         # refit at most every pu_refit_s / knn_refit_s of message time (deterministic: the clock is
         # the stream's)
