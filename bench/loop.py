@@ -20,7 +20,7 @@
      is simulator work competing for the same two cores, which a real camera does not take.
    - ``prerendered``: the drive's frames are rendered from the same deterministic truth at the
      same capture times before the clock starts and a camera thread delivers them at their
-     capture times (``SimulatedVehicle(camera_source="prerendered")``): the robot's own cost.
+     capture times (``SimulatedDrive(camera_source="prerendered")``): the robot's own cost.
 2. **Long drive** (``--long-s`` seconds of sim time, fed directly, as fast as it goes): the route
    driven again and again with both learners (5 s and 100 s memory); the process's resident
    memory is sampled every 10 s of sim time; reported: first, last, the slope of a line fitted to
@@ -121,7 +121,7 @@ def live(seconds: float, fps: float, camera_source: str = "live", presegment: bo
     from onboard.core.frames import FrameResult
     from onboard.core.pipeline import Pipeline
     from onboard.run.runtime import Runtime
-    from onboard.simulation.drive import SimulatedVehicle, build_scene
+    from onboard.simulation.drive import SimulatedDrive, build_scene
 
     cfg = Config().replace(sim={"env_length_m": 28.0, "camera_fps": fps}, camera={"fps": fps},
                            **(perception or {}))
@@ -129,7 +129,7 @@ def live(seconds: float, fps: float, camera_source: str = "live", presegment: bo
     pipe = Pipeline(cfg, scene.camera)
     sink = MessageSink(maxsize=200_000)
     outs: list = []
-    vehicle = SimulatedVehicle(scene, cfg, sink, max_duration_s=seconds, camera_source=camera_source)
+    vehicle = SimulatedDrive(scene, cfg, sink, max_duration_s=seconds, camera_source=camera_source)
     prerender_s = 0.0
     if camera_source == "prerendered":
         start = time.perf_counter()

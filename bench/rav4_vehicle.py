@@ -8,7 +8,7 @@ The candump log (``rav4-bus0.candump.log``) is replayed by python-can's log play
 of ``can0``; the IMU rows (``imu_accel_gyro.csv``, forward-right-down) are sent as ``$VNYMR`` lines
 on a pseudo-terminal in place of ``/dev/ttyUSB0``, each at its logged time. The configured drivers
 (``onboard.core.wiring.build_drivers``: the Toyota DBC with ``strict = false`` and the
-``[can.mapping]`` table, the VectorNav driver) decode them; the configured estimator
+``[wheels.mapping]`` table, the VectorNav driver) decode them; the configured estimator
 (``[estimator]``, track width from ``[vehicle]``) runs on what they delivered, in arrival order,
 and its speed is compared with the car's own speed signal (``vehicle_speed.csv``).
 
@@ -84,8 +84,8 @@ def play(config: Config, speed: float = 1.0, directory: Path = RAV4_DIR, timeout
     imu_rows = np.loadtxt(directory / "imu_accel_gyro.csv", delimiter=",", skiprows=1)
     channel = f"rav4-{uuid.uuid4().hex[:8]}"
     device = PtyDevice()
-    cfg = config.replace(can={"interface": "virtual", "channel": channel, "queue_size": 20_000,
-                              "stale_timeout_s": 30.0}, imu={"port": device.path})
+    cfg = config.replace(wheels={"interface": "virtual", "channel": channel, "queue_size": 20_000,
+                                 "stale_timeout_s": 30.0}, imu={"port": device.path})
     sink = MessageSink(maxsize=500_000)
     drivers = build_drivers(cfg, sink)
     try:

@@ -185,7 +185,7 @@ def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float, record: 
     from onboard.core.pipeline import Pipeline
     from onboard.recording.recorder import Recorder
     from onboard.run.runtime import Runtime
-    from onboard.simulation.drive import SimFaults, SimulatedVehicle, build_scene
+    from onboard.simulation.drive import SimFaults, SimulatedDrive, build_scene
 
     cfg = Config()
     scene = build_scene(cfg)
@@ -201,7 +201,7 @@ def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float, record: 
         try:
             while time.monotonic() < deadline:
                 outs = LapOutputs()
-                vehicle = SimulatedVehicle(scene, cfg, sink, faults=SimFaults.default_for(lap_s),
+                vehicle = SimulatedDrive(scene, cfg, sink, faults=SimFaults.default_for(lap_s),
                                            max_duration_s=lap_s, seed=len(laps))
                 runtime = Runtime(pipeline, sink, recorder=recorder, progress=None, collect=outs,
                                   heap_trim_s=trim_period(len(laps), heap_trim_s, abba))

@@ -146,7 +146,7 @@ class CanWheelsConfig:
     dbc: str | Path = field(default=ENCODER_DBC, metadata={"file": True, "doc": '"": drivers/dbc/encoder_ecu.dbc'})
     dbc_strict: bool = field(default=True, metadata={"key": "strict"})
     mapping: SignalMapping | None = field(default=None, metadata={
-        "doc": '"": the reference encoder ECU; a [can.mapping] table for a vehicle DBC'})
+        "doc": '"": the reference encoder ECU; a [wheels.mapping] table for a vehicle DBC'})
     encoder_message: str = field(default=ENCODER_MESSAGE, metadata={"doc": "the reference ECU's message in the DBC"})
     ticks_per_rev: float = field(default=2048.0, metadata={"range": (1.0, 1 << 24)})
     wheel_radius_m: float = field(default=0.165, metadata={"range": (0.01, 2.0), "unit": "m"})

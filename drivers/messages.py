@@ -48,7 +48,7 @@ class WheelTicks:
     counter: int  # the frame's rolling counter
     t_device: float | None = None
     modulus: int = 1 << 16
-    source: str = "encoders"
+    source: str = "wheels"
 
 
 @dataclass(frozen=True, slots=True)

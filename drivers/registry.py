@@ -10,7 +10,7 @@ driver's dependencies. Each driver class declares its configuration dataclass
 
 A configuration is either an instance of the driver's ``config_class`` or a table of its keys,
 as read from TOML/YAML and built by the one builder, :func:`drivers.settings_tables.build`
-(lists become tuples, nested tables nested config dataclasses, ``[can.mapping]`` a
+(lists become tuples, nested tables nested config dataclasses, ``[wheels.mapping]`` a
 ``SignalMapping``). Bad input raises one ``ValueError`` naming the device and the key
 (``bumper.debounce_count: 0 is outside [1, 1000]``). A new driver is added with :func:`register`.
 

@@ -16,7 +16,7 @@ from estimation.state import EventKind, TerrainEvent, VehicleState
 
 
 @dataclass(frozen=True)
-class BumperConfig:
+class BumperEventConfig:
     """Debounce of the bumper switch; bad values raise ``ValueError`` naming the field."""
 
     debounce_s: float = field(default=0.05, metadata={"range": (0.0, 5.0), "unit": "s",
@@ -37,8 +37,8 @@ class BumperDetector:
     ``state`` are the press's first reading, ``t_detected`` the confirmation.
     """
 
-    def __init__(self, config: BumperConfig | None = None) -> None:
-        self.config = config if config is not None else BumperConfig()
+    def __init__(self, config: BumperEventConfig | None = None) -> None:
+        self.config = config if config is not None else BumperEventConfig()
         self.reset()
 
     def reset(self) -> None:
@@ -86,7 +86,7 @@ class BumperDetector:
 class EventDetector:
     """Slip and bumper events from the message stream plus the estimator's states."""
 
-    def __init__(self, slip: SlipConfig | None = None, bumper: BumperConfig | None = None) -> None:
+    def __init__(self, slip: SlipConfig | None = None, bumper: BumperEventConfig | None = None) -> None:
         self.slip = SlipDetector(slip)
         self.bumper = BumperDetector(bumper)
         self.state: VehicleState | None = None

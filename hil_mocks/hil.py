@@ -168,8 +168,8 @@ class HilVehicle:
             out["bumper"] = {"port": self.ptys["bumper"].path}
         if self.ecu is not None:
             geo = self.vehicle.geometry
-            out["can"] = {"interface": self.options.can_interface, "channel": self.options.can_channel,
-                          "bus_kwargs": dict(self.can_kwargs)}
+            out["wheels"] = {"interface": self.options.can_interface, "channel": self.options.can_channel,
+                             "bus_kwargs": dict(self.can_kwargs)}
             rates["can_rate_hz"] = self.options.can_rate_hz
             out["vehicle"] = {"ticks_per_rev": geo.ticks_per_rev, "wheel_radius_m": geo.wheel_radius_m}
         if rates:

@@ -73,7 +73,7 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
     import torch
 
     from drivers.base import MessageSink
-    from onboard.simulation.drive import SimFaults, SimulatedVehicle, build_scene
+    from onboard.simulation.drive import SimFaults, SimulatedDrive, build_scene
     from onboard.core.wiring import required_devices
 
     torch.set_num_threads(1)
@@ -92,7 +92,7 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
         _log(f"model loaded from {model}")
     sink = MessageSink(maxsize=200_000)
     use_faults = cfg.sim.faults if faults is None else faults
-    vehicle = SimulatedVehicle(scene, cfg, sink, faults=SimFaults.default_for(drive_s) if use_faults else None,
+    vehicle = SimulatedDrive(scene, cfg, sink, faults=SimFaults.default_for(drive_s) if use_faults else None,
                                max_duration_s=drive_s, seed=cfg.sim.seed)
     names = ["imu", "bumper", "wheels", *(["gnss"] if cfg.sim.gnss and cfg.gnss is not None else []), "camera"]
     devices = LiveDevices(

@@ -6,7 +6,7 @@ import pytest
 
 from drivers.messages import BumperState, ImuSample, WheelSpeeds
 from estimation.estimator import EstimatorConfig, SpeedPoseEstimator
-from estimation.events import BumperConfig, BumperDetector, EventDetector
+from estimation.events import BumperEventConfig, BumperDetector, EventDetector
 from estimation.slip import SlipConfig
 from estimation.state import EventKind, VehicleState
 
@@ -30,7 +30,7 @@ def press_sequence(det: BumperDetector, pressed_of_t, duration: float, dt: float
 
 
 def test_a_press_gives_one_event_with_the_pose_at_the_press() -> None:
-    det = BumperDetector(BumperConfig(debounce_s=0.05))
+    det = BumperDetector(BumperEventConfig(debounce_s=0.05))
     events = press_sequence(det, lambda t: 2.0 - 1e-9 <= t < 3.0, 4.0)
     assert len(events) == 1
     ev = events[0]
@@ -42,7 +42,7 @@ def test_a_press_gives_one_event_with_the_pose_at_the_press() -> None:
 
 
 def test_a_bounce_shorter_than_the_debounce_gives_nothing() -> None:
-    det = BumperDetector(BumperConfig(debounce_s=0.05))
+    det = BumperDetector(BumperEventConfig(debounce_s=0.05))
     assert press_sequence(det, lambda t: 1.0 - 1e-9 <= t < 1.03, 2.0) == []
 
 
@@ -54,19 +54,19 @@ def test_chatter_after_a_press_is_the_same_contact_and_a_later_press_fires_again
             return int(round(t * 100)) % 6 >= 3
         return 3.0 - 1e-9 <= t < 3.2
 
-    det = BumperDetector(BumperConfig(debounce_s=0.02, release_s=0.1))
+    det = BumperDetector(BumperEventConfig(debounce_s=0.02, release_s=0.1))
     assert [round(e.t, 6) for e in press_sequence(det, pressed, 4.0)] == [1.0, 3.0]
     # each chatter closure outlasts the debounce: only release_s keeps it one contact
-    no_release = BumperDetector(BumperConfig(debounce_s=0.02, release_s=0.0))
+    no_release = BumperDetector(BumperEventConfig(debounce_s=0.02, release_s=0.0))
     assert len(press_sequence(no_release, pressed, 4.0)) > 2
 
 
 def test_zero_debounce_fires_on_the_first_pressed_reading_and_tick_confirms_later() -> None:
-    det = BumperDetector(BumperConfig(debounce_s=0.0))
+    det = BumperDetector(BumperEventConfig(debounce_s=0.0))
     ev = det.update(BumperState(t_host=5.0, mask=0b10, seq=1), state_at(5.0))
     assert ev is not None and ev.t == 5.0 and ev.t_detected == 5.0
 
-    det = BumperDetector(BumperConfig(debounce_s=0.05))
+    det = BumperDetector(BumperEventConfig(debounce_s=0.05))
     assert det.update(BumperState(t_host=5.0, mask=1, seq=1), state_at(5.0)) is None
     assert det.tick(5.02) is None
     ev = det.tick(5.06)  # no new bumper message (it sends on change), but time passed
@@ -75,14 +75,14 @@ def test_zero_debounce_fires_on_the_first_pressed_reading_and_tick_confirms_late
 
 
 def test_a_press_before_any_pose_gives_no_event() -> None:
-    det = BumperDetector(BumperConfig(debounce_s=0.0))
+    det = BumperDetector(BumperEventConfig(debounce_s=0.0))
     assert det.update(BumperState(t_host=1.0, mask=1, seq=1), None) is None
 
 
 @pytest.mark.parametrize("field", ["debounce_s", "release_s"])
 def test_bad_bumper_config_raises_value_error_naming_the_field(field: str) -> None:
     with pytest.raises(ValueError, match=field):
-        BumperConfig(**{field: -0.1})
+        BumperEventConfig(**{field: -0.1})
 
 
 def test_event_detector_with_the_estimator_bumper_and_slip_on_a_drive() -> None:
@@ -90,7 +90,7 @@ def test_event_detector_with_the_estimator_bumper_and_slip_on_a_drive() -> None:
     v, dt = 5.0, 0.01
     rng = np.random.default_rng(0)
     est = SpeedPoseEstimator(EstimatorConfig(track_width=0.5))
-    det = EventDetector(slip=SlipConfig(threshold=0.2), bumper=BumperConfig(debounce_s=0.05))
+    det = EventDetector(slip=SlipConfig(threshold=0.2), bumper=BumperEventConfig(debounce_s=0.05))
     msgs: list = []
     for k in range(1000):
         t = k * dt

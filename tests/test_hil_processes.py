@@ -56,7 +56,7 @@ def test_emulators_in_other_processes_decode_and_their_faults_are_counted():
         "--devices", "wheels", "--can-rate", "50",
         "--fault", "wheels:bad_checksum:2:0:1:5", "--fault", "wheels:reset:3", "--fault", "wheels:counter_jump:4:0:1:3")
     sink = MessageSink(maxsize=100_000)
-    can_cfg = dict(can_ends["can"], **{k: float(v) for k, v in can_ends["vehicle"].items()})
+    can_cfg = dict(can_ends["wheels"], **{k: float(v) for k, v in can_ends["vehicle"].items()})
     drivers = {
         "imu": make_driver("vectornav", {"port": serial_ends["imu"]["port"]}, sink),
         "gnss": make_driver("nmea", {"port": serial_ends["gnss"]["port"]}, sink),
@@ -109,14 +109,14 @@ def test_print_config_writes_a_fragment_onboard_can_read(tmp_path):
     finally:
         finish(proc)
     assert cfg["imu"]["port"] == ends["imu"]["port"] and cfg["imu"]["protocol"] == "vectornav"
-    assert cfg["can"]["interface"] == "udp_multicast" and cfg["can"]["bus_kwargs"]["port"] == ends["can"]["bus_kwargs"]["port"]
+    assert cfg["wheels"]["interface"] == "udp_multicast" and cfg["wheels"]["bus_kwargs"]["port"] == ends["wheels"]["bus_kwargs"]["port"]
     assert "gnss" not in cfg
     assert json.loads(config_fragment(ends, "json")) == ends
     from onboard.config.vehicle import load_config
 
     loaded = load_config(frag)  # the fragment is a configuration onboard loads as it is
-    assert loaded.imu.port == ends["imu"]["port"] and loaded.can.interface == "udp_multicast"
-    assert loaded.sim.imu_rate_hz == ends["sim"]["imu_rate_hz"] and loaded.can.bus_kwargs == ends["can"]["bus_kwargs"]
+    assert loaded.imu.port == ends["imu"]["port"] and loaded.wheels.interface == "udp_multicast"
+    assert loaded.sim.imu_rate_hz == ends["sim"]["imu_rate_hz"] and loaded.wheels.bus_kwargs == ends["wheels"]["bus_kwargs"]
 
 
 def test_duration_ends_the_process_cleanly():

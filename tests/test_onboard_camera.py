@@ -13,7 +13,7 @@ from drivers.base import MessageSink
 from drivers.messages import CameraFrame, ImuSample, WheelSpeeds
 from onboard.config.vehicle import Config
 from onboard.core.frames import FrameTruth
-from onboard.simulation.drive import CaptureSchedule, LiveCamera, PrerenderedCamera, SimulatedVehicle, build_scene, start_vehicle
+from onboard.simulation.drive import CaptureSchedule, LiveCamera, PrerenderedCamera, SimulatedDrive, build_scene, start_vehicle
 
 FPS = 10.0
 DT = 0.01
@@ -98,7 +98,7 @@ def test_prerendered_memory_is_bounded_and_sources_are_checked(scene, config):
     with pytest.raises(ValueError, match="duration_s"):
         PrerenderedCamera(scene, 30.0, float("inf"))
     with pytest.raises(ValueError, match="camera_source"):
-        SimulatedVehicle(scene, config, MessageSink(), camera_source="webcam")
+        SimulatedDrive(scene, config, MessageSink(), camera_source="webcam")
 
 
 def test_simulated_vehicle_with_the_prerendered_camera(scene, config):
@@ -106,7 +106,7 @@ def test_simulated_vehicle_with_the_prerendered_camera(scene, config):
     drive_s = 2.0
     got: list[tuple[float, object]] = []
     sink = MessageSink(callback=lambda m: got.append((time.monotonic(), m)))
-    vehicle = SimulatedVehicle(scene, config, sink, max_duration_s=drive_s, camera_source="prerendered")
+    vehicle = SimulatedDrive(scene, config, sink, max_duration_s=drive_s, camera_source="prerendered")
     pre = vehicle.prerender()
     assert vehicle.prerender() is pre and len(pre) == 20  # rendered once, before the start
     with vehicle:

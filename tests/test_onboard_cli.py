@@ -39,7 +39,7 @@ port = "{imu.path}"
 port = "{bumper.path}"
 [gnss]
 port = "{gnss.path}"
-[can]
+[wheels]
 interface = "virtual"
 channel = "{channel}"
 [output]

@@ -80,8 +80,8 @@ OTHER_VALUES = {
     "camera.source": '"1"', "imu.port": '"/dev/ttyS1"', "imu.frame": '"sensor"',
     "imu.limits.temp_c": "[-40.0, 85.0]", "imu.limits.pressure_kpa": "[10.0, 150.0]",
     "gnss.port": '"/dev/ttyS2"', "gnss.epoch_sentences": '["RMC"]', "bumper.port": '"/dev/ttyS3"',
-    "can.channel": '"vcan0"', "can.interface": '"virtual"', "can.bus_kwargs": "{bitrate = 500000}",
-    "can.dbc": '"DBC"', "can.encoder_message": '"ENCODERS_B"',
+    "wheels.channel": '"vcan0"', "wheels.interface": '"virtual"', "wheels.bus_kwargs": "{bitrate = 500000}",
+    "wheels.dbc": '"DBC"', "wheels.encoder_message": '"ENCODERS_B"',
     "estimator.world_frame": '"enu"', "estimator.initial_speed": "1.5",
     "estimator.imu_to_base": "[[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]",
     "slip.per": '"side"', "footprint.event_width_m": "0.8", "features.hsv_bins": "[6, 3, 4]",
@@ -103,14 +103,14 @@ def test_every_other_key_of_the_example_reaches_the_configuration(tmp_path):
     base = to_dict(Config())
     for key, value in OTHER_VALUES.items():
         *sections, name = key.split(".")
-        extra = {"can.encoder_message": '\ndbc = "dbc_b.dbc"',
+        extra = {"wheels.encoder_message": '\ndbc = "dbc_b.dbc"',
                  "bumper.enabled": '\n[perception]\nrequire_fresh = ["imu", "wheels"]'}.get(key, "")
         cfg = _load_with(tmp_path, f"[{'.'.join(sections)}]\n{name} = {value}{extra}\n")
         assert to_dict(cfg) != base, key
     written = {k for k in _leaf_keys(tomllib.loads(EXAMPLE.read_text()))
                if not isinstance(_get(tomllib.loads(EXAMPLE.read_text()), k), (int, float))}
     assert written - set(OTHER_VALUES) == {"calibration.camera_info", "calibration.extrinsics",
-                                           "calibration.imu_bias", "calibration.wheel_radius", "can.mapping"}
+                                           "calibration.imu_bias", "calibration.wheel_radius", "wheels.mapping"}
 
 
 def _get(table: dict, key: str):
@@ -132,19 +132,19 @@ def _load_with(tmp_path: Path, text: str, name: str = "v.toml") -> Config:
 
 def test_rav4_example_configures_the_toyota_dbc(tmp_path):
     cfg = load_config(rav4_example(tmp_path))
-    assert cfg.can.mapping == SignalMapping("WHEEL_SPEEDS", ("WHEEL_SPEED_FL", "WHEEL_SPEED_FR",
+    assert cfg.wheels.mapping == SignalMapping("WHEEL_SPEEDS", ("WHEEL_SPEED_FL", "WHEEL_SPEED_FR",
                                                              "WHEEL_SPEED_RL", "WHEEL_SPEED_RR"), "km/h", 1.0)
-    assert cfg.can.dbc_strict is False and cfg.can.dbc == SHARED_DATA / "dbc" / "_toyota_2017.dbc"
-    assert (cfg.can.stale_timeout_s, cfg.can.queue_size) == (0.5, 4096)
+    assert cfg.wheels.dbc_strict is False and cfg.wheels.dbc == SHARED_DATA / "dbc" / "_toyota_2017.dbc"
+    assert (cfg.wheels.stale_timeout_s, cfg.wheels.queue_size) == (0.5, 4096)
     assert cfg.gnss is None and cfg.bumper is None
     assert cfg.perception.require_fresh == ("imu", "wheels")
     # the body reaches every part that needs it
     assert cfg.estimator.track_width == cfg.slip.track_width == 1.6
     assert (cfg.footprint.length_m, cfg.footprint.width_m, cfg.footprint.rear_overhang_m) == (4.6, 1.86, 1.0)
-    assert cfg.can.wheel_radius_m == 0.36 and cfg.vehicle.wheelbase_m == 2.69
+    assert cfg.wheels.wheel_radius_m == 0.36 and cfg.vehicle.wheelbase_m == 2.69
     assert (cfg.estimator.accel_noise, cfg.estimator.accel_bias_walk) == (0.3, 0.05)
     assert (cfg.camera.fps, cfg.imu.stale_timeout_s, cfg.imu.frame) == (20.0, 0.3, "base")
-    written = {re.sub(r"^can.mapping.signals.*", "can.mapping.signals", k)
+    written = {re.sub(r"^wheels.mapping.signals.*", "wheels.mapping.signals", k)
                for k in _leaf_keys(tomllib.loads(RAV4.read_text()))}
     assert written <= _leaf_keys(to_dict(cfg))
 
@@ -155,22 +155,22 @@ def test_the_rav4_dbc_strict_is_one_line_naming_the_fix(tmp_path):
     with pytest.raises(ConfigError) as err:
         load_config(path)
     msg = str(err.value)
-    assert "\n" not in msg and "can.dbc" in msg and "overlapping" in msg and "can.strict = false" in msg
+    assert "\n" not in msg and "wheels.dbc" in msg and "overlapping" in msg and "wheels.strict = false" in msg
 
 
 def test_a_vehicle_dbc_without_mapping_or_with_a_wrong_signal_is_refused(tmp_path):
     dbc = SHARED_DATA / "dbc" / "_toyota_2017.dbc"
-    with pytest.raises(ConfigError, match=r"can.encoder_message.*\[can.mapping\]"):
-        _load_with(tmp_path, f'[can]\ndbc = "{dbc}"\nstrict = false\n')
-    bad = (f'[can]\ndbc = "{dbc}"\nstrict = false\n[can.mapping]\nmessage = "WHEEL_SPEEDS"\n'
+    with pytest.raises(ConfigError, match=r"wheels.encoder_message.*\[wheels.mapping\]"):
+        _load_with(tmp_path, f'[wheels]\ndbc = "{dbc}"\nstrict = false\n')
+    bad = (f'[wheels]\ndbc = "{dbc}"\nstrict = false\n[wheels.mapping]\nmessage = "WHEEL_SPEEDS"\n'
            'signals = ["WHEEL_SPEED_FL", "WHEEL_SPEED_FR", "WHEEL_SPEED_RL", "NOPE"]\n')
-    with pytest.raises(ConfigError, match=r"can.mapping.*NOPE"):
+    with pytest.raises(ConfigError, match=r"wheels.mapping.*NOPE"):
         _load_with(tmp_path, bad)
-    with pytest.raises(ConfigError, match=r"can.mapping.signals: needs exactly the keys fl, fr, rl, rr"):
-        _load_with(tmp_path, f'[can]\ndbc = "{dbc}"\nstrict = false\n[can.mapping]\nmessage = 170\n'
-                             '[can.mapping.signals]\nfl = "A"\n')
-    with pytest.raises(ConfigError, match=r"can.mapping.message: required"):
-        _load_with(tmp_path, f'[can]\ndbc = "{dbc}"\nstrict = false\n[can.mapping]\nunit = "km/h"\n')
+    with pytest.raises(ConfigError, match=r"wheels.mapping.signals: needs exactly the keys fl, fr, rl, rr"):
+        _load_with(tmp_path, f'[wheels]\ndbc = "{dbc}"\nstrict = false\n[wheels.mapping]\nmessage = 170\n'
+                             '[wheels.mapping.signals]\nfl = "A"\n')
+    with pytest.raises(ConfigError, match=r"wheels.mapping.message: required"):
+        _load_with(tmp_path, f'[wheels]\ndbc = "{dbc}"\nstrict = false\n[wheels.mapping]\nunit = "km/h"\n')
 
 
 def test_imu_protocol_selects_the_driver_config(tmp_path):
@@ -197,7 +197,7 @@ def test_one_declaration_no_default_disagrees():
     fp = FootprintConfig()
     assert (fp.length_m, fp.width_m, fp.rear_overhang_m) == (body.length_m, body.width_m, body.rear_overhang_m)
     assert EstimatorConfig().track_width == body.track_m
-    assert cfg.can.wheel_radius_m == body.wheel_radius_m and cfg.can.ticks_per_rev == body.ticks_per_rev
+    assert cfg.wheels.wheel_radius_m == body.wheel_radius_m and cfg.wheels.ticks_per_rev == body.ticks_per_rev
     # sections are the rooms' own presets, not copies of their fields
     assert cfg.estimator == EstimatorConfig.small_robot(track_width=body.track_m)
     assert cfg.features == FeatureConfig.realtime()
@@ -234,7 +234,7 @@ def test_derived_keys_are_refused_where_they_would_be_declared_twice(tmp_path):
         _load_with(tmp_path, "[estimator]\ntrack_width = 1.2\n")
     cfg = _load_with(tmp_path, "[vehicle]\nlength_m = 1.2\ntrack_m = 0.7\nticks_per_rev = 2048\n")
     assert cfg.footprint.length_m == 1.2 and cfg.estimator.track_width == cfg.slip.track_width == 0.7
-    assert cfg.can.ticks_per_rev == 2048.0
+    assert cfg.wheels.ticks_per_rev == 2048.0
 
 
 def test_overrides_int_for_float_and_yaml(tmp_path):
@@ -259,14 +259,14 @@ def test_overrides_int_for_float_and_yaml(tmp_path):
     ("[footprint]\nhorizon_margin_deg = 95.0\n", "footprint.horizon_margin_deg"),
     ("[perception]\nposition_bins = -2\n", "perception.position_bins"),
     ("[perception]\nsmoothing = 1.0\n", "perception.smoothing"),
-    ("[can]\ninterface = 'nope'\n", "can.interface: must be one of"),
+    ("[wheels]\ninterface = 'nope'\n", "wheels.interface: must be one of"),
     ("[grid]\nx_max_m = -1.0\n", "grid: x_max_m"),
     ("[output]\nrecord = 1\n", "output.record: must be true or false"),
     ("[features]\nlbp_mapping = 'x'\n", "features.lbp_mapping: must be one of"),
     ("[slip]\nper = 'axle'\n", "slip.per: must be one of"),
     ("[estimator]\nimu_to_base = [[1, 0], [0, 1]]\n", "estimator.imu_to_base[0]: must list 3 values"),
     ("[estimator]\nimu_to_base = [[0, 1, 0], [1, 0, 0], [0, 0, 1]]\n", "estimator: EstimatorConfig.imu_to_base"),
-    ("[wheels]\nx = 1\n", "unknown section [wheels]"),
+    ("[lidar]\nx = 1\n", "unknown section [lidar]"),
     ("camera = 5\n", "camera: must be a table"),
 ])
 def test_bad_values_name_the_file_and_the_key(tmp_path, text, field):

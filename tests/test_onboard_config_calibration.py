@@ -82,8 +82,8 @@ def test_a_wheel_radius_file_from_the_cli_sets_the_decoders_radius(tmp_path, cap
     assert calibrate(["wheel-radius", "--ticks", str(tmp_path / "ticks.csv"), "--distance", "25.0",
                       "--ticks-per-rev", "1024", "--output", str(tmp_path / "wheel.yaml")]) == 0
     cfg = config_file(tmp_path, '[calibration]\nwheel_radius = "wheel.yaml"\n')
-    assert cfg.can.wheel_radius_m == pytest.approx(radii.mean(), abs=2e-4)
-    assert Config().can.wheel_radius_m == Config().vehicle.wheel_radius_m == 0.15
+    assert cfg.wheels.wheel_radius_m == pytest.approx(radii.mean(), abs=2e-4)
+    assert Config().wheels.wheel_radius_m == Config().vehicle.wheel_radius_m == 0.15
     with pytest.raises(ConfigError, match=r"calibration.wheel_radius: .*ticks_per_rev = 1024 but vehicle.ticks_per_rev = 2048"):
         config_file(tmp_path, '[vehicle]\nticks_per_rev = 2048\n[calibration]\nwheel_radius = "wheel.yaml"\n')
 

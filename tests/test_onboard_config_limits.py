@@ -38,7 +38,7 @@ def test_every_numeric_key_has_a_physical_range():
     classes = [(name, type(getattr(Config(), name)), DERIVED.get(name, {})) for name in SECTIONS
                if getattr(Config(), name) is not None]
     classes += [(f"imu[{k}]", cls, {}) for k, cls in IMU_PROTOCOLS.items()]
-    classes += [("imu.limits", ImuLimits, {}), ("can.mapping", SignalMapping, {})]
+    classes += [("imu.limits", ImuLimits, {}), ("wheels.mapping", SignalMapping, {})]
     missing, seen = [], 0
     for prefix, cls, derived in classes:
         for key, f in _numeric_fields(cls, prefix, derived):
@@ -68,7 +68,7 @@ def write(tmp_path: Path, text: str | bytes, name: str = "v.toml") -> Path:
      "perception.require_fresh[1]: must be one of 'imu', 'wheels', 'bumper', 'gnss', 'camera', got 'lidar'"),
     ("[perception]\nrequire_fresh = ['imu', 'gnss']\n[gnss]\nenabled = false\n",
      "perception.require_fresh: 'gnss' is listed but [gnss] enabled = false"),
-    ("[can]\nqueue_size = 0\n", "can.queue_size: 0 is outside [1, 1000000]"),
+    ("[wheels]\nqueue_size = 0\n", "wheels.queue_size: 0 is outside [1, 1000000]"),
     ("[imu]\nbaudrate = 0\n", "imu.baudrate: 0 is outside [300, 4000000] (baud)"),
 ])
 def test_impossible_values_are_refused_before_allocating(tmp_path, text, message):

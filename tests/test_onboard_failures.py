@@ -55,7 +55,7 @@ port = "{imu_dev.path if imu != 'missing' else tmp_path / 'no-such-tty'}"
 port = "{bumper.path}"
 [gnss]
 enabled = false
-[can]
+[wheels]
 interface = "{can}"
 channel = "{ {'virtual': channel, 'socketcan': 'can0'}.get(can, '239.74.163.2') }"
 [output]

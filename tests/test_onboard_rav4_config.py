@@ -1,5 +1,5 @@
 """The real RAV4 drive through the vehicle path: ``onboard/rav4.example.toml`` builds the drivers
-(the Toyota DBC with ``strict = false`` and ``[can.mapping]``, the VectorNav IMU), the candump log
+(the Toyota DBC with ``strict = false`` and ``[wheels.mapping]``, the VectorNav IMU), the candump log
 plays on a python-can bus (``can.LogReader`` + ``can.MessageSync``) and the IMU CSV through a
 VN-100 serial emulator: the wheel speeds decoded equal ``wheel_speeds.csv``, the IMU samples equal
 the CSV in forward-left-up axes, and the configured estimator follows the car's speed."""
@@ -21,7 +21,7 @@ def drive(shared_data):
 
 def test_the_rav4_configuration_builds_the_mapped_decoder_and_the_vectornav(drive):
     config, run = drive
-    assert isinstance(config.imu, VectorNavConfig) and config.can.mapping is not None
+    assert isinstance(config.imu, VectorNavConfig) and config.wheels.mapping is not None
     assert set(run["drivers"]) == {"imu", "wheels"}  # gnss and bumper disabled in the file
 
 

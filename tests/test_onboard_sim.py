@@ -11,7 +11,7 @@ from onboard.config.vehicle import Config
 from onboard.core.frames import FrameResult
 from onboard.core.pipeline import Pipeline
 from onboard.run.runtime import Runtime
-from onboard.simulation.drive import SimFaults, SimulatedVehicle, build_scene
+from onboard.simulation.drive import SimFaults, SimulatedDrive, build_scene
 
 DRIVE_S = 24.0
 STALL = (8.0, 2.0)
@@ -27,7 +27,7 @@ def drive(shared_data):
     sink = MessageSink(maxsize=100_000)
     outs: list = []
     faults = SimFaults(imu_stall=STALL, bumper_unplug=UNPLUG, can_garbage=GARBAGE, can_garbage_frames=30)
-    vehicle = SimulatedVehicle(scene, cfg, sink, faults=faults, max_duration_s=DRIVE_S)
+    vehicle = SimulatedDrive(scene, cfg, sink, faults=faults, max_duration_s=DRIVE_S)
     runtime = Runtime(pipe, sink, progress=None, collect=outs)
     with vehicle:
         vehicle_start = vehicle._t0

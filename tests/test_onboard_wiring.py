@@ -18,7 +18,7 @@ from onboard.core.wiring import build_drivers, camera_model, device_targets, req
 
 def test_drivers_follow_the_configuration(tmp_path):
     cfg = Config().replace(imu={"port": "/dev/inbc-imu", "baudrate": 230400}, bumper={"port": "/dev/inbc-bumper"},
-                           gnss={"enabled": False}, can={"interface": "virtual", "channel": "wiring-test"},
+                           gnss={"enabled": False}, wheels={"interface": "virtual", "channel": "wiring-test"},
                            camera={"source": str(tmp_path)})
     cv2.imwrite(str(tmp_path / "0.png"), np.zeros((480, 640, 3), np.uint8))
     sink = MessageSink()
@@ -57,7 +57,7 @@ port = "{tmp_path / 'no-imu'}"
 port = "{tmp_path / 'no-bumper'}"
 [gnss]
 enabled = false
-[can]
+[wheels]
 interface = "virtual"
 channel = "wiring-{os.getpid()}"
 [output]

@@ -75,3 +75,44 @@ def test_a_drifted_comment_is_found_and_rewritten(tmp_path: Path, capsys):
     assert example.main(["--check", str(path)]) == 0
     with pytest.raises(ValueError, match=r"^grid.cell_m: no field declares this key$"):
         example.render("[grid]\ncell_m = 0.1\n")
+
+
+def test_the_earlier_name_of_the_wheels_table_still_loads_and_says_so(tmp_path: Path):
+    from onboard.config.legacy import LegacyNameWarning
+
+    old, new = tmp_path / "old.toml", tmp_path / "new.toml"
+    old.write_text("[can]\ninterface = 'virtual'\nchannel = 'x'\nqueue_size = 7\n")
+    new.write_text("[wheels]\ninterface = 'virtual'\nchannel = 'x'\nqueue_size = 7\n")
+    with pytest.warns(LegacyNameWarning, match=r"^\[can\] is now called \[wheels\]; read as \[wheels\]"):
+        cfg = load_config(old)
+    assert cfg == load_config(new) and cfg.wheels.queue_size == 7
+    both = tmp_path / "both.toml"
+    both.write_text("[can]\nqueue_size = 7\n[wheels]\nqueue_size = 8\n")
+    with pytest.raises(ConfigError, match=r"both.toml: \[can\] and \[wheels\]: \[can\] is the earlier name"):
+        load_config(both)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[can]\nqueue_size = 0\n")
+    with pytest.warns(LegacyNameWarning), pytest.raises(ConfigError, match=r"wheels.queue_size: 0 is outside \[1, 1000000\]"):
+        load_config(bad)
+
+
+def test_a_recording_made_with_the_earlier_name_replays_without_a_warning(recwarn):
+    from onboard.config.vehicle import config_from_dict, to_dict
+
+    data = to_dict(Config())
+    data["can"] = data.pop("wheels")
+    assert config_from_dict(data, legacy=True) == Config()
+    assert not [w for w in recwarn if "is now called" in str(w.message)]
+
+
+def test_one_name_per_thing():
+    import estimation.events
+    import hil_mocks.vehicle
+    import onboard.simulation.drive
+    from drivers.messages import WheelSpeeds, WheelTicks
+
+    assert WheelTicks.__dataclass_fields__["source"].default == WheelSpeeds.__dataclass_fields__["source"].default == "wheels"
+    assert "wheels" in Config.__dataclass_fields__ and "can" not in Config.__dataclass_fields__
+    assert not hasattr(estimation.events, "BumperConfig") and hasattr(estimation.events, "BumperEventConfig")
+    assert hasattr(onboard.simulation.drive, "SimulatedDrive") and not hasattr(onboard.simulation.drive, "SimulatedVehicle")
+    assert hasattr(hil_mocks.vehicle, "VehicleSimulator")

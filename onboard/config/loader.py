@@ -29,7 +29,7 @@ from drivers.settings_tables import dump, key_of
 
 __all__ = ["ConfigError", "MAX_DEPTH", "MAX_FILE_BYTES", "build", "dump", "fmt", "key_of", "read_tables"]
 
-MAX_DEPTH = 6  # tables within tables: [can.mapping.signals] is 3 deep
+MAX_DEPTH = 6  # tables within tables: [wheels.mapping.signals] is 3 deep
 MAX_FILE_BYTES = 1 << 20
 
 

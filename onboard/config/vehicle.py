@@ -10,12 +10,12 @@ table              dataclass (the one declaration of its options)          set f
                    ``drivers.witmotion.WitMotionConfig``
 ``[gnss]``         ``drivers.gnss.GnssConfig`` (``enabled = false``: none)
 ``[bumper]``       ``drivers.bumper.BumperConfig`` (``enabled = false``: none)
-``[can]``          ``drivers.can_wheels.CanWheelsConfig``,                 ``ticks_per_rev``,
-                   ``[can.mapping]`` ``SignalMapping``                     ``wheel_radius_m``
+``[wheels]``       ``drivers.can_wheels.CanWheelsConfig``,                 ``ticks_per_rev``,
+                   ``[wheels.mapping]`` ``SignalMapping``                  ``wheel_radius_m``
 ``[estimator]``    ``estimation.estimator.EstimatorConfig``                ``track_width``; the IMU
                                                                            calibration
 ``[slip]``         ``estimation.slip.SlipConfig``                          ``track_width``
-``[bumper_events]`` ``estimation.events.BumperConfig``
+``[bumper_events]`` ``estimation.events.BumperEventConfig``
 ``[footprint]``    ``perception.footprint.FootprintConfig``                the body, frame limits
 ``[features]``     ``perception.features.FeatureConfig``
 ``[perception]``   :class:`PerceptionSection` (superpixels, labelling)
@@ -44,7 +44,7 @@ from drivers.settings import check_settings
 from drivers.vectornav import VectorNavConfig
 from drivers.witmotion import WitMotionConfig
 from estimation.estimator import EstimatorConfig
-from estimation.events import BumperConfig as BumperEventConfig
+from estimation.events import BumperEventConfig
 from estimation.slip import SlipConfig
 from estimation.vehicle import VehicleGeometry
 from onboard.config import legacy as config_legacy
@@ -264,7 +264,7 @@ def _label_frames(footprint_horizon_s: float, label_fps: float, camera_fps: floa
 
 #: derived fields: (section, field) -> the keys that set it (named in the error for a stray key)
 DERIVED: dict[str, dict[str, str]] = {
-    "can": {"ticks_per_rev": "vehicle.ticks_per_rev", "wheel_radius_m": "vehicle.wheel_radius_m (or calibration.wheel_radius)"},
+    "wheels": {"ticks_per_rev": "vehicle.ticks_per_rev", "wheel_radius_m": "vehicle.wheel_radius_m (or calibration.wheel_radius)"},
     "bumper": {"emit_every_message": "the pipeline (it reads every message)"},
     "estimator": {"track_width": "vehicle.track_m"},
     "slip": {"track_width": "vehicle.track_m"},
@@ -278,7 +278,7 @@ def _derive(v: VehicleGeometry, wheel_radius_m: float) -> dict[str, dict[str, An
     """The values of :data:`DERIVED` (the labeller's frame limits are set after its table is read:
     they depend on its ``horizon_s``, so placeholders here)."""
     return {
-        "can": {"ticks_per_rev": float(v.ticks_per_rev), "wheel_radius_m": wheel_radius_m},
+        "wheels": {"ticks_per_rev": float(v.ticks_per_rev), "wheel_radius_m": wheel_radius_m},
         "bumper": {"emit_every_message": True},
         "estimator": {"track_width": v.track_m},
         "slip": {"track_width": v.track_m},
@@ -305,7 +305,7 @@ class Config:
                                     metadata={"switch": "enabled"})
     bumper: BumperConfig | None = field(default_factory=lambda: BumperConfig(port="/dev/ttyACM0", emit_every_message=True),
                                         metadata={"switch": "enabled"})
-    can: CanWheelsConfig = field(default_factory=lambda: CanWheelsConfig(
+    wheels: CanWheelsConfig = field(default_factory=lambda: CanWheelsConfig(
         ticks_per_rev=float(VehicleGeometry().ticks_per_rev), wheel_radius_m=VehicleGeometry().wheel_radius_m))
     estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig.small_robot(
         track_width=VehicleGeometry().track_m))
@@ -398,6 +398,7 @@ def config_from_dict(data: Mapping[str, Any], *, base_dir: str | Path | None = N
     otherwise such a key is refused with the key it moved to."""
     if not isinstance(data, Mapping):
         raise ConfigError(f"configuration must be a table, got {type(data).__name__}")
+    data = config_legacy.rename_tables(data, warn=not legacy)
     if legacy:
         data = config_legacy.upgrade(data)
     for table, section in data.items():
@@ -424,7 +425,7 @@ def config_from_dict(data: Mapping[str, Any], *, base_dir: str | Path | None = N
         table = _section_dump("estimator", sections["estimator"])
         sections["estimator"] = _apply_imu_calibration(sections["estimator"], sections["calibration"].imu_bias)
     _check_devices(sections)
-    _check_can(sections["can"])
+    _check_can(sections["wheels"])
     return Config(**sections, estimator_table=table)
 
 
@@ -495,14 +496,14 @@ def _dbc_problem(path: str, strict: bool, mtime: float, mapping: Any, encoder_me
     try:
         db = load_dbc(path, strict=strict)
     except Exception as exc:  # cantools raises many kinds (ParseError, overlapping signals, ...)
-        hint = "; production DBCs often overlap signals: set can.strict = false" if strict else ""
-        return f"can.dbc: {path}: {_one_line(exc)}{hint}"
+        hint = "; production DBCs often overlap signals: set wheels.strict = false" if strict else ""
+        return f"wheels.dbc: {path}: {_one_line(exc)}{hint}"
     cfg = CanWheelsConfig(dbc=path, dbc_strict=strict, mapping=mapping, encoder_message=encoder_message)
     try:
         (MappedSpeedDecoder if mapping is not None else EncoderFrameDecoder)(cfg, CanDriverStats(), db)
     except ValueError as exc:
-        where = "can.mapping" if mapping is not None else "can.encoder_message"
-        fix = "" if mapping is not None else "; for a vehicle DBC add a [can.mapping] table"
+        where = "wheels.mapping" if mapping is not None else "wheels.encoder_message"
+        fix = "" if mapping is not None else "; for a vehicle DBC add a [wheels.mapping] table"
         return f"{where}: {_one_line(exc)}{fix}"
     return None
 

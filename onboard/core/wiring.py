@@ -2,7 +2,7 @@
 
 The real vehicle (``python -m onboard run``) and the simulated one (``python -m onboard sim``)
 are wired by the same functions: :func:`build_drivers` turns the ``[imu]``, ``[bumper]``,
-``[gnss]``, ``[can]`` and ``[camera]`` sections (the drivers' own configuration dataclasses)
+``[gnss]``, ``[wheels]`` and ``[camera]`` sections (the drivers' own configuration dataclasses)
 into drivers through the drivers' registry (``drivers.registry.make_driver``), all delivering
 into one sink; :func:`camera_model` / :func:`vehicle_camera` read the calibration and
 :func:`build_pipeline` makes the pipeline (optionally resumed from a model file). The simulated
@@ -70,7 +70,8 @@ def device_targets(config: Config, *, camera: bool = True) -> dict[str, DeviceTa
     out = {"imu": DeviceTarget("imu", "serial", c.imu.port, "imu.port")}
     if c.bumper is not None:
         out["bumper"] = DeviceTarget("bumper", "serial", c.bumper.port, "bumper.port")
-    out["wheels"] = DeviceTarget("wheels", "can", f"{c.can.interface}:{c.can.channel}", "can.interface/can.channel")
+    out["wheels"] = DeviceTarget("wheels", "can", f"{c.wheels.interface}:{c.wheels.channel}",
+                                 "wheels.interface/wheels.channel")
     if c.gnss is not None:
         out["gnss"] = DeviceTarget("gnss", "serial", c.gnss.port, "gnss.port")
     if camera:
@@ -82,7 +83,7 @@ def build_drivers(config: Config, sink: MessageSink | None, *, camera: CameraMod
     """The configured drivers by device name, not started, all delivering into ``sink``.
 
     ``imu`` (VectorNav or WitMotion, by ``[imu] protocol``), ``gnss`` and ``bumper`` when
-    enabled, ``wheels`` (the reference encoder ECU, or a vehicle DBC through ``[can.mapping]``),
+    enabled, ``wheels`` (the reference encoder ECU, or a vehicle DBC through ``[wheels.mapping]``),
     and ``camera`` when a ``camera`` model is given (a device is asked for its size). The
     sections are the drivers' own configuration objects, so nothing is mapped by hand.
     """
@@ -94,7 +95,7 @@ def build_drivers(config: Config, sink: MessageSink | None, *, camera: CameraMod
                                                  c.imu, sink)}
     if c.bumper is not None:
         out["bumper"] = make_driver("bumper", c.bumper, sink)
-    out["wheels"] = make_driver("can_wheels", c.can, sink)
+    out["wheels"] = make_driver("can_wheels", c.wheels, sink)
     if c.gnss is not None:
         out["gnss"] = make_driver("nmea", c.gnss, sink)
     if camera is not None:

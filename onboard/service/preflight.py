@@ -71,8 +71,8 @@ def check_devices(drivers: dict, targets: dict[str, DeviceTarget], config: Confi
 def silence_hint(target: DeviceTarget, config: Config) -> str:
     """What to check when ``target`` opened but never delivered a valid message."""
     if target.kind == "can":
-        return (f"check the bitrate, the termination and that the ECU is powered; `candump {config.can.channel}` "
-                "shows the traffic; can.dbc must describe its frames")
+        return (f"check the bitrate, the termination and that the ECU is powered; `candump {config.wheels.channel}` "
+                "shows the traffic; wheels.dbc must describe its frames")
     if target.kind == "camera":
         return "check camera.source delivers frames (v4l2-ctl --list-formats-ext; a folder of images)"
     section = getattr(config, target.device, None)

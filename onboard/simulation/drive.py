@@ -5,14 +5,14 @@ Two ways to feed the pipeline from the same simulated world:
 - :func:`direct_drive` yields the drivers' message types straight from the truth, in time order,
   with sim time as ``t_host`` (no ptys, no bus): deterministic and as fast as the CPU allows; what
   the pipeline's unit tests use.
-- :class:`SimulatedVehicle` runs the drive in real time over the real drivers: the encoder ECU
+- :class:`SimulatedDrive` runs the drive in real time over the real drivers: the encoder ECU
   on python-can's virtual bus (stepped by the sim thread), the VectorNav IMU, NMEA GNSS and bumper
   emulators on pseudo-terminals (their own threads, reading the latest truth), each read by its
   real driver into one shared :class:`~drivers.base.MessageSink`. Camera frames go into the same
   sink directly as ``CameraFrame`` (a camera over USB has no wire protocol worth emulating here),
   each followed by its ``FrameTruth`` for the metrics. Faults can be scheduled during the drive.
 
-The simulated camera has two sources (``SimulatedVehicle(camera_source=...)``), with the same
+The simulated camera has two sources (``SimulatedDrive(camera_source=...)``), with the same
 capture schedule (:class:`CaptureSchedule`) and the same frames:
 
 - ``"live"`` (the default, what ``python -m onboard`` runs): :class:`LiveCamera` renders each
@@ -47,7 +47,7 @@ from onboard.core.wiring import build_drivers, camera_model
 from perception.geometry import CameraModel
 
 __all__ = ["CAMERA_SOURCES", "CaptureSchedule", "LiveCamera", "PrerenderedCamera", "PrerenderedFrame", "Scene",
-           "SimulatedVehicle", "build_scene", "emulated", "direct_drive", "frame_truth", "light_at", "start_vehicle"]
+           "SimulatedDrive", "build_scene", "emulated", "direct_drive", "frame_truth", "light_at", "start_vehicle"]
 
 
 def light_at(t: float) -> float:
@@ -98,8 +98,8 @@ def emulated(config: Config, ports: dict[str, str], channel: str, *, gnss: bool 
     return dataclasses.replace(
         c, imu=dataclasses.replace(imu, port=ports["imu"]), bumper=dataclasses.replace(bumper, port=ports["bumper"]),
         gnss=dataclasses.replace(nmea, port=ports["gnss"]) if nmea is not None else None,
-        can=dataclasses.replace(c.can, channel=channel, interface="virtual", bus_kwargs={}, dbc=ENCODER_DBC,
-                                dbc_strict=True, mapping=None, encoder_message=ENCODER_MESSAGE, emit_ticks=False))
+        wheels=dataclasses.replace(c.wheels, channel=channel, interface="virtual", bus_kwargs={}, dbc=ENCODER_DBC,
+                                   dbc_strict=True, mapping=None, encoder_message=ENCODER_MESSAGE, emit_ticks=False))
 
 
 def build_scene(config: Config, textures: TextureSet | None = None, ycor_root: Path | None = None,
@@ -301,7 +301,7 @@ class SimFaults:
 CAMERA_SOURCES = ("live", "prerendered")
 
 
-class SimulatedVehicle:
+class SimulatedDrive:
     """The simulated vehicle on the real drivers, in real time (see the module docstring).
 
     ``start()`` opens the pseudo-terminals and the virtual bus, starts emulators and drivers and
@@ -393,7 +393,7 @@ class SimulatedVehicle:
                                                  dt=self.dt, max_mb=self.max_prerender_mb)
         return self.prerendered
 
-    def start(self) -> SimulatedVehicle:
+    def start(self) -> SimulatedDrive:
         if self.camera_source == "prerendered":
             self.prerender()  # before any clock or thread starts
         self._build()
@@ -436,7 +436,7 @@ class SimulatedVehicle:
                 pass
         self.done.set()
 
-    def __enter__(self) -> SimulatedVehicle:
+    def __enter__(self) -> SimulatedDrive:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
