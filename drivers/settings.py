@@ -33,7 +33,6 @@ nothing of the project and every room may import them; it imports nothing of the
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import numbers
 import types
@@ -63,11 +62,13 @@ def check_number(name: str, value: Any, bounds: tuple[float, float] | None = Non
     when ``integer``) within the closed ``bounds`` (and ``> 0`` when ``positive``)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral if integer else numbers.Real):
         raise SettingError(name, f"must be {'an integer' if integer else 'a number'}, got {value!r}")
-    if not math.isfinite(value):
+    # an int of any size is finite and compares exactly (math.isfinite would overflow on 10**400)
+    number = int(value) if isinstance(value, numbers.Integral) else float(value)
+    if isinstance(number, float) and not math.isfinite(number):
         raise SettingError(name, f"must be a finite number, got {value!r}")
-    if positive and not value > 0:
+    if positive and not number > 0:
         raise SettingError(name, f"must be > 0, got {value!r}")
-    if bounds is not None and not bounds[0] <= value <= bounds[1]:
+    if bounds is not None and not bounds[0] <= number <= bounds[1]:
         raise SettingError(name, f"{value!r} is outside [{fmt(bounds[0])}, {fmt(bounds[1])}]"
                                  + (f" ({unit})" if unit else ""))
 
@@ -105,12 +106,16 @@ def _check_value(name: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> N
         _check_choice(name, value, tuple(meta["choices"]))
 
 
-@functools.cache
+_DECLARED: dict[type, tuple[tuple[str, Any, Mapping[str, Any]], ...]] = {}
+
+
 def _declared(cls: type) -> tuple[tuple[str, Any, Mapping[str, Any]], ...]:
-    """``(name, type hint, metadata)`` of the fields of ``cls`` that declare a constraint."""
-    hints = typing.get_type_hints(cls)
-    return tuple((f.name, hints[f.name], f.metadata) for f in dataclasses.fields(cls)
-                 if "range" in f.metadata or "choices" in f.metadata or _is_number_hint(hints[f.name]))
+    """``(name, type hint, metadata)`` of the fields of ``cls`` that declare a constraint (cached)."""
+    if cls not in _DECLARED:
+        hints = typing.get_type_hints(cls)
+        _DECLARED[cls] = tuple((f.name, hints[f.name], f.metadata) for f in dataclasses.fields(cls)
+                               if "range" in f.metadata or "choices" in f.metadata or _is_number_hint(hints[f.name]))
+    return _DECLARED[cls]
 
 
 def check_settings(obj: Any) -> None:

@@ -5,7 +5,6 @@ returned for it (``states = estimator.feed(message)``) and returns the ``Terrain
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 

@@ -60,7 +60,8 @@ def test_the_code_is_as_strict_as_the_file():
 def test_the_example_comments_are_the_metadata():
     text = example.EXAMPLE.read_text()
     assert example.render(text) == text, "run: python -m onboard.config.example"
-    assert "gate_probability = 0.999          # chi-square gate on each wheel's innovation (1 dof); [0.5, 0.999999]" in text
+    gate = "gate_probability = 0.999          # chi-square gate on each wheel's innovation (1 dof); [0.5, 0.999999]"
+    assert gate in text.splitlines()
 
 
 def test_a_drifted_comment_is_found_and_rewritten(tmp_path: Path, capsys):
@@ -92,7 +93,8 @@ def test_the_earlier_name_of_the_wheels_table_still_loads_and_says_so(tmp_path: 
         load_config(both)
     bad = tmp_path / "bad.toml"
     bad.write_text("[can]\nqueue_size = 0\n")
-    with pytest.warns(LegacyNameWarning), pytest.raises(ConfigError, match=r"wheels.queue_size: 0 is outside \[1, 1000000\]"):
+    refused = r"wheels.queue_size: 0 is outside \[1, 1000000\]"
+    with pytest.warns(LegacyNameWarning), pytest.raises(ConfigError, match=refused):
         load_config(bad)
 
 
@@ -111,8 +113,10 @@ def test_one_name_per_thing():
     import onboard.simulation.drive
     from drivers.messages import WheelSpeeds, WheelTicks
 
-    assert WheelTicks.__dataclass_fields__["source"].default == WheelSpeeds.__dataclass_fields__["source"].default == "wheels"
+    sources = {cls.__dataclass_fields__["source"].default for cls in (WheelTicks, WheelSpeeds)}
+    assert sources == {"wheels"}
     assert "wheels" in Config.__dataclass_fields__ and "can" not in Config.__dataclass_fields__
     assert not hasattr(estimation.events, "BumperConfig") and hasattr(estimation.events, "BumperEventConfig")
-    assert hasattr(onboard.simulation.drive, "SimulatedDrive") and not hasattr(onboard.simulation.drive, "SimulatedVehicle")
+    drive = onboard.simulation.drive
+    assert hasattr(drive, "SimulatedDrive") and not hasattr(drive, "SimulatedVehicle")
     assert hasattr(hil_mocks.vehicle, "VehicleSimulator")
