@@ -42,7 +42,8 @@ def test_nested_tables_and_lists_become_config_types():
         ("vectornav", {"port": "/dev/null", "baud": 9600}, "vectornav.baud: unknown key (known: baudrate,"),
         ("vectornav", {}, "vectornav.port: required"),
         ("bumper", {"port": "/dev/null", "debounce_count": 0}, "bumper.debounce_count: 0 is outside [1, 1000]"),
-        ("vectornav", {"port": "/dev/null", "limits": {"max_gyro_rps": -1}}, "vectornav.limits.max_gyro_rps: -1.0 is outside"),
+        ("vectornav", {"port": "/dev/null", "limits": {"max_gyro_rps": -1}},
+         "vectornav.limits.max_gyro_rps: -1.0 is outside"),
         ("can_wheels", {"channel": "x", "interface": "nope"}, "can_wheels.interface: must be one of 'canalystii',"),
     ],
 )

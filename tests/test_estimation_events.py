@@ -6,7 +6,7 @@ import pytest
 
 from drivers.messages import BumperState, ImuSample, WheelSpeeds
 from estimation.estimator import EstimatorConfig, SpeedPoseEstimator
-from estimation.events import BumperEventConfig, BumperDetector, EventDetector
+from estimation.events import BumperDetector, BumperEventConfig, EventDetector
 from estimation.slip import SlipConfig
 from estimation.state import EventKind, VehicleState
 

@@ -109,14 +109,16 @@ def test_print_config_writes_a_fragment_onboard_can_read(tmp_path):
     finally:
         finish(proc)
     assert cfg["imu"]["port"] == ends["imu"]["port"] and cfg["imu"]["protocol"] == "vectornav"
-    assert cfg["wheels"]["interface"] == "udp_multicast" and cfg["wheels"]["bus_kwargs"]["port"] == ends["wheels"]["bus_kwargs"]["port"]
+    assert cfg["wheels"]["interface"] == "udp_multicast"
+    assert cfg["wheels"]["bus_kwargs"]["port"] == ends["wheels"]["bus_kwargs"]["port"]
     assert "gnss" not in cfg
     assert json.loads(config_fragment(ends, "json")) == ends
     from onboard.config.vehicle import load_config
 
     loaded = load_config(frag)  # the fragment is a configuration onboard loads as it is
     assert loaded.imu.port == ends["imu"]["port"] and loaded.wheels.interface == "udp_multicast"
-    assert loaded.sim.imu_rate_hz == ends["sim"]["imu_rate_hz"] and loaded.wheels.bus_kwargs == ends["wheels"]["bus_kwargs"]
+    assert loaded.sim.imu_rate_hz == ends["sim"]["imu_rate_hz"]
+    assert loaded.wheels.bus_kwargs == ends["wheels"]["bus_kwargs"]
 
 
 def test_duration_ends_the_process_cleanly():

@@ -13,7 +13,14 @@ from drivers.base import MessageSink
 from drivers.messages import CameraFrame, ImuSample, WheelSpeeds
 from onboard.config.vehicle import Config
 from onboard.core.frames import FrameTruth
-from onboard.simulation.drive import CaptureSchedule, LiveCamera, PrerenderedCamera, SimulatedDrive, build_scene, start_vehicle
+from onboard.simulation.drive import (
+    CaptureSchedule,
+    LiveCamera,
+    PrerenderedCamera,
+    SimulatedDrive,
+    build_scene,
+    start_vehicle,
+)
 
 FPS = 10.0
 DT = 0.01

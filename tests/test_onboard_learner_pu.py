@@ -82,13 +82,15 @@ def test_pu_learner_refits_at_most_every_pu_refit_s_of_message_time():
 
 def test_pu_unlabelled_rows_are_evenly_spaced_over_the_frames_observed():
     rng = np.random.default_rng(3)
-    lr = Learner("5s", 5.0, alpha=1.0, k=5, prior_weight=10.0, blocks=BLOCKS, classifier="pu", max_references=10, pu_refit_s=0.0)
+    lr = Learner("5s", 5.0, alpha=1.0, k=5, prior_weight=10.0, blocks=BLOCKS, classifier="pu", max_references=10,
+                 pu_refit_s=0.0)
     frames = [_hist(rng, GRASS, n) for n in (7, 0, 13, 5)]
     for t, h in enumerate(frames):
         lr.observe(float(t), h)
     joined = np.concatenate([h for h in frames if len(h)])
     np.testing.assert_array_equal(lr._unlabelled_rows(8), joined[np.linspace(0, len(joined) - 1, 10).astype(np.int64)])
-    few = Learner("5s", 5.0, alpha=1.0, k=5, prior_weight=10.0, blocks=BLOCKS, classifier="pu", max_references=100, pu_refit_s=0.0)
+    few = Learner("5s", 5.0, alpha=1.0, k=5, prior_weight=10.0, blocks=BLOCKS, classifier="pu", max_references=100,
+                  pu_refit_s=0.0)
     for t, h in enumerate(frames):
         few.observe(float(t), h)
     np.testing.assert_array_equal(few._unlabelled_rows(8), joined)

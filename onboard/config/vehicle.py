@@ -264,7 +264,8 @@ def _label_frames(footprint_horizon_s: float, label_fps: float, camera_fps: floa
 
 #: derived fields: (section, field) -> the keys that set it (named in the error for a stray key)
 DERIVED: dict[str, dict[str, str]] = {
-    "wheels": {"ticks_per_rev": "vehicle.ticks_per_rev", "wheel_radius_m": "vehicle.wheel_radius_m (or calibration.wheel_radius)"},
+    "wheels": {"ticks_per_rev": "vehicle.ticks_per_rev",
+               "wheel_radius_m": "vehicle.wheel_radius_m (or calibration.wheel_radius)"},
     "bumper": {"emit_every_message": "the pipeline (it reads every message)"},
     "estimator": {"track_width": "vehicle.track_m"},
     "slip": {"track_width": "vehicle.track_m"},
@@ -490,8 +491,8 @@ def _apply_imu_calibration(est: EstimatorConfig, path: Path) -> EstimatorConfig:
 @functools.lru_cache(maxsize=16)
 def _dbc_problem(path: str, strict: bool, mtime: float, mapping: Any, encoder_message: str) -> str | None:
     """Why the wheel decoder could not start from this DBC and mapping (None: it can)."""
-    from drivers.can_wheels import CanDriverStats, EncoderFrameDecoder, MappedSpeedDecoder
     from drivers.can_protocol import load_dbc
+    from drivers.can_wheels import CanDriverStats, EncoderFrameDecoder, MappedSpeedDecoder
 
     try:
         db = load_dbc(path, strict=strict)
