@@ -33,6 +33,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from drivers.settings import check_number
 from hil_mocks.encoder_ecu import EcuRunner, EncoderEcu, run_paced
 from hil_mocks.faults import Fault, FaultKind, FaultSchedule, parse_fault
 from hil_mocks.pty_device import PtyDevice
@@ -91,8 +92,7 @@ class HilOptions:
         if self.imu_protocol not in IMU_PROTOCOLS:
             raise ValueError(f"imu protocol must be one of {', '.join(IMU_PROTOCOLS)}, got {self.imu_protocol!r}")
         for name in ("imu_rate_hz", "gnss_rate_hz", "can_rate_hz", "env_length_m", "speed_mps"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+            check_number(name, getattr(self, name), positive=True)
 
 
 class HilVehicle:

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from drivers.messages import CameraFrame
+from drivers.settings import check_number
 from hil_mocks.render import FrameRenderer
 from hil_mocks.sim_sensors import SensorModel, direct_messages
 from hil_mocks.terrain import Terrain, TextureSet, load_textures, traversable_mask
@@ -141,8 +142,7 @@ class CaptureSchedule:
     frame: the missed ones are not made up in a burst."""
 
     def __init__(self, fps: float) -> None:
-        if not (math.isfinite(fps) and fps > 0):
-            raise ValueError(f"camera fps must be a finite number > 0, got {fps!r}")
+        check_number("fps", fps, positive=True)
         self.period = 1.0 / float(fps)
         self.next_t = 0.0
 
@@ -199,8 +199,7 @@ class PrerenderedCamera:
 
     def __init__(self, scene: Scene, fps: float, duration_s: float, *, dt: float = 0.01,
                  max_mb: float = 2048.0) -> None:
-        if not (math.isfinite(duration_s) and duration_s > 0):
-            raise ValueError(f"duration_s must be a finite number > 0, got {duration_s!r}")
+        check_number("duration_s", duration_s, positive=True)
         camera = LiveCamera(scene, fps)
         per_frame = scene.camera.width * scene.camera.height * 4  # RGB + int8 truth
         need_mb = (duration_s * fps + 1) * per_frame / 2**20
