@@ -38,7 +38,7 @@ from typing import Any, Unpack
 
 from pynmeagps import NMEAMessage, NMEAReader
 
-from drivers.base import DriverOptions, require_positive
+from drivers.base import DriverOptions
 from drivers.messages import GnssFix
 from drivers.serial_port import SerialConfig, SerialLineDriver
 
@@ -258,12 +258,12 @@ class GnssConfig(SerialConfig):
     stale_timeout_s: float = field(default=2.0, metadata={"range": (0.005, 60.0), "unit": "s"})
     # NMEA 0183 caps a sentence at 82 characters
     max_line_bytes: int = field(default=128, metadata={"range": (8, 65536), "unit": "bytes"})
-    epoch_sentences: tuple[str, ...] = ("RMC", "GGA")
+    epoch_sentences: tuple[str, ...] = field(default=("RMC", "GGA"), metadata={
+        "choices": _SUPPORTED, "doc": "sentence types that complete an epoch"})
     epoch_timeout_s: float = field(default=0.2, metadata={"range": (0.001, 10.0), "unit": "s"})
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        require_positive("epoch_timeout_s", self.epoch_timeout_s)
         if not isinstance(self.epoch_sentences, tuple) or not self.epoch_sentences or not set(self.epoch_sentences) <= set(_SUPPORTED):
             raise ValueError(f"epoch_sentences must be a non-empty tuple drawn from {_SUPPORTED}, got {self.epoch_sentences!r}")
 

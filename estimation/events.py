@@ -5,17 +5,17 @@ returned for it (``states = estimator.feed(message)``) and returns the ``Terrain
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from drivers.messages import BumperState, WheelSpeeds
+from drivers.settings import check_settings
 from estimation.slip import SlipConfig, SlipDetector
 from estimation.state import EventKind, TerrainEvent, VehicleState
 
 
 @dataclass(frozen=True)
-class BumperConfig:
+class BumperEventConfig:
     """Debounce of the bumper switch; bad values raise ``ValueError`` naming the field."""
 
     debounce_s: float = field(default=0.05, metadata={"range": (0.0, 5.0), "unit": "s",
@@ -24,10 +24,7 @@ class BumperConfig:
                                                     "doc": "the switch must stay open this long before a new press can fire"})
 
     def __post_init__(self) -> None:
-        for name in ("debounce_s", "release_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"BumperConfig.{name} must be a finite number >= 0, got {v!r}")
+        check_settings(self)
 
 
 class BumperDetector:
@@ -39,8 +36,8 @@ class BumperDetector:
     ``state`` are the press's first reading, ``t_detected`` the confirmation.
     """
 
-    def __init__(self, config: BumperConfig | None = None) -> None:
-        self.config = config if config is not None else BumperConfig()
+    def __init__(self, config: BumperEventConfig | None = None) -> None:
+        self.config = config if config is not None else BumperEventConfig()
         self.reset()
 
     def reset(self) -> None:
@@ -88,7 +85,7 @@ class BumperDetector:
 class EventDetector:
     """Slip and bumper events from the message stream plus the estimator's states."""
 
-    def __init__(self, slip: SlipConfig | None = None, bumper: BumperConfig | None = None) -> None:
+    def __init__(self, slip: SlipConfig | None = None, bumper: BumperEventConfig | None = None) -> None:
         self.slip = SlipDetector(slip)
         self.bumper = BumperDetector(bumper)
         self.state: VehicleState | None = None

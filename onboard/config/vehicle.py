@@ -10,12 +10,12 @@ table              dataclass (the one declaration of its options)          set f
                    ``drivers.witmotion.WitMotionConfig``
 ``[gnss]``         ``drivers.gnss.GnssConfig`` (``enabled = false``: none)
 ``[bumper]``       ``drivers.bumper.BumperConfig`` (``enabled = false``: none)
-``[can]``          ``drivers.can_wheels.CanWheelsConfig``,                 ``ticks_per_rev``,
-                   ``[can.mapping]`` ``SignalMapping``                     ``wheel_radius_m``
+``[wheels]``       ``drivers.can_wheels.CanWheelsConfig``,                 ``ticks_per_rev``,
+                   ``[wheels.mapping]`` ``SignalMapping``                  ``wheel_radius_m``
 ``[estimator]``    ``estimation.estimator.EstimatorConfig``                ``track_width``; the IMU
                                                                            calibration
 ``[slip]``         ``estimation.slip.SlipConfig``                          ``track_width``
-``[bumper_events]`` ``estimation.events.BumperConfig``
+``[bumper_events]`` ``estimation.events.BumperEventConfig``
 ``[footprint]``    ``perception.footprint.FootprintConfig``                the body, frame limits
 ``[features]``     ``perception.features.FeatureConfig``
 ``[perception]``   :class:`PerceptionSection` (superpixels, labelling)
@@ -40,10 +40,11 @@ from typing import Any
 from drivers.bumper import BumperConfig
 from drivers.can_wheels import CanWheelsConfig
 from drivers.gnss import GnssConfig
+from drivers.settings import check_settings
 from drivers.vectornav import VectorNavConfig
 from drivers.witmotion import WitMotionConfig
 from estimation.estimator import EstimatorConfig
-from estimation.events import BumperConfig as BumperEventConfig
+from estimation.events import BumperEventConfig
 from estimation.slip import SlipConfig
 from estimation.vehicle import VehicleGeometry
 from onboard.config import legacy as config_legacy
@@ -76,6 +77,9 @@ class CameraSection:
     loop: bool = field(default=False, metadata={"doc": "a video file or image folder starts over at its end"})
     stale_timeout_s: float = field(default=1.0, metadata={"range": (0.01, 60.0), "unit": "s"})
     max_retries: int = field(default=5, metadata={"range": (0, 1000), "doc": "reopen attempts of a failed device"})
+
+    def __post_init__(self) -> None:
+        check_settings(self)
 
 
 @dataclass(frozen=True)
@@ -116,11 +120,13 @@ class PerceptionSection:
     spreading_k: int = field(default=10, metadata={"range": (1, 200), "doc": "neighbours in the look-alike graph"})
     spreading_weight: float = field(default=0.25, metadata={"range": (0.0, 1.0),
                                                             "doc": "share of the spread seeds in the log-odds"})
-    require_fresh: tuple[str, ...] = field(default=("imu", "wheels", "bumper"), metadata={"choices": DEVICES})
+    require_fresh: tuple[str, ...] = field(default=("imu", "wheels", "bumper"), metadata={
+        "choices": DEVICES, "doc": "labelling pauses while one is stale"})
     score_max_distance_m: float = field(default=12.0, metadata={"range": (0.0, 200.0), "unit": "m",
                                                                 "doc": "metrics: the near field (0: all)"})
 
     def __post_init__(self) -> None:
+        check_settings(self)
         if len(set(self.require_fresh)) != len(self.require_fresh):
             raise ValueError(f"require_fresh lists a device twice: {list(self.require_fresh)}")
 
@@ -166,6 +172,7 @@ class LearnerSection:
                "every learner's kNN consults where its window has no evidence; \"\" = none (docs/fleet-model.md)"})
 
     def __post_init__(self) -> None:
+        check_settings(self)
         if not self.memories_s:
             raise ValueError("memories_s must list at least one horizon")
         if len(set(self.memories_s)) != len(self.memories_s):
@@ -188,6 +195,7 @@ class GridSection:
         return math.ceil((self.x_max_m - self.x_min_m - r / 2) / r), math.ceil((2 * self.y_half_m - r / 2) / r)
 
     def __post_init__(self) -> None:
+        check_settings(self)
         if not self.x_max_m > self.x_min_m:
             raise ValueError(f"x_max_m ({self.x_max_m}) must be > x_min_m ({self.x_min_m})")
         nx, ny = self.shape
@@ -213,6 +221,7 @@ class OutputSection:
                                                                "doc": "stop recording (and say so) below this free space"})
 
     def __post_init__(self) -> None:
+        check_settings(self)
         if not self.directory:
             raise ValueError("directory must be non-empty")
 
@@ -238,6 +247,7 @@ class SimSection:
                                                        "doc": "the simulated encoder ECU's frame rate"})
 
     def __post_init__(self) -> None:
+        check_settings(self)
         names = [part.strip() for part in self.route.split(",")]
         if self.route.strip() != "shuffle" and (len(set(names)) != len(names) or not set(names) <= {"T1", "T2", "T3"}):
             raise ValueError(f"route must be 'shuffle' or distinct names of T1, T2, T3 separated by commas, "
@@ -254,7 +264,8 @@ def _label_frames(footprint_horizon_s: float, label_fps: float, camera_fps: floa
 
 #: derived fields: (section, field) -> the keys that set it (named in the error for a stray key)
 DERIVED: dict[str, dict[str, str]] = {
-    "can": {"ticks_per_rev": "vehicle.ticks_per_rev", "wheel_radius_m": "vehicle.wheel_radius_m (or calibration.wheel_radius)"},
+    "wheels": {"ticks_per_rev": "vehicle.ticks_per_rev",
+               "wheel_radius_m": "vehicle.wheel_radius_m (or calibration.wheel_radius)"},
     "bumper": {"emit_every_message": "the pipeline (it reads every message)"},
     "estimator": {"track_width": "vehicle.track_m"},
     "slip": {"track_width": "vehicle.track_m"},
@@ -268,7 +279,7 @@ def _derive(v: VehicleGeometry, wheel_radius_m: float) -> dict[str, dict[str, An
     """The values of :data:`DERIVED` (the labeller's frame limits are set after its table is read:
     they depend on its ``horizon_s``, so placeholders here)."""
     return {
-        "can": {"ticks_per_rev": float(v.ticks_per_rev), "wheel_radius_m": wheel_radius_m},
+        "wheels": {"ticks_per_rev": float(v.ticks_per_rev), "wheel_radius_m": wheel_radius_m},
         "bumper": {"emit_every_message": True},
         "estimator": {"track_width": v.track_m},
         "slip": {"track_width": v.track_m},
@@ -295,7 +306,7 @@ class Config:
                                     metadata={"switch": "enabled"})
     bumper: BumperConfig | None = field(default_factory=lambda: BumperConfig(port="/dev/ttyACM0", emit_every_message=True),
                                         metadata={"switch": "enabled"})
-    can: CanWheelsConfig = field(default_factory=lambda: CanWheelsConfig(
+    wheels: CanWheelsConfig = field(default_factory=lambda: CanWheelsConfig(
         ticks_per_rev=float(VehicleGeometry().ticks_per_rev), wheel_radius_m=VehicleGeometry().wheel_radius_m))
     estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig.small_robot(
         track_width=VehicleGeometry().track_m))
@@ -388,6 +399,7 @@ def config_from_dict(data: Mapping[str, Any], *, base_dir: str | Path | None = N
     otherwise such a key is refused with the key it moved to."""
     if not isinstance(data, Mapping):
         raise ConfigError(f"configuration must be a table, got {type(data).__name__}")
+    data = config_legacy.rename_tables(data, warn=not legacy)
     if legacy:
         data = config_legacy.upgrade(data)
     for table, section in data.items():
@@ -414,7 +426,7 @@ def config_from_dict(data: Mapping[str, Any], *, base_dir: str | Path | None = N
         table = _section_dump("estimator", sections["estimator"])
         sections["estimator"] = _apply_imu_calibration(sections["estimator"], sections["calibration"].imu_bias)
     _check_devices(sections)
-    _check_can(sections["can"])
+    _check_can(sections["wheels"])
     return Config(**sections, estimator_table=table)
 
 
@@ -479,20 +491,20 @@ def _apply_imu_calibration(est: EstimatorConfig, path: Path) -> EstimatorConfig:
 @functools.lru_cache(maxsize=16)
 def _dbc_problem(path: str, strict: bool, mtime: float, mapping: Any, encoder_message: str) -> str | None:
     """Why the wheel decoder could not start from this DBC and mapping (None: it can)."""
-    from drivers.can_wheels import CanDriverStats, EncoderFrameDecoder, MappedSpeedDecoder
     from drivers.can_protocol import load_dbc
+    from drivers.can_wheels import CanDriverStats, EncoderFrameDecoder, MappedSpeedDecoder
 
     try:
         db = load_dbc(path, strict=strict)
     except Exception as exc:  # cantools raises many kinds (ParseError, overlapping signals, ...)
-        hint = "; production DBCs often overlap signals: set can.strict = false" if strict else ""
-        return f"can.dbc: {path}: {_one_line(exc)}{hint}"
+        hint = "; production DBCs often overlap signals: set wheels.strict = false" if strict else ""
+        return f"wheels.dbc: {path}: {_one_line(exc)}{hint}"
     cfg = CanWheelsConfig(dbc=path, dbc_strict=strict, mapping=mapping, encoder_message=encoder_message)
     try:
         (MappedSpeedDecoder if mapping is not None else EncoderFrameDecoder)(cfg, CanDriverStats(), db)
     except ValueError as exc:
-        where = "can.mapping" if mapping is not None else "can.encoder_message"
-        fix = "" if mapping is not None else "; for a vehicle DBC add a [can.mapping] table"
+        where = "wheels.mapping" if mapping is not None else "wheels.encoder_message"
+        fix = "" if mapping is not None else "; for a vehicle DBC add a [wheels.mapping] table"
         return f"{where}: {_one_line(exc)}{fix}"
     return None
 

@@ -5,14 +5,14 @@ Two ways to feed the pipeline from the same simulated world:
 - :func:`direct_drive` yields the drivers' message types straight from the truth, in time order,
   with sim time as ``t_host`` (no ptys, no bus): deterministic and as fast as the CPU allows; what
   the pipeline's unit tests use.
-- :class:`SimulatedVehicle` runs the drive in real time over the real drivers: the encoder ECU
+- :class:`SimulatedDrive` runs the drive in real time over the real drivers: the encoder ECU
   on python-can's virtual bus (stepped by the sim thread), the VectorNav IMU, NMEA GNSS and bumper
   emulators on pseudo-terminals (their own threads, reading the latest truth), each read by its
   real driver into one shared :class:`~drivers.base.MessageSink`. Camera frames go into the same
   sink directly as ``CameraFrame`` (a camera over USB has no wire protocol worth emulating here),
   each followed by its ``FrameTruth`` for the metrics. Faults can be scheduled during the drive.
 
-The simulated camera has two sources (``SimulatedVehicle(camera_source=...)``), with the same
+The simulated camera has two sources (``SimulatedDrive(camera_source=...)``), with the same
 capture schedule (:class:`CaptureSchedule`) and the same frames:
 
 - ``"live"`` (the default, what ``python -m onboard`` runs): :class:`LiveCamera` renders each
@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from drivers.messages import CameraFrame
+from drivers.settings import check_number
 from hil_mocks.render import FrameRenderer
 from hil_mocks.sim_sensors import SensorModel, direct_messages
 from hil_mocks.terrain import Terrain, TextureSet, load_textures, traversable_mask
@@ -47,7 +48,7 @@ from onboard.core.wiring import build_drivers, camera_model
 from perception.geometry import CameraModel
 
 __all__ = ["CAMERA_SOURCES", "CaptureSchedule", "LiveCamera", "PrerenderedCamera", "PrerenderedFrame", "Scene",
-           "SimulatedVehicle", "build_scene", "emulated", "direct_drive", "frame_truth", "light_at", "start_vehicle"]
+           "SimulatedDrive", "build_scene", "emulated", "direct_drive", "frame_truth", "light_at", "start_vehicle"]
 
 
 def light_at(t: float) -> float:
@@ -98,8 +99,8 @@ def emulated(config: Config, ports: dict[str, str], channel: str, *, gnss: bool 
     return dataclasses.replace(
         c, imu=dataclasses.replace(imu, port=ports["imu"]), bumper=dataclasses.replace(bumper, port=ports["bumper"]),
         gnss=dataclasses.replace(nmea, port=ports["gnss"]) if nmea is not None else None,
-        can=dataclasses.replace(c.can, channel=channel, interface="virtual", bus_kwargs={}, dbc=ENCODER_DBC,
-                                dbc_strict=True, mapping=None, encoder_message=ENCODER_MESSAGE, emit_ticks=False))
+        wheels=dataclasses.replace(c.wheels, channel=channel, interface="virtual", bus_kwargs={}, dbc=ENCODER_DBC,
+                                   dbc_strict=True, mapping=None, encoder_message=ENCODER_MESSAGE, emit_ticks=False))
 
 
 def build_scene(config: Config, textures: TextureSet | None = None, ycor_root: Path | None = None,
@@ -141,8 +142,7 @@ class CaptureSchedule:
     frame: the missed ones are not made up in a burst."""
 
     def __init__(self, fps: float) -> None:
-        if not (math.isfinite(fps) and fps > 0):
-            raise ValueError(f"camera fps must be a finite number > 0, got {fps!r}")
+        check_number("fps", fps, positive=True)
         self.period = 1.0 / float(fps)
         self.next_t = 0.0
 
@@ -199,8 +199,7 @@ class PrerenderedCamera:
 
     def __init__(self, scene: Scene, fps: float, duration_s: float, *, dt: float = 0.01,
                  max_mb: float = 2048.0) -> None:
-        if not (math.isfinite(duration_s) and duration_s > 0):
-            raise ValueError(f"duration_s must be a finite number > 0, got {duration_s!r}")
+        check_number("duration_s", duration_s, positive=True)
         camera = LiveCamera(scene, fps)
         per_frame = scene.camera.width * scene.camera.height * 4  # RGB + int8 truth
         need_mb = (duration_s * fps + 1) * per_frame / 2**20
@@ -301,7 +300,7 @@ class SimFaults:
 CAMERA_SOURCES = ("live", "prerendered")
 
 
-class SimulatedVehicle:
+class SimulatedDrive:
     """The simulated vehicle on the real drivers, in real time (see the module docstring).
 
     ``start()`` opens the pseudo-terminals and the virtual bus, starts emulators and drivers and
@@ -393,7 +392,7 @@ class SimulatedVehicle:
                                                  dt=self.dt, max_mb=self.max_prerender_mb)
         return self.prerendered
 
-    def start(self) -> SimulatedVehicle:
+    def start(self) -> SimulatedDrive:
         if self.camera_source == "prerendered":
             self.prerender()  # before any clock or thread starts
         self._build()
@@ -436,7 +435,7 @@ class SimulatedVehicle:
                 pass
         self.done.set()
 
-    def __enter__(self) -> SimulatedVehicle:
+    def __enter__(self) -> SimulatedDrive:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
