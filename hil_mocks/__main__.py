@@ -3,12 +3,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
-import threading
 from collections.abc import Sequence
 from pathlib import Path
 
+from hil_mocks.stop_flag import StopFlag, stop_on_signals
 from hil_mocks.hil import DEFAULT_GROUP, DEVICES, IMU_PROTOCOLS, HilVehicle, config_fragment, options_from_args
 
 
@@ -44,9 +43,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         options = options_from_args(args, args.fault)
     except ValueError as exc:
         ap.error(str(exc))
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = StopFlag()  # set by SIGTERM/SIGINT; the process exits within a few seconds whatever it is doing
+    stop_on_signals(stop)
     try:
         hil = HilVehicle(options).start()
     except Exception as exc:  # noqa: BLE001 - one line naming what could not start, never a traceback

@@ -40,6 +40,7 @@ import can
 
 from drivers.can_protocol import TICK_MODULUS, encode_encoder_frame, encoder_checksum, encoder_message
 from hil_mocks.faults import Fault, FaultKind, FaultSchedule
+from hil_mocks.stop_flag import StopFlag, stop_on_signals
 
 TICK_HALF = TICK_MODULUS // 2 - 1
 
@@ -373,7 +374,8 @@ class EcuRunner:
             ecu.send_impossible()
 
 
-def run_paced(period_s: float, tick: Callable[[float], None], stop: threading.Event, duration: float | None) -> None:
+def run_paced(period_s: float, tick: Callable[[float], None], stop: threading.Event | StopFlag,
+              duration: float | None) -> None:
     """Call ``tick(t)`` every ``period_s`` on the calling thread until ``stop`` or ``duration``
     (an absolute schedule; after a long stall it resumes rather than catching up in a burst)."""
     t0 = time.monotonic()
@@ -395,7 +397,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m hil_mocks.encoder_ecu``: the ECU on a bus of its own, as a process."""
     import argparse
     import json
-    import signal
 
     from hil_mocks.faults import parse_fault
 
@@ -422,9 +423,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (can.CanError, OSError, ImportError, ValueError) as exc:
         print(f"encoder_ecu: cannot open {args.interface}:{args.channel}: {exc}", file=sys.stderr)
         return 2
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = StopFlag()  # set by SIGTERM/SIGINT (hil_mocks.stop_flag: a handler must not take a lock)
+    stop_on_signals(stop)
     runner = EcuRunner(ecu, schedule, random.Random(args.seed))
     print(f"ready {args.interface}:{args.channel}", flush=True)
     with ecu:

@@ -39,6 +39,7 @@ from hil_mocks.faults import Fault, FaultKind, FaultSchedule, parse_fault
 from hil_mocks.pty_device import PtyDevice
 from hil_mocks.serial_emulators import BumperEmulator, GnssEmulator, ImuEmulator, SerialEmulator, WitMotionEmulator
 from hil_mocks.sim_sensors import SensorModel, TruthTrack
+from hil_mocks.stop_flag import StopFlag
 from hil_mocks.vehicle import VehicleGeometry, VehicleSimulator, VehicleTruth
 from hil_mocks.world import build_route_world
 
@@ -178,7 +179,7 @@ class HilVehicle:
 
     # -- the drive ------------------------------------------------------------------------------
 
-    def run(self, stop: threading.Event, duration: float | None = None) -> None:
+    def run(self, stop: threading.Event | StopFlag, duration: float | None = None) -> None:
         """Drive in real time until ``stop`` or ``duration`` s: the vehicle steps every 10 ms,
         the ECU sends at its rate (serial emulators run on their own threads)."""
         dt = 0.01

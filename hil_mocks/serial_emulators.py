@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import select
 import datetime as dt
-import signal as signal_module
 import subprocess
 import sys
 import threading
@@ -36,6 +35,7 @@ from drivers.bumper import encode_bumper
 from drivers.vectornav import G, encode_vnimu, encode_vnymr
 from drivers.witmotion import encode_wit_sample
 from hil_mocks import signals
+from hil_mocks.stop_flag import StopFlag, stop_on_signals
 from hil_mocks.faults import (
     FaultKind,
     FaultSchedule,
@@ -80,7 +80,7 @@ class SerialEmulator:
         self.lines_sent = 0
         self.events: list[tuple[str, float]] = []  # ("vanished" | "returned", host clock)
         self.stopped_at: float | None = None
-        self._stop = threading.Event()
+        self._stop = StopFlag()  # a signal handler may set it (request_stop): it takes no lock
         self._thread: threading.Thread | None = None
         self._t0 = 0.0
 
@@ -116,6 +116,11 @@ class SerialEmulator:
     def request_stop(self) -> None:
         """Ask the loop to end (safe from a signal handler or another thread)."""
         self._stop.set()
+
+    @property
+    def stop_flag(self) -> StopFlag:
+        """What :meth:`request_stop` sets, for :func:`~hil_mocks.stop_flag.stop_on_signals`."""
+        return self._stop
 
     # subclass hooks -------------------------------------------------------------------------
     def _messages_due(self, t: float) -> int:
@@ -435,8 +440,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error(str(exc))
     with PtyDevice(args.link) as dev:
         emu = build_emulator(args.kind, dev, args.rate, faults, args.output)
-        for sig in (signal_module.SIGTERM, signal_module.SIGINT):
-            signal_module.signal(sig, lambda *_: emu.request_stop())
+        stop_on_signals(emu.stop_flag)
         print(f"ready {dev.path}", flush=True)
         emu.run_for(args.duration if args.duration is not None else float("inf"))
         print(f"sent {emu.lines_sent} lines, injected {dict(faults.injected)}", flush=True)

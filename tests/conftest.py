@@ -29,3 +29,28 @@ def notify_socket(tmp_path, monkeypatch):
     monkeypatch.setenv("NOTIFY_SOCKET", path)
     yield server
     server.close()
+
+
+@pytest.fixture
+def reap():
+    """``reap(proc) -> proc``: every process registered is killed (if still running) and waited
+    for when the test ends, whatever its outcome, so a failing test leaves no orphan behind."""
+    import subprocess
+
+    procs: list[subprocess.Popen] = []
+
+    def register(proc: subprocess.Popen) -> subprocess.Popen:
+        procs.append(proc)
+        return proc
+
+    yield register
+    for proc in procs:
+        if proc.poll() is None:
+            proc.kill()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:  # unkillable (in the kernel): nothing more a test can do
+            pass
+        for stream in (proc.stdin, proc.stdout, proc.stderr):
+            if stream is not None:
+                stream.close()

@@ -190,9 +190,9 @@ def test_flood_keeps_memory_bounded_and_the_newest_messages(name):
     assert got[-1] == sent[-1]  # drop-oldest: the newest survive
 
 
-def test_emulator_as_a_separate_process_with_a_vanish(tmp_path):
+def test_emulator_as_a_separate_process_with_a_vanish(tmp_path, reap):
     link = tmp_path / "imu"
-    proc = spawn_emulator("vn100", link, "--rate", "200", "--duration", "1.2", "--fault", "vanish:0.3:0.3")
+    proc = reap(spawn_emulator("vn100", link, "--rate", "200", "--duration", "1.2", "--fault", "vanish:0.3:0.3"))
     try:
         driver = VectorNavDriver(VectorNavConfig(port=str(link), **FAST))
         with driver:

@@ -19,6 +19,15 @@ from drivers.registry import make_driver
 from hil_mocks.hil import config_fragment, parse_device_fault
 
 ROOT = Path(__file__).resolve().parents[1]
+_STARTED: list[subprocess.Popen[str]] = []  # by spawn() during the running test
+
+
+@pytest.fixture(autouse=True)
+def _reap_spawned(reap):
+    """Whatever a test's outcome, the processes it spawned are killed and waited for."""
+    yield
+    while _STARTED:
+        reap(_STARTED.pop())
 
 
 def spawn(*args: str) -> tuple[subprocess.Popen[str], dict]:
@@ -26,6 +35,7 @@ def spawn(*args: str) -> tuple[subprocess.Popen[str], dict]:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen([sys.executable, "-m", "hil_mocks", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+    _STARTED.append(proc)
     assert proc.stdout is not None
     watchdog = threading.Timer(60.0, proc.kill)  # a process that never gets ready is killed
     watchdog.start()
@@ -181,3 +191,74 @@ def test_encoder_ecu_command_line_crosses_processes():
     assert s["frames"] >= done["frames"] - 5 and s["clock_resets"] == 1
     speeds = [m for m in drv.sink.drain() if isinstance(m, WheelSpeeds)]
     assert speeds and all(v == pytest.approx(1.0, abs=0.05) for m in speeds[5:] for v in m.wheel_mps)
+
+
+@pytest.mark.parametrize("reader", ["reading", "closed", "never opened"])
+def test_the_emulators_exit_on_sigterm_whatever_their_port_reader_does(reader):
+    proc, ends = spawn("--devices", "imu", "--imu-protocol", "witmotion", "--imu-rate", "200")
+    if reader != "never opened":
+        drv = make_driver("witmotion", {"port": ends["imu"]["port"], "baudrate": 115200})
+        drv.start()
+        deadline = time.monotonic() + 10
+        while drv.stats.messages < 20 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if reader == "closed":
+            drv.stop()
+    else:
+        time.sleep(0.5)  # it writes to a pty nobody opened
+    try:
+        assert finish(proc)["imu"]["lines"] > 0  # exit 0 with its summary, within the 30 s finish() allows
+    finally:
+        if reader == "reading":
+            drv.stop()
+
+
+SIGNAL_STORM = """
+import signal, time
+from hil_mocks.stop_flag import StopFlag
+flag, fired = StopFlag(), [0]
+def handler(*_):
+    fired[0] += 1
+    flag.set()
+    flag.clear()
+signal.signal(signal.SIGALRM, handler)
+signal.setitimer(signal.ITIMER_REAL, 0.0002, 0.0002)
+t0 = time.monotonic()
+while time.monotonic() - t0 < 1.0:
+    flag.wait(0.0003)
+signal.setitimer(signal.ITIMER_REAL, 0)
+print("fired", fired[0])
+"""
+
+
+def test_a_stop_flag_set_by_a_signal_storm_never_blocks_the_thread_it_interrupts():
+    """Thousands of handlers set the flag while the main thread waits on it (a ``threading.Event``
+    here breaks: its handler waits for the lock the interrupted ``wait`` holds)."""
+    out = subprocess.run([sys.executable, "-c", SIGNAL_STORM], capture_output=True, text=True, cwd=ROOT,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=30)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert int(out.stdout.split()[-1]) > 100
+
+
+STUCK_AFTER_SIGTERM = """
+import os, signal, time
+from hil_mocks.stop_flag import StopFlag, stop_on_signals
+stop_on_signals(StopFlag(), grace_s=0.5)
+print("ready", flush=True)
+while True:  # a process that never looks at its flag (a cleanup that blocks)
+    time.sleep(1)
+"""
+
+
+@pytest.mark.parametrize("signals", [1, 2])
+def test_an_emulator_that_cannot_finish_exits_after_its_grace_or_at_a_second_signal(signals):
+    proc = subprocess.Popen([sys.executable, "-c", STUCK_AFTER_SIGTERM], stdout=subprocess.PIPE, text=True,
+                            cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    _STARTED.append(proc)
+    assert proc.stdout.readline().startswith("ready")
+    t0 = time.monotonic()
+    for _ in range(signals):
+        proc.send_signal(signal.SIGTERM)
+        time.sleep(0.05)
+    assert proc.wait(10) == 128 + signal.SIGTERM
+    assert time.monotonic() - t0 < (0.45 if signals == 2 else 5.0)

@@ -26,7 +26,7 @@ def _env() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
 
 
-def test_onboard_run_against_the_emulators_in_their_own_processes(tmp_path):
+def test_onboard_run_against_the_emulators_in_their_own_processes(tmp_path, reap):
     frames = tmp_path / "frames"
     frames.mkdir()
     rng = np.random.default_rng(0)
@@ -34,12 +34,12 @@ def test_onboard_run_against_the_emulators_in_their_own_processes(tmp_path):
         img = np.clip(rng.normal(120, 40, (480, 640, 3)), 0, 255).astype(np.uint8)
         cv2.imwrite(str(frames / f"{i:04d}.jpg"), img)
     fragment = tmp_path / "hil.toml"
-    hil = subprocess.Popen(
+    hil = reap(subprocess.Popen(
         # fault times are the emulators' (from their start): onboard runs from about 5-10 s to 30-35 s
         [sys.executable, "-m", "hil_mocks", "--print-config", str(fragment), "--duration", "120",
          "--env-length-m", "12", "--fault", "imu:bad_checksum:12:15:50", "--fault", "imu:stall:20:1.5",
          "--fault", "bumper:vanish:24:1.5", "--fault", "wheels:bad_checksum:12:15:25", "--fault", "wheels:reset:17"],
-        cwd=PROJECT_ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        cwd=PROJECT_ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(hil.stdout), daemon=True)
     reader.start()

@@ -43,7 +43,7 @@ class Lines:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_a_stop_signal_mid_drive_finishes_the_session(tmp_path, sig):
+def test_a_stop_signal_mid_drive_finishes_the_session(tmp_path, sig, reap):
     out = tmp_path / "out"
     out.mkdir()
     orphan = out / ".model.safetensors.4194304.dead.inbc-partial"  # inbc.model_file's temporary name,
@@ -60,7 +60,7 @@ fps = 3.0
 directory = "{out}"
 checkpoint_s = 2.0
 """)
-    proc = _python("sim", "--config", str(config))
+    proc = reap(_python("sim", "--config", str(config)))
     err, stdout = Lines(proc.stderr), Lines(proc.stdout)
     deadline = time.monotonic() + 150
     while time.monotonic() < deadline and proc.poll() is None:  # mid-drive: frames and samples in
@@ -85,7 +85,7 @@ checkpoint_s = 2.0
     cfg = load_config(config)
     load_model(Pipeline(cfg, camera_model(cfg)), out / "model.safetensors")
     if sig == signal.SIGTERM:  # what systemd sends: the recording replays
-        rep = _python("replay", str(out / "drive.mcap"), "--out", str(tmp_path / "replay"), "--no-video")
+        rep = reap(_python("replay", str(out / "drive.mcap"), "--out", str(tmp_path / "replay"), "--no-video"))
         rep_out, rep_err = rep.communicate(timeout=300)
         assert rep.returncode == 0, rep_err
         assert json.loads((tmp_path / "replay" / "summary.json").read_text())["frames"] == summary["frames"]
