@@ -49,7 +49,9 @@ class DriverStats:
     frame: over-long lines, garbage before a start character), ``drops`` (messages discarded by a
     full sink), ``reconnects``, ``stale_events``, ``out_of_range`` (well-formed messages whose
     values are physically implausible), plus ``seq_gaps`` (messages missing by the device's
-    sequence counter) and ``callback_errors`` (exceptions raised by a sink's callback).
+    sequence counter), ``callback_errors`` (exceptions raised by a sink's callback) and
+    ``reader_stalls`` (the reader could not run for over half its stale timeout: the process was
+    starved, see :class:`StaleWatchdog`).
     ``extra``: the counters a driver class adds (its ``counters`` declaration, see :class:`Driver`).
     Each counter can also be read as an attribute: ``stats.drops``.
     """
@@ -65,6 +67,7 @@ class DriverStats:
         "out_of_range",
         "seq_gaps",
         "callback_errors",
+        "reader_stalls",
     )
 
     def __init__(self, extra: tuple[str, ...] = ()) -> None:
@@ -103,6 +106,10 @@ class MessageSink:
     *oldest data* message is dropped (counted in ``stats.drops``) so a slow consumer sees fresh data
     and memory stays bounded.
 
+    ``latest``: message types kept newest-only (camera frames): putting one supersedes the one of
+    its type still queued, which is then never delivered (counted in :attr:`superseded`), so a
+    slow consumer gets the freshest frame, never a backlog of them, whatever ``maxsize`` is.
+
     Device status travels apart from data: a :class:`~drivers.messages.DeviceStatus` keeps its
     place in the order but is never evicted by data, so a burst cannot hide a link change. At most
     ``status_backlog`` undelivered statuses are held per device; beyond that the oldest of that
@@ -117,6 +124,7 @@ class MessageSink:
         maxsize: int = 1024,
         stats: DriverStats | None = None,
         status_backlog: int = 8,
+        latest: tuple[type, ...] = (),
     ) -> None:
         if isinstance(maxsize, bool) or not isinstance(maxsize, int) or maxsize < 1:
             raise ValueError(f"maxsize must be an int >= 1, got {maxsize!r}")
@@ -131,6 +139,10 @@ class MessageSink:
         self._items: collections.deque[Any] = collections.deque()
         self._data = 0  # data messages (not DeviceStatus) in _items
         self._pending: collections.Counter[str] = collections.Counter()  # queued statuses per device
+        self.latest = tuple(latest)
+        self.superseded = 0
+        self._queued_latest: dict[type, Any] = {}  # per ``latest`` type, the one queued
+        self._dead: set[int] = set()  # ids of superseded messages still in _items (skipped when reached)
         self._cond = threading.Condition()
 
     def put(self, msg: Any) -> None:
@@ -148,11 +160,21 @@ class MessageSink:
             if is_status:
                 self._put_status(msg)
             else:
+                if self.latest and isinstance(msg, self.latest):
+                    self._supersede(msg)
                 if self._data >= self.maxsize:
                     self._evict_oldest_data()
                 self._items.append(msg)
                 self._data += 1
             self._cond.notify()
+
+    def _supersede(self, msg: Any) -> None:
+        old = self._queued_latest.get(type(msg))
+        if old is not None:
+            self._dead.add(id(old))  # left in place (removing it is a scan), skipped when reached
+            self._data -= 1
+            self.superseded += 1
+        self._queued_latest[type(msg)] = msg
 
     def _put_status(self, msg: DeviceStatus) -> None:
         if self._pending[msg.device] >= self.status_backlog:
@@ -168,9 +190,9 @@ class MessageSink:
     def _evict_oldest_data(self) -> None:
         # statuses ahead of it are few (status_backlog per device), so the scan is short
         for i, old in enumerate(self._items):
-            if not isinstance(old, DeviceStatus):
+            if not isinstance(old, DeviceStatus) and id(old) not in self._dead:
                 del self._items[i]
-                self._data -= 1
+                self._took(old)
                 self.stats.incr("drops")
                 return
 
@@ -179,6 +201,19 @@ class MessageSink:
             self._pending[msg.device] -= 1
         else:
             self._data -= 1
+            if self._queued_latest.get(type(msg)) is msg:
+                del self._queued_latest[type(msg)]
+
+    def _pop_live(self) -> Any:
+        """The oldest message that was not superseded; None when only superseded ones were left."""
+        while self._items:
+            msg = self._items.popleft()
+            if id(msg) in self._dead:
+                self._dead.discard(id(msg))
+                continue
+            self._took(msg)
+            return msg
+        return None
 
     def get(self, timeout: float | None = None) -> Any:
         """The oldest queued message; waits up to ``timeout`` s (forever if ``None``).
@@ -186,24 +221,27 @@ class MessageSink:
         Raises ``queue.Empty`` when nothing arrives in time.
         """
         with self._cond:
-            if not self._cond.wait_for(lambda: self._items, timeout=timeout):
-                raise queue.Empty
-            msg = self._items.popleft()
-            self._took(msg)
-            return msg
+            while True:
+                if not self._cond.wait_for(lambda: self._items, timeout=timeout):
+                    raise queue.Empty
+                msg = self._pop_live()
+                if msg is not None:
+                    return msg
 
     def drain(self) -> list[Any]:
         """All queued messages, oldest first, leaving the queue empty."""
         with self._cond:
-            items = list(self._items)
+            items = [m for m in self._items if id(m) not in self._dead] if self._dead else list(self._items)
             self._items.clear()
             self._data = 0
             self._pending.clear()
+            self._queued_latest.clear()
+            self._dead.clear()
             return items
 
     def qsize(self) -> int:
         with self._cond:
-            return len(self._items)
+            return len(self._items) - len(self._dead)
 
     def __len__(self) -> int:
         return self.qsize()
@@ -219,6 +257,12 @@ class StaleWatchdog:
     ``LinkState.OK``. ``check`` (called periodically by the reader loop) emits ``LinkState.STALE``
     once when no valid message has come for more than ``timeout_s`` — counted from construction
     (or :meth:`reset`) if none ever came, so a device that never speaks is reported too.
+
+    Silence is counted in the reader's own time: when two checks are more than ``timeout_s / 2``
+    apart, the reader itself did not run (a starved process: other programs, the interpreter lock),
+    and what it could not see is not the device's silence; only ``timeout_s / 2`` of that gap
+    counts (each one in ``stats.reader_stalls``). A device that stops is still reported, a little
+    later when the process is starved; a busy process never turns a healthy device STALE.
     """
 
     def __init__(
@@ -236,7 +280,8 @@ class StaleWatchdog:
         self._clock = clock
         self._stats = stats
         self._lock = threading.Lock()
-        self._last = clock()
+        self._last = self._last_check = clock()
+        self._max_gap_s = self.timeout_s / 2  # of a gap between two checks, what counts as silence
         self._state: LinkState | None = None  # None: nothing heard yet and not stale yet
 
     @property
@@ -246,7 +291,7 @@ class StaleWatchdog:
     def reset(self, t: float | None = None) -> None:
         """Restart the silence timer (e.g. after reopening a port), keeping the current state."""
         with self._lock:
-            self._last = self._clock() if t is None else t
+            self._last = self._last_check = self._clock() if t is None else t
 
     def feed(self, t: float | None = None) -> None:
         t = self._clock() if t is None else t
@@ -260,10 +305,19 @@ class StaleWatchdog:
     def check(self, now: float | None = None) -> None:
         now = self._clock() if now is None else now
         with self._lock:
+            previous = self._last_check
+            gap, self._last_check = now - previous, max(now, previous)
+            stalled = gap > self._max_gap_s
+            if stalled and self._last <= previous:  # the reader did not run: part of the gap is not silence
+                self._last = min(self._last + gap - self._max_gap_s, now)
             silent = now - self._last
-            if self._state is LinkState.STALE or silent <= self.timeout_s:
-                return
-            self._state = LinkState.STALE
+            fresh = self._state is LinkState.STALE or silent <= self.timeout_s
+            if not fresh:
+                self._state = LinkState.STALE
+        if stalled and self._stats is not None:
+            self._stats.incr("reader_stalls")
+        if fresh:
+            return
         if self._stats is not None:
             self._stats.incr("stale_events")
         self._emit(

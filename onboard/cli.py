@@ -72,7 +72,7 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
     """The simulated drive over the real drivers; returns the summary (also in ``summary.json``)."""
     import torch
 
-    from drivers.base import MessageSink
+    from onboard.run.live_queue import live_sink
     from onboard.simulation.drive import SimFaults, SimulatedDrive, build_scene
     from onboard.core.wiring import required_devices
 
@@ -90,7 +90,7 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
     pipeline = _pipeline(cfg, scene.camera, model, resumed)
     if model:
         _log(f"model loaded from {model}")
-    sink = MessageSink(maxsize=200_000)
+    sink = live_sink()
     use_faults = cfg.sim.faults if faults is None else faults
     vehicle = SimulatedDrive(scene, cfg, sink, faults=SimFaults.default_for(drive_s) if use_faults else None,
                                max_duration_s=drive_s, seed=cfg.sim.seed)
@@ -112,7 +112,7 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     the run before it starts (``exit_code`` 4) unless ``allow_missing``."""
     import torch
 
-    from drivers.base import MessageSink
+    from onboard.run.live_queue import live_sink
     from onboard.service.preflight import check_devices, silence_hint
     from onboard.core.wiring import build_drivers, device_targets, required_devices, vehicle_camera
 
@@ -120,7 +120,7 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     stop = stop if stop is not None else threading.Event()
     camera = vehicle_camera(cfg)
     pipeline = _pipeline(cfg, camera, model, resumed)
-    sink = MessageSink(maxsize=200_000)
+    sink = live_sink()
     drivers = build_drivers(cfg, sink, camera=camera)
     targets = device_targets(cfg)
     required = [d for d in required_devices(cfg) if d in drivers]

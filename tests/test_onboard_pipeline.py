@@ -384,3 +384,21 @@ def test_a_frame_processed_long_after_its_poses_is_scored_not_a_crash(scene, con
     out = pipe.feed(frames[0])
     assert any(isinstance(o, FrameResult) for o in out)
     assert frames[0].frame_id not in pipe.labeller.frame_ids
+
+
+def test_a_late_reader_does_not_pause_labelling_once_the_drivers_speak(scene, config):
+    """With every required device's driver having said OK, a gap in one device's messages (its
+    reader starved, the consumer late) is not staleness: only the driver's STALE pauses."""
+    pipe = Pipeline(config, scene.camera)
+    for dev in config.perception.require_fresh:
+        pipe.feed(DeviceStatus(t_host=0.0, device=dev, state=LinkState.OK))
+    paused = []
+    for msg in direct_drive(scene, config, t_end=9.0):
+        if isinstance(msg, ImuSample) and 4.0 <= msg.t_host < 6.0:
+            continue  # the IMU's messages held up on the way (the device itself is fine)
+        for out in pipe.feed(msg):
+            if isinstance(out, FrameResult) and out.labelling_paused:
+                paused.append(out.t)
+    assert not paused and pipe.stats.samples_discarded_stale == 0 and pipe.stats.samples_traversable > 0
+    pipe.feed(DeviceStatus(t_host=9.0, device="imu", state=LinkState.STALE))  # the reader saw nothing
+    assert pipe.labelling_paused

@@ -25,8 +25,10 @@ What each message does:
   (``onboard.core.scoring``) scores that frame's map against the rendered ground truth
   (``FrameMetrics``, ROC AUC per learner on superpixels, sky ignored).
 - ``DeviceStatus``: link states. Labelling pauses (new samples are discarded, counted in
-  ``stats``) while a device in ``perception.require_fresh`` is stale or disconnected, by its
-  driver's word or because its last message is older than ``stale_after_s`` in message time.
+  ``stats``) while a device in ``perception.require_fresh`` is stale or disconnected: by its
+  driver's word once the driver has spoken (its first message is an OK), else (a stream without
+  statuses: the direct drive, a recording of messages only) because its last message is older
+  than ``stale_after_s`` in message time.
 
 Learners: one per memory horizon (the paper's 5 s and 100 s), each an INBC clusterer on the
 projected features (``perception.projection.FeatureProjector``, fitted label-free on the first
@@ -142,13 +144,17 @@ class Pipeline:
     @property
     def pause_reason(self) -> str:
         """Why labelling is paused now, "" when it is not: each device of
-        ``perception.require_fresh`` that is stale or disconnected by its driver's word, or whose
-        last message is older than ``stale_after_s`` in message time (or never came)."""
+        ``perception.require_fresh`` that is stale or disconnected by its driver's word, or, for a
+        device whose driver has not spoken (a stream without statuses: the direct drive, messages
+        fed by hand), whose last message is older than ``stale_after_s`` in message time (or never
+        came). Once a driver has spoken its word decides: it judges silence in its reader's own
+        time, so a late consumer or a starved process never makes a device stale."""
         why = []
         for dev in self.config.perception.require_fresh:
             state = self.link.get(dev)
             if state in (LinkState.STALE, LinkState.DISCONNECTED):
                 why.append(f"{dev} {state.value}")
+            if state is not None:
                 continue
             seen = self._last_seen.get(dev)
             if seen is None or self._now - seen > self.stale_after_s:

@@ -28,6 +28,7 @@ by steps while the memory in use stays flat; the loop gives those pages back
 from __future__ import annotations
 
 import dataclasses
+import math
 import queue
 import sys
 import time
@@ -42,6 +43,7 @@ import torch
 from drivers.base import MessageSink
 from drivers.messages import CameraFrame
 from onboard.service.health import fmt_eta
+from onboard.run.lag import LagMonitor
 from onboard.service.malloc_tuning import HeapTrimmer
 from onboard.report.outputs import RunOutputs
 from onboard.core.frames import FrameTruth
@@ -161,7 +163,10 @@ class Runtime:
         self.stats = RuntimeStats()
         self.heap = HeapTrimmer(heap_trim_s, clock)
         self._stop = False
-        self._dropped_ids: set[int] = set()
+        self._kept_ids: deque[int] = deque(maxlen=8)  # the latest frames taken to be fed (their truth follows)
+        self._superseded = 0  # of the sink's superseded frames, those counted in stats.frames_dropped
+        say = (lambda text: print(f"[onboard] {text}", file=self.progress, flush=True)) if self.progress else print
+        self.lag = LagMonitor(say=say if self.progress is not None else (lambda text: None), clock=clock)
 
     def stop(self) -> None:
         self._stop = True
@@ -172,30 +177,38 @@ class Runtime:
         truth), and start the worker on that newest frame. ``pending`` holds no frame when this is
         called: it is called when ``pending`` is empty, and as the frame it held is fed."""
         frames = [m for m in msgs if isinstance(m, CameraFrame)]
-        for old in frames[:-1]:
-            self.stats.frames_dropped += 1
-            self._dropped_ids.add(old.frame_id)
+        self.stats.frames_dropped += len(frames[:-1])
+        superseded = getattr(self.sink, "superseded", 0)  # dropped at the source, newest kept
+        self.stats.frames_dropped += superseded - self._superseded
+        self._superseded = superseded
+        if frames:
+            self._kept_ids.append(frames[-1].frame_id)
         pending.extend(m for m in msgs if (not isinstance(m, CameraFrame) or m is frames[-1])
                        and not self._dropped_truth(m))
         if workers is not None and frames:
             ahead[id(frames[-1])] = workers.submit(presegment, self.pipeline, frames[-1], self.recorder)
 
     def _dropped_truth(self, msg: Any) -> bool:
-        if isinstance(msg, FrameTruth) and msg.frame_id in self._dropped_ids:
-            self._dropped_ids.discard(msg.frame_id)
-            return True
-        return False
+        """The truth of a frame that was dropped (here or at the source): not fed, not recorded."""
+        return isinstance(msg, FrameTruth) and msg.frame_id not in self._kept_ids
 
-    def run(self, done: Callable[[], bool] = lambda: False, drain_s: float = 0.5) -> RuntimeStats:
+    def run(self, done: Callable[[], bool] = lambda: False, drain_s: float = 0.5,
+            late_s: float = math.inf) -> RuntimeStats:
+        """Feed messages until ``stop()`` or the supervisor ends the run, or ``done()`` (looked at
+        every message) is true: then for ``drain_s`` more (the messages in flight arrive), and
+        while messages are still queued, for at most ``late_s`` more. A live session passes
+        ``late_s=0``: its duration is exact even when the pipeline is behind (what is still queued
+        then is past its use: it is neither fed nor recorded)."""
         torch.set_num_threads(1)
         workers = ThreadPoolExecutor(1, thread_name_prefix="presegment") if self.presegment else None
         try:
-            return self._run(done, drain_s, workers)
+            return self._run(done, drain_s, late_s, workers)
         finally:
             if workers is not None:
                 workers.shutdown(wait=True)
 
-    def _run(self, done: Callable[[], bool], drain_s: float, workers: ThreadPoolExecutor | None) -> RuntimeStats:
+    def _run(self, done: Callable[[], bool], drain_s: float, late_s: float,
+             workers: ThreadPoolExecutor | None) -> RuntimeStats:
         self._t_start = self.clock()
         last_report = self._t_start
         finishing_at: float | None = None
@@ -204,13 +217,14 @@ class Runtime:
         ahead: dict[int, Future] = {}  # id(frame) -> the worker's job on it
         try:
             while not self._stop:
+                if finishing_at is None and done():  # looked at every turn: the duration is exact
+                    finishing_at = self.clock() + drain_s  # let the last messages in flight arrive
+                    if sup is not None:
+                        sup.monitor.ending = True  # devices going quiet now is the end, not a fault
+                if finishing_at is not None and self.clock() >= finishing_at and (
+                        (not pending and not len(self.sink)) or self.clock() >= finishing_at + late_s):
+                    break  # what is still queued is past its use: not fed (its frames count as dropped)
                 if not pending:
-                    if finishing_at is None and done():
-                        finishing_at = self.clock() + drain_s  # let the last messages in flight arrive
-                        if sup is not None:
-                            sup.monitor.ending = True  # devices going quiet now is the end, not a fault
-                    if finishing_at is not None and self.clock() >= finishing_at and not len(self.sink):
-                        break
                     try:
                         first = self.sink.get(timeout=0.05)
                     except queue.Empty:
@@ -237,6 +251,7 @@ class Runtime:
                     if isinstance(out, FrameResult):
                         self.stats.frames += 1
                         self.stats.latency_s.append(self.clock() - out.t)
+                        self.lag.update(self.stats.frames + self.stats.frames_dropped, self.stats.frames_dropped)
                 if pending and not isinstance(msg, CameraFrame):
                     continue  # a loop turn ends after each frame and when the queue is worked through
                 now = self.clock()
@@ -249,6 +264,7 @@ class Runtime:
         finally:
             # a stop: what was taken and not fed is not recorded either, as what is left queued
             self.stats.frames_dropped += sum(isinstance(m, CameraFrame) for m in pending)
+            self.stats.frames_dropped += getattr(self.sink, "superseded", 0) - self._superseded
             for job in ahead.values():
                 job.cancel()
         return self.stats

@@ -91,7 +91,7 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
         devices.start()
         monitor.started = time.monotonic()
         watchdog.ready(f"{mode}: running")
-        runtime.run(done=devices.done)
+        runtime.run(done=devices.done, late_s=0.0)  # the duration exact, however far behind the pipeline is
     finally:
         watchdog.stopping()
         devices.stop()
@@ -100,7 +100,7 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
     wall = time.monotonic() - t_start
     lat = sorted(runtime.stats.latency_s)
     extra = {"mode": mode, "fps": round(runtime.stats.frames / max(wall, 1e-9), 2),
-             "frames_dropped": runtime.stats.frames_dropped,
+             "frames_dropped": runtime.stats.frames_dropped, "falling_behind": runtime.lag.events,
              "latency_ms_median": round(1e3 * lat[len(lat) // 2], 1) if lat else None,
              "drivers": devices.counters(), **monitor.summary(), "health_records": supervisor.health_records,
              "checkpoints": supervisor.checkpointer.saved,

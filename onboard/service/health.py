@@ -127,7 +127,7 @@ class DeviceMonitor:
                 why.append(f"{dev} {rec.state.value}" + (f": {rec.detail}" if rec.detail else ""))
             elif rec.last_t is None:
                 why.append(f"{dev} has sent nothing yet")
-            elif t - rec.last_t > self.stale_after_s:
+            elif rec.state is None and t - rec.last_t > self.stale_after_s:  # no driver speaks for it
                 why.append(f"{dev} silent for {t - rec.last_t:.1f} s")
         return "; ".join(why) or "inputs stale"
 
