@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from drivers.base import MessageSink
-from drivers.messages import LinkState
+from drivers.messages import DeviceStatus, LinkState
 from onboard.config.vehicle import Config
 from onboard.core.frames import FrameResult
 from onboard.core.pipeline import Pipeline
@@ -28,6 +28,16 @@ def drive(shared_data):
     outs: list = []
     faults = SimFaults(imu_stall=STALL, bumper_unplug=UNPLUG, can_garbage=GARBAGE, can_garbage_frames=30)
     vehicle = SimulatedDrive(scene, cfg, sink, faults=faults, max_duration_s=DRIVE_S)
+    feed = pipe.feed
+
+    def feed_in_order(msg):  # the statuses and frames in the order the pipeline met them
+        outs_of_msg = feed(msg)
+        if isinstance(msg, DeviceStatus):
+            pipe.met.append(msg)
+        pipe.met.extend(o for o in outs_of_msg if isinstance(o, FrameResult))
+        return outs_of_msg
+
+    pipe.met, pipe.feed = [], feed_in_order
     runtime = Runtime(pipe, sink, progress=None, collect=outs)
     with vehicle:
         vehicle_start = vehicle._t0
@@ -66,17 +76,42 @@ def test_faults_are_seen_and_reported(drive):
     assert wheels["messages"] > 0.8 * DRIVE_S * 50  # yet wheel speeds kept flowing (50 Hz ECU)
 
 
+def _bad_spans(pipe, devices) -> list[tuple[float, float]]:
+    """When a driver said its device was stale or disconnected, until it said otherwise (host time)."""
+    spans, since = [], {}
+    for s in pipe.status_log:
+        if s.device not in devices:
+            continue
+        bad = s.state in (LinkState.STALE, LinkState.DISCONNECTED)
+        if bad and s.device not in since:
+            since[s.device] = s.t_host
+        elif not bad and s.device in since:
+            spans.append((since.pop(s.device), s.t_host))
+    return spans + [(t, np.inf) for t in since.values()]
+
+
 def test_labelling_pauses_while_inputs_are_stale(drive):
-    pipe, _, _, outs, t0, _ = drive
-    frames = [o for o in outs if isinstance(o, FrameResult)]
-    paused = np.array([f.t - t0 for f in frames if f.labelling_paused])
-    running = np.array([f.t - t0 for f in frames if not f.labelling_paused])
+    """Labelling pauses while a driver says a required device is stale or disconnected (the
+    injected faults), and only then (or before every required device spoke), frame by frame in
+    the order the pipeline met them. Asserted on the drivers' statuses, not on which frames a
+    loaded machine managed to process: a busy machine may starve the emulators of this process
+    (a real stale, said by the driver), never pause labelling by itself."""
+    pipe, _, _, _, t0, _ = drive
+    required = set(pipe.config.perception.require_fresh)
+    spans = [(a - t0, b - t0) for a, b in _bad_spans(pipe, required)]
+    assert any(a <= STALL[0] + STALL[1] and b >= STALL[0] for a, b in spans), spans  # the IMU stall
+    assert any(a <= UNPLUG[0] + UNPLUG[1] and b >= UNPLUG[0] for a, b in spans), spans  # the bumper unplug
     assert pipe.stats.samples_discarded_stale > 0
-    in_stall = (paused >= STALL[0]) & (paused <= STALL[0] + STALL[1] + 1.0)
-    in_unplug = (paused >= UNPLUG[0]) & (paused <= UNPLUG[0] + UNPLUG[1] + 1.5)
-    assert in_stall.any() and in_unplug.any()
-    assert np.all(in_stall | in_unplug | (paused < 1.5)), paused  # paused only at the start and in the faults
-    assert (running > UNPLUG[0] + UNPLUG[1] + 2.0).any()  # and labelling resumed after them
+    state: dict[str, LinkState] = {}
+    frames = 0
+    for item in pipe.met:
+        if isinstance(item, DeviceStatus):
+            state[item.device] = item.state
+            continue
+        said_bad = any(state.get(d) in (LinkState.STALE, LinkState.DISCONNECTED, None) for d in required)
+        assert item.labelling_paused == said_bad, (item.t - t0, state)
+        frames += 1
+    assert frames == pipe.stats.frames > 0
 
 
 def test_the_map_adapts_to_a_new_environment_over_the_real_drivers(drive):
