@@ -1,7 +1,7 @@
 """Whole-loop benchmark of the onboard executable: sustained frame rate, frame-to-map latency, memory.
 
     python -m bench.loop [--live-s 30] [--fps 30 10] [--camera live prerendered] [--long-s 300] [--quick]
-                         [--baseline] [--pu] [--variant "learner.memories_s=[5.0]"] [--rounds 3]
+                         [--baseline] [--pu] [--variant "learner.memories_s=[5.0]"] [--rounds 3] [--load 0 1 3]
 
 1. **Live** (``--live-s`` seconds, real time): the simulated vehicle with every driver active
    (encoder ECU on the virtual bus at 50 Hz, VectorNav IMU at 100 Hz, GNSS at 5 Hz and bumper on
@@ -26,6 +26,13 @@
    memory is sampled every 10 s of sim time; reported: first, last, the slope of a line fitted to
    the second half (MB per minute of drive), and the held samples.
 
+``--load N [N ...]``: each live row beside N CPU-bound processes of another program (a Python busy
+loop each, started before the row and killed after it), one row per N; the table adds the stale
+events the drivers reported, the labelling pauses, the times the process said it fell behind
+(:mod:`onboard.lag`) and the drivers' reader stalls. The issue's table, today's defaults::
+
+    python -m bench.loop --camera prerendered --fps 30 --live-s 20 --long-s 0 --load 0 1 3
+
 ``--baseline``, ``--pu`` and each ``--variant`` (``section.key=value`` overrides, as
 ``bench.drive_ab`` takes them) add rows with another perception; ``--rounds`` repeats every row,
 interleaved, and prints the medians over the rounds.
@@ -38,7 +45,10 @@ set up as ``python -m onboard`` sets it (2 arenas, :mod:`onboard.service.malloc_
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import subprocess
+import sys
 import threading
 import time
 
@@ -115,11 +125,18 @@ class ThreadCpu:
 
 
 def live(seconds: float, fps: float, camera_source: str = "live", presegment: bool = True,
-         perception: dict | None = None) -> dict:
-    from drivers.base import MessageSink
+         perception: dict | None = None, load: int = 0) -> dict:
+    """One live row; ``load``: CPU-bound processes of another program beside it (:func:`busy`)."""
+    with busy(load):
+        return dict(_live(seconds, fps, camera_source, presegment, perception), load=load)
+
+
+def _live(seconds: float, fps: float, camera_source: str, presegment: bool, perception: dict | None) -> dict:
+    from drivers.messages import LinkState
     from onboard.config.vehicle import Config
     from onboard.core.frames import FrameResult
     from onboard.core.pipeline import Pipeline
+    from onboard.run.live_queue import live_sink
     from onboard.run.runtime import Runtime
     from onboard.simulation.drive import SimulatedDrive, build_scene
 
@@ -127,7 +144,7 @@ def live(seconds: float, fps: float, camera_source: str = "live", presegment: bo
                            **(perception or {}))
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")
     pipe = Pipeline(cfg, scene.camera)
-    sink = MessageSink(maxsize=200_000)
+    sink = live_sink()
     outs: list = []
     vehicle = SimulatedDrive(scene, cfg, sink, max_duration_s=seconds, camera_source=camera_source)
     prerender_s = 0.0
@@ -141,11 +158,12 @@ def live(seconds: float, fps: float, camera_source: str = "live", presegment: bo
     cpu.start()
     with vehicle:
         t0 = time.monotonic()
-        runtime.run(done=vehicle.done.is_set)
+        runtime.run(done=vehicle.done.is_set, late_s=0.0)  # as a live session ends
         wall = time.monotonic() - t0
-        drivers = {n: d.stats.snapshot()["messages"] for n, d in vehicle.drivers.items()}
+        counters = {n: d.stats.snapshot() for n, d in vehicle.drivers.items()}
     cpu_s = cpu.stop()
     frames = [o for o in outs if isinstance(o, FrameResult)]
+    paused = [f.labelling_paused for f in frames]
     lat = np.asarray(runtime.stats.latency_s) * 1e3
     proc = np.asarray([f.process_s for f in frames]) * 1e3
     return {
@@ -158,9 +176,29 @@ def live(seconds: float, fps: float, camera_source: str = "live", presegment: bo
         "latency_ms_median": float(np.median(lat)) if lat.size else None,
         "latency_ms_p95": float(np.percentile(lat, 95)) if lat.size else None,
         "pipeline_ms_median": float(np.median(proc)) if proc.size else None,
-        "driver_messages_per_s": {n: round(c / wall, 1) for n, c in drivers.items()},
+        "stale_events": sum(s.state is LinkState.STALE for s in pipe.status_log),
+        "labelling_pauses": sum(b and not a for a, b in zip([False, *paused], paused)),
+        "falling_behind": runtime.lag.events,
+        "reader_stalls": sum(c.get("reader_stalls", 0) for c in counters.values()),
+        "driver_messages_per_s": {n: round(c["messages"] / wall, 1) for n, c in counters.items()},
         "cpu_per_s": {g: round(c / wall, 3) for g, c in sorted(cpu_s.items())},
     }
+
+
+BUSY_PROGRAM = "while True: pass"  # another program's CPU-bound work (a planner, a logger)
+
+
+@contextlib.contextmanager
+def busy(n: int):
+    """``n`` CPU-bound processes of another program while the block runs, killed and reaped after."""
+    procs = [subprocess.Popen([sys.executable, "-c", BUSY_PROGRAM]) for _ in range(n)]
+    try:
+        yield procs
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait(10)
 
 
 def long_drive(sim_seconds: float) -> dict:
@@ -201,6 +239,20 @@ def long_drive(sim_seconds: float) -> dict:
             "rss_trace": [(round(float(a), 1), round(float(b), 1)) for a, b in zip(t, m)]}
 
 
+def load_table(rows: list[dict]) -> str:
+    """The loop beside N busy processes: frames processed of those offered, latency, what the
+    devices and the labelling went through, the process falling behind."""
+    name = {0: "idle", 1: "one busy process"}
+    return "\n## Beside CPU-bound processes of another program\n\n" + markdown_table(
+        ["round", "camera", "perception", "condition", "processed / offered fps", "share of offered",
+         "latency median ms", "latency p95 ms", "stale events", "labelling pauses", "falling behind",
+         "reader stalls", "load avg (1 min)"],
+        [[r["round"], r["camera_source"], r["perception"], name.get(r["load"], f"{r['load']} busy processes"),
+          f"{r['processed_fps']:.1f} / {r['offered_fps']:.1f}", f"{r['processed_fps'] / max(r['offered_fps'], 1e-9):.0%}",
+          _ms(r["latency_ms_median"]), _ms(r["latency_ms_p95"]), r["stale_events"], r["labelling_pauses"],
+          r["falling_behind"], r["reader_stalls"], " -> ".join(f"{v:.2f}" for v in r["load_avg_1min"])] for r in rows])
+
+
 def _ms(v: float | None) -> str:
     return "-" if v is None else f"{v:.1f}"
 
@@ -229,6 +281,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variant", action="append", default=[], metavar="OVERRIDES",
                     help='another perception, interleaved: "section.key=value, ..." (e.g. "learner.memories_s=[5.0]")')
     ap.add_argument("--rounds", type=int, default=1, help="every row this many times, interleaved; medians printed")
+    ap.add_argument("--load", type=int, nargs="+", default=[0], metavar="N",
+                    help="CPU-bound processes of another program beside each live row, one row per N "
+                         "(e.g. --load 0 1 3: idle, one busy, three busy)")
     ap.add_argument("--mmap-threshold", type=int, default=0,
                     help="bytes: blocks of this size and more mapped on their own (default 0: glibc's own "
                          "threshold, as python -m onboard leaves it)")
@@ -244,8 +299,11 @@ def main(argv: list[str] | None = None) -> int:
     limit_malloc_arenas()  # as python -m onboard, before the drivers' threads
     if args.mmap_threshold > 0:
         fix_mmap_threshold(args.mmap_threshold)
-    rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception), perception=name, round=r + 1)
-            for r in range(args.rounds) for f in args.fps for source in args.camera for name, perception in variants]
+    if min(args.load) < 0:
+        ap.error("--load must be at least 0")
+    rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception, load), perception=name, round=r + 1)
+            for r in range(args.rounds) for f in args.fps for source in args.camera for name, perception in variants
+            for load in args.load]
     results = {"live": rows, "long": long_drive(args.long_s) if args.long_s > 0 else None}
     print("## Live loop, all drivers active, 640x480 (one torch thread)\n")
     print(markdown_table(
@@ -256,6 +314,8 @@ def main(argv: list[str] | None = None) -> int:
           r["frames_dropped"], _ms(r["latency_ms_median"]), _ms(r["latency_ms_p95"]), _ms(r["pipeline_ms_median"]),
           " / ".join(f"{r['cpu_per_s'].get(g, 0.0):.2f}" for g in CPU_GROUPS),
           " -> ".join(f"{v:.2f}" for v in r["load_avg_1min"])] for r in results["live"]]))
+    if args.load != [0]:
+        print(load_table(rows))
     if args.rounds > 1:
         by_key: dict[tuple, list[dict]] = {}
         for r in rows:  # the same row of every round, in the order of the first

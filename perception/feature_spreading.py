@@ -36,7 +36,7 @@ from functools import partial
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg import cho_solve
 from scipy.sparse.linalg import splu
 from scipy.special import expit, logit
 from sklearn.neighbors import NearestNeighbors
@@ -137,7 +137,9 @@ def spreading_solver(graph: sp.spmatrix, alpha: float = 0.99) -> SpreadingSolver
         degree = W.sum(1)
         system = -alpha * W
         system[np.diag_indices(n)] += degree
-        solve = partial(cho_solve, cho_factor(system, check_finite=False), check_finite=False)
+        # numpy's Cholesky lets go of the interpreter lock (scipy's cho_factor holds it, and on a
+        # busy machine a worker preempted inside it stops every driver thread: bench.gil)
+        solve = partial(cho_solve, (np.linalg.cholesky(system), True), check_finite=False)
         return SpreadingSolver(float(alpha), degree, solve)
     W = sp.csr_matrix(graph, dtype=np.float64)
     if W.nnz and (W.data < 0).any():

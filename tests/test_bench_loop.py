@@ -1,6 +1,7 @@
 """bench.loop's per-thread CPU accounting and its command line."""
 from __future__ import annotations
 
+import os
 import threading
 import time
 
@@ -38,3 +39,23 @@ def test_a_bad_variant_is_named_on_the_command_line_before_the_process_is_set_up
     with pytest.raises(SystemExit):
         loop.main(["--variant", "learner.no_such_key=1", "--long-s", "0"])
     assert "no_such_key" in capsys.readouterr().err
+
+
+def test_busy_processes_burn_cpu_while_the_row_runs_and_are_reaped_after():
+    def cpu_s(pid: int) -> float:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+    with loop.busy(2) as procs:
+        time.sleep(1.0)
+        assert all(p.poll() is None for p in procs)
+        burnt = [cpu_s(p.pid) for p in procs]
+    assert all(b > 0.05 for b in burnt), burnt  # CPU-bound, not sleeping
+    assert all(p.returncode is not None for p in procs)
+
+
+def test_a_negative_load_is_refused_on_the_command_line(capsys):
+    with pytest.raises(SystemExit):
+        loop.main(["--load", "-1", "--long-s", "0"])
+    assert "--load must be at least 0" in capsys.readouterr().err
