@@ -38,8 +38,9 @@ events the drivers reported, the labelling pauses, the times the process said it
 interleaved, and prints the medians over the rounds.
 
 Targets of the issue (reported, never asserted): 30 Hz goal, 10 Hz floor, memory flat.
-Prints markdown tables and writes ``bench/results/loop.json``. One torch thread; glibc's malloc
-set up as ``python -m onboard`` sets it (2 arenas, :mod:`onboard.service.malloc_tuning`);
+Prints markdown tables and writes ``bench/results/loop.json`` (``loop_load.json`` with ``--load``).
+One torch thread; glibc's malloc set up as ``python -m onboard`` sets it (2 arenas,
+:mod:`onboard.service.malloc_tuning`);
 ``--mmap-threshold`` fixes glibc's threshold for mapping blocks on their own.
 """
 from __future__ import annotations
@@ -330,7 +331,7 @@ def main(argv: list[str] | None = None) -> int:
                              [[m["camera_source"], m["perception"], m["camera_fps"], f"{m['processed_fps_median']:.1f}",
                                ", ".join(f"{v:.1f}" for v in m["processed_fps_rounds"]),
                                f"{m['pipeline_ms_median']:.1f}"] for m in results["medians"]]))
-    write_json("loop", results)
+    write_json("loop" if args.load == [0] else "loop_load", results)
     if results["long"] is None:
         return 0
     lg = results["long"]
@@ -339,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
                           "held samples at end", "pipeline ms/frame"],
                          [[lg["sim_seconds"], lg["wall_s"], lg["rss_mb_first"], lg["rss_mb_max"], lg["rss_mb_last"],
                            lg["rss_slope_mb_per_min_second_half"], lg["held_last"], lg["pipeline_ms_median"]]]))
-    write_json("loop", results)
+    write_json("loop" if args.load == [0] else "loop_load", results)
     return 0
 
 
