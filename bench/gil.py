@@ -9,7 +9,7 @@ it was due) is what a reader thread suffers. Beside it, three conditions, interl
 ``--rounds``:
 
 - ``alone``: nothing else in this process;
-- ``perception thread``: the real pipeline (``onboard.pipeline.Pipeline.feed`` on a simulated
+- ``perception thread``: the real pipeline (``onboard.core.pipeline.Pipeline.feed`` on a simulated
   drive's messages, frames included: superpixels, features, INBC, kNN) on a thread of this process,
   as the runtime runs it;
 - ``perception process``: the same work in a forked process (a core's worth of CPU taken from
@@ -54,8 +54,8 @@ def _driver_lateness(seconds: float) -> np.ndarray:
 
 
 def _messages(seconds: float) -> list:
-    from onboard.config import Config
-    from onboard.sim import build_scene, direct_drive
+    from onboard.config.vehicle import Config
+    from onboard.simulation.drive import build_scene, direct_drive
 
     cfg = Config().replace(sim={"env_length_m": 12.0, "camera_fps": 10.0}, camera={"fps": 10.0})
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")
@@ -66,7 +66,7 @@ def _perceive(cfg, scene, messages: list, stop, fed) -> None:
     """Feed the drive's messages to fresh pipelines until ``stop``; ``fed.value``: messages fed."""
     import torch
 
-    from onboard.pipeline import Pipeline
+    from onboard.core.pipeline import Pipeline
 
     torch.set_num_threads(1)
     while not stop.is_set():

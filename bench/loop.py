@@ -29,7 +29,7 @@
 ``--load N [N ...]``: each live row beside N CPU-bound processes of another program (a Python busy
 loop each, started before the row and killed after it), one row per N; the table adds the stale
 events the drivers reported, the labelling pauses, the times the process said it fell behind
-(:mod:`onboard.lag`) and the drivers' reader stalls. The issue's table, today's defaults::
+(:mod:`onboard.run.lag`) and the drivers' reader stalls. The issue's table, today's defaults::
 
     python -m bench.loop --camera prerendered --fps 30 --live-s 20 --long-s 0 --load 0 1 3
 

@@ -10,10 +10,10 @@ import numpy as np
 
 from drivers.base import DriverStats, MessageSink, StaleWatchdog
 from drivers.messages import CameraFrame, DeviceStatus, ImuSample, LinkState
-from onboard.evaluation import FrameTruth
+from onboard.core.frames import FrameTruth
 from onboard.run.lag import LagMonitor
 from onboard.run.live_queue import live_sink
-from onboard.runtime import Runtime
+from onboard.run.runtime import Runtime
 
 IMAGE = np.zeros((4, 4, 3), np.uint8)
 
