@@ -242,16 +242,7 @@ class Runtime:
                 if sup is not None:
                     sup.on_message(msg)
                 pre = _result(job) if job is not None else None
-                outs = process(self.pipeline, msg, self.recorder, self.outputs, pre, self.stats)
-                if self.collect is not None:
-                    self.collect.extend(outs)
-                for out in outs:
-                    if sup is not None:
-                        sup.on_output(out)
-                    if isinstance(out, FrameResult):
-                        self.stats.frames += 1
-                        self.stats.latency_s.append(self.clock() - out.t)
-                        self.lag.update(self.stats.frames + self.stats.frames_dropped, self.stats.frames_dropped)
+                self._outputs(process(self.pipeline, msg, self.recorder, self.outputs, pre, self.stats))
                 if pending and not isinstance(msg, CameraFrame):
                     continue  # a loop turn ends after each frame and when the queue is worked through
                 now = self.clock()
@@ -268,6 +259,18 @@ class Runtime:
             for job in ahead.values():
                 job.cancel()
         return self.stats
+
+    def _outputs(self, outs: list[Any]) -> None:
+        """What a message produced: collected, seen by the supervisor, frames counted and timed."""
+        if self.collect is not None:
+            self.collect.extend(outs)
+        for out in outs:
+            if self.supervisor is not None:
+                self.supervisor.on_output(out)
+            if isinstance(out, FrameResult):
+                self.stats.frames += 1
+                self.stats.latency_s.append(self.clock() - out.t)
+                self.lag.update(self.stats.frames + self.stats.frames_dropped, self.stats.frames_dropped)
 
     def line(self) -> str:
         """The progress line (under 120 characters with its ``[onboard]`` prefix): elapsed of the
