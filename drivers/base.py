@@ -262,7 +262,9 @@ class StaleWatchdog:
     apart, the reader itself did not run (a starved process: other programs, the interpreter lock),
     and what it could not see is not the device's silence; only ``timeout_s / 2`` of that gap
     counts (each one in ``stats.reader_stalls``). A device that stops is still reported, a little
-    later when the process is starved; a busy process never turns a healthy device STALE.
+    later when the process is starved; a busy process never turns a healthy device STALE. A check
+    made right after reading everything the port held (``check(now, just_read=True)``, the serial
+    readers) counts the whole gap: whatever the device sent meanwhile was just read.
     """
 
     def __init__(
@@ -302,12 +304,12 @@ class StaleWatchdog:
         if changed:
             self._emit(DeviceStatus(t_host=t, device=self.device, state=LinkState.OK))
 
-    def check(self, now: float | None = None) -> None:
+    def check(self, now: float | None = None, *, just_read: bool = False) -> None:
         now = self._clock() if now is None else now
         with self._lock:
             previous = self._last_check
             gap, self._last_check = now - previous, max(now, previous)
-            stalled = gap > self._max_gap_s
+            stalled = gap > self._max_gap_s and not just_read
             if stalled and self._last <= previous:  # the reader did not run: part of the gap is not silence
                 self._last = min(self._last + gap - self._max_gap_s, now)
             silent = now - self._last

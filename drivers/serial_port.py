@@ -300,7 +300,7 @@ class SerialDriver(Driver):
                 due = ()
             for msg in due:
                 self._publish(msg)
-            self.watchdog.check(now)
+            self.watchdog.check(now, just_read=True)  # what the port held was just read
 
 
 class SerialLineDriver(SerialDriver):

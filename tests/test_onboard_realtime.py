@@ -53,6 +53,15 @@ def test_a_reader_that_could_not_run_does_not_make_its_device_stale():
     dog.feed()  # what waited in the port is read now
 
 
+def test_a_check_right_after_reading_the_port_counts_the_whole_gap():
+    clock = FakeClock()
+    dog, seen, stats = _watchdog(clock)
+    dog.feed()
+    clock.t = 1.0  # the reader was late, but it read everything the port held: nothing came
+    dog.check(just_read=True)
+    assert [s.state for s in seen] == [LinkState.OK, LinkState.STALE] and stats.reader_stalls == 0
+
+
 def test_a_silent_device_is_stale_after_its_timeout_in_the_readers_time():
     clock = FakeClock()
     dog, seen, stats = _watchdog(clock)
