@@ -120,6 +120,8 @@ class Settings:
                    else f"knn k={self.k} {self.representation}/{self.weights} a={self.prior_weight:g} nc={self.n_components or 'raw'}")
         if self.learner == "density":
             learner = f"density ratio nc={self.n_components or 'raw'}"
+        elif self.learner not in ("pu", "knn"):  # bench.ycor_cluster_pu: INBC on labelled and unlabelled
+            learner = f"{self.learner} nc={self.n_components or 'raw'} C={self.pu_c:g} u={self.unlabelled_weight:g}"
         if self.fleet_prior_weight > 0:
             learner += f" fleet={self.fleet_prior_weight:g}"
         if self.driven:
@@ -275,6 +277,9 @@ def density_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, ro
 
 
 LEARNERS = {"knn": knn_scores, "pu": pu_scores, "density": density_scores}
+from bench.ycor_cluster_pu import CLUSTERS_UNLABELLED, LEARNERS as _CLUSTER_LEARNERS  # noqa: E402
+
+LEARNERS.update(_CLUSTER_LEARNERS)
 
 
 class _Memory:
@@ -361,6 +366,9 @@ def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Setti
             projector = FeatureProjector(st.n_components).partial_fit(hist[rows])  # warm-up, then frozen
         t0 = time.perf_counter()
         if sample_rows.size:
+            if st.learner in CLUSTERS_UNLABELLED:  # INBC clusters the unlabelled near field too (label -1)
+                extra = unlabelled_near_field(fs, rows, sample_rows)
+                sample_rows, sample_labels = np.r_[sample_rows, extra], np.r_[sample_labels, np.full(extra.size, -1)]
             Z = hist[sample_rows] if projector is None else projector.transform(hist[sample_rows])
             model.partial_fit(np.asarray(Z, dtype=np.float64))
             memory.add(f, rows=sample_rows, labels=sample_labels, ids=np.asarray(model.last_ids_, dtype=np.int64),
@@ -369,7 +377,7 @@ def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Setti
         if old:
             model.remove(np.concatenate([g["ids"] for g in old]))
         t_update.append(time.perf_counter() - t0)
-        n_samples.append(int(sample_rows.size))
+        n_samples.append(int((sample_labels >= 0).sum()))
         n_events.append(int((sample_labels == 0).sum()))
         n_clusters.append(int(model.n_clusters_) if memory.frames else 0)
     cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in scored.items()}
