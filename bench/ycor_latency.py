@@ -58,6 +58,7 @@ from bench.ycor_clustering import (
 )
 from bench.ycor_scoring import NEAR_FIELD_ROW
 from bench.ycor_selfsupervised import Settings, training_samples
+from perception.descriptors import DESCRIPTORS
 
 RESOLUTIONS = {"640x480": (640, 480), "1024x544 (native)": None}
 BACKENDS = {
@@ -87,7 +88,8 @@ def frame_set(feat, sp: np.ndarray, classes: np.ndarray, foot: np.ndarray, band:
     )
 
 
-def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> dict[str, list[float]]:
+def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings,
+             descriptors: tuple[str, ...] = ()) -> dict[str, list[float]]:
     # One function over 60 lines on purpose: the stages run and are timed inline, in the robot's
     # order; split into helpers, the timers would no longer sit next to what they time.
     from inbc import INBC, BhattacharyyaKNN, PULogistic
@@ -95,6 +97,7 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
     from perception import superpixels
     from perception.feature_spreading import look_alike_graph, spread_scores, spreading_solver
     from datasets import ycor
+    from perception.descriptors import with_descriptors
     from perception.features import FeatureConfig, superpixel_features
     from perception.position import with_position
     from perception.projection import FeatureProjector
@@ -122,6 +125,8 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
         sp = superpixels.segment(rgb, size=30, ruler=RULER, **seg_params)
         t1, c1 = time.perf_counter(), time.process_time()
         feat = superpixel_features(rgb, sp, feature_config)
+        if descriptors:  # perception.descriptors blocks, timed with the features
+            feat = with_descriptors(feat, rgb, sp, descriptors)
         if st.position_bins > 0:  # the learner's image-row block (bench.ycor_selfsupervised.learner_features)
             feat = with_position(feat, rgb.shape[0], st.position_bins)
         t2, c2 = time.perf_counter(), time.process_time()
@@ -216,6 +221,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=list(BACKENDS))
     ap.add_argument("--quick", action="store_true", help="50 frames, SLIC and the real-time presets only")
+    ap.add_argument("--descriptors", nargs="+", default=[], choices=list(DESCRIPTORS),
+                    help="also run each backend with these perception.descriptors blocks, side by side")
+    ap.add_argument("--resolutions", nargs="+", default=list(RESOLUTIONS), choices=list(RESOLUTIONS))
     ap.add_argument("--json", default="ycor_latency")
     args = ap.parse_args(argv)
     if args.quick:
@@ -232,9 +240,12 @@ def main(argv: list[str] | None = None) -> int:
     results: dict = {"frames": len(frames), "settings": {"size": 30, "ruler": RULER, **vars(st)}, "runs": {},
                      "load_average_before": os.getloadavg()}
     rows = []
-    for res_name, res in RESOLUTIONS.items():
-        for b in args.backends:
-            wall, cpu = run_loop(frames, res, BACKENDS[b], st)
+    runs = [(b, ()) for b in args.backends] + [(b, tuple(args.descriptors)) for b in args.backends if args.descriptors]
+    for res_name in args.resolutions:
+        res = RESOLUTIONS[res_name]
+        for b, descriptors in sorted(runs, key=lambda r: args.backends.index(r[0])):
+            wall, cpu = run_loop(frames, res, BACKENDS[b], st, descriptors)
+            b = b if not descriptors else f"{b} + {' + '.join(descriptors)}"
             s = summarize(wall)
             c = summarize({**cpu, "n_superpixels": wall["n_superpixels"]})
             results["runs"][f"{res_name} {b}"] = {"wall": s, "cpu": c}

@@ -25,18 +25,19 @@ Blocks (:data:`DESCRIPTORS`; ``superpixel_descriptors`` computes any subset):
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .features import lbp_codes, lbp_n_bins, rgb_to_tensor, to_gray_levels
+from .features import SuperpixelFeatures, lbp_codes, lbp_n_bins, rgb_to_tensor, to_gray_levels
 from .superpixels import check_rgb_image
 
 __all__ = [
     "DESCRIPTORS", "CONTRAST_EDGES", "descriptor_widths", "superpixel_descriptors", "opponent_histograms",
-    "lab_histograms", "scaled_lbp_histograms", "oriented_energy", "contrast_histograms",
+    "lab_histograms", "scaled_lbp_histograms", "oriented_energy", "contrast_histograms", "with_descriptors",
 ]
 
 #: Gradient magnitude steps of the ``"contrast"`` block (Sobel magnitude / 4, in grey levels).
@@ -224,3 +225,18 @@ def superpixel_descriptors(image: np.ndarray, labels: np.ndarray, names: Sequenc
         "contrast": lambda: contrast_histograms(gray, labels, n),
     }
     return {name: np.ascontiguousarray(make[name]().numpy(), dtype=np.float32) for name in names}
+
+
+def with_descriptors(features: SuperpixelFeatures, image: np.ndarray, labels: np.ndarray,
+                     names: Sequence[str]) -> SuperpixelFeatures:
+    """``features`` with the blocks ``names`` appended to ``hist`` (``(S, D)`` -> ``(S, D + sum b)``),
+    one named block each; the other blocks keep their columns."""
+    blocks = superpixel_descriptors(image, labels, names, n=features.n)
+    slices, start = dict(features.block_slices), features.hist.shape[1]
+    for name, block in blocks.items():
+        if name in slices:
+            raise ValueError(f"features already have a {name!r} block")
+        slices[name] = slice(start, start + block.shape[1])
+        start += block.shape[1]
+    hist = np.ascontiguousarray(np.concatenate([features.hist, *blocks.values()], axis=1), dtype=np.float32)
+    return replace(features, hist=hist, block_slices=slices)

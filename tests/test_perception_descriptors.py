@@ -146,3 +146,16 @@ def test_contrast_separates_faint_from_strong_texture_that_colour_and_lbp_cannot
     assert old_distance(gray_rgb(image), labels) < 0.05
     block = superpixel_descriptors(gray_rgb(image), labels, ["contrast"])["contrast"]
     assert np.abs(block[0] - block[1]).sum() > 1.0  # the two halves share almost no magnitude bin
+
+
+def test_with_descriptors_appends_named_blocks_and_keeps_the_others(frame):
+    from perception.descriptors import with_descriptors
+
+    rgb, labels = frame
+    feat = superpixel_features(rgb, labels)
+    got = with_descriptors(feat, rgb, labels, ["lbp2", "contrast"])
+    D = feat.hist.shape[1]
+    np.testing.assert_array_equal(got.hist[:, :D], feat.hist)
+    assert got.block_slices["lbp2"] == slice(D, D + 10) and got.block_slices["contrast"] == slice(D + 10, D + 18)
+    with pytest.raises(ValueError, match="already"):
+        with_descriptors(got, rgb, labels, ["lbp2"])

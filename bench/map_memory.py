@@ -1,0 +1,137 @@
+"""The map that remembers, on the simulated drive: map AUC against the world's truth.
+
+    python -m bench.map_memory [--t-end 60] [--forgetting 0 0.5 0.8 0.95 1] [--reference-m 4]
+
+The default pipeline (``onboard.pipeline.Pipeline``, default ``Config``) is fed the messages of
+``onboard.sim.direct_drive``. Each frame's bird's-eye grid (the primary learner's, base frame) is
+added to one :class:`perception.evidence_map.EvidenceMap` per forgetting rate, placed in the world
+by the vehicle's true pose at the frame (the estimator's drift is not part of this measure) and
+weighted by range and grazing angle (``--reference-m``: full weight up to this ground range).
+Forgetting 0 keeps only each cell's last view: the map of today's grid, which takes the last
+frame's scores.
+
+Scores (``onboard.evaluation.roc_auc``, traversable positive, truth ``hil_mocks.terrain.TRAVERSABLE``
+of the world's cell kinds):
+
+- **map AUC**: every world cell the drive has seen, scored once at the end of the drive (and per
+  environment T1/T2/T3 by the cell's x);
+- **per-frame grid AUC**: each frame's own grid scored against the truth under its cells, the mean
+  over frames (what a planner gets from one frame);
+- **per-frame near-field AUC**: the pipeline's superpixel metrics (``FrameMetrics.auc``), the mean
+  over frames, the figure of ``make demo``.
+
+Prints markdown tables and writes ``bench/results/map_memory.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from bench._common import SHARED_DATA, markdown_table, single_thread, write_json
+
+FORGETTING = (0.0, 0.5, 0.8, 0.95, 1.0)
+
+
+def base_cell_centres(grid_config) -> np.ndarray:
+    """``(X, Y, 2)`` base-frame (x, y) of the pipeline's grid cells (``perception.grid.GroundGrid``)."""
+    g = grid_config
+    xs = np.arange(g.x_min_m + g.resolution_m / 2, g.x_max_m, g.resolution_m)
+    ys = np.arange(-g.y_half_m + g.resolution_m / 2, g.y_half_m, g.resolution_m)
+    return np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)
+
+
+def _auc(y: np.ndarray, p: np.ndarray) -> float | None:
+    from onboard.evaluation import finite_auc
+
+    return finite_auc(np.asarray(y, np.int8), np.asarray(p, np.float64))
+
+
+def run(t_end: float | None, forgetting=FORGETTING, reference_m: float = 4.0) -> dict:
+    from hil_mocks.terrain import traversable_mask
+    from onboard.config import Config
+    from onboard.evaluation import FrameMetrics
+    from onboard.pipeline import FrameResult, Pipeline
+    from onboard.sim import build_scene, direct_drive
+    from perception.evidence_map import EvidenceMap
+    from perception.geometry import base_to_world
+
+    config = Config()
+    scene = build_scene(config, ycor_root=SHARED_DATA / "ycor" / "train")
+    world = scene.world
+    pipe = Pipeline(config, scene.camera)
+    shape = (world.kinds.shape[1], world.kinds.shape[0])  # (x cells, y cells)
+    maps = {a: EvidenceMap(0.0, 0.0, world.resolution_m, shape, forgetting=a) for a in forgetting}
+    base_xy = base_cell_centres(config.grid)
+    camera = scene.camera.position
+    latest: dict = {}
+    frame_grid_auc, near_auc = [], {}
+    t0 = time.perf_counter()
+
+    def record(truth) -> bool:
+        latest["pose"] = truth.pose
+        return False
+
+    kwargs = {} if t_end is None else {"t_end": t_end}
+    for msg in direct_drive(scene, config, stop=record, **kwargs):
+        for out in pipe.feed(msg):
+            if isinstance(out, FrameResult):
+                pose = latest["pose"]
+                for m in maps.values():
+                    m.observe_grid(out.grid, base_xy, pose, camera[:2], float(camera[2]), reference_m)
+                pts = base_to_world(base_xy.reshape(-1, 2), pose)
+                seen = np.isfinite(out.grid.reshape(-1))
+                truth = traversable_mask(world.kind_at(pts[seen]))
+                auc = _auc(truth, out.grid.reshape(-1)[seen])
+                if auc is not None:
+                    frame_grid_auc.append(auc)
+            elif isinstance(out, FrameMetrics):
+                for name, auc in out.auc.items():
+                    if auc is not None:
+                        near_auc.setdefault(name, []).append(auc)
+    centres = next(iter(maps.values())).cell_centres()
+    truth = traversable_mask(world.kind_at(centres.reshape(-1, 2))).reshape(shape)
+    env_of_x = np.array([world.environment_at(float(x)) for x in centres[:, 0, 0]])
+    results = {"frames": len(frame_grid_auc), "seconds": time.perf_counter() - t0, "reference_m": reference_m,
+               "per_frame_grid_auc": float(np.mean(frame_grid_auc)) if frame_grid_auc else None,
+               "per_frame_near_field_auc": {k: float(np.mean(v)) for k, v in near_auc.items()}, "maps": {}}
+    for a, m in maps.items():
+        p = m.probability()
+        seen = np.isfinite(p)
+        row = {"cells": int(seen.sum()), "auc": _auc(truth[seen], p[seen]), "mean_views": float(m.views[seen].mean())}
+        for env in dict.fromkeys(env_of_x.tolist()):
+            sel = seen & (env_of_x == env)[:, None]
+            row[f"auc_{env}"] = _auc(truth[sel], p[sel]) if sel.any() else None
+        results["maps"][f"{a:g}"] = row
+    return results
+
+
+def report(r: dict) -> str:
+    envs = sorted({k[4:] for row in r["maps"].values() for k in row if k.startswith("auc_")})
+    f = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
+    rows = [[("forgetting " + a) + (" (the last view only: today's grid)" if a == "0" else ""), row["cells"],
+             f"{row['mean_views']:.1f}", f(row["auc"])] + [f(row.get(f"auc_{e}")) for e in envs]
+            for a, row in r["maps"].items()]
+    near = ", ".join(f"{k} {v:.3f}" for k, v in r["per_frame_near_field_auc"].items())
+    return (markdown_table(["map", "cells seen", "views per cell", "map AUC"] + [f"map AUC {e}" for e in envs], rows)
+            + f"\n\nPer-frame grid AUC (each frame's grid alone, mean over {r['frames']} frames): "
+            + f"{f(r['per_frame_grid_auc'])}; per-frame near-field AUC (superpixels, mean): {near}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--t-end", type=float, default=None, help="stop the drive at this time (s); default: all of it")
+    ap.add_argument("--forgetting", type=float, nargs="+", default=list(FORGETTING))
+    ap.add_argument("--reference-m", type=float, default=4.0, help="ground range of full evidence weight (m)")
+    ap.add_argument("--json", default="map_memory")
+    args = ap.parse_args(argv)
+    single_thread()
+    results = run(args.t_end, tuple(args.forgetting), args.reference_m)
+    print(report(results))
+    print(f"\nwrote {write_json(args.json, results)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
