@@ -104,14 +104,17 @@ def learner_metrics(res: dict) -> dict:
 def run_split(split: str, sets: dict[str, tuple[str, ...]], bound: bool, train_cap: int) -> dict:
     from bench.ycor_selfsupervised import Settings, evaluate
 
+    from bench.ycor_clustering import frame_adjacency
+
     fs = frame_features([30], split=split)[30]
     table = descriptor_table(fs)
+    adjacency = frame_adjacency(fs)  # the same superpixels whatever the features (its cache is keyed by them)
     out: dict = {}
     scored = None
     for name, names in sets.items():
         t0 = time.perf_counter()
         fs_n = with_descriptors(fs, table, names)
-        res = evaluate(fs_n, Settings())
+        res = evaluate(fs_n, Settings(), adjacency=adjacency)
         scored = res["scored"]["idx"] if scored is None else scored
         out[name] = {"blocks_added": list(names), "learner": learner_metrics(res)}
         if bound:

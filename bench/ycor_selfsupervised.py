@@ -411,9 +411,10 @@ def label_precision(tally: np.ndarray) -> dict[str, dict]:
     return {name: {"n": int(n), "right": (float(r / n) if n else None)} for name, (n, r) in zip(SOURCES, tally)}
 
 
-def evaluate(fs: FrameSet, st: Settings, overlay_dir=None, prior=None) -> dict:
+def evaluate(fs: FrameSet, st: Settings, overlay_dir=None, prior=None, adjacency=None) -> dict:
     """Run every block of ``fs``; per block and pooled scores in every scope, label precision.
-    ``prior``: the fleet prior of ``st.fleet_prior_weight`` (:func:`bench.ycor_fleet.fleet_prior`)."""
+    ``prior``: the fleet prior of ``st.fleet_prior_weight`` (:func:`bench.ycor_fleet.fleet_prior`);
+    ``adjacency``: the superpixel graph of ``fs`` when the caller has it (default: the cached one)."""
     if st.fleet_prior_weight > 0 and prior is None:
         raise ValueError("Settings.fleet_prior_weight > 0 needs evaluate(prior=bench.ycor_fleet.fleet_prior(...))")
     from datasets.ycor import traversability_table
@@ -422,7 +423,8 @@ def evaluate(fs: FrameSet, st: Settings, overlay_dir=None, prior=None) -> dict:
     out: dict = {"settings": asdict(st), "size": fs.size, "split": fs.split, "blocks": {}}
     pooled: dict[str, list] = {"p": [], "y": [], "cls": [], "row": [], "idx": [], "block": []}
     tally = np.zeros((len(SOURCES), 2), np.int64)
-    adjacency = frame_adjacency(fs) if st.smoothing > 0 else None
+    if adjacency is None and st.smoothing > 0:
+        adjacency = frame_adjacency(fs)
     for b, (name, frames) in enumerate(block_frames(fs.split).items()):
         r = run_environment(fs, frames, trav, st, seed=b, adjacency=adjacency, prior=prior)
         out["blocks"][name] = {
