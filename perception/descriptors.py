@@ -169,6 +169,14 @@ def oriented_energy(gray: torch.Tensor, labels, n: int, n_orientations: int = 4,
                        torch.full_like(energy, 1.0 / n_orientations)).float()
 
 
+def _octave_table(edges: Sequence[float]) -> np.ndarray | None:
+    """Bin of each integer magnitude 0..255 when ``edges`` are the octaves 1, 2, 4, ... (else None)."""
+    e = np.asarray(edges, np.float64)
+    if not (e.size and e[0] == 1.0 and np.all(e[1:] == 2 * e[:-1]) and e[-1] <= 128):
+        return None
+    return np.searchsorted(e, np.arange(256), side="right").astype(np.int64)
+
+
 def contrast_histograms(gray: torch.Tensor, labels, n: int, edges: Sequence[float] = CONTRAST_EDGES) -> torch.Tensor:
     """Histogram of the Sobel gradient magnitude (``|g| / 4``, grey levels) in the steps ``edges``.
 
@@ -179,13 +187,23 @@ def contrast_histograms(gray: torch.Tensor, labels, n: int, edges: Sequence[floa
         ``(n, len(edges) + 1)`` float32, rows sum to 1; bin ``k`` holds magnitudes in
         ``[edges[k-1], edges[k])`` (bin 0 below ``edges[0]``: flat).
     """
-    gx, gy = _sobel(gray.to(torch.float32))
-    magnitude = torch.sqrt(gx * gx + gy * gy) / 4.0
-    if tuple(edges) == CONTRAST_EDGES:  # octave steps: floor(log2) is a tenth of bucketize's cost
-        code = (torch.log2(magnitude).floor_() + 1.0).nan_to_num_(0.0, 0.0, 0.0).clamp_(0, len(edges))
-    else:
+    flat = _label_index(labels, n)
+    table = _octave_table(edges)
+    if table is None:
+        gx, gy = _sobel(gray.to(torch.float32))
+        magnitude = torch.sqrt(gx * gx + gy * gy) / 4.0
         code = torch.bucketize(magnitude, torch.tensor(list(edges), dtype=torch.float32), right=True)
-    return _histogram(_label_index(labels, n), code, n, len(edges) + 1)
+        return _histogram(flat, code, n, len(edges) + 1)
+    # octave edges (the default): OpenCV's Sobel and magnitude, then a table look-up of the
+    # integer part, about a fifth of the torch path's cost (docs/perception.md)
+    g = np.ascontiguousarray(gray[0, 0].numpy(), dtype=np.float32)
+    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    magnitude = cv2.magnitude(gx, gy)
+    np.multiply(magnitude, 0.25, out=magnitude)
+    np.minimum(magnitude, 255.0, out=magnitude)
+    code = torch.from_numpy(np.take(table, magnitude.astype(np.uint8)))
+    return _histogram(flat, code, n, len(edges) + 1)
 
 
 def descriptor_widths(n_orientations: int = 4, colour_bins: int = 6) -> dict[str, int]:
