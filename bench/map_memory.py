@@ -1,12 +1,13 @@
 """The map that remembers, on the simulated drive: map AUC against the world's truth.
 
-    python -m bench.map_memory [--t-end 60] [--forgetting 0 0.5 0.8 0.95 1] [--reference-m 4]
+    python -m bench.map_memory [--t-end 60] [--forgetting 0 0.5 0.8 0.95 1] [--reference-m 4 2]
 
 The default pipeline (``onboard.pipeline.Pipeline``, default ``Config``) is fed the messages of
 ``onboard.sim.direct_drive``. Each frame's bird's-eye grid (the primary learner's, base frame) is
-added to one :class:`perception.evidence_map.EvidenceMap` per forgetting rate, placed in the world
-by the vehicle's true pose at the frame (the estimator's drift is not part of this measure) and
-weighted by range and grazing angle (``--reference-m``: full weight up to this ground range).
+added to one :class:`perception.evidence_map.EvidenceMap` per forgetting rate and reference range,
+placed in the world by the vehicle's true pose at the frame (the estimator's drift is not part of
+this measure) and weighted by range and grazing angle (``--reference-m``: full weight up to this
+ground range).
 Forgetting 0 keeps only each cell's last view: the map of today's grid, which takes the last
 frame's scores.
 
@@ -48,7 +49,7 @@ def _auc(y: np.ndarray, p: np.ndarray) -> float | None:
     return finite_auc(np.asarray(y, np.int8), np.asarray(p, np.float64))
 
 
-def run(t_end: float | None, forgetting=FORGETTING, reference_m: float = 4.0) -> dict:
+def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
     from hil_mocks.terrain import traversable_mask
     from onboard.config import Config
     from onboard.evaluation import FrameMetrics
@@ -62,7 +63,8 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m: float = 4.0) ->
     world = scene.world
     pipe = Pipeline(config, scene.camera)
     shape = (world.kinds.shape[1], world.kinds.shape[0])  # (x cells, y cells)
-    maps = {a: EvidenceMap(0.0, 0.0, world.resolution_m, shape, forgetting=a) for a in forgetting}
+    maps = {(r, a): EvidenceMap(0.0, 0.0, world.resolution_m, shape, forgetting=a)
+            for r in reference_m for a in forgetting if a > 0 or r == reference_m[0]}  # the last view has no weight
     base_xy = base_cell_centres(config.grid)
     camera = scene.camera.position
     latest: dict = {}
@@ -78,8 +80,8 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m: float = 4.0) ->
         for out in pipe.feed(msg):
             if isinstance(out, FrameResult):
                 pose = latest["pose"]
-                for m in maps.values():
-                    m.observe_grid(out.grid, base_xy, pose, camera[:2], float(camera[2]), reference_m)
+                for (r, _), m in maps.items():
+                    m.observe_grid(out.grid, base_xy, pose, camera[:2], float(camera[2]), r)
                 pts = base_to_world(base_xy.reshape(-1, 2), pose)
                 seen = np.isfinite(out.grid.reshape(-1))
                 truth = traversable_mask(world.kind_at(pts[seen]))
@@ -93,24 +95,24 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m: float = 4.0) ->
     centres = next(iter(maps.values())).cell_centres()
     truth = traversable_mask(world.kind_at(centres.reshape(-1, 2))).reshape(shape)
     env_of_x = np.array([world.environment_at(float(x)) for x in centres[:, 0, 0]])
-    results = {"frames": len(frame_grid_auc), "seconds": time.perf_counter() - t0, "reference_m": reference_m,
+    results = {"frames": len(frame_grid_auc), "seconds": time.perf_counter() - t0, "reference_m": list(reference_m),
                "per_frame_grid_auc": float(np.mean(frame_grid_auc)) if frame_grid_auc else None,
                "per_frame_near_field_auc": {k: float(np.mean(v)) for k, v in near_auc.items()}, "maps": {}}
-    for a, m in maps.items():
+    for (r, a), m in maps.items():
         p = m.probability()
         seen = np.isfinite(p)
         row = {"cells": int(seen.sum()), "auc": _auc(truth[seen], p[seen]), "mean_views": float(m.views[seen].mean())}
         for env in dict.fromkeys(env_of_x.tolist()):
             sel = seen & (env_of_x == env)[:, None]
             row[f"auc_{env}"] = _auc(truth[sel], p[sel]) if sel.any() else None
-        results["maps"][f"{a:g}"] = row
+        results["maps"][f"forgetting {a:g}" + (f", full weight to {r:g} m" if a > 0 else "")] = row
     return results
 
 
 def report(r: dict) -> str:
     envs = sorted({k[4:] for row in r["maps"].values() for k in row if k.startswith("auc_")})
     f = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
-    rows = [[("forgetting " + a) + (" (the last view only: today's grid)" if a == "0" else ""), row["cells"],
+    rows = [[a + (" (the last view only: today's grid)" if a == "forgetting 0" else ""), row["cells"],
              f"{row['mean_views']:.1f}", f(row["auc"])] + [f(row.get(f"auc_{e}")) for e in envs]
             for a, row in r["maps"].items()]
     near = ", ".join(f"{k} {v:.3f}" for k, v in r["per_frame_near_field_auc"].items())
@@ -123,11 +125,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--t-end", type=float, default=None, help="stop the drive at this time (s); default: all of it")
     ap.add_argument("--forgetting", type=float, nargs="+", default=list(FORGETTING))
-    ap.add_argument("--reference-m", type=float, default=4.0, help="ground range of full evidence weight (m)")
+    ap.add_argument("--reference-m", type=float, nargs="+", default=[4.0], help="ground ranges of full evidence weight (m)")
     ap.add_argument("--json", default="map_memory")
     args = ap.parse_args(argv)
     single_thread()
-    results = run(args.t_end, tuple(args.forgetting), args.reference_m)
+    results = run(args.t_end, tuple(args.forgetting), tuple(args.reference_m))
     print(report(results))
     print(f"\nwrote {write_json(args.json, results)}")
     return 0
