@@ -1,0 +1,60 @@
+"""The YCOR benchmark's learners on INBC's clusters of labelled and unlabelled superpixels."""
+from __future__ import annotations
+
+import numpy as np
+
+from bench.ycor_cluster_pu import cluster_pu_knn_scores, cluster_pu_scores, held_clusters, pu_inbc_scores
+from bench.ycor_selfsupervised import Settings
+
+
+def two_terrains():
+    """A real INBC on 2-D points of trail (footprint at a rate of 0.25, the rest unlabelled) and of
+    vegetation (unlabelled but for 5 negatives), and histograms of the same superpixels (two 2-bin
+    blocks, the first telling the terrains apart) for the kNN and the logistic learners."""
+    from inbc import INBC
+
+    rng = np.random.default_rng(0)
+    trail = rng.normal([0.0, 0.0], 0.3, size=(80, 2))
+    veg = rng.normal([4.0, 4.0], 0.3, size=(80, 2))
+    X = np.r_[trail, veg]
+    model = INBC(alpha=1.0, seed=0).partial_fit(X)
+    labels = np.full(160, -1)
+    labels[:20] = 1
+    labels[80:85] = 0
+    is_trail = np.r_[np.ones(80), np.zeros(80)]
+    hist = np.c_[is_trail * 0.8 + 0.1, 1 - (is_trail * 0.8 + 0.1), rng.uniform(0.4, 0.6, 160)[:, None] * [1, 1]]
+    hist[:, 3] = 1 - hist[:, 2]
+    held = {"ids": np.asarray(model.last_ids_, np.int64), "labels": labels, "rows": np.arange(160)}
+    return model, X, hist, held, is_trail
+
+
+class _Identity:
+    """Stands in for the projector: the points INBC holds for the rows asked."""
+
+    def __init__(self, X):
+        self.X = X
+
+    def transform(self, H):
+        return self.X[np.asarray(self._rows)]
+
+
+def test_held_clusters_follow_inbc_ids():
+    model, X, _, held, is_trail = two_terrains()
+    cluster = held_clusters(model, held)
+    assert cluster.shape == (160,)
+    assert set(cluster[:80]).isdisjoint(cluster[80:])  # two far terrains never share a cluster
+
+
+def test_each_learner_puts_trail_above_vegetation():
+    model, X, hist, held, is_trail = two_terrains()
+    rows = np.r_[np.arange(0, 80, 8), np.arange(80, 160, 8)]
+    projector = _Identity(X)
+    projector._rows = rows
+    st = Settings(learner="cluster_pu")
+    p = cluster_pu_scores(st, model, hist, [(0, 2), (2, 4)], held, rows, None, projector=projector)
+    assert p[:10].min() > 0.7 and p[10:].max() < 0.2  # the trail cluster is labelled near the rate
+    q = cluster_pu_knn_scores(Settings(learner="cluster_pu_knn", k=5), model, hist, [(0, 2), (2, 4)], held, rows, None)
+    assert q[:10].min() > q[10:].max()
+    projector._rows = np.r_[held["rows"], rows]
+    r = pu_inbc_scores(Settings(learner="pu_inbc"), model, hist, [(0, 2), (2, 4)], held, rows, None, projector=projector)
+    assert r[:10].min() > r[10:].max()
