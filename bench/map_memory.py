@@ -2,8 +2,8 @@
 
     python -m bench.map_memory [--t-end 60] [--forgetting 0 0.5 0.8 0.95 1] [--reference-m 4 2]
 
-The default pipeline (``onboard.pipeline.Pipeline``, default ``Config``) is fed the messages of
-``onboard.sim.direct_drive``. Each frame's bird's-eye grid (the primary learner's, base frame) is
+The default pipeline (``onboard.core.pipeline.Pipeline``, default ``Config``) is fed the messages of
+``onboard.simulation.drive.direct_drive``. Each frame's bird's-eye grid (the primary learner's, base frame) is
 added to one :class:`perception.evidence_map.EvidenceMap` per forgetting rate and reference range,
 placed in the world by the vehicle's true pose at the frame (the estimator's drift is not part of
 this measure) and weighted by range and grazing angle (``--reference-m``: full weight up to this
@@ -11,14 +11,14 @@ ground range).
 Forgetting 0 keeps only each cell's last view: the map of today's grid, which takes the last
 frame's scores.
 
-Scores (``onboard.evaluation.roc_auc``, traversable positive, truth ``hil_mocks.terrain.TRAVERSABLE``
+Scores (``onboard.core.scoring.roc_auc``, traversable positive, truth ``hil_mocks.terrain.TRAVERSABLE``
 of the world's cell kinds):
 
 - **map AUC**: every world cell the drive has seen, scored once at the end of the drive (and per
   environment T1/T2/T3 by the cell's x);
 - **per-frame grid AUC**: each frame's own grid scored against the truth under its cells, the mean
   over frames (what a planner gets from one frame);
-- **per-frame near-field AUC**: the pipeline's superpixel metrics (``FrameMetrics.auc``), the mean
+- **per-frame near-field AUC**: the pipeline's superpixel metrics (``onboard.core.frames.FrameMetrics.auc``), the mean
   over frames, the figure of ``make demo``.
 
 Prints markdown tables and writes ``bench/results/map_memory.json``.
@@ -44,17 +44,17 @@ def base_cell_centres(grid_config) -> np.ndarray:
 
 
 def _auc(y: np.ndarray, p: np.ndarray) -> float | None:
-    from onboard.evaluation import finite_auc
+    from onboard.core.scoring import finite_auc
 
     return finite_auc(np.asarray(y, np.int8), np.asarray(p, np.float64))
 
 
 def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
     from hil_mocks.terrain import traversable_mask
-    from onboard.config import Config
-    from onboard.evaluation import FrameMetrics
-    from onboard.pipeline import FrameResult, Pipeline
-    from onboard.sim import build_scene, direct_drive
+    from onboard.config.vehicle import Config
+    from onboard.core.frames import FrameMetrics, FrameResult
+    from onboard.core.pipeline import Pipeline
+    from onboard.simulation.drive import build_scene, direct_drive
     from perception.evidence_map import EvidenceMap
     from perception.geometry import base_to_world
 
