@@ -20,7 +20,7 @@ LEFT_OUT = {"near field": (), "near field, no grass": (GRASS,),
 
 def by_class(scored: dict[str, np.ndarray]) -> dict[str, dict]:
     """``{scope: metrics}`` of ``scored`` (``p``, ``y``, ``cls``, ``row`` of
-    ``bench.ycor_selfsupervised.evaluate``) in the near field with the classes of ``LEFT_OUT`` out."""
+    ``bench.ycor_learning.evaluate``) in the near field with the classes of ``LEFT_OUT`` out."""
     near = (scored["row"] >= NEAR_FIELD_ROW) & (scored["cls"] != SKY)
     return {name: metrics(scored["p"][m], scored["y"][m])
             for name, out in LEFT_OUT.items() for m in [near & ~np.isin(scored["cls"], out)]}
@@ -29,7 +29,7 @@ def by_class(scored: dict[str, np.ndarray]) -> dict[str, dict]:
 def footprint_classes(fs, st, seed: int = 0) -> dict[str, float]:
     """Share of each ground-truth class among the footprint samples of every frame of ``fs``
     (``{class name: share}``; the ground truth only counts, it chooses nothing)."""
-    from bench.ycor_selfsupervised import labelled_samples
+    from bench.ycor_learning import labelled_samples
     from datasets.ycor import YCOR_CLASSES
 
     rng = np.random.default_rng(seed)

@@ -1,6 +1,6 @@
 """The YCOR benchmark's learners built on INBC's clusters of labelled and unlabelled superpixels.
 
-With ``Settings.learner`` in :data:`CLUSTERS_UNLABELLED`, :func:`bench.ycor_selfsupervised.run_environment`
+With ``Settings.learner`` in :data:`CLUSTERS_UNLABELLED`, :func:`bench.ycor_learning.run_environment`
 feeds INBC the frame's unlabelled near-field superpixels beside its labelled samples (label -1 in
 the memory), so each cluster holds both. Then, per frame:
 

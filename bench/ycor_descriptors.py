@@ -102,7 +102,7 @@ def learner_metrics(res: dict) -> dict:
 
 
 def run_split(split: str, sets: dict[str, tuple[str, ...]], bound: bool, train_cap: int) -> dict:
-    from bench.ycor_selfsupervised import Settings, evaluate
+    from bench.ycor_learning import Settings, evaluate
 
     from bench.ycor_clustering import frame_adjacency
 

@@ -2,11 +2,11 @@
 
 A robot entering a block of ``ycor/train`` need not know nothing: the fleet has driven the
 ``ycor/tune`` blocks (other places on the same trails) and labelled them the way a robot labels
-(:func:`bench.ycor_selfsupervised.labelled_samples`: footprint, honest events, horizon; no ground
+(:func:`bench.ycor_learning.labelled_samples`: footprint, honest events, horizon; no ground
 truth). :func:`fleet_prior` fits one ``inbc.PULogistic`` on every such sample of another split and
 on the near-field superpixels of its frames that carry no label, as the onboard PU learner fits
 its memory; ``Settings(fleet_prior_weight=a)`` then mixes its log-odds with each environment's
-(``bench.ycor_selfsupervised.pu_scores``). The prior never sees the split it is scored on.
+(``bench.ycor_learning.pu_scores``). The prior never sees the split it is scored on.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from bench.ycor_clustering import FrameSet
 def honest_samples(fs: FrameSet, st, seed: int = 0) -> tuple[np.ndarray, np.ndarray, list]:
     """``(X (n, D'), labels (n,) 1 / 0 / -1 unlabelled, blocks)``: every frame's robot labels and
     its unlabelled near-field superpixels, in the learner's features of ``st``."""
-    from bench.ycor_selfsupervised import labelled_samples, learner_features, unlabelled_near_field
+    from bench.ycor_learning import labelled_samples, learner_features, unlabelled_near_field
 
     hist, blocks = learner_features(fs, st)
     rng = np.random.default_rng(seed)

@@ -57,7 +57,7 @@ from bench.ycor_clustering import (
     trapezoid_mask,
 )
 from bench.ycor_scoring import NEAR_FIELD_ROW
-from bench.ycor_selfsupervised import Settings, training_samples
+from bench.ycor_learning import Settings, training_samples
 from perception.descriptors import DESCRIPTORS
 
 RESOLUTIONS = {"640x480": (640, 480), "1024x544 (native)": None}
@@ -75,7 +75,7 @@ TARGET_MS = 33.0
 
 
 def frame_set(feat, sp: np.ndarray, classes: np.ndarray, foot: np.ndarray, band: np.ndarray, f: int) -> FrameSet:
-    """The one-frame FrameSet :func:`bench.ycor_selfsupervised.training_samples` reads."""
+    """The one-frame FrameSet :func:`bench.ycor_learning.training_samples` reads."""
     S = feat.hist.shape[0]
     flat = sp.ravel().astype(np.int64)
     counts = np.bincount(flat * N_CLASSES + classes.ravel(), minlength=S * N_CLASSES).reshape(S, N_CLASSES)
@@ -127,7 +127,7 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings,
         feat = superpixel_features(rgb, sp, feature_config)
         if descriptors:  # perception.descriptors blocks, timed with the features
             feat = with_descriptors(feat, rgb, sp, descriptors)
-        if st.position_bins > 0:  # the learner's image-row block (bench.ycor_selfsupervised.learner_features)
+        if st.position_bins > 0:  # the learner's image-row block (bench.ycor_learning.learner_features)
             feat = with_position(feat, rgb.shape[0], st.position_bins)
         t2, c2 = time.perf_counter(), time.process_time()
         times["superpixels"].append(t1 - t0)

@@ -8,7 +8,7 @@ import pytest
 from bench.ycor_by_class import by_class, footprint_classes
 from bench.ycor_clustering import FrameSet
 from bench.ycor_fleet import fleet_prior, honest_samples
-from bench.ycor_selfsupervised import Settings
+from bench.ycor_learning import Settings
 
 N = 40  # a 40 x 40 grid of superpixels on a 400 x 400 image, as tests/test_bench_ycor_labels.py
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from bench.ycor_cluster_pu import cluster_pu_knn_scores, cluster_pu_scores, held_clusters, pu_inbc_scores
-from bench.ycor_selfsupervised import Settings
+from bench.ycor_learning import Settings
 
 
 def two_terrains():

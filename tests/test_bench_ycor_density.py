@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bench.ycor_selfsupervised import Settings, class_density_log_ratio, density_scores
+from bench.ycor_learning import Settings, class_density_log_ratio, density_scores
 
 
 def test_the_ratio_weighs_each_cluster_by_its_share_of_the_class():

@@ -6,7 +6,7 @@ import numpy as np
 
 from bench.ycor_clustering import FrameSet
 from bench.ycor_labels import HOOD, ZONE_HEIGHT, ZONE_TOPS, event_samples, in_corridor, in_hood, zone_blocked
-from bench.ycor_selfsupervised import SOURCES, Settings, labelled_samples
+from bench.ycor_learning import SOURCES, Settings, labelled_samples
 
 N = 40  # a 40 x 40 grid of superpixels on a 400 x 400 image
 

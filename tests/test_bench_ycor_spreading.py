@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 
 from bench.ycor_clustering import FrameSet
-from bench.ycor_selfsupervised import Settings, run_environment
+from bench.ycor_learning import Settings, run_environment
 from datasets.ycor import traversability_table
 from inbc.pu_classifier import hellinger_embedding
 from perception.feature_spreading import look_alike_graph, spread_scores, spreading_solver

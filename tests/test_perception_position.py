@@ -73,7 +73,7 @@ def _frame_set(n_rows: int = 10, n_cols: int = 10):
 
 
 def test_horizon_rule_draws_non_void_superpixels_above_the_line_as_negatives():
-    from bench.ycor_selfsupervised import Settings, training_samples
+    from bench.ycor_learning import Settings, training_samples
 
     fs = _frame_set()
     rows = np.arange(fs.gt.size)
@@ -91,7 +91,7 @@ def test_horizon_rule_draws_non_void_superpixels_above_the_line_as_negatives():
 
 
 def test_learner_features_append_the_position_block_only_when_asked():
-    from bench.ycor_selfsupervised import Settings, learner_features
+    from bench.ycor_learning import Settings, learner_features
 
     fs = _frame_set()
     hist, blocks = learner_features(fs, Settings(position_bins=3))
