@@ -3,7 +3,7 @@
     python -m bench.clustering [--quick] [--csv PATH ...] [--orders 20] [--variants] [--json NAME]
 
 For every data set (see :mod:`bench.datasets`) INBC is fitted on ``--orders`` random presentation
-orders (order r: a permutation drawn with seed r, and ``INBC(seed=r)``); the table gives the
+orders (order r: a permutation drawn with seed r, and ``INBC(random_state=r)``); the table gives the
 adjusted Rand index (ARI, mean and population std over orders), the number of clusters found (mean)
 and the median wall time of one ``fit_predict`` over all points. The peers of :mod:`bench.peers`
 run in the same process on the same data: the streaming one (DBSTREAM) on every presentation order,
@@ -138,18 +138,18 @@ def run_method(
 
 
 def inbc_factory(**kwargs) -> tuple[Callable[[np.ndarray, int], np.ndarray] | None, str | None]:
-    """``fit_predict`` for ``inbc.INBC(seed=r, **kwargs)``, or (None, why) when it is not usable."""
+    """``fit_predict`` for ``inbc.INBC(random_state=r, **kwargs)``, or (None, why) when it is not usable."""
     try:
         from inbc import INBC
     except Exception as exc:  # noqa: BLE001 - report why INBC is missing instead of crashing
         return None, f"inbc.INBC not importable ({type(exc).__name__}: {exc})"
     try:
-        INBC(seed=0, **kwargs)
+        INBC(random_state=0, **kwargs)._validate_params()
     except (TypeError, ValueError) as exc:
         return None, f"INBC({', '.join(f'{k}={v!r}' for k, v in kwargs.items())}) not available: {exc}"
 
     def fit_predict(X: np.ndarray, r: int) -> np.ndarray:
-        return INBC(seed=r, **kwargs).fit_predict(X)
+        return INBC(random_state=r, **kwargs).fit_predict(X)
 
     return fit_predict, None
 

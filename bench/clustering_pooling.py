@@ -5,7 +5,7 @@
 Data: ``--models`` drives, drive i = ``--points`` points in ``--dim`` dimensions from 6 terrain
 Gaussians (means from ``default_rng(0)``, N(0, 4^2 I); unit covariance) of which each drive sees
 3, drawn with ``default_rng(i + 1)``: the onboard learner's size (8 projected dimensions, a few
-hundred held samples per memory window). Each drive's model is ``INBC(seed=i).fit``. Per merge
+hundred held samples per memory window). Each drive's model is ``INBC(random_state=i).fit``. Per merge
 size M, ``inbc.pooling.merge_models`` of the first M models (wall and process CPU time, one torch
 and BLAS thread), the clusters in and out, and the size of the merged model saved with
 ``inbc.model_file.save``. Prints a table and writes ``bench/results/clustering_pooling.json``.
@@ -36,7 +36,7 @@ def run(sizes: Sequence[int], n: int, d: int) -> list[dict]:
     from inbc import INBC
     from inbc.pooling import merge_models
 
-    models = [INBC(seed=i).fit(drive(i, n, d)) for i in range(max(sizes))]
+    models = [INBC(random_state=i).fit(drive(i, n, d)) for i in range(max(sizes))]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for m in sizes:

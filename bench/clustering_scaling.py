@@ -68,7 +68,7 @@ def run_inbc(
     """Stream ``X`` in chunks (per-point time curve), then ``extra`` one point per call (latency)."""
     from inbc import INBC
 
-    model = INBC(seed=0, **kwargs)
+    model = INBC(random_state=0, **kwargs)
     curve: list[dict] = []
     ids_to_row: dict[int, int] = {}
     spent = cpu_spent = 0.0

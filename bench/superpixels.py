@@ -158,6 +158,7 @@ def feature_study(root, frames: list[int], size: int, k: int = 15) -> list[dict]
     from sklearn.neighbors import KNeighborsClassifier
 
     from datasets import ycor
+    from inbc import p_traversable
     from perception.features import FeatureConfig, superpixel_features
     from perception.superpixels import segment
 
@@ -189,7 +190,7 @@ def feature_study(root, frames: list[int], size: int, k: int = 15) -> list[dict]
                 continue
             X = features_for(train)
             knn = KNeighborsClassifier(k).fit(X[m_tr], trav[m_tr])
-            scores.append(knn.predict_proba(X[m_te])[:, list(knn.classes_).index(1)])
+            scores.append(p_traversable(knn, X[m_te]))
             truth.append(trav[m_te])
             t_tr, t_te = train & terrain, test & terrain
             knn_t = KNeighborsClassifier(k).fit(X[t_tr], gt[t_tr])

@@ -369,7 +369,7 @@ def project(X: np.ndarray, n_components: int, seed: int) -> np.ndarray:
 def inbc_fit_predict(Z: np.ndarray, seed: int, **params) -> tuple[np.ndarray, int]:
     from inbc import INBC
 
-    model = INBC(seed=seed, **params)
+    model = INBC(random_state=seed, **params)
     labels = np.asarray(model.fit_predict(Z))
     return labels, int(model.n_clusters_)
 

@@ -90,7 +90,7 @@ def frame_set(feat, sp: np.ndarray, classes: np.ndarray, foot: np.ndarray, band:
 def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> dict[str, list[float]]:
     # One function over 60 lines on purpose: the stages run and are timed inline, in the robot's
     # order; split into helpers, the timers would no longer sit next to what they time.
-    from inbc import INBC, BhattacharyyaKNN, PULogistic
+    from inbc import INBC, BhattacharyyaKNN, PULogistic, p_traversable
     from inbc.pu_classifier import hellinger_embedding
     from perception import superpixels
     from perception.feature_spreading import look_alike_graph, spread_scores, spreading_solver
@@ -106,7 +106,7 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
         feature_config = FeatureConfig()
 
     rng = np.random.default_rng(0)
-    model = INBC(alpha=st.alpha, seed=0)
+    model = INBC(alpha=st.alpha, random_state=0)
     projector = None
     held: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}  # frame -> (ids, hist, labels, unlabelled hist)
     pu = None
@@ -149,7 +149,7 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
             clf = BhattacharyyaKNN.from_inbc(model, hist, lab, ids=ids, k=st.k, representation=st.representation,
                                              weights=st.weights, prior_weight=st.prior_weight,
                                              blocks=feat.block_slices)
-            p = clf.predict_proba(feat.hist)
+            p = p_traversable(clf, feat.hist)
             if look_alikes is not None:  # then the smoothing, as bench.ycor_selfsupervised does
                 p = spread_scores(p, look_alikes, st.spreading_weight)
             if st.smoothing > 0:  # over the superpixel graph, as bench.ycor_selfsupervised does
@@ -157,7 +157,7 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings) -> d
             times["classification"].append(time.perf_counter() - t3)
             cpu["classification"].append(time.process_time() - c3)
             t3, c3 = time.perf_counter(), time.process_time()
-            p = pu.predict_proba(feat.hist)
+            p = p_traversable(pu, feat.hist)
             if look_alikes is not None:
                 p = spread_scores(p, look_alikes, st.spreading_weight)
             if st.smoothing > 0:

@@ -196,7 +196,7 @@ def knn_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: 
                prior=None, projector=None) -> np.ndarray:
     """p(traversable) of ``hist[rows]`` by ``inbc.BhattacharyyaKNN`` on the held samples
     (``held``: ``rows``, ``labels``, ``ids`` of the samples in the memory window)."""
-    from inbc import BhattacharyyaKNN
+    from inbc import BhattacharyyaKNN, p_traversable
 
     params = dict(k=st.k, weights=st.weights, prior_weight=st.prior_weight, blocks=blocks)
     if st.representation == "samples":  # ablation: no clusters, each sample votes its own label
@@ -204,7 +204,7 @@ def knn_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: 
     else:
         clf = BhattacharyyaKNN.from_inbc(model, hist[held["rows"]], held["labels"], ids=held["ids"],
                                          representation=st.representation, **params)
-    return clf.predict_proba(hist[rows])
+    return p_traversable(clf, hist[rows])
 
 
 def unlabelled_near_field(fs: FrameSet, seen: np.ndarray, labelled: np.ndarray) -> np.ndarray:
@@ -222,14 +222,14 @@ def pu_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: n
     ``a``: the log-odds are ``(1 - a)`` this environment's plus ``a`` the prior's."""
     from scipy.special import expit
 
-    from inbc import PULogistic
+    from inbc import PULogistic, p_traversable
 
     unlabelled = unlabelled_near_field(fs, held["frame_rows"], held["rows"])
     clf = PULogistic(st.unlabelled_weight, st.pu_c, blocks=blocks)
     clf.fit(np.r_[hist[held["rows"]], hist[unlabelled]], np.r_[held["labels"], np.full(unlabelled.size, -1)])
     a = st.fleet_prior_weight
     if prior is None or a <= 0:
-        return clf.predict_proba(hist[rows])
+        return p_traversable(clf, hist[rows])
     return expit((1 - a) * clf.decision_function(hist[rows]) + a * prior.decision_function(hist[rows]))
 
 
@@ -331,7 +331,7 @@ def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Setti
     if st.learner not in LEARNERS:
         raise ValueError(f"Settings.learner must be one of {sorted(LEARNERS)}, got {st.learner!r}")
     rng = np.random.default_rng(seed)
-    model = INBC(alpha=st.alpha, seed=seed)
+    model = INBC(alpha=st.alpha, random_state=seed)
     projector = None
     memory = _Memory()
     scored: dict[str, list] = {"p": [], "y": [], "cls": [], "row": [], "idx": []}

@@ -8,5 +8,6 @@ from inbc.classifier import BhattacharyyaKNN, ClusterLabels, bhattacharyya_dista
 
 __all__ += ["BhattacharyyaKNN", "ClusterLabels", "bhattacharyya_distance", "cluster_labels"]
 from inbc.pu_classifier import PULogistic, hellinger_embedding  # noqa: E402,F401
+from inbc.traversability import p_traversable  # noqa: E402
 
-__all__ += ["PULogistic", "hellinger_embedding"]
+__all__ += ["PULogistic", "hellinger_embedding", "p_traversable"]

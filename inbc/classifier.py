@@ -17,7 +17,11 @@ from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
+import scipy.sparse
 import torch
+from sklearn.utils.validation import check_is_fitted
+
+from inbc.traversability import CLASSES, NON_TRAVERSABLE, TRAVERSABLE, UNKNOWN, TraversabilityClassifier, check_labels
 
 __all__ = [
     "BhattacharyyaKNN",
@@ -25,10 +29,6 @@ __all__ = [
     "bhattacharyya_distance",
     "cluster_labels",
 ]
-
-TRAVERSABLE = 1
-NON_TRAVERSABLE = 0
-UNKNOWN = -1
 
 Blocks = Sequence[slice] | Sequence[int] | Sequence[tuple[int, int]] | Mapping[str, slice] | None
 
@@ -153,21 +153,30 @@ def _as_histograms(x: Any, name: str) -> torch.Tensor:
     """(n, B) float64 tensor of finite, non-negative bins (a (B,) row is promoted to (1, B))."""
     if isinstance(x, torch.Tensor):
         t = x.detach().to("cpu", torch.float64)
+    elif scipy.sparse.issparse(x):
+        raise ValueError(f"{name}: sparse input is not supported; histograms are dense (n, B) arrays")
     else:
         arr = np.asarray(x)
-        if arr.dtype == object or not (np.issubdtype(arr.dtype, np.number) or arr.dtype == bool):
+        if np.iscomplexobj(arr):
+            raise ValueError(f"Complex data not supported: {name} must hold real histogram bins")
+        if not (np.issubdtype(arr.dtype, np.number) or arr.dtype in (bool, object)):
             raise ValueError(f"{name} must be numeric, got dtype {arr.dtype}")
-        t = torch.from_numpy(arr.astype(np.float64, copy=False))
+        try:
+            arr = arr.astype(np.float64, copy=False)
+        except (TypeError, ValueError) as exc:  # an object array holding something else than numbers
+            raise ValueError(f"{name} must be numeric: {exc}") from None
+        t = torch.from_numpy(arr if arr.flags.writeable else arr.copy())  # torch warns on read-only memory
     if t.ndim == 1:
         t = t.unsqueeze(0)
     if t.ndim != 2:
         raise ValueError(f"{name} must have shape (n, B), got {tuple(t.shape)}")
     if t.shape[1] == 0:
-        raise ValueError(f"{name} has no bins")
+        raise ValueError(f"{name} has no bins: found array with 0 feature(s) (shape={tuple(t.shape)}) while a "
+                         "minimum of 1 is required.")
     if not torch.isfinite(t).all():
         raise ValueError(f"{name} holds NaN or inf")
     if (t < 0).any():
-        raise ValueError(f"{name} holds negative bins; histograms must be non-negative")
+        raise ValueError(f"Negative values in data passed to {name}: histograms must be non-negative")
     if (t > _MAX_BIN).any():  # the matrix passes run in float32: larger bins overflow to inf / NaN
         raise ValueError(f"{name} holds bins up to {float(t.max()):.3g}, above {_MAX_BIN:g}; histograms are "
                          "counts or frequencies")
@@ -177,8 +186,8 @@ def _as_histograms(x: Any, name: str) -> torch.Tensor:
 _MAX_BIN = 1e18
 
 
-def bhattacharyya_distance(P: Any, Q: Any, blocks: Blocks = None) -> np.ndarray | torch.Tensor:
-    """Bhattacharyya distance between every row of ``P`` and every row of ``Q`` (eq. 23).
+def bhattacharyya_distance(X: Any, Y: Any, blocks: Blocks = None) -> np.ndarray | torch.Tensor:
+    """Bhattacharyya distance between every row of ``X`` and every row of ``Y`` (eq. 23).
 
     For one histogram block the distance is the one of OpenCV's ``HISTCMP_BHATTACHARYYA``::
 
@@ -193,17 +202,17 @@ def bhattacharyya_distance(P: Any, Q: Any, blocks: Blocks = None) -> np.ndarray 
     in ``[0, 1]`` and every block weighs the same whatever its number of bins. Without ``blocks``
     the whole row is one histogram (normalized by its total, so unnormalized rows are fine).
 
-    The coefficients are ``sqrt(P) @ sqrt(Q).T`` per block: one matrix product, no loop over
+    The coefficients are ``sqrt(X) @ sqrt(Y).T`` per block: one matrix product, no loop over
     rows. ``1 - BC`` is clamped at 0 before the square root, so rounding cannot give NaN.
 
     Args:
-        P: ``(n, B)`` or ``(B,)`` non-negative histograms.
-        Q: ``(m, B)`` or ``(B,)`` non-negative histograms.
+        X: ``(n, B)`` or ``(B,)`` non-negative histograms.
+        Y: ``(m, B)`` or ``(B,)`` non-negative histograms.
         blocks: ``None``, or the blocks of the bins as slices, ``(start, stop)`` pairs, sizes
             (consecutive from bin 0), or a mapping name -> slice (``SuperpixelFeatures.block_slices``).
 
     Returns:
-        ``(n, m)`` distances: for a tensor ``P`` a float32 tensor, with the square roots and
+        ``(n, m)`` distances: for a tensor ``X`` a float32 tensor, with the square roots and
         masses prepared in float64 and the matrix passes in float32 (what ``BhattacharyyaKNN``
         uses: 2-3x cheaper; within 1e-4 of the float64 values away from identical rows, and
         within 3e-4 of 0 for identical rows, where the square root magnifies float32
@@ -213,12 +222,12 @@ def bhattacharyya_distance(P: Any, Q: Any, blocks: Blocks = None) -> np.ndarray 
         ValueError: on mismatched bin counts, NaN/inf or negative bins, a row with no mass in a
             block, or blocks outside the bins.
     """
-    as_tensor = isinstance(P, torch.Tensor)
-    p, q = _as_histograms(P, "P"), _as_histograms(Q, "Q")
+    as_tensor = isinstance(X, torch.Tensor)
+    p, q = _as_histograms(X, "X"), _as_histograms(Y, "Y")
     if p.shape[1] != q.shape[1]:
-        raise ValueError(f"P has {p.shape[1]} bins but Q has {q.shape[1]}")
+        raise ValueError(f"X has {p.shape[1]} bins but Y has {q.shape[1]}")
     slices = _block_slices(blocks, p.shape[1])
-    sp, sq = _sqrt_blocks(p, slices, "P"), _sqrt_blocks(q, slices, "Q")
+    sp, sq = _sqrt_blocks(p, slices, "X"), _sqrt_blocks(q, slices, "Y")
     if as_tensor:  # the matrix passes in float32, as BhattacharyyaKNN queries (2-3x cheaper)
         return _distance_from_blocks(_as_float32(sp), _as_float32(sq))
     return _distance_from_blocks(sp, sq).numpy()
@@ -292,7 +301,7 @@ def _distance_from_blocks(p: list[_SqrtBlock], q: list[_SqrtBlock]) -> torch.Ten
     return total.div_(len(p))
 
 
-class BhattacharyyaKNN:
+class BhattacharyyaKNN(TraversabilityClassifier):
     """k-nearest-neighbour traversability classifier on the Bhattacharyya distance.
 
     The references are either one histogram per cluster (``representation="mean"``: the mean of
@@ -326,13 +335,15 @@ class BhattacharyyaKNN:
         eps: added to distances for ``weights="distance"``.
 
     Attributes (after ``fit``):
+        classes_: ``[0, 1]`` (non-traversable, traversable), the columns of ``predict_proba``.
+        n_features_in_: ``B``, the bins of a histogram.
         references_: ``(R, B)`` float32 reference histograms.
         reference_labels_: ``(R,)`` int64 labels (1/0) of the references.
         cluster_labels_: :class:`ClusterLabels` when fitted from samples with clusters, else None.
 
     Example:
         >>> clf = BhattacharyyaKNN(k=3).fit(sample_hist, sample_labels, clusters=cluster_ids)
-        >>> p = clf.predict_proba(new_hist)   # (n,) p(traversable)
+        >>> p = inbc.p_traversable(clf, new_hist)   # (n,) p(traversable); predict_proba is (n, 2)
     """
 
     def __init__(
@@ -383,14 +394,15 @@ class BhattacharyyaKNN:
         """
         self._check_params()
         hist = _as_histograms(X, "X")
-        labels = _as_numpy(y, "y")
-        if labels.ndim != 1 or labels.shape[0] != hist.shape[0]:
-            raise ValueError(f"y must have shape ({hist.shape[0]},) to match X, got {labels.shape}")
+        if clusters is None:
+            labels = check_labels(y, hist.shape[0], (TRAVERSABLE, NON_TRAVERSABLE, UNKNOWN),
+                                  "y must be 1 (traversable), 0 (non-traversable) or -1 (unknown)")
+        else:
+            labels = check_labels(y, hist.shape[0], (TRAVERSABLE, NON_TRAVERSABLE),
+                                  "y must be 1 (traversable) or 0 (non-traversable) when clusters are given")
         _block_slices(self.blocks, hist.shape[1])  # validate blocks against the bins now
         info: ClusterLabels | None = None
         if clusters is None:
-            if not np.all(np.isin(labels, (0, 1, -1))):
-                raise ValueError("y must be 1 (traversable), 0 (non-traversable) or -1 (unknown)")
             keep = labels != UNKNOWN
             refs, ref_labels = hist[torch.from_numpy(keep)], labels[keep].astype(np.int64)
         else:
@@ -409,19 +421,22 @@ class BhattacharyyaKNN:
                 refs, ref_labels = hist, info.labels[cl]
         if refs.shape[0] == 0:
             raise ValueError("no labelled reference to fit on")
-        self.references_ = refs.to(torch.float32)
+        references = refs.to(torch.float32)
+        prepared = _prepare_references(references, _block_slices(self.blocks, hist.shape[1]))
+        self.references_ = references
         self.reference_labels_ = np.asarray(ref_labels, dtype=np.int64)
         self.cluster_labels_ = info
-        self.n_bins_ = hist.shape[1]
-        self._prepared = None  # the references' sqrt blocks, made by the first query
+        self.classes_ = CLASSES.copy()
+        self.n_features_in_ = hist.shape[1]
+        self._prepared = prepared  # the references' sqrt blocks, kept between queries
         return self
 
     @classmethod
     def from_inbc(
         cls,
         model: Any,
-        histograms: Any,
-        labels: Any,
+        X: Any,
+        y: Any,
         ids: Any = None,
         **params: Any,
     ) -> BhattacharyyaKNN:
@@ -432,8 +447,8 @@ class BhattacharyyaKNN:
 
         Args:
             model: a fitted ``inbc.INBC`` (uses ``point_ids_`` and ``labels_``).
-            histograms: ``(N, B)`` histograms of the samples with ids ``ids``.
-            labels: ``(N,)`` sample labels, 1 traversable / 0 non-traversable.
+            X: ``(N, B)`` histograms of the samples with ids ``ids``.
+            y: ``(N,)`` sample labels, 1 traversable / 0 non-traversable.
             ids: ``(N,)`` INBC point ids of those samples; every one must be held by the model.
             **params: constructor parameters (``k``, ``representation``, ...).
 
@@ -448,48 +463,36 @@ class BhattacharyyaKNN:
         pos = np.clip(pos, 0, max(len(held) - 1, 0))
         if len(held) == 0 or not np.array_equal(held[order][pos], ids):
             raise ValueError("some ids are not held by the INBC model (removed, or never added)")
-        return cls(**params).fit(histograms, labels, clusters=cluster_of_held[order][pos])
+        return cls(**params).fit(X, y, clusters=cluster_of_held[order][pos])
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "references_"):
-            raise ValueError("BhattacharyyaKNN is not fitted; call fit() first")
-
-    def kneighbors(self, H: Any) -> tuple[torch.Tensor, torch.Tensor]:
-        """Distances ``(n, k')`` and indices ``(n, k')`` of the nearest references, ``k' = min(k, R)``."""
-        self._check_fitted()
+    def kneighbors(self, X: Any) -> tuple[torch.Tensor, torch.Tensor]:
+        """Distances ``(n, k')`` and indices ``(n, k')`` of the nearest references of the rows of
+        ``X (n, B)``, ``k' = min(k, R)``."""
+        check_is_fitted(self, "references_")
         self._check_params()
-        q = _as_histograms(H, "H")
-        if q.shape[1] != self.n_bins_:
-            raise ValueError(f"H has {q.shape[1]} bins but the classifier was fitted on {self.n_bins_}")
-        slices = _block_slices(self.blocks, self.n_bins_)
+        q = _as_histograms(X, "X")
+        if q.shape[1] != self.n_features_in_:
+            raise ValueError(f"X has {q.shape[1]} features, but BhattacharyyaKNN is expecting "
+                             f"{self.n_features_in_} features as input (histogram bins)")
+        slices = _block_slices(self.blocks, self.n_features_in_)
         # as bhattacharyya_distance(q as float32, references_, blocks), float32 matrix passes
         # included, with the references' square roots kept between queries (they change in fit)
-        query = _as_float32(_sqrt_blocks(q.to(torch.float32).to(torch.float64), slices, "H"))
+        query = _as_float32(_sqrt_blocks(q.to(torch.float32).to(torch.float64), slices, "X"))
         d = _distance_from_blocks(query, self._reference_blocks(slices))
         k = min(int(self.k), d.shape[1])
         return torch.topk(d, k, dim=1, largest=False)
 
     def _reference_blocks(self, slices: list[slice]) -> list[_SqrtBlock]:
         """The references' sqrt blocks, made again only when ``references_`` is another tensor
-        (a new ``fit``) or the blocks changed; ``references_`` itself is read-only."""
-        bounds = tuple((s.start, s.stop) for s in slices)
+        or the blocks changed since ``fit`` prepared them; ``references_`` itself is read-only."""
         cached = getattr(self, "_prepared", None)
-        if cached is None or cached[0] is not self.references_ or cached[1] != bounds:
-            refs = self.references_.to(torch.float64)
-            cached = (self.references_, bounds, _as_float32(_sqrt_blocks(refs, slices, "the references")))
-            self._prepared = cached
+        if cached is None or cached[0] is not self.references_ or cached[1] != _bounds(slices):
+            cached = self._prepared = _prepare_references(self.references_, slices)
         return cached[2]
 
-    def predict_proba(self, H: Any) -> np.ndarray:
-        """p(traversable) of each query histogram.
-
-        Args:
-            H: ``(n, B)`` or ``(B,)`` histograms.
-
-        Returns:
-            ``(n,)`` float64 in ``[0, 1]``.
-        """
-        dist, idx = self.kneighbors(H)
+    def _p_traversable(self, X: Any) -> np.ndarray:
+        """``(n,)`` float64 in ``[0, 1]``: the (weighted, pseudo-voted) vote of the nearest references."""
+        dist, idx = self.kneighbors(X)
         votes = torch.from_numpy(self.reference_labels_ == TRAVERSABLE).to(torch.float64)[idx]
         if self.weights == "uniform":
             w = torch.ones_like(votes)
@@ -498,8 +501,12 @@ class BhattacharyyaKNN:
         a = float(self.prior_weight)
         return (((w * votes).sum(1) + 0.5 * a) / (w.sum(1) + a)).numpy()
 
-    def predict(self, H: Any, threshold: float = 0.5) -> np.ndarray:
-        """Label ``(n,)`` int64: 1 where ``p(traversable) >= threshold``, else 0."""
-        if not 0.0 <= threshold <= 1.0:
-            raise ValueError(f"threshold must be in [0, 1], got {threshold}")
-        return (self.predict_proba(H) >= threshold).astype(np.int64)
+
+def _bounds(slices: list[slice]) -> tuple[tuple[int, int], ...]:
+    return tuple((s.start, s.stop) for s in slices)
+
+
+def _prepare_references(references: torch.Tensor, slices: list[slice]) -> tuple:
+    """``(references, bounds, float32 sqrt blocks)``: what a query needs of the references."""
+    blocks = _as_float32(_sqrt_blocks(references.to(torch.float64), slices, "the references"))
+    return references, _bounds(slices), blocks

@@ -95,7 +95,10 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
+import scipy.sparse
 import torch
+from sklearn.base import BaseEstimator, ClusterMixin
+from sklearn.exceptions import NotFittedError
 
 from inbc import persistence
 from inbc.engine import Engine
@@ -104,14 +107,14 @@ from inbc.posterior import Posterior
 from inbc.table import PointStore
 
 FIT_CONSOLIDATIONS = 3  # passes at the end of fit()
+# hyperparameters built into a fitted state (its factors, schedule, random stream, memory): a
+# fitted model continues only with these unchanged; the others take effect at its next step
+FIXED_WITH_STATE = ("kappa0", "nu0", "realloc", "random_state", "device", "covariance_type", "refactor_every")
 
 
-class NotFittedError(ValueError, AttributeError):
-    """A fitted attribute or a query of a model that has seen no data (scikit-learn's contract)."""
-
-
-class INBC:
-    """Incremental nonparametric Bayesian clustering (scikit-learn / river style estimator).
+class INBC(ClusterMixin, BaseEstimator):
+    """Incremental nonparametric Bayesian clustering (a scikit-learn clusterer, river-style
+    incremental: ``partial_fit`` one point or a batch at a time).
 
     Args:
         alpha: Dirichlet-process concentration.
@@ -121,7 +124,8 @@ class INBC:
             (re-derived during the first ``warmup`` points, then fixed).
         realloc: ``"local"`` (default; cost per point independent of N) or ``"full"`` (the paper);
             see :mod:`inbc.schedule`.
-        seed: seed of the random choices (bisection samples and fallbacks); results are deterministic.
+        random_state: seed (an integer ``>= 0``) of the random choices (bisection samples and
+            fallbacks); results are deterministic.
         device: torch device of the held points and of the bulk computations.
         prior_scale: ``Psi0 = prior_scale * Cov(data)``.
         prior_cov: ``"diag"`` (per-dimension variances) or ``"full"`` covariance for ``Psi0``.
@@ -152,17 +156,23 @@ class INBC:
     and, read-only, its parts ``posterior_`` (:class:`inbc.posterior.Posterior`: prior, cluster
     table, cached factors) and ``store_`` (:class:`inbc.table.PointStore`); ``last_ids_`` after
     ``partial_fit``. The instance's ``__dict__`` holds only the hyperparameters until then.
+
+    Hyperparameters are stored as given and checked when fitting starts (``fit``,
+    ``partial_fit``, ``from_partition``), so ``sklearn.base.clone`` works; ``set_params`` works on
+    a fitted model too: ``fit`` starts again from the new values, and a ``partial_fit`` continues
+    the fitted state with them, except for those built into it (:data:`FIXED_WITH_STATE`), whose
+    change it refuses (``ValueError``) until ``fit`` starts again.
     """
 
-    # one declaration of the hyperparameters' constraints: __init__'s validation, get_params and
-    # the saved configuration (inbc.persistence) follow it
+    # one declaration of the hyperparameters' constraints: their validation at fit and the saved
+    # configuration (inbc.persistence) follow it; the types are inbc.params', not scikit-learn's
     _parameter_constraints = {
         "alpha": Interval(float, 0.0, open_low=True),
         "kappa0": Interval(float, 0.0, open_low=True),
         "nu0": Interval(float, 0.0, open_low=True, none_ok=True),
         "prior": Options(("online", "frozen")),
         "realloc": Options(("local", "full")),
-        "seed": Interval(int, 0),
+        "random_state": Interval(int, 0),
         "device": Device(),
         "prior_scale": Interval(float, 0.0, open_low=True),
         "prior_cov": Options(("diag", "full")),
@@ -187,7 +197,7 @@ class INBC:
         nu0: float | None = None,
         prior: str = "online",
         realloc: str = "local",
-        seed: int = 0,
+        random_state: int = 0,
         device: str | torch.device = "cpu",
         *,
         prior_scale: float = 2.0,
@@ -206,37 +216,57 @@ class INBC:
         consolidate_tries: int = 2,
     ) -> None:
         params = {k: v for k, v in locals().items() if k in self._parameter_constraints}
-        self.__dict__.update(validate_params(params, self._parameter_constraints))
+        self.__dict__.update(params)  # stored as given: checked by _validate_params when fitting starts
 
-    def get_params(self, deep: bool = True) -> dict[str, Any]:
-        """The hyperparameters (scikit-learn's contract)."""
-        return {name: getattr(self, name) for name in self._parameter_constraints}
-
-    def set_params(self, **params: Any) -> "INBC":
-        """Change hyperparameters of a model that holds no state yet."""
-        if "_engine" in self.__dict__:
-            raise ValueError("set_params on a fitted INBC: its state depends on the old values; make a new model")
-        self.__dict__.update(validate_params(params, self._parameter_constraints))
-        return self
+    def _validate_params(self) -> dict[str, Any]:
+        """The hyperparameters checked and normalised (ints, floats, a ``torch.device``), or one
+        ``ValueError`` naming the first bad one."""
+        return validate_params(self.get_params(deep=False), self._parameter_constraints)
 
     # ------------------------------------------------------------------ fitting
 
     def _new_engine(self, d: int, params: dict[str, Any] | None = None) -> Engine:
-        return Engine(SimpleNamespace(**(params or self.get_params())), d)
+        return Engine(SimpleNamespace(**(params if params is not None else self._validate_params())), d)
+
+    def _install(self, eng: Engine) -> None:
+        """Make ``eng`` the fitted state, its hyperparameters checked from the current ones."""
+        self._engine = eng
+        self._given_params = self.get_params(deep=False)
 
     def _fitted(self) -> Engine | None:
         """The fitted state; None while the model holds no data (a model with zero clusters)."""
         return self.__dict__.get("_engine")
 
-    def partial_fit(self, X: Any) -> "INBC":
-        """Add points ``X (n, d)`` or ``(d,)`` in order; ids of the new points go to ``last_ids_``.
+    def _continued(self) -> Engine | None:
+        """The fitted state, with the hyperparameters changed by ``set_params`` since it was
+        made or last continued taken over (or None: no fitted state)."""
+        eng = self._fitted()
+        given = self.get_params(deep=False)
+        if eng is None or given == self.__dict__.get("_given_params"):
+            return eng
+        params = self._validate_params()
+        fixed = [name for name in FIXED_WITH_STATE if params[name] != getattr(eng.hp, name)]
+        if fixed:
+            raise ValueError(f"{', '.join(fixed)} changed since the fitted state was made with "
+                             f"{', '.join(f'{n}={getattr(eng.hp, n)!r}' for n in fixed)}: call fit to start again")
+        eng.hp = SimpleNamespace(**params)
+        self._given_params = given
+        return eng
+
+    def __sklearn_is_fitted__(self) -> bool:
+        return self._fitted() is not None
+
+    def partial_fit(self, X: Any, y: Any = None) -> "INBC":
+        """Add points ``X (n, d)`` or ``(d,)`` in order; ids of the new points go to ``last_ids_``
+        (``y`` is ignored: scikit-learn's signature).
 
         All or nothing: a batch that would make a statistic non-finite or a scatter matrix not
         positive definite is refused (``ValueError``) and the model is left as it was."""
-        eng = self.__dict__.get("_engine")
+        eng = self._continued()
         arr = _validate(X, d=eng.d if eng is not None else 0)
         if eng is None:
-            eng = self._engine = self._new_engine(arr.shape[1])
+            self._install(self._new_engine(arr.shape[1]))
+            eng = self._engine
         try:
             with persistence.Transaction(eng, "X"):
                 ids = eng.add_batch(arr)
@@ -277,11 +307,12 @@ class INBC:
         eng.prior_from_data()
         eng.post.refit(np.arange(K), eng.store)
         eng.table.cv["n_split_test"][:K] = eng.table.cv["n"][:K]
-        model._engine = eng
+        model._install(eng)
         return model
 
-    def fit(self, X: Any) -> "INBC":
-        """Forget everything, :meth:`partial_fit` ``X``, then consolidate until nothing moves.
+    def fit(self, X: Any, y: Any = None) -> "INBC":
+        """Forget everything, :meth:`partial_fit` ``X`` (``y`` is ignored), then consolidate until
+        nothing moves.
 
         The last consolidation of the stream may lie up to ``consolidate`` x N points back; a
         batch fit ends as each of the paper's steps does, with every point reallocated and every
@@ -299,7 +330,7 @@ class INBC:
                     break
         return self
 
-    def fit_predict(self, X: Any) -> np.ndarray:
+    def fit_predict(self, X: Any, y: Any = None) -> np.ndarray:
         """:meth:`fit` then the cluster index ``(n,)`` of each point of ``X`` after fitting."""
         self.fit(X)
         store = self._engine.store
@@ -308,8 +339,10 @@ class INBC:
     def consolidate_now(self) -> "INBC":
         """Run one consolidation now (what the ``consolidate`` schedule runs): every held point to
         its most probable cluster, a split test of every cluster, then the merge test."""
-        eng = self._fitted()
-        if eng is not None and eng.table.K:
+        eng = self._continued()
+        if eng is None:
+            raise NotFittedError("this INBC holds no data yet; call partial_fit or fit first")
+        if eng.table.K:
             eng.consolidate()
         return self
 
@@ -323,9 +356,9 @@ class INBC:
         ids = ids.astype(np.int64).ravel()
         if len(np.unique(ids)) != len(ids):
             raise ValueError("ids contain duplicates")
-        eng = self.__dict__.get("_engine")
+        eng = self._continued()
         if eng is None:
-            raise ValueError(f"{len(ids)} id(s) are not held by the model (it holds no points)")
+            raise NotFittedError(f"{len(ids)} id(s) are not held by the model: it holds no data yet")
         eng.remove(ids)
         return self
 
@@ -337,7 +370,7 @@ class INBC:
         eng = self.__dict__.get("_engine")
         if eng is None or eng.table.K == 0:
             _validate(X)
-            raise NotFittedError("the model holds no clusters yet; call partial_fit first")
+            raise NotFittedError("this INBC holds no clusters yet; call partial_fit or fit first")
         arr = _validate(X, d=eng.d)
         scores = eng.post.scores(torch.from_numpy(arr).to(eng.store.device))
         bad = ~torch.isfinite(scores).all(1)
@@ -361,8 +394,8 @@ class INBC:
         n = float(self._engine.table["n"].sum())
         return (torch.logsumexp(scores, dim=1) - np.log(n)).cpu().numpy()
 
-    def score(self, X: Any) -> float:
-        """Mean of :meth:`score_samples`."""
+    def score(self, X: Any, y: Any = None) -> float:
+        """Mean of :meth:`score_samples` (``y`` is ignored)."""
         return float(self.score_samples(X).mean())
 
     # ------------------------------------------------------------------ attributes
@@ -447,7 +480,7 @@ class INBC:
 
     def members(self, k: int) -> np.ndarray:
         """Ids of the points in cluster ``k``."""
-        K = self.n_clusters_
+        K = self._holding().table.K
         if not 0 <= int(k) < K:
             raise ValueError(f"cluster index {k} out of range 0..{K - 1}")
         store = self._engine.store
@@ -456,20 +489,42 @@ class INBC:
     # ------------------------------------------------------------------ persistence
 
     def state_dict(self) -> dict[str, torch.Tensor]:
-        """Everything needed to continue exactly where the model stands, as CPU tensors."""
-        return persistence.state_dict(self.get_params(), self._parameter_constraints, self.__dict__.get("_engine"))
+        """Everything needed to continue exactly where the model stands, as CPU tensors (the
+        hyperparameters it continues with)."""
+        eng = self._continued()
+        params = vars(eng.hp) if eng is not None else self._validate_params()
+        return persistence.state_dict(params, self._parameter_constraints, eng)
 
     def load_state_dict(self, sd: dict[str, torch.Tensor]) -> "INBC":
         """Restore a :meth:`state_dict` (configuration included); on a bad one, raise ``ValueError``
         and keep the current state."""
         defaults = {k: p.default for k, p in inspect.signature(INBC.__init__).parameters.items()
                     if p.default is not inspect.Parameter.empty}
-        params, eng = persistence.load_state_dict(sd, self._parameter_constraints, defaults, self.device,
+        device = Device().check("device", self.device)
+        params, eng = persistence.load_state_dict(sd, self._parameter_constraints, defaults, device,
                                                   lambda p, d: self._new_engine(d, p))
-        self.__dict__.pop("last_ids_", None)
+        for name in ("last_ids_", "_engine", "_given_params"):
+            self.__dict__.pop(name, None)
         self.__dict__.update(params)
-        self._engine = eng
+        if eng is not None:
+            self._install(eng)
         return self
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled through :meth:`state_dict` (the fitted state's numpy views share memory with its
+        tensors, which pickling the objects would not keep)."""
+        state = {k: v for k, v in self.__dict__.items() if k not in ("_engine", "_given_params")}
+        eng = self._fitted()
+        if eng is not None:  # the state's own hyperparameters; the public ones travel as they are
+            state["_state_dict"] = persistence.state_dict(vars(eng.hp), self._parameter_constraints, eng)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        public = {k: v for k, v in state.items() if k != "_state_dict"}
+        self.__dict__.update(public)
+        if "_state_dict" in state:
+            self.load_state_dict(state["_state_dict"])
+            self.__dict__.update(public)  # as set_params left them: the next partial_fit takes them over
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the model to ``path`` with :func:`inbc.model_file.save` (safetensors, no pickle,
@@ -494,7 +549,7 @@ class INBC:
         eng = self.__dict__.get("_engine")
         k, n = (eng.table.K, eng.n_held) if eng is not None else (0, 0)
         return (f"INBC(alpha={self.alpha}, kappa0={self.kappa0}, nu0={self.nu0}, prior={self.prior!r}, "
-                f"realloc={self.realloc!r}, covariance_type={self.covariance_type!r}, seed={self.seed}, "
+                f"realloc={self.realloc!r}, covariance_type={self.covariance_type!r}, random_state={self.random_state}, "
                 f"n_clusters={k}, n_points={n})")
 
 
@@ -502,8 +557,13 @@ def _validate(X: Any, name: str = "X", d: int = 0) -> np.ndarray:
     """``X`` as a C-contiguous float64 ``(n, d)`` array of finite values, or one ``ValueError``."""
     if isinstance(X, torch.Tensor):
         X = X.detach().cpu().numpy()
+    if scipy.sparse.issparse(X):
+        raise ValueError(f"{name}: sparse input is not supported; pass a dense (n, d) array")
+    arr = np.asarray(X)
+    if np.iscomplexobj(arr):
+        raise ValueError(f"Complex data not supported: {name} must hold real numbers")
     try:
-        arr = np.asarray(X, dtype=np.float64)
+        arr = arr.astype(np.float64, copy=False)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be a numeric array, got {type(X).__name__}: {exc}") from None
     if arr.ndim == 1:
@@ -513,12 +573,15 @@ def _validate(X: Any, name: str = "X", d: int = 0) -> np.ndarray:
     if arr.shape[0] == 0:
         raise ValueError(f"{name} is an empty batch (0 points)")
     if arr.shape[1] == 0:
-        raise ValueError(f"{name} has 0 dimensions")
+        raise ValueError(f"{name} has 0 dimensions: found array with 0 feature(s) (shape={arr.shape}) while a "
+                         "minimum of 1 is required.")
     if d and arr.shape[1] != d:
-        raise ValueError(f"{name} has {arr.shape[1]} dimensions, the model was fitted with d={d}")
+        raise ValueError(f"{name} has {arr.shape[1]} features, but INBC is expecting {d} features as input "
+                         "(the dimensions it was fitted with)")
     bad = ~np.isfinite(arr)
     if bad.any():
         r, c = np.argwhere(bad)[0]
         kind = "NaN" if np.isnan(arr[r, c]) else "inf"
         raise ValueError(f"{name} contains {int(bad.sum())} non-finite value(s) ({kind} at row {r}, column {c})")
-    return np.ascontiguousarray(arr)
+    arr = np.ascontiguousarray(arr)
+    return arr if arr.flags.writeable else arr.copy()  # torch.from_numpy warns on read-only memory

@@ -44,7 +44,7 @@ class Engine:
         self.store = PointStore(d, hp.device)
         self.post = Posterior(self.table, Prior(np.zeros(d), np.eye(d), hp.kappa0, self.nu0), hp.covariance_type,
                               hp.refactor_every)
-        self.draws = Draws(hp.seed)
+        self.draws = Draws(hp.random_state)
         self.next_id = self.seen = self.changes = self.n_held = self.cursor = 0
         self.since_consolidation = self.sweep_due = self.n_splits = self.n_merges = 0
         self.frozen = False

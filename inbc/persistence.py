@@ -10,7 +10,8 @@ Layout: ``config.<name>`` for every hyperparameter of the estimator's constraint
 Older files are read too: a ``state.counters`` vector (``d, K, next_id, seen, changes, frozen,
 rand_calls, n_held, cursor[, since_consolidation, sweep_due]``); without ``config.covariance_type``
 the model is ``"full"`` and without ``config.consolidate`` it does not consolidate (what those
-files meant); a hyperparameter added later takes the estimator's default.
+files meant); a hyperparameter added later takes the estimator's default; ``config.seed`` is the
+older name of ``config.random_state``.
 
 Loading checks every shape, count and value against the stored configuration and counters
 *before* allocating anything, so a forged count is refused without using its memory.
@@ -32,6 +33,7 @@ LEGACY_COUNTERS = ("d", "n_clusters", "next_id", "seen", "changes", "frozen", "r
 # what a file written before these options existed meant
 LEGACY_DEFAULTS = {"covariance_type": "full", "consolidate": 0.0}
 ADDED_LATER = ("consolidate_tries",)  # absent from older files: the estimator's default
+RENAMED = {"random_state": "seed"}  # a hyperparameter's name in older files
 NEG_INF_COLUMNS = ("lml_diag", "logw_full", "logw_diag")  # columns where -inf is a valid value
 MAX_DIM = 1 << 16  # a bound on d checked before anything is allocated
 
@@ -89,6 +91,8 @@ def config_from(sd: Mapping[str, torch.Tensor], constraints: Mapping[str, Any], 
         if name == "device":
             continue
         key = f"config.{name}"
+        if key not in sd and f"config.{RENAMED.get(name)}" in sd:
+            key = f"config.{RENAMED[name]}"
         if key in sd:
             params[name] = _decode(name, constraint, sd[key])
         elif name in LEGACY_DEFAULTS:

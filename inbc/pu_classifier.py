@@ -18,39 +18,56 @@ the kNN uses. The logistic regression is scikit-learn's (``newton-cholesky``, L2
 and the rest weigh the same in total (``class_weight``-style balancing on the sample weights).
 
 With no sample of one side (no footprint yet, or nothing but footprint and no unlabelled
-superpixel) there is nothing to rank against: ``predict_proba`` returns ``prior`` (0.5) for
-every query.
+superpixel) there is nothing to rank against: p(traversable) is ``prior`` (0.5) for every query.
 """
 from __future__ import annotations
 
 from typing import Any
 
 import numpy as np
+import scipy.sparse
 from sklearn.linear_model import LogisticRegression
+from sklearn.utils.validation import check_is_fitted
 
 from inbc.classifier import Blocks, _block_slices
+from inbc.traversability import CLASSES, NON_TRAVERSABLE, TRAVERSABLE, UNKNOWN, TraversabilityClassifier, check_labels
 
-POSITIVE, NEGATIVE, UNLABELLED = 1, 0, -1
+POSITIVE, NEGATIVE, UNLABELLED = TRAVERSABLE, NON_TRAVERSABLE, UNKNOWN
 
 
-def hellinger_embedding(H: Any, blocks: Blocks = None) -> np.ndarray:
-    """``(n, D)`` float64 ``sqrt(h / sum h)`` per block of the ``(n, D)`` non-negative histograms."""
-    H = np.asarray(H, dtype=np.float64)
-    if H.ndim != 2:
-        raise ValueError(f"histograms must be (n, D), got shape {H.shape}")
-    if not np.isfinite(H).all() or (H < 0).any():
-        raise ValueError("histograms must be finite and non-negative")
-    out = np.empty_like(H)
-    for s in _block_slices(blocks, H.shape[1]):
-        mass = H[:, s].sum(1, keepdims=True)
+def hellinger_embedding(X: Any, blocks: Blocks = None) -> np.ndarray:
+    """``(n, D)`` float64 ``sqrt(h / sum h)`` per block of the ``(n, D)`` non-negative histograms ``X``."""
+    if scipy.sparse.issparse(X):
+        raise ValueError("sparse input is not supported; histograms are dense (n, D) arrays")
+    X = np.asarray(X)
+    if np.iscomplexobj(X):
+        raise ValueError("Complex data not supported: histograms must hold real bins")
+    try:
+        X = X.astype(np.float64, copy=False)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"histograms must be numeric: {exc}") from None
+    if X.ndim != 2:
+        raise ValueError(f"histograms must be (n, D), got shape {X.shape}. Reshape your data with "
+                         "X.reshape(1, -1) for one histogram")
+    if not np.isfinite(X).all():
+        raise ValueError("histograms must be finite and non-negative (no NaN or inf)")
+    if (X < 0).any():
+        raise ValueError("Negative values in data: histograms must be finite and non-negative")
+    if X.shape[1] == 0:
+        raise ValueError(f"histograms have no bins: found array with 0 feature(s) (shape={X.shape}) while a "
+                         "minimum of 1 is required.")
+    out = np.empty_like(X)
+    for s in _block_slices(blocks, X.shape[1]):
+        mass = X[:, s].sum(1, keepdims=True)
         if (mass <= 0).any():
             raise ValueError(f"a histogram has no mass in block {s.start}:{s.stop}")
-        out[:, s] = np.sqrt(H[:, s] / mass)
+        out[:, s] = np.sqrt(X[:, s] / mass)
     return out
 
 
-class PULogistic:
-    """Positive-unlabelled logistic traversability classifier (scikit-learn estimator API).
+class PULogistic(TraversabilityClassifier):
+    """Positive-unlabelled logistic traversability classifier (a scikit-learn binary classifier:
+    ``classes_`` ``[0, 1]``, ``predict_proba`` ``(n, 2)``, ``decision_function`` ``(n,)``).
 
     Args:
         unlabelled_weight: weight of an unlabelled sample relative to a labelled negative (0: the
@@ -79,15 +96,15 @@ class PULogistic:
         -1 unlabelled. A failed fit leaves the fitted state as it was."""
         self._check_params()
         Z = hellinger_embedding(X, self.blocks)
-        y = np.asarray(y)
-        if y.shape != (Z.shape[0],):
-            raise ValueError(f"labels must be ({Z.shape[0]},), got shape {y.shape}")
-        if not np.isin(y, (POSITIVE, NEGATIVE, UNLABELLED)).all():
-            raise ValueError("labels must be 1 (traversable), 0 (non-traversable) or -1 (unlabelled)")
+        if Z.shape[0] == 0:
+            raise ValueError(f"PULogistic found array with 0 sample(s) (shape={Z.shape}) while a minimum of 1 is "
+                             "required.")
+        y = check_labels(y, Z.shape[0], (POSITIVE, NEGATIVE, UNLABELLED),
+                         "labels must be 1 (traversable), 0 (non-traversable) or -1 (unlabelled)", name="labels")
         weight = np.where(y == UNLABELLED, self.unlabelled_weight, 1.0)
         target = (y == POSITIVE).astype(np.int64)
         pos, rest = weight[target == 1].sum(), weight[target == 0].sum()
-        self.n_features_in_ = Z.shape[1]
+        self.n_features_in_, self.classes_ = Z.shape[1], CLASSES.copy()
         if pos <= 0 or rest <= 0:  # nothing to rank against
             self.coef_, self.intercept_ = np.zeros(Z.shape[1]), None
             return self
@@ -99,31 +116,27 @@ class PULogistic:
         return self
 
     def decision_function(self, X: Any) -> np.ndarray:
-        """``(n,)`` the log-odds of "labelled traversable" (0 when the fit had one side only)."""
-        if not hasattr(self, "coef_"):
-            raise ValueError("PULogistic is not fitted; call fit first")
+        """``(n,)`` the log-odds of "labelled traversable" of ``X (n, D)`` (0 when the fit had one side only)."""
+        check_is_fitted(self, "coef_")
+        n_features = np.shape(X)[-1] if np.ndim(X) == 2 else None
+        if n_features is not None and n_features != self.n_features_in_:
+            raise ValueError(f"X has {n_features} features, but PULogistic is expecting {self.n_features_in_} "
+                             "features as input (histogram bins)")
         Z = hellinger_embedding(X, self.blocks)
-        if Z.shape[1] != self.n_features_in_:
-            raise ValueError(f"histograms have {Z.shape[1]} bins, the classifier was fitted on {self.n_features_in_}")
         if self.intercept_ is None:
             return np.zeros(Z.shape[0])
         return Z @ self.coef_ + self.intercept_
 
-    def predict_proba(self, X: Any) -> np.ndarray:
+    def _p_traversable(self, X: Any) -> np.ndarray:
         """``(n,)`` p(traversable): the balanced logistic posterior, or ``prior`` after a one-sided fit."""
         score = self.decision_function(X)
         if self.intercept_ is None:
             return np.full(score.shape, float(self.prior))
         return 1.0 / (1.0 + np.exp(-score))
 
-    def predict(self, X: Any, threshold: float = 0.5) -> np.ndarray:
-        """``(n,)`` int64: 1 where ``p(traversable) >= threshold``, else 0."""
-        return (self.predict_proba(X) >= threshold).astype(np.int64)
-
     def state_dict(self) -> dict[str, np.ndarray]:
         """Arrays that :meth:`load_state_dict` restores (for safetensors model files)."""
-        if not hasattr(self, "coef_"):
-            raise ValueError("PULogistic is not fitted; call fit first")
+        check_is_fitted(self, "coef_")
         fitted = self.intercept_ is not None
         return {"coef": np.asarray(self.coef_, np.float64),
                 "intercept": np.array([self.intercept_ if fitted else 0.0]),
@@ -142,4 +155,5 @@ class PULogistic:
         if not np.isfinite(coef).all():
             raise ValueError("PULogistic state: coef is not finite")
         self.coef_, self.intercept_, self.n_features_in_ = coef, (intercept if both else None), coef.size
+        self.classes_ = CLASSES.copy()
         return self

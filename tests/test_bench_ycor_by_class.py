@@ -9,6 +9,7 @@ from bench.ycor_by_class import by_class, footprint_classes
 from bench.ycor_clustering import FrameSet
 from bench.ycor_fleet import fleet_prior, honest_samples
 from bench.ycor_selfsupervised import Settings
+from inbc import p_traversable
 
 N = 40  # a 40 x 40 grid of superpixels on a 400 x 400 image, as tests/test_bench_ycor_labels.py
 
@@ -60,5 +61,5 @@ def test_a_fleet_prior_from_another_split_ranks_its_driven_ground_first():
     assert (y == 1).any() and (y == 0).any() and (y == -1).any()  # footprint, horizon, unlabelled
     prior = fleet_prior(fs, st)
     trail, trees = np.flatnonzero(fs.gt == 1), np.flatnonzero(fs.gt == 7)
-    p = prior.predict_proba(fs.hist)
+    p = p_traversable(prior, fs.hist)
     assert p[trail].min() > p[trees].max()

@@ -16,7 +16,7 @@ from perception.projection import FeatureProjector
 
 def _write_all(tmp_path) -> list:
     rng = np.random.default_rng(0)
-    out = [INBC(seed=0).partial_fit(rng.normal(size=(20, 3))).save(tmp_path / "inbc.safetensors")]
+    out = [INBC(random_state=0).partial_fit(rng.normal(size=(20, 3))).save(tmp_path / "inbc.safetensors")]
     projector = FeatureProjector(2).fit(rng.random((30, 6)))
     projector.save(tmp_path / "projector.safetensors")
     out.append(tmp_path / "projector.safetensors")

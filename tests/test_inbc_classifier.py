@@ -159,12 +159,12 @@ def test_knn_uniform_vote_fraction_and_distance_weights() -> None:
     d = bhattacharyya_distance(q, refs)[0]
     order = np.argsort(d)
     clf = BhattacharyyaKNN(k=2).fit(refs, y)
-    assert clf.predict_proba(q)[0] == pytest.approx(y[order[:2]].mean())
+    assert clf.predict_proba(q)[0, 1] == pytest.approx(y[order[:2]].mean())
     clf3 = BhattacharyyaKNN(k=3, weights="distance").fit(refs, y)
     w = 1 / (d[order[:3]] + 1e-6)
-    assert clf3.predict_proba(q)[0] == pytest.approx((w * y[order[:3]]).sum() / w.sum(), rel=1e-5)
+    assert clf3.predict_proba(q)[0, 1] == pytest.approx((w * y[order[:3]]).sum() / w.sum(), rel=1e-5)
     # k larger than the number of references: all vote
-    assert BhattacharyyaKNN(k=50).fit(refs, y).predict_proba(q)[0] == pytest.approx(0.5)
+    assert BhattacharyyaKNN(k=50).fit(refs, y).predict_proba(q)[0, 1] == pytest.approx(0.5)
 
 
 def test_knn_prior_weight_pulls_unfamiliar_queries_to_half() -> None:
@@ -172,16 +172,16 @@ def test_knn_prior_weight_pulls_unfamiliar_queries_to_half() -> None:
     y = np.array([1, 1])
     near, far = np.array([[0.95, 0.05, 0.0]]), np.array([[0.1, 0.1, 0.8]])
     plain = BhattacharyyaKNN(k=2, weights="distance").fit(refs, y)
-    assert plain.predict_proba(near)[0] == 1.0 and plain.predict_proba(far)[0] == 1.0  # a tie
+    assert plain.predict_proba(near)[0, 1] == 1.0 and plain.predict_proba(far)[0, 1] == 1.0  # a tie
     smooth = BhattacharyyaKNN(k=2, weights="distance", prior_weight=2.0).fit(refs, y)
-    p_near, p_far = smooth.predict_proba(near)[0], smooth.predict_proba(far)[0]
+    p_near, p_far = smooth.predict_proba(near)[0, 1], smooth.predict_proba(far)[0, 1]
     assert 0.5 < p_far < p_near < 1.0
     d = bhattacharyya_distance(far, refs)[0]
     w = 1 / (d + 1e-6)
     assert p_far == pytest.approx((w.sum() + 1.0) / (w.sum() + 2.0))
     # uniform weights: (n_traversable + a/2) / (k + a)
     uni = BhattacharyyaKNN(k=2, prior_weight=2.0).fit(refs, y)
-    assert uni.predict_proba(far)[0] == pytest.approx(3 / 4)
+    assert uni.predict_proba(far)[0, 1] == pytest.approx(3 / 4)
 
 
 def test_knn_mean_representation_uses_cluster_means_and_eq22_labels() -> None:
@@ -196,7 +196,7 @@ def test_knn_mean_representation_uses_cluster_means_and_eq22_labels() -> None:
     mem = BhattacharyyaKNN(k=1, representation="members").fit(X, y, clusters=clusters)
     assert mem.references_.shape == (5, 2)
     np.testing.assert_array_equal(mem.reference_labels_, [1, 1, 1, 0, 0])
-    assert mem.predict_proba(np.array([[0.8, 0.2]]))[0] == 1.0
+    assert mem.predict_proba(np.array([[0.8, 0.2]]))[0, 1] == 1.0
 
 
 class _FakeINBC:
@@ -236,7 +236,7 @@ def test_from_inbc_with_the_real_clusterer() -> None:
     sq = np.sqrt(H)
     _, _, vt = np.linalg.svd(sq - sq.mean(0), full_matrices=False)
     Z = (sq - sq.mean(0)) @ vt[:3].T
-    model = INBC(seed=0).partial_fit(Z[order])
+    model = INBC(random_state=0).partial_fit(Z[order])
     ids = np.asarray(model.last_ids_)
     clf = BhattacharyyaKNN.from_inbc(model, H[order], y[order], ids=ids, k=1, representation="mean")
     assert clf.cluster_labels_.counts.sum() == len(H)

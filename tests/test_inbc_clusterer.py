@@ -108,14 +108,14 @@ def test_well_separated_mixture_is_recovered_exactly(realloc: str, prior: str) -
     rng = np.random.default_rng(11)
     centers = rng.normal(scale=30.0, size=(5, 4))
     X, y = _blobs(300 if realloc == "full" else 600, centers, seed=12)
-    labels = INBC(realloc=realloc, prior=prior, seed=1).fit_predict(X)
+    labels = INBC(realloc=realloc, prior=prior, random_state=1).fit_predict(X)
     assert adjusted_rand_score(y, labels) == 1.0
 
 
 def test_same_seed_and_input_give_the_same_result() -> None:
     X, _ = _blobs(400, np.array([[0.0, 0], [5, 0], [0, 5]]), seed=2)
-    a = INBC(seed=3).fit(X)
-    b = INBC(seed=3).fit(X)
+    a = INBC(random_state=3).fit(X)
+    b = INBC(random_state=3).fit(X)
     np.testing.assert_array_equal(a.labels_, b.labels_)
     np.testing.assert_array_equal(a.cluster_means_, b.cluster_means_)
 
@@ -123,7 +123,7 @@ def test_same_seed_and_input_give_the_same_result() -> None:
 def _split(model: INBC, k: int):
     """The split test of cluster ``k`` alone (no merge test or reallocation after it)."""
     return split_cluster(model.posterior_, model.store_, k, alpha=model.alpha, tries=model.split_tries,
-                         draws=Draws(model.seed), sample=1000, refine=model.split_refine)
+                         draws=Draws(model.random_state), sample=1000, refine=model.split_refine)
 
 
 def _merge(model: INBC, **schedule) -> np.ndarray:
@@ -303,8 +303,8 @@ def test_bad_ids_and_parameters_are_rejected() -> None:
             model.remove(ids)
         assert _same(before, _snapshot(model))
     for kw in [dict(alpha=0), dict(kappa0=-1), dict(prior="x"), dict(realloc="x"), dict(prior_cov="x")]:
-        with pytest.raises(ValueError):
-            INBC(**kw)
+        with pytest.raises(ValueError, match=next(iter(kw))):  # checked when fitting starts
+            INBC(**kw).fit(np.zeros((3, 2)))
     with pytest.raises(ValueError, match="no clusters"):
         INBC().predict([0.0, 1.0])
     with pytest.raises(ValueError, match="out of range"):

@@ -208,7 +208,7 @@ def test_consolidation_reallocates_every_point_to_its_most_probable_cluster(monk
     """Right after a consolidation's reallocation step, every held point is in its most probable
     cluster (the paper's reallocation), and the statistics are exact."""
     X, y = _blobs(600, np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0], [5.0, 5.0]]), seed=6)
-    model = INBC(consolidate=0.25, seed=2)
+    model = INBC(consolidate=0.25, random_state=2)
     checked = []
     orig = Engine.reallocate
 
@@ -248,12 +248,13 @@ def test_old_state_dicts_load_as_full_covariance_without_consolidation() -> None
 
 
 def test_bad_component_options_are_rejected() -> None:
+    X = np.zeros((3, 2))
     with pytest.raises(ValueError, match="covariance_type"):
-        INBC(covariance_type="spherical")
+        INBC(covariance_type="spherical").fit(X)
     with pytest.raises(ValueError, match="consolidate must be"):
-        INBC(consolidate=-0.1)
+        INBC(consolidate=-0.1).partial_fit(X)
     with pytest.raises(ValueError, match="consolidate_tries"):
-        INBC(consolidate_tries=0)
+        INBC.from_partition(X, np.zeros(3, np.int64), consolidate_tries=0)
 
 
 def test_fit_ends_consolidated_and_finds_a_split_the_stream_left_pending() -> None:
@@ -266,8 +267,8 @@ def test_fit_ends_consolidated_and_finds_a_split_the_stream_left_pending() -> No
     X = (X - X.mean(0)) / X.std(0)
     perm = np.random.default_rng(2).permutation(len(X))
     X, y = X[perm], y[perm]
-    streamed = INBC(seed=2).partial_fit(X)
-    fitted = INBC(seed=2).fit(X)
+    streamed = INBC(random_state=2).partial_fit(X)
+    fitted = INBC(random_state=2).fit(X)
     since = "state.since_consolidation"
     assert int(streamed.state_dict()[since]) > 0 and int(fitted.state_dict()[since]) == 0
     assert adjusted_rand_score(y, streamed.labels_) < 0.6 < 0.85 < adjusted_rand_score(y, fitted.labels_)

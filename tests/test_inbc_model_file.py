@@ -20,7 +20,7 @@ from inbc.model_file import TMP_SUFFIX, ModelFileError, clean_orphans, load, sav
 
 def _model() -> INBC:
     rng = np.random.default_rng(0)
-    return INBC(seed=1).fit(np.vstack([rng.normal(size=(60, 3)), rng.normal(size=(60, 3)) + 8.0]))
+    return INBC(random_state=1).fit(np.vstack([rng.normal(size=(60, 3)), rng.normal(size=(60, 3)) + 8.0]))
 
 
 def _resave(path, sd, metadata=None):

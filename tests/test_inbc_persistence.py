@@ -37,10 +37,10 @@ def _assert_same_model(a: INBC, b: INBC) -> None:
 def test_save_load_continue_equals_never_stopping(tmp_path, kwargs) -> None:
     X = _stream(500 if kwargs.get("realloc") == "full" else 700)
     n = len(X)
-    reference = INBC(seed=4, **kwargs)
+    reference = INBC(random_state=4, **kwargs)
     _run(reference, X, 0, n)
 
-    first = INBC(seed=4, **kwargs)
+    first = INBC(random_state=4, **kwargs)
     _run(first, X, 0, 250)
     path = first.save(tmp_path / "model.safetensors")
     resumed = INBC.load(path)
@@ -53,9 +53,9 @@ def test_save_load_continue_equals_never_stopping(tmp_path, kwargs) -> None:
 
 def test_load_state_dict_restores_configuration_and_state() -> None:
     X = _stream(200)
-    a = INBC(alpha=2.0, kappa0=0.05, nu0=6.0, prior="frozen", realloc="local", seed=9, warmup=50).fit(X)
+    a = INBC(alpha=2.0, kappa0=0.05, nu0=6.0, prior="frozen", realloc="local", random_state=9, warmup=50).fit(X)
     b = INBC().load_state_dict(a.state_dict())
-    assert (b.alpha, b.kappa0, b.nu0, b.prior, b.seed, b.warmup) == (2.0, 0.05, 6.0, "frozen", 9, 50)
+    assert (b.alpha, b.kappa0, b.nu0, b.prior, b.random_state, b.warmup) == (2.0, 0.05, 6.0, "frozen", 9, 50)
     _assert_same_model(a, b)
     np.testing.assert_array_equal(a.predict(X[:20]), b.predict(X[:20]))
     empty = INBC().load_state_dict(INBC(alpha=3.0).state_dict())
@@ -109,7 +109,7 @@ def test_a_bad_state_dict_is_rejected_and_the_model_kept() -> None:
 def test_saved_model_follows_the_umask(tmp_path, umask, mode):
     import stat
 
-    model = INBC(seed=0).partial_fit(np.random.default_rng(0).normal(size=(20, 3)))
+    model = INBC(random_state=0).partial_fit(np.random.default_rng(0).normal(size=(20, 3)))
     old = os.umask(umask)
     try:
         path = model.save(tmp_path / "m.safetensors")

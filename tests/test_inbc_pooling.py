@@ -20,7 +20,7 @@ def _drive(seed: int, shift: float = 0.0, n: int = 600) -> tuple[np.ndarray, np.
 
 def test_merging_a_model_with_itself_gives_the_same_clusters_with_doubled_counts() -> None:
     X, y = _drive(0)
-    a = INBC(seed=1).fit(X)
+    a = INBC(random_state=1).fit(X)
     pooled = merge_models([a, a])
     m = pooled.model
     assert m.n_clusters_ == a.n_clusters_
@@ -40,7 +40,7 @@ def test_merging_a_model_with_itself_gives_the_same_clusters_with_doubled_counts
 
 def test_models_of_disjoint_terrains_keep_both_terrains_clusters_and_labels() -> None:
     (Xa, ya), (Xb, yb) = _drive(1), _drive(2, shift=60.0)
-    a, b = INBC(seed=1).fit(Xa), INBC(seed=2).fit(Xb)
+    a, b = INBC(random_state=1).fit(Xa), INBC(random_state=2).fit(Xb)
     pooled = merge_models([a, b])
     m = pooled.model
     assert m.n_clusters_ == a.n_clusters_ + b.n_clusters_
@@ -57,7 +57,7 @@ def test_models_of_disjoint_terrains_keep_both_terrains_clusters_and_labels() ->
 def test_overlapping_drives_merge_across_models() -> None:
     """Two drives of the same terrain: their clusters pool into the terrain's, not twice as many."""
     (Xa, _), (Xb, _) = _drive(3), _drive(4)
-    a, b = INBC(seed=1).fit(Xa), INBC(seed=2).fit(Xb)
+    a, b = INBC(random_state=1).fit(Xa), INBC(random_state=2).fit(Xb)
     assert a.n_clusters_ == b.n_clusters_ == 3
     m = merge_models([a, b]).model
     assert m.n_clusters_ == 3 and m.n_merges_ == 0  # the pooling's merges are not the model's own
@@ -66,7 +66,7 @@ def test_overlapping_drives_merge_across_models() -> None:
 
 def test_the_merged_model_saves_loads_and_keeps_learning(tmp_path) -> None:
     (Xa, _), (Xb, _) = _drive(5), _drive(6, shift=60.0)
-    pooled = merge_models([INBC(seed=1).fit(Xa), INBC(seed=2).fit(Xb)])
+    pooled = merge_models([INBC(random_state=1).fit(Xa), INBC(random_state=2).fit(Xb)])
     path = pooled.model.save(tmp_path / "fleet.safetensors")
     loaded = INBC.load(path)
     sa, sb = pooled.model.state_dict(), loaded.state_dict()
@@ -77,7 +77,7 @@ def test_the_merged_model_saves_loads_and_keeps_learning(tmp_path) -> None:
 
 def test_points_in_a_common_space_and_bad_inputs() -> None:
     X, _ = _drive(8)
-    a = INBC(seed=1).fit(X)
+    a = INBC(random_state=1).fit(X)
     same = merge_models([a], points=[X[a.point_ids_]]).model
     np.testing.assert_allclose(same.cluster_means_, a.cluster_means_, atol=1e-9)
     with pytest.raises(ValueError, match="at least one"):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from sklearn.metrics import roc_auc_score
 
-from inbc import PULogistic, hellinger_embedding
+from inbc import PULogistic, hellinger_embedding, p_traversable
 
 BLOCKS = [(0, 4), (4, 8)]
 
@@ -43,11 +43,11 @@ def test_unlabelled_ground_that_looks_like_the_footprint_ranks_above_what_does_n
     y = np.r_[np.ones(60), np.zeros(20), -np.ones(80)].astype(int)
     clf = PULogistic(blocks=BLOCKS).fit(X, y)
     test_trail, test_grass, test_sky = _cluster(rng, TRAIL, 50), _cluster(rng, GRASS, 50), _cluster(rng, SKY, 50)
-    p = clf.predict_proba(np.r_[test_trail, test_grass, test_sky])
+    p = p_traversable(clf, np.r_[test_trail, test_grass, test_sky])
     truth = np.r_[np.ones(50), np.zeros(100)]
     assert roc_auc_score(truth, p) > 0.95
     assert p[:50].mean() > 0.5 > p[50:].mean()
-    np.testing.assert_array_equal(clf.predict(test_trail), (clf.predict_proba(test_trail) >= 0.5).astype(int))
+    np.testing.assert_array_equal(clf.predict(test_trail), (p_traversable(clf, test_trail) >= 0.5).astype(int))
 
 
 def test_with_no_negatives_the_unlabelled_ground_is_the_contrast():
@@ -55,14 +55,14 @@ def test_with_no_negatives_the_unlabelled_ground_is_the_contrast():
     X = np.r_[_cluster(rng, TRAIL, 50), _cluster(rng, TRAIL, 30), _cluster(rng, GRASS, 30)]
     y = np.r_[np.ones(50), -np.ones(60)].astype(int)
     clf = PULogistic(blocks=BLOCKS).fit(X, y)
-    p_trail, p_grass = clf.predict_proba(_cluster(rng, TRAIL, 30)), clf.predict_proba(_cluster(rng, GRASS, 30))
+    p_trail, p_grass = p_traversable(clf, _cluster(rng, TRAIL, 30)), p_traversable(clf, _cluster(rng, GRASS, 30))
     assert p_trail.min() > p_grass.max()
     # only footprint, nothing else: nothing to rank against, every query gets the prior
     only = PULogistic(blocks=BLOCKS, prior=0.5).fit(X[:50], y[:50])
-    np.testing.assert_array_equal(only.predict_proba(X), 0.5)
+    np.testing.assert_array_equal(p_traversable(only, X), 0.5)
     # unlabelled weight 0 and no negatives: the same
     zero = PULogistic(unlabelled_weight=0.0, blocks=BLOCKS).fit(X, y)
-    np.testing.assert_array_equal(zero.predict_proba(X), 0.5)
+    np.testing.assert_array_equal(p_traversable(zero, X), 0.5)
 
 
 def test_state_dict_round_trip_through_safetensors(tmp_path):
@@ -74,11 +74,11 @@ def test_state_dict_round_trip_through_safetensors(tmp_path):
     clf = PULogistic(unlabelled_weight=0.3, C=2.0, blocks=BLOCKS).fit(X, y)
     save_file(clf.state_dict(), tmp_path / "pu.safetensors")
     back = PULogistic(blocks=BLOCKS).load_state_dict(load_file(tmp_path / "pu.safetensors"))
-    np.testing.assert_allclose(back.predict_proba(X), clf.predict_proba(X))
+    np.testing.assert_allclose(p_traversable(back, X), p_traversable(clf, X))
     assert (back.unlabelled_weight, back.C) == (0.3, 2.0)
     one_sided = PULogistic(blocks=BLOCKS).fit(X[:40], y[:40])
     again = PULogistic(blocks=BLOCKS).load_state_dict(one_sided.state_dict())
-    np.testing.assert_array_equal(again.predict_proba(X), 0.5)
+    np.testing.assert_array_equal(p_traversable(again, X), 0.5)
     with pytest.raises(ValueError, match="not a PULogistic state"):
         PULogistic().load_state_dict({"coef": np.zeros(3)})
 
@@ -101,9 +101,9 @@ def test_a_failed_fit_keeps_the_fitted_state_and_unfitted_use_is_an_error():
     rng = np.random.default_rng(4)
     X = np.r_[_cluster(rng, TRAIL, 20), _cluster(rng, GRASS, 20)]
     clf = PULogistic(blocks=BLOCKS).fit(X, np.r_[np.ones(20), np.zeros(20)].astype(int))
-    before = clf.predict_proba(X)
+    before = p_traversable(clf, X)
     with pytest.raises(ValueError):
         clf.fit(X, np.full(40, 7))
-    np.testing.assert_array_equal(clf.predict_proba(X), before)
+    np.testing.assert_array_equal(p_traversable(clf, X), before)
     with pytest.raises(ValueError, match="bins"):
-        clf.predict_proba(np.ones((1, 4)))
+        p_traversable(clf, np.ones((1, 4)))

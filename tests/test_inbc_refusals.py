@@ -70,11 +70,11 @@ def test_classifier_refuses_histograms_its_float32_passes_cannot_hold() -> None:
     H = rng.random((20, 6))
     y = np.r_[np.ones(10), np.zeros(10)].astype(np.int64)
     clf = BhattacharyyaKNN(k=3).fit(H, y)
-    with pytest.raises(ValueError, match="H holds bins up to .*above 1e\\+18"):
+    with pytest.raises(ValueError, match="X holds bins up to .*above 1e\\+18"):
         clf.predict_proba(H * 1e150)
     with pytest.raises(ValueError, match="X holds bins up to"):
         BhattacharyyaKNN(k=3).fit(H * 1e150, y)
-    with pytest.raises(ValueError, match="P holds bins up to"):
+    with pytest.raises(ValueError, match="X holds bins up to"):
         bhattacharyya_distance(torch.from_numpy(H * 1e150), torch.from_numpy(H))
     p = clf.predict_proba(H * 1e6)  # large counts are fine
     assert np.all(np.isfinite(p)) and np.all((p >= 0) & (p <= 1))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from drivers.messages import CameraFrame, DeviceStatus, LinkState
-from inbc import BhattacharyyaKNN
+from inbc import BhattacharyyaKNN, p_traversable
 from inbc.model_file import ModelFileError, save
 from onboard.config.vehicle import Config, config_from_dict
 from onboard.core.fleet_prior import FleetPrior, knn_vote
@@ -41,7 +41,7 @@ def test_knn_vote_is_predict_proba_with_the_nearest_distance() -> None:
     X, q = np.concatenate([_hist(rng, 20, 0), _hist(rng, 20, 2)]), _hist(rng, 15, 1)
     clf = _knn(X, np.repeat([1, 0], 20))
     p, nearest = knn_vote(clf, q)
-    np.testing.assert_allclose(p, clf.predict_proba(q), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(p, p_traversable(clf, q), rtol=0, atol=1e-12)
     np.testing.assert_allclose(nearest, clf.kneighbors(q)[0][:, 0].double().numpy())
 
 
@@ -52,18 +52,18 @@ def test_the_rule_prior_when_the_window_is_empty_or_far_window_when_it_has_evide
     prior = FleetPrior(_knn(np.concatenate([terrain_a, terrain_b]), np.repeat([1, 0], 30)), margin=0.05)
     qa, qb = _hist(rng, 10, 0), _hist(rng, 10, 2)
     q = np.concatenate([qa, qb])
-    p_empty = prior.predict_proba(q, None)
+    p_empty = prior.p_traversable(q, None)
     assert prior.last_share_ == 1.0 and np.all(p_empty[:10] > 0.8) and np.all(p_empty[10:] < 0.2)
     # the window knows only terrain A, and has learned it is NOT traversable here
     window = _knn(_hist(rng, 30, 0), np.zeros(30, np.int64))
-    p = prior.predict_proba(q, window)
+    p = prior.p_traversable(q, window)
     np.testing.assert_array_equal(p[:10], knn_vote(window, qa)[0])  # A: the window's evidence wins
     assert np.all(p[:10] < 0.2)
     np.testing.assert_array_equal(p[10:], knn_vote(prior.knn, qb)[0])  # B: far from the window, the prior
     assert prior.last_share_ == 0.5
     # margin inf: the prior only when the window is empty
     never = FleetPrior(prior.knn, margin=math.inf)
-    np.testing.assert_array_equal(never.predict_proba(q, window), knn_vote(window, q)[0])
+    np.testing.assert_array_equal(never.p_traversable(q, window), knn_vote(window, q)[0])
     with pytest.raises(ValueError, match="margin"):
         FleetPrior(prior.knn, margin=float("nan"))
 
@@ -110,7 +110,7 @@ def test_an_empty_robot_with_the_prior_answers_from_the_first_frame(drive, confi
     adjacency = superpixel_adjacency(out.segments, len(hist))
     for lr in fresh.learners:
         assert lr.prior.last_share_ == 1.0
-        spread = spread_scores(lr.prior.knn.predict_proba(hist), fresh.look_alikes(feats), config.perception.spreading_weight)
+        spread = spread_scores(p_traversable(lr.prior.knn, hist), fresh.look_alikes(feats), config.perception.spreading_weight)
         expected = smooth_probabilities(spread, adjacency, config.perception.smoothing)
         np.testing.assert_allclose(out.p[lr.name], expected)
 
@@ -190,9 +190,11 @@ def test_a_window_classifier_without_distances_answers_itself() -> None:
     prior = FleetPrior(_knn(_hist(rng, 30, 0), np.ones(30, np.int64)), margin=0.1)
 
     class Window:
+        classes_ = np.array([0, 1])
+
         def predict_proba(self, h):
-            return np.full(len(h), 0.25)
+            return np.column_stack([np.full(len(h), 0.75), np.full(len(h), 0.25)])
 
     q = _hist(rng, 5, 3)
-    np.testing.assert_array_equal(prior.predict_proba(q, Window()), 0.25)
+    np.testing.assert_array_equal(prior.p_traversable(q, Window()), 0.25)
     assert prior.last_share_ == 0.0

@@ -28,11 +28,11 @@ def test_pu_learner_ranks_footprint_like_ground_above_the_rest_of_the_near_field
     lr = _learner("pu")
     foot = _hist(rng, TRAIL, 40)
     lr.learn([LabelledSample(h, 1, 0.0, 0) for h in foot[:20]], foot[:20, :3])
-    np.testing.assert_array_equal(lr.predict_proba(foot[:3]), 0.5)  # footprint only: nothing to rank against
+    np.testing.assert_array_equal(lr.p_traversable(foot[:3]), 0.5)  # footprint only: nothing to rank against
     lr.observe(0.0, np.r_[_hist(rng, TRAIL, 20), _hist(rng, GRASS, 20)])
-    np.testing.assert_array_equal(lr.predict_proba(foot[:3]), 0.5)  # observing alone does not refit
+    np.testing.assert_array_equal(lr.p_traversable(foot[:3]), 0.5)  # observing alone does not refit
     lr.learn([LabelledSample(h, 1, 0.1, 1) for h in foot[20:]], foot[20:, :3])  # new labels: refit with all
-    p_trail, p_grass = lr.predict_proba(_hist(rng, TRAIL, 20)), lr.predict_proba(_hist(rng, GRASS, 20))
+    p_trail, p_grass = lr.p_traversable(_hist(rng, TRAIL, 20)), lr.p_traversable(_hist(rng, GRASS, 20))
     assert p_trail.min() > p_grass.max()
     # the knn learner ignores what it observes
     knn = _learner("knn")

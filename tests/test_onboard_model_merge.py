@@ -23,7 +23,7 @@ def _drive_file(path, seed: int, terrain: int):
     H[:, base : base + 6] += rng.random((n, 6))
     H /= H.sum(1, keepdims=True)
     proj = FeatureProjector(3).fit(H)
-    model = INBC(seed=seed).partial_fit(proj.transform(H))
+    model = INBC(random_state=seed).partial_fit(proj.transform(H))
     sd = {f"projector.{k}": v for k, v in proj.state_dict().items()}
     sd.update({f"5s.inbc.{k}": v for k, v in model.state_dict().items()})
     sd["5s.memory.features"] = torch.from_numpy(H.astype(np.float32))

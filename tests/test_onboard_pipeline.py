@@ -249,7 +249,7 @@ def test_model_saved_and_loaded_classifies_the_same(t3_drive, scene, config, tmp
     solver = fresh.look_alikes(fresh.features(frame.image, seg))
     for lr in pipe.learners:
         lr.refit()  # on the samples it holds now, as the loaded model is (not one fitted up to knn_refit_s ago)
-        raw = lr.predict_proba(hist)
+        raw = lr.p_traversable(hist)
         # the kNN's p spread over the look-alikes, then smoothed over the adjacency graph
         spread = spread_scores(raw, solver, config.perception.spreading_weight)
         expected = smooth_probabilities(spread, superpixel_adjacency(seg, len(hist)), weight)
@@ -273,7 +273,7 @@ def test_spreading_follows_its_settings_and_zero_turns_it_off(t3_drive, scene, c
     (out,) = off.feed(CameraFrame(t_host=frame.t_host + 100.0, image=frame.image, frame_id=0))
     for lr in pipe.learners:
         lr.refit()
-        raw = lr.predict_proba(hist)  # spreading off: the kNN's p, only smoothed
+        raw = lr.p_traversable(hist)  # spreading off: the kNN's p, only smoothed
         expected = smooth_probabilities(raw, superpixel_adjacency(seg, len(hist)), config.perception.smoothing)
         np.testing.assert_allclose(out.p[lr.name], expected)
 

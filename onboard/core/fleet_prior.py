@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from inbc import INBC, BhattacharyyaKNN
+from inbc import INBC, BhattacharyyaKNN, p_traversable
 from inbc.model_file import ModelFileError, load
 from perception.memory import select_references
 from onboard.core.model_io import learner_names, read_learner, read_projector
@@ -31,8 +31,8 @@ DEFAULT_MARGIN = 0.1  # Bhattacharyya distance; measured in docs/fleet-model.md
 
 
 def knn_vote(clf: BhattacharyyaKNN, hist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(p, nearest)``: ``clf.predict_proba(hist)`` ``(S,)`` and the distance ``(S,)`` to each
-    query's nearest reference, from one ``kneighbors`` pass (the same vote as ``predict_proba``,
+    """``(p, nearest)``: ``p_traversable(clf, hist)`` ``(S,)`` and the distance ``(S,)`` to each
+    query's nearest reference, from one ``kneighbors`` pass (the same vote as ``predict_proba``'s,
     which would search the neighbours a second time)."""
     dist, idx = clf.kneighbors(hist)
     votes = torch.from_numpy(clf.reference_labels_ == 1).to(torch.float64)[idx]
@@ -105,7 +105,7 @@ class FleetPrior:
     def n_references(self) -> int:
         return int(self.knn.references_.shape[0])
 
-    def predict_proba(self, hist: np.ndarray, window: BhattacharyyaKNN | None) -> np.ndarray:
+    def p_traversable(self, hist: np.ndarray, window: BhattacharyyaKNN | None) -> np.ndarray:
         """``(S,)`` p(traversable) of ``hist`` ``(S, B)``: the window's kNN ``window`` (None when
         the window is empty) or the prior's, per the rule."""
         p_prior, d_prior = knn_vote(self.knn, hist)
@@ -114,7 +114,7 @@ class FleetPrior:
             return p_prior
         if not isinstance(window, BhattacharyyaKNN):  # a PU window gives no distance: rule 1 only
             self.last_, self.last_share_ = (None, None, p_prior, d_prior), 0.0
-            return window.predict_proba(hist)
+            return p_traversable(window, hist)
         p_window, d_window = knn_vote(window, hist)
         self.last_ = (p_window, d_window, p_prior, d_prior)
         use = d_window > d_prior + self.margin

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from inbc import INBC, BhattacharyyaKNN, PULogistic
+from inbc import INBC, BhattacharyyaKNN, PULogistic, p_traversable
 from onboard.config.vehicle import LearnerSection
 from perception.memory import LabelledSample, MemoryWindow, select_references
 
@@ -46,7 +46,7 @@ class Learner:
         self.max_references = max_references
         self.name = name
         self.memory = MemoryWindow(horizon_s)
-        self.model = INBC(alpha=alpha, seed=seed, covariance_type=covariance_type, consolidate=consolidate)
+        self.model = INBC(alpha=alpha, random_state=seed, covariance_type=covariance_type, consolidate=consolidate)
         self.k, self.prior_weight, self.blocks = k, prior_weight, list(blocks.values())
         self._clf: BhattacharyyaKNN | PULogistic | None = None
         self._stale = True  # the classifier no longer matches the memory
@@ -139,13 +139,14 @@ class Learner:
         return select_references(self.memory.features, self.memory.labels, self.memory.keys,
                                  capped, self.max_references)
 
-    def predict_proba(self, hist: np.ndarray) -> np.ndarray:
+    def p_traversable(self, hist: np.ndarray) -> np.ndarray:
+        """``(S,)`` p(traversable) of the histograms ``hist (S, B)`` (NaN while nothing is learnt)."""
         clf = self.classifier()
         if self.prior is not None:
-            return self.prior.predict_proba(hist, clf)
+            return self.prior.p_traversable(hist, clf)
         if clf is None:
             return np.full(len(hist), np.nan)
-        return clf.predict_proba(hist)
+        return p_traversable(clf, hist)
 
     @property
     def n_clusters(self) -> int:

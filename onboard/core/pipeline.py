@@ -342,7 +342,7 @@ class Pipeline:
         for learner in self.learners:
             learner.expire(t)
             learner.observe(t, near)  # what the pu classifier takes as unlabelled (after this frame is scored)
-        probs = self._spread_and_smooth(frame, {lr.name: lr.predict_proba(hist) for lr in self.learners},
+        probs = self._spread_and_smooth(frame, {lr.name: lr.p_traversable(hist) for lr in self.learners},
                                         feats, segments, adjacency, look_alikes)
         if self.labeller.add_frame(frame.frame_id, t, segments, hist):
             above = self.labeller.label_above_horizon(frame.frame_id)
