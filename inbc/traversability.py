@@ -75,7 +75,8 @@ def check_labels(y: Any, n_samples: int, allowed: tuple[int, ...], rule: str, na
 def p_traversable(clf: Any, X: Any) -> np.ndarray:
     """``(n,)`` p(traversable) of ``X`` by a fitted binary classifier ``clf``: the column of
     ``clf.predict_proba(X)`` whose class in ``clf.classes_`` is :data:`TRAVERSABLE`."""
+    proba = clf.predict_proba(X)  # first: an unfitted classifier raises NotFittedError
     classes = list(np.asarray(clf.classes_).tolist())
     if TRAVERSABLE not in classes:
         raise ValueError(f"{type(clf).__name__} has classes {classes}, none of them {TRAVERSABLE} (traversable)")
-    return np.ascontiguousarray(clf.predict_proba(X)[:, classes.index(TRAVERSABLE)])
+    return np.ascontiguousarray(proba[:, classes.index(TRAVERSABLE)])
