@@ -10,8 +10,8 @@ Layout: ``config.<name>`` for every hyperparameter of the estimator's constraint
 Older files are read too: a ``state.counters`` vector (``d, K, next_id, seen, changes, frozen,
 rand_calls, n_held, cursor[, since_consolidation, sweep_due]``); without ``config.covariance_type``
 the model is ``"full"`` and without ``config.consolidate`` it does not consolidate (what those
-files meant); a hyperparameter added later takes the estimator's default; ``config.seed`` is the
-older name of ``config.random_state``.
+files meant); a hyperparameter added later takes the estimator's default; ``config.seed`` is
+read as ``config.random_state``.
 
 Loading checks every shape, count and value against the stored configuration and counters
 *before* allocating anything, so a forged count is refused without using its memory.
