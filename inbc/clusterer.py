@@ -89,6 +89,7 @@ hold the cluster table (same memory, no copies). The held points live in a torch
 from __future__ import annotations
 
 import inspect
+import operator
 import os
 from pathlib import Path
 from types import SimpleNamespace
@@ -221,7 +222,14 @@ class INBC(ClusterMixin, BaseEstimator):
     def _validate_params(self) -> dict[str, Any]:
         """The hyperparameters checked and normalised (ints, floats, a ``torch.device``), or one
         ``ValueError`` naming the first bad one."""
-        return validate_params(self.get_params(deep=False), self._parameter_constraints)
+        return validate_params({name: self.__dict__[name] for name in self._parameter_constraints},
+                               self._parameter_constraints)
+
+    def _given(self) -> tuple:
+        """The hyperparameters' values as set, in declaration order: what tells ``partial_fit``
+        that ``set_params`` changed one (``get_params`` inspects the signature, which costs more
+        than a one-point ``partial_fit``)."""
+        return _PARAMETER_VALUES(self.__dict__)
 
     # ------------------------------------------------------------------ fitting
 
@@ -231,7 +239,7 @@ class INBC(ClusterMixin, BaseEstimator):
     def _install(self, eng: Engine) -> None:
         """Make ``eng`` the fitted state, its hyperparameters checked from the current ones."""
         self._engine = eng
-        self._given_params = self.get_params(deep=False)
+        self._given_params = self._given()
 
     def _fitted(self) -> Engine | None:
         """The fitted state; None while the model holds no data (a model with zero clusters)."""
@@ -241,7 +249,7 @@ class INBC(ClusterMixin, BaseEstimator):
         """The fitted state, with the hyperparameters changed by ``set_params`` since it was
         made or last continued taken over (or None: no fitted state)."""
         eng = self._fitted()
-        given = self.get_params(deep=False)
+        given = self._given()
         if eng is None or given == self.__dict__.get("_given_params"):
             return eng
         params = self._validate_params()
@@ -551,6 +559,9 @@ class INBC(ClusterMixin, BaseEstimator):
         return (f"INBC(alpha={self.alpha}, kappa0={self.kappa0}, nu0={self.nu0}, prior={self.prior!r}, "
                 f"realloc={self.realloc!r}, covariance_type={self.covariance_type!r}, random_state={self.random_state}, "
                 f"n_clusters={k}, n_points={n})")
+
+
+_PARAMETER_VALUES = operator.itemgetter(*INBC._parameter_constraints)
 
 
 def _validate(X: Any, name: str = "X", d: int = 0) -> np.ndarray:
