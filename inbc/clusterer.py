@@ -103,7 +103,7 @@ from sklearn.exceptions import NotFittedError
 
 from inbc import persistence
 from inbc.engine import Engine
-from inbc.params import Device, Interval, Options, validate_params
+from inbc.params import Constraint, Device, Interval, Options, validate_params
 from inbc.posterior import Posterior
 from inbc.table import PointStore
 
@@ -167,7 +167,7 @@ class INBC(ClusterMixin, BaseEstimator):
 
     # one declaration of the hyperparameters' constraints: their validation at fit and the saved
     # configuration (inbc.persistence) follow it; the types are inbc.params', not scikit-learn's
-    _parameter_constraints = {
+    _parameter_constraints: dict[str, Constraint] = {
         "alpha": Interval(float, 0.0, open_low=True),
         "kappa0": Interval(float, 0.0, open_low=True),
         "nu0": Interval(float, 0.0, open_low=True, none_ok=True),
@@ -264,7 +264,7 @@ class INBC(ClusterMixin, BaseEstimator):
     def __sklearn_is_fitted__(self) -> bool:
         return self._fitted() is not None
 
-    def partial_fit(self, X: Any, y: Any = None) -> "INBC":
+    def partial_fit(self, X: Any, y: Any = None) -> INBC:
         """Add points ``X (n, d)`` or ``(d,)`` in order; ids of the new points go to ``last_ids_``
         (``y`` is ignored: scikit-learn's signature).
 
@@ -286,7 +286,7 @@ class INBC(ClusterMixin, BaseEstimator):
         return self
 
     @classmethod
-    def from_partition(cls, X: Any, labels: Any, **params: Any) -> "INBC":
+    def from_partition(cls, X: Any, labels: Any, **params: Any) -> INBC:
         """A model holding ``X (n, d)`` partitioned by ``labels (n,)`` (values 0..K-1, all used).
 
         The prior is derived from ``X`` as a refresh would; the points get ids ``0..n-1``. Useful to
@@ -318,7 +318,7 @@ class INBC(ClusterMixin, BaseEstimator):
         model._install(eng)
         return model
 
-    def fit(self, X: Any, y: Any = None) -> "INBC":
+    def fit(self, X: Any, y: Any = None) -> INBC:
         """Forget everything, :meth:`partial_fit` ``X`` (``y`` is ignored), then consolidate until
         nothing moves.
 
@@ -344,7 +344,7 @@ class INBC(ClusterMixin, BaseEstimator):
         store = self._engine.store
         return store.lab[store.rows_of_ids(np.asarray(self.last_ids_, dtype=np.int64))].copy()
 
-    def consolidate_now(self) -> "INBC":
+    def consolidate_now(self) -> INBC:
         """Run one consolidation now (what the ``consolidate`` schedule runs): every held point to
         its most probable cluster, a split test of every cluster, then the merge test."""
         eng = self._continued()
@@ -354,7 +354,7 @@ class INBC(ClusterMixin, BaseEstimator):
             eng.consolidate()
         return self
 
-    def remove(self, ids: Any) -> "INBC":
+    def remove(self, ids: Any) -> INBC:
         """Forget the points with these ids: downdate, drop empty clusters, re-test merges."""
         ids = np.asarray(ids.detach().cpu().numpy() if isinstance(ids, torch.Tensor) else ids)
         if ids.size == 0:
@@ -503,7 +503,7 @@ class INBC(ClusterMixin, BaseEstimator):
         params = vars(eng.hp) if eng is not None else self._validate_params()
         return persistence.state_dict(params, self._parameter_constraints, eng)
 
-    def load_state_dict(self, sd: dict[str, torch.Tensor]) -> "INBC":
+    def load_state_dict(self, sd: dict[str, torch.Tensor]) -> INBC:
         """Restore a :meth:`state_dict` (configuration included); on a bad one, raise ``ValueError``
         and keep the current state."""
         defaults = {k: p.default for k, p in inspect.signature(INBC.__init__).parameters.items()
@@ -542,7 +542,7 @@ class INBC(ClusterMixin, BaseEstimator):
         return model_file.save(path, self.state_dict(), metadata={"format": "inbc"})
 
     @classmethod
-    def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> "INBC":
+    def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> INBC:
         """Read a model written by :meth:`save`; a bad file raises
         :class:`inbc.model_file.ModelFileError` (a ``ValueError``) naming the file and the problem."""
         from inbc import model_file
@@ -557,8 +557,8 @@ class INBC(ClusterMixin, BaseEstimator):
         eng = self.__dict__.get("_engine")
         k, n = (eng.table.K, eng.n_held) if eng is not None else (0, 0)
         return (f"INBC(alpha={self.alpha}, kappa0={self.kappa0}, nu0={self.nu0}, prior={self.prior!r}, "
-                f"realloc={self.realloc!r}, covariance_type={self.covariance_type!r}, random_state={self.random_state}, "
-                f"n_clusters={k}, n_points={n})")
+                f"realloc={self.realloc!r}, covariance_type={self.covariance_type!r}, "
+                f"random_state={self.random_state}, n_clusters={k}, n_points={n})")
 
 
 _PARAMETER_VALUES = operator.itemgetter(*INBC._parameter_constraints)

@@ -110,7 +110,8 @@ def test_an_empty_robot_with_the_prior_answers_from_the_first_frame(drive, confi
     adjacency = superpixel_adjacency(out.segments, len(hist))
     for lr in fresh.learners:
         assert lr.prior.last_share_ == 1.0
-        spread = spread_scores(p_traversable(lr.prior.knn, hist), fresh.look_alikes(feats), config.perception.spreading_weight)
+        spread = spread_scores(p_traversable(lr.prior.knn, hist), fresh.look_alikes(feats),
+                               config.perception.spreading_weight)
         expected = smooth_probabilities(spread, adjacency, config.perception.smoothing)
         np.testing.assert_allclose(out.p[lr.name], expected)
 
