@@ -65,7 +65,7 @@ def cluster_pu_knn_scores(st, model, hist, blocks, held, rows, fs, prior=None, p
 def pu_inbc_scores(st, model, hist, blocks, held, rows, fs, prior=None, projector=None) -> np.ndarray:
     """p(traversable) of ``hist[rows]`` by :class:`inbc.PULogistic` on the histograms plus INBC's
     responsibilities as one more block (every held sample, unlabelled ones as -1)."""
-    from inbc import PULogistic
+    from inbc import PULogistic, p_traversable
 
     fit_rows = held["rows"]
     R = responsibilities(model, hist, np.r_[fit_rows, rows], projector) + 1e-9
@@ -73,7 +73,7 @@ def pu_inbc_scores(st, model, hist, blocks, held, rows, fs, prior=None, projecto
     D = hist.shape[1]
     clf = PULogistic(st.unlabelled_weight, st.pu_c, blocks=list(blocks) + [(D, D + R.shape[1])])
     clf.fit(X[: fit_rows.size], held["labels"])
-    return clf.predict_proba(X[fit_rows.size:])
+    return p_traversable(clf, X[fit_rows.size:])
 
 
 LEARNERS = {"cluster_pu": cluster_pu_scores, "cluster_pu_knn": cluster_pu_knn_scores, "pu_inbc": pu_inbc_scores}

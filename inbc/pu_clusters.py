@@ -27,9 +27,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from sklearn.utils.validation import check_is_fitted
 
 from inbc.classifier import Blocks
 from inbc.pu_classifier import NEGATIVE, POSITIVE, UNLABELLED, hellinger_embedding
+from inbc.traversability import CLASSES, TraversabilityClassifier, check_labels
 
 __all__ = ["ClusterPU", "ClusterTraversability", "cluster_traversability", "labelling_rate"]
 
@@ -95,7 +97,7 @@ def cluster_traversability(n_pos: Any, n_neg: Any, n_all: Any, label_rate: float
     return ClusterTraversability(p=p, theta=mean, std=std, label_rate=c)
 
 
-class ClusterPU:
+class ClusterPU(TraversabilityClassifier):
     """INBC clusters of labelled and unlabelled histograms, each cluster's traversability estimated
     positive-unlabelled (scikit-learn estimator API; ``predict_proba`` returns ``(n, 2)``).
 
@@ -108,43 +110,43 @@ class ClusterPU:
         label_rate: the labelling rate ``c``; None estimates it from the counts.
         prior: Beta prior ``(a, b)`` on a cluster's traversable share.
         blocks: the histogram blocks (as ``inbc.bhattacharyya_distance`` takes them).
-        seed: INBC's seed.
+        random_state: INBC's and the PCA's seed.
     """
 
-    classes_ = np.array([0, 1])
-
     def __init__(self, n_components: int = 8, alpha: float = 1.0, label_rate: float | None = None,
-                 prior: tuple[float, float] = (1.0, 1.0), blocks: Blocks = None, seed: int = 0):
+                 prior: tuple[float, float] = (1.0, 1.0), blocks: Blocks = None, random_state: int = 0):
         self.n_components = n_components
         self.alpha = alpha
         self.label_rate = label_rate
         self.prior = prior
         self.blocks = blocks
-        self.seed = seed
+        self.random_state = random_state
 
     def _check(self, X: Any, y: Any) -> tuple[np.ndarray, np.ndarray]:
+        width = getattr(X, "shape", (0, None))[-1] if getattr(X, "ndim", 2) == 2 else None
+        if hasattr(self, "n_features_in_") and width is not None and width != self.n_features_in_:
+            raise ValueError(f"X has {width} features, but {type(self).__name__} is expecting "
+                             f"{self.n_features_in_} features as input")
         E = hellinger_embedding(X, self.blocks)
-        y = np.asarray(y)
-        if y.shape != (E.shape[0],):
-            raise ValueError(f"labels must be ({E.shape[0]},), got shape {y.shape}")
-        if not np.isin(y, (POSITIVE, NEGATIVE, UNLABELLED)).all():
-            raise ValueError("labels must be 1 (traversable), 0 (non-traversable) or -1 (unlabelled)")
-        if hasattr(self, "n_features_in_") and E.shape[1] != self.n_features_in_:
-            raise ValueError(f"histograms have {E.shape[1]} bins, the model was fitted on {self.n_features_in_}")
-        return E, y.astype(np.int64)
+        labels = check_labels(y, E.shape[0], (POSITIVE, NEGATIVE, UNLABELLED),
+                              "labels must be 1 (traversable), 0 (non-traversable) or -1 (unlabelled)")
+        return E, labels.astype(np.int64)
 
     def _project(self, E: np.ndarray) -> np.ndarray:
         return E if self._pca is None else self._pca.transform(E)
 
     def fit(self, X: Any, y: Any) -> ClusterPU:
         """Forget everything, then :meth:`partial_fit` ``X (n, D)`` with labels ``y (n,)`` (1, 0, -1)."""
-        for name in ("n_features_in_", "_pca", "_inbc", "_labels", "_ids"):
+        for name in ("n_features_in_", "classes_", "_pca", "_inbc", "_labels", "_ids"):
             self.__dict__.pop(name, None)
         return self.partial_fit(X, y)
 
-    def partial_fit(self, X: Any, y: Any) -> ClusterPU:
+    def partial_fit(self, X: Any, y: Any, classes: Any = None) -> ClusterPU:
         """Add ``X (n, D)`` with labels ``y (n,)`` to the clustering and re-estimate every cluster.
-        A failed call leaves the fitted state as it was."""
+        A failed call leaves the fitted state as it was. ``classes``: scikit-learn's argument,
+        which can only be ``[0, 1]`` here (the traversability classes)."""
+        if classes is not None and not np.array_equal(np.sort(np.asarray(classes)), CLASSES):
+            raise ValueError(f"classes must be [0, 1] (non-traversable, traversable), got {classes!r}")
         from sklearn.decomposition import PCA
 
         from inbc import INBC
@@ -153,8 +155,8 @@ class ClusterPU:
         first = not hasattr(self, "_inbc")
         if first:
             k = min(self.n_components, E.shape[1], E.shape[0])
-            pca = PCA(k, random_state=self.seed).fit(E) if 0 < k < E.shape[1] else None
-            model = INBC(alpha=self.alpha, seed=self.seed)
+            pca = PCA(k, random_state=self.random_state).fit(E) if 0 < k < E.shape[1] else None
+            model = INBC(alpha=self.alpha, random_state=self.random_state)
         else:
             pca, model = self._pca, self._inbc
         self._pca = pca
@@ -162,6 +164,7 @@ class ClusterPU:
         model.partial_fit(Z)  # all or nothing (INBC's contract)
         self._inbc = model
         self.n_features_in_ = E.shape[1]
+        self.classes_ = CLASSES
         self._labels = y if first else np.r_[self._labels, y]
         self._ids = np.asarray(model.last_ids_, np.int64) if first else np.r_[self._ids, model.last_ids_]
         self._estimate()
@@ -179,16 +182,10 @@ class ClusterPU:
 
     def cluster_responsibilities(self, X: Any) -> np.ndarray:
         """``(n, K)`` INBC's posterior probability of each cluster for each histogram of ``X``."""
-        if not hasattr(self, "_inbc"):
-            raise ValueError("ClusterPU is not fitted; call fit first")
+        check_is_fitted(self, "_inbc")
         E, _ = self._check(X, np.full(np.asarray(X).shape[0], UNLABELLED))
         return self._inbc.predict_proba(self._project(E))
 
-    def predict_proba(self, X: Any) -> np.ndarray:
-        """``(n, 2)``: p(non-traversable), p(traversable) through the responsibilities."""
-        p = np.clip(self.cluster_responsibilities(X) @ self.cluster_p_, 0.0, 1.0)
-        return np.column_stack([1.0 - p, p])
-
-    def predict(self, X: Any, threshold: float = 0.5) -> np.ndarray:
-        """``(n,)`` int64: 1 where p(traversable) >= ``threshold``."""
-        return (self.predict_proba(X)[:, 1] >= threshold).astype(np.int64)
+    def _p_traversable(self, X: Any) -> np.ndarray:
+        """``(n,)`` p(traversable) through the responsibilities."""
+        return np.clip(self.cluster_responsibilities(X) @ self.cluster_p_, 0.0, 1.0)

@@ -17,7 +17,7 @@ def two_terrains():
     trail = rng.normal([0.0, 0.0], 0.3, size=(80, 2))
     veg = rng.normal([4.0, 4.0], 0.3, size=(80, 2))
     X = np.r_[trail, veg]
-    model = INBC(alpha=1.0, seed=0).partial_fit(X)
+    model = INBC(alpha=1.0, random_state=0).partial_fit(X)
     labels = np.full(160, -1)
     labels[:20] = 1
     labels[80:85] = 0

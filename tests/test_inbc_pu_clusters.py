@@ -85,7 +85,7 @@ def test_partial_fit_adds_to_the_clusters_and_refuses_bad_input():
     state = clf.cluster_p_.copy()
     with pytest.raises(ValueError, match="labels must be"):
         clf.partial_fit(X[:5], np.full(5, 2))
-    with pytest.raises(ValueError, match="bins"):
+    with pytest.raises(ValueError, match="X has 6 features, but ClusterPU is expecting"):
         clf.partial_fit(X[:5, :6], np.full(5, -1))
     np.testing.assert_array_equal(clf.cluster_p_, state)  # a refused call changed nothing
     assert before.size >= 1
