@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from onboard.config.vehicle import LearnerSection
 from onboard.core.learner import Learner
 from perception.memory import LabelledSample
 
@@ -18,9 +19,13 @@ def _hist(rng, centre, n):
     return np.concatenate([rng.dirichlet(50 * c[:4], n), rng.dirichlet(50 * c[4:], n)], 1)
 
 
+def _settings(**kw) -> LearnerSection:
+    return LearnerSection(alpha=1.0, k=5, prior_weight=10.0, **kw)
+
+
 def _learner(kind: str) -> Learner:
-    return Learner("5s", 5.0, alpha=1.0, k=5, prior_weight=10.0, blocks=BLOCKS, classifier=kind,
-                   representation="mean", pu_refit_s=0.0, knn_refit_s=0.0)
+    return Learner("5s", 5.0, _settings(classifier=kind, representation="mean", pu_refit_s=0.0, knn_refit_s=0.0),
+                   blocks=BLOCKS)
 
 
 def test_pu_learner_ranks_footprint_like_ground_above_the_rest_of_the_near_field():
@@ -63,7 +68,7 @@ def test_config_rejects_a_bad_classifier_setting_naming_the_key(tmp_path, line):
 
 def test_pu_learner_refits_at_most_every_pu_refit_s_of_message_time():
     rng = np.random.default_rng(2)
-    lr = Learner("5s", 5.0, alpha=1.0, k=5, prior_weight=10.0, blocks=BLOCKS, classifier="pu", pu_refit_s=0.5)
+    lr = Learner("5s", 5.0, _settings(classifier="pu", pu_refit_s=0.5), blocks=BLOCKS)
     foot = _hist(rng, TRAIL, 60)
     lr.expire(0.0)
     lr.observe(0.0, np.r_[_hist(rng, TRAIL, 20), _hist(rng, GRASS, 20)])
@@ -82,15 +87,13 @@ def test_pu_learner_refits_at_most_every_pu_refit_s_of_message_time():
 
 def test_pu_unlabelled_rows_are_evenly_spaced_over_the_frames_observed():
     rng = np.random.default_rng(3)
-    lr = Learner("5s", 5.0, alpha=1.0, k=5, prior_weight=10.0, blocks=BLOCKS, classifier="pu", max_references=10,
-                 pu_refit_s=0.0)
+    lr = Learner("5s", 5.0, _settings(classifier="pu", max_references=10, pu_refit_s=0.0), blocks=BLOCKS)
     frames = [_hist(rng, GRASS, n) for n in (7, 0, 13, 5)]
     for t, h in enumerate(frames):
         lr.observe(float(t), h)
     joined = np.concatenate([h for h in frames if len(h)])
     np.testing.assert_array_equal(lr._unlabelled_rows(8), joined[np.linspace(0, len(joined) - 1, 10).astype(np.int64)])
-    few = Learner("5s", 5.0, alpha=1.0, k=5, prior_weight=10.0, blocks=BLOCKS, classifier="pu", max_references=100,
-                  pu_refit_s=0.0)
+    few = Learner("5s", 5.0, _settings(classifier="pu", max_references=100, pu_refit_s=0.0), blocks=BLOCKS)
     for t, h in enumerate(frames):
         few.observe(float(t), h)
     np.testing.assert_array_equal(few._unlabelled_rows(8), joined)

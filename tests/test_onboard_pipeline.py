@@ -11,6 +11,7 @@ from onboard.config.vehicle import Config
 from onboard.report.outputs import RunOutputs
 from onboard.core.frames import FrameMetrics, FrameTruth
 from onboard.core.scoring import superpixel_truth
+from onboard.config.vehicle import LearnerSection
 from onboard.core.learner import Learner
 from onboard.core.frames import FrameResult
 from onboard.core.pipeline import Pipeline
@@ -134,8 +135,9 @@ def test_a_learner_rebuilds_its_classifier_only_when_its_samples_changed():
     from perception.memory import LabelledSample
 
     rng = np.random.default_rng(0)
-    learner = Learner("10s", 10.0, alpha=1.0, k=3, prior_weight=1.0, blocks={"a": slice(0, 6), "b": slice(6, 10)},
-                      representation="members", max_references=15, knn_refit_s=0.0)
+    learner = Learner("10s", 10.0, LearnerSection(alpha=1.0, k=3, prior_weight=1.0, representation="members",
+                                                  max_references=15, knn_refit_s=0.0),
+                      blocks={"a": slice(0, 6), "b": slice(6, 10)})
 
     def batch(t: float, n: int = 10) -> tuple[list, np.ndarray]:
         h = rng.random((n, 10))
@@ -170,8 +172,9 @@ def test_a_knn_learner_is_rebuilt_at_most_once_per_refit_period_of_message_time(
     from perception.memory import LabelledSample
 
     rng = np.random.default_rng(1)
-    learner = Learner("10s", 10.0, alpha=1.0, k=3, prior_weight=1.0, blocks={"a": slice(0, 6), "b": slice(6, 10)},
-                      representation="members", knn_refit_s=0.25)
+    learner = Learner("10s", 10.0, LearnerSection(alpha=1.0, k=3, prior_weight=1.0, representation="members",
+                                                  knn_refit_s=0.25),
+                      blocks={"a": slice(0, 6), "b": slice(6, 10)})
 
     def learn(t: float, n: int = 8) -> None:
         h = rng.random((n, 10))

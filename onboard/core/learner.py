@@ -1,11 +1,14 @@
 """One memory horizon of the onboard loop: INBC on projected features, a memory window keyed by
 INBC point ids, and a classifier rebuilt on the held samples when they change, at most once per
-refit period of message time: the Bhattacharyya kNN (``classifier="knn"``, ``knn_refit_s``) or
-``inbc.PULogistic`` (``"pu"``, ``pu_refit_s``), which also learns from the unlabelled near-field
-superpixels of the frames within the memory (:meth:`Learner.observe`)."""
+refit period of message time.
+
+The classifier is a strategy (``learner.classifier``): :class:`KnnStrategy`, the Bhattacharyya
+kNN on INBC's clusters of the held samples (``knn_refit_s``), or :class:`PUStrategy`,
+``inbc.PULogistic``, which also learns from the unlabelled near-field superpixels of the frames
+within the memory (:meth:`Learner.observe`; ``pu_refit_s``)."""
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -16,39 +19,78 @@ from perception.memory import LabelledSample, MemoryWindow, select_references
 if TYPE_CHECKING:
     from onboard.core.fleet_prior import FleetPrior
 
-__all__ = ["REFIT_SLACK_S", "Learner"]
+__all__ = ["CLASSIFIERS", "REFIT_SLACK_S", "KnnStrategy", "Learner", "PUStrategy"]
 
 #: frames on a 10 ms capture clock are a period apart only to rounding (0.25 s at 4 Hz may be
 #: 0.2499999...): a refit period is taken as met this close to it
 REFIT_SLACK_S = 1e-3
-_DEFAULTS = LearnerSection()
+
+
+class KnnStrategy:
+    """The Bhattacharyya kNN on INBC's clusters of the held samples (``members`` references
+    capped at ``max_references``), rebuilt whenever a sample comes or goes."""
+
+    uses_unlabelled: ClassVar[bool] = False
+    stale_on_expiry: ClassVar[bool] = True
+
+    def __init__(self, settings: LearnerSection, blocks: list[slice]) -> None:
+        self.settings, self.blocks = settings, blocks
+        self.refit_s = settings.knn_refit_s
+        self.capped = settings.representation == "members"
+
+    def fit(self, model: INBC, feats: np.ndarray, labels: np.ndarray, keys: np.ndarray,
+            unlabelled: np.ndarray) -> BhattacharyyaKNN:
+        s = self.settings
+        return BhattacharyyaKNN.from_inbc(model, feats, labels, ids=keys, k=s.k, representation=s.representation,
+                                          weights="distance", prior_weight=s.prior_weight, blocks=self.blocks)
+
+
+class PUStrategy:
+    """``inbc.PULogistic`` on the held samples (at most ``max_references``) and as many unlabelled
+    near-field superpixels; refitted when samples arrive, not as each one expires (a refit costs
+    milliseconds, and the window slides at every frame)."""
+
+    uses_unlabelled: ClassVar[bool] = True
+    stale_on_expiry: ClassVar[bool] = False
+
+    def __init__(self, settings: LearnerSection, blocks: list[slice]) -> None:
+        self.settings, self.blocks = settings, blocks
+        self.refit_s = settings.pu_refit_s
+        self.capped = True
+
+    def fit(self, model: INBC, feats: np.ndarray, labels: np.ndarray, keys: np.ndarray,
+            unlabelled: np.ndarray) -> PULogistic:
+        X = np.concatenate([feats, unlabelled]) if len(unlabelled) else feats
+        y = np.r_[labels, np.full(len(unlabelled), -1)].astype(np.int64)
+        return PULogistic(self.settings.unlabelled_weight, self.settings.pu_c, blocks=self.blocks).fit(X, y)
+
+
+#: ``learner.classifier`` -> its strategy
+CLASSIFIERS: dict[str, type[KnnStrategy] | type[PUStrategy]] = {"knn": KnnStrategy, "pu": PUStrategy}
 
 
 class Learner:
-    """One memory horizon: INBC on projected features + MemoryWindow + Bhattacharyya kNN.
+    """One memory horizon ``horizon_s``: INBC on projected features + MemoryWindow + the
+    classifier strategy ``settings.classifier`` (:data:`CLASSIFIERS`).
 
-    The settings are ``[learner]``'s (:class:`onboard.config.vehicle.LearnerSection`), and so are
-    the defaults of those given here by keyword.
+    ``settings``: the ``[learner]`` section (:class:`onboard.config.vehicle.LearnerSection`), the
+    one place its values and defaults live; ``blocks``: the histogram blocks; ``seed``: INBC's.
     """
 
-    def __init__(self, name: str, horizon_s: float, alpha: float, k: int, prior_weight: float,
-                 blocks: dict[str, slice], seed: int = 0, representation: str = _DEFAULTS.representation,
-                 max_references: int = _DEFAULTS.max_references, covariance_type: str = _DEFAULTS.covariance_type,
-                 consolidate: float = _DEFAULTS.consolidate, classifier: str = _DEFAULTS.classifier,
-                 pu_c: float = _DEFAULTS.pu_c, unlabelled_weight: float = _DEFAULTS.unlabelled_weight,
-                 pu_refit_s: float = _DEFAULTS.pu_refit_s, knn_refit_s: float = _DEFAULTS.knn_refit_s) -> None:
-        self.classifier_kind, self.pu_c, self.unlabelled_weight = classifier, pu_c, unlabelled_weight
-        # refit at most every pu_refit_s / knn_refit_s of message time (deterministic: the clock is
-        # the stream's)
-        self.pu_refit_s, self.knn_refit_s, self._now, self._fitted_at = pu_refit_s, knn_refit_s, -np.inf, -np.inf
-        self._unlabelled: list[tuple[float, np.ndarray]] = []  # (t, near-field histograms) per frame (pu)
-        self.representation = representation
-        self.max_references = max_references
-        self.name = name
+    def __init__(self, name: str, horizon_s: float, settings: LearnerSection, blocks: dict[str, slice],
+                 seed: int = 0) -> None:
+        if settings.classifier not in CLASSIFIERS:
+            raise ValueError(f"learner.classifier must be one of {sorted(CLASSIFIERS)}, got {settings.classifier!r}")
+        self.name, self.settings = name, settings
+        self.blocks = list(blocks.values())
+        self.strategy = CLASSIFIERS[settings.classifier](settings, self.blocks)
         self.memory = MemoryWindow(horizon_s)
-        self.model = INBC(alpha=alpha, random_state=seed, covariance_type=covariance_type, consolidate=consolidate)
-        self.k, self.prior_weight, self.blocks = k, prior_weight, list(blocks.values())
-        self._clf: BhattacharyyaKNN | PULogistic | None = None
+        self.model = INBC(alpha=settings.alpha, random_state=seed, covariance_type=settings.covariance_type,
+                          consolidate=settings.consolidate)
+        # refit at most every refit period of message time (deterministic: the clock is the stream's)
+        self._now, self._fitted_at = -np.inf, -np.inf
+        self._unlabelled: list[tuple[float, np.ndarray]] = []  # (t, near-field histograms) per frame
+        self._clf: Any = None
         self._stale = True  # the classifier no longer matches the memory
         self.prior: FleetPrior | None = None  # the long-term memory (onboard.core.fleet_prior), frozen
 
@@ -66,11 +108,11 @@ class Learner:
         self._stale = True
 
     def observe(self, t: float, near_field: np.ndarray) -> None:
-        """A frame's near-field superpixel histograms ``(n, D)``, labelled or not (``pu`` only:
-        its unlabelled samples; kept as long as the memory keeps samples). They do not make the
-        classifier stale: it is refitted, with every frame observed so far, when the labelled
-        samples change (at the labelling rate, not at every frame)."""
-        if self.classifier_kind == "pu" and len(near_field):
+        """A frame's near-field superpixel histograms ``(n, D)``, labelled or not (the unlabelled
+        samples of a strategy that uses them; kept as long as the memory keeps samples). They do
+        not make the classifier stale: it is refitted, with every frame observed so far, when the
+        labelled samples change (at the labelling rate, not at every frame)."""
+        if self.strategy.uses_unlabelled and len(near_field):
             self._unlabelled.append((float(t), np.asarray(near_field)))
 
     def expire(self, now: float) -> None:
@@ -79,21 +121,16 @@ class Learner:
         gone = self.memory.expire(now)
         if len(gone):
             self.model.remove(gone)
-            # pu is refitted when samples arrive (at the labelling rate), not as each one expires:
-            # a refit costs milliseconds, and the window slides at every frame
-            self._stale = self._stale or self.classifier_kind != "pu" or not len(self.memory)
+            self._stale = self._stale or self.strategy.stale_on_expiry or not len(self.memory)
 
     def classifier(self) -> BhattacharyyaKNN | PULogistic | None:
         if self._stale and self._refit_due():
             self._stale, self._clf, self._fitted_at = False, None, self._now
-            if len(self.memory) and self.classifier_kind == "pu":
-                self._clf = self._fit_pu()
-            elif len(self.memory):
-                feats, labels, keys = self._references()
-                self._clf = BhattacharyyaKNN.from_inbc(
-                    self.model, feats, labels, ids=keys, k=self.k,
-                    representation=self.representation, weights="distance", prior_weight=self.prior_weight,
-                    blocks=self.blocks)
+            if len(self.memory):
+                feats, labels, keys = select_references(self.memory.features, self.memory.labels, self.memory.keys,
+                                                        self.strategy.capped, self.settings.max_references)
+                unlabelled = self._unlabelled_rows(feats.shape[1]) if self.strategy.uses_unlabelled else feats[:0]
+                self._clf = self.strategy.fit(self.model, feats, labels, keys, unlabelled)
         return self._clf
 
     def refit(self) -> None:
@@ -103,9 +140,9 @@ class Learner:
 
     def _refit_due(self) -> bool:
         """When a stale classifier is made again: when there is none to keep, the memory emptied,
-        or the refit period (``knn_refit_s`` / ``pu_refit_s``; 0: at once) has passed since the
-        last fit, to within :data:`REFIT_SLACK_S`."""
-        period = self.pu_refit_s if self.classifier_kind == "pu" else self.knn_refit_s
+        or the strategy's refit period (0: at once) has passed since the last fit, to within
+        :data:`REFIT_SLACK_S`."""
+        period = self.strategy.refit_s
         if period <= 0 or self._clf is None or not len(self.memory):
             return True
         return self._now - self._fitted_at >= period - REFIT_SLACK_S
@@ -117,27 +154,11 @@ class Learner:
         total = int(sizes.sum())
         if total == 0:
             return np.zeros((0, n_features))
-        pick = np.arange(total) if total <= self.max_references else \
-            np.linspace(0, total - 1, self.max_references).astype(np.int64)
+        cap = self.settings.max_references
+        pick = np.arange(total) if total <= cap else np.linspace(0, total - 1, cap).astype(np.int64)
         starts = np.cumsum(sizes) - sizes
         frame = np.searchsorted(starts, pick, side="right") - 1
         return np.stack([self._unlabelled[f][1][i] for f, i in zip(frame, pick - starts[frame])])
-
-    def _fit_pu(self) -> PULogistic:
-        """PULogistic on the held samples (at most ``max_references``, as the kNN's) and as many
-        unlabelled near-field superpixels, evenly spaced over the memory's frames."""
-        feats, labels, _ = self._references()
-        unl = self._unlabelled_rows(feats.shape[1])
-        X = np.concatenate([feats, unl]) if len(unl) else feats
-        y = np.r_[labels, np.full(len(unl), -1)].astype(np.int64)
-        return PULogistic(self.unlabelled_weight, self.pu_c, blocks=self.blocks).fit(X, y)
-
-    def _references(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The held samples the classifier learns from (:func:`select_references`; capped for
-        ``members`` and ``pu``)."""
-        capped = self.representation == "members" or self.classifier_kind == "pu"
-        return select_references(self.memory.features, self.memory.labels, self.memory.keys,
-                                 capped, self.max_references)
 
     def p_traversable(self, hist: np.ndarray) -> np.ndarray:
         """``(S,)`` p(traversable) of the histograms ``hist (S, B)`` (NaN while nothing is learnt)."""

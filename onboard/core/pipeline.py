@@ -110,11 +110,7 @@ class Pipeline:
         if self.position_bins:
             blocks["position"] = slice(self.features_config.dim, self.features_config.dim + self.position_bins)
         self.feature_dim = self.features_config.dim + self.position_bins  # D of the histograms learned
-        self.learners = [Learner(f"{m:g}s", m, lc.alpha, lc.k, lc.prior_weight, blocks, seed=i,
-                                 representation=lc.representation, max_references=lc.max_references,
-                                 covariance_type=lc.covariance_type, consolidate=lc.consolidate,
-                                 classifier=lc.classifier, pu_c=lc.pu_c, unlabelled_weight=lc.unlabelled_weight,
-                                 pu_refit_s=lc.pu_refit_s, knn_refit_s=lc.knn_refit_s)
+        self.learners = [Learner(f"{m:g}s", m, lc, blocks, seed=i)
                          for i, m in enumerate(lc.memories_s)]
         self.projector = FeatureProjector(lc.n_components)
         self._warmup_left = lc.warmup_frames
