@@ -43,7 +43,7 @@ VARIANTS: dict[str, dict] = {
     "full-cov (paper)": {"covariance_type": "full", "consolidate": 0.0, "prior_scale": 3.0},
     "full-cov + consolidate": {"covariance_type": "full", "prior_scale": 3.0},
 }
-# Targets of issue 2 (checked and reported, never asserted).
+# The clustering targets (checked and reported, never asserted).
 TARGET_MEAN_ARI_SYNTH = 0.80
 TARGET_SECONDS_1000X10 = 0.3
 
@@ -249,7 +249,7 @@ def tables(datasets: Sequence[Dataset], scores: dict[str, dict[str, Score]], met
 
 
 def check_targets(datasets: Sequence[Dataset], scores: dict[str, dict[str, Score]], inbc: str, means: list[dict]) -> list[dict]:
-    """Issue 2's clustering targets: each with the measured value and pass/fail (None: not measured)."""
+    """The clustering targets: each with the measured value and pass/fail (None: not measured)."""
     targets = []
     own = scores.get(inbc, {})
     synth = [d for d in datasets if d.family == "synthetic"]

@@ -1,4 +1,4 @@
-"""The fleet model's cost: time and file size of merging 10 and 100 INBC models (issue 17).
+"""The fleet model's cost: time and file size of merging 10 and 100 INBC models.
 
     python -m bench.clustering_pooling [--models 10 100] [--points 400] [--dim 8]
 

@@ -9,7 +9,7 @@ A strong supervised classifier trained on every label of the other environments 
   trained leave-one-block-out: each block (environment) is scored by a model fitted on the ground
   truth of the other blocks (at most ``--train-cap`` superpixels, drawn with seed 0);
 - variants (:data:`BOUND_VARIANTS`): trained on the near-field labels only (centroid at or below
-  0.5 H, sky left out; the reference of issue 12) or on every label, each with and without the
+  0.5 H, sky left out) or on every label, each with and without the
   centroid's image row as a feature; out-of-fold predictions are cached next to the feature
   cache (:func:`bound_predictions`), so :mod:`bench.ycor_selfsupervised` reports them beside the
   robot in every run;

@@ -80,8 +80,8 @@ every ``refactor_every`` rank-one changes a cluster is re-factorised exactly fro
 (count, mean, centred scatter), which bounds floating-point drift.
 
 Why numpy on the hot path: the per-point work is ~20 tiny array operations on (K, d) and (d, d)
-arrays. torch's per-op dispatch (5-10 µs on small CPU tensors) would alone exceed the budget of
-~100 µs per point, so the per-point code operates on numpy *views* of the CPU torch tensors that
+arrays. torch's per-op dispatch on small CPU tensors would alone exceed the per-point budget
+(docs/inbc.md), so the per-point code operates on numpy *views* of the CPU torch tensors that
 hold the cluster table (same memory, no copies). The held points live in a torch tensor on
 ``device``; the bulk work (bisection, statistics recomputed from members, reallocation,
 ``predict``) runs in torch on that device.

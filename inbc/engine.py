@@ -191,7 +191,7 @@ class Engine:
         if self.hp.sweep <= 0 or K < 2 or not self.schedule.local_moves or store.nrows == 0:
             return
         # run every SWEEP_BATCH steps over that many steps' share: the same points per step, a
-        # fraction of the per-call overhead (~40 µs)
+        # fraction of the per-call overhead
         self.sweep_due += 1
         if self.sweep_due < SWEEP_BATCH:
             return

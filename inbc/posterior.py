@@ -219,7 +219,7 @@ class Posterior:
 
     def _diag_update_one(self, k: int) -> None:
         """:meth:`diag_update` of one cluster with scalar maths (the per-point path: numpy's
-        per-call overhead on 1-element arrays cost ~50 µs per point)."""
+        per-call overhead on 1-element arrays dominates there)."""
         cv, p = self.table.cv, self.prior
         k0 = p.kappa0
         n = float(cv["n"][k])

@@ -45,9 +45,9 @@ class Split(NamedTuple):
 def principal_axis(S: np.ndarray, iters: int = 30) -> np.ndarray:
     """Leading eigenvector of the symmetric PSD ``S (d, d)`` by power iteration.
 
-    Why not ``eigh``: LAPACK's symmetric eigensolver took 0.2-1.6 ms for d = 32 on these shared
-    cores (thread start-up), 30 matrix-vector products take ~30 µs, and the bisection only needs a
-    direction to start 2-means from.
+    Why not ``eigh``: LAPACK's symmetric eigensolver costs many times the few matrix-vector
+    products needed here (thread start-up on small matrices; docs/inbc.md has the figures), and
+    the bisection only needs a direction to start 2-means from.
     """
     v = S[:, int(np.argmax(np.diag(S)))].copy()
     norm = np.linalg.norm(v)

@@ -10,8 +10,8 @@ Blocks (:data:`DESCRIPTORS`; ``superpixel_descriptors`` computes any subset):
 - ``"opponent"``: joint histogram of the two chromatic opponent channels
   ``O1 = (R - G) / sqrt 2`` and ``O2 = (R + G - 2 B) / sqrt 6`` (van de Sande et al., PAMI 2010),
   divided by the intensity so shading does not move a pixel's bin.
-- ``"lab"``: joint CIELAB a* x b* histogram (OpenCV's uint8 Lab: Kornia's float conversion costs
-  about 90 ms a 640x480 frame on one thread, OpenCV's 1.5 ms).
+- ``"lab"``: joint CIELAB a* x b* histogram (OpenCV's uint8 Lab: Kornia's float conversion is far
+  over the frame budget on one thread; docs/perception.md).
 - ``"lbp2"``, ``"lbp4"``: riu2 LBP of the grey image averaged down 2x / 4x (coarser texture than
   the R = 1 LBP of the default features), read at each superpixel's pixels of that scale.
 - ``"orient"``, ``"orient2"``: oriented energy of the first-derivative steerable basis (Freeman and

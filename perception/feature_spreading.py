@@ -22,9 +22,8 @@ local and global consistency") on a k-nearest-neighbour graph in the feature spa
   and environments.
 
 Why not ``sklearn.semi_supervised.LabelSpreading``: its ``"knn"`` kernel weighs every
-neighbour 1, which ranked worse on the YCOR frames (near-field AUC 0.857 / 0.837 on tune / train
-against 0.868 / 0.854 with the Gaussian weights, alpha 0.9). Given this module's graph as a
-callable kernel it ranks the same (0.867 / 0.854), but it builds the graph and iterates inside
+neighbour 1, which ranked worse on the YCOR frames than the Gaussian weights. Given this module's
+graph as a callable kernel it ranks the same, but it builds the graph and iterates inside
 ``fit``, on the pipeline thread; here the graph and the factor are built ahead on the worker.
 Measured in docs/ycor-benchmarks.md ("Spreading over look-alike superpixels").
 """
@@ -44,8 +43,8 @@ from sklearn.neighbors import NearestNeighbors
 __all__ = ["DENSE_MAX", "SpreadingSolver", "look_alike_graph", "spreading_solver", "spread_scores"]
 
 _EPS = 1e-4  # scores are clipped to [EPS, 1 - EPS] before their log-odds
-# superpixels up to which the system is factorised dense: Cholesky of 322 x 322 took 0.7 ms, the
-# sparse LU of the same graph 3.8 ms (fill-in); dense memory and time grow as N^2 and N^3
+# superpixels up to which the system is factorised dense: at a frame's few hundred superpixels the
+# dense Cholesky is faster than the sparse LU (fill-in); dense memory and time grow as N^2 and N^3
 DENSE_MAX = 1500
 
 
@@ -74,7 +73,7 @@ def look_alike_graph(embedding: np.ndarray, k: int = 10) -> sp.csr_matrix:
     if n < 2:
         return sp.csr_matrix((n, n))
     k = min(k, n - 1)
-    # brute force: a few hundred points of ~60 dimensions (1.8 ms against 2.8 for "auto")
+    # brute force: a few hundred points of ~60 dimensions, faster than "auto"
     dist, idx = NearestNeighbors(n_neighbors=k + 1, algorithm="brute").fit(Z).kneighbors(Z)
     # the first neighbour is the point itself, unless duplicates tie with it: drop self by index
     self_first = idx[:, 0] == np.arange(n)
@@ -82,7 +81,7 @@ def look_alike_graph(embedding: np.ndarray, k: int = 10) -> sp.csr_matrix:
     idx = np.where(self_first[:, None], idx[:, 1:], idx[:, :-1])
     scale = float(np.median(dist))
     w = np.exp(-((dist / scale) ** 2)) if scale > 0 else (dist == 0).astype(np.float64)
-    if n <= DENSE_MAX:  # symmetrised in a dense (N, N) array: the graph of 322 in 2.9 ms against 3.3 in sparse steps
+    if n <= DENSE_MAX:  # symmetrised in a dense (N, N) array: faster than sparse steps at these sizes
         D = np.zeros((n, n))
         D[np.repeat(np.arange(n), k), idx.ravel()] = w.ravel()
         D = np.maximum(D, D.T)
@@ -129,7 +128,7 @@ def spreading_solver(graph: sp.spmatrix, alpha: float = 0.99) -> SpreadingSolver
     n = graph.shape[0]
     # D - alpha W is symmetric and strictly diagonally dominant for alpha < 1; an isolated
     # superpixel gets a self-loop of weight 1: (D - alpha W)_ii = 1 - alpha, so f_i = y0_i
-    if n <= DENSE_MAX:  # dense numpy throughout: 0.9 ms for 322 superpixels against 1.6 with sparse steps
+    if n <= DENSE_MAX:  # dense numpy throughout: faster than sparse steps at these sizes
         W = graph.toarray() if sp.issparse(graph) else np.array(graph, dtype=np.float64)
         if (W < 0).any():
             raise ValueError("graph weights must be non-negative")

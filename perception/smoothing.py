@@ -9,8 +9,8 @@ lets each superpixel's probability lean toward its neighbours' by iterating
 stand-in for a CRF: no pairwise model to fit, one sparse product per step, and the original
 score keeps weight ``1 - w`` so a large, distinct region is not washed out.
 
-Measured in docs/ycor-benchmarks.md ("Smoothing the map"): on the real YCOR frames it adds 0.007 to
-the self-supervised AUC at s = 30 (and costs some at s = 100 and 150) for about 3 ms per frame.
+Measured in docs/ycor-benchmarks.md ("Smoothing the map"): on the real YCOR frames it helps at
+s = 30, costs a little at s = 100 and 150, and takes a few milliseconds per frame.
 """
 from __future__ import annotations
 

@@ -68,9 +68,9 @@ def fast_slic_available() -> bool:
 
 def realtime_kwargs() -> dict[str, object]:
     """``segment`` settings for the 30 Hz budget (bench/superpixels.py): fast-slic at half
-    resolution when installed (about 6 ms CPU per 640x480 frame, ASA 0.966 at s = 30), else SEEDS
-    at half resolution (about 16 ms, ASA 0.965); SLIC with 10 iterations at full resolution, the
-    default, costs about 160 ms."""
+    resolution when installed, else SEEDS at half resolution: both within the frame budget at
+    the accuracy of SLIC, whose 10 iterations at full resolution (the default) are far over it
+    (docs/perception.md, ``python -m bench.superpixels``)."""
     if fast_slic_available():
         return {"backend": "fast-slic", "iterations": 10, "scale": 0.5}
     return {"backend": "seeds", "iterations": 4, "scale": 0.5}

@@ -1,4 +1,4 @@
-"""Written files follow the process umask (issue 14 item 8): models, the feature projector,
+"""Written files follow the process umask : models, the feature projector,
 calibration files and the onboard model are created 0644 under umask 022 and 0600 under 077,
 never forced to one mode."""
 from __future__ import annotations

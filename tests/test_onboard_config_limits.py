@@ -1,4 +1,4 @@
-"""Configuration limits (issue 14): every numeric key has a physical range, derived sizes are checked
+"""Configuration limits: every numeric key has a physical range, derived sizes are checked
 before anything is allocated, device names are validated, and unreadable files give one line
 naming the file and the key; the command line prints it without a traceback and exits 2."""
 from __future__ import annotations

@@ -149,8 +149,8 @@ class LearnerSection:
     max_pending_samples: int = field(default=2000, metadata={"range": (1, 1_000_000)})
     covariance_type: str = field(default="auto", metadata={"choices": ("auto", "full", "diag")})
     # INBC consolidates when adds + removes reach this x the held samples (0: never). 1, not INBC's
-    # 0.25: in a sliding window the held set turns over all the time, and 0.25 cost 15 ms a frame
-    # for no AUC (docs/onboard.md)
+    # 0.25: in a sliding window the held set turns over all the time, and 0.25 cost time every
+    # frame for no AUC (docs/onboard.md)
     consolidate: float = field(default=1.0, metadata={"range": (0.0, 100.0)})
     # the classifier of each memory: "knn" (eq. 22 cluster labels + Bhattacharyya kNN, the paper's)
     # or "pu" (inbc.PULogistic on the held samples and the unlabelled near-field superpixels of the

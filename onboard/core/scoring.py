@@ -54,8 +54,8 @@ def roc_auc(y: np.ndarray, score: np.ndarray) -> float:
     """ROC AUC of ``score`` for the binary truth ``y`` (1 positive, 0 negative), ties counted half.
 
     The Mann-Whitney form: the positives' mid-ranks (``scipy.stats.rankdata``), so one sort
-    instead of the ROC curve ``sklearn.metrics.roc_auc_score`` builds (with its input checks,
-    about 4 ms a call, it was the pipeline's largest simulation-only cost); equal to it to
+    instead of the ROC curve ``sklearn.metrics.roc_auc_score`` builds (with its input checks, it
+    was the pipeline's largest simulation-only cost); equal to it to
     rounding (tested to 1e-12, ties included). Rank sums are exact in float64, so the only
     rounding is the final division.
 

@@ -16,8 +16,8 @@ The simulated camera has two sources (``SimulatedDrive(camera_source=...)``), wi
 capture schedule (:class:`CaptureSchedule`) and the same frames:
 
 - ``"live"`` (the default, what ``python -m onboard`` runs): :class:`LiveCamera` renders each
-  frame in the sim thread when it is due. Rendering a 640x480 frame costs about 12 ms, at 30 Hz
-  a third of a core taken from the robot's two, CPU that a real camera does not take.
+  frame in the sim thread when it is due. Rendering costs CPU that a real camera does not take
+  (a large share of a core at 30 Hz; docs/onboard.md).
 - ``"prerendered"``: :class:`PrerenderedCamera` renders the frames of the whole drive (and their
   truth) before the clock starts, from the same deterministic vehicle truth at the same capture
   times, then a camera thread hands each one to the sink at its capture time on the host clock,
