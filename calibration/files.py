@@ -134,15 +134,41 @@ class _Reader:
         return np.array([self.number(k, block, f"{name}.") for k in keys])
 
 
+#: a calibration file's limits: those of a configuration file (``onboard.config.loader``)
+MAX_FILE_BYTES, MAX_DEPTH = 1 << 20, 6
+
+
 def _load_yaml(path: str | Path) -> tuple[Any, str]:
+    """A calibration file's top-level mapping, read under the limits of a configuration file:
+    size, nesting, aliases and repeated keys (:mod:`calibration.safe_yaml`)."""
+    from calibration.safe_yaml import YamlRefused, load_yaml
+
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"calibration file not found: {path}")
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise ValueError(f"{path}: larger than {MAX_FILE_BYTES} bytes; not a calibration file")
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{path}: not valid YAML: {exc}") from exc
+        data = load_yaml(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not UTF-8 text ({exc.reason})") from None
+    except YamlRefused as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: the top level must be a mapping of fields, got {type(data).__name__}")
+    if _nesting(data) > MAX_DEPTH:
+        raise ValueError(f"{path}: nested deeper than {MAX_DEPTH} levels; no field is that deep")
     return data, str(path)
+
+
+def _nesting(value: Any) -> int:
+    deepest, stack = 0, [(value, 0)]
+    while stack and deepest <= MAX_DEPTH:
+        v, d = stack.pop()
+        deepest = max(deepest, d)
+        children = v.values() if isinstance(v, dict) else v if isinstance(v, list) else ()
+        stack.extend((x, d + 1) for x in children)
+    return deepest
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:

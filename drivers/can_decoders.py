@@ -196,10 +196,14 @@ class EncoderFrameDecoder:
         assert last is not None
         self._t_device_us += max(1, round((held.t_host - last.t_host) * 1e6))
         self._last = held
-        if (held.t_us - last.t_us) % ECU_TIME_MODULUS >= _HALF_CLOCK:
+        # a reset restarts the clock near 0: a step back, or (after more than 2^31 us of uptime)
+        # a step forward the host's clock does not show
+        ahead_us = (held.t_us - last.t_us) % ECU_TIME_MODULUS
+        waited_us = (held.t_host - last.t_host) * 1e6
+        if ahead_us >= _HALF_CLOCK or abs(ahead_us - waited_us) > self._max_gap_us:
             self.stats.incr("clock_resets")
             return [DeviceStatus(held.t_host, self.config.name, LinkState.RESET,
-                                 f"ECU clock stepped back {last.t_us} -> {held.t_us} us (counter {last.counter} -> "
+                                 f"ECU clock stepped {last.t_us} -> {held.t_us} us (counter {last.counter} -> "
                                  f"{held.counter}): ECU reset; device time re-based")]
         self.stats.incr("resyncs")
         return []

@@ -23,6 +23,8 @@ from typing import Any
 
 from drivers.settings import SettingError
 
+MAX_LIST_ITEMS = 256  # a list option's length, unless its field's metadata says ``max_items``
+
 __all__ = ["build", "dump", "key_of", "table_fields"]
 
 
@@ -64,7 +66,10 @@ def _scalar(key: str, value: Any, hint: Any) -> Any:
         ok = isinstance(value, int) if hint is int else isinstance(value, (int, float))
         if isinstance(value, bool) or not ok:
             raise SettingError(key, f"must be {'an integer' if hint is int else 'a number'}, got {value!r}")
-        return hint(value)
+        try:
+            return hint(value)
+        except OverflowError:  # an integer too large for a float (400 digits)
+            raise SettingError(key, f"{len(str(abs(value)))}-digit number, out of any range") from None
     if not isinstance(value, str):
         raise SettingError(key, f"must be a string, got {value!r}")
     return value
@@ -123,6 +128,9 @@ def _tuple(key: str, value: Any, args: tuple, meta: Mapping[str, Any], ctx: Mapp
     if not isinstance(value, (list, tuple)):
         raise SettingError(key, f"must be a list, got {value!r}")
     if len(args) == 2 and args[1] is Ellipsis:
+        most = meta.get("max_items", MAX_LIST_ITEMS)
+        if len(value) > most:
+            raise SettingError(key, f"lists {len(value)} values (at most {most})")
         items = [args[0]] * len(value)
     else:
         items = list(args)

@@ -31,6 +31,9 @@ TMP_SUFFIX = ".inbc-partial"
 MAX_HEADER = 100 << 20  # bytes; safetensors' own limit
 # safetensors dtype name -> bytes per element
 ITEMSIZE = {"F64": 8, "F32": 4, "F16": 2, "BF16": 2, "I64": 8, "I32": 4, "I16": 2, "I8": 1, "U8": 1, "BOOL": 1}
+#: the dtypes :func:`load` returns (half precision is refused by name: numpy has no bfloat16)
+READ_DTYPES = frozenset({torch.float64, torch.float32, torch.int64, torch.int32, torch.int16, torch.int8, torch.uint8,
+                         torch.bool})
 
 
 class ModelFileError(ValueError):
@@ -203,6 +206,9 @@ def load(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], dict[str, st
     except SafetensorError as exc:
         raise ModelFileError(path, f"safetensors refused it: {exc}") from None
     for key, t in tensors.items():
+        if t.dtype not in READ_DTYPES:
+            raise ModelFileError(path, f"tensor {key!r} is {str(t.dtype).removeprefix('torch.')}: this program reads "
+                                       "float32, float64, integer and bool tensors (convert it, or save it again)")
         if t.dtype.is_floating_point and not bool(torch.isfinite(t).all()):
             raise ModelFileError(path, f"tensor {key!r} holds {int((~torch.isfinite(t)).sum())} non-finite value(s)")
     del meta[CHECKSUM_KEY]

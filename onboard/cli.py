@@ -7,6 +7,7 @@
     python -m onboard replay RECORDING [PART ...] [--out DIR] [--no-video] [--live [HOST:PORT]]
     python -m onboard replay BAG --topics FILE.toml   # a rosbag2 (see docs/recording.md)
     python -m onboard export-ros2 RECORDING OUT        # a recording as a rosbag2 (MCAP, CDR)
+    python -m onboard recover RECORDING OUT            # a complete, indexed MCAP from a damaged one
     python -m onboard fleet RECORDINGS... [--variant K=V,...] [--workers N] [--address A] [--sequential]
     python -m onboard model merge A.safetensors B.safetensors ... -o fleet.safetensors
 
@@ -182,6 +183,9 @@ def _parser() -> argparse.ArgumentParser:
     exp = sub.add_parser("export-ros2", help="write a recording as a rosbag2 (MCAP storage, CDR)")
     exp.add_argument("recording", help="an MCAP file written by sim or run")
     exp.add_argument("bag", help="the rosbag2 folder to create")
+    rec = sub.add_parser("recover", help="write what a damaged MCAP file holds as a complete, indexed one")
+    rec.add_argument("recording", help="an MCAP file (cut by a kill, a power cut or a full disk, or corrupt)")
+    rec.add_argument("out", help="the MCAP file to create (never overwritten)")
     for p in (sim, run, rep):
         p.add_argument("--out", help="output directory (default: out/, replay: out/replay/)")
         p.add_argument("--model", help="start from a model saved by an earlier run (model.safetensors)")
@@ -249,29 +253,27 @@ def _resumed(cfg: Config, args: argparse.Namespace) -> str | None:
 
 def main(argv: list[str] | None = None) -> int:
     """Exit codes: 0 the session finished (its duration, the route, the recording's end);
-    2 a bad configuration, argument or input file (one line); 3 ``replay`` of a truncated
-    recording, replayed as far as it goes; 4 a required device cannot open at start-up;
-    5 a required device opened but never delivered (4 and 5: ``run``, not with
-    ``--allow-missing``); 130 / 143 (128 + the signal) finished early by SIGINT / SIGTERM."""
+    2 a bad configuration, argument or input file (one line); 3 ``replay``, ``export-ros2``
+    or ``recover`` of a recording cut short, read as far as it goes; 4 a required device cannot
+    open at start-up; 5 a required device opened but never delivered (4 and 5: ``run``, not with
+    ``--allow-missing``); 130 / 143 / 129 (128 + the signal) finished early by SIGINT / SIGTERM /
+    SIGHUP. ``summary.json`` records the code returned."""
     limit_malloc_arenas()  # before any driver thread starts (onboard.service.malloc_tuning)
     args = _parser().parse_args(argv)
     if args.command is None:  # the embedded default
         args = _parser().parse_args(["sim", *(argv or [])])
+    summary_json: str | None = None  # sim, run, replay: summary.json gets the exit code the process returns
     with StopSignals(say=_log) as signals:
         try:
-            live = None
-            if getattr(args, "live", None) is not None:
-                from onboard.recording.sinks import parse_live
-
-                live = parse_live(args.live)
+            live = _checked_options(args)
             if args.command == "model":
                 _model_merge(args)
                 code = 0
-            elif args.command == "export-ros2":
-                from onboard.recording.ros2 import export_ros2
+            elif args.command in ("export-ros2", "recover"):
+                from onboard.run.file_commands import export_ros2_command, recover_command
 
-                export_ros2(args.recording, args.bag)
-                code = 0
+                code = (export_ros2_command(args.recording, args.bag) if args.command == "export-ros2"
+                        else recover_command(args.recording, args.out))
             elif args.command == "replay":
                 from onboard.run.replay import replay
 
@@ -280,6 +282,7 @@ def main(argv: list[str] | None = None) -> int:
                                  topics=args.topics, live=live, stop=signals.stopping,
                                  overrides={"learner": {"fleet_prior": fleet_prior}} if fleet_prior else None)
                 code = EXIT_TRUNCATED if summary["truncated"] else 0
+                summary_json = summary.get("summary_json")
             elif args.command == "fleet":
                 from onboard.fleet.ray_replay import main as fleet_main
 
@@ -287,9 +290,10 @@ def main(argv: list[str] | None = None) -> int:
                 code = 0
             elif args.command == "run":
                 cfg = _base_config(args)
-                code = run_vehicle(cfg, model=_resumed(cfg, args), duration=args.duration, live=live,
-                                   allow_missing=args.allow_missing, startup_timeout_s=args.startup_timeout,
-                                   stop=signals.stopping, resumed=args.resume and not args.model)["exit_code"]
+                summary = run_vehicle(cfg, model=_resumed(cfg, args), duration=args.duration, live=live,
+                                      allow_missing=args.allow_missing, startup_timeout_s=args.startup_timeout,
+                                      stop=signals.stopping, resumed=args.resume and not args.model)
+                code, summary_json = summary["exit_code"], summary.get("summary_json")
             elif args.direct:
                 from onboard.fleet.drives import run_direct
 
@@ -297,12 +301,35 @@ def main(argv: list[str] | None = None) -> int:
                 code = 0
             else:
                 cfg = _base_config(args)
-                code = run_sim(cfg, model=_resumed(cfg, args), faults=not args.no_faults, live=live,
-                               stop=signals.stopping, resumed=args.resume and not args.model)["exit_code"]
+                summary = run_sim(cfg, model=_resumed(cfg, args), faults=not args.no_faults, live=live,
+                                  stop=signals.stopping, resumed=args.resume and not args.model)
+                code, summary_json = summary["exit_code"], summary.get("summary_json")
         except ValueError as exc:
             print(f"inbc-onboard: error: {exc}", file=sys.stderr)
             return EXIT_USAGE
-    return signals.exit_code if signals.exit_code is not None else code
+    return _returned(signals.exit_code if signals.exit_code is not None else code, summary_json)
+
+
+def _checked_options(args: argparse.Namespace) -> tuple[str, int] | None:
+    """``--live`` parsed and ``--out`` (sim, run, replay) checked, before anything starts."""
+    if args.command in ("sim", "run", "replay") and getattr(args, "out", None):
+        from onboard.run.output_dir import check_output_dir
+
+        check_output_dir(args.out)
+    if getattr(args, "live", None) is None:
+        return None
+    from onboard.recording.sinks import parse_live
+
+    return parse_live(args.live)
+
+
+def _returned(code: int, summary_json: str | None) -> int:
+    """``code``, recorded first in the session's ``summary.json`` when there is one."""
+    if summary_json is not None:
+        from onboard.run.session import record_exit_code
+
+        record_exit_code(summary_json, code)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -79,15 +79,88 @@ def model_corpus(good: Path) -> list[Entry]:
         ("inf in the projector", nan_projector, ("nan_projector.safetensors",)),
         ("missing key", missing_key, ("missing.safetensors",)),
     ]
+    def bfloat16(folder: Path) -> Path:
+        bad = dict(tensors)
+        bad[inbc_key] = bad[inbc_key].to(torch.bfloat16)
+        return forge(folder / "bf16.safetensors", bad, metadata)
+
+    def memory_values(name: str, key: str, value: float) -> Callable[[Path], Path]:
+        def go(folder: Path) -> Path:
+            k = next(k for k in tensors if k.endswith(f"memory.{key}") and tensors[k].numel())
+            bad = dict(tensors)
+            bad[k] = bad[k].clone()
+            bad[k].view(-1)[0] = value
+            return save(folder / name, bad, metadata)
+        return go
+
+    corpus += [
+        ("bfloat16 tensor", bfloat16, ("bf16.safetensors", "bfloat16")),
+        ("negative bins", memory_values("negbins.safetensors", "features", -1.0), ("negbins.safetensors", "negative bin")),
+        ("label 42", memory_values("label42.safetensors", "labels", 42), ("label42.safetensors", "labels hold [42]")),
+    ]
     if count_key is not None:
         corpus.append(("forged cluster count", forged_count, ("forged.safetensors",)))
     return corpus
 
 
+def _top_records(data: bytes) -> list[tuple[int, int]]:
+    """``(byte, opcode)`` of a whole MCAP file's top-level records."""
+    pos, out = 8, []
+    while pos < len(data) - 8:
+        out.append((pos, data[pos]))
+        pos += 9 + int.from_bytes(data[pos + 1:pos + 9], "little")
+    return out
+
+
+def _ours_with(name: str, topic: str, title: str, payload: dict) -> Callable[[Path], Path]:
+    """A recording of ours (format 2) holding one malformed JSON message."""
+    def go(folder: Path) -> Path:
+        from onboard.recording.recorder import Recorder
+
+        with Recorder(folder / name, metadata={"mode": "sim"}, flush_s=0.0) as rec:
+            rec._json(topic, title, payload, 1.0)
+        return folder / name
+    return go
+
+
+def _zstd_bomb(folder: Path) -> Path:
+    """A recording of ours whose one zstd chunk (33 bytes) declares 1 GiB uncompressed."""
+    import zstandard
+    from mcap.writer import Writer
+
+    path = folder / "bomb.mcap"
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start(library="inbc-onboard")
+        w.add_metadata("inbc", {"program": "inbc-onboard", "format": "2", "mode": "sim"})
+        w.finish()
+    data = path.read_bytes()
+    end = next(pos for pos, op in _top_records(data) if op == 0x0F)
+    blob = zstandard.ZstdCompressor().compress(b"\x00" * 4096)
+    chunk = (b"\x00" * 16 + (2**30).to_bytes(8, "little") + b"\x00" * 4 + (4).to_bytes(4, "little") + b"zstd"
+             + len(blob).to_bytes(8, "little") + blob)
+    path.write_bytes(data[:end] + b"\x06" + len(chunk).to_bytes(8, "little") + chunk + data[end:])
+    return path
+
+
 def recording_corpus(good: Path) -> list[Entry]:
     data = good.read_bytes()
+    chunk = next(pos for pos, op in _top_records(data) if op == 0x06)
+    forged = data[:chunk + 1] + (3 * 2**30).to_bytes(8, "little") + data[chunk + 9:]
 
     return [
+        ("record length 3 GiB", write("length.mcap", forged), ("length.mcap", "corrupt", "declares 3221225472 bytes")),
+        ("zstd chunk declaring 1 GiB", _zstd_bomb, ("bomb.mcap", "declares 1073741824 bytes uncompressed")),
+        ("malformed /imu", _ours_with("imu.mcap", "/imu", "inbc.ImuSample", {"t_host": 1.0, "accel": "up", "gyro": [0, 0, 0]}),
+         ("imu.mcap", "message 0 on /imu", "accel")),
+        ("/imu without gyro", _ours_with("gyro.mcap", "/imu", "inbc.ImuSample", {"t_host": 1.0, "accel": [0, 0, 9.8]}),
+         ("gyro.mcap", "on /imu", "gyro")),
+        ("/truth not a PNG", _ours_with("truth.mcap", "/truth", "inbc.FrameTruth", {"t_host": 1.0, "frame_id": 0,
+                                                                                   "png": "aGVsbG8="}),
+         ("truth.mcap", "on /truth", "PNG")),
+        ("/status of an unknown state", _ours_with("status.mcap", "/status", "inbc.DeviceStatus",
+                                                   {"t_host": 1.0, "device": "imu", "state": "exploded"}),
+         ("status.mcap", "on /status", "state")),
         ("text named .mcap", write("text.mcap", b"hello, not a recording\n" * 10), ("text.mcap",)),
         ("empty recording", write("empty.mcap", b""), ("empty.mcap",)),
         ("random recording", write("random.mcap", os.urandom(8192)), ("random.mcap",)),
@@ -106,4 +179,34 @@ def config_corpus() -> list[Entry]:
         ("not UTF-8", write("latin.toml", b"[sim]\n# caf\xe9\nseed = 1\n"), ("latin.toml",)),
         ("deep nesting", write("deep.toml", b"x = " + b"[" * 5000 + b"]" * 5000 + b"\n"), ("deep.toml",)),
         ("not TOML", write("broken.toml", b"[sim\nseed = = 1\n"), ("broken.toml",)),
+        ("400-digit integer", write("digits.toml", b"[sim]\nseed = " + b"9" * 400 + b"\n"),
+         ("digits.toml", "sim.seed")),
+        ("400-digit float key", write("digitsf.toml", b"[sim]\nspeed_mps = " + b"9" * 400 + b"\n"),
+         ("digitsf.toml", "sim.speed_mps")),
+        ("YAML alias bomb", write("bomb.yaml", _alias_bomb()), ("bomb.yaml", "aliases expanded")),
+        ("YAML duplicate keys", write("dup.yaml", b"sim:\n  seed: 1\nsim:\n  seed: 2\n"), ("dup.yaml", "duplicate key 'sim'")),
+        ("2,000 memories", write("memories.toml", b"[learner]\nmemories_s = [" + ", ".join(
+            f"{1 + i * 0.5}" for i in range(2000)).encode() + b"]\n"), ("memories.toml", "learner.memories_s", "2000")),
+        ("deep calibration YAML", _calibration("extrinsics", "deep.yaml", b"a: " + b"[" * 100_000 + b"]" * 100_000 + b"\n"),
+         ("deep.yaml", "nested deeper")),
+        ("list-shaped extrinsics", _calibration("extrinsics", "list.yaml", b"- 1\n- 2\n"),
+         ("list.yaml", "top level must be a mapping")),
+        ("calibration alias bomb", _calibration("camera_info", "cambomb.yaml", _alias_bomb()),
+         ("cambomb.yaml", "aliases expanded")),
     ]
+
+
+def _alias_bomb() -> bytes:
+    """About 1 KB of YAML describing 9^9 values."""
+    lines = ['a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    lines += [f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]" for i in range(1, 10)]
+    return ("\n".join(lines) + "\n").encode()
+
+
+def _calibration(key: str, name: str, content: bytes) -> Callable[[Path], Path]:
+    """A configuration whose ``calibration.KEY`` names the file ``name`` holding ``content``."""
+    def go(folder: Path) -> Path:
+        (folder / name).write_bytes(content)
+        (folder / f"cal_{key}.toml").write_text(f'[calibration]\n{key} = "{name}"\n')
+        return folder / f"cal_{key}.toml"
+    return go

@@ -4,6 +4,7 @@ file and the problem, no traceback; a sample of them in a separate process as we
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -57,9 +58,9 @@ def _corpus(good):
 def test_every_bad_input_is_one_line_and_exit_2(good, tmp_path, capsys):
     failures = []
     corpus = _corpus(good)
-    assert len(corpus) >= 18
+    assert len(corpus) >= 36
     for kind, name, write, words in corpus:
-        folder = tmp_path / name.replace(" ", "_")
+        folder = tmp_path / re.sub(r"\W+", "_", name)
         folder.mkdir()
         path = write(folder)
         code = main(_argv(kind, path, good, folder))

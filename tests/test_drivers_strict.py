@@ -132,6 +132,32 @@ def test_ecu_reset_is_reported_and_the_clock_rebased_not_wrapped():
     assert all(v == pytest.approx(2 * 3.14159265 * 20 / 2048 / 0.01 * 0.165, rel=1e-4) for s_ in speeds for v in s_.wheel_mps)
 
 
+@pytest.mark.parametrize("uptime_us", [40 * 60 * 10**6, 2**32 - 2_000_000, 3_000_000_000])
+def test_an_ecu_reset_is_detected_at_any_uptime(uptime_us):
+    """Up more than 2^31 us (36 min), the restart to 0 is a step *forward* modulo 2^32: the host's
+    clock, which moved 10 ms, tells it from a resync."""
+    drv, got = can_driver()
+    clock = iter(i * 0.01 for i in range(10_000))
+    drv.clock = lambda: next(clock)
+    feed(drv, run_ecu(0, 50, t0_us=uptime_us - 500_000))
+    feed(drv, run_ecu(0, 50))  # it resets: clock, counter and ticks restart at 0
+    assert drv.stats.snapshot()["clock_resets"] == 1
+    assert [m.state for m in got if isinstance(m, DeviceStatus) and m.state is not LinkState.OK] == [LinkState.RESET]
+    times = [m.t_device for m in got if isinstance(m, WheelTicks)]
+    assert all(b > a for a, b in zip(times, times[1:]))
+    assert times[-1] - times[0] == pytest.approx(0.99, abs=0.02)
+
+
+def test_a_gap_the_host_saw_too_is_a_resync_not_a_reset():
+    drv, got = can_driver()
+    clock = iter([*(i * 0.01 for i in range(50)), *(3.0 + i * 0.01 for i in range(50))])
+    drv.clock = lambda: next(clock)
+    feed(drv, run_ecu(0, 50, t0_us=3_000_000_000))
+    feed(drv, run_ecu(0, 50, t0_us=3_000_000_000 + 3_000_000, counter0=77, tick0=9000))  # 3 s of silence
+    assert drv.stats.snapshot()["clock_resets"] == 0
+    assert not [m for m in got if isinstance(m, DeviceStatus) and m.state is LinkState.RESET]
+
+
 def test_one_stray_frame_with_an_old_clock_is_rejected_and_the_stream_goes_on():
     drv, got = can_driver()
     feed(drv, run_ecu(0, 20, t0_us=7_000_000))

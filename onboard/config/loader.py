@@ -85,16 +85,12 @@ def read_tables(path: str | Path) -> dict[str, Any]:
 
 def _parse(path: Path, text: str) -> Any:
     if path.suffix.lower() in (".yaml", ".yml"):
-        import yaml
+        from calibration.safe_yaml import YamlRefused, load_yaml
 
         try:
-            return yaml.safe_load(text) or {}
-        except RecursionError:
-            raise ConfigError(f"{path}: nested deeper than the parser allows; no key is that deep") from None
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f"line {mark.line + 1}: " if mark is not None else ""
-            raise ConfigError(f"{path}: {where}not valid YAML: {getattr(exc, 'problem', None) or exc}") from None
+            return load_yaml(text) or {}
+        except YamlRefused as exc:
+            raise ConfigError(f"{path}: {exc}") from None
     import tomllib
 
     try:

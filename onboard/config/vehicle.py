@@ -66,6 +66,9 @@ MAX_GRID_CELLS = 1_000_000  # the grid lookup holds ~40 bytes a cell (40 MB); th
 MAX_LABEL_FRAMES = 2_000  # frames the labeller keeps (each holds its (H, W) superpixel map: 1.2 MB at 640x480)
 
 
+#: memory horizons at most (each is a learner with its own memory, INBC model and kNN)
+MAX_MEMORIES = 16
+
 @dataclass(frozen=True)
 class CameraSection:
     """The camera: a V4L2 device index, a video file/URL or a folder of images."""
@@ -138,7 +141,8 @@ class LearnerSection:
     The first memory is the primary one (its map drives the overlay and the grid).
     """
 
-    memories_s: tuple[float, ...] = field(default=(5.0, 100.0), metadata={"range": (0.5, 3600.0), "unit": "s"})
+    memories_s: tuple[float, ...] = field(default=(5.0, 100.0), metadata={"range": (0.5, 3600.0), "unit": "s",
+                                                                          "max_items": MAX_MEMORIES})
     alpha: float = field(default=1.0, metadata={"range": (1e-3, 1e3), "doc": "Dirichlet-process concentration"})
     n_components: int = field(default=8, metadata={"range": (1, 50), "doc": "PCA dimensions INBC clusters"})
     warmup_frames: int = field(default=3, metadata={"range": (1, 1000)})
@@ -175,6 +179,8 @@ class LearnerSection:
         check_settings(self)
         if not self.memories_s:
             raise ValueError("memories_s must list at least one horizon")
+        if len(self.memories_s) > MAX_MEMORIES:  # each is a learner: its own memory, model and kNN
+            raise ValueError(f"memories_s lists {len(self.memories_s)} horizons (at most {MAX_MEMORIES})")
         if len(set(self.memories_s)) != len(self.memories_s):
             raise ValueError(f"memories_s must not repeat a horizon, got {list(self.memories_s)}")
 
@@ -219,6 +225,9 @@ class OutputSection:
                                                          "doc": "start a new recording part after this long; 0: one file"})
     record_min_free_mb: float = field(default=200.0, metadata={"range": (0.0, 1e7), "unit": "MB",
                                                                "doc": "stop recording (and say so) below this free space"})
+    record_flush_s: float = field(default=1.0, metadata={"range": (0.0, 3600.0), "unit": "s", "doc":
+                                  "close the open chunk and fsync the recording this often: what a power cut "
+                                  "loses at most; 0: only when a chunk is full"})
 
     def __post_init__(self) -> None:
         check_settings(self)

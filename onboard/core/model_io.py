@@ -43,6 +43,21 @@ def learner_names(sd: Mapping[str, torch.Tensor], meta: Mapping[str, str]) -> li
     return names + sorted({k.split(".")[0] for k in sd if ".inbc." in k} - set(names))
 
 
+def _check_memory(path: Path, name: str, mem: dict[str, np.ndarray]) -> None:
+    """The memory's values: histograms (non-negative), labels 0/1, integer keys and frames."""
+    f, labels = mem["features"], mem["labels"]
+    problems = [
+        f"features are {f.dtype}, not floating point" if f.dtype.kind != "f" else
+        f"features hold {int((f < 0).sum())} negative bin(s)" if (f < 0).any() else "",
+        f"labels hold {sorted(set(np.unique(labels).tolist()) - {0, 1})[:5]} (only 0 and 1)"
+        if labels.dtype.kind not in "biuf" or not np.isin(labels, (0, 1)).all() else "",
+        *(f"{k} are {mem[k].dtype}, not integers" for k in ("keys", "frames") if mem[k].dtype.kind not in "iu"),
+    ]
+    bad = [p for p in problems if p]
+    if bad:
+        raise ModelFileError(path, f"{name} memory: " + "; ".join(bad))
+
+
 def read_learner(path: Path, sd: Mapping[str, torch.Tensor], name: str, n_bins: int,
                  n_components: int) -> tuple[INBC, dict[str, np.ndarray]] | None:
     """Learner ``name``'s INBC model and memory (``MEMORY`` arrays in the order of the model's
@@ -62,6 +77,7 @@ def read_learner(path: Path, sd: Mapping[str, torch.Tensor], name: str, n_bins: 
     if mem["features"].shape != (n, n_bins) or any(mem[k].shape != (n,) for k in ("labels", "keys", "frames")):
         raise ModelFileError(path, f"{name} memory: " + ", ".join(f"{k} {mem[k].shape}" for k in MEMORY)
                              + f" (expected {n} samples of {n_bins} bins)")
+    _check_memory(path, name, mem)
     order = np.argsort(mem["keys"], kind="stable")
     if not np.array_equal(mem["keys"][order], model.point_ids_):
         raise ModelFileError(path, f"{name} memory: its keys are not the INBC point ids")

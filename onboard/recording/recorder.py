@@ -121,7 +121,7 @@ class Recorder:
         metadata: the ``inbc`` metadata record (the configuration, the mode).
         live: ``(host, port)`` of the Foxglove WebSocket server, or ``None``.
         camera: the camera model, for ``/camera/calibration`` and the ``base_link -> camera`` transform.
-        split_bytes, split_s, min_free_bytes, disk_free: see :class:`~onboard.recording.sinks.Sinks`.
+        split_bytes, split_s, min_free_bytes, disk_free, flush_s: see :class:`~onboard.recording.sinks.Sinks`.
         warn: where one-line warnings go besides ``/log`` (default: stderr).
     """
 
@@ -129,7 +129,7 @@ class Recorder:
                  metadata: dict[str, str] | None = None,
                  live: tuple[str, int] | None = None, camera: Any = None, split_bytes: int | None = None,
                  split_s: float | None = None, min_free_bytes: int = 0, disk_free: Callable[[Path], int] | None = None,
-                 warn: Callable[[str], None] | None = None) -> None:
+                 warn: Callable[[str], None] | None = None, flush_s: float = 1.0) -> None:
         self.path = Path(path) if path is not None else None
         self.jpeg_quality, self.overlay_quality = jpeg_quality, overlay_quality
         self.clock_offset_ns = time.time_ns() - time.monotonic_ns()
@@ -138,7 +138,7 @@ class Recorder:
                 "clock_offset_ns": str(self.clock_offset_ns), "program": "inbc-onboard"}
         kw: dict[str, Any] = {} if disk_free is None else {"disk_free": disk_free}
         self.sinks = Sinks(self.path, live=live, metadata=meta, split_bytes=split_bytes, split_s=split_s,
-                           min_free_bytes=min_free_bytes, on_warning=self._on_sink_warning, **kw)
+                           min_free_bytes=min_free_bytes, on_warning=self._on_sink_warning, flush_s=flush_s, **kw)
         self.camera = camera
         self._last_calibration = -math.inf
         self._path_poses: list[fm.Pose] = []
@@ -343,4 +343,4 @@ def recorder_for(config: Any, out_dir: Path, mode: str, camera: Any = None,
     return Recorder(out_dir / "drive.mcap" if o.record else None, live=live, camera=camera,
                     metadata={"config": json.dumps(to_dict(config)), "mode": mode},
                     split_bytes=int(o.record_split_mb * 1e6) or None, split_s=o.record_split_s or None,
-                    min_free_bytes=int(o.record_min_free_mb * 1e6))
+                    min_free_bytes=int(o.record_min_free_mb * 1e6), flush_s=o.record_flush_s)

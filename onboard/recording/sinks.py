@@ -8,12 +8,18 @@ and footer), and
 - is split into parts by size (``split_bytes``) or duration (``split_s``): ``drive-000.mcap``,
   ``drive-001.mcap``, ... each a complete recording with the same metadata and its ``part`` index;
 - stops before the disk fills: when the free space of its folder drops below ``min_free_bytes``
-  the file is closed (a valid recording up to that point) and ``on_warning`` says so; the live
-  view, if any, goes on.
+  (and never later than :attr:`Sinks.FLOOR_BYTES` before full) or a write fails, the file is
+  closed (a valid recording up to that point) and ``on_warning`` says so; the live view, if any,
+  goes on;
+- has its open chunk closed and the file fsynced every ``flush_s`` seconds
+  (:class:`~onboard.recording.chunk_flush.ChunkFlusher`), what a kill or a power cut loses at most;
+- never overwrites: when ``drive.mcap`` (or a part of it) is there from an earlier run, the
+  run records to ``drive.1.mcap`` (``drive.2.mcap``, ...) beside it and ``on_warning`` says so.
 """
 from __future__ import annotations
 
 import shutil
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -21,6 +27,8 @@ from typing import Any
 
 import foxglove
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+from onboard.recording.chunk_flush import ChunkFlusher, fsync_folder
 
 __all__ = ["Sinks", "parse_live", "DEFAULT_LIVE_PORT"]
 
@@ -55,26 +63,30 @@ class Sinks:
         split_bytes, split_s: start a new part when the current one reaches this size or span
             (``None``: never).
         min_free_bytes: stop recording when the disk has less free space than this.
-        on_warning: called with one line when the file stops (disk nearly full).
+        on_warning: called with one line when the file stops (disk nearly full) or is renamed.
         disk_free: bytes free on the file system of a folder (a test can fake a full disk).
+        flush_s: close the open chunk and ``fsync`` the file this often (0: only at chunk size).
     """
 
-    #: chunk size: what a killed run loses at most (the chunk being filled; about 1.5 s of a drive
-    #: at 4 Hz with overlays) and what a truncated file is recovered in
+    #: chunk size (a chunk is also closed every ``flush_s``, whichever comes first)
     CHUNK_BYTES = 256 * 1024
     #: how often (host seconds) the file's size and the free space are looked at
     CHECK_EVERY_S = 0.25
+    #: the file stops this far from a full disk whatever ``min_free_bytes`` says (a chunk being
+    #: written must fit, and the model and the summary after it)
+    FLOOR_BYTES = 4 * CHUNK_BYTES
 
     def __init__(self, path: str | Path | None, *, live: tuple[str, int] | None = None,
                  metadata: dict[str, str] | None = None, split_bytes: int | None = None,
                  split_s: float | None = None, min_free_bytes: int = 0,
                  on_warning: Callable[[str], None] | None = None,
-                 disk_free: Callable[[Path], int] = _disk_free, clock: Callable[[], float] = time.monotonic) -> None:
+                 disk_free: Callable[[Path], int] = _disk_free, clock: Callable[[], float] = time.monotonic,
+                 flush_s: float = 1.0) -> None:
         self.context = foxglove.Context()
         self.base_path = Path(path) if path is not None else None
         self.metadata = dict(metadata or {})
         self.split_bytes, self.split_s = split_bytes, split_s
-        self.min_free_bytes = int(min_free_bytes)
+        self.min_free_bytes = max(int(min_free_bytes), self.FLOOR_BYTES)
         self.on_warning = on_warning or (lambda line: None)
         self._disk_free, self._clock = disk_free, clock
         self.paths: list[Path] = []
@@ -83,16 +95,28 @@ class Sinks:
         self._part_started = 0.0
         self._next_check = 0.0
         self._channels: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        self.flusher = ChunkFlusher(flush_s if path is not None else 0.0, self._lock)
         if self.base_path is not None:
             self.base_path.parent.mkdir(parents=True, exist_ok=True)
+            self.base_path = self._unused_base(self.base_path)
             if not self._room_left():
                 self._stop()
             else:
-                self._open_part()
+                with self._lock:
+                    try:
+                        self._open_part()
+                    except ValueError:
+                        self.flusher.stop()
+                        raise
         self.server = None
         if live is not None:
             host, port = live
-            self.server = foxglove.start_server(name="inbc-onboard", host=host, port=port, context=self.context)
+            try:
+                self.server = foxglove.start_server(name="inbc-onboard", host=host, port=port, context=self.context)
+            except (OSError, RuntimeError) as exc:  # the SDK raises RuntimeError for an address it cannot bind
+                self.close()
+                raise ValueError(f"--live {host}:{port}: cannot serve there ({str(exc).splitlines()[0]})") from None
 
     @property
     def recording(self) -> bool:
@@ -101,6 +125,19 @@ class Sinks:
     @property
     def live_port(self) -> int | None:
         return self.server.port if self.server is not None else None
+
+    def _unused_base(self, base: Path) -> Path:
+        """``base``, or ``NAME.N.mcap`` (the first free N) when ``base`` or a part of it exists."""
+        def taken(p: Path) -> bool:
+            return p.exists() or any(p.parent.glob(f"{p.stem}-[0-9][0-9][0-9]{p.suffix}"))
+
+        candidate, n = base, 0
+        while taken(candidate):
+            n += 1
+            candidate = base.with_name(f"{base.stem}.{n}{base.suffix}")
+        if n:
+            self.on_warning(f"{base} is an earlier run's recording: kept, this run records to {candidate.name}")
+        return candidate
 
     def _part_path(self, index: int) -> Path:
         assert self.base_path is not None
@@ -111,37 +148,58 @@ class Sinks:
     def _open_part(self) -> None:
         path = self._part_path(len(self.paths))
         options = MCAPWriteOptions(compression=MCAPCompression.Lz4, profile="", chunk_size=self.CHUNK_BYTES)
-        self._writer = foxglove.open_mcap(path, allow_overwrite=True, context=self.context, writer_options=options)
-        self._writer.write_metadata("inbc", {**self.metadata, "part": str(len(self.paths))})
+        try:
+            self._writer = foxglove.open_mcap(path, allow_overwrite=False, context=self.context,
+                                              writer_options=options)
+            self._writer.write_metadata("inbc", {**self.metadata, "part": str(len(self.paths))})
+            fsync_folder(path.parent)
+        except (OSError, RuntimeError) as exc:  # the SDK raises RuntimeError for a failed open or write
+            raise ValueError(f"cannot record to {path}: {str(exc).splitlines()[0]}") from None
         self.paths.append(path)
+        self.flusher.watch(self._writer, path)
         self._part_started = self._clock()
 
     def _room_left(self) -> bool:
         assert self.base_path is not None
         return self._disk_free(self.base_path.parent) >= self.min_free_bytes
 
-    def _stop(self) -> None:
-        free = self._disk_free(self.base_path.parent) if self.base_path is not None else 0
-        self.stopped = (f"recording stopped: {free / 1e6:.0f} MB free on {self.base_path.parent} "
-                        f"(below {self.min_free_bytes / 1e6:.0f} MB); the run goes on without it")
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+    def _stop(self, why: str | None = None) -> None:
+        if why is None:
+            free = self._disk_free(self.base_path.parent) if self.base_path is not None else 0
+            why = f"{free / 1e6:.0f} MB free on {self.base_path.parent} (below {self.min_free_bytes / 1e6:.0f} MB)"
+        self.stopped = f"recording stopped: {why}; the run goes on without it"
+        self._close_writer()
         self.on_warning(self.stopped)
+
+    def _close_writer(self) -> None:
+        """Close the file (its summary and footer); a write that fails leaves it cut, which replay reads."""
+        with self._lock:
+            writer, self._writer = self._writer, None
+            self.flusher.watch(None, None)
+            if writer is not None:
+                try:
+                    writer.close()
+                except RuntimeError as exc:
+                    self.on_warning(f"{self.paths[-1]}: closing failed ({str(exc).splitlines()[0]}); "
+                                    "the file ends without its summary (replay reads it)")
 
     def _check(self) -> None:
         now = self._clock()
         if self._writer is None or now < self._next_check:
             return
         self._next_check = now + self.CHECK_EVERY_S
+        if self.flusher.error is not None:
+            self._stop(f"a write to {self.paths[-1]} failed ({self.flusher.error})")
+            return
         if not self._room_left():
             self._stop()
             return
         size = self.paths[-1].stat().st_size if self.paths[-1].exists() else 0
         if (self.split_bytes is not None and size >= self.split_bytes) or \
                 (self.split_s is not None and now - self._part_started >= self.split_s):
-            self._writer.close()
-            self._open_part()
+            self._close_writer()
+            with self._lock:
+                self._open_part()
 
     def channel(self, topic: str, make: Callable[..., Any]) -> Any:
         """The channel of ``topic``, made on first use by ``make(topic, context=...)``."""
@@ -158,9 +216,8 @@ class Sinks:
         self.channel(topic, make).log(message, log_time=log_time_ns)
 
     def close(self) -> None:
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+        self.flusher.stop()
+        self._close_writer()
         if self.server is not None:
             self.server.stop()
             self.server = None

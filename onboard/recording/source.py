@@ -24,19 +24,18 @@ from typing import Any
 
 import cv2
 import numpy as np
-from mcap.exceptions import EndOfFile
-from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader
+from mcap.records import Channel, Header, Message, Metadata, Schema
 
 from drivers.messages import (
     BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds, WheelTicks,
 )
 from onboard.core.frames import FrameTruth
 from onboard.recording.jpeg import decode_jpeg
+from onboard.recording.mcap_salvage import MAGIC, CorruptMcap, WalkState, walk
+from onboard.recording.message_checks import BadMessage, checked_json, finite_time
 
 __all__ = ["RecordingError", "RecordingInfo", "check_recording", "read_inputs", "read_metadata", "iter_messages"]
 
-MAGIC = b"\x89MCAP0\r\n"
 _PLAIN = {"/imu": ImuSample, "/wheels": WheelSpeeds, "/wheel_ticks": WheelTicks, "/bumper": BumperState,
           "/status": DeviceStatus}
 INPUT_TOPICS = frozenset({*_PLAIN, "/gnss", "/camera", "/camera/frame", "/truth"})
@@ -56,7 +55,9 @@ class RecordingInfo:
     t_first: float | None = None  # log times of the first and last message (s)
     t_last: float | None = None
     complete: bool = True  # False: the file ends early (no footer); what came before is read
-    end_byte: int = 0  # where reading stopped
+    end_byte: int = 0  # the end of the last whole record read
+    stop: str = ""  # why reading stopped early (where the file was cut)
+    messages_done: bool = False  # the file was cut in its summary: every message is in
     topics: dict[str, str] = field(default_factory=dict)  # topic -> schema name
 
     @property
@@ -66,28 +67,28 @@ class RecordingInfo:
     def describe(self) -> str:
         return f"{self.messages} messages ({self.inputs} inputs) covering {self.span_s:.2f} s"
 
+    def truncation(self) -> str:
+        """The one-line note of a cut file: where, why and what was recovered ("" when complete)."""
+        if self.complete:
+            return ""
+        every = " (every message: the cut is in the summary)" if self.messages_done else ""
+        return (f"{self.path}: truncated (no footer) at byte {self.end_byte} of {self.path.stat().st_size} "
+                f"({self.stop}): recovered {self.describe()}{every}")
+
 
 def _records(path: Path, info: RecordingInfo | None = None) -> Iterator[Any]:
-    """The file's records in order; stops quietly where a truncated file ends (``info.complete``
-    set to False), raises :class:`RecordingError` on a CRC failure or a record that does not parse."""
-    f = path.open("rb")
-    try:
-        reader = StreamReader(f, validate_crcs=True)
-        for record in reader.records:
-            yield record
-            if isinstance(record, Footer):
-                return
-        if info is not None:  # the stream ended cleanly but without a footer
-            info.complete = False
-    except EndOfFile:
-        if info is not None:
-            info.complete, info.end_byte = False, f.tell()
-    except CRCValidationError as exc:
-        raise RecordingError(f"{path}: corrupt recording, a chunk fails its CRC near byte {f.tell()} ({exc})") from None
-    except Exception as exc:  # noqa: BLE001 - McapError, struct.error and the like from a garbled record
-        raise RecordingError(f"{path}: corrupt recording near byte {f.tell()}: {type(exc).__name__}: {exc}") from None
-    finally:
-        f.close()
+    """The file's records in order (:func:`onboard.recording.mcap_salvage.walk`); stops quietly where a
+    cut file ends (``info.complete`` False, ``info.stop`` why), raises :class:`RecordingError`
+    on corruption."""
+    state = WalkState(path.stat().st_size)
+    with path.open("rb") as f:
+        try:
+            yield from walk(f, state)
+        except CorruptMcap as exc:
+            raise RecordingError(f"{path}: corrupt recording near byte {exc.byte}: {exc}") from None
+    if info is not None:
+        info.complete, info.end_byte, info.stop = state.complete, state.end_byte, state.stop
+        info.messages_done = state.messages_done
 
 
 def _open(path: str | Path) -> Path:
@@ -103,8 +104,11 @@ def _open(path: str | Path) -> Path:
     return path
 
 
-def check_recording(path: str | Path) -> RecordingInfo:
-    """Read ``path`` through once (CRCs checked) and say what it holds; see the module docstring."""
+def check_recording(path: str | Path, *, messages: bool = True) -> RecordingInfo:
+    """Read ``path`` through (CRCs checked) and say what it holds; see the module docstring.
+    ``messages``: a format-2 file is read a second time, its inputs checked against their
+    schemas (:func:`read_inputs` without decoding images), so a malformed message is refused
+    before anything is replayed."""
     path = _open(path)
     info = RecordingInfo(path, "", {})
     library = ""
@@ -125,15 +129,19 @@ def check_recording(path: str | Path) -> RecordingInfo:
             info.inputs += channels.get(rec.channel_id) in INPUT_TOPICS and channels[rec.channel_id] != "/camera/frame"
             info.t_first = rec.log_time if info.t_first is None else min(info.t_first, rec.log_time)
             info.t_last = rec.log_time if info.t_last is None else max(info.t_last, rec.log_time)
-    if not info.end_byte:
-        info.end_byte = path.stat().st_size
     if info.metadata.get("program") == "inbc-onboard" and info.metadata.get("format") == "2":
         info.format = "2"
     elif library == "inbc-onboard":
         info.format = "1"
+    elif not info.complete and not info.metadata:
+        raise RecordingError(f"{path}: truncated at byte {info.end_byte} ({info.stop}), before its inbc metadata "
+                             "record: nothing to recover")
     else:
         raise RecordingError(f"{path}: not a recording of inbc-onboard (written by {library or 'an unnamed program'!r}, "
                              "no inbc metadata); export it to this program's topics or replay a rosbag2 with --topics")
+    if messages and info.format == "2":
+        for _ in read_inputs(path, "2", images=False):
+            pass
     return info
 
 
@@ -172,8 +180,10 @@ def _plain(cls: type, d: dict[str, Any]) -> Any:
 
 def _truth(d: dict[str, Any]) -> FrameTruth:
     mask = cv2.imdecode(np.frombuffer(base64.b64decode(d["png"]), np.uint8), cv2.IMREAD_UNCHANGED)
+    if mask is None or mask.ndim != 2:
+        raise BadMessage("png is not a one-channel PNG image")
     return FrameTruth(t_host=d["t_host"], frame_id=d["frame_id"], traversable=(mask.astype(np.int16) - 1).astype(np.int8),
-                      environment=d["environment"], source=d["source"])
+                      environment=d.get("environment", ""), source=d.get("source", "truth"))
 
 
 class _Protobuf:
@@ -192,41 +202,67 @@ class _Protobuf:
         return dec(data)
 
 
-def read_inputs(path: str | Path, fmt: str | None = None) -> Iterator[Any]:
-    """The pipeline inputs of a recording, in the order they were consumed."""
+#: format 2: the schema each input topic's messages must have
+INPUT_SCHEMAS = {"/imu": "inbc.ImuSample", "/wheels": "inbc.WheelSpeeds", "/wheel_ticks": "inbc.WheelTicks",
+                 "/bumper": "inbc.BumperState", "/status": "inbc.DeviceStatus", "/camera/frame": "inbc.CameraFrameInfo",
+                 "/truth": "inbc.FrameTruth", "/camera": "foxglove.CompressedImage", "/gnss": "foxglove.LocationFix"}
+
+
+def _format_1(topic: str, data: bytes) -> Any:
+    d = json.loads(data)
+    if topic == "/camera":
+        return CameraFrame(t_host=d["t_host"], image=decode_jpeg(base64.b64decode(d["data"])),
+                           frame_id=d["frame_index"], t_device=d.get("t_device"), source=d["frame_id"])
+    if topic == "/truth":
+        return _truth(d)
+    return _plain(GnssFix if topic == "/gnss" else _PLAIN[topic], d)
+
+
+class _Format2:
+    """Format-2 messages to pipeline inputs, each checked (:mod:`onboard.recording.message_checks`)."""
+
+    def __init__(self, images: bool = True) -> None:
+        self.protobuf = _Protobuf()
+        self.images = images  # False: camera frames checked up to the JPEG, which is not decoded
+        self.frame_info: dict[str, Any] | None = None
+
+    def __call__(self, topic: str, schema: Schema | None, data: bytes) -> Any:
+        name = schema.name if schema is not None else ""
+        if name != INPUT_SCHEMAS[topic]:
+            raise BadMessage(f"schema {name or 'none'!r}, expected {INPUT_SCHEMAS[topic]}")
+        if topic == "/camera/frame":
+            self.frame_info = finite_time(checked_json(data, name))
+            return None
+        if topic == "/camera":
+            info, self.frame_info = self.frame_info, None
+            if info is None:
+                raise BadMessage("a /camera image without its /camera/frame stamps")
+            image = self.protobuf(schema, data)
+            if not self.images:
+                return None
+            return CameraFrame(t_host=info["t_host"], image=decode_jpeg(image.data), frame_id=info["frame_index"],
+                               t_device=info.get("t_device"), source=info.get("source", "camera"))
+        if topic == "/gnss":
+            meta = {kv.key: kv.value for kv in self.protobuf(schema, data).metadata}
+            return _plain(GnssFix, finite_time(json.loads(meta["fix"])))
+        payload = finite_time(checked_json(data, name))
+        return _truth(payload) if topic == "/truth" else _plain(_PLAIN[topic], payload)
+
+
+def read_inputs(path: str | Path, fmt: str | None = None, *, images: bool = True) -> Iterator[Any]:
+    """The pipeline inputs of a recording, in the order they were consumed. A message that is
+    not what its channel says is a :class:`RecordingError` naming the file, the topic and the
+    message's index in the file. ``images=False`` (format 2): every message checked, camera
+    frames not decoded nor yielded."""
     fmt = fmt or check_recording(path).format
-    protobuf = _Protobuf()
-    frame_info: dict[str, Any] | None = None
-    for topic, schema, msg in iter_messages(path):
+    decode = _format_1 if fmt == "1" else _Format2(images)
+    for index, (topic, schema, msg) in enumerate(iter_messages(path)):
         if topic not in INPUT_TOPICS:
             continue
-        if fmt == "1":
-            d = json.loads(msg.data)
-            if topic == "/camera":
-                yield CameraFrame(t_host=d["t_host"], image=decode_jpeg(base64.b64decode(d["data"])),
-                                  frame_id=d["frame_index"], t_device=d.get("t_device"), source=d["frame_id"])
-            elif topic == "/truth":
-                yield _truth(d)
-            elif topic == "/gnss":
-                yield _plain(GnssFix, d)
-            else:
-                yield _plain(_PLAIN[topic], d)
-            continue
-        if topic == "/camera/frame":
-            frame_info = json.loads(msg.data)
-        elif topic == "/camera":
-            if frame_info is None:
-                raise RecordingError(f"{path}: a /camera image without its /camera/frame stamps")
-            image = protobuf(schema, msg.data)
-            yield CameraFrame(t_host=frame_info["t_host"], image=decode_jpeg(image.data),
-                              frame_id=frame_info["frame_index"], t_device=frame_info.get("t_device"),
-                              source=frame_info.get("source", "camera"))
-            frame_info = None
-        elif topic == "/gnss":
-            fix = protobuf(schema, msg.data)
-            meta = {kv.key: kv.value for kv in fix.metadata}
-            yield _plain(GnssFix, json.loads(meta["fix"]))
-        elif topic == "/truth":
-            yield _truth(json.loads(msg.data))
-        else:
-            yield _plain(_PLAIN[topic], json.loads(msg.data))
+        try:
+            out = decode(topic, msg.data) if fmt == "1" else decode(topic, schema, msg.data)
+        except Exception as exc:  # noqa: BLE001 - whatever a malformed message makes a decoder raise
+            why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+            raise RecordingError(f"{path}: message {index} on {topic} is malformed: {why}") from None
+        if out is not None:
+            yield out

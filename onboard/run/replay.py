@@ -38,8 +38,7 @@ def _mcap_source(paths: Sequence[Path]) -> tuple[dict[str, str], Iterator[Any], 
     from onboard.recording.source import check_recording, read_inputs
 
     infos = sorted((check_recording(p) for p in paths), key=lambda i: int(i.metadata.get("part", 0)))
-    notes = [f"{i.path}: truncated (no footer) at byte {i.end_byte}: recovered {i.describe()}"
-             for i in infos if not i.complete]
+    notes = [i.truncation() for i in infos if not i.complete]
     for i in infos:
         _log(f"{i.path}: format {i.format}, {i.describe()}{'' if i.complete else ', TRUNCATED'}")
 

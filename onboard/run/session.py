@@ -23,9 +23,10 @@ from typing import Any
 from onboard.config.vehicle import Config
 from onboard.service.health import DeviceMonitor, counters_table
 from inbc.model_file import clean_orphans
+from calibration.files import atomic_write_text
 from onboard.service.systemd import Checkpointer, Watchdog
 
-__all__ = ["LiveDevices", "finish_session", "log", "model_path", "run_live"]
+__all__ = ["LiveDevices", "finish_session", "log", "model_path", "record_exit_code", "run_live"]
 
 
 def log(msg: str) -> None:
@@ -110,6 +111,19 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
     return finish_session(pipeline, outputs, out_dir, cfg, extra)
 
 
+def record_exit_code(summary_json: str | Path, code: int) -> None:
+    """Set ``exit_code`` in a session's ``summary.json`` to what the process returns (a stop
+    signal's 128 + N, replay's 3); a file that cannot be rewritten is left as it is, said once."""
+    path = Path(summary_json)
+    try:
+        summary = json.loads(path.read_text())
+        if summary.get("exit_code") != code:
+            summary["exit_code"] = code
+            atomic_write_text(path, json.dumps(summary, indent=2, default=float))
+    except (OSError, ValueError) as exc:
+        log(f"{path}: exit code {code} not recorded ({exc})")
+
+
 def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[str, Any]) -> dict[str, Any]:
     """Close the video, save the model and ``summary.json``, print the summary; returns it."""
     from onboard.core.persistence import save_model
@@ -122,9 +136,15 @@ def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[st
     summary["events"] = st.events
     try:
         summary["model"] = str(save_model(pipeline, model_path(cfg, out_dir)))
-    except ValueError as exc:  # nothing learned (e.g. a drive too short to fit the projector)
+    except (ValueError, OSError) as exc:  # nothing learned (a drive too short to fit the projector), a full disk
         summary["model"] = f"not saved: {exc}"
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+        log(f"model not saved: {exc}")
+    summary["summary_json"] = str(out_dir / "summary.json")
+    try:
+        atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2, default=float))
+    except OSError as exc:
+        log(f"summary.json not written to {out_dir}: {exc.strerror or exc} (the summary is printed below)")
+        summary["summary_json"] = None
     if outputs.metrics:  # ground truth (the simulation, its replays): the AUC table
         print(outputs.table(summary))
     s = pipeline.stats

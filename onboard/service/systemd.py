@@ -1,10 +1,10 @@
 """Running as a service: stop signals that finish the session, the systemd watchdog, checkpoints.
 
-- :class:`StopSignals`: while active, SIGINT and SIGTERM set :attr:`StopSignals.stopping`
+- :class:`StopSignals`: while active, SIGINT, SIGTERM and SIGHUP set :attr:`StopSignals.stopping`
   instead of killing the process, so the loop ends and the session is finished (recording
   footer, video, model, ``summary.json``, the summary printed). A second signal stops at once
   (``SystemExit`` with the same code: ``finally`` blocks still close the recording). The exit
-  code after a signal is ``128 + signal number``: 130 for SIGINT, 143 for SIGTERM
+  code after a signal is ``128 + signal number``: 130 for SIGINT, 143 for SIGTERM, 129 for SIGHUP
   (``deploy/inbc-onboard.service`` lists them as ``SuccessExitStatus``).
 - :class:`Watchdog`: ``sd_notify`` through the ``sdnotify`` package: ``READY=1`` once the
   devices are checked, ``WATCHDOG=1`` from the loop at half of systemd's ``WatchdogSec``, a
@@ -37,7 +37,7 @@ class StopSignals:
     """SIGINT/SIGTERM -> :attr:`stopping` (see the module docstring). A context manager; outside
     the main thread (where Python cannot install handlers) it only provides the event."""
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # SIGHUP: the terminal or the session went away
 
     def __init__(self, say: Callable[[str], None] | None = None) -> None:
         self.stopping = threading.Event()
