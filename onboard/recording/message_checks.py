@@ -3,7 +3,7 @@
 A file with valid chunks and our metadata can still hold a message that is not what its channel
 says (an ``/imu`` message with a string for ``accel``, a ``/truth`` PNG that is not one): the
 JSON messages are validated against their channel's JSON Schema (:mod:`onboard.recording.schemas`, the
-one embedded in the file), with ``jsonschema``; what a schema cannot say (a decodable image, a
+one embedded in the file), with ``fastjsonschema``; what a schema cannot say (a decodable image, a
 PNG of the frame's size, a finite time) is checked where the message is decoded. A failure is
 :class:`BadMessage`, which the reader turns into one line naming the file, the topic and the
 message (its index in the file).
@@ -14,13 +14,16 @@ import json
 import math
 from typing import Any
 
-import jsonschema
+import fastjsonschema
 
 from onboard.recording.schemas import PROJECT_SCHEMAS
 
 __all__ = ["BadMessage", "checked_json", "finite_time"]
 
-_VALIDATORS = {name: jsonschema.Draft202012Validator(schema) for name, schema in PROJECT_SCHEMAS.items()}
+#: each schema compiled to a Python function once (``fastjsonschema``; ``jsonschema``'s validators
+#: are too slow for every IMU message of a drive, docs/recording.md)
+_VALIDATORS = {name: fastjsonschema.compile({**schema, "$schema": "http://json-schema.org/draft-07/schema#"})
+               for name, schema in PROJECT_SCHEMAS.items()}
 
 
 class BadMessage(ValueError):
@@ -36,10 +39,10 @@ def checked_json(data: bytes, schema_name: str) -> dict[str, Any]:
     validator = _VALIDATORS.get(schema_name)
     if validator is None:
         raise BadMessage(f"schema {schema_name!r} is not one of this program's")
-    error = jsonschema.exceptions.best_match(validator.iter_errors(payload))
-    if error is not None:
-        where = "/".join(str(p) for p in error.absolute_path) or "the message"
-        raise BadMessage(f"{where}: {error.message[:160]} (schema {schema_name})")
+    try:
+        validator(payload)
+    except fastjsonschema.JsonSchemaValueException as exc:
+        raise BadMessage(f"{exc.message[:160]} (schema {schema_name})") from None
     return payload
 
 
