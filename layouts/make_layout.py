@@ -1,6 +1,6 @@
 """Writes ``layouts/inbc.json``, the Foxglove layout of a recording or live run (foxglove-sdk's
-programmatic layouts): camera and overlay, a 3D view with the traversability grid, the pose and
-the path driven, the AUC of each memory over time, and the log.
+programmatic layouts): camera and overlay, a 3D view with the traversability grid, the vehicle
+and its footprint, the pose and the path driven, the AUC of each memory over time, and the log.
 
     python layouts/make_layout.py        # then in Foxglove: Layouts > Import from file
 """
@@ -24,6 +24,7 @@ def layout() -> fl.Layout:
             "/traversability/grid": fl.BaseRendererGridTopicSettings(visible=True, color_mode="rgba-fields"),
             "/path": fl.BaseRendererPosesTopicSettings(visible=True, type="line", line_width=0.1),
             "/pose": fl.BaseRendererPoseTopicSettings(visible=True, type="arrow"),
+            "/vehicle": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
             "/camera": fl.BaseRendererImageTopicSettings(visible=False),
         }))
     auc = fl.PlotPanel(title="ROC AUC per frame", config=fl.PlotConfig(

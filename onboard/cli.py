@@ -6,7 +6,7 @@
     python -m onboard run --config vehicle.toml [--model M] [--duration S] [--allow-missing]
     python -m onboard replay RECORDING [PART ...] [--out DIR] [--no-video] [--live [HOST:PORT]]
     python -m onboard replay BAG --topics FILE.toml   # a rosbag2 (see docs/recording.md)
-    python -m onboard export-ros2 RECORDING OUT        # a recording as a rosbag2 (MCAP, CDR)
+    python -m onboard export-ros2 RECORDING OUT [--ros-version jazzy|humble]   # a rosbag2 (MCAP, CDR)
     python -m onboard fleet RECORDINGS... [--variant K=V,...] [--workers N] [--address A] [--sequential]
     python -m onboard model merge A.safetensors B.safetensors ... -o fleet.safetensors
 
@@ -182,6 +182,8 @@ def _parser() -> argparse.ArgumentParser:
     exp = sub.add_parser("export-ros2", help="write a recording as a rosbag2 (MCAP storage, CDR)")
     exp.add_argument("recording", help="an MCAP file written by sim or run")
     exp.add_argument("bag", help="the rosbag2 folder to create")
+    exp.add_argument("--ros-version", choices=("jazzy", "humble"), default="jazzy",
+                     help="rosbag2 metadata: jazzy (version 9, the default) or humble (version 8)")
     for p in (sim, run, rep):
         p.add_argument("--out", help="output directory (default: out/, replay: out/replay/)")
         p.add_argument("--model", help="start from a model saved by an earlier run (model.safetensors)")
@@ -268,9 +270,9 @@ def main(argv: list[str] | None = None) -> int:
                 _model_merge(args)
                 code = 0
             elif args.command == "export-ros2":
-                from onboard.recording.ros2 import export_ros2
+                from onboard.recording.ros2 import ROS_VERSIONS, export_ros2
 
-                export_ros2(args.recording, args.bag)
+                export_ros2(args.recording, args.bag, version=ROS_VERSIONS[args.ros_version])
                 code = 0
             elif args.command == "replay":
                 from onboard.run.replay import replay

@@ -57,7 +57,7 @@ def _record(config, scene, messages, path, recorder_cls=Recorder, **kw):
 def recorded(config, drive, tmp_path_factory):
     scene, messages = drive
     path = tmp_path_factory.mktemp("rec") / "drive.mcap"
-    live = _record(config, scene, messages, path, camera=scene.camera)
+    live = _record(config, scene, messages, path, camera=scene.camera, footprint=config.footprint)
     return path, live
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from drivers.messages import CameraFrame
+from estimation.state import VehicleState
 from perception.feature_spreading import SpreadingSolver
 from perception.features import SuperpixelFeatures
 from perception.overlay import probability_map
@@ -59,6 +60,7 @@ class FrameResult:
     labelling_paused: bool = False
     pause_reason: str = ""  # why labelling is paused (the required inputs stale or silent), "" when not
     pose: tuple[float, float, float] | None = None  # the vehicle's (x, y, yaw) in odom at the frame; None before any state
+    state: VehicleState | None = None  # the estimator's whole state at the frame (speed, covariance); None before any
     process_s: float = 0.0  # wall time spent on this frame (not part of the deterministic output)
 
     def prob_map(self, learner: str | None = None) -> np.ndarray:

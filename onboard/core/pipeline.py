@@ -360,7 +360,8 @@ class Pipeline:
             n_held={lr.name: len(lr.memory) for lr in self.learners},
             n_clusters={lr.name: lr.n_clusters for lr in self.learners},
             labelling_paused=paused, pause_reason=why,
-            pose=None if state is None else (state.x, state.y, state.yaw), process_s=time.perf_counter() - start)
+            pose=None if state is None else (state.x, state.y, state.yaw), state=state,
+            process_s=time.perf_counter() - start)
         self._last_frame_t = t
         self.evaluator.add(result)
         return result

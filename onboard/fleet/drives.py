@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 
 from onboard.config.vehicle import Config, to_dict
@@ -28,6 +29,7 @@ def record_direct(config: Config, path: str | Path, *, scene=None) -> dict:
     ``scene``: an :class:`onboard.simulation.drive.Scene` already built for ``config`` (default: built here).
     """
     from drivers.messages import CameraFrame
+    from onboard.recording.attachments import run_attachments
     from onboard.recording.recorder import Recorder
     from hil_mocks.world import route_order
     from onboard.simulation.drive import build_scene, direct_drive
@@ -36,7 +38,10 @@ def record_direct(config: Config, path: str | Path, *, scene=None) -> dict:
     frames = messages = 0
     last_t = 0.0
     meta = {"config": json.dumps(to_dict(config)), "mode": "sim", "feed": "direct"}
-    with Recorder(path, metadata=meta) as rec:
+    # sim time starts at 0: its log times are wall-clock from now (not from this machine's boot)
+    with Recorder(path, metadata=meta, clock_offset_ns=time.time_ns()) as rec:
+        for attachment in run_attachments(config):
+            rec.sinks.attach(*attachment)
         for msg in direct_drive(scene, config, t_end=config.sim.max_duration_s, seed=config.sim.seed):
             rec.write_input(msg)
             messages += 1
@@ -67,6 +72,7 @@ def simulate_fleet(directory: str | Path, n: int, config: Config | None = None, 
 def run_direct(config: Config, *, model: str | None = None) -> dict:
     """``sim --direct``: record the drive to ``<output.directory>/drive.mcap``, then replay it into
     the same directory (figures, summary, model); returns the replay's summary."""
+    from onboard.recording.live_view import recording_line
     from onboard.run.replay import replay
 
     out = Path(config.output.directory)
@@ -74,4 +80,5 @@ def run_direct(config: Config, *, model: str | None = None) -> dict:
     info = record_direct(config, out / "drive.mcap")
     print(f"[onboard] recorded {info['frames']} frames, {info['drive_s']:.0f} s of drive (route {info['route']}, "
           f"seed {config.sim.seed}) to {info['path']}; replaying it", file=sys.stderr, flush=True)
+    print(f"[onboard] {recording_line(Path(info['path']))}", file=sys.stderr, flush=True)
     return replay(info["path"], out, model=model)

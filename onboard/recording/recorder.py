@@ -17,11 +17,14 @@ topic                       schema                        content
 ``/gnss``                   ``foxglove.LocationFix``      GNSS fix; metadata ``fix``: every field
 ``/status``                 ``inbc.DeviceStatus``         device link changes (also on ``/log``)
 ``/truth``                  ``inbc.FrameTruth``           simulation ground truth (PNG mask)
+``/truth/image``            ``foxglove.CompressedImage``  the same truth as a colour PNG Foxglove shows
 ``/tf``                     ``foxglove.FrameTransforms``  REP-105: ``odom -> base_link -> camera``
 ``/pose``                   ``foxglove.PoseInFrame``      the estimator's pose in ``odom``
+``/state``                  ``inbc.VehicleState``         the estimator's pose, speed, covariance per frame
 ``/path``                   ``foxglove.PosesInFrame``     the last 200 m driven (every 0.5 m; every 2 s)
-``/overlay``                ``foxglove.CompressedImage``  the overlay with the grid panel (JPEG q75)
+``/overlay``                ``foxglove.CompressedImage``  the overlay with the grid panel (JPEG q75), frame ``overlay``
 ``/traversability/grid``    ``foxglove.Grid``             p(traversable) float32 + RGBA, in ``odom``
+``/vehicle``                ``foxglove.SceneUpdate``      body, footprint, event zone in ``base_link`` (1 Hz)
 ``/metrics``                ``inbc.FrameMetrics``         per-frame ROC AUC per memory
 ``/health``                 ``inbc.Health``               devices (state, rate, staleness), CPU per frame
 ``/log``                    ``foxglove.Log``              device events, terrain events, pauses
@@ -33,6 +36,7 @@ its metadata, for the camera in ``/camera/frame``). Inputs are written in the or
 pipeline consumed them, and replay reads the file in that order. So that replay gives *the same*
 outputs, :meth:`Recorder.write_input` returns the message as it will be read back (the decoded
 JPEG, ``t_host`` rounded to the nanosecond), and the live pipeline is fed that.
+The layout, the calibration files and the fleet prior are attached (:mod:`onboard.recording.attachments`).
 """
 from __future__ import annotations
 
@@ -62,6 +66,7 @@ from onboard.core.frames import FrameResult
 from onboard.recording.jpeg import decode_jpeg, encode_jpeg
 from onboard.recording.schemas import schema
 from onboard.recording.sinks import Sinks
+from onboard.recording.vehicle_scene import vehicle_scene
 
 __all__ = ["Recorder", "recorder_for", "FORMAT", "PLAIN_TOPICS", "quantize_t"]
 
@@ -123,16 +128,21 @@ class Recorder:
         camera: the camera model, for ``/camera/calibration`` and the ``base_link -> camera`` transform.
         split_bytes, split_s, min_free_bytes, disk_free: see :class:`~onboard.recording.sinks.Sinks`.
         warn: where one-line warnings go besides ``/log`` (default: stderr).
+        footprint: the vehicle's :class:`~perception.footprint.FootprintConfig`, drawn on ``/vehicle``
+            (``None``: no ``/vehicle``).
+        clock_offset_ns: wall-clock ns minus host-time ns (default: this machine's, now; a
+            simulated drive whose host time starts at 0 gives the wall-clock time of its start).
     """
 
     def __init__(self, path: str | Path | None, *, jpeg_quality: int = 90, overlay_quality: int = 75,
                  metadata: dict[str, str] | None = None,
                  live: tuple[str, int] | None = None, camera: Any = None, split_bytes: int | None = None,
                  split_s: float | None = None, min_free_bytes: int = 0, disk_free: Callable[[Path], int] | None = None,
-                 warn: Callable[[str], None] | None = None) -> None:
+                 warn: Callable[[str], None] | None = None, clock_offset_ns: int | None = None,
+                 footprint: Any = None) -> None:
         self.path = Path(path) if path is not None else None
         self.jpeg_quality, self.overlay_quality = jpeg_quality, overlay_quality
-        self.clock_offset_ns = time.time_ns() - time.monotonic_ns()
+        self.clock_offset_ns = time.time_ns() - time.monotonic_ns() if clock_offset_ns is None else int(clock_offset_ns)
         self._warn = warn or (lambda line: print(f"[onboard] {line}", file=sys.stderr, flush=True))
         meta = {**{k: str(v) for k, v in (metadata or {}).items()}, "format": FORMAT,
                 "clock_offset_ns": str(self.clock_offset_ns), "program": "inbc-onboard"}
@@ -140,7 +150,8 @@ class Recorder:
         self.sinks = Sinks(self.path, live=live, metadata=meta, split_bytes=split_bytes, split_s=split_s,
                            min_free_bytes=min_free_bytes, on_warning=self._on_sink_warning, **kw)
         self.camera = camera
-        self._last_calibration = -math.inf
+        self.footprint = footprint
+        self._last_calibration = self._last_scene = -math.inf
         self._path_poses: list[fm.Pose] = []
         self._path_xy: list[tuple[float, float]] = []
         self._last_path_t = -math.inf
@@ -192,6 +203,7 @@ class Recorder:
             self._json("/truth", "inbc.FrameTruth", {
                 "t_host": t, "frame_id": msg.frame_id, "environment": msg.environment, "source": msg.source,
                 "png": base64.b64encode(png.tobytes()).decode()}, t)
+            self._write_truth_image(msg)
             return msg
         if isinstance(msg, GnssFix):
             self._write_gnss(msg)
@@ -214,6 +226,30 @@ class Recorder:
             self._last_calibration = t
             self._write_calibration(t)
         return replace(msg, image=decode_jpeg(data)) if jpeg is None else msg
+
+    def _write_truth_image(self, truth: FrameTruth) -> None:
+        """``/truth/image``: traversable green, non-traversable red, unlabelled grey (PNG)."""
+        rgb = np.array([[128, 128, 128], [200, 30, 30], [30, 180, 30]], np.uint8)  # truth -1, 0, 1
+        colour = rgb[np.clip(np.asarray(truth.traversable, np.int16) + 1, 0, 2)]
+        ok, png = cv2.imencode(".png", np.ascontiguousarray(colour[..., ::-1]))
+        self.sinks.log("/truth/image", fch.CompressedImageChannel, fm.CompressedImage(
+            timestamp=self._stamp(truth.t_host), frame_id="camera", data=png.tobytes(), format="png"),
+            self._ns(truth.t_host))
+
+    def write_state(self, t: float, state: Any) -> None:
+        """``/state``: the estimator's :class:`~estimation.state.VehicleState` at frame time ``t``."""
+        from estimation.state import STATE_ORDER
+
+        cov = None if state.cov is None else [float(v) for v in np.ravel(state.cov)]
+        self._json("/state", "inbc.VehicleState", {
+            "t_host": t, "x": state.x, "y": state.y, "yaw": state.yaw, "speed": state.speed,
+            "yaw_rate": state.yaw_rate, "state_order": list(STATE_ORDER), "cov": cov}, t)
+
+    def write_vehicle(self, t: float, footprint: Any) -> None:
+        """``/vehicle`` (:func:`onboard.recording.vehicle_scene.vehicle_scene`), at most once a second."""
+        if t - self._last_scene >= 1.0:
+            self._last_scene = t
+            self.sinks.log("/vehicle", fch.SceneUpdateChannel, vehicle_scene(footprint, self._stamp(t)), self._ns(t))
 
     def _write_calibration(self, t: float) -> None:
         c = self.camera
@@ -242,6 +278,10 @@ class Recorder:
             if isinstance(out, FrameResult):
                 pose = out.pose if out.pose is not None else (0.0, 0.0, 0.0)
                 self.write_frame(out, pose, grid.x_min_m, grid.y_half_m, grid.resolution_m)
+                if self.footprint is not None:
+                    self.write_vehicle(out.t, self.footprint)
+                if out.state is not None:
+                    self.write_state(out.t, out.state)
                 if view is not None:
                     self.write_overlay(out.t, view)
                 if out.labelling_paused != self._paused:
@@ -304,7 +344,7 @@ class Recorder:
 
     def write_overlay(self, t: float, image: np.ndarray) -> None:
         self.sinks.log("/overlay", fch.CompressedImageChannel, fm.CompressedImage(
-            timestamp=self._stamp(t), frame_id="camera", data=encode_jpeg(image, self.overlay_quality),
+            timestamp=self._stamp(t), frame_id="overlay", data=encode_jpeg(image, self.overlay_quality),
             format="jpeg"), self._ns(t))
 
     def write_metrics(self, m: FrameMetrics) -> None:
@@ -337,10 +377,18 @@ def recorder_for(config: Any, out_dir: Path, mode: str, camera: Any = None,
     split and stopped per ``output.record_*``) and/or the live view; ``None`` when neither."""
     from onboard.config.vehicle import to_dict
 
+    from onboard.recording.attachments import run_attachments
+    from onboard.recording.live_view import announce
+
     o = config.output
     if not o.record and live is None:
         return None
-    return Recorder(out_dir / "drive.mcap" if o.record else None, live=live, camera=camera,
-                    metadata={"config": json.dumps(to_dict(config)), "mode": mode},
-                    split_bytes=int(o.record_split_mb * 1e6) or None, split_s=o.record_split_s or None,
-                    min_free_bytes=int(o.record_min_free_mb * 1e6))
+    recorder = Recorder(out_dir / "drive.mcap" if o.record else None, live=live, camera=camera,
+                        footprint=config.footprint, metadata={"config": json.dumps(to_dict(config)), "mode": mode},
+                        split_bytes=int(o.record_split_mb * 1e6) or None, split_s=o.record_split_s or None,
+                        min_free_bytes=int(o.record_min_free_mb * 1e6))
+    for attachment in run_attachments(config):
+        recorder.sinks.attach(*attachment)
+    announce(recorder.sinks)
+    return recorder
+

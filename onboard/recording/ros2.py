@@ -7,23 +7,31 @@ message definitions) from a format-2 recording:
 topic                               type                             from
 ==================================  ===============================  ================================
 ``/camera/image/compressed``        ``sensor_msgs/CompressedImage``  ``/camera`` (the same JPEG bytes)
-``/camera/camera_info``             ``sensor_msgs/CameraInfo``       ``/camera/calibration``
-``/imu``                            ``sensor_msgs/Imu``              ``/imu`` (no orientation)
+``/camera/camera_info``             ``sensor_msgs/CameraInfo``       ``/camera/calibration``, one per image
+``/camera/frame_index``             ``std_msgs/UInt32``              the camera's frame index, before each image
+``/imu``                            ``sensor_msgs/Imu``              ``/imu`` (no orientation; :mod:`onboard.recording.imu_stamps`)
 ``/gnss/fix``                       ``sensor_msgs/NavSatFix``        ``/gnss``
 ``/joint_states``                   ``sensor_msgs/JointState``       ``/wheels``: velocity in rad/s
 ``/bumper``                         ``std_msgs/Bool``                ``/bumper``: any switch pressed
 ``/diagnostics``                    ``diagnostic_msgs/DiagnosticArray``  ``/status`` (link changes)
-``/tf``                             ``tf2_msgs/TFMessage``           ``/tf`` (odom, base_link, camera)
-``/odom``                           ``nav_msgs/Odometry``            ``/pose`` (pose only)
+``/tf``                             ``tf2_msgs/TFMessage``           ``/tf``: ``odom -> base_link``
+``/tf_static``                      ``tf2_msgs/TFMessage``           ``base_link -> camera, imu, gnss`` (once)
+``/robot_description``              ``std_msgs/String``              the URDF (:mod:`onboard.recording.robot_model`, once)
+``/odom``                           ``nav_msgs/Odometry``            ``/state``: pose, speed, covariances
 ``/traversability/occupancy``       ``nav_msgs/OccupancyGrid``       the grid: cost 0-100, -1 unknown
 ``/traversability/grid_map``        ``grid_map_msgs/GridMap``        the grid: layer ``traversability``
 ``/overlay/compressed``             ``sensor_msgs/CompressedImage``  ``/overlay``
 ==================================  ===============================  ================================
 
 ``grid_map_msgs/GridMap`` is not in the ROS 2 standard store; its definition (grid_map's ROS 2
-messages) is registered here and stored in the bag. Header stamps are the recording's wall-clock
-log times; the bag's receive times keep the recording's order (strictly increasing).
-``OUT/topics.toml`` is written beside: ``replay OUT --topics OUT/topics.toml`` reads the bag back.
+messages, restated field for field and checked against upstream in ``tests/test_onboard_ros2_export.py``)
+is registered here and stored in the bag. The bag's receive times are the recording's log times
+(wall-clock host arrival, in the recording's order: ties keep the file order when read back);
+header stamps are when the data was taken (the IMU's: :mod:`onboard.recording.imu_stamps`; the others' the
+same as the receive time). ``version`` 9 (Jazzy) or 8 (Humble: ``offered_qos_profiles`` as the
+YAML string its reader expects). ``OUT/topics.toml`` and ``OUT/robot.urdf`` are written beside:
+``replay OUT --topics OUT/topics.toml`` reads the bag back with the recorded configuration and
+host times (``custom_data``), to the recording's maps bit for bit.
 
 ``replay BAG --topics FILE.toml`` (:func:`bag_inputs`) reads any rosbag2 whose topics the TOML maps;
 see ``docs/recording.md`` for the keys.
@@ -41,8 +49,9 @@ import numpy as np
 
 from drivers.messages import BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds
 from onboard.recording.jpeg import decode_jpeg
+from onboard.recording.robot_model import WHEEL_NAMES, StaticTransform
 
-__all__ = ["export_ros2", "bag_inputs", "typestore", "GRID_MAP_MSGS"]
+__all__ = ["export_ros2", "bag_inputs", "bag_config", "typestore", "GRID_MAP_MSGS", "ROS_VERSIONS"]
 
 GRID_MAP_MSGS = {
     "grid_map_msgs/msg/GridMapInfo": """
@@ -61,7 +70,8 @@ uint16 outer_start_index
 uint16 inner_start_index
 """,
 }
-WHEEL_NAMES = ["wheel_front_left", "wheel_front_right", "wheel_rear_left", "wheel_rear_right"]
+#: rosbag2 metadata versions by distribution name
+ROS_VERSIONS = {"jazzy": 9, "humble": 8}
 # diagnostic_msgs levels: OK 0, WARN 1, ERROR 2, STALE 3 (a state not listed: WARN)
 _STATUS_LEVEL = {LinkState.OK: 0, LinkState.RECONNECTED: 0, LinkState.STALE: 3, LinkState.DISCONNECTED: 2}
 
@@ -106,40 +116,95 @@ def _yaw(q: tuple[float, float, float, float]) -> float:
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+#: variance of what the estimator does not estimate (z, roll, pitch and their rates; lateral speed)
+UNKNOWN_VARIANCE = 1e6
+
+
+class _Scan:
+    """What the export needs before the first message: the IMU stamps, the camera's calibration
+    and transform, whether the recording has ``/state`` (one pass over the file)."""
+
+    def __init__(self, recording: str | Path, offset_ns: int) -> None:
+        from onboard.recording.imu_stamps import imu_stamps
+        from onboard.recording.source import _Protobuf, iter_messages
+
+        protobuf, t_host, t_device = _Protobuf(), [], []
+        self.calibration: Any = None
+        self.camera: StaticTransform | None = None
+        self.has_state = False
+        for topic, schema, msg in iter_messages(recording):
+            if topic == "/imu":
+                d = json.loads(msg.data)
+                t_host.append(d["t_host"])
+                t_device.append(d.get("t_device"))
+            elif topic == "/state":
+                self.has_state = True
+            elif topic == "/camera/calibration" and self.calibration is None:
+                self.calibration = protobuf(schema, msg.data)
+            elif topic == "/tf" and self.camera is None:
+                for tf in protobuf(schema, msg.data).transforms:
+                    if (tf.parent_frame_id, tf.child_frame_id) == ("base_link", "camera"):
+                        r, q = tf.translation, tf.rotation
+                        self.camera = StaticTransform("base_link", "camera", (r.x, r.y, r.z), (q.x, q.y, q.z, q.w))
+        self.imu_ns = imu_stamps(t_host, t_device) + offset_ns
+
+
 class _Exporter:
     """Converts one recording message at a time; ``convert`` returns ``[(topic, type, msg)]``."""
 
-    def __init__(self, store: Any, config: dict[str, Any]) -> None:
+    def __init__(self, store: Any, config: dict[str, Any], scan: _Scan) -> None:
         self.m = _Msgs(store)
         self.t = store.types
         grid = config.get("grid", {})
         self.x_min, self.y_half = float(grid.get("x_min_m", 0.0)), float(grid.get("y_half_m", 0.0))
         self.radius = float(config.get("vehicle", {}).get("wheel_radius_m", 0.15))
         self.pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.scan = scan
+        self.calibration = scan.calibration
+        self.frame_index: int | None = None  # of the /camera image that follows
+        self.imu = 0  # samples converted: the index into scan.imu_ns
 
     def convert(self, topic: str, decoded: Any, ns: int) -> list[tuple[str, str, Any]]:
         fn = getattr(self, "_" + topic.strip("/").replace("/", "_"), None)
         return fn(decoded, ns) if fn is not None else []
 
+    def _camera_frame(self, d: dict, ns: int) -> list:
+        self.frame_index = int(d["frame_index"])
+        return []
+
     def _camera(self, img: Any, ns: int) -> list:
-        return [("/camera/image/compressed", "sensor_msgs/msg/CompressedImage", self.t["sensor_msgs/msg/CompressedImage"](
-            header=self.m.header(ns, img.frame_id), format=img.format, data=np.frombuffer(img.data, np.uint8)))]
+        out = []
+        if self.frame_index is not None:
+            out.append(("/camera/frame_index", "std_msgs/msg/UInt32", self.t["std_msgs/msg/UInt32"](
+                data=self.frame_index & 0xFFFFFFFF)))
+            self.frame_index = None
+        out.append(("/camera/image/compressed", "sensor_msgs/msg/CompressedImage", self.t["sensor_msgs/msg/CompressedImage"](
+            header=self.m.header(ns, img.frame_id), format=img.format, data=np.frombuffer(img.data, np.uint8))))
+        if self.calibration is not None:  # one CameraInfo per image, with the image's header
+            out.append(self._camera_info(self.calibration, ns))
+        return out
 
     def _overlay(self, img: Any, ns: int) -> list:
         return [("/overlay/compressed", "sensor_msgs/msg/CompressedImage", self.t["sensor_msgs/msg/CompressedImage"](
-            header=self.m.header(ns, img.frame_id), format=img.format, data=np.frombuffer(img.data, np.uint8)))]
+            header=self.m.header(ns, "overlay"), format=img.format, data=np.frombuffer(img.data, np.uint8)))]
 
     def _camera_calibration(self, c: Any, ns: int) -> list:
+        self.calibration = c  # sent with each image from now on
+        return []
+
+    def _camera_info(self, c: Any, ns: int) -> tuple[str, str, Any]:
         RoI = self.t["sensor_msgs/msg/RegionOfInterest"]
-        return [("/camera/camera_info", "sensor_msgs/msg/CameraInfo", self.t["sensor_msgs/msg/CameraInfo"](
+        return ("/camera/camera_info", "sensor_msgs/msg/CameraInfo", self.t["sensor_msgs/msg/CameraInfo"](
             header=self.m.header(ns, c.frame_id), height=c.height, width=c.width, distortion_model=c.distortion_model,
             d=np.array(c.D, float), k=np.array(c.K, float), r=np.array(c.R, float), p=np.array(c.P, float),
-            binning_x=0, binning_y=0, roi=RoI(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)))]
+            binning_x=0, binning_y=0, roi=RoI(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)))
 
     def _imu(self, d: dict, ns: int) -> list:
         cov = np.zeros(9)
+        stamp = int(self.scan.imu_ns[self.imu]) if self.imu < self.scan.imu_ns.size else ns
+        self.imu += 1
         return [("/imu", "sensor_msgs/msg/Imu", self.t["sensor_msgs/msg/Imu"](
-            header=self.m.header(ns, "imu"), orientation=self.m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+            header=self.m.header(stamp, "imu"), orientation=self.m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
             orientation_covariance=np.array([-1.0, *[0.0] * 8]),  # REP-145: no orientation estimate
             angular_velocity=self.m.Vector3(x=d["gyro"][0], y=d["gyro"][1], z=d["gyro"][2]),
             angular_velocity_covariance=cov,
@@ -179,6 +244,8 @@ class _Exporter:
         TS, Tr = self.t["geometry_msgs/msg/TransformStamped"], self.t["geometry_msgs/msg/Transform"]
         out = []
         for tf in tfs.transforms:
+            if (tf.parent_frame_id, tf.child_frame_id) == ("base_link", "camera"):
+                continue  # fixed: on /tf_static
             tns = tf.timestamp.seconds * 1_000_000_000 + tf.timestamp.nanos
             out.append(TS(header=self.m.header(tns, tf.parent_frame_id), child_frame_id=tf.child_frame_id,
                           transform=Tr(translation=self.m.Vector3(x=tf.translation.x, y=tf.translation.y,
@@ -188,17 +255,54 @@ class _Exporter:
         return [("/tf", "tf2_msgs/msg/TFMessage", self.t["tf2_msgs/msg/TFMessage"](transforms=out))]
 
     def _pose(self, p: Any, ns: int) -> list:
-        q = _xyzw(p.pose.orientation)
-        self.pose = (p.pose.position.x, p.pose.position.y, _yaw(q))
+        if self.scan.has_state:
+            return []  # /odom from /state
+        q = _xyzw(p.pose.orientation)  # a recording without /state: the pose, nothing known of the rest
+        return [self._odometry(ns, p.pose.position.x, p.pose.position.y, _yaw(q), 0.0, 0.0, None)]
+
+    def _state(self, d: dict, ns: int) -> list:
+        cov = None if d.get("cov") is None else np.asarray(d["cov"], float).reshape(len(d["state_order"]), -1)
+        return [self._odometry(ns, d["x"], d["y"], d["yaw"], d["speed"], d.get("yaw_rate", 0.0),
+                               cov, list(d["state_order"]))]
+
+    def _odometry(self, ns: int, x: float, y: float, yaw: float, speed: float, yaw_rate: float,
+                  cov: np.ndarray | None, order: list[str] | None = None) -> tuple[str, str, Any]:
+        """``nav_msgs/Odometry``: pose in ``odom``, twist in ``base_link``; covariances (6x6, x y z
+        roll pitch yaw) from the estimator's where it estimates the value, else
+        :data:`UNKNOWN_VARIANCE` on the diagonal."""
+        pose_cov, twist_cov = np.diag([UNKNOWN_VARIANCE] * 6), np.diag([UNKNOWN_VARIANCE] * 6)
+        if cov is not None and order is not None:
+            i = {name: order.index(name) for name in ("x", "y", "yaw", "speed", "gyro_bias") if name in order}
+            for a, ra in ((0, "x"), (1, "y"), (5, "yaw")):
+                for b, rb in ((0, "x"), (1, "y"), (5, "yaw")):
+                    pose_cov[a, b] = cov[i[ra], i[rb]]
+            twist_cov[0, 0] = cov[i["speed"], i["speed"]]
+            if "gyro_bias" in i:  # the yaw rate is the gyro less the estimated bias
+                twist_cov[5, 5] = cov[i["gyro_bias"], i["gyro_bias"]]
+        self.pose = (x, y, yaw)
         T = self.t
-        return [("/odom", "nav_msgs/msg/Odometry", T["nav_msgs/msg/Odometry"](
+        q = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+        return ("/odom", "nav_msgs/msg/Odometry", T["nav_msgs/msg/Odometry"](
             header=self.m.header(ns, "odom"), child_frame_id="base_link",
-            pose=T["geometry_msgs/msg/PoseWithCovariance"](
-                pose=self.m.pose(p.pose.position.x, p.pose.position.y, 0.0, q), covariance=np.zeros(36)),
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=self.m.pose(x, y, 0.0, q), covariance=pose_cov.ravel()),
             twist=T["geometry_msgs/msg/TwistWithCovariance"](
-                twist=T["geometry_msgs/msg/Twist"](linear=self.m.Vector3(x=0.0, y=0.0, z=0.0),
-                                                   angular=self.m.Vector3(x=0.0, y=0.0, z=0.0)),
-                covariance=np.array([-1.0, *[0.0] * 35]))))]  # twist unknown
+                twist=T["geometry_msgs/msg/Twist"](linear=self.m.Vector3(x=float(speed), y=0.0, z=0.0),
+                                                   angular=self.m.Vector3(x=0.0, y=0.0, z=float(yaw_rate))),
+                covariance=twist_cov.ravel())))
+
+    def statics(self, vehicle: Any, ns: int) -> list[tuple[str, str, Any]]:
+        """``/tf_static`` and ``/robot_description``, written once at the start."""
+        from onboard.recording.robot_model import static_transforms, urdf
+
+        TS, Tr = self.t["geometry_msgs/msg/TransformStamped"], self.t["geometry_msgs/msg/Transform"]
+        transforms = static_transforms(self.scan.camera)
+        tfs = [TS(header=self.m.header(ns, tf.parent), child_frame_id=tf.child, transform=Tr(
+            translation=self.m.Vector3(x=tf.translation[0], y=tf.translation[1], z=tf.translation[2]),
+            rotation=self.m.Quaternion(x=tf.rotation[0], y=tf.rotation[1], z=tf.rotation[2], w=tf.rotation[3])))
+            for tf in transforms]
+        self.urdf = urdf(vehicle, transforms)
+        return [("/tf_static", "tf2_msgs/msg/TFMessage", self.t["tf2_msgs/msg/TFMessage"](transforms=tfs)),
+                ("/robot_description", "std_msgs/msg/String", self.t["std_msgs/msg/String"](data=self.urdf))]
 
     def _traversability_grid(self, g: Any, ns: int) -> list:
         cols = g.column_count
@@ -229,13 +333,28 @@ class _Exporter:
                 ("/traversability/grid_map", "grid_map_msgs/msg/GridMap", grid_map)]
 
 
-def export_ros2(recording: str | Path, out: str | Path) -> Path:
-    """Write ``recording`` (format 2) as a rosbag2 folder ``out`` (MCAP storage); returns ``out``."""
+def _qos(latched: bool) -> list[Any]:
+    """The offered QoS of a topic: reliable, volatile (kept last 10) or transient-local (last 1)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    zero = QosTime(sec=0, nsec=0)
+    return [Qos(history=QosHistory.KEEP_LAST, depth=1 if latched else 10, reliability=QosReliability.RELIABLE,
+                durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
+                deadline=zero, lifespan=zero, liveliness=QosLiveliness.AUTOMATIC,
+                liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)]
+
+
+def export_ros2(recording: str | Path, out: str | Path, *, version: int = 9) -> Path:
+    """Write ``recording`` (format 2) as a rosbag2 folder ``out`` (MCAP storage, metadata
+    ``version`` 9 or 8: :data:`ROS_VERSIONS`); returns ``out``."""
+    from onboard.config.vehicle import config_from_dict
     from onboard.recording.source import _Protobuf, check_recording, iter_messages
 
     store = typestore()
     from rosbags.rosbag2 import StoragePlugin, Writer
 
+    if version not in ROS_VERSIONS.values():
+        raise ValueError(f"rosbag2 metadata version must be one of {sorted(ROS_VERSIONS.values())}, got {version}")
     info = check_recording(recording)
     if info.format != "2":
         raise ValueError(f"{recording}: export-ros2 reads format-2 recordings (this one is format {info.format}, "
@@ -244,26 +363,39 @@ def export_ros2(recording: str | Path, out: str | Path) -> Path:
     if out.exists():
         raise ValueError(f"{out}: already exists (rosbag2 writes a new folder)")
     config = json.loads(info.metadata.get("config", "{}"))
-    exporter, protobuf = _Exporter(store, config), _Protobuf()
     offset = int(info.metadata["clock_offset_ns"])
+    exporter, protobuf = _Exporter(store, config, _Scan(recording, offset)), _Protobuf()
+    vehicle = config_from_dict({"vehicle": config.get("vehicle", {})}).vehicle
     connections: dict[str, Any] = {}
-    last = 0
-    with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        writer.set_custom_data("inbc.clock_offset_ns", str(offset))
-        writer.set_custom_data("inbc.source", str(Path(recording).name))
+
+    def write(name: str, msgtype: str, ros: Any, ns: int) -> None:
+        if name not in connections:
+            latched = name in ("/tf_static", "/robot_description")
+            connections[name] = writer.add_connection(name, msgtype, typestore=store, offered_qos_profiles=_qos(latched))
+        writer.write(connections[name], ns, store.serialize_cdr(ros, msgtype))
+
+    with Writer(out, version=version, storage_plugin=StoragePlugin.MCAP) as writer:
+        for key, value in (("clock_offset_ns", str(offset)), ("source", Path(recording).name),
+                           ("config", info.metadata.get("config", "{}")), ("mode", info.metadata.get("mode", "")),
+                           ("host_time", "receive")):
+            writer.set_custom_data(f"inbc.{key}", value)
+        first = True
         for topic, schema, msg in iter_messages(recording):
             if schema is not None and schema.encoding == "protobuf":
                 decoded = protobuf(schema, msg.data)
-            elif topic in ("/imu", "/wheels", "/bumper", "/status"):
+            elif topic in ("/imu", "/wheels", "/bumper", "/status", "/state", "/camera/frame"):
                 decoded = json.loads(msg.data)
             else:
                 continue
+            if first:
+                for name, msgtype, ros in exporter.statics(vehicle, msg.log_time):
+                    write(name, msgtype, ros, msg.log_time)
+                first = False
             for name, msgtype, ros in exporter.convert(topic, decoded, msg.log_time):
-                if name not in connections:
-                    connections[name] = writer.add_connection(name, msgtype, typestore=store)
-                last = max(msg.log_time, last + 1)  # receive times in the recording's order
-                writer.write(connections[name], last, store.serialize_cdr(ros, msgtype))
+                write(name, msgtype, ros, msg.log_time)  # receive time: the recording's log time
     (out / "topics.toml").write_text(_topics_toml(connections, exporter.radius))
+    if first is False:
+        (out / "robot.urdf").write_text(exporter.urdf)
     return out
 
 
@@ -279,6 +411,8 @@ def _topics_toml(written: dict[str, Any], radius: float) -> str:
             lines += [f"[{role}]", f'topic = "{topic}"']
             if role == "wheels":
                 lines += [f"names = {json.dumps(WHEEL_NAMES)}", f"radius_m = {radius!r}"]
+            if role == "image" and "/camera/frame_index" in written:
+                lines += ['frame_index = "/camera/frame_index"']
     return "\n".join(lines) + "\n"
 
 
@@ -296,28 +430,37 @@ def _topics(path: str | Path) -> dict[str, dict[str, Any]]:
             raise ValueError(f"{path}: unknown input {role!r} (expected some of {', '.join(sorted(_ROLES))})")
         if not isinstance(section, dict) or not isinstance(section.get("topic"), str):
             raise ValueError(f"{path}: {role}.topic must be a topic name")
+        if role == "image" and not isinstance(section.get("frame_index", ""), str):
+            raise ValueError(f"{path}: image.frame_index must be a topic name (std_msgs/UInt32)")
     if "image" not in table:
         raise ValueError(f"{path}: image.topic is required")
     return table
 
 
 class _Importer:
-    """ROS messages -> pipeline inputs; ``t_host`` = header stamp - the bag's clock offset."""
+    """ROS messages -> pipeline inputs; ``t_host`` = header stamp (``receive_time``: the bag's
+    receive time, what the export keeps the host's arrival time in) - the bag's clock offset."""
 
-    def __init__(self, roles: dict[str, str], mapping: dict[str, dict[str, Any]], offset_ns: int) -> None:
-        self.roles, self.mapping, self.offset = roles, mapping, offset_ns
+    def __init__(self, roles: dict[str, str], mapping: dict[str, dict[str, Any]], offset_ns: int,
+                 receive_time: bool = False) -> None:
+        self.roles, self.mapping, self.offset, self.receive_time = roles, mapping, offset_ns, receive_time
         self.frames = self.bumps = 0
+        self.frame_index: int | None = None  # from image.frame_index, for the next image
         w = mapping.get("wheels", {})
         self.names = w.get("names")
         self.radius = float(w.get("radius_m", 0.15))
 
     def t(self, header: Any, receive_ns: int) -> float:
-        ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec if header is not None else receive_ns
+        ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec \
+            if header is not None and not self.receive_time else receive_ns
         return (ns - self.offset) / 1e9
 
     def convert(self, topic: str, msgtype: str, m: Any, receive_ns: int) -> Any:
         role = self.roles[topic]
         t = self.t(getattr(m, "header", None), receive_ns)
+        if role == "frame_index":
+            self.frame_index = int(m.data)
+            return []
         if role == "image":
             if msgtype.endswith("CompressedImage"):
                 image = decode_jpeg(bytes(m.data))
@@ -325,7 +468,8 @@ class _Importer:
                 image = np.asarray(m.data, np.uint8).reshape(m.height, m.width, -1)[..., :3]
                 image = image[..., ::-1].copy() if m.encoding.lower().startswith("bgr") else image
             self.frames += 1
-            return CameraFrame(t_host=t, image=image, frame_id=self.frames - 1)
+            index, self.frame_index = (self.frames - 1 if self.frame_index is None else self.frame_index), None
+            return CameraFrame(t_host=t, image=image, frame_id=index)
         if role == "imu":
             a, g = m.linear_acceleration, m.angular_velocity
             return ImuSample(t_host=t, accel=(a.x, a.y, a.z), gyro=(g.x, g.y, g.z))
@@ -367,6 +511,12 @@ def _custom_data(bag: Path) -> dict[str, str]:
     return info.get("custom_data") or {}
 
 
+def bag_config(bag: str | Path) -> dict[str, Any] | None:
+    """The configuration a bag written by ``export-ros2`` was recorded with (``None``: another bag)."""
+    text = _custom_data(Path(bag)).get("inbc.config")
+    return json.loads(text) if text else None
+
+
 def bag_inputs(bag: str | Path, topics: str | Path) -> Iterator[Any]:
     """The pipeline inputs of a rosbag2 folder, its topics mapped by the TOML file ``topics``
     (checked now: a missing topic or an unreadable bag raises ``ValueError`` before any input)."""
@@ -389,7 +539,15 @@ def bag_inputs(bag: str | Path, topics: str | Path) -> Iterator[Any]:
             raise ValueError(f"{bag}: {role}.topic {section['topic']!r} is not in the bag "
                              f"(topics: {', '.join(sorted(present))})")
         roles[section["topic"]] = role
-    importer = _Importer(roles, mapping, int(_custom_data(bag).get("inbc.clock_offset_ns", reader.start_time)))
+    index_topic = mapping["image"].get("frame_index")
+    if index_topic:
+        if index_topic not in present:
+            reader.close()
+            raise ValueError(f"{bag}: image.frame_index {index_topic!r} is not in the bag")
+        roles[index_topic] = "frame_index"
+    custom = _custom_data(bag)
+    importer = _Importer(roles, mapping, int(custom.get("inbc.clock_offset_ns", reader.start_time)),
+                         receive_time=custom.get("inbc.host_time") == "receive")
 
     def inputs() -> Iterator[Any]:
         try:

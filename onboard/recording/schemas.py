@@ -56,6 +56,11 @@ PROJECT_SCHEMAS: dict[str, dict[str, Any]] = {s["title"]: s for s in [
           "auc": {"type": "array", "items": {"type": "object", "properties": {"memory": _STR, "value": _OPT_NUM}}},
           "auc_full": {"type": "array", "items": {"type": "object", "properties": {"memory": _STR, "value": _OPT_NUM}}},
           "n": _INT, "positives": _INT}, ["t_host", "frame_id", "auc"]),
+    _obj("inbc.VehicleState", "the estimator's state at a frame: pose in odom (m, rad CCW), speed along base x (m/s), "
+         "yaw rate (rad/s) and the state covariance, row-major, rows and columns in state_order (null: unknown)",
+         {"t_host": _NUM, "x": _NUM, "y": _NUM, "yaw": _NUM, "speed": _NUM, "yaw_rate": _NUM,
+          "state_order": {"type": "array", "items": _STR},
+          "cov": {"type": ["array", "null"], "items": _NUM}}, ["t_host", "x", "y", "yaw", "speed"]),
     _obj("inbc.Health", "the runtime's health each second: per device its state, message rate, age of the last "
          "message (s), stale events, disconnects and resets; frames, process CPU ms per frame, queue depth",
          {"t": _NUM, "period_s": _NUM, "frames": _INT, "cpu_ms_per_frame": _OPT_NUM, "labelling_paused": {"type": "boolean"},

@@ -9,7 +9,12 @@ and footer), and
   ``drive-001.mcap``, ... each a complete recording with the same metadata and its ``part`` index;
 - stops before the disk fills: when the free space of its folder drops below ``min_free_bytes``
   the file is closed (a valid recording up to that point) and ``on_warning`` says so; the live
-  view, if any, goes on.
+  view, if any, goes on;
+- carries attachments (:meth:`Sinks.attach`: the layout, the calibration files, the fleet prior),
+  written into every part.
+
+The server advertises :data:`onboard.recording.live_view.CAPABILITIES` and, having ``time``, broadcasts
+the log time of what it sends (at most every 0.1 s of log time).
 """
 from __future__ import annotations
 
@@ -21,6 +26,8 @@ from typing import Any
 
 import foxglove
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+from onboard.recording.live_view import CAPABILITIES, live_url
 
 __all__ = ["Sinks", "parse_live", "DEFAULT_LIVE_PORT"]
 
@@ -83,6 +90,8 @@ class Sinks:
         self._part_started = 0.0
         self._next_check = 0.0
         self._channels: dict[str, Any] = {}
+        self._attachments: list[tuple[str, str, bytes, int]] = []  # name, media type, data, create time
+        self._last_time_ns = 0
         if self.base_path is not None:
             self.base_path.parent.mkdir(parents=True, exist_ok=True)
             if not self._room_left():
@@ -92,7 +101,9 @@ class Sinks:
         self.server = None
         if live is not None:
             host, port = live
-            self.server = foxglove.start_server(name="inbc-onboard", host=host, port=port, context=self.context)
+            self.server = foxglove.start_server(name="inbc-onboard", host=host, port=port, context=self.context,
+                                                capabilities=CAPABILITIES)
+            self.live_host = host
 
     @property
     def recording(self) -> bool:
@@ -101,6 +112,21 @@ class Sinks:
     @property
     def live_port(self) -> int | None:
         return self.server.port if self.server is not None else None
+
+    @property
+    def live_url(self) -> str | None:
+        """``ws://HOST:PORT`` of the live server, with the port it bound (``None``: no server)."""
+        return live_url(self.live_host, self.server.port) if self.server is not None else None
+
+    def attach(self, name: str, media_type: str, data: bytes, create_time_ns: int = 0) -> None:
+        """Attach a file to the recording: to the part open now and to every later part."""
+        self._attachments.append((name, media_type, bytes(data), int(create_time_ns)))
+        if self._writer is not None:
+            self._write_attachment(*self._attachments[-1])
+
+    def _write_attachment(self, name: str, media_type: str, data: bytes, create_time_ns: int) -> None:
+        self._writer.attach(log_time=time.time_ns(), create_time=create_time_ns, name=name,
+                            media_type=media_type, data=data)
 
     def _part_path(self, index: int) -> Path:
         assert self.base_path is not None
@@ -113,6 +139,8 @@ class Sinks:
         options = MCAPWriteOptions(compression=MCAPCompression.Lz4, profile="", chunk_size=self.CHUNK_BYTES)
         self._writer = foxglove.open_mcap(path, allow_overwrite=True, context=self.context, writer_options=options)
         self._writer.write_metadata("inbc", {**self.metadata, "part": str(len(self.paths))})
+        for attachment in self._attachments:
+            self._write_attachment(*attachment)
         self.paths.append(path)
         self._part_started = self._clock()
 
@@ -156,6 +184,9 @@ class Sinks:
             return
         self._check()
         self.channel(topic, make).log(message, log_time=log_time_ns)
+        if self.server is not None and log_time_ns >= self._last_time_ns + 100_000_000:
+            self._last_time_ns = log_time_ns
+            self.server.broadcast_time(log_time_ns)
 
     def close(self) -> None:
         if self._writer is not None:

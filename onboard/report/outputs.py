@@ -6,8 +6,9 @@ and ``fig8_auc_memory_<m1>.png`` (per-frame ROC AUC over time for each learner, 
 changes, bumper and slip events and labelling pauses with their reason marked; see
 :mod:`onboard.report.figures`), ``roc_curves.png`` (pooled per environment, per learner),
 ``summary.json`` and the table it prints. The overlay video's frames are
-:func:`onboard.report.views.compose_view` (the overlay beside the metric grid panel). The overlay video (``overlay.mp4``, or a
-PNG sequence under ``overlay/`` when no MP4 encoder is available) is written frame by frame.
+:func:`onboard.report.views.compose_view` (the overlay beside the metric grid panel). The overlay video
+(``overlay.mp4``, H.264 with each frame at its own time: :mod:`onboard.report.video`; a PNG sequence
+under ``overlay/`` when PyAV has no libx264) is written frame by frame.
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ from onboard.core.scoring import PooledROC
 from onboard.report.figures import auc_figure, paused_spans, roc_figure
 from onboard.core.frames import FrameResult
 from onboard.report.views import GridExtent, compose_view, grid_image
+from onboard.report.video import H264Writer, h264_available
 
 __all__ = ["RunOutputs", "compose_view", "grid_image", "GridExtent"]
 
@@ -63,7 +65,7 @@ class RunOutputs:
         # the pipeline's time of the latest FRAME_TIMES_KEPT frames (the summary's median and p95 are theirs)
         self.process_s: deque[float] = deque(maxlen=FRAME_TIMES_KEPT)
         self.paused_frames = 0
-        self._video: cv2.VideoWriter | None = None
+        self._video: H264Writer | None = None
         self._video_on = video
         self._png_dir: Path | None = None
         self.video_path: Path | None = None
@@ -100,7 +102,7 @@ class RunOutputs:
         text = f"t={out.t - self.t0:6.1f}s {self._env} AUC {aucs}" + (" LABELLING PAUSED" if out.labelling_paused else "")
         view = compose_view(out, text=text, extent=self.grid_extent)
         if self._video_on and (self.frames - 1) % self.video_every == 0:
-            self._write_video(view)
+            self._write_video(view, out.t)
         return view
 
     def _pool(self, m: FrameMetrics) -> None:
@@ -116,23 +118,20 @@ class RunOutputs:
         # fresh empty arrays: a zero-length slice would keep the frame's arrays alive
         self.metrics.append(replace(m, y=np.zeros(0, m.y.dtype), p={k: np.zeros(0, v.dtype) for k, v in m.p.items()}))
 
-    def _write_video(self, view: np.ndarray) -> None:
-        bgr = cv2.cvtColor(view, cv2.COLOR_RGB2BGR)
+    def _write_video(self, view: np.ndarray, t: float) -> None:
         if self._video is None and self._png_dir is None:
-            path = self.dir / "overlay.mp4"
-            writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps / self.video_every,
-                                     (view.shape[1], view.shape[0]))
-            if writer.isOpened():
-                self._video, self.video_path = writer, path
-            else:  # no MP4 encoder in this OpenCV build: a PNG sequence instead
+            if h264_available():
+                self._video = H264Writer(self.dir / "overlay.mp4", fps=self.fps / self.video_every)
+                self.video_path = self._video.path
+            else:  # no H.264 encoder: a PNG sequence instead
                 self._png_dir = self.dir / "overlay"
                 self._png_dir.mkdir(exist_ok=True)
                 self.video_path = self._png_dir
         if self._video is not None:
-            self._video.write(bgr)
+            self._video.write(view, t)
         else:
             assert self._png_dir is not None
-            cv2.imwrite(str(self._png_dir / f"{self.frames:06d}.png"), bgr)
+            cv2.imwrite(str(self._png_dir / f"{self.frames:06d}.png"), cv2.cvtColor(view, cv2.COLOR_RGB2BGR))
 
     # -- the end ----------------------------------------------------------------------------------
 
@@ -242,7 +241,7 @@ class RunOutputs:
 
     def finish(self) -> dict[str, Any]:
         if self._video is not None:
-            self._video.release()
+            self._video.close()
             self._video = None
         summary = self.summary()
         summary["files"] = [str(p) for p in self.plot()] if self.metrics else []  # no truth, no figures

@@ -71,6 +71,28 @@ def _feed(inputs: Iterator[Any], pipeline: Any, outputs: Any, viewer: Any, colle
             _log(f"replay: {outputs.frames} frames, {pipeline.stats.messages} messages")
 
 
+def _source(paths: Sequence[Path], topics: str | Path | None, config: Config | None,
+            out_dir: str | Path | None) -> tuple[dict[str, str], Iterator[Any], list[str], Config]:
+    """The metadata, the inputs, the truncation notes and the configuration to replay with: the
+    recorded one (a file it names that moved: the recording's attached copy), else ``config``."""
+    if topics is not None:
+        from onboard.recording.ros2 import bag_config, bag_inputs
+
+        if len(paths) != 1:
+            raise ValueError("replay --topics: give one rosbag2 folder")
+        recorded = bag_config(paths[0]) if config is None else None  # a bag export-ros2 wrote
+        cfg = config_from_dict(recorded, legacy=True) if recorded is not None else config or Config()
+        return {}, bag_inputs(paths[0], topics), [], cfg
+    meta, inputs, notes = _mcap_source(paths)
+    if "config" not in meta:
+        return meta, inputs, notes, config or Config()
+    from onboard.recording.attachments import restore_moved_files
+
+    recorded = json.loads(meta["config"])
+    out = Path(out_dir) if out_dir is not None else Path(recorded.get("output", {}).get("directory", "out")) / "replay"
+    return meta, inputs, notes, config_from_dict(restore_moved_files(recorded, paths[0], out, _log), legacy=True)
+
+
 def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | None = None, *,
            model: str | None = None, collect: list | None = None, video: bool | None = None,
            topics: str | Path | None = None, live: tuple[str, int] | None = None,
@@ -78,8 +100,8 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
            stop: Any = None) -> dict[str, Any]:
     """Replay ``recordings`` (one MCAP file, the parts of one, or a rosbag2 folder with ``topics``).
 
-    The pipeline runs on the recorded configuration (``config`` for a rosbag2: default
-    ``Config()``), with ``overrides`` on top (``{"perception": {"smoothing": 0.0}}``, as
+    The pipeline runs on the recorded configuration (for a rosbag2: ``config``, else the one
+    ``export-ros2`` kept in the bag, else ``Config()``), with ``overrides`` on top (``{"perception": {"smoothing": 0.0}}``, as
     ``python -m onboard fleet --variant`` gives them); ``video=False`` writes no overlay video;
     ``live`` also shows the replay in Foxglove; ``stop`` (an event set by SIGINT/SIGTERM) ends it
     early, the session finished. Returns the summary (also in ``summary.json``);
@@ -99,16 +121,7 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     paths = [Path(recordings)] if isinstance(recordings, (str, Path)) else [Path(p) for p in recordings]
     if not paths:
         raise ValueError("replay: no recording given")
-    if topics is not None:
-        from onboard.recording.ros2 import bag_inputs
-
-        if len(paths) != 1:
-            raise ValueError("replay --topics: give one rosbag2 folder")
-        meta, inputs, notes = {}, bag_inputs(paths[0], topics), []
-        cfg = config or Config()
-    else:
-        meta, inputs, notes = _mcap_source(paths)
-        cfg = config_from_dict(json.loads(meta["config"]), legacy=True) if "config" in meta else (config or Config())
+    meta, inputs, notes, cfg = _source(paths, topics, config, out_dir)
     out = Path(out_dir) if out_dir is not None else Path(cfg.output.directory) / "replay"
     output: dict[str, Any] = {**(overrides or {}).get("output", {}), "directory": str(out)}
     if video is not None:
@@ -122,7 +135,11 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     fps = cfg.sim.camera_fps if meta.get("mode") == "sim" else cfg.camera.fps
     outputs = RunOutputs(out, [lr.name for lr in pipeline.learners], video=cfg.output.video,
                          video_every=cfg.output.video_every, fps=fps, grid=GridExtent.of(cfg.grid))
-    viewer = Recorder(None, live=live, camera=camera) if live is not None else None
+    viewer = Recorder(None, live=live, camera=camera, footprint=cfg.footprint) if live is not None else None
+    if viewer is not None:
+        from onboard.recording.live_view import announce
+
+        announce(viewer.sinks)
     start = time.monotonic()
     try:
         _feed(inputs, pipeline, outputs, viewer, collect, stop)
