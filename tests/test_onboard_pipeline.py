@@ -370,7 +370,7 @@ def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):
         summary_rec = make_reader(f).get_summary()
     schemas = {summary_rec.schemas[c.schema_id].name: c.topic for c in summary_rec.channels.values()}
     assert schemas["foxglove.Grid"] == "/traversability/grid"
-    assert {"/camera", "/overlay"} == {c.topic for c in summary_rec.channels.values()
+    assert {"/camera", "/overlay", "/truth/image"} == {c.topic for c in summary_rec.channels.values()
                                        if summary_rec.schemas[c.schema_id].name == "foxglove.CompressedImage"}
     assert summary["frames"] == len(live_frames)
 
