@@ -20,6 +20,7 @@ from onboard.config.vehicle import Config
 from onboard.core.frames import FrameTruth
 from onboard.recording.live_view import announce
 from onboard.report.outputs import RunOutputs
+from onboard.core.persistence import save_model
 from onboard.core.pipeline import Pipeline
 from onboard.recording.recorder import Recorder, recorder_for
 from onboard.run.replay import replay
@@ -120,7 +121,7 @@ def prior_drive(config, shared_data, tmp_path_factory):
     first = Pipeline(config, scene.camera)
     for msg in direct_drive(scene, config, t_end=14.0):
         first.feed(msg)
-    prior = first.save_model(root / "prior" / "merged.safetensors")
+    prior = save_model(first, root / "prior" / "merged.safetensors")
     cfg = config.replace(learner={"fleet_prior": str(prior)}, output={"directory": str(root / "run")})
     pipe = Pipeline(cfg, scene.camera)
     outputs = RunOutputs(root / "run", [lr.name for lr in pipe.learners], video=False)
