@@ -52,7 +52,8 @@ def with_faults(messages: list) -> list:
         out.append(m)
     for extra in (DeviceStatus(t_host=11.5, device="imu", state=LinkState.OK),
                   DeviceStatus(t_host=10.0, device="imu", state=LinkState.STALE, detail="no message for 0.3 s"),
-                  GnssFix(t_host=9.0, lat=40.44, lon=-79.94, alt=280.0, fix_quality=1, num_sats=9, hdop=0.9, valid=True),
+                  GnssFix(t_host=9.0, lat=40.44, lon=-79.94, alt=280.0, fix_quality=1, num_sats=9, hdop=0.9,
+                          valid=True),
                   DeviceStatus(t_host=9.5, device="gnss", state=LinkState.STALE)):
         out.insert(next(i for i, m in enumerate(out) if m.t_host >= extra.t_host), extra)
     return out
@@ -61,9 +62,9 @@ def with_faults(messages: list) -> list:
 def record(root: Path) -> Path:
     """The faulty drive recorded (with its outputs) to ``root/drive.mcap``."""
     from onboard.config.vehicle import Config, to_dict
-    from onboard.report.outputs import RunOutputs
     from onboard.core.pipeline import Pipeline
     from onboard.recording.recorder import Recorder
+    from onboard.report.outputs import RunOutputs
     from onboard.run.runtime import process
     from onboard.simulation.drive import build_scene, direct_drive
 
@@ -87,8 +88,8 @@ def _frames(outs: list) -> list:
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     import yaml
 
-    from onboard.run.replay import replay
     from onboard.recording.ros2 import export_ros2
+    from onboard.run.replay import replay
 
     single_thread()
     root = Path(tempfile.mkdtemp(prefix="ros2_exact_"))

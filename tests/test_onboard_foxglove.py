@@ -15,18 +15,18 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from drivers.messages import CameraFrame
-from onboard.recording.attachments import LAYOUT_NAME, read_attachments
 from onboard.config.vehicle import Config
 from onboard.core.frames import FrameTruth
-from onboard.recording.live_view import announce
-from onboard.report.outputs import RunOutputs
 from onboard.core.persistence import save_model
 from onboard.core.pipeline import Pipeline
+from onboard.recording.attachments import LAYOUT_NAME, read_attachments
+from onboard.recording.live_view import announce
 from onboard.recording.recorder import Recorder, recorder_for
+from onboard.report.outputs import RunOutputs
+from onboard.report.video import H264Writer, h264_available
 from onboard.run.replay import replay
 from onboard.run.runtime import process
 from onboard.simulation.drive import build_scene, direct_drive
-from onboard.report.video import H264Writer, h264_available
 
 websockets = pytest.importorskip("websockets")
 

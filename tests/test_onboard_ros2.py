@@ -12,16 +12,16 @@ import pytest
 import yaml
 
 from bench.ros2_bag_exactness import CONFIG_OVERRIDES, with_faults
-from onboard.core.camera_setup import camera_model
 from onboard.cli import main
 from onboard.config.vehicle import Config, to_dict
-from onboard.report.outputs import RunOutputs
+from onboard.core.camera_setup import camera_model
 from onboard.core.frames import FrameResult
 from onboard.core.pipeline import Pipeline
 from onboard.recording.recorder import Recorder
-from onboard.run.replay import replay
-from onboard.recording.source import iter_messages
 from onboard.recording.ros2 import typestore
+from onboard.recording.source import iter_messages
+from onboard.report.outputs import RunOutputs
+from onboard.run.replay import replay
 from onboard.run.runtime import process
 from onboard.simulation.drive import build_scene, direct_drive
 
@@ -30,7 +30,8 @@ rosbags = pytest.importorskip("rosbags")  # the ros2 extra (in the test extra to
 EXPECTED = {
     "/camera/image/compressed": "sensor_msgs/msg/CompressedImage", "/camera/camera_info": "sensor_msgs/msg/CameraInfo",
     "/camera/frame_index": "std_msgs/msg/UInt32",
-    "/imu": "sensor_msgs/msg/Imu", "/gnss/fix": "sensor_msgs/msg/NavSatFix", "/joint_states": "sensor_msgs/msg/JointState",
+    "/imu": "sensor_msgs/msg/Imu", "/gnss/fix": "sensor_msgs/msg/NavSatFix",
+    "/joint_states": "sensor_msgs/msg/JointState",
     "/bumper": "std_msgs/msg/Bool", "/tf": "tf2_msgs/msg/TFMessage", "/tf_static": "tf2_msgs/msg/TFMessage",
     "/robot_description": "std_msgs/msg/String", "/odom": "nav_msgs/msg/Odometry",
     "/traversability/occupancy": "nav_msgs/msg/OccupancyGrid", "/traversability/grid_map": "grid_map_msgs/msg/GridMap",
@@ -79,7 +80,8 @@ def test_every_message_of_the_bag_deserialises_with_rosbags(exported, distro, ve
     assert "GridMap" in conns["/traversability/grid_map"].msgdef.data
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == version and meta["custom_data"]["inbc.host_time"] == "receive"
-    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"] for t in meta["topics_with_message_count"]}
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+           for t in meta["topics_with_message_count"]}
     # Humble's reader takes the profiles as one YAML string; version 9 writes a list
     assert all(isinstance(q, str if version == 8 else list) and q for q in qos.values())
     latched = yaml.safe_load(qos["/tf_static"]) if version == 8 else qos["/tf_static"]

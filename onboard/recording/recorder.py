@@ -376,7 +376,6 @@ def recorder_for(config: Any, out_dir: Path, mode: str, camera: Any = None,
     """The recorder a run's configuration asks for: ``out_dir/drive.mcap`` (``output.record``,
     split and stopped per ``output.record_*``) and/or the live view; ``None`` when neither."""
     from onboard.config.vehicle import to_dict
-
     from onboard.recording.attachments import run_attachments
     from onboard.recording.live_view import announce
 

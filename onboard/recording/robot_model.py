@@ -63,7 +63,8 @@ def urdf(vehicle: VehicleGeometry, transforms: Sequence[StaticTransform], name: 
     body = (vehicle.length_m / 2 - vehicle.rear_overhang_m, 0.0, BODY_HEIGHT_M / 2)  # as /vehicle draws it
     box = f'<box size="{vehicle.length_m:.6g} {vehicle.width_m:.6g} {BODY_HEIGHT_M:.6g}"/>'
     lines += [f'  <link name="body">{_shape(box, (0, 0, 0))}</link>',
-              f'  <joint name="body_joint" type="fixed"><parent link="base_link"/><child link="body"/>{_origin(body)}</joint>']
+              '  <joint name="body_joint" type="fixed"><parent link="base_link"/><child link="body"/>'
+              f'{_origin(body)}</joint>']
     wheel_axis = np.array([np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4)])  # the cylinder's z along base y
     cylinder = f'<cylinder radius="{vehicle.wheel_radius_m:.6g}" length="{WHEEL_WIDTH_M:.6g}"/>'
     for wheel, (x, y) in zip(WHEEL_NAMES, vehicle.wheel_positions()):

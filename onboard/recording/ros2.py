@@ -9,14 +9,14 @@ topic                               type                             from
 ``/camera/image/compressed``        ``sensor_msgs/CompressedImage``  ``/camera`` (the same JPEG bytes)
 ``/camera/camera_info``             ``sensor_msgs/CameraInfo``       ``/camera/calibration``, one per image
 ``/camera/frame_index``             ``std_msgs/UInt32``              the camera's frame index, before each image
-``/imu``                            ``sensor_msgs/Imu``              ``/imu`` (no orientation; :mod:`onboard.recording.imu_stamps`)
+``/imu``                            ``sensor_msgs/Imu``              ``/imu`` (no orientation), stamped below
 ``/gnss/fix``                       ``sensor_msgs/NavSatFix``        ``/gnss``
 ``/joint_states``                   ``sensor_msgs/JointState``       ``/wheels``: velocity in rad/s
 ``/bumper``                         ``std_msgs/Bool``                ``/bumper``: any switch pressed
 ``/diagnostics``                    ``diagnostic_msgs/DiagnosticArray``  ``/status`` (link changes)
 ``/tf``                             ``tf2_msgs/TFMessage``           ``/tf``: ``odom -> base_link``
 ``/tf_static``                      ``tf2_msgs/TFMessage``           ``base_link -> camera, imu, gnss`` (once)
-``/robot_description``              ``std_msgs/String``              the URDF (:mod:`onboard.recording.robot_model`, once)
+``/robot_description``              ``std_msgs/String``              the URDF (once)
 ``/odom``                           ``nav_msgs/Odometry``            ``/state``: pose, speed, covariances
 ``/traversability/occupancy``       ``nav_msgs/OccupancyGrid``       the grid: cost 0-100, -1 unknown
 ``/traversability/grid_map``        ``grid_map_msgs/GridMap``        the grid: layer ``traversability``
@@ -178,8 +178,9 @@ class _Exporter:
             out.append(("/camera/frame_index", "std_msgs/msg/UInt32", self.t["std_msgs/msg/UInt32"](
                 data=self.frame_index & 0xFFFFFFFF)))
             self.frame_index = None
-        out.append(("/camera/image/compressed", "sensor_msgs/msg/CompressedImage", self.t["sensor_msgs/msg/CompressedImage"](
-            header=self.m.header(ns, img.frame_id), format=img.format, data=np.frombuffer(img.data, np.uint8))))
+        image = self.t["sensor_msgs/msg/CompressedImage"](
+            header=self.m.header(ns, img.frame_id), format=img.format, data=np.frombuffer(img.data, np.uint8))
+        out.append(("/camera/image/compressed", "sensor_msgs/msg/CompressedImage", image))
         if self.calibration is not None:  # one CameraInfo per image, with the image's header
             out.append(self._camera_info(self.calibration, ns))
         return out
@@ -371,7 +372,8 @@ def export_ros2(recording: str | Path, out: str | Path, *, version: int = 9) -> 
     def write(name: str, msgtype: str, ros: Any, ns: int) -> None:
         if name not in connections:
             latched = name in ("/tf_static", "/robot_description")
-            connections[name] = writer.add_connection(name, msgtype, typestore=store, offered_qos_profiles=_qos(latched))
+            connections[name] = writer.add_connection(name, msgtype, typestore=store,
+                                                      offered_qos_profiles=_qos(latched))
         writer.write(connections[name], ns, store.serialize_cdr(ros, msgtype))
 
     with Writer(out, version=version, storage_plugin=StoragePlugin.MCAP) as writer:

@@ -101,8 +101,9 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     """Replay ``recordings`` (one MCAP file, the parts of one, or a rosbag2 folder with ``topics``).
 
     The pipeline runs on the recorded configuration (for a rosbag2: ``config``, else the one
-    ``export-ros2`` kept in the bag, else ``Config()``), with ``overrides`` on top (``{"perception": {"smoothing": 0.0}}``, as
-    ``python -m onboard fleet --variant`` gives them); ``video=False`` writes no overlay video;
+    ``export-ros2`` kept in the bag, else ``Config()``), with ``overrides`` on top
+    (``{"perception": {"smoothing": 0.0}}``, as ``python -m onboard fleet --variant`` gives them);
+    ``video=False`` writes no overlay video;
     ``live`` also shows the replay in Foxglove; ``stop`` (an event set by SIGINT/SIGTERM) ends it
     early, the session finished. Returns the summary (also in ``summary.json``);
     ``summary["truncated"]`` lists the parts that ended early (exit code 3). Raises ``ValueError``
