@@ -6,7 +6,7 @@
     python -m onboard run --config vehicle.toml [--model M] [--duration S] [--allow-missing]
     python -m onboard replay RECORDING [PART ...] [--out DIR] [--no-video] [--live [HOST:PORT]]
     python -m onboard replay BAG --topics FILE.toml   # a rosbag2 (see docs/recording.md)
-    python -m onboard export-ros2 RECORDING OUT        # a recording as a rosbag2 (MCAP, CDR)
+    python -m onboard export-ros2 RECORDING OUT [--ros-version jazzy|humble]   # a rosbag2 (MCAP, CDR)
     python -m onboard recover RECORDING OUT            # a complete, indexed MCAP from a damaged one
     python -m onboard fleet RECORDINGS... [--variant K=V,...] [--workers N] [--address A] [--sequential]
     python -m onboard model merge A.safetensors B.safetensors ... -o fleet.safetensors
@@ -183,6 +183,8 @@ def _parser() -> argparse.ArgumentParser:
     exp = sub.add_parser("export-ros2", help="write a recording as a rosbag2 (MCAP storage, CDR)")
     exp.add_argument("recording", help="an MCAP file written by sim or run")
     exp.add_argument("bag", help="the rosbag2 folder to create")
+    exp.add_argument("--ros-version", choices=("jazzy", "humble"), default="jazzy",
+                     help="rosbag2 metadata: jazzy (version 9, the default) or humble (version 8)")
     rec = sub.add_parser("recover", help="write what a damaged MCAP file holds as a complete, indexed one")
     rec.add_argument("recording", help="an MCAP file (cut by a kill, a power cut or a full disk, or corrupt)")
     rec.add_argument("out", help="the MCAP file to create (never overwritten)")
@@ -272,8 +274,8 @@ def main(argv: list[str] | None = None) -> int:
             elif args.command in ("export-ros2", "recover"):
                 from onboard.run.file_commands import export_ros2_command, recover_command
 
-                code = (export_ros2_command(args.recording, args.bag) if args.command == "export-ros2"
-                        else recover_command(args.recording, args.out))
+                code = (export_ros2_command(args.recording, args.bag, args.ros_version)
+                        if args.command == "export-ros2" else recover_command(args.recording, args.out))
             elif args.command == "replay":
                 from onboard.run.replay import replay
 

@@ -14,7 +14,12 @@ and footer), and
 - has its open chunk closed and the file fsynced every ``flush_s`` seconds
   (:class:`~onboard.recording.chunk_flush.ChunkFlusher`), what a kill or a power cut loses at most;
 - never overwrites: when ``drive.mcap`` (or a part of it) is there from an earlier run, the
-  run records to ``drive.1.mcap`` (``drive.2.mcap``, ...) beside it and ``on_warning`` says so.
+  run records to ``drive.1.mcap`` (``drive.2.mcap``, ...) beside it and ``on_warning`` says so;
+- carries attachments (:meth:`Sinks.attach`: the layout, the calibration files, the fleet prior),
+  written into every part.
+
+The server advertises :data:`onboard.recording.live_view.CAPABILITIES` and, having ``time``, broadcasts
+the log time of what it sends (at most every 0.1 s of log time).
 """
 from __future__ import annotations
 
@@ -29,6 +34,7 @@ import foxglove
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from onboard.recording.chunk_flush import ChunkFlusher, fsync_folder
+from onboard.recording.live_view import CAPABILITIES, live_url
 
 __all__ = ["Sinks", "parse_live", "DEFAULT_LIVE_PORT"]
 
@@ -97,6 +103,8 @@ class Sinks:
         self._channels: dict[str, Any] = {}
         self._lock = threading.Lock()
         self.flusher = ChunkFlusher(flush_s if path is not None else 0.0, self._lock)
+        self._attachments: list[tuple[str, str, bytes, int]] = []  # name, media type, data, create time
+        self._last_time_ns = 0
         if self.base_path is not None:
             self.base_path.parent.mkdir(parents=True, exist_ok=True)
             self.base_path = self._unused_base(self.base_path)
@@ -113,10 +121,12 @@ class Sinks:
         if live is not None:
             host, port = live
             try:
-                self.server = foxglove.start_server(name="inbc-onboard", host=host, port=port, context=self.context)
+                self.server = foxglove.start_server(name="inbc-onboard", host=host, port=port, context=self.context,
+                                                    capabilities=CAPABILITIES)
             except (OSError, RuntimeError) as exc:  # the SDK raises RuntimeError for an address it cannot bind
                 self.close()
                 raise ValueError(f"--live {host}:{port}: cannot serve there ({str(exc).splitlines()[0]})") from None
+            self.live_host = host
 
     @property
     def recording(self) -> bool:
@@ -139,6 +149,22 @@ class Sinks:
             self.on_warning(f"{base} is an earlier run's recording: kept, this run records to {candidate.name}")
         return candidate
 
+    @property
+    def live_url(self) -> str | None:
+        """``ws://HOST:PORT`` of the live server, with the port it bound (``None``: no server)."""
+        return live_url(self.live_host, self.server.port) if self.server is not None else None
+
+    def attach(self, name: str, media_type: str, data: bytes, create_time_ns: int = 0) -> None:
+        """Attach a file to the recording: to the part open now and to every later part."""
+        self._attachments.append((name, media_type, bytes(data), int(create_time_ns)))
+        with self._lock:  # the flusher closes chunks of the same writer
+            if self._writer is not None:
+                self._write_attachment(*self._attachments[-1])
+
+    def _write_attachment(self, name: str, media_type: str, data: bytes, create_time_ns: int) -> None:
+        self._writer.attach(log_time=time.time_ns(), create_time=create_time_ns, name=name,
+                            media_type=media_type, data=data)
+
     def _part_path(self, index: int) -> Path:
         assert self.base_path is not None
         if self.split_bytes is None and self.split_s is None:
@@ -152,6 +178,8 @@ class Sinks:
             self._writer = foxglove.open_mcap(path, allow_overwrite=False, context=self.context,
                                               writer_options=options)
             self._writer.write_metadata("inbc", {**self.metadata, "part": str(len(self.paths))})
+            for attachment in self._attachments:
+                self._write_attachment(*attachment)
             fsync_folder(path.parent)
         except (OSError, RuntimeError) as exc:  # the SDK raises RuntimeError for a failed open or write
             raise ValueError(f"cannot record to {path}: {str(exc).splitlines()[0]}") from None
@@ -214,6 +242,9 @@ class Sinks:
             return
         self._check()
         self.channel(topic, make).log(message, log_time=log_time_ns)
+        if self.server is not None and log_time_ns >= self._last_time_ns + 100_000_000:
+            self._last_time_ns = log_time_ns
+            self.server.broadcast_time(log_time_ns)
 
     def close(self) -> None:
         self.flusher.stop()

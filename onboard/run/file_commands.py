@@ -15,13 +15,13 @@ from onboard.run.session import log
 __all__ = ["export_ros2_command", "recover_command"]
 
 
-def export_ros2_command(recording: str, bag: str) -> int:
-    """``python -m onboard export-ros2 RECORDING BAG``."""
+def export_ros2_command(recording: str, bag: str, ros_version: str = "jazzy") -> int:
+    """``python -m onboard export-ros2 RECORDING BAG [--ros-version jazzy|humble]``."""
+    from onboard.recording.ros2 import ROS_VERSIONS, export_ros2
     from onboard.recording.source import check_recording
-    from onboard.recording.ros2 import export_ros2
 
     info = check_recording(recording)
-    export_ros2(recording, bag)
+    export_ros2(recording, bag, version=ROS_VERSIONS[ros_version])
     if info.complete:
         return 0
     log(info.truncation() + f"; all of it exported to {bag}")
