@@ -25,7 +25,7 @@ from drivers.can_protocol import (
     encoder_checksum,
     wrap_delta,
 )
-from drivers.messages import DeviceStatus, LinkState, WheelSpeeds, WheelTicks
+from drivers.messages import DeviceStatus, LinkState, VelocityCommand, WheelSpeeds, WheelTicks
 
 
 
@@ -46,7 +46,7 @@ class DecoderSettings(Protocol):
 
     def load_dbc(self) -> Database: ...
 
-__all__ = ["ANGULAR_UNITS", "CAN_COUNTERS", "EncoderFrameDecoder", "MappedSpeedDecoder", "UNIT_TO_MPS"]
+__all__ = ["ANGULAR_UNITS", "CAN_COUNTERS", "CommandDecoder", "EncoderFrameDecoder", "MappedSpeedDecoder", "UNIT_TO_MPS"]
 
 #: Counters the CAN driver adds to :attr:`DriverStats.FIELDS`: ``frames`` accepted; ``ignored``
 #: (other ids, error and remote frames); ``encoder_faults`` (a fault flag: no speed);
@@ -263,14 +263,25 @@ class MappedSpeedDecoder:
         # factor from the decoded physical value to rad/s (angular) or m/s (linear)
         self.factor = (ANGULAR_UNITS[u] if self.angular else UNIT_TO_MPS[u]) * m.scale
         self.signals = m.signals
-        self.frame_ids = frozenset({self.message.frame_id})
+        self.command = None
+        if m.command:  # a velocity command on the same bus
+            self.command = CommandDecoder(db, m.command, config.dbc, m.command_scale)
+        self.frame_ids = frozenset({self.message.frame_id, *([self.command.frame_id] if self.command else [])})
         self.config = config
         self.stats = stats
 
     def reset(self) -> None:  # stateless
         pass
 
-    def decode(self, msg: can.Message, t_host: float) -> list[WheelSpeeds]:
+    def decode(self, msg: can.Message, t_host: float) -> list[WheelSpeeds | VelocityCommand]:
+        out: list[WheelSpeeds | VelocityCommand] = []
+        if self.command is not None and msg.arbitration_id == self.command.frame_id:
+            out = self.command.decode(msg, t_host)
+            if msg.arbitration_id != self.message.frame_id:
+                return out
+        return out + self._speeds(msg, t_host)
+
+    def _speeds(self, msg: can.Message, t_host: float) -> list[WheelSpeeds]:
         data = bytes(msg.data)
         if len(data) != self.message.length:
             self.stats.incr("parse_errors")
@@ -286,3 +297,31 @@ class MappedSpeedDecoder:
         return [WheelSpeeds(t_host, mps, msg.timestamp, omega, self.config.name)]
 
 
+# A velocity command carried on the vehicle's CAN bus: ``[can.mapping] command = "MESSAGE.SIGNAL"``
+# names the signal (a speed in the unit the DBC gives, km/h, mph or m/s; ``command_scale``
+# multiplies it) that a drive-by-wire controller or a planner's gateway puts on the bus; each frame
+# of that message is one command, read with the wheel speeds by MappedSpeedDecoder.
+class CommandDecoder:
+    """Decodes the command signal ``MESSAGE.SIGNAL`` of ``db``; ``ValueError`` naming what is missing."""
+
+    def __init__(self, db: Database, where: str, dbc: object, scale: float = 1.0) -> None:
+        name, _, signal = where.partition(".")
+        try:
+            self.message = db.get_message_by_name(name)
+        except KeyError:
+            raise ValueError(f"mapping.command: message {name!r} is not in {dbc}") from None
+        by_name = {s.name: s for s in self.message.signals}
+        if signal not in by_name:
+            raise ValueError(f"mapping.command: {signal!r} is not a signal of {name}; it has {sorted(by_name)}")
+        unit = norm_unit(by_name[signal].unit or "m/s")
+        if unit not in UNIT_TO_MPS:
+            raise ValueError(f"mapping.command: {where} is in {unit!r}, not a speed ({sorted(UNIT_TO_MPS)})")
+        self.signal, self.factor = signal, UNIT_TO_MPS[unit] * scale
+        self.frame_id = self.message.frame_id
+
+    def decode(self, msg: can.Message, t_host: float) -> list[VelocityCommand]:
+        data = bytes(msg.data)
+        if len(data) != self.message.length:
+            return []
+        value = float(self.message.decode(data, decode_choices=False, scaling=True)[self.signal]) * self.factor
+        return [VelocityCommand(t_host=t_host, linear_mps=value, t_device=msg.timestamp)]

@@ -102,6 +102,9 @@ class SignalMapping:
     signals: tuple[str, str, str, str] = field(metadata={"keys": ("fl", "fr", "rl", "rr")})
     unit: str | None = None
     scale: float = field(default=1.0, metadata={"range": (-100.0, 100.0)})
+    # a velocity command on the bus, "MESSAGE.SIGNAL" (a speed; drivers.can_decoders.CommandDecoder); "" = none
+    command: str = ""
+    command_scale: float = field(default=1.0, metadata={"range": (-100.0, 100.0)})
 
     def __post_init__(self) -> None:
         if not isinstance(self.message, (str, int)) or self.message in ("", None):
@@ -120,6 +123,8 @@ class SignalMapping:
             )
         if self.scale == 0:
             raise ValueError("mapping.scale must be non-zero")
+        if self.command and "." not in self.command:
+            raise ValueError(f"mapping.command must be \"MESSAGE.SIGNAL\" (or empty), got {self.command!r}")
 
 
 @dataclass(frozen=True)

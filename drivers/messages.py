@@ -110,6 +110,18 @@ class CameraFrame:
     source: str = "camera"
 
 
+@dataclass(frozen=True, slots=True)
+class VelocityCommand:
+    """The velocity the robot was told to drive: ``linear_mps`` along base x (negative: reverse)
+    and ``angular_rps`` about base z, as a ``geometry_msgs/Twist`` carries them."""
+
+    t_host: float
+    linear_mps: float
+    angular_rps: float = 0.0
+    t_device: float | None = None
+    source: str = "cmd_vel"
+
+
 class LinkState(str, Enum):
     OK = "ok"  # first valid message, or valid again after being stale
     STALE = "stale"  # no valid message within the device's timeout
@@ -128,4 +140,5 @@ class DeviceStatus:
     detail: str = ""
 
 
-Message = ImuSample | WheelTicks | WheelSpeeds | BumperState | GnssFix | CameraFrame | DeviceStatus
+Message = (ImuSample | WheelTicks | WheelSpeeds | BumperState | GnssFix | CameraFrame | VelocityCommand
+           | DeviceStatus)

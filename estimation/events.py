@@ -1,4 +1,5 @@
-"""Non-traversable terrain events from proprioception: bumper presses and wheel slip.
+"""Non-traversable terrain events from proprioception: bumper presses, wheel slip and velocity
+tracking (``estimation.velocity_tracking``: told to go, did not).
 
 ``EventDetector.feed(message, states)`` takes each message together with the states the estimator
 returned for it (``states = estimator.feed(message)``) and returns the ``TerrainEvent``s it caused.
@@ -8,10 +9,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from drivers.messages import BumperState, WheelSpeeds
+from drivers.messages import BumperState, VelocityCommand, WheelSpeeds
 from drivers.settings import check_settings
 from estimation.slip import SlipConfig, SlipDetector
 from estimation.state import EventKind, TerrainEvent, VehicleState
+from estimation.velocity_tracking import TrackingConfig, VelocityTracker
 
 
 @dataclass(frozen=True)
@@ -83,11 +85,13 @@ class BumperDetector:
 
 
 class EventDetector:
-    """Slip and bumper events from the message stream plus the estimator's states."""
+    """Slip, bumper and tracking events from the message stream plus the estimator's states."""
 
-    def __init__(self, slip: SlipConfig | None = None, bumper: BumperEventConfig | None = None) -> None:
+    def __init__(self, slip: SlipConfig | None = None, bumper: BumperEventConfig | None = None,
+                 tracking: TrackingConfig | None = None) -> None:
         self.slip = SlipDetector(slip)
         self.bumper = BumperDetector(bumper)
+        self.tracking = VelocityTracker(tracking)
         self.state: VehicleState | None = None
         self.events: list[TerrainEvent] = []
 
@@ -96,6 +100,12 @@ class EventDetector:
         if states:
             self.state = states[-1]
         out: list[TerrainEvent] = []
+        if isinstance(message, VelocityCommand):
+            self.tracking.command(message)
+        for s in states:
+            ev = self.tracking.update(s)
+            if ev is not None:
+                out.append(ev)
         if isinstance(message, WheelSpeeds):
             ev = self.slip.update(message, self.state)
             if ev is not None:

@@ -3,7 +3,8 @@
     s = 1 - v / (r * omega) = 1 - v / wheel_mps
 
 ``v`` is the ground speed of the wheel's contact point from the estimator (the body speed, plus
-``side * yaw_rate * track_width / 2`` when ``track_width`` is set), ``wheel_mps`` the wheel's
+``side * yaw_rate * track_width / 2`` when ``track_width`` is set; per side, the two-side
+rule of :mod:`estimation.differential_slip`), ``wheel_mps`` the wheel's
 surface speed. A spinning wheel (driving slip) has ``s -> 1``; a rolling one ``s ~ 0``. Braking slip
 (``s < 0``, unbounded as the wheel locks) is not an event here: the paper's rule is about wheels
 that spin on ground that will not carry the robot.
@@ -19,22 +20,13 @@ from dataclasses import dataclass, field
 
 from drivers.messages import WheelSpeeds
 from drivers.settings import check_settings
+from estimation.differential_slip import side_slip_ratios, side_speeds
+from estimation.slip_ratio import slip_ratio
 from estimation.state import EventKind, TerrainEvent, VehicleState
 
 WHEEL_NAMES = ("fl", "fr", "rl", "rr")
 WHEEL_SIDE = (-1.0, 1.0, -1.0, 1.0)
 SIDE_NAMES = ("left", "right")
-
-
-def slip_ratio(vehicle_speed: float, wheel_mps: float, *, min_wheel_speed: float = 0.3) -> float | None:
-    """Eq. 21, ``1 - v / wheel_mps``, or ``None`` when a guard says the ratio means nothing."""
-    if not (math.isfinite(vehicle_speed) and math.isfinite(wheel_mps)):
-        return None
-    if wheel_mps < 0.0 or vehicle_speed < 0.0:  # reversing: no ratio
-        return None
-    if abs(wheel_mps) < min_wheel_speed:  # wheel nearly still
-        return None
-    return 1.0 - vehicle_speed / wheel_mps
 
 
 @dataclass(frozen=True)
@@ -48,7 +40,8 @@ class SlipConfig:
     max_state_age_s: float = field(default=0.2, metadata={"range": (0.001, 10.0), "unit": "s", "doc": "an older state (vs. the wheel reading) gives no ratio"})
     max_gap_s: float = field(default=0.25, metadata={"range": (0.001, 10.0), "unit": "s", "doc": "a longer gap between wheel readings ends a spell"})
     track_width: float = field(default=0.0, metadata={"range": (0.0, 5.0), "unit": "m", "doc": "> 0 corrects each wheel's ground speed for the yaw rate"})
-    per: str = field(default="wheel", metadata={"choices": ("wheel", "side"), "doc": "ratio per wheel, or per side (mean of its wheels)"})
+    per: str = field(default="wheel", metadata={"choices": ("wheel", "side"), "doc": "ratio per wheel, or per side (mean of its wheels; two-side robots)"})
+    skid_factor: float = field(default=1.0, metadata={"range": (0.5, 5.0), "doc": "per side: effective track / track (1 differential drive, > 1 skid-steer, tracked)"})
 
     def __post_init__(self) -> None:
         check_settings(self)
@@ -92,9 +85,8 @@ class SlipDetector:
         if c.per == "wheel":
             return tuple(slip_ratio(state.speed + WHEEL_SIDE[i] * half, w[i], min_wheel_speed=c.min_wheel_speed)
                          for i in range(4))
-        left, right = 0.5 * (w[0] + w[2]), 0.5 * (w[1] + w[3])
-        return (slip_ratio(state.speed - half, left, min_wheel_speed=c.min_wheel_speed),
-                slip_ratio(state.speed + half, right, min_wheel_speed=c.min_wheel_speed))
+        return side_slip_ratios(*side_speeds(wheels), state.speed, state.yaw_rate, c.track_width,
+                                skid_factor=c.skid_factor, min_wheel_speed=c.min_wheel_speed)
 
     def update(self, wheels: WheelSpeeds, state: VehicleState | None) -> TerrainEvent | None:
         """Take one wheel reading and the current estimate; return an event when the rule fires."""

@@ -51,6 +51,7 @@ class VehicleState:
 class EventKind(str, Enum):
     BUMPER = "bumper"
     SLIP = "slip"
+    TRACKING = "tracking"  # told to go and did not (estimation.velocity_tracking)
 
 
 @dataclass(frozen=True, slots=True)

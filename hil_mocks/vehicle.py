@@ -39,6 +39,7 @@ class VehicleTruth:
     slip: float  # slip ratio of the ground under the vehicle
     terrain: Terrain
     environment: str
+    command_mps: float = 0.0  # the speed the robot was told to drive (its controller's target)
 
     @property
     def pose(self) -> tuple[float, float, float]:
@@ -47,6 +48,8 @@ class VehicleTruth:
 
 class VehicleSimulator:
     """Drives ``route`` through ``world``: call ``step(dt)`` until ``done``."""
+
+    commands = False  # whether the robot publishes its velocity command (the car does not)
 
     def __init__(self, world: TerrainWorld, route: Route, geometry: VehicleGeometry | None = None,
                  lookahead_m: float = 1.5, stop_after_bump_s: float = 1.0) -> None:
@@ -90,7 +93,7 @@ class VehicleSimulator:
             self._bump_until = self.t + self.stop_after_bump_s
         terrain = Terrain(int(self.world.kind_at(np.array([self.x, self.y]))))
         slip = SLIP_RATIO.get(terrain, 0.0)
-        target = 0.0 if self.t < self._bump_until or self.done else self.route.speed_mps * (0.7 if slip else 1.0)
+        command, target = self.speeds(slip, self.t < self._bump_until)
         accel = float(np.clip((target - self.speed) / 0.5, -2.0, 1.0))
         self.speed = max(self.speed + accel * dt, 0.0)
         yaw_rate = self._steer() * self.speed if not self.done else 0.0
@@ -103,5 +106,11 @@ class VehicleSimulator:
         return VehicleTruth(
             t=self.t, x=self.x, y=self.y, yaw=self.yaw, speed=self.speed, yaw_rate=yaw_rate,
             accel=accel, wheel_mps=tuple(float(w) for w in wheel), bumper=hit is not None,
-            slip=slip, terrain=terrain, environment=self.world.environment_at(self.x),
+            slip=slip, terrain=terrain, environment=self.world.environment_at(self.x), command_mps=command,
         )
+
+    def speeds(self, slip: float, stopped: bool) -> tuple[float, float]:
+        """``(commanded, reached)`` speed: the car slows down itself on slippery ground and stops
+        after a bump, so what it reaches is what it commands."""
+        target = 0.0 if stopped or self.done else self.route.speed_mps * (0.7 if slip else 1.0)
+        return target, target

@@ -3,9 +3,10 @@
     python -m onboard                       # = sim: the simulated drive (T1, T2, T3 and back)
     python -m onboard sim [--duration S] [--camera-fps F] [--model M] [--out DIR] [--config TOML]
                           [--seed N] [--route T1,T2,T3|shuffle] [--env-length M] [--direct]
+                          [--robot car|small-diff]
     python -m onboard run --config vehicle.toml [--model M] [--duration S] [--allow-missing]
     python -m onboard replay RECORDING [PART ...] [--out DIR] [--no-video] [--live [HOST:PORT]]
-    python -m onboard replay BAG --topics FILE.toml   # a rosbag2 (see docs/recording.md)
+    python -m onboard replay BAG --topics FILE.toml [--config C]   # a rosbag2 (see docs/recording.md)
     python -m onboard export-ros2 RECORDING OUT        # a recording as a rosbag2 (MCAP, CDR)
     python -m onboard fleet RECORDINGS... [--variant K=V,...] [--workers N] [--address A] [--sequential]
     python -m onboard model merge A.safetensors B.safetensors ... -o fleet.safetensors
@@ -44,6 +45,10 @@ def _log(msg: str) -> None:
 
 def _base_config(args: argparse.Namespace) -> Config:
     cfg = load_config(args.config) if getattr(args, "config", None) else Config()
+    if getattr(args, "robot", None):
+        from onboard.simulation.robots import robot_config
+
+        cfg = robot_config(cfg, args.robot)
     overrides: dict[str, Any] = {}
     if getattr(args, "camera_fps", None) is not None:
         overrides.setdefault("sim", {})["camera_fps"] = args.camera_fps
@@ -94,7 +99,8 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
     use_faults = cfg.sim.faults if faults is None else faults
     vehicle = SimulatedDrive(scene, cfg, sink, faults=SimFaults.default_for(drive_s) if use_faults else None,
                                max_duration_s=drive_s, seed=cfg.sim.seed)
-    names = ["imu", "bumper", "wheels", *(["gnss"] if cfg.sim.gnss and cfg.gnss is not None else []), "camera"]
+    names = ["imu", *(["bumper"] if vehicle.has_bumper else []), "wheels",
+             *(["gnss"] if cfg.sim.gnss and cfg.gnss is not None else []), "camera"]
     devices = LiveDevices(
         names=names, required=[d for d in required_devices(cfg) if d in names],
         start=vehicle.start, stop=vehicle.stop, done=vehicle.done.is_set,
@@ -165,6 +171,8 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--no-faults", action="store_true", help="no IMU stall, bumper unplug, CAN garbage")
     sim.add_argument("--seed", type=int, help="draws the world's layout, the textures' YCOR patches, the noise")
     sim.add_argument("--route", help="the environments' order, e.g. T2,T3,T1, or shuffle (drawn from the seed)")
+    sim.add_argument("--robot", choices=("car", "small-diff"),
+                     help="the simulated robot: car (default) or small-diff (no bumper, a velocity command)")
     sim.add_argument("--direct", action="store_true",
                      help="no drivers, no real-time pacing: the drive recorded straight from the truth to "
                           "OUT/drive.mcap (deterministic, as fast as the CPU allows; no faults), then replayed")
@@ -179,6 +187,7 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("recording", nargs="+", help="an MCAP file written by sim or run (or its parts, in order), "
                      "or a rosbag2 folder with --topics")
     rep.add_argument("--topics", help="TOML mapping a rosbag2's topics to the inputs (docs/recording.md)")
+    rep.add_argument("--config", help="TOML configuration (default: a recording's own, a rosbag2's the defaults)")
     exp = sub.add_parser("export-ros2", help="write a recording as a rosbag2 (MCAP storage, CDR)")
     exp.add_argument("recording", help="an MCAP file written by sim or run")
     exp.add_argument("bag", help="the rosbag2 folder to create")
@@ -278,6 +287,7 @@ def main(argv: list[str] | None = None) -> int:
                 fleet_prior = getattr(args, "fleet_prior", None)
                 summary = replay(args.recording, args.out, model=args.model, video=False if args.no_video else None,
                                  topics=args.topics, live=live, stop=signals.stopping,
+                                 config=load_config(args.config) if args.config else None,
                                  overrides={"learner": {"fleet_prior": fleet_prior}} if fleet_prior else None)
                 code = EXIT_TRUNCATED if summary["truncated"] else 0
             elif args.command == "fleet":

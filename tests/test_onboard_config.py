@@ -90,7 +90,7 @@ OTHER_VALUES = {
     "perception.require_fresh": '["imu"]', "learner.memories_s": "[10.0]", "learner.representation": '"mean"', "learner.classifier": '"pu"', "learner.fleet_prior": '"fleet.safetensors"',
     "learner.covariance_type": '"full"', "output.directory": '"elsewhere"', "output.model": '"m.safetensors"',
     "imu.protocol": '"witmotion"', "gnss.enabled": "false", "bumper.enabled": "false",
-    "sim.route": '"T3,T1"',
+    "sim.route": '"T3,T1"', "sim.robot": '"small-diff"',
 }
 
 

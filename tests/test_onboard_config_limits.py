@@ -65,7 +65,7 @@ def write(tmp_path: Path, text: str | bytes, name: str = "v.toml") -> Path:
     ("[footprint]\nhorizon_s = 600\n[perception]\nlabel_fps = 120\n[camera]\nfps = 120\n",
      "keeps 108,002 frames (at most 2,000)"),
     ("[perception]\nrequire_fresh = ['imu', 'lidar']\n",
-     "perception.require_fresh[1]: must be one of 'imu', 'wheels', 'bumper', 'gnss', 'camera', got 'lidar'"),
+     "perception.require_fresh[1]: must be one of 'imu', 'wheels', 'bumper', 'gnss', 'camera', 'cmd_vel', got 'lidar'"),
     ("[perception]\nrequire_fresh = ['imu', 'gnss']\n[gnss]\nenabled = false\n",
      "perception.require_fresh: 'gnss' is listed but [gnss] enabled = false"),
     ("[wheels]\nqueue_size = 0\n", "wheels.queue_size: 0 is outside [1, 1000000]"),

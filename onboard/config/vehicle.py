@@ -16,6 +16,7 @@ table              dataclass (the one declaration of its options)          set f
                                                                            calibration
 ``[slip]``         ``estimation.slip.SlipConfig``                          ``track_width``
 ``[bumper_events]`` ``estimation.events.BumperEventConfig``
+``[tracking]``     ``estimation.velocity_tracking.TrackingConfig``
 ``[footprint]``    ``perception.footprint.FootprintConfig``                the body, frame limits
 ``[features]``     ``perception.features.FeatureConfig``
 ``[perception]``   :class:`PerceptionSection` (superpixels, labelling)
@@ -46,6 +47,7 @@ from drivers.witmotion import WitMotionConfig
 from estimation.estimator import EstimatorConfig
 from estimation.events import BumperEventConfig
 from estimation.slip import SlipConfig
+from estimation.velocity_tracking import TrackingConfig
 from estimation.vehicle import VehicleGeometry
 from onboard.config import legacy as config_legacy
 from onboard.config.loader import ConfigError, build, dump, read_tables
@@ -60,7 +62,7 @@ __all__ = [
 ]
 
 #: device names a configuration may list in ``perception.require_fresh``
-DEVICES = ("imu", "wheels", "bumper", "gnss", "camera")
+DEVICES = ("imu", "wheels", "bumper", "gnss", "camera", "cmd_vel")
 IMU_PROTOCOLS: dict[str, type] = {"vectornav": VectorNavConfig, "witmotion": WitMotionConfig}
 MAX_GRID_CELLS = 1_000_000  # the grid lookup holds ~40 bytes a cell (40 MB); the default grid is 10,000
 MAX_LABEL_FRAMES = 2_000  # frames the labeller keeps (each holds its (H, W) superpixel map: 1.2 MB at 640x480)
@@ -120,8 +122,9 @@ class PerceptionSection:
     spreading_k: int = field(default=10, metadata={"range": (1, 200), "doc": "neighbours in the look-alike graph"})
     spreading_weight: float = field(default=0.25, metadata={"range": (0.0, 1.0),
                                                             "doc": "share of the spread seeds in the log-odds"})
-    require_fresh: tuple[str, ...] = field(default=("imu", "wheels", "bumper"), metadata={
-        "choices": DEVICES, "doc": "labelling pauses while one is stale"})
+    require_fresh: tuple[str, ...] = field(default=(), metadata={
+        "choices": DEVICES, "doc": "labelling pauses while one is stale (empty: every configured input labelling "
+                                   "uses, onboard.core.labelling_inputs)"})
     score_max_distance_m: float = field(default=12.0, metadata={"range": (0.0, 200.0), "unit": "m",
                                                                 "doc": "metrics: the near field (0: all)"})
 
@@ -245,6 +248,9 @@ class SimSection:
     gnss_rate_hz: float = field(default=5.0, metadata={"range": (0.1, 50.0), "unit": "Hz"})
     can_rate_hz: float = field(default=50.0, metadata={"range": (1.0, 1000.0), "unit": "Hz",
                                                        "doc": "the simulated encoder ECU's frame rate"})
+    robot: str = field(default="car", metadata={
+        "choices": ("car", "small-diff"),
+        "doc": "the simulated robot (sim --robot also sets its body, camera and devices: onboard.simulation.robots)"})
 
     def __post_init__(self) -> None:
         check_settings(self)
@@ -312,6 +318,7 @@ class Config:
         track_width=VehicleGeometry().track_m))
     slip: SlipConfig = field(default_factory=lambda: SlipConfig(track_width=VehicleGeometry().track_m))
     bumper_events: BumperEventConfig = field(default_factory=BumperEventConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
     footprint: FootprintConfig = field(default_factory=_default_footprint)
     features: FeatureConfig = field(default_factory=FeatureConfig.realtime)
     perception: PerceptionSection = field(default_factory=PerceptionSection)

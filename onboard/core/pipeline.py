@@ -24,8 +24,10 @@ What each message does:
 - ``FrameTruth`` (simulation only, sent right after its frame): the evaluator
   (``onboard.core.scoring``) scores that frame's map against the rendered ground truth
   (``FrameMetrics``, ROC AUC per learner on superpixels, sky ignored).
+- ``VelocityCommand``: the event detector's velocity tracking (told to go, did not: an event).
 - ``DeviceStatus``: link states. Labelling pauses (new samples are discarded, counted in
-  ``stats``) while a device in ``perception.require_fresh`` is stale or disconnected: by its
+  ``stats``) while an input of ``required_inputs`` (``onboard.core.labelling_inputs``: the configured
+  ones labelling uses, or ``perception.require_fresh``) is stale or disconnected: by its
   driver's word once the driver has spoken (its first message is an OK), else (a stream without
   statuses: the direct drive, a recording of messages only) because its last message is older
   than ``stale_after_s`` in message time.
@@ -52,7 +54,9 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
-from drivers.messages import BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds
+from drivers.messages import (
+    BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, VelocityCommand, WheelSpeeds,
+)
 from estimation.estimator import EstimatorConfig, SpeedPoseEstimator
 from estimation.events import EventDetector
 from estimation.state import VehicleState
@@ -93,15 +97,20 @@ class Pipeline:
     """The onboard loop's core. Build it from a :class:`~onboard.config.vehicle.Config` and a camera."""
 
     def __init__(self, config: Config, camera: CameraModel, *, stale_after_s: float = 0.5,
-                 estimator: EstimatorConfig | None = None) -> None:
+                 estimator: EstimatorConfig | None = None, inputs: tuple[str, ...] | None = None) -> None:
+        """``inputs``: the input names the robot has (default: the configuration's,
+        ``onboard.core.labelling_inputs.configured_inputs``); labelling waits for those it uses."""
+        from onboard.core.labelling_inputs import configured_inputs, labelling_inputs
+
         self.config = config
+        self.required_inputs = labelling_inputs(config, configured_inputs(config) if inputs is None else inputs)
         self.camera = camera
         self.stale_after_s = float(stale_after_s)
         p, lc = config.perception, config.learner
         # the rooms' own configs, as the configuration holds them (onboard.config.vehicle)
         self.features_config = config.features
         self.estimator = SpeedPoseEstimator(estimator or config.estimator)
-        self.events = EventDetector(slip=config.slip, bumper=config.bumper_events)
+        self.events = EventDetector(slip=config.slip, bumper=config.bumper_events, tracking=config.tracking)
         self.labeller = FootprintLabeller(camera, config.footprint)
         self.position_bins = p.position_bins
         self.smoothing = p.smoothing
@@ -139,14 +148,14 @@ class Pipeline:
 
     @property
     def pause_reason(self) -> str:
-        """Why labelling is paused now, "" when it is not: each device of
-        ``perception.require_fresh`` that is stale or disconnected by its driver's word, or, for a
+        """Why labelling is paused now, "" when it is not: each input of
+        ``required_inputs`` that is stale or disconnected by its driver's word, or, for a
         device whose driver has not spoken (a stream without statuses: the direct drive, messages
         fed by hand), whose last message is older than ``stale_after_s`` in message time (or never
         came). Once a driver has spoken its word decides: it judges silence in its reader's own
         time, so a late consumer or a starved process never makes a device stale."""
         why = []
-        for dev in self.config.perception.require_fresh:
+        for dev in self.required_inputs:
             state = self.link.get(dev)
             if state in (LinkState.STALE, LinkState.DISCONNECTED):
                 why.append(f"{dev} {state.value}")
@@ -222,7 +231,7 @@ class Pipeline:
         self.status_log.append(status)
         return []
 
-    def _on_sensor(self, message: ImuSample | WheelSpeeds | GnssFix | BumperState) -> list[Any]:
+    def _on_sensor(self, message: ImuSample | WheelSpeeds | GnssFix | BumperState | VelocityCommand) -> list[Any]:
         self._last_seen[message.source] = float(message.t_host)
         states = self.estimator.feed(message) if not isinstance(message, BumperState) else []
         events = self.events.feed(message, states)
@@ -241,6 +250,7 @@ class Pipeline:
     _handlers: dict[type, Any] = {
         CameraFrame: _on_camera, SegmentedFrame: _on_segmented, FrameTruth: _on_truth, DeviceStatus: _on_status,
         ImuSample: _on_sensor, WheelSpeeds: _on_sensor, GnssFix: _on_sensor, BumperState: _on_sensor,
+        VelocityCommand: _on_sensor,
     }
 
     def _learn(self, samples: list[LabelledSample]) -> None:

@@ -59,9 +59,12 @@ def vehicle_camera(config: Config) -> CameraModel:
 
 
 def required_devices(config: Config) -> tuple[str, ...]:
-    """Devices a run cannot do without: those labelling waits for (``perception.require_fresh``)
-    and the camera. GNSS is optional unless listed there."""
-    return tuple(dict.fromkeys((*config.perception.require_fresh, "camera")))
+    """Devices a run cannot do without: those labelling waits for (``onboard.core.labelling_inputs``:
+    the configured inputs labelling uses, or ``perception.require_fresh``) and the camera. GNSS is
+    optional unless listed there."""
+    from onboard.core.labelling_inputs import configured_inputs, labelling_inputs
+
+    return tuple(dict.fromkeys((*labelling_inputs(config, configured_inputs(config)), "camera")))
 
 
 def device_targets(config: Config, *, camera: bool = True) -> dict[str, DeviceTarget]:

@@ -54,7 +54,7 @@ from foxglove import channels as fch
 from foxglove import messages as fm
 
 from drivers.messages import (
-    BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds, WheelTicks,
+    BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, VelocityCommand, WheelSpeeds, WheelTicks,
 )
 from estimation.state import TerrainEvent
 from onboard.core.frames import FrameMetrics, FrameTruth
@@ -68,7 +68,7 @@ __all__ = ["Recorder", "recorder_for", "FORMAT", "PLAIN_TOPICS", "quantize_t"]
 FORMAT = "2"
 PLAIN_TOPICS: dict[type, str] = {
     ImuSample: "/imu", WheelSpeeds: "/wheels", WheelTicks: "/wheel_ticks", BumperState: "/bumper",
-    DeviceStatus: "/status",
+    DeviceStatus: "/status", VelocityCommand: "/cmd_vel",
 }
 
 

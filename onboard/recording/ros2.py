@@ -25,24 +25,21 @@ messages) is registered here and stored in the bag. Header stamps are the record
 log times; the bag's receive times keep the recording's order (strictly increasing).
 ``OUT/topics.toml`` is written beside: ``replay OUT --topics OUT/topics.toml`` reads the bag back.
 
-``replay BAG --topics FILE.toml`` (:func:`bag_inputs`) reads any rosbag2 whose topics the TOML maps;
-see ``docs/recording.md`` for the keys.
+``replay BAG --topics FILE.toml`` reads any rosbag2 whose topics the TOML maps
+(:mod:`onboard.recording.bag_import`); see ``docs/recording.md`` for the keys.
 """
 from __future__ import annotations
 
 import json
 import math
-import tomllib
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from drivers.messages import BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds
-from onboard.recording.jpeg import decode_jpeg
+from drivers.messages import LinkState
 
-__all__ = ["export_ros2", "bag_inputs", "typestore", "GRID_MAP_MSGS"]
+__all__ = ["export_ros2", "typestore", "GRID_MAP_MSGS"]
 
 GRID_MAP_MSGS = {
     "grid_map_msgs/msg/GridMapInfo": """
@@ -280,122 +277,3 @@ def _topics_toml(written: dict[str, Any], radius: float) -> str:
             if role == "wheels":
                 lines += [f"names = {json.dumps(WHEEL_NAMES)}", f"radius_m = {radius!r}"]
     return "\n".join(lines) + "\n"
-
-
-_ROLES = {"image", "imu", "wheels", "bumper", "gnss", "status"}
-
-
-def _topics(path: str | Path) -> dict[str, dict[str, Any]]:
-    path = Path(path)
-    try:
-        table = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read the topic mapping: {exc}") from None
-    for role, section in table.items():
-        if role not in _ROLES:
-            raise ValueError(f"{path}: unknown input {role!r} (expected some of {', '.join(sorted(_ROLES))})")
-        if not isinstance(section, dict) or not isinstance(section.get("topic"), str):
-            raise ValueError(f"{path}: {role}.topic must be a topic name")
-    if "image" not in table:
-        raise ValueError(f"{path}: image.topic is required")
-    return table
-
-
-class _Importer:
-    """ROS messages -> pipeline inputs; ``t_host`` = header stamp - the bag's clock offset."""
-
-    def __init__(self, roles: dict[str, str], mapping: dict[str, dict[str, Any]], offset_ns: int) -> None:
-        self.roles, self.mapping, self.offset = roles, mapping, offset_ns
-        self.frames = self.bumps = 0
-        w = mapping.get("wheels", {})
-        self.names = w.get("names")
-        self.radius = float(w.get("radius_m", 0.15))
-
-    def t(self, header: Any, receive_ns: int) -> float:
-        ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec if header is not None else receive_ns
-        return (ns - self.offset) / 1e9
-
-    def convert(self, topic: str, msgtype: str, m: Any, receive_ns: int) -> Any:
-        role = self.roles[topic]
-        t = self.t(getattr(m, "header", None), receive_ns)
-        if role == "image":
-            if msgtype.endswith("CompressedImage"):
-                image = decode_jpeg(bytes(m.data))
-            else:  # sensor_msgs/Image, rgb8/bgr8
-                image = np.asarray(m.data, np.uint8).reshape(m.height, m.width, -1)[..., :3]
-                image = image[..., ::-1].copy() if m.encoding.lower().startswith("bgr") else image
-            self.frames += 1
-            return CameraFrame(t_host=t, image=image, frame_id=self.frames - 1)
-        if role == "imu":
-            a, g = m.linear_acceleration, m.angular_velocity
-            return ImuSample(t_host=t, accel=(a.x, a.y, a.z), gyro=(g.x, g.y, g.z))
-        if role == "wheels":
-            return self._wheels(msgtype, m, t)
-        if role == "bumper":
-            self.bumps += 1
-            return BumperState(t_host=t, mask=int(bool(m.data)), seq=self.bumps)
-        if role == "gnss":
-            ok = m.status.status >= 0 and math.isfinite(m.latitude) and math.isfinite(m.longitude)
-            return GnssFix(t_host=t, lat=m.latitude if ok else None, lon=m.longitude if ok else None,
-                           alt=m.altitude if math.isfinite(m.altitude) else None,
-                           fix_quality={-1: 0, 0: 1, 1: 2, 2: 4}.get(m.status.status, 1), valid=ok)
-        out = []  # status: one DeviceStatus per DiagnosticStatus
-        for s in m.status:
-            values = {kv.key: kv.value for kv in s.values}
-            state = values.get("state") or {0: "ok", 1: "ok", 2: "disconnected", 3: "stale"}.get(int(s.level), "ok")
-            out.append(DeviceStatus(t_host=t, device=s.name, state=LinkState(state), detail=values.get("detail", "")))
-        return out
-
-    def _wheels(self, msgtype: str, m: Any, t: float) -> WheelSpeeds:
-        if msgtype.endswith("Odometry"):
-            v = m.twist.twist.linear.x
-            return WheelSpeeds(t_host=t, wheel_mps=(v, v, v, v))
-        names = list(m.name)
-        order = [names.index(n) for n in self.names] if self.names else list(range(4))
-        omega = tuple(float(m.velocity[i]) for i in order)
-        return WheelSpeeds(t_host=t, wheel_mps=tuple(w * self.radius for w in omega), omega=omega)
-
-
-def _custom_data(bag: Path) -> dict[str, str]:
-    """``custom_data`` of the bag's ``metadata.yaml`` (where the export keeps its clock offset)."""
-    import yaml
-
-    try:
-        info = yaml.safe_load((bag / "metadata.yaml").read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
-    except (OSError, KeyError, TypeError, yaml.YAMLError):
-        return {}
-    return info.get("custom_data") or {}
-
-
-def bag_inputs(bag: str | Path, topics: str | Path) -> Iterator[Any]:
-    """The pipeline inputs of a rosbag2 folder, its topics mapped by the TOML file ``topics``
-    (checked now: a missing topic or an unreadable bag raises ``ValueError`` before any input)."""
-    store = typestore()
-    from rosbags.rosbag2 import Reader
-    from rosbags.rosbag2.errors import ReaderError
-
-    mapping = _topics(topics)
-    bag = Path(bag)
-    try:
-        reader = Reader(bag)
-        reader.open()
-    except (ReaderError, OSError) as exc:
-        raise ValueError(f"{bag}: not a readable rosbag2: {exc}") from None
-    present = {c.topic: c for c in reader.connections}
-    roles = {}
-    for role, section in mapping.items():
-        if section["topic"] not in present:
-            reader.close()
-            raise ValueError(f"{bag}: {role}.topic {section['topic']!r} is not in the bag "
-                             f"(topics: {', '.join(sorted(present))})")
-        roles[section["topic"]] = role
-    importer = _Importer(roles, mapping, int(_custom_data(bag).get("inbc.clock_offset_ns", reader.start_time)))
-
-    def inputs() -> Iterator[Any]:
-        try:
-            for conn, receive_ns, raw in reader.messages(connections=[present[t] for t in roles]):
-                out = importer.convert(conn.topic, conn.msgtype, store.deserialize_cdr(raw, conn.msgtype), receive_ns)
-                yield from (out if isinstance(out, list) else [out])
-        finally:
-            reader.close()
-    return inputs()

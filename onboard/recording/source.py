@@ -29,7 +29,7 @@ from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader
 
 from drivers.messages import (
-    BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds, WheelTicks,
+    BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, VelocityCommand, WheelSpeeds, WheelTicks,
 )
 from onboard.core.frames import FrameTruth
 from onboard.recording.jpeg import decode_jpeg
@@ -38,7 +38,7 @@ __all__ = ["RecordingError", "RecordingInfo", "check_recording", "read_inputs", 
 
 MAGIC = b"\x89MCAP0\r\n"
 _PLAIN = {"/imu": ImuSample, "/wheels": WheelSpeeds, "/wheel_ticks": WheelTicks, "/bumper": BumperState,
-          "/status": DeviceStatus}
+          "/status": DeviceStatus, "/cmd_vel": VelocityCommand}
 INPUT_TOPICS = frozenset({*_PLAIN, "/gnss", "/camera", "/camera/frame", "/truth"})
 
 

@@ -11,7 +11,11 @@ Exit codes (``onboard.cli.main``):
 ====  ===========================================================================================
 
 Sources: MCAP recordings of this program (format 1 or 2, one file or the parts of a split
-recording, in order) or, with ``--topics FILE.toml``, a rosbag2 folder (:mod:`onboard.recording.ros2`).
+recording, in order) or, with ``--topics FILE.toml``, a rosbag2 folder (:mod:`onboard.recording.bag_import`):
+its camera from its ``CameraInfo`` and ``/tf_static`` when the configuration gives no
+``calibration.camera_info``, labelling waiting for the inputs its roles give
+(:mod:`onboard.core.labelling_inputs`), and what it cannot learn said before the replay starts.
+Labelling pausing and resuming is said on the console with the inputs it waits for.
 """
 from __future__ import annotations
 
@@ -49,18 +53,48 @@ def _mcap_source(paths: Sequence[Path]) -> tuple[dict[str, str], Iterator[Any], 
     return infos[0].metadata, inputs(), notes
 
 
+def _bag_setup(cfg: Config, source: Any) -> Any:
+    """The camera of a bag's replay: the bag's own when the configuration gives none; the bag's
+    notes and what its inputs cannot learn said."""
+    from onboard.core.camera_setup import camera_model
+    from onboard.core.labelling_inputs import unlabelled_reasons
+    from perception.geometry import CameraModel
+
+    camera = camera_model(cfg)
+    for note in source.notes:
+        _log(note)
+    if source.camera_info is not None and cfg.calibration.camera_info is None:
+        camera = CameraModel(source.camera_info, source.extrinsics or camera.extrinsics)
+    for reason in unlabelled_reasons(source.inputs):
+        _log(f"{source.path}: {reason}")
+    return camera
+
+
+def _say_pauses(outs: list, paused: list[bool]) -> None:
+    """Say when labelling pauses (with the inputs it waits for) and resumes."""
+    from onboard.core.frames import FrameResult
+
+    for o in outs:
+        if isinstance(o, FrameResult) and o.labelling_paused != paused[0]:
+            paused[0] = o.labelling_paused
+            _log(f"labelling paused at {o.t:.1f} s: {o.pause_reason or 'inputs stale'}"
+                 if paused[0] else f"labelling resumed at {o.t:.1f} s")
+
+
 def _feed(inputs: Iterator[Any], pipeline: Any, outputs: Any, viewer: Any, collect: list | None,
           stop: Any = None) -> None:
     """Every input to the pipeline (and the live view), as a live run would; progress every 5 s;
     ends early when ``stop`` (a ``threading.Event``: SIGINT/SIGTERM) is set."""
     from onboard.run.runtime import process
 
+    paused = [False]
     last_report = time.monotonic()
     for msg in inputs:
         if stop is not None and stop.is_set():
             _log(f"replay stopped by a signal after {pipeline.stats.messages} messages")
             break
         outs = process(pipeline, msg, None, outputs)
+        _say_pauses(outs, paused)
         if viewer is not None:
             viewer.write_input(msg)
             viewer.write_outputs(outs, pipeline.config.grid)
@@ -71,6 +105,21 @@ def _feed(inputs: Iterator[Any], pipeline: Any, outputs: Any, viewer: Any, colle
             _log(f"replay: {outputs.frames} frames, {pipeline.stats.messages} messages")
 
 
+def _source(paths: list[Path], topics: str | Path | None, config: Config | None) -> tuple:
+    """``(metadata, inputs, truncation notes, configuration, BagSource or None)`` of what is replayed."""
+    if topics is None:
+        meta, inputs, notes = _mcap_source(paths)
+        recorded = "config" in meta and config is None
+        cfg = config_from_dict(json.loads(meta["config"]), legacy=True) if recorded else (config or Config())
+        return meta, inputs, notes, cfg, None
+    from onboard.recording.bag_import import open_bag
+
+    if len(paths) != 1:
+        raise ValueError("replay --topics: give one rosbag2 folder")
+    source = open_bag(paths[0], topics)
+    return {}, source.messages(), [], config or Config(), source
+
+
 def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | None = None, *,
            model: str | None = None, collect: list | None = None, video: bool | None = None,
            topics: str | Path | None = None, live: tuple[str, int] | None = None,
@@ -78,8 +127,8 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
            stop: Any = None) -> dict[str, Any]:
     """Replay ``recordings`` (one MCAP file, the parts of one, or a rosbag2 folder with ``topics``).
 
-    The pipeline runs on the recorded configuration (``config`` for a rosbag2: default
-    ``Config()``), with ``overrides`` on top (``{"perception": {"smoothing": 0.0}}``, as
+    The pipeline runs on ``config`` when given, else the recorded configuration (a rosbag2: the
+    default ``Config()``), with ``overrides`` on top (``{"perception": {"smoothing": 0.0}}``, as
     ``python -m onboard fleet --variant`` gives them); ``video=False`` writes no overlay video;
     ``live`` also shows the replay in Foxglove; ``stop`` (an event set by SIGINT/SIGTERM) ends it
     early, the session finished. Returns the summary (also in ``summary.json``);
@@ -99,24 +148,16 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     paths = [Path(recordings)] if isinstance(recordings, (str, Path)) else [Path(p) for p in recordings]
     if not paths:
         raise ValueError("replay: no recording given")
-    if topics is not None:
-        from onboard.recording.ros2 import bag_inputs
-
-        if len(paths) != 1:
-            raise ValueError("replay --topics: give one rosbag2 folder")
-        meta, inputs, notes = {}, bag_inputs(paths[0], topics), []
-        cfg = config or Config()
-    else:
-        meta, inputs, notes = _mcap_source(paths)
-        cfg = config_from_dict(json.loads(meta["config"]), legacy=True) if "config" in meta else (config or Config())
+    meta, inputs, notes, cfg, source = _source(paths, topics, config)
     out = Path(out_dir) if out_dir is not None else Path(cfg.output.directory) / "replay"
     output: dict[str, Any] = {**(overrides or {}).get("output", {}), "directory": str(out)}
     if video is not None:
         output["video"] = bool(video)
     cfg = cfg.replace(**{**(overrides or {}), "output": output})
     out.mkdir(parents=True, exist_ok=True)
-    camera = camera_model(cfg)
-    pipeline = Pipeline(cfg, camera)
+    camera = camera_model(cfg) if source is None else _bag_setup(cfg, source)
+    pipeline = Pipeline(cfg, camera, inputs=None if source is None else source.inputs)
+    _log(f"labelling waits for {', '.join(pipeline.required_inputs) or 'nothing'}")
     if model:
         load_model(pipeline, model)
     fps = cfg.sim.camera_fps if meta.get("mode") == "sim" else cfg.camera.fps

@@ -78,7 +78,7 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
     recorder = recorder_for(cfg, out_dir, mode, camera, live)
     outputs = RunOutputs(out_dir, [lr.name for lr in pipeline.learners], video=cfg.output.video,
                          video_every=cfg.output.video_every, fps=devices.fps, grid=GridExtent.of(cfg.grid))
-    monitor = DeviceMonitor(devices.names, devices.required, require_fresh=cfg.perception.require_fresh,
+    monitor = DeviceMonitor(devices.names, devices.required, require_fresh=pipeline.required_inputs,
                             stale_after_s=pipeline.stale_after_s, startup_timeout_s=startup_timeout_s, say=log)
     watchdog = watchdog or Watchdog()
     supervisor = Supervisor(monitor, recorder=recorder, watchdog=watchdog, stop=stop, allow_missing=allow_missing,

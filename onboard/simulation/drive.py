@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.messages import CameraFrame
+from drivers.messages import CameraFrame, VelocityCommand
 from drivers.settings import check_number
 from hil_mocks.render import FrameRenderer
 from hil_mocks.sim_sensors import SensorModel, direct_messages
@@ -72,9 +72,12 @@ class Scene:
     camera: CameraModel
     renderer: FrameRenderer
     geometry: VehicleGeometry = field(default_factory=VehicleGeometry)
+    robot: str = "car"  # hil_mocks.small_robot.SIMULATORS
 
     def vehicle(self) -> VehicleSimulator:
-        return VehicleSimulator(self.world, self.route, self.geometry)
+        from hil_mocks.small_robot import SIMULATORS
+
+        return SIMULATORS[self.robot](self.world, self.route, self.geometry)
 
 
 def default_camera(config: Config) -> CameraModel:
@@ -85,7 +88,7 @@ def default_camera(config: Config) -> CameraModel:
 def emulated(config: Config, ports: dict[str, str], channel: str, *, gnss: bool = True) -> Config:
     """``config`` as the simulated vehicle's devices need it: the serial devices on the emulators'
     ``ports`` (by device name), the IMU a VN-100, the bumper on (its own settings, or the
-    defaults), GNSS on when ``gnss``, the wheels the reference encoder ECU on python-can's
+    defaults; off for a robot without one), GNSS on when ``gnss``, the wheels the reference encoder ECU on python-can's
     ``virtual`` bus ``channel``. Every other setting of those sections is the configuration's."""
     from drivers.bumper import BumperConfig
     from drivers.can_protocol import ENCODER_DBC, ENCODER_MESSAGE
@@ -95,9 +98,12 @@ def emulated(config: Config, ports: dict[str, str], channel: str, *, gnss: bool 
     c = config
     imu = c.imu if isinstance(c.imu, VectorNavConfig) else VectorNavConfig(port=ports["imu"])
     bumper = c.bumper or BumperConfig(port=ports["bumper"], emit_every_message=True)
+    if c.bumper is None and c.sim.robot != "car":  # a robot without a bumper (onboard.simulation.robots)
+        bumper = None
     nmea = (c.gnss or GnssConfig(port=ports["gnss"])) if gnss else None
     return dataclasses.replace(
-        c, imu=dataclasses.replace(imu, port=ports["imu"]), bumper=dataclasses.replace(bumper, port=ports["bumper"]),
+        c, imu=dataclasses.replace(imu, port=ports["imu"]),
+        bumper=dataclasses.replace(bumper, port=ports["bumper"]) if bumper is not None else None,
         gnss=dataclasses.replace(nmea, port=ports["gnss"]) if nmea is not None else None,
         wheels=dataclasses.replace(c.wheels, channel=channel, interface="virtual", bus_kwargs={}, dbc=ENCODER_DBC,
                                    dbc_strict=True, mapping=None, encoder_message=ENCODER_MESSAGE, emit_ticks=False))
@@ -115,7 +121,7 @@ def build_scene(config: Config, textures: TextureSet | None = None, ycor_root: P
     world, route = build_route_world(env_length_m=s.env_length_m, speed_mps=s.speed_mps, seed=s.seed,
                                      order=route_order(s.route, s.seed))
     camera = camera or default_camera(config)
-    return Scene(world, route, camera, FrameRenderer(camera, world, textures, seed=s.seed), v)
+    return Scene(world, route, camera, FrameRenderer(camera, world, textures, seed=s.seed), v, s.robot)
 
 
 def _render(scene: Scene, truth: VehicleTruth, t: float, frame_id: int,
@@ -254,12 +260,15 @@ def direct_drive(scene: Scene, config: Config, *, dt: float = 0.01, imu_hz: floa
 
     Frames are rendered only from ``t_start`` on (the vehicle drives from the route's start; what
     comes before is proprioception only). Ends when the route is done, at ``t_end`` or when
-    ``stop(truth)`` is true.
+    ``stop(truth)`` is true. A robot without a bumper (``config.bumper`` None) sends none; one that
+    publishes its velocity command sends it at 20 Hz.
     """
     vehicle = scene.vehicle()
+    kinds = ("imu", "wheels", *(("bumper",) if config.bumper is not None else ()))
     sensors = SensorModel(seed=seed)
     every = {name: max(1, round(1.0 / (hz * dt))) for name, hz in
-             (("imu", imu_hz), ("wheels", wheel_hz), ("bumper", bumper_hz), ("camera", config.sim.camera_fps))}
+             (("imu", imu_hz), ("wheels", wheel_hz), ("bumper", bumper_hz), ("camera", config.sim.camera_fps),
+              ("cmd_vel", 20.0))}
     frame_id, step = 0, 0
     while not vehicle.done:
         truth = vehicle.step(dt)
@@ -267,10 +276,12 @@ def direct_drive(scene: Scene, config: Config, *, dt: float = 0.01, imu_hz: floa
         t = round(step * dt, 9)
         if (t_end is not None and t > t_end) or (stop is not None and stop(truth)):
             return
-        for kind in ("imu", "wheels", "bumper"):
+        for kind in kinds:
             if step % every[kind] == 0:
                 yield from direct_messages(truth, t, sensors, imu=kind == "imu", wheels=kind == "wheels",
                                            bumper=kind == "bumper", seq=step)
+        if vehicle.commands and step % every["cmd_vel"] == 0:
+            yield VelocityCommand(t_host=t, linear_mps=truth.command_mps)
         if step % every["camera"] == 0 and t >= t_start:
             yield from _render(scene, truth, t, frame_id)
             frame_id += 1
@@ -339,6 +350,7 @@ class SimulatedDrive:
         self._closers: list[Callable[[], None]] = []
         self.drivers: dict[str, object] = {}
         self.emulators: dict[str, object] = {}
+        self.has_bumper = config.bumper is not None or config.sim.robot == "car"  # as emulated() wires it
 
     # -- wiring -----------------------------------------------------------------------------------
 
@@ -365,9 +377,10 @@ class SimulatedDrive:
             accel=lambda t: sensors.imu_device_axes(track.latest)[0],
             gyro=lambda t: sensors.imu_device_axes(track.latest)[1],
             faults=FaultSchedule(imu_faults, seed=1))
-        self.emulators["bumper"] = BumperEmulator(
-            devices["bumper"], mask=lambda t: int(track.latest.bumper), heartbeat_hz=20.0, rate_hz=50.0,
-            faults=FaultSchedule(bumper_faults, seed=2))
+        if self.has_bumper:
+            self.emulators["bumper"] = BumperEmulator(
+                devices["bumper"], mask=lambda t: int(track.latest.bumper), heartbeat_hz=20.0, rate_hz=50.0,
+                faults=FaultSchedule(bumper_faults, seed=2))
         if c.sim.gnss and c.gnss is not None:
             self.emulators["gnss"] = GnssEmulator(
                 devices["gnss"], rate_hz=c.sim.gnss_rate_hz,
@@ -457,7 +470,7 @@ class SimulatedDrive:
         c = self.config
         camera = LiveCamera(self.scene, c.sim.camera_fps) if self.camera_source == "live" else None
         ecu_period = 1.0 / c.sim.can_rate_hz
-        next_ecu = 0.0
+        next_ecu = next_cmd = 0.0
         garbage = sorted(self.faults.can_garbage)
         rng = random.Random(7)
         vehicle = self.vehicle
@@ -481,6 +494,9 @@ class SimulatedDrive:
                     garbage.pop(0)
                     self.ecu.send_garbage(self.faults.can_garbage_frames, rng)
                     self.injected["can_garbage_frames"] += self.faults.can_garbage_frames
+                if vehicle.commands and vehicle.t >= next_cmd:  # the planner's command, in-process at 20 Hz
+                    self.sink.put(VelocityCommand(t_host=self._t0 + vehicle.t, linear_mps=truth.command_mps))
+                    next_cmd = vehicle.t + 0.05
                 shot = camera.capture(truth, vehicle.t, self._t0 + vehicle.t) if camera is not None else None
                 if shot is not None:
                     self._frames_live += 1
