@@ -297,7 +297,7 @@ class MappedSpeedDecoder:
         return [WheelSpeeds(t_host, mps, msg.timestamp, omega, self.config.name)]
 
 
-# A velocity command carried on the vehicle's CAN bus: ``[can.mapping] command = "MESSAGE.SIGNAL"``
+# A velocity command carried on the vehicle's CAN bus: ``[wheels.mapping] command = "MESSAGE.SIGNAL"``
 # names the signal (a speed in the unit the DBC gives, km/h, mph or m/s; ``command_scale``
 # multiplies it) that a drive-by-wire controller or a planner's gateway puts on the bus; each frame
 # of that message is one command, read with the wheel speeds by MappedSpeedDecoder.
