@@ -393,7 +393,7 @@ def test_a_late_reader_does_not_pause_labelling_once_the_drivers_speak(scene, co
     """With every required device's driver having said OK, a gap in one device's messages (its
     reader starved, the consumer late) is not staleness: only the driver's STALE pauses."""
     pipe = Pipeline(config, scene.camera)
-    for dev in config.perception.require_fresh:
+    for dev in pipe.required_inputs:
         pipe.feed(DeviceStatus(t_host=0.0, device=dev, state=LinkState.OK))
     paused = []
     for msg in direct_drive(scene, config, t_end=9.0):

@@ -97,7 +97,7 @@ def test_labelling_pauses_while_inputs_are_stale(drive):
     loaded machine managed to process: a busy machine may starve the emulators of this process
     (a real stale, said by the driver), never pause labelling by itself."""
     pipe, _, _, _, t0, _ = drive
-    required = set(pipe.config.perception.require_fresh)
+    required = set(pipe.required_inputs)
     spans = [(a - t0, b - t0) for a, b in _bad_spans(pipe, required)]
     assert any(a <= STALL[0] + STALL[1] and b >= STALL[0] for a, b in spans), spans  # the IMU stall
     assert any(a <= UNPLUG[0] + UNPLUG[1] and b >= UNPLUG[0] for a, b in spans), spans  # the bumper unplug
