@@ -12,10 +12,10 @@ segmented and described afresh at their own size (SLIC, ruler 10, 10 iterations,
 What a camera model gives (the footprint, the event zones, the horizon rule, the near field
 scored, the row block) is placed by the ground, not by the emulated image's rows: each emulated
 superpixel's centroid is taken back to the native frame's coordinates, where
-:mod:`bench.ycor_selfsupervised` draws them. So both cameras label and are scored on the same
+:mod:`bench.ycor_learning` draws them. So both cameras label and are scored on the same
 ground; the emulated one sees less of it, at fewer pixels.
 
-The native frames are :mod:`bench.ycor_selfsupervised`'s (its cached features). The learner is :mod:`bench.ycor_selfsupervised`'s
+The native frames are the benchmarks' (their cached features). The learner is :mod:`bench.ycor_learning`'s
 default (the PU learner, spreading, smoothing, window 3). The view is chosen on ``ycor/tune/``
 (its first ``--tune-blocks`` blocks): the most demanding view (the last of ``--views``) whose
 near-field AUC there is within :data:`TARGET_GAP` of the native frames' on the same ground (below),
@@ -121,7 +121,7 @@ def evaluate(fs: FrameSet, adjacency, blocks: int | None = None) -> dict:
     """The default learner on the first ``blocks`` blocks of ``fs`` (None: all): pooled
     near-field AUC and per-block AUCs."""
     from bench.ycor_scoring import block_summary, scoped_metrics
-    from bench.ycor_selfsupervised import Settings, run_environment
+    from bench.ycor_learning import Settings, run_environment
     from datasets.ycor import traversability_table
 
     trav = traversability_table().astype(np.int64)
