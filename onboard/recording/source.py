@@ -27,7 +27,7 @@ import numpy as np
 from mcap.records import Channel, Header, Message, Metadata, Schema
 
 from drivers.messages import (
-    BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, WheelSpeeds, WheelTicks,
+    BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, VelocityCommand, WheelSpeeds, WheelTicks,
 )
 from onboard.core.frames import FrameTruth
 from onboard.recording.jpeg import decode_jpeg
@@ -37,7 +37,7 @@ from onboard.recording.message_checks import BadMessage, checked_json, finite_ti
 __all__ = ["RecordingError", "RecordingInfo", "check_recording", "read_inputs", "read_metadata", "iter_messages"]
 
 _PLAIN = {"/imu": ImuSample, "/wheels": WheelSpeeds, "/wheel_ticks": WheelTicks, "/bumper": BumperState,
-          "/status": DeviceStatus}
+          "/status": DeviceStatus, "/cmd_vel": VelocityCommand}
 INPUT_TOPICS = frozenset({*_PLAIN, "/gnss", "/camera", "/camera/frame", "/truth"})
 
 

@@ -11,7 +11,11 @@ Exit codes (``onboard.cli.main``):
 ====  ===========================================================================================
 
 Sources: MCAP recordings of this program (format 1 or 2, one file or the parts of a split
-recording, in order) or, with ``--topics FILE.toml``, a rosbag2 folder (:mod:`onboard.recording.ros2`).
+recording, in order) or, with ``--topics FILE.toml``, a rosbag2 folder (:mod:`onboard.recording.bag_import`):
+its camera from its ``CameraInfo`` and ``/tf_static`` when the configuration gives no
+``calibration.camera_info``, labelling waiting for the inputs its roles give
+(:mod:`onboard.core.labelling_inputs`), and what it cannot learn said before the replay starts.
+Labelling pausing and resuming is said on the console with the inputs it waits for.
 """
 from __future__ import annotations
 
@@ -48,18 +52,48 @@ def _mcap_source(paths: Sequence[Path]) -> tuple[dict[str, str], Iterator[Any], 
     return infos[0].metadata, inputs(), notes
 
 
+def _bag_setup(cfg: Config, source: Any) -> Any:
+    """The camera of a bag's replay: the bag's own when the configuration gives none; the bag's
+    notes and what its inputs cannot learn said."""
+    from onboard.core.camera_setup import camera_model
+    from onboard.core.labelling_inputs import unlabelled_reasons
+    from perception.geometry import CameraModel
+
+    camera = camera_model(cfg)
+    for note in source.notes:
+        _log(note)
+    if source.camera_info is not None and cfg.calibration.camera_info is None:
+        camera = CameraModel(source.camera_info, source.extrinsics or camera.extrinsics)
+    for reason in unlabelled_reasons(source.inputs):
+        _log(f"{source.path}: {reason}")
+    return camera
+
+
+def _say_pauses(outs: list, paused: list[bool]) -> None:
+    """Say when labelling pauses (with the inputs it waits for) and resumes."""
+    from onboard.core.frames import FrameResult
+
+    for o in outs:
+        if isinstance(o, FrameResult) and o.labelling_paused != paused[0]:
+            paused[0] = o.labelling_paused
+            _log(f"labelling paused at {o.t:.1f} s: {o.pause_reason or 'inputs stale'}"
+                 if paused[0] else f"labelling resumed at {o.t:.1f} s")
+
+
 def _feed(inputs: Iterator[Any], pipeline: Any, outputs: Any, viewer: Any, collect: list | None,
           stop: Any = None) -> None:
     """Every input to the pipeline (and the live view), as a live run would; progress every 5 s;
     ends early when ``stop`` (a ``threading.Event``: SIGINT/SIGTERM) is set."""
     from onboard.run.runtime import process
 
+    paused = [False]
     last_report = time.monotonic()
     for msg in inputs:
         if stop is not None and stop.is_set():
             _log(f"replay stopped by a signal after {pipeline.stats.messages} messages")
             break
         outs = process(pipeline, msg, None, outputs)
+        _say_pauses(outs, paused)
         if viewer is not None:
             viewer.write_input(msg)
             viewer.write_outputs(outs, pipeline.config.grid)
@@ -71,25 +105,27 @@ def _feed(inputs: Iterator[Any], pipeline: Any, outputs: Any, viewer: Any, colle
 
 
 def _source(paths: Sequence[Path], topics: str | Path | None, config: Config | None,
-            out_dir: str | Path | None) -> tuple[dict[str, str], Iterator[Any], list[str], Config]:
-    """The metadata, the inputs, the truncation notes and the configuration to replay with: the
-    recorded one (a file it names that moved: the recording's attached copy), else ``config``."""
+            out_dir: str | Path | None) -> tuple:
+    """``(metadata, inputs, truncation notes, configuration, BagSource or None)`` of what is
+    replayed: ``config`` when given, else the recorded one (a file it names that moved: the
+    recording's attached copy; a bag ``export-ros2`` wrote keeps it too), else ``Config()``."""
     if topics is not None:
-        from onboard.recording.ros2 import bag_config, bag_inputs
+        from onboard.recording.bag_import import bag_config, open_bag
 
         if len(paths) != 1:
             raise ValueError("replay --topics: give one rosbag2 folder")
-        recorded = bag_config(paths[0]) if config is None else None  # a bag export-ros2 wrote
+        source = open_bag(paths[0], topics)
+        recorded = bag_config(paths[0]) if config is None else None
         cfg = config_from_dict(recorded, legacy=True) if recorded is not None else config or Config()
-        return {}, bag_inputs(paths[0], topics), [], cfg
+        return {}, source.messages(), [], cfg, source
     meta, inputs, notes = _mcap_source(paths)
-    if "config" not in meta:
-        return meta, inputs, notes, config or Config()
+    if config is not None or "config" not in meta:
+        return meta, inputs, notes, config or Config(), None
     from onboard.recording.attachments import restore_moved_files
 
     recorded = json.loads(meta["config"])
     out = Path(out_dir) if out_dir is not None else Path(recorded.get("output", {}).get("directory", "out")) / "replay"
-    return meta, inputs, notes, config_from_dict(restore_moved_files(recorded, paths[0], out, _log), legacy=True)
+    return meta, inputs, notes, config_from_dict(restore_moved_files(recorded, paths[0], out, _log), legacy=True), None
 
 
 def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | None = None, *,
@@ -99,8 +135,8 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
            stop: Any = None) -> dict[str, Any]:
     """Replay ``recordings`` (one MCAP file, the parts of one, or a rosbag2 folder with ``topics``).
 
-    The pipeline runs on the recorded configuration (for a rosbag2: ``config``, else the one
-    ``export-ros2`` kept in the bag, else ``Config()``), with ``overrides`` on top
+    The pipeline runs on ``config`` when given, else the recorded configuration (a rosbag2: the
+    one ``export-ros2`` kept in the bag, else ``Config()``), with ``overrides`` on top
     (``{"perception": {"smoothing": 0.0}}``, as ``python -m onboard fleet --variant`` gives them);
     ``video=False`` writes no overlay video;
     ``live`` also shows the replay in Foxglove; ``stop`` (an event set by SIGINT/SIGTERM) ends it
@@ -121,15 +157,16 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     paths = [Path(recordings)] if isinstance(recordings, (str, Path)) else [Path(p) for p in recordings]
     if not paths:
         raise ValueError("replay: no recording given")
-    meta, inputs, notes, cfg = _source(paths, topics, config, out_dir)
+    meta, inputs, notes, cfg, source = _source(paths, topics, config, out_dir)
     out = Path(out_dir) if out_dir is not None else Path(cfg.output.directory) / "replay"
     output: dict[str, Any] = {**(overrides or {}).get("output", {}), "directory": str(out)}
     if video is not None:
         output["video"] = bool(video)
     cfg = cfg.replace(**{**(overrides or {}), "output": output})
     out.mkdir(parents=True, exist_ok=True)
-    camera = camera_model(cfg)
-    pipeline = Pipeline(cfg, camera)
+    camera = camera_model(cfg) if source is None else _bag_setup(cfg, source)
+    pipeline = Pipeline(cfg, camera, inputs=None if source is None else source.inputs)
+    _log(f"labelling waits for {', '.join(pipeline.required_inputs) or 'nothing'}")
     if model:
         load_model(pipeline, model)
     fps = cfg.sim.camera_fps if meta.get("mode") == "sim" else cfg.camera.fps
