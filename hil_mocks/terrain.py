@@ -101,7 +101,8 @@ def candidate_windows(ycor_root: Path, kinds: list[Terrain] | None = None, *, si
     """
     kinds = list(Terrain) if kinds is None else kinds
     if not Path(ycor_root).is_dir() or not (frames := ycor.list_frames(ycor_root)):
-        raise FileNotFoundError(f"no YCOR frames (iid*/rgb.jpg, labels.png) under {ycor_root}")
+        raise FileNotFoundError(f"no YCOR frames (iid*/rgb.jpg, labels.png) under {ycor_root}: the shared data "
+                                "must be beside the project (../shared/data) or named by INBC_SHARED_DATA")
     cache_dir = default_cache_dir() if cache_dir is None else Path(cache_dir)
     names = ",".join(k.name for k in kinds)
     spec = f"{Path(ycor_root).resolve()}|{frames}|{names}|{size}|{min_purity}|{max_clipped}|w1"

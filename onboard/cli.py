@@ -249,8 +249,9 @@ def _resumed(cfg: Config, args: argparse.Namespace) -> str | None:
 
 def main(argv: list[str] | None = None) -> int:
     """Exit codes: 0 the session finished (its duration, the route, the recording's end);
-    2 a bad configuration, argument or input file (one line); 3 ``replay`` of a truncated
-    recording, replayed as far as it goes; 4 a required device cannot open at start-up;
+    2 a bad configuration, argument or input file, or data that is not there (the shared YCOR
+    frames the simulated world is cut from), one line; 3 ``replay`` of a truncated recording,
+    replayed as far as it goes, ``fleet`` with some recordings truncated or failed; 4 a required device cannot open at start-up;
     5 a required device opened but never delivered (4 and 5: ``run``, not with
     ``--allow-missing``); 130 / 143 (128 + the signal) finished early by SIGINT / SIGTERM."""
     limit_malloc_arenas()  # before any driver thread starts (onboard.service.malloc_tuning)
@@ -283,8 +284,7 @@ def main(argv: list[str] | None = None) -> int:
             elif args.command == "fleet":
                 from onboard.fleet.ray_replay import main as fleet_main
 
-                fleet_main(args)
-                code = 0
+                code = fleet_main(args)
             elif args.command == "run":
                 cfg = _base_config(args)
                 code = run_vehicle(cfg, model=_resumed(cfg, args), duration=args.duration, live=live,
@@ -299,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
                 cfg = _base_config(args)
                 code = run_sim(cfg, model=_resumed(cfg, args), faults=not args.no_faults, live=live,
                                stop=signals.stopping, resumed=args.resume and not args.model)["exit_code"]
-        except ValueError as exc:
+        except (ValueError, FileNotFoundError) as exc:  # bad input, or data that is not there: one line
             print(f"inbc-onboard: error: {exc}", file=sys.stderr)
             return EXIT_USAGE
     return signals.exit_code if signals.exit_code is not None else code

@@ -1,0 +1,25 @@
+"""What a newcomer runs first: the README's commands as pasted, and a missing data folder told in
+one line (exit 2) instead of a traceback."""
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_missing_shared_data_is_one_line_and_exit_2(tmp_path):
+    env = {**os.environ, "INBC_SHARED_DATA": str(tmp_path / "x"), "INBC_CACHE": str(tmp_path / "cache")}
+    for args in (["sim", "--duration", "1"], ["sim", "--direct", "--duration", "1"]):
+        proc = subprocess.run([sys.executable, "-m", "onboard", *args, "--out", str(tmp_path / "out")], env=env,
+                              cwd=ROOT, capture_output=True, text=True, timeout=120)
+        err = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2, proc.stderr
+        assert err[-1] == (f"inbc-onboard: error: no YCOR frames (iid*/rgb.jpg, labels.png) under "
+                           f"{tmp_path / 'x' / 'ycor' / 'train'}: the shared data must be beside the project "
+                           "(../shared/data) or named by INBC_SHARED_DATA")
+        assert "Traceback" not in proc.stderr
