@@ -5,7 +5,7 @@ import numpy as np
 
 from estimation.state import EventKind, TerrainEvent, VehicleState
 from onboard.core.frames import FrameMetrics
-from onboard.report.figures import PausedSpan, paused_spans
+from onboard.report.figures import PausedSpan, draw_auc_figure, pause_labels, paused_spans
 from onboard.report.outputs import RunOutputs
 from onboard.core.frames import FrameResult
 from onboard.report.views import GridExtent, compose_view, grid_panel, panel_width
@@ -72,6 +72,7 @@ def test_run_outputs_record_events_pause_reasons_and_pooled_curves(tmp_path):
     out.add(TerrainEvent(t=12.0, kind=EventKind.SLIP, state=state))
     assert out.events == [(11.0, "bumper"), (12.0, "slip")]
     assert [r for _t, r in out.paused] == ["imu stale"] * 3
+    assert out.summary()["labelling_pauses"] == 1  # three paused frames in a row: one pause
     curves = out.roc_curves()["5s"]
     assert [c[0] for c in curves] == ["T1", "T2", "all"]
     assert [c[4] for c in curves] == [300, 300, 600]  # superpixels pooled per curve
@@ -116,3 +117,42 @@ def test_run_outputs_pool_the_scores_and_keep_only_each_frames_aucs(tmp_path):
         assert abs(rows[label]["pooled_auc"] - want) < 1e-3, label
     t1 = next(c for c in out.roc_curves()["5s"] if c[0] == "T1")  # both visits of T1 in one curve
     assert t1[4] == 25 * 200
+
+
+def test_pauses_are_counted_as_the_live_monitor_counts_them(tmp_path):
+    out = RunOutputs(tmp_path, ["5s"], video=False, fps=4.0)
+    for i, paused in enumerate([True, True, False, True, False, False, True, True, True]):
+        out.add(FrameResult(frame_id=i, t=float(i), image=np.zeros((8, 8, 3), np.uint8),
+                            segments=np.zeros((8, 8), np.int32), p={"5s": np.zeros(1)}, grid=_grid(),
+                            labelling_paused=paused))
+    assert (out.summary()["labelling_pauses"], out.summary()["paused_frames"]) == (3, 6)
+
+
+def test_pauses_close_together_share_a_label():
+    spans = [PausedSpan(10.0, 10.0, "imu stale"), PausedSpan(10.8, 10.8, "bumper disconnected"),
+             PausedSpan(11.6, 11.6, "imu stale"), PausedSpan(60.0, 62.0, "imu stale")]
+    assert pause_labels(spans, min_gap_s=2.0) == [(10.8, "paused x3: imu stale; bumper disconnected"),
+                                                  (61.0, "paused: imu stale")]
+
+
+def test_figure_labels_neither_collide_nor_hide_behind_the_legend():
+    t = [0.25 * i for i in range(480)]  # 120 s at 4 Hz
+    spans = [PausedSpan(30.0, 30.0, "imu stale"), PausedSpan(30.8, 30.8, "bumper disconnected"),
+             PausedSpan(112.0, 114.0, "wheels stale")]  # two pauses 0.8 s apart; one at the bottom right
+    fig = draw_auc_figure("Fig. 7", t, [0.8] * len(t), [(40.0, "T2"), (80.0, "T3")], spans,
+                          [(50.0, "bumper"), (70.0, "slip")])
+    try:
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        [ax] = fig.axes
+        labels = [x for x in ax.texts if x.get_text().startswith("paused")]
+        assert [x.get_text() for x in labels] == ["paused x2: imu stale; bumper disconnected", "paused: wheels stale"]
+        boxes = [x.get_window_extent(renderer) for x in ax.texts]
+        assert not any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1:])
+        legend = fig.legends[0].get_window_extent(renderer)
+        assert not legend.overlaps(ax.get_window_extent(renderer))  # beside the axes, not on them
+        assert not any(legend.overlaps(b) for b in boxes)
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)

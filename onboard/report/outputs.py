@@ -63,6 +63,8 @@ class RunOutputs:
         # the pipeline's time of the latest FRAME_TIMES_KEPT frames (the summary's median and p95 are theirs)
         self.process_s: deque[float] = deque(maxlen=FRAME_TIMES_KEPT)
         self.paused_frames = 0
+        self.labelling_pauses = 0
+        self._was_paused = False
         self._video: cv2.VideoWriter | None = None
         self._video_on = video
         self._png_dir: Path | None = None
@@ -93,6 +95,9 @@ class RunOutputs:
             self.t0 = out.t
         self.process_s.append(out.process_s)
         self.paused_frames += int(out.labelling_paused)
+        # a pause begins on a paused frame after one that was not (what the live DeviceMonitor counts)
+        self.labelling_pauses += out.labelling_paused and not self._was_paused
+        self._was_paused = out.labelling_paused
         if out.labelling_paused:
             self.paused_t.append(out.t - self.t0)
             self.paused.append((out.t - self.t0, out.pause_reason or "a required input is silent"))
@@ -191,6 +196,7 @@ class RunOutputs:
                              "adapt_s": adapt})
         ms = np.asarray(self.process_s) * 1e3
         return {"rows": rows, "frames": self.frames, "paused_frames": self.paused_frames,
+                "labelling_pauses": self.labelling_pauses,
                 "frame_ms_median": float(np.median(ms)) if ms.size else None,
                 "frame_ms_p95": float(np.percentile(ms, 95)) if ms.size else None,
                 "environment_changes": self.environment_changes()}

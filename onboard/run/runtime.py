@@ -274,13 +274,14 @@ class Runtime:
 
     def line(self) -> str:
         """The progress line (under 120 characters with its ``[onboard]`` prefix): elapsed of the
-        total and the ETA where the duration is known, frames processed (dropped), samples
+        total and the ETA where the duration is known, frames processed (and dropped, when any), samples
         (+traversable/-non-traversable), the latest AUC per memory where there is truth,
         PAUSED, CPU per frame and the devices that are not OK."""
         p = self.pipeline
         elapsed = self.clock() - getattr(self, "_t_start", self.clock())
         parts = [f"t {fmt_eta(elapsed, self.duration_s)}",
-                 f"frames {self.stats.frames} (-{self.stats.frames_dropped})",
+                 f"frames {self.stats.frames}" + (f" ({self.stats.frames_dropped} dropped)"
+                                                   if self.stats.frames_dropped else ""),
                  f"+{p.stats.samples_traversable}/-{p.stats.samples_non_traversable}"]
         if self.outputs is not None and self.outputs.metrics:
             m = self.outputs.metrics[-1]

@@ -134,9 +134,11 @@ def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[st
           f"were stale; events {s.events}")
     if summary.get("frame_ms_median") is not None:
         print(f"pipeline per frame: median {summary['frame_ms_median']:.0f} ms, p95 {summary['frame_ms_p95']:.0f} ms")
-    for key in ("fps", "latency_ms_median", "frames_dropped", "wall_s", "faults", "checkpoints"):
+    for key in ("fps", "latency_ms_median", "frames_dropped", "wall_s", "checkpoints"):
         if key in summary:
             print(f"{key}: {summary[key]}")
+    if summary.get("faults"):
+        print("faults injected: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in summary["faults"].items()))
     if summary.get("devices"):
         print("\ndevices (as the loop saw them)\n" + counters_table(
             {n: {k: v for k, v in d.items() if k != "first_message_s"} for n, d in summary["devices"].items()}))
@@ -144,5 +146,6 @@ def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[st
         print("\ndriver counters\n" + counters_table(summary["drivers"]))
     if summary.get("never_delivered"):
         print("never delivered: " + ", ".join(summary["never_delivered"]))
-    print("outputs: " + ", ".join(summary["files"] + [summary["model"]]))
+    print("outputs: " + ", ".join([*(summary.get("recording") or []), *summary["files"],
+                                   str(out_dir / "summary.json"), summary["model"]]))
     return summary
