@@ -1,5 +1,6 @@
 """The deployment examples: the systemd unit verifies with ``systemd-analyze`` where it exists and
-runs the command it documents; the service configuration loads."""
+runs the command it documents; the service configuration loads; the CAN bus is set up for the
+reference ECU's CAN FD frames on both sides."""
 from __future__ import annotations
 
 import configparser
@@ -46,3 +47,19 @@ def test_the_service_configuration_loads_with_the_udev_names():
     for port in (cfg.imu.port, cfg.gnss.port, cfg.bumper.port):
         assert port.startswith("/dev/") and f'SYMLINK+="{port[5:]}"' in rules
     assert cfg.output.model.startswith("/") and cfg.output.checkpoint_s > 0
+
+
+def test_the_bus_and_the_driver_are_set_for_can_fd():
+    from drivers.can_protocol import encoder_message
+
+    assert encoder_message().length > 8  # the reference ECU's frame: CAN FD only
+    net = configparser.ConfigParser(interpolation=None)
+    net.optionxform = str
+    net.read(DEPLOY / "80-can0.network")
+    can = net["CAN"]
+    assert can["FDMode"] == "yes" and int(can["DataBitRate"]) >= int(can["BitRate"]) > 0
+    data = tomllib.loads((DEPLOY / "vehicle.toml").read_text())
+    for key in ("camera_info", "extrinsics"):
+        data["calibration"].pop(key)
+    cfg = config_from_dict(data)
+    assert cfg.can.interface == "socketcan" and cfg.can.bus_kwargs == {"fd": True}
