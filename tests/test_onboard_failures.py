@@ -155,6 +155,13 @@ def test_a_device_that_goes_stale_mid_run_is_printed_and_counted(tmp_path, capsy
     summary = _summary(tmp_path)
     assert summary["devices"]["imu"]["stale_events"] >= 1 and summary["drivers"]["imu"]["stale_events"] >= 1
     assert summary["labelling_pauses"] >= 1
+    # the replay of the recording counts the pauses the live run counted
+    assert main(["replay", *summary["recording"], "--out", str(tmp_path / "replay"), "--no-video"]) == 0
+    replayed = json.loads((tmp_path / "replay" / "summary.json").read_text())
+    assert replayed["labelling_pauses"] == summary["labelling_pauses"]
+    assert f"({summary['labelling_pauses']} pauses)" in capsys.readouterr().out
+    outputs = next(ln for ln in out.out.splitlines() if ln.startswith("outputs: ")).split(": ", 1)[1].split(", ")
+    assert outputs[0] == summary["recording"][0] and str(tmp_path / "out" / "summary.json") in outputs
     # the summary prints the driver counters as a table, not a dict
     assert re.search(r"^\| driver \| messages \|", out.out, re.M) and "{'messages'" not in out.out
     progress = [ln for ln in lines if ln.startswith("[onboard] t ")]

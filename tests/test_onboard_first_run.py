@@ -23,3 +23,20 @@ def test_missing_shared_data_is_one_line_and_exit_2(tmp_path):
                            f"{tmp_path / 'x' / 'ycor' / 'train'}: the shared data must be beside the project "
                            "(../shared/data) or named by INBC_SHARED_DATA")
         assert "Traceback" not in proc.stderr
+
+
+def test_the_console_lines_read_as_text():
+    from types import SimpleNamespace
+
+    from onboard.runtime import Runtime
+    from onboard.session import fault_line
+
+    assert fault_line({"imu_stall": 1, "bumper_unplug": 1, "can_garbage_frames": 60}) == \
+        "faults injected: imu stall 1, bumper unplug 1, can garbage frames 60"
+    pipeline = SimpleNamespace(stats=SimpleNamespace(samples_traversable=5, samples_non_traversable=2),
+                               labelling_paused=False)
+    runtime = Runtime(pipeline, sink=None, progress=None, clock=lambda: 0.0)
+    runtime.stats.frames = 120
+    assert "| frames 120 |" in runtime.line()  # nothing dropped: nothing said
+    runtime.stats.frames_dropped = 2
+    assert "| frames 120 (2 dropped) |" in runtime.line()

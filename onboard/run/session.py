@@ -25,7 +25,7 @@ from onboard.service.health import DeviceMonitor, counters_table
 from inbc.model_file import clean_orphans
 from onboard.service.systemd import Checkpointer, Watchdog
 
-__all__ = ["LiveDevices", "finish_session", "log", "model_path", "run_live"]
+__all__ = ["LiveDevices", "fault_line", "finish_session", "log", "model_path", "run_live"]
 
 
 def log(msg: str) -> None:
@@ -110,6 +110,11 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
     return finish_session(pipeline, outputs, out_dir, cfg, extra)
 
 
+def fault_line(faults: dict[str, int]) -> str:
+    """``faults injected: imu stall 1, bumper unplug 1, can garbage frames 60``."""
+    return "faults injected: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in faults.items())
+
+
 def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[str, Any]) -> dict[str, Any]:
     """Close the video, save the model and ``summary.json``, print the summary; returns it."""
     from onboard.core.persistence import save_model
@@ -138,7 +143,7 @@ def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[st
         if key in summary:
             print(f"{key}: {summary[key]}")
     if summary.get("faults"):
-        print("faults injected: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in summary["faults"].items()))
+        print(fault_line(summary["faults"]))
     if summary.get("devices"):
         print("\ndevices (as the loop saw them)\n" + counters_table(
             {n: {k: v for k, v in d.items() if k != "first_message_s"} for n, d in summary["devices"].items()}))
