@@ -1,5 +1,6 @@
 """``python -m onboard fleet``: recordings replayed on local Ray give the sequential numbers bit for
-bit; a recording that fails is reported and the others go on; variants reach the pipeline."""
+bit; a recording that fails is reported and the others go on; variants and the fleet prior reach
+the pipeline; a truncated recording is not ``ok``; the exit code says what replayed."""
 from __future__ import annotations
 
 import json
@@ -23,7 +24,7 @@ def recordings(tmp_path_factory, shared_data):
 
 
 def _fleet(argv, capsys) -> dict:
-    assert main(["fleet", *argv]) == 0
+    assert main(["fleet", *argv]) == 3  # one of the three failed, the others replayed
     out = capsys.readouterr()
     assert "[fleet] 3/3 done, 0 running, 1 failed" in out.err  # progress: done, running, failed
     return out.out
@@ -113,3 +114,57 @@ def test_a_missing_model_is_one_error_line(recordings, tmp_path, capsys):
     assert main(["fleet", recordings[0], "--out", str(tmp_path), "--model", str(tmp_path / "none.safetensors")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"inbc-onboard: error: --model: file not found: {tmp_path / 'none.safetensors'}"]
+
+
+def test_a_truncated_recording_is_reported_truncated_not_ok(recordings, tmp_path, capsys):
+    cut = tmp_path / "cut.mcap"
+    data = open(recordings[1], "rb").read()
+    cut.write_bytes(data[: len(data) * 2 // 3])  # a killed run: no footer
+    assert main(["fleet", recordings[0], str(cut), "--sequential", "--out", str(tmp_path / "out")]) == 3
+    text = capsys.readouterr().out
+    fleet = json.loads((tmp_path / "out" / "fleet.json").read_text())
+    whole, short = fleet["recordings"]
+    assert (whole["status"], short["status"]) == ("ok", "truncated")
+    assert "truncated (no footer)" in short["error"] and 0 < short["frames"] < whole["frames"]
+    assert fleet["failures"] == [] and [t["name"] for t in fleet["truncated"]] == ["cut"]
+    pooled = fleet["pooled"][0]
+    assert (pooled["recordings"], pooled["failed"], pooled["truncated"]) == (2, 0, 1)
+    assert pooled["frames"] == whole["frames"] + short["frames"]  # what was recovered is counted
+    assert "| cut | default | truncated |" in text and "### Truncated" in text
+
+
+def test_exit_codes_say_whether_anything_replayed(recordings, tmp_path, capsys):
+    from onboard.fleet.ray_replay import exit_code
+
+    gone = [str(tmp_path / "a.mcap"), str(tmp_path / "b.mcap")]
+    assert main(["fleet", *gone, "--sequential", "--out", str(tmp_path / "none")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"inbc-onboard: error: no recording found: {gone[0]}, {gone[1]}"]
+    assert not (tmp_path / "none" / "fleet.json").exists()
+
+    junk = tmp_path / "junk.mcap"
+    junk.write_text("not a recording\n")
+    assert main(["fleet", str(junk), gone[0], "--sequential", "--out", str(tmp_path / "bad")]) == 2
+    capsys.readouterr()
+    fleet = json.loads((tmp_path / "bad" / "fleet.json").read_text())
+    assert [r["status"] for r in fleet["recordings"]] == ["failed", "failed"]
+    assert [exit_code({"recordings": [{"status": s} for s in statuses]}) for statuses in
+            (["ok", "ok"], ["ok", "failed"], ["truncated"], ["failed", "failed"])] == [0, 3, 3, 2]
+
+
+def test_fleet_prior_reaches_every_task(recordings, tmp_path, capsys):
+    assert main(["fleet", recordings[0], "--sequential", "--out", str(tmp_path / "first")]) == 0
+    model = tmp_path / "first" / "drive-1" / "model.safetensors"
+    assert main(["fleet", recordings[1], "--sequential", "--out", str(tmp_path / "plain")]) == 0
+    assert main(["fleet", recordings[1], "--sequential", "--out", str(tmp_path / "prior"),
+                 "--fleet-prior", str(model), "--variant", "perception.smoothing=0.0"]) == 0
+    capsys.readouterr()
+    [plain] = json.loads((tmp_path / "plain" / "fleet.json").read_text())["recordings"]
+    default, variant = json.loads((tmp_path / "prior" / "fleet.json").read_text())["recordings"]
+    for task in (default, variant):
+        assert task["status"] == "ok" and task["overrides"]["learner"] == {"fleet_prior": str(model)}
+    assert variant["overrides"]["perception"] == {"smoothing": 0.0}
+    assert default["frames"] == plain["frames"] and default["rows"] != plain["rows"]  # the prior answered
+
+    assert main(["fleet", recordings[1], "--out", str(tmp_path / "x"), "--fleet-prior", str(tmp_path / "no")]) == 2
+    assert capsys.readouterr().err.strip() == f"inbc-onboard: error: --fleet-prior: file not found: {tmp_path / 'no'}"

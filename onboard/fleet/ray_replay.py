@@ -2,28 +2,34 @@
 one table and one JSON.
 
     python -m onboard fleet RECORDINGS... [--address ADDR] [--variant K=V[,K=V...] ...] [--out DIR]
-                                          [--workers N] [--sequential] [--model M]
+                                          [--workers N] [--sequential] [--model M] [--fleet-prior M]
 
 A task is one (recording, configuration) pair: :func:`replay_task` runs ``onboard.run.replay.replay``
 (``onboard.run.replay.replay``) on it, one pipeline on one thread (torch, BLAS and OpenCV pools at one thread), into its own output
 directory ``OUT/<recording>[/<variant>]`` (figures, summary, model, ``replay.log`` with what the
 replay printed), and returns its numbers. The configurations are the recording's own
 (``default``) and one per ``--variant`` (``onboard.config.variants`` syntax, applied on top of it);
-with ``--model`` every task starts from that model (``replay --model``) instead of empty.
+with ``--model`` every task starts from that model (``replay --model``) instead of empty, with
+``--fleet-prior`` every task keeps that model as its frozen fleet prior (``learner.fleet_prior``).
 
 On Ray (``ray``, the ``fleet`` extra) each task is a remote function with ``num_cpus=1`` and no
 retries; local Ray (``--workers`` CPUs) by default, an existing cluster with ``--address`` (the
 recordings' paths must then be readable on every node, and the outputs are written on the node
-that ran the task; the numbers come back to this process either way). At most ``--workers``
+that ran the task; the numbers come back to this process either way). On a cluster the project's
+own packages travel with the job (Ray's ``runtime_env``, :mod:`onboard.fleet.runtime_env`), so a node
+needs only the third-party packages. At most ``--workers``
 tasks are in flight, so "running" in the progress lines is what the workers hold. A task that
 fails (a missing or corrupt recording, a worker that died) is reported with its error line and
-never stops the others. ``--sequential`` runs the same tasks one after the other in this process
+never stops the others; a truncated recording replays as far as it goes and is reported
+``truncated``, not ``ok``. ``--sequential`` runs the same tasks one after the other in this process
 without Ray: the same numbers bit for bit (each task's pipeline is a deterministic function of its
 recording and configuration; :func:`deterministic_numbers` is what is compared).
 
 The reduction (:mod:`onboard.fleet.report`) gives per recording and pooled over the fleet the
 near-field AUC per memory, seconds to AUC 0.8 after each environment change, frames, CPU per
 frame and the failures; it is written to ``OUT/fleet.json`` and ``OUT/fleet.md`` and printed.
+:func:`exit_code` is what the command exits with: 0 every task ``ok``, 3 some truncated or failed
+(the others replayed), 2 nothing replayed (or no recording found: one line, nothing run).
 """
 from __future__ import annotations
 
@@ -40,8 +46,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["FleetTask", "MetricsOnly", "add_arguments", "expand_recordings", "main", "make_tasks", "one_thread",
-           "replay_task", "run_fleet", "run_ray", "run_sequential"]
+__all__ = ["FleetTask", "MetricsOnly", "add_arguments", "exit_code", "expand_recordings", "main", "make_tasks",
+           "one_thread", "replay_task", "run_fleet", "run_ray", "run_sequential"]
+
+EXIT_OK, EXIT_NOTHING_REPLAYED, EXIT_PARTIAL = 0, 2, 3
 
 
 @dataclass(frozen=True)
@@ -66,9 +74,13 @@ def expand_recordings(paths: list[str | Path]) -> list[str]:
 
 
 def make_tasks(recordings: list[str | Path], out: str | Path, variants: dict[str, dict] | None = None,
-               model: str | Path | None = None) -> list[FleetTask]:
-    """Tasks for every recording x configuration (``default`` first), in that order."""
+               model: str | Path | None = None, fleet_prior: str | Path | None = None) -> list[FleetTask]:
+    """Tasks for every recording x configuration (``default`` first), in that order; ``fleet_prior``
+    is every configuration's ``learner.fleet_prior`` unless the variant sets its own."""
     variants = {"default": {}, **(variants or {})}
+    if fleet_prior is not None:
+        variants = {name: {**over, "learner": {"fleet_prior": str(fleet_prior), **over.get("learner", {})}}
+                    for name, over in variants.items()}
     names = _names(recordings)
     tasks = []
     for i, (rec, name) in enumerate(zip(recordings, names)):
@@ -169,8 +181,9 @@ def replay_task(task: FleetTask) -> dict[str, Any]:
         with (out / "replay.log").open("w") as log, contextlib.redirect_stdout(log), \
                 contextlib.redirect_stderr(log), one_thread():
             summary = replay(task.recording, out, model=task.model, overrides=task.overrides, collect=metrics)
-        result.update(status="ok", frames=summary["frames"], rows=summary["rows"],
-                      truncated=summary.get("truncated", []),
+        truncated = summary.get("truncated", [])
+        result.update(status="truncated" if truncated else "ok", error=truncated[0] if truncated else None,
+                      frames=summary["frames"], rows=summary["rows"], truncated=truncated,
                       frame_ms_median=summary.get("frame_ms_median"),
                       environment_changes=summary.get("environment_changes", []))
     except Exception as exc:  # noqa: BLE001 - a failed recording is reported, never raised
@@ -193,8 +206,9 @@ def print_progress(done: int, running: int, failed: int, total: int, last: dict[
     tail = ""
     if last is not None:
         what = f"{last['name']} ({last['variant']})"
-        tail = f"; {what} failed: {last['error']}" if last["status"] != "ok" else \
-            f"; {what}: {last['frames']} frames in {last['wall_s']:.1f} s"
+        tail = f"; {what} failed: {last['error']}" if last["status"] == "failed" else \
+            f"; {what}: {last['frames']} frames in {last['wall_s']:.1f} s" + \
+            (" (truncated)" if last["status"] == "truncated" else "")
     print(f"[fleet] {done}/{total} done, {running} running, {failed} failed{tail}", file=sys.stderr, flush=True)
 
 
@@ -204,7 +218,7 @@ def run_sequential(tasks: list[FleetTask], progress: Progress = print_progress) 
     for task in tasks:
         progress(len(results), 1, failed, len(tasks), None)
         results.append(replay_task(task))
-        failed += results[-1]["status"] != "ok"
+        failed += results[-1]["status"] == "failed"
         progress(len(results), 0, failed, len(tasks), results[-1])
     return results
 
@@ -218,10 +232,12 @@ def _lost(task: FleetTask, exc: BaseException) -> dict[str, Any]:
 
 
 def run_ray(tasks: list[FleetTask], *, workers: int = 2, address: str | None = None,
-            progress: Progress = print_progress) -> list[dict[str, Any]]:
+            ship_project: bool | None = None, progress: Progress = print_progress) -> list[dict[str, Any]]:
     """Every task as a Ray task (``num_cpus=1``), at most ``workers`` in flight; results in task
     order. Starts local Ray with ``workers`` CPUs (or joins ``address``) unless Ray is already
-    initialised, and shuts down what it started."""
+    initialised, and shuts down what it started. ``ship_project`` (default: when joining
+    ``address``) sends the project's packages to the workers with the job's ``runtime_env``
+    (:func:`onboard.fleet.runtime_env.project_runtime_env`)."""
     try:
         import ray
     except ImportError:
@@ -231,7 +247,11 @@ def run_ray(tasks: list[FleetTask], *, workers: int = 2, address: str | None = N
         raise ValueError(f"--workers must be >= 1, got {workers}")
     started = not ray.is_initialized()
     if started:
+        from onboard.fleet.runtime_env import project_runtime_env
+
         kw: dict[str, Any] = {"address": address} if address else {"num_cpus": workers}
+        if ship_project if ship_project is not None else address is not None:
+            kw["runtime_env"] = project_runtime_env()
         ray.init(include_dashboard=False, log_to_driver=False, **kw)
     remote = ray.remote(num_cpus=1, max_retries=0)(replay_task)
     try:
@@ -248,7 +268,7 @@ def run_ray(tasks: list[FleetTask], *, workers: int = 2, address: str | None = N
             except ray.exceptions.RayError as exc:
                 res = _lost(task, exc)
             results[task.index] = res
-            failed += res["status"] != "ok"
+            failed += res["status"] == "failed"
             progress(len(results), len(pending), failed, len(tasks), res)
         return [results[t.index] for t in tasks]
     finally:
@@ -258,14 +278,19 @@ def run_ray(tasks: list[FleetTask], *, workers: int = 2, address: str | None = N
 
 def run_fleet(recordings: list[str | Path], out: str | Path, *, variants: dict[str, dict] | None = None,
               workers: int = 2, address: str | None = None, sequential: bool = False,
-              model: str | Path | None = None, progress: Progress = print_progress) -> dict[str, Any]:
-    """Replay ``recordings`` (x ``variants``), reduce, write ``out/fleet.json`` and ``out/fleet.md``."""
+              model: str | Path | None = None, fleet_prior: str | Path | None = None,
+              ship_project: bool | None = None, progress: Progress = print_progress) -> dict[str, Any]:
+    """Replay ``recordings`` (x ``variants``), reduce, write ``out/fleet.json`` and ``out/fleet.md``.
+    Raises ``ValueError`` (exit 2, nothing run) for a bad option or when no recording exists."""
     from onboard.fleet.report import reduce, report
     from onboard.config.variants import check_variant
 
     recordings = expand_recordings(recordings)
     if not recordings:
         raise ValueError("no recordings given (a folder given holds no .mcap)")
+    if not any(Path(r).is_file() for r in recordings):
+        shown = ", ".join(recordings[:3]) + (f" and {len(recordings) - 3} more" if len(recordings) > 3 else "")
+        raise ValueError(f"no recording found: {shown}")
     try:
         import threadpoolctl  # noqa: F401 - every replay, sequential too, runs its BLAS on one thread
     except ImportError:
@@ -276,10 +301,12 @@ def run_fleet(recordings: list[str | Path], out: str | Path, *, variants: dict[s
     out.mkdir(parents=True, exist_ok=True)
     if model is not None and not Path(model).is_file():
         raise ValueError(f"--model: file not found: {model}")
-    tasks = make_tasks(recordings, out, variants, model)
+    if fleet_prior is not None and not Path(fleet_prior).is_file():
+        raise ValueError(f"--fleet-prior: file not found: {fleet_prior}")
+    tasks = make_tasks(recordings, out, variants, model, fleet_prior)
     t0 = time.monotonic()
     results = run_sequential(tasks, progress) if sequential else \
-        run_ray(tasks, workers=workers, address=address, progress=progress)
+        run_ray(tasks, workers=workers, address=address, ship_project=ship_project, progress=progress)
     fleet = reduce(results)
     fleet.update(mode="sequential" if sequential else "ray", workers=1 if sequential else workers,
                  address=address, wall_s=time.monotonic() - t0)
@@ -304,13 +331,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=2, help="tasks in flight (local Ray: its CPUs); default 2")
     p.add_argument("--sequential", action="store_true", help="no Ray: one task after the other here")
     p.add_argument("--model", help="every replay starts from this model (model.safetensors) instead of empty")
+    p.add_argument("--fleet-prior", metavar="MODEL",
+                   help="every replay keeps MODEL as its frozen fleet prior (learner.fleet_prior, docs/fleet-model.md)")
+    p.add_argument("--ship-project", action=argparse.BooleanOptionalAction, default=None,
+                   help="send the project's packages to the Ray workers (runtime_env); default: with --address")
 
 
-def main(args: argparse.Namespace) -> dict[str, Any]:
+def exit_code(fleet: dict[str, Any]) -> int:
+    """0: every task ok; 3: some truncated or failed, the others replayed; 2: none replayed."""
+    statuses = [r["status"] for r in fleet["recordings"]]
+    if all(s == "ok" for s in statuses):
+        return EXIT_OK
+    return EXIT_PARTIAL if any(s != "failed" for s in statuses) else EXIT_NOTHING_REPLAYED
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run the ``fleet`` subcommand; returns its exit code (:func:`exit_code`)."""
     from onboard.config.variants import parse_variant
 
     variants = {}
     for text in args.variant:
         variants[text] = parse_variant(text)
-    return run_fleet(args.recordings, args.out, variants=variants, workers=args.workers,
-                     address=args.address, sequential=args.sequential, model=args.model)
+    fleet = run_fleet(args.recordings, args.out, variants=variants, workers=args.workers, address=args.address,
+                      sequential=args.sequential, model=args.model, fleet_prior=args.fleet_prior,
+                      ship_project=args.ship_project)
+    return exit_code(fleet)

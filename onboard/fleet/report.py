@@ -11,7 +11,9 @@ JSON-ready dict:
   the near-field AUC pooled over every scored superpixel of every recording, and seconds to AUC
   0.8 after each environment change (every segment but a drive's first) as a median with how
   many changes reached 0.8, overall and per segment name (``T2 out``).
-- ``failures``: the tasks that failed, with their error line.
+- ``failures``: the tasks that failed, with their error line; ``truncated``: the tasks whose
+  recording ended early (no footer), replayed as far as it goes, with the amount recovered. Their
+  numbers are in the pooled ones, as ``replay`` gives them for such a recording.
 
 :func:`deterministic_numbers` drops what depends on the machine (times, memory, process ids,
 paths of outputs): what must be equal bit for bit between a sequential and a Ray replay.
@@ -50,7 +52,7 @@ def _changes(r: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def _pooled(variant: str, results: list[dict[str, Any]]) -> dict[str, Any]:
-    ok = [r for r in results if r["status"] == "ok"]
+    ok = [r for r in results if r["status"] != "failed"]  # ok or truncated: replayed
     memories = list(dict.fromkeys(m for r in ok for m in r["memories"]))
     frames = sum(r["frames"] for r in ok)
     cpu = sum(r["cpu_s"] for r in ok)
@@ -64,7 +66,8 @@ def _pooled(variant: str, results: list[dict[str, Any]]) -> dict[str, Any]:
     for seg in dict.fromkeys(row["segment"] for row in changes):
         by_segment[seg] = {m: _median_reached([row["adapt_s"] for row in changes
                                               if row["segment"] == seg and row["memory"] == m]) for m in memories}
-    return {"variant": variant, "recordings": len(ok), "failed": len(results) - len(ok), "frames": frames,
+    return {"variant": variant, "recordings": len(ok), "failed": len(results) - len(ok),
+            "truncated": sum(r["status"] == "truncated" for r in ok), "frames": frames,
             "superpixels": int(y.size), "cpu_ms_per_frame": 1e3 * cpu / frames if frames else None,
             "pooled_auc": auc, "memories": memories,
             "adapt_s": {m: _median_reached([row["adapt_s"] for row in changes if row["memory"] == m])
@@ -78,9 +81,13 @@ def reduce(results: list[dict[str, Any]]) -> dict[str, Any]:
     return {
         "recordings": [_recording(r) for r in results],
         "pooled": [_pooled(v, [r for r in results if r["variant"] == v]) for v in variants],
-        "failures": [{"name": r["name"], "recording": r["recording"], "variant": r["variant"], "error": r["error"]}
-                     for r in results if r["status"] != "ok"],
+        "failures": [_problem(r) for r in results if r["status"] == "failed"],
+        "truncated": [_problem(r) for r in results if r["status"] == "truncated"],
     }
+
+
+def _problem(r: dict[str, Any]) -> dict[str, Any]:
+    return {"name": r["name"], "recording": r["recording"], "variant": r["variant"], "error": r["error"]}
 
 
 def deterministic_numbers(fleet: dict[str, Any]) -> dict[str, Any]:
@@ -115,9 +122,9 @@ def report(fleet: dict[str, Any]) -> str:
         return f"{_f(d['median_s'], 1)} ({d['reached']}/{d['of']})"
 
     pooled = markdown_table(
-        ["variant", "recordings", "failed", "frames", "CPU ms/frame"] + [f"pooled AUC {m}" for m in memories]
-        + [f"median s to AUC 0.8, {m} (reached)" for m in memories],
-        [[p["variant"], p["recordings"], p["failed"], p["frames"], _f(p["cpu_ms_per_frame"], 1)]
+        ["variant", "recordings", "failed", "truncated", "frames", "CPU ms/frame"]
+        + [f"pooled AUC {m}" for m in memories] + [f"median s to AUC 0.8, {m} (reached)" for m in memories],
+        [[p["variant"], p["recordings"], p["failed"], p.get("truncated", 0), p["frames"], _f(p["cpu_ms_per_frame"], 1)]
          + [_f(p["pooled_auc"].get(m)) for m in memories]
          + [reached(p["adapt_s"][m]) if m in p["adapt_s"] else "-" for m in memories] for p in fleet["pooled"]])
     by_seg = markdown_table(
@@ -126,7 +133,8 @@ def report(fleet: dict[str, Any]) -> str:
          for p in fleet["pooled"] for seg, d in p["adapt_s_by_segment"].items()])
     out = (f"### Per recording\n\n{per}\n\n### Pooled over the fleet\n\n{pooled}\n\n"
            f"### After each environment change, pooled\n\n{by_seg}")
-    if fleet["failures"]:
-        out += "\n\n### Failures\n\n" + markdown_table(
-            ["recording", "variant", "error"], [[f["recording"], f["variant"], f["error"]] for f in fleet["failures"]])
+    for title, key, column in (("Failures", "failures", "error"), ("Truncated", "truncated", "what was recovered")):
+        if fleet.get(key):
+            out += f"\n\n### {title}\n\n" + markdown_table(
+                ["recording", "variant", column], [[f["recording"], f["variant"], f["error"]] for f in fleet[key]])
     return out
