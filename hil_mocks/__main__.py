@@ -8,15 +8,25 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from hil_mocks.stop_flag import StopFlag, stop_on_signals
-from hil_mocks.hil import DEFAULT_GROUP, DEVICES, IMU_PROTOCOLS, HilVehicle, config_fragment, options_from_args
+from hil_mocks.faults import FaultKind
+from hil_mocks.hil import CAMERA, DEFAULT_GROUP, DEVICES, IMU_PROTOCOLS, HilVehicle, config_fragment, options_from_args
+
+
+def _fault_kinds() -> str:
+    """The --help epilog: every fault kind and what it does."""
+    width = max(len(k.value) for k in FaultKind)
+    lines = [f"  {k.value:<{width}}  {'(state, needs DUR) ' if k.is_state else ''}{k.description}" for k in FaultKind]
+    return (f"fault kinds (--fault DEVICE:KIND:START[:DUR[:EVERY[:COUNT]]], DEVICE one of {', '.join(DEVICES)};\n"
+            "the fault acts on every EVERY-th message of its window):\n" + "\n".join(lines))
 
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
-        prog="python -m hil_mocks",
+        prog="python -m hil_mocks", epilog=_fault_kinds(), formatter_class=argparse.RawDescriptionHelpFormatter,
         description="The simulated vehicle's devices (IMU, GNSS, bumper on pseudo-terminals; the wheel-encoder "
                     "ECU on a CAN bus that crosses processes), driven along the simulated route.")
-    ap.add_argument("--devices", default=",".join(DEVICES), help=f"comma-separated subset of {','.join(DEVICES)}")
+    ap.add_argument("--devices", default=",".join((*DEVICES, CAMERA)),
+                    help=f"comma-separated subset of {','.join((*DEVICES, CAMERA))}")
     ap.add_argument("--imu-protocol", default="vectornav", choices=IMU_PROTOCOLS)
     ap.add_argument("--link-dir", type=Path, default=None, help="where the serial symlinks go (default: a temp dir)")
     ap.add_argument("--can-interface", default="udp_multicast", help="python-can interface for the ECU")
@@ -29,10 +39,14 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--speed-mps", type=float, default=1.5, help="the vehicle's cruising speed")
     ap.add_argument("--seed", type=int, default=0, help="world, route and sensor noise seed")
     ap.add_argument("--duration", type=float, default=None, help="seconds to run (default: until SIGTERM/SIGINT)")
+    ap.add_argument("--camera-s", type=float, default=20.0,
+                    help="seconds of the route's camera frames rendered ahead into LINK_DIR/camera (looped)")
+    ap.add_argument("--camera-fps", type=float, default=4.0, help="camera frames per second")
     ap.add_argument("--fault", action="append", default=[], metavar="DEVICE:KIND:START[:DUR[:EVERY[:COUNT]]]",
-                    help="inject a fault, e.g. imu:vanish:5:1 or wheels:reset:8 (repeatable)")
+                    help="inject a fault, e.g. imu:vanish:5:1 or wheels:reset:8 (repeatable; kinds below)")
     ap.add_argument("--print-config", default=None, metavar="FILE",
-                    help="write the endpoints as a TOML fragment (JSON for *.json; '-' for stdout) before 'ready'")
+                    help="write the endpoints as a configuration python -m onboard run --config runs "
+                         "(TOML; JSON for *.json; '-' for stdout) before 'ready'")
     return ap
 
 

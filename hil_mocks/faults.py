@@ -54,6 +54,25 @@ class FaultKind(str, Enum):
     def is_state(self) -> bool:
         return self in (FaultKind.VANISH, FaultKind.STALL, FaultKind.FLOOD)
 
+    @property
+    def description(self) -> str:
+        return _DESCRIPTIONS[self]
+
+
+_DESCRIPTIONS = {
+    FaultKind.GARBAGE: "COUNT random bytes before a message (the message survives)",
+    FaultKind.BAD_CHECKSUM: "the message's checksum is wrong",
+    FaultKind.TRUNCATE: "the message is cut short, without its line ending",
+    FaultKind.LONG_LINE: "COUNT bytes with no line ending (a babbling device)",
+    FaultKind.VANISH: "the device disappears for DUR s (its pty closed; the ECU falls silent), then comes back",
+    FaultKind.STALL: "the device stays connected but sends nothing for DUR s",
+    FaultKind.BURST: "COUNT extra messages back to back (a backlog), then the due one",
+    FaultKind.FLOOD: "for DUR s, COUNT messages per tick as fast as the link takes them",
+    FaultKind.OUT_OF_RANGE: "a well-formed message with physically implausible values",
+    FaultKind.COUNTER_JUMP: "the sequence / rolling counter skips COUNT values",
+    FaultKind.RESET: "the device restarts: its clock and counters start again (wheels only)",
+}
+
 
 @dataclass(frozen=True)
 class Fault:

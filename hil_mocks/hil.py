@@ -11,11 +11,14 @@ as the in-process drive) and serves what its sensors read over their real wire p
   so parallel runs on one host do not hear each other), or any other python-can interface
   (``--can-interface socketcan --can-channel vcan0`` where the kernel has vcan).
 
+- the camera as a folder of the route's frames rendered ahead (``--camera-s`` seconds at
+  ``--camera-fps``, :mod:`hil_mocks.hil_camera`), which ``camera.source`` reads and loops.
+
 ``--devices`` picks a subset, so the devices can run as separate processes, each with the same
 world, route and seed. The process prints one line per device, then ``ready {json}`` (the
 endpoints) once every device is up; ``--print-config FILE`` first writes the endpoints as a TOML
-fragment (JSON when FILE ends in ``.json``; ``-`` for stdout) that ``python -m onboard run
---config`` reads. It runs until ``--duration`` s or SIGTERM/SIGINT, then prints ``done {json}``
+configuration (JSON when FILE ends in ``.json``; ``-`` for stdout) that ``python -m onboard run
+--config`` runs as it is when every device is served. It runs until ``--duration`` s or SIGTERM/SIGINT, then prints ``done {json}``
 (frames and lines sent, faults injected per device) and exits 0. After the route's end the
 vehicle stands still and the devices keep talking.
 
@@ -43,9 +46,10 @@ from hil_mocks.stop_flag import StopFlag
 from hil_mocks.vehicle import VehicleGeometry, VehicleSimulator, VehicleTruth
 from hil_mocks.world import build_route_world
 
-__all__ = ["DEVICES", "HilOptions", "HilVehicle", "config_fragment", "free_udp_port", "parse_device_fault"]
+__all__ = ["CAMERA", "DEVICES", "HilOptions", "HilVehicle", "config_fragment", "free_udp_port", "parse_device_fault"]
 
-DEVICES = ("imu", "gnss", "bumper", "wheels")
+DEVICES = ("imu", "gnss", "bumper", "wheels")  # the devices faults can be injected into
+CAMERA = "camera"  # the route's frames rendered ahead into an image folder (hil_mocks.hil_camera)
 IMU_PROTOCOLS = ("vectornav", "witmotion")
 DEFAULT_GROUP = "239.74.163.2"  # python-can's default IPv4 group for udp_multicast
 
@@ -85,14 +89,18 @@ class HilOptions:
     speed_mps: float = 1.5
     seed: int = 0
     faults: dict[str, list[Fault]] = field(default_factory=dict)
+    camera_s: float = 20.0  # seconds of the route's camera frames rendered ahead
+    camera_fps: float = 4.0
 
     def __post_init__(self) -> None:
-        unknown = [d for d in self.devices if d not in DEVICES]
+        unknown = [d for d in self.devices if d not in (*DEVICES, CAMERA)]
         if unknown or not self.devices:
-            raise ValueError(f"devices must be a non-empty subset of {', '.join(DEVICES)}, got {self.devices!r}")
+            raise ValueError(f"devices must be a non-empty subset of {', '.join((*DEVICES, CAMERA))}, "
+                             f"got {self.devices!r}")
         if self.imu_protocol not in IMU_PROTOCOLS:
             raise ValueError(f"imu protocol must be one of {', '.join(IMU_PROTOCOLS)}, got {self.imu_protocol!r}")
-        for name in ("imu_rate_hz", "gnss_rate_hz", "can_rate_hz", "env_length_m", "speed_mps"):
+        for name in ("imu_rate_hz", "gnss_rate_hz", "can_rate_hz", "env_length_m", "speed_mps", "camera_s",
+                     "camera_fps"):
             check_number(name, getattr(self, name), positive=True)
 
 
@@ -102,6 +110,7 @@ class HilVehicle:
     def __init__(self, options: HilOptions) -> None:
         self.options = o = options
         world, route = build_route_world(env_length_m=o.env_length_m, speed_mps=o.speed_mps, seed=o.seed)
+        self.world, self.route = world, route
         self.vehicle = VehicleSimulator(world, route, VehicleGeometry())
         self.track = TruthTrack(self.vehicle.step(1e-6))
         self.sensors = SensorModel(seed=o.seed)
@@ -151,6 +160,11 @@ class HilVehicle:
                                   bus_kwargs=self.can_kwargs, rate_hz=o.can_rate_hz,
                                   ticks_per_rev=float(geo.ticks_per_rev), wheel_radius_m=geo.wheel_radius_m)
             self._ecu_runner = EcuRunner(self.ecu, self.schedules["wheels"])
+        if CAMERA in o.devices:
+            from hil_mocks.hil_camera import render_route_frames
+
+            render_route_frames(self.world, self.route, self.link_dir / CAMERA, seconds=o.camera_s,
+                                fps=o.camera_fps, seed=o.seed)
         for emu in self.emulators.values():
             emu.start()
         return self
@@ -173,6 +187,8 @@ class HilVehicle:
                              "bus_kwargs": dict(self.can_kwargs)}
             rates["can_rate_hz"] = self.options.can_rate_hz
             out["vehicle"] = {"ticks_per_rev": geo.ticks_per_rev, "wheel_radius_m": geo.wheel_radius_m}
+        if CAMERA in self.options.devices:
+            out["camera"] = {"source": str(self.link_dir / CAMERA), "fps": self.options.camera_fps, "loop": True}
         if rates:
             out["sim"] = rates
         return out
@@ -265,4 +281,5 @@ def options_from_args(args: Any, faults: Sequence[str]) -> HilOptions:
     return HilOptions(devices=parse_devices(args.devices), imu_protocol=args.imu_protocol, link_dir=args.link_dir,
                       can_interface=args.can_interface, can_channel=args.can_channel, can_port=args.can_port,
                       imu_rate_hz=args.imu_rate, gnss_rate_hz=args.gnss_rate, can_rate_hz=args.can_rate,
-                      env_length_m=args.env_length_m, speed_mps=args.speed_mps, seed=args.seed, faults=by_device)
+                      env_length_m=args.env_length_m, speed_mps=args.speed_mps, seed=args.seed, faults=by_device,
+                      camera_s=args.camera_s, camera_fps=args.camera_fps)

@@ -30,14 +30,15 @@ def _reap_spawned(reap):
         reap(_STARTED.pop())
 
 
-def spawn(*args: str) -> tuple[subprocess.Popen[str], dict]:
-    """Start ``python -m hil_mocks *args``; return the process and the endpoints of its ready line."""
+def spawn(*args: str, ready_s: float = 60.0) -> tuple[subprocess.Popen[str], dict]:
+    """Start ``python -m hil_mocks *args``; return the process and the endpoints of its ready line
+    (killed when not ready within ``ready_s``)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen([sys.executable, "-m", "hil_mocks", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
     _STARTED.append(proc)
     assert proc.stdout is not None
-    watchdog = threading.Timer(60.0, proc.kill)  # a process that never gets ready is killed
+    watchdog = threading.Timer(ready_s, proc.kill)  # a process that never gets ready is killed
     watchdog.start()
     try:
         for line in proc.stdout:  # blocking reads: select() cannot see lines already buffered
@@ -129,6 +130,40 @@ def test_print_config_writes_a_fragment_onboard_can_read(tmp_path):
     assert loaded.imu.port == ends["imu"]["port"] and loaded.wheels.interface == "udp_multicast"
     assert loaded.sim.imu_rate_hz == ends["sim"]["imu_rate_hz"]
     assert loaded.wheels.bus_kwargs == ends["wheels"]["bus_kwargs"]
+
+
+def test_print_config_is_a_configuration_onboard_runs_as_it_is(tmp_path):
+    frag, dev = tmp_path / "hil.toml", tmp_path / "dev"
+    # every device, the camera included (its frames rendered ahead: the first 2 s of the route)
+    proc, ends = spawn("--duration", "600", "--camera-s", "2", "--link-dir", str(dev), "--print-config", str(frag),
+                       ready_s=180.0)
+    try:
+        run = subprocess.Popen([sys.executable, "-m", "onboard", "run", "--config", str(frag), "--duration", "4",
+                                "--out", str(tmp_path / "out"), "--no-video"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        try:
+            _, err = run.communicate(timeout=180)
+        except subprocess.TimeoutExpired:  # a loop that cannot keep up on a loaded machine: SIGTERM finishes it
+            run.send_signal(signal.SIGTERM)
+            _, err = run.communicate(timeout=120)
+    finally:
+        finish(proc)
+    assert run.returncode in (0, 128 + signal.SIGTERM), err[-3000:]  # it ran (a missing device is exit 4)
+    assert ends["camera"] == {"source": str(dev / "camera"), "fps": 4.0, "loop": True}
+    assert len(list((dev / "camera").glob("frame_*.jpg"))) == 8
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert set(summary["drivers"]) == {"imu", "gnss", "bumper", "wheels", "camera"}
+    assert all(d["messages"] > 0 for d in summary["drivers"].values()), summary["drivers"]
+    assert summary["frames"] > 0 and not summary.get("never_delivered")
+
+
+def test_help_lists_every_fault_kind():
+    from hil_mocks.faults import FaultKind
+
+    out = subprocess.run([sys.executable, "-m", "hil_mocks", "--help"], capture_output=True, text=True, cwd=ROOT,
+                         timeout=60).stdout
+    listed = {ln.split()[0] for ln in out.split("fault kinds", 1)[1].splitlines()[2:] if ln.strip()}
+    assert listed == {k.value for k in FaultKind}
 
 
 def test_duration_ends_the_process_cleanly():
