@@ -7,6 +7,7 @@
     python -m onboard replay RECORDING [PART ...] [--out DIR] [--no-video] [--live [HOST:PORT]]
     python -m onboard replay BAG --topics FILE.toml   # a rosbag2 (see docs/recording.md)
     python -m onboard export-ros2 RECORDING OUT        # a recording as a rosbag2 (MCAP, CDR)
+    python -m onboard export-calibration-logs RECORDING OUT  # ticks.csv, imu.csv, gnss.csv for calibration
     python -m onboard fleet RECORDINGS... [--variant K=V,...] [--workers N] [--address A] [--sequential]
     python -m onboard model merge A.safetensors B.safetensors ... -o fleet.safetensors
 
@@ -182,6 +183,10 @@ def _parser() -> argparse.ArgumentParser:
     exp = sub.add_parser("export-ros2", help="write a recording as a rosbag2 (MCAP storage, CDR)")
     exp.add_argument("recording", help="an MCAP file written by sim or run")
     exp.add_argument("bag", help="the rosbag2 folder to create")
+    cal = sub.add_parser("export-calibration-logs",
+                         help="ticks.csv, imu.csv, gnss.csv from a recording, for python -m calibration")
+    cal.add_argument("recording", help="an MCAP file written by run or sim")
+    cal.add_argument("out", help="the folder to write the logs into")
     for p in (sim, run, rep):
         p.add_argument("--out", help="output directory (default: out/, replay: out/replay/)")
         p.add_argument("--model", help="start from a model saved by an earlier run (model.safetensors)")
@@ -223,6 +228,18 @@ def _pipeline(cfg: Config, camera, model: str | None, resumed: bool):
         os.replace(model, bad)
         _log(f"{model} does not load ({str(exc).splitlines()[0][:120]}): moved to {bad.name}, starting afresh")
         return build_pipeline(cfg, camera, None)
+
+
+def _export_calibration_logs(args: argparse.Namespace) -> int:
+    from onboard.recording.calibration_logs import export_calibration_logs
+
+    done = export_calibration_logs(args.recording, args.out)
+    for name, rows in done["files"].items():
+        print(f"wrote {Path(args.out) / name}: {rows} rows")
+    if done["modulus"] is not None:
+        print(f"the tick counters wrap at {done['modulus']}: python -m calibration wheel-radius --modulus "
+              f"{done['modulus']}")
+    return 0
 
 
 def _model_merge(args: argparse.Namespace) -> None:
@@ -268,6 +285,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.command == "model":
                 _model_merge(args)
                 code = 0
+            elif args.command == "export-calibration-logs":
+                code = _export_calibration_logs(args)
             elif args.command == "export-ros2":
                 from onboard.recording.ros2 import export_ros2
 
