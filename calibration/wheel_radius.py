@@ -67,6 +67,22 @@ def gnss_distance(t: np.ndarray, lat: np.ndarray, lon: np.ndarray, t0: float, t1
     return 1000.0 * haversine(lat0, lon0, lat1, lon1, radius=EARTH_MEAN_RADIUS_KM)
 
 
+def _modulus_hint(ticks: np.ndarray, distance_m: float, ticks_per_rev: float, modulus: int | None,
+                  wheels: Sequence[str], max_spread: float) -> str:
+    """Where the counters never reach the next power of two above their largest value and that
+    smaller wrap makes the wheels agree: the counters wrap there, not at ``modulus``."""
+    wrap = 1 << max(1, int(np.max(ticks)).bit_length())
+    if modulus is not None and wrap >= modulus:
+        return ""
+    try:
+        spread = wheel_radius(ticks, distance_m, ticks_per_rev, modulus=wrap, wheels=wheels,
+                              max_spread=max_spread).spread
+    except ValueError:
+        return ""
+    return (f"; the counters never reach {wrap} (largest {int(np.max(ticks))}): with --modulus {wrap} "
+            f"the wheels agree to {100 * spread:.1f} %")
+
+
 @dataclass(frozen=True)
 class WheelRadiusResult:
     calibration: WheelCalibration
@@ -109,6 +125,7 @@ def wheel_radius(ticks: np.ndarray, distance_m: float, ticks_per_rev: float, *, 
     if spread > max_spread:
         detail = ", ".join(f"{n} {r:.4f} m" for n, r in zip(WHEEL_NAMES, radii) if not math.isnan(r))
         raise ValueError(f"wheels disagree by {100 * spread:.1f} % (> {100 * max_spread:.1f} %): the drive was "
-                         f"not straight or a wheel slipped ({detail})")
+                         f"not straight or a wheel slipped ({detail})"
+                         + _modulus_hint(ticks, distance_m, ticks_per_rev, modulus, wheels, max_spread))
     calib = WheelCalibration(mean, float(ticks_per_rev), tuple(float(r) for r in radii), method, float(distance_m))
     return WheelRadiusResult(calib, tuple(float(r) for r in revolutions), spread)

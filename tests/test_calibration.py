@@ -302,6 +302,17 @@ def test_wheel_radius_from_a_measured_distance_through_counter_wraps():
     assert result.spread < 0.01 and "mean radius" in result.report()
 
 
+def test_a_counter_that_wraps_below_the_modulus_given_is_named_with_the_fix():
+    _, ticks = tick_log()  # wraps at 4096
+    with pytest.raises(ValueError, match="wheels disagree") as refused:
+        wheel_radius(ticks, 25.0, TPR)  # the default modulus, 65536
+    assert "the counters never reach 4096" in str(refused.value) and "--modulus 4096" in str(refused.value)
+    _, curved = tick_log(radii=RADII * np.array([0.95, 1.0, 0.95, 1.0]))
+    with pytest.raises(ValueError, match="wheels disagree") as curve:
+        wheel_radius(curved, 25.0, TPR, modulus=4096)  # the modulus is right, the drive curved: no hint
+    assert "--modulus" not in str(curve.value)
+
+
 def test_wheel_radius_from_gnss_distance(tmp_path):
     t, ticks = tick_log(distance=40.0)
     _write_ticks(tmp_path / "ticks.csv", t, ticks, header="t,fl,fr,rl,rr")
