@@ -132,17 +132,18 @@ def test_print_config_writes_a_fragment_onboard_can_read(tmp_path):
     assert loaded.wheels.bus_kwargs == ends["wheels"]["bus_kwargs"]
 
 
+@pytest.mark.timeout(480)  # two processes' start-up (imports, the world's textures) on a loaded machine
 def test_print_config_is_a_configuration_onboard_runs_as_it_is(tmp_path):
     frag, dev = tmp_path / "hil.toml", tmp_path / "dev"
     # every device, the camera included (its frames rendered ahead: the first 2 s of the route)
     proc, ends = spawn("--duration", "600", "--camera-s", "2", "--link-dir", str(dev), "--print-config", str(frag),
-                       ready_s=180.0)
+                       ready_s=150.0)
     try:
         run = subprocess.Popen([sys.executable, "-m", "onboard", "run", "--config", str(frag), "--duration", "4",
                                 "--out", str(tmp_path / "out"), "--no-video"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
         try:
-            _, err = run.communicate(timeout=180)
+            _, err = run.communicate(timeout=150)
         except subprocess.TimeoutExpired:  # a loop that cannot keep up on a loaded machine: SIGTERM finishes it
             run.send_signal(signal.SIGTERM)
             _, err = run.communicate(timeout=120)

@@ -28,8 +28,8 @@ def test_missing_shared_data_is_one_line_and_exit_2(tmp_path):
 def test_the_console_lines_read_as_text():
     from types import SimpleNamespace
 
-    from onboard.runtime import Runtime
-    from onboard.session import fault_line
+    from onboard.run.runtime import Runtime
+    from onboard.run.session import fault_line
 
     assert fault_line({"imu_stall": 1, "bumper_unplug": 1, "can_garbage_frames": 60}) == \
         "faults injected: imu stall 1, bumper unplug 1, can garbage frames 60"
