@@ -13,7 +13,8 @@ on a pseudo-terminal in place of ``/dev/ttyUSB0``, each at its logged time. The 
 and its speed is compared with the car's own speed signal (``vehicle_speed.csv``).
 
 ``--speed`` plays the drive that many times faster; the host receive times are then stretched
-back by the same factor before the estimator sees them. Writes ``bench/results/rav4_vehicle.json``.
+back by the same factor before the estimator sees them. Prints the table; ``--json rav4_vehicle``
+also writes ``bench/results/rav4_vehicle.json`` (the committed figures).
 """
 from __future__ import annotations
 
@@ -147,6 +148,9 @@ def speed_rmse(config: Config, msgs: list, directory: Path = RAV4_DIR) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--speed", type=float, default=1.0, help="play the drive this many times faster")
+    ap.add_argument("--json", metavar="NAME", default=None,
+                    help="also write bench/results/NAME.json (the committed figures: --json rav4_vehicle); "
+                         "default: the table only, nothing tracked is rewritten")
     args = ap.parse_args(argv)
     single_thread()
     config = rav4_config()
@@ -161,7 +165,9 @@ def main(argv: list[str] | None = None) -> int:
                          [[f"{args.speed:g}x", run["can_frames"], n_wheels, run["imu_lines"], n_imu,
                            f"{result['rmse_mps']:.3f}", f"{result['rmse_after_5s_mps']:.3f}",
                            f"{result['max_abs_err_mps']:.3f}", f"{wall:.0f}"]]))
-    write_json("rav4_vehicle", {"speed": args.speed, "wall_s": wall, "can_frames": run["can_frames"],
+    if args.json is None:
+        return 0
+    write_json(args.json, {"speed": args.speed, "wall_s": wall, "can_frames": run["can_frames"],
                                 "wheel_readings": n_wheels, "imu_lines": run["imu_lines"], "imu_samples": n_imu,
                                 "drivers": run["drivers"], **{k: v for k, v in result.items() if k != "estimator"}})
     return 0

@@ -54,3 +54,16 @@ def test_the_configured_estimator_follows_the_cars_speed(drive):
     # the direct CSV feed gives 0.025 m/s (docs/estimation.md); played 8x faster the host's receive
     # jitter is stretched 8x, so the bound is loose: the IMU alone drifts by 8 m/s RMSE
     assert result["n_ref"] > 4900 and result["rmse_mps"] < 1.0
+
+
+def test_the_bench_rewrites_no_tracked_result_unless_asked(drive, tmp_path, monkeypatch, capsys):
+    import bench._common
+    import bench.rav4_vehicle as bench_rav4
+
+    _, run = drive
+    monkeypatch.setattr(bench_rav4, "play", lambda config, speed: run)  # the drive played once, above
+    monkeypatch.setattr(bench._common, "RESULTS", tmp_path)
+    assert bench_rav4.main(["--speed", "8"]) == 0
+    assert "| 8x |" in capsys.readouterr().out and list(tmp_path.iterdir()) == []
+    assert bench_rav4.main(["--speed", "8", "--json", "rav4_vehicle"]) == 0
+    assert [p.name for p in tmp_path.iterdir()] == ["rav4_vehicle.json"]
