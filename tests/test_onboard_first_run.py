@@ -40,3 +40,36 @@ def test_the_console_lines_read_as_text():
     assert "| frames 120 |" in runtime.line()  # nothing dropped: nothing said
     runtime.stats.frames_dropped = 2
     assert "| frames 120 (2 dropped) |" in runtime.line()
+
+
+def _readme_commands() -> list[list[str]]:
+    """Every command of the README's ``sh`` blocks, as the shell would split it (comments dropped)."""
+    text = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"^```sh\n(.*?)^```", text, flags=re.S | re.M)
+    return [shlex.split(line, comments=True) for block in blocks for line in block.splitlines() if line.strip()]
+
+
+def test_every_readme_command_runs_as_pasted_from_a_fresh_clone():
+    """``make TARGET`` or the venv's Python (which ``make`` creates), a module that exists, options
+    its parser takes; no pipeline, no usage brackets, no placeholder."""
+    import importlib.util
+
+    from calibration.__main__ import build_parser as calibration_parser
+    from hil_mocks.__main__ import _parser as hil_parser
+    from onboard.cli import _parser as onboard_parser
+
+    parsers = {"onboard": onboard_parser, "calibration": calibration_parser, "hil_mocks": hil_parser}
+    targets = set(re.findall(r"^([a-z][a-z-]*):", (ROOT / "Makefile").read_text(), flags=re.M))
+    commands = _readme_commands()
+    assert len(commands) > 20
+    for argv in commands:
+        assert not {"|", "&&", ";"} & set(argv) and not any(a.startswith("[") for a in argv), argv
+        if argv[0] == "make":
+            assert argv[1] in targets, argv
+            continue
+        assert argv[:2] == [".venv/bin/python", "-m"], argv  # the venv's Python, written out
+        module = argv[2]
+        assert importlib.util.find_spec(module) is not None, argv
+        parser = parsers.get(module)
+        if parser is not None and "--help" not in argv:
+            parser().parse_args(argv[3:])  # SystemExit (a failed test) for an option that does not exist
