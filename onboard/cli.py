@@ -267,8 +267,9 @@ def _resumed(cfg: Config, args: argparse.Namespace) -> str | None:
 def main(argv: list[str] | None = None) -> int:
     """Exit codes: 0 the session finished (its duration, the route, the recording's end);
     2 a bad configuration, argument or input file, or data that is not there (the shared YCOR
-    frames the simulated world is cut from), one line; 3 ``replay`` of a truncated recording,
-    replayed as far as it goes, ``fleet`` with some recordings truncated or failed; 4 a required device cannot open at start-up;
+    frames the simulated world is cut from), one line; ``fleet``: nothing replayed; 3 ``replay``
+    of a truncated recording, replayed as far as it goes, ``fleet`` with some recordings truncated
+    or failed; 4 a required device cannot open at start-up;
     5 a required device opened but never delivered (4 and 5: ``run``, not with
     ``--allow-missing``); 130 / 143 (128 + the signal) finished early by SIGINT / SIGTERM."""
     limit_malloc_arenas()  # before any driver thread starts (onboard.service.malloc_tuning)
