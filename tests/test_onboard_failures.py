@@ -159,7 +159,10 @@ def test_a_device_that_goes_stale_mid_run_is_printed_and_counted(tmp_path, capsy
     assert main(["replay", *summary["recording"], "--out", str(tmp_path / "replay"), "--no-video"]) == 0
     replayed = json.loads((tmp_path / "replay" / "summary.json").read_text())
     assert replayed["labelling_pauses"] == summary["labelling_pauses"]
-    assert f"({summary['labelling_pauses']} pauses)" in capsys.readouterr().out
+    replay_out = capsys.readouterr().out
+    assert f"({summary['labelling_pauses']} pauses)" in replay_out
+    replay_outputs = next(ln for ln in replay_out.splitlines() if ln.startswith("outputs: "))
+    assert summary["recording"][0] not in replay_outputs  # the replay's input is not its output
     outputs = next(ln for ln in out.out.splitlines() if ln.startswith("outputs: ")).split(": ", 1)[1].split(", ")
     assert outputs[0] == summary["recording"][0] and str(tmp_path / "out" / "summary.json") in outputs
     # the summary prints the driver counters as a table, not a dict

@@ -151,6 +151,7 @@ def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[st
         print("\ndriver counters\n" + counters_table(summary["drivers"]))
     if summary.get("never_delivered"):
         print("never delivered: " + ", ".join(summary["never_delivered"]))
-    print("outputs: " + ", ".join([*(summary.get("recording") or []), *summary["files"],
-                                   str(out_dir / "summary.json"), summary["model"]]))
+    # a replay's recording is its input unless it lies in the output directory (sim --direct wrote it there)
+    recorded = [p for p in summary.get("recording") or [] if Path(p).resolve().parent == out_dir.resolve()]
+    print("outputs: " + ", ".join([*recorded, *summary["files"], str(out_dir / "summary.json"), summary["model"]]))
     return summary
