@@ -62,4 +62,4 @@ def test_the_bus_and_the_driver_are_set_for_can_fd():
     for key in ("camera_info", "extrinsics"):
         data["calibration"].pop(key)
     cfg = config_from_dict(data)
-    assert cfg.can.interface == "socketcan" and cfg.can.bus_kwargs == {"fd": True}
+    assert cfg.wheels.interface == "socketcan" and cfg.wheels.bus_kwargs == {"fd": True}

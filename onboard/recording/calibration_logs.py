@@ -5,7 +5,7 @@ a drive recorded by ``run`` (or ``sim``) holds what they need, so :func:`export_
 writes them from it:
 
 - ``ticks.csv``: ``t,front_left,front_right,rear_left,rear_right``, the raw encoder counters of
-  every ``/wheel_ticks`` message (``can.emit_ticks``, on by default on a vehicle), host seconds;
+  every ``/wheel_ticks`` message (``wheels.emit_ticks``, on by default on a vehicle), host seconds;
 - ``imu.csv``: ``t,ax,ay,az,gx,gy,gz`` (m/s^2, rad/s, the project's forward-left-up axes, so
   ``imu-bias --axes flu``), host seconds;
 - ``gnss.csv``: ``t,lat,lon`` of the valid fixes (``wheel-radius --gnss``), host seconds.
