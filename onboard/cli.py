@@ -9,6 +9,7 @@
     python -m onboard replay BAG --topics FILE.toml [--config C]   # a rosbag2 (see docs/recording.md)
     python -m onboard export-ros2 RECORDING OUT [--ros-version jazzy|humble]   # a rosbag2 (MCAP, CDR)
     python -m onboard recover RECORDING OUT            # a complete, indexed MCAP from a damaged one
+    python -m onboard export-calibration-logs RECORDING OUT  # ticks.csv, imu.csv, gnss.csv for calibration
     python -m onboard fleet RECORDINGS... [--variant K=V,...] [--workers N] [--address A] [--sequential]
     python -m onboard model merge A.safetensors B.safetensors ... -o fleet.safetensors
 
@@ -197,6 +198,10 @@ def _parser() -> argparse.ArgumentParser:
     rec = sub.add_parser("recover", help="write what a damaged MCAP file holds as a complete, indexed one")
     rec.add_argument("recording", help="an MCAP file (cut by a kill, a power cut or a full disk, or corrupt)")
     rec.add_argument("out", help="the MCAP file to create (never overwritten)")
+    cal = sub.add_parser("export-calibration-logs",
+                         help="ticks.csv, imu.csv, gnss.csv from a recording, for python -m calibration")
+    cal.add_argument("recording", help="an MCAP file written by run or sim")
+    cal.add_argument("out", help="the folder to write the logs into")
     for p in (sim, run, rep):
         p.add_argument("--out", help="output directory (default: out/, replay: out/replay/)")
         p.add_argument("--model", help="start from a model saved by an earlier run (model.safetensors)")
@@ -240,6 +245,18 @@ def _pipeline(cfg: Config, camera, model: str | None, resumed: bool):
         return build_pipeline(cfg, camera, None)
 
 
+def _export_calibration_logs(args: argparse.Namespace) -> int:
+    from onboard.recording.calibration_logs import export_calibration_logs
+
+    done = export_calibration_logs(args.recording, args.out)
+    for name, rows in done["files"].items():
+        print(f"wrote {Path(args.out) / name}: {rows} rows")
+    if done["modulus"] is not None:
+        print(f"the tick counters wrap at {done['modulus']}: python -m calibration wheel-radius --modulus "
+              f"{done['modulus']}")
+    return 0
+
+
 def _model_merge(args: argparse.Namespace) -> None:
     from onboard.fleet.merge import merge_model_files
 
@@ -264,11 +281,13 @@ def _resumed(cfg: Config, args: argparse.Namespace) -> str | None:
 
 def main(argv: list[str] | None = None) -> int:
     """Exit codes: 0 the session finished (its duration, the route, the recording's end);
-    2 a bad configuration, argument or input file (one line); 3 ``replay``, ``export-ros2``
-    or ``recover`` of a recording cut short, read as far as it goes; 4 a required device cannot
-    open at start-up; 5 a required device opened but never delivered (4 and 5: ``run``, not with
-    ``--allow-missing``); 130 / 143 / 129 (128 + the signal) finished early by SIGINT / SIGTERM /
-    SIGHUP. ``summary.json`` records the code returned."""
+    2 a bad configuration, argument or input file, or data that is not there (the shared YCOR
+    frames the simulated world is cut from), one line; ``fleet``: nothing replayed; 3 ``replay``,
+    ``export-ros2`` or ``recover`` of a recording cut short, read as far as it goes, ``fleet``
+    with some recordings truncated or failed; 4 a required device cannot open at start-up; 5 a
+    required device opened but never delivered (4 and 5: ``run``, not with ``--allow-missing``);
+    130 / 143 / 129 (128 + the signal) finished early by SIGINT / SIGTERM / SIGHUP.
+    ``summary.json`` records the code returned."""
     limit_malloc_arenas()  # before any driver thread starts (onboard.service.malloc_tuning)
     args = _parser().parse_args(argv)
     if args.command is None:  # the embedded default
@@ -280,6 +299,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.command == "model":
                 _model_merge(args)
                 code = 0
+            elif args.command == "export-calibration-logs":
+                code = _export_calibration_logs(args)
             elif args.command in ("export-ros2", "recover"):
                 from onboard.run.file_commands import export_ros2_command, recover_command
 
@@ -298,8 +319,7 @@ def main(argv: list[str] | None = None) -> int:
             elif args.command == "fleet":
                 from onboard.fleet.ray_replay import main as fleet_main
 
-                fleet_main(args)
-                code = 0
+                code = fleet_main(args)
             elif args.command == "run":
                 cfg = _base_config(args)
                 summary = run_vehicle(cfg, model=_resumed(cfg, args), duration=args.duration, live=live,
@@ -316,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
                 summary = run_sim(cfg, model=_resumed(cfg, args), faults=not args.no_faults, live=live,
                                   stop=signals.stopping, resumed=args.resume and not args.model)
                 code, summary_json = summary["exit_code"], summary.get("summary_json")
-        except ValueError as exc:
+        except (ValueError, FileNotFoundError) as exc:  # bad input, or data that is not there: one line
             print(f"inbc-onboard: error: {exc}", file=sys.stderr)
             return EXIT_USAGE
     return _returned(signals.exit_code if signals.exit_code is not None else code, summary_json)

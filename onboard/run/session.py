@@ -26,7 +26,7 @@ from inbc.model_file import clean_orphans
 from calibration.files import atomic_write_text
 from onboard.service.systemd import Checkpointer, Watchdog
 
-__all__ = ["LiveDevices", "finish_session", "log", "model_path", "record_exit_code", "run_live"]
+__all__ = ["LiveDevices", "fault_line", "finish_session", "log", "model_path", "record_exit_code", "run_live"]
 
 
 def log(msg: str) -> None:
@@ -124,6 +124,11 @@ def record_exit_code(summary_json: str | Path, code: int) -> None:
         log(f"{path}: exit code {code} not recorded ({exc})")
 
 
+def fault_line(faults: dict[str, int]) -> str:
+    """``faults injected: imu stall 1, bumper unplug 1, can garbage frames 60``."""
+    return "faults injected: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in faults.items())
+
+
 def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[str, Any]) -> dict[str, Any]:
     """Close the video, save the model and ``summary.json``, print the summary; returns it."""
     from onboard.core.persistence import save_model
@@ -154,9 +159,11 @@ def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[st
           f"were stale; events {s.events}")
     if summary.get("frame_ms_median") is not None:
         print(f"pipeline per frame: median {summary['frame_ms_median']:.0f} ms, p95 {summary['frame_ms_p95']:.0f} ms")
-    for key in ("fps", "latency_ms_median", "frames_dropped", "wall_s", "faults", "checkpoints"):
+    for key in ("fps", "latency_ms_median", "frames_dropped", "wall_s", "checkpoints"):
         if key in summary:
             print(f"{key}: {summary[key]}")
+    if summary.get("faults"):
+        print(fault_line(summary["faults"]))
     if summary.get("devices"):
         print("\ndevices (as the loop saw them)\n" + counters_table(
             {n: {k: v for k, v in d.items() if k != "first_message_s"} for n, d in summary["devices"].items()}))
@@ -164,5 +171,7 @@ def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[st
         print("\ndriver counters\n" + counters_table(summary["drivers"]))
     if summary.get("never_delivered"):
         print("never delivered: " + ", ".join(summary["never_delivered"]))
-    print("outputs: " + ", ".join(summary["files"] + [summary["model"]]))
+    # a replay's recording is its input unless it lies in the output directory (sim --direct wrote it there)
+    recorded = [p for p in summary.get("recording") or [] if Path(p).resolve().parent == out_dir.resolve()]
+    print("outputs: " + ", ".join([*recorded, *summary["files"], str(out_dir / "summary.json"), summary["model"]]))
     return summary
