@@ -161,6 +161,22 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     return run_live(cfg, pipeline, sink, devices, mode="run", stop=stop, allow_missing=allow_missing,
                     startup_timeout_s=startup_timeout_s, camera=camera, live=live)
 
+def _file_commands(sub: Any) -> None:
+    """The commands on a recording file: ``export-ros2``, ``recover``, ``export-calibration-logs``."""
+    exp = sub.add_parser("export-ros2", help="write a recording as a rosbag2 (MCAP storage, CDR)")
+    exp.add_argument("recording", help="an MCAP file written by sim or run")
+    exp.add_argument("bag", help="the rosbag2 folder to create")
+    exp.add_argument("--ros-version", choices=("jazzy", "humble"), default="jazzy",
+                     help="rosbag2 metadata: jazzy (version 9, the default) or humble (version 8)")
+    rec = sub.add_parser("recover", help="write what a damaged MCAP file holds as a complete, indexed one")
+    rec.add_argument("recording", help="an MCAP file (cut by a kill, a power cut or a full disk, or corrupt)")
+    rec.add_argument("out", help="the MCAP file to create (never overwritten)")
+    cal = sub.add_parser("export-calibration-logs",
+                         help="ticks.csv, imu.csv, gnss.csv from a recording, for python -m calibration")
+    cal.add_argument("recording", help="an MCAP file written by run or sim")
+    cal.add_argument("out", help="the folder to write the logs into")
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="inbc-onboard", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -190,18 +206,7 @@ def _parser() -> argparse.ArgumentParser:
                      "or a rosbag2 folder with --topics")
     rep.add_argument("--topics", help="TOML mapping a rosbag2's topics to the inputs (docs/recording.md)")
     rep.add_argument("--config", help="TOML configuration (default: a recording's own, a rosbag2's the defaults)")
-    exp = sub.add_parser("export-ros2", help="write a recording as a rosbag2 (MCAP storage, CDR)")
-    exp.add_argument("recording", help="an MCAP file written by sim or run")
-    exp.add_argument("bag", help="the rosbag2 folder to create")
-    exp.add_argument("--ros-version", choices=("jazzy", "humble"), default="jazzy",
-                     help="rosbag2 metadata: jazzy (version 9, the default) or humble (version 8)")
-    rec = sub.add_parser("recover", help="write what a damaged MCAP file holds as a complete, indexed one")
-    rec.add_argument("recording", help="an MCAP file (cut by a kill, a power cut or a full disk, or corrupt)")
-    rec.add_argument("out", help="the MCAP file to create (never overwritten)")
-    cal = sub.add_parser("export-calibration-logs",
-                         help="ticks.csv, imu.csv, gnss.csv from a recording, for python -m calibration")
-    cal.add_argument("recording", help="an MCAP file written by run or sim")
-    cal.add_argument("out", help="the folder to write the logs into")
+    _file_commands(sub)
     for p in (sim, run, rep):
         p.add_argument("--out", help="output directory (default: out/, replay: out/replay/)")
         p.add_argument("--model", help="start from a model saved by an earlier run (model.safetensors)")

@@ -204,7 +204,8 @@ class _Protobuf:
 
 #: format 2: the schema each input topic's messages must have
 INPUT_SCHEMAS = {"/imu": "inbc.ImuSample", "/wheels": "inbc.WheelSpeeds", "/wheel_ticks": "inbc.WheelTicks",
-                 "/bumper": "inbc.BumperState", "/status": "inbc.DeviceStatus", "/camera/frame": "inbc.CameraFrameInfo",
+                 "/bumper": "inbc.BumperState", "/status": "inbc.DeviceStatus", "/cmd_vel": "inbc.VelocityCommand",
+                 "/camera/frame": "inbc.CameraFrameInfo",
                  "/truth": "inbc.FrameTruth", "/camera": "foxglove.CompressedImage", "/gnss": "foxglove.LocationFix"}
 
 
