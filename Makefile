@@ -42,7 +42,11 @@ demo: $(STAMP)
 demo-clustering: $(STAMP)
 	$(BIN)/python -m bench.clustering --quick
 
-test: $(STAMP)
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+test: lint
 	$(BIN)/python -m pytest tests
 
 bench-clustering: $(STAMP)
