@@ -7,8 +7,10 @@ import platform
 import time
 from pathlib import Path
 
-from datasets.paths import PROJECT_ROOT as ROOT, SHARED_DATA  # noqa: F401 (re-exported)
-from onboard.report.tables import markdown_table  # noqa: F401 (re-exported)
+# SHARED_DATA and markdown_table are re-exported for the benchmarks ("X as X" marks a re-export)
+from datasets.paths import PROJECT_ROOT as ROOT
+from datasets.paths import SHARED_DATA as SHARED_DATA
+from onboard.report.tables import markdown_table as markdown_table
 
 RESULTS = ROOT / "bench" / "results"
 

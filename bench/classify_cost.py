@@ -45,9 +45,9 @@ def _histograms(rng: np.random.Generator, n: int) -> np.ndarray:
 def run(repeats: int) -> list[dict]:
     import torch
 
+    from datasets import ycor
     from inbc.classifier import bhattacharyya_distance
     from perception import superpixels
-    from datasets import ycor
     from perception.smoothing import smooth_probabilities, superpixel_adjacency
 
     rng = np.random.default_rng(0)
@@ -61,9 +61,9 @@ def run(repeats: int) -> list[dict]:
         d32 = bhattacharyya_distance(q32, r32, BLOCKS).numpy()
         far = d64 > 1e-3
         rows.append({"piece": f"distances 300 x {n_refs}, float64 (numpy input)",
-                     "ms": _median_ms(lambda: bhattacharyya_distance(q64, r64, BLOCKS), repeats)})
+                     "ms": _median_ms(lambda q=q64, r=r64: bhattacharyya_distance(q, r, BLOCKS), repeats)})
         rows.append({"piece": f"distances 300 x {n_refs}, float32 passes (tensor input)",
-                     "ms": _median_ms(lambda: bhattacharyya_distance(q32, r32, BLOCKS), repeats),
+                     "ms": _median_ms(lambda q=q32, r=r32: bhattacharyya_distance(q, r, BLOCKS), repeats),
                      "max_abs_diff": float(np.abs(d32 - d64)[far].max())})
     rgb, _ = ycor.load_frame(SHARED_DATA / "ycor" / "train", 0, size=(640, 480))
     labels = superpixels.segment(rgb, size=30, **superpixels.realtime_kwargs())

@@ -123,7 +123,7 @@ def run_method(
             c0, t0 = time.process_time(), time.perf_counter()
             labels_in_order = np.asarray(fit_predict(ds.X[perm], r))
             elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
-        except Exception as exc:  # noqa: BLE001 - a failing method is reported, not fatal
+        except Exception as exc:
             score.error = f"{type(exc).__name__}: {exc}"
             print(f"[{name} on {ds.name}, order {r}] {score.error}", file=sys.stderr)
             traceback.print_exc(file=sys.stderr)
@@ -141,7 +141,7 @@ def inbc_factory(**kwargs) -> tuple[Callable[[np.ndarray, int], np.ndarray] | No
     """``fit_predict`` for ``inbc.INBC(random_state=r, **kwargs)``, or (None, why) when it is not usable."""
     try:
         from inbc import INBC
-    except Exception as exc:  # noqa: BLE001 - report why INBC is missing instead of crashing
+    except Exception as exc:
         return None, f"inbc.INBC not importable ({type(exc).__name__}: {exc})"
     try:
         INBC(random_state=0, **kwargs)._validate_params()
@@ -160,7 +160,7 @@ def inbc_defaults() -> dict | None:
 
     try:
         from inbc import INBC
-    except Exception:  # noqa: BLE001
+    except Exception:
         return None
     return {k: p.default for k, p in inspect.signature(INBC.__init__).parameters.items() if p.default is not p.empty}
 

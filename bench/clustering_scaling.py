@@ -211,7 +211,7 @@ def _run(args: argparse.Namespace) -> dict:
             continue
         try:
             inbc_runs.append(run_inbc(name, kw, X, y, extra, args.chunk, args.budget))
-        except Exception as exc:  # noqa: BLE001 - a failing variant is reported, not fatal
+        except Exception as exc:
             unavailable[name] = f"{type(exc).__name__}: {exc}"
             print(f"[INBC {name}] failed: {unavailable[name]}", file=sys.stderr)
     peers = {name: time_batch_peer(name, X, args.peer_sizes, args.peer_budget) for name in ("KMeans", "BGMM")}

@@ -22,15 +22,17 @@ import time
 from typing import Any
 
 from bench._common import SHARED_DATA, markdown_table, parse_variants, single_thread, write_json
-from onboard.config.variants import parse_variant  # noqa: F401 (re-exported: the syntax is the product's)
+
+# re-exported ("X as X"): the variant syntax is the product's
+from onboard.config.variants import parse_variant as parse_variant
 
 
 def run(variants: dict[str, dict[str, dict[str, Any]]], t_end: float | None) -> dict:
     from drivers.messages import CameraFrame
     from onboard.config.vehicle import Config
-    from onboard.report.outputs import RunOutputs
     from onboard.core.frames import FrameMetrics
     from onboard.core.pipeline import Pipeline
+    from onboard.report.outputs import RunOutputs
     from onboard.simulation.drive import build_scene, direct_drive
 
     base = Config()

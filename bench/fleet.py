@@ -66,8 +66,8 @@ def measure(drives: int, workers: int, env_length: float, duration: float, direc
     import ray
 
     from onboard.config.vehicle import Config
-    from onboard.fleet.ray_replay import make_tasks, run_ray, run_sequential
     from onboard.fleet.drives import simulate_fleet
+    from onboard.fleet.ray_replay import make_tasks, run_ray, run_sequential
     from onboard.fleet.report import deterministic_numbers, reduce
 
     load = [os.getloadavg()[0]]

@@ -31,8 +31,8 @@ from bench._common import markdown_table, single_thread, write_json
 
 
 def _replay(recording: Path, out: Path, model: Path | None) -> tuple[dict[str, Any], list]:
-    from onboard.run.replay import replay
     from onboard.fleet.ray_replay import MetricsOnly, one_thread
+    from onboard.run.replay import replay
 
     metrics = MetricsOnly()
     out.mkdir(parents=True, exist_ok=True)
@@ -87,9 +87,9 @@ def compare(empty: tuple[dict, list], merged: tuple[dict, list], first_s: float 
 
 def measure(drives: int, env_length: float, duration: float, target_s: float, directory: Path) -> dict[str, Any]:
     from onboard.config.vehicle import Config
-    from onboard.fleet.ray_replay import make_tasks, run_sequential
     from onboard.fleet.drives import record_direct, simulate_fleet
     from onboard.fleet.merge import merge_model_files
+    from onboard.fleet.ray_replay import make_tasks, run_sequential
 
     cfg = Config().replace(sim={"env_length_m": env_length, "max_duration_s": duration})
     recordings = simulate_fleet(directory / "drives", drives, cfg, first_seed=1)

@@ -92,11 +92,10 @@ def measure_drive(seed: int, env_length: float, fleet: Path, margins: list[float
     import dataclasses
 
     from drivers.messages import CameraFrame
-    from onboard.core.frames import FrameTruth
+    from onboard.core.frames import FrameResult, FrameTruth
+    from onboard.core.pipeline import Pipeline
     from onboard.core.scoring import Evaluator
     from onboard.report.outputs import RunOutputs
-    from onboard.core.frames import FrameResult
-    from onboard.core.pipeline import Pipeline
     from onboard.simulation.drive import build_scene, direct_drive
 
     cfg = _config(seed, env_length)

@@ -58,7 +58,6 @@ import numpy as np
 from bench._common import SHARED_DATA, markdown_table, parse_variants, rss_mb, single_thread, write_json
 from onboard.service.malloc_tuning import fix_mmap_threshold, limit_malloc_arenas
 
-
 #: ``--baseline``: the perception without horizon samples, the image-row block or the smoothing of
 #: the map, as section -> key overrides of the configuration
 BASELINE_PERCEPTION = {"footprint": {"horizon_samples": 0}, "perception": {"position_bins": 0, "smoothing": 0.0}}

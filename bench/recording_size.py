@@ -32,12 +32,12 @@ def topic_bytes(path: Path) -> tuple[dict[str, int], float]:
 
 
 def rerecord(src: Path, dst: Path) -> None:
-    from onboard.core.camera_setup import camera_model
     from onboard.config.vehicle import Config, config_from_dict
-    from onboard.report.outputs import RunOutputs
+    from onboard.core.camera_setup import camera_model
     from onboard.core.pipeline import Pipeline
     from onboard.recording.recorder import Recorder
     from onboard.recording.source import check_recording, read_inputs
+    from onboard.report.outputs import RunOutputs
     from onboard.run.runtime import process
 
     info = check_recording(src)

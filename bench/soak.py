@@ -41,9 +41,15 @@ from pathlib import Path
 import numpy as np
 
 from bench._common import markdown_table, rss_mb, single_thread, write_json
-from onboard.service.malloc_tuning import (DEFAULT_ARENAS, DEFAULT_MMAP_THRESHOLD, fix_mmap_threshold, heap_free_by_size,
-                                   heap_stats, limit_malloc_arenas)
 from onboard.run.runtime import HEAP_TRIM_S
+from onboard.service.malloc_tuning import (
+    DEFAULT_ARENAS,
+    DEFAULT_MMAP_THRESHOLD,
+    fix_mmap_threshold,
+    heap_free_by_size,
+    heap_stats,
+    limit_malloc_arenas,
+)
 
 
 def open_fds() -> int:
@@ -153,8 +159,7 @@ class LapOutputs:
         self.frames = 0
 
     def extend(self, outs) -> None:
-        from onboard.core.frames import FrameMetrics
-        from onboard.core.frames import FrameResult
+        from onboard.core.frames import FrameMetrics, FrameResult
 
         for out in outs:
             self.frames += isinstance(out, FrameResult)

@@ -41,7 +41,14 @@ import numpy as np
 
 from bench._common import markdown_table, single_thread, write_json
 from bench.ycor_clustering import (
-    CACHE, PAPER_PURITY, VOID, FrameSet, _settings_key, block_frames, frame_features, resegmented_frames,
+    CACHE,
+    PAPER_PURITY,
+    VOID,
+    FrameSet,
+    _settings_key,
+    block_frames,
+    frame_features,
+    resegmented_frames,
 )
 from bench.ycor_scoring import NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, SKY, metrics, per_block_metrics, scope_masks
 from bench.ycor_learning import EARLIER_KNN, ORACLE, Settings, evaluate, reference_row_baseline
@@ -73,9 +80,9 @@ def richer_blocks(rgb: np.ndarray, labels: np.ndarray, hist: np.ndarray) -> dict
         ``lab`` (6x6 CIELAB a*b*), ``moments`` (mean and std of R, G, B, grey in [0, 1]; not a
         histogram) and ``context`` (boundary-weighted mean of the neighbours' ``hist`` rows).
     """
-    from perception.features import lbp_codes
-
     import torch
+
+    from perception.features import lbp_codes
 
     n = int(labels.max()) + 1
     flat = labels.ravel().astype(np.int64)

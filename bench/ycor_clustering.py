@@ -176,9 +176,9 @@ def _source_key() -> str:
     """Hash of the perception code that makes the cached arrays (stored in the cache, checked on
     load: a mismatch only warns, since the code changes often while the arrays rarely do; pass
     ``--rebuild-cache`` to rebuild)."""
+    import datasets.ycor
     import perception.features
     import perception.superpixels
-    import datasets.ycor
 
     h = hashlib.sha1()
     for mod in (perception.superpixels, perception.features, datasets.ycor):
@@ -218,8 +218,8 @@ def frame_features(
         rebuild: ignore the cache and rebuild it.
         split: ``"train"`` (the benchmark blocks) or ``"tune"`` (the blocks for choosing settings).
     """
-    from perception import superpixels
     from datasets import ycor
+    from perception import superpixels
 
     frames = list(frame_ids(split) if frames is None else frames)
     res_tag = "native" if resolution is None else f"{resolution[0]}x{resolution[1]}"
@@ -287,8 +287,8 @@ def resegmented_frames(fs: FrameSet):
     """Yield ``(frame id, rgb, superpixel labels, rows of fs)`` for each frame of ``fs``,
     re-segmented with the cache's SLIC settings (deterministic) and checked against the cached
     superpixel count, for what the cache does not keep (the label maps)."""
-    from perception import superpixels
     from datasets import ycor
+    from perception import superpixels
 
     for f in dict.fromkeys(fs.frame.tolist()):
         rgb, _ = ycor.load_frame(fs.root, f, size=fs.resolution)

@@ -107,7 +107,7 @@ def comparison_table(cmp: dict) -> str:
         rows.append([name] + [c for s in SCOPES for c in
                               ((_f(r[s]["auc"]), _f(r[s]["tpr_at_8fpr"])) if r.get(s) else ("-", "-"))]
                     + [_f(r["near_field"].get("min_block_auc"))])
-    return markdown_table(["learner (s = %d, %s blocks)" % (cmp["size"], cmp["split"])] + SCOPE_HEADERS
+    return markdown_table([f"learner (s = {cmp['size']:d}, {cmp['split']} blocks)"] + SCOPE_HEADERS
                           + ["lowest block AUC near field"], rows)
 
 

@@ -13,7 +13,13 @@ from collections.abc import Sequence
 import cv2
 
 from calibration.extrinsics import BoardPlacement, calibrate_extrinsics
-from calibration.files import load_camera_info, save_camera_info, save_extrinsics, save_imu_calibration, save_wheel_calibration
+from calibration.files import (
+    load_camera_info,
+    save_camera_info,
+    save_extrinsics,
+    save_imu_calibration,
+    save_wheel_calibration,
+)
 from calibration.imu_bias import StationaryThresholds, imu_bias, load_imu_log
 from calibration.intrinsics import Checkerboard, calibrate_intrinsics, load_images
 from calibration.wheel_radius import gnss_distance, load_gnss_log, load_tick_log, wheel_radius

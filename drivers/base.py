@@ -432,7 +432,7 @@ class Driver(abc.ABC):
             names += klass.__dict__.get("counters", ())
         return tuple(dict.fromkeys(names))
 
-    def probe(self) -> None:
+    def probe(self) -> None:  # noqa: B027 - a default that does nothing: not every driver has a device to probe
         """Open the device once and close it again; raise ``DeviceOpenError`` if it cannot open.
 
         The base class has nothing to open; drivers with a port or bus override this.

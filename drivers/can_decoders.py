@@ -28,7 +28,6 @@ from drivers.can_protocol import (
 from drivers.messages import DeviceStatus, LinkState, VelocityCommand, WheelSpeeds, WheelTicks
 
 
-
 class DecoderSettings(Protocol):
     """What a decoder reads of its driver's settings (:class:`drivers.can_wheels.CanWheelsConfig`
     is one); a protocol, so that this module does not import the driver that imports it."""

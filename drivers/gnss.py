@@ -229,7 +229,7 @@ class EpochAssembler:
         )
         t_device = None
         if t_sol is not None and self._date is not None:
-            t_device = dt.datetime.combine(self._date, t_sol, tzinfo=dt.timezone.utc).timestamp()
+            t_device = dt.datetime.combine(self._date, t_sol, tzinfo=dt.UTC).timestamp()
         return GnssFix(
             t_host=t_host if t_host is not None else 0.0,
             lat=lat,

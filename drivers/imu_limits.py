@@ -62,5 +62,5 @@ class ImuLimits:
     def violation(self, reading: object) -> str | None:
         """:meth:`check` of a reading object with ``accel``, ``gyro`` and optionally ``mag``,
         ``ypr``, ``temp_c``, ``pressure_kpa`` attributes (a ``VnReading``, an ``ImuSample``)."""
-        g = lambda name: getattr(reading, name, None)  # noqa: E731
+        g = lambda name: getattr(reading, name, None)
         return self.check(g("accel"), g("gyro"), g("mag"), g("ypr"), g("temp_c"), g("pressure_kpa"))

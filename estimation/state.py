@@ -48,7 +48,7 @@ class VehicleState:
         return (self.x, self.y, self.yaw)
 
 
-class EventKind(str, Enum):
+class EventKind(str, Enum):  # noqa: UP042 - StrEnum would change how str() and format() print a kind
     BUMPER = "bumper"
     SLIP = "slip"
     TRACKING = "tracking"  # told to go and did not (estimation.velocity_tracking)

@@ -61,7 +61,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop_on_signals(stop)
     try:
         hil = HilVehicle(options).start()
-    except Exception as exc:  # noqa: BLE001 - one line naming what could not start, never a traceback
+    except Exception as exc:
         print(f"hil_mocks: cannot start the devices: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
     try:

@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 
-class FaultKind(str, Enum):
+class FaultKind(str, Enum):  # noqa: UP042 - StrEnum would change how str() and format() print a kind
     GARBAGE = "garbage"  # random bytes before a message (no '$' or newline: the message survives)
     BAD_CHECKSUM = "bad_checksum"  # the message's checksum is wrong
     TRUNCATE = "truncate"  # the message is cut short, without its line ending

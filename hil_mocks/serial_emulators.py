@@ -19,7 +19,6 @@ SIGTERM / SIGINT or ``--duration``)::
 from __future__ import annotations
 
 import argparse
-import select
 import datetime as dt
 import subprocess
 import sys
@@ -312,7 +311,7 @@ class GnssEmulator(SerialEmulator):
         quality: Callable[[float], float] = signals.constant(1),
         num_sats: int = 9,
         hdop: float = 0.9,
-        start_utc: dt.datetime = dt.datetime(2026, 12, 13, 12, 0, 0, tzinfo=dt.timezone.utc),
+        start_utc: dt.datetime = dt.datetime(2026, 12, 13, 12, 0, 0, tzinfo=dt.UTC),
         faults: FaultSchedule | None = None,
         clock: Clock = time.monotonic,
     ) -> None:

@@ -4,7 +4,7 @@ from inbc.normal_wishart import NIWPrior
 
 __all__ = ["INBC", "NIWPrior", "NotFittedError"]
 
-from inbc.classifier import BhattacharyyaKNN, ClusterLabels, bhattacharyya_distance, cluster_labels  # noqa: E402
+from inbc.classifier import BhattacharyyaKNN, ClusterLabels, bhattacharyya_distance, cluster_labels
 
 __all__ += ["BhattacharyyaKNN", "ClusterLabels", "bhattacharyya_distance", "cluster_labels"]
 from inbc.pu_classifier import PULogistic, hellinger_embedding  # noqa: E402,F401

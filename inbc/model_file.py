@@ -21,8 +21,8 @@ import json
 import math
 import os
 import secrets
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping
 
 import torch
 

@@ -61,7 +61,7 @@ class NIWPrior:
     @staticmethod
     def from_data(
         X: torch.Tensor, kappa0: float = 0.01, nu0: float | None = None, scale: float = 1.0, cov: str = "diag"
-    ) -> "NIWPrior":
+    ) -> NIWPrior:
         """The data-driven prior used by INBC: ``mu0`` the data mean, ``psi0 = scale * Cov(X)``.
 
         ``cov="diag"`` keeps only the per-dimension variances (robust when few points are seen);

@@ -19,7 +19,8 @@ Loading checks every shape, count and value against the stored configuration and
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 import torch
@@ -238,7 +239,7 @@ class Transaction:
     def __init__(self, eng: Engine, name: str) -> None:
         self.eng, self.name = eng, name
 
-    def __enter__(self) -> "Transaction":
+    def __enter__(self) -> Transaction:
         eng = self.eng
         K = eng.table.K
         # numpy copies of the live rows: a batch of one point must not pay torch's per-op cost

@@ -13,7 +13,8 @@ the caller's re-projection of them (``points``).
 """
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 

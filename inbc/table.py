@@ -90,7 +90,7 @@ class ClusterTable:
             v[k] = 0
         return k
 
-    def drop(self, j: int, store: "PointStore") -> None:
+    def drop(self, j: int, store: PointStore) -> None:
         """Remove cluster ``j`` (it must hold no points) by moving the last cluster into its slot."""
         last = self.K - 1
         if j != last:

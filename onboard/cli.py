@@ -34,9 +34,9 @@ from pathlib import Path
 from typing import Any
 
 from onboard.config.vehicle import Config, load_config
+from onboard.run.session import LiveDevices, log, model_path, run_live
 from onboard.service.malloc_tuning import limit_malloc_arenas
 from onboard.service.systemd import EXIT_DEVICE_MISSING, EXIT_TRUNCATED, EXIT_USAGE, StopSignals
-from onboard.run.session import LiveDevices, log, model_path, run_live
 
 __all__ = ["main", "run_sim"]
 
@@ -82,6 +82,7 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
     from onboard.run.live_queue import live_sink
     from onboard.simulation.drive import SimFaults, SimulatedDrive, build_scene
     from onboard.core.wiring import required_devices
+    from onboard.simulation.drive import SimFaults, SimulatedDrive, build_scene
 
     torch.set_num_threads(1)
     stop = stop if stop is not None else threading.Event()
@@ -123,6 +124,7 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     from onboard.run.live_queue import live_sink
     from onboard.service.preflight import check_devices, silence_hint
     from onboard.core.wiring import build_drivers, device_targets, required_devices, vehicle_camera
+    from onboard.service.preflight import check_devices, silence_hint
 
     torch.set_num_threads(1)
     stop = stop if stop is not None else threading.Event()
@@ -241,7 +243,7 @@ def _pipeline(cfg: Config, camera, model: str | None, resumed: bool):
 
     try:
         return build_pipeline(cfg, camera, model)
-    except Exception as exc:  # noqa: BLE001 - any damage to a resumed file is handled the same way
+    except Exception as exc:
         if not (resumed and model):
             raise
         bad = Path(model).with_name(Path(model).name + ".bad")

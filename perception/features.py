@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache, lru_cache
 from typing import Literal
 
 import cv2
@@ -113,7 +113,7 @@ def _ror(code: int) -> int:
     return best
 
 
-@lru_cache(maxsize=None)
+@cache
 def _lbp_tables(mapping: str) -> tuple[torch.Tensor, torch.Tensor, int]:
     """``(code_lut (256,), bin_lut (256,), n_bins)``: raw pattern -> skimage code -> histogram bin."""
     if mapping not in SKIMAGE_LBP_METHOD:
@@ -418,7 +418,7 @@ class FeatureConfig:
         return {"hsv": slice(0, n_hsv), "lbp": slice(n_hsv, n_hsv + lbp_n_bins(self.lbp_mapping))}
 
     @classmethod
-    def realtime(cls, **overrides) -> "FeatureConfig":
+    def realtime(cls, **overrides) -> FeatureConfig:
         """Same bins and layout (same D), cheaper arithmetic: OpenCV's uint8 HSV and grey levels
         and the 3x3 LBP.
         About 2x cheaper than the default per frame (bench/superpixels.py), with the same

@@ -87,7 +87,7 @@ class FeatureProjector:
             raise ValueError(f"H has {X.shape[1]} features, the projector was fitted on {self._sum.shape[0]}")
         return X
 
-    def partial_fit(self, H: np.ndarray | torch.Tensor) -> "FeatureProjector":
+    def partial_fit(self, H: np.ndarray | torch.Tensor) -> FeatureProjector:
         """Add the rows of ``H`` ``(n, D)`` to the statistics and refresh the components."""
         X = self._prepare(H)
         if self._sum is None:
@@ -106,7 +106,7 @@ class FeatureProjector:
         self._refresh()
         return self
 
-    def fit(self, H: np.ndarray | torch.Tensor) -> "FeatureProjector":
+    def fit(self, H: np.ndarray | torch.Tensor) -> FeatureProjector:
         """Forget everything and fit on ``H`` ``(n, D)``."""
         self._count, self._sum, self._scatter = 0.0, None, None
         return self.partial_fit(H)
@@ -158,7 +158,7 @@ class FeatureProjector:
         }
 
     @classmethod
-    def from_state_dict(cls, state: dict[str, torch.Tensor]) -> "FeatureProjector":
+    def from_state_dict(cls, state: dict[str, torch.Tensor]) -> FeatureProjector:
         missing = {"settings", "count", "sum", "scatter"} - set(state)
         if missing:
             raise ValueError(f"projector state lacks {sorted(missing)}")
@@ -184,7 +184,7 @@ class FeatureProjector:
         os.replace(tmp, path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "FeatureProjector":
+    def load(cls, path: str | os.PathLike) -> FeatureProjector:
         from safetensors.torch import load_file
 
         return cls.from_state_dict(load_file(str(path)))

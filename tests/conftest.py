@@ -5,7 +5,7 @@ import torch
 
 torch.set_num_threads(1)
 
-from datasets import paths
+from datasets import paths  # noqa: E402 - after set_num_threads, so that nothing imported runs torch on more threads
 
 ROOT = paths.PROJECT_ROOT
 DATA = paths.SHARED_DATA

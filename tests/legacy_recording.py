@@ -16,7 +16,13 @@ import numpy as np
 from mcap.writer import Writer
 
 from drivers.messages import (
-    BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, WheelSpeeds, WheelTicks,
+    BumperState,
+    CameraFrame,
+    DeviceStatus,
+    GnssFix,
+    ImuSample,
+    WheelSpeeds,
+    WheelTicks,
 )
 
 __all__ = ["LegacyRecorder"]

@@ -9,8 +9,8 @@ import subprocess
 import sys
 
 import pytest
-
 from bad_inputs import config_corpus, model_corpus, recording_corpus
+
 from onboard.cli import main
 from onboard.config.vehicle import Config, to_dict
 from onboard.recording.recorder import Recorder

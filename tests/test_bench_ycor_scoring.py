@@ -5,7 +5,14 @@ import numpy as np
 import pytest
 
 from bench.ycor_scoring import (
-    NEAR_FIELD_ROW, SKY, block_summary, image_row_baseline, metrics, per_block_metrics, scope_masks, scoped_metrics,
+    NEAR_FIELD_ROW,
+    SKY,
+    block_summary,
+    image_row_baseline,
+    metrics,
+    per_block_metrics,
+    scope_masks,
+    scoped_metrics,
     tpr_at_fpr,
 )
 

@@ -118,7 +118,7 @@ def test_arbitrary_bytes_never_raise_and_never_invent(name, parts):
 def imu_stream(draw):
     """(bytes, expected accel values in order) for a stream of good, corrupted and junk items."""
     out, expected = b"", []
-    for i in range(draw(st.integers(1, 12))):
+    for _ in range(draw(st.integers(1, 12))):
         pre = draw(junk)
         ax = round(draw(st.floats(-150, 150)), 3)
         line = encode_vnymr((10.0, 1.0, 2.0), (0.1, 0.2, 0.3), (ax, 1.0, -9.8), (0.01, 0.02, 0.03))
@@ -173,7 +173,7 @@ def test_bumper_resynchronises_after_junk_and_drops_every_bad_checksum(stream, c
 @st.composite
 def gnss_stream(draw):
     out, expected = b"", []
-    t0 = dt.datetime(2026, 12, 13, 12, 0, 0, tzinfo=dt.timezone.utc)
+    t0 = dt.datetime(2026, 12, 13, 12, 0, 0, tzinfo=dt.UTC)
     for i in range(draw(st.integers(1, 10))):
         pre = draw(junk)
         when = t0 + dt.timedelta(seconds=i)
@@ -206,7 +206,7 @@ def test_gnss_resynchronises_after_junk_and_drops_every_bad_checksum(stream, chu
 )
 def test_well_framed_sentences_with_random_fields_never_raise_or_yield_implausible_values(head, fields):
     line = nmea_sentence(f"{head},{fields}")  # the checksum is right: only the fields are random
-    for name, (make, msg_type) in DRIVERS.items():
+    for make, _ in DRIVERS.values():
         driver = make()
         driver.feed(line + line, t_host=1.0)
         for m in driver.sink.drain():

@@ -42,7 +42,7 @@ def test_ublox_examples_parse_with_their_printed_checksums():
     assert driver.stats.checksum_errors == 0
     assert fix.lat == pytest.approx(47 + 17.11437 / 60) and fix.lon == pytest.approx(8 + 33.91522 / 60)
     assert fix.speed_mps == pytest.approx(0.004 * KNOT_MPS) and fix.course_deg == 77.52
-    assert fix.t_device == dt.datetime(2002, 12, 9, 8, 35, 59, tzinfo=dt.timezone.utc).timestamp()
+    assert fix.t_device == dt.datetime(2002, 12, 9, 8, 35, 59, tzinfo=dt.UTC).timestamp()
 
 
 def test_an_rmc_vtg_gga_epoch_gives_one_fix_combining_them():
@@ -53,7 +53,7 @@ def test_an_rmc_vtg_gga_epoch_gives_one_fix_combining_them():
     assert fix.alt == 410.5 and fix.fix_quality == 4 and fix.num_sats == 12 and fix.hdop == 0.7
     assert fix.speed_mps == pytest.approx(9.0 * KNOT_MPS)  # VTG's speed wins over RMC's 10 kn
     assert fix.course_deg == 45.0 and fix.valid
-    assert fix.t_device == dt.datetime(2026, 12, 13, 12, 0, 0, tzinfo=dt.timezone.utc).timestamp()
+    assert fix.t_device == dt.datetime(2026, 12, 13, 12, 0, 0, tzinfo=dt.UTC).timestamp()
 
 
 def test_order_gga_first_also_completes_on_the_epochs_rmc():
@@ -70,7 +70,7 @@ def test_incomplete_epoch_is_flushed_when_the_next_one_starts():
     (fix,) = _feed(asm, rmc2)  # GGA of 12:00:00 never came
     assert fix.fix_quality == 1 and fix.num_sats is None and fix.alt is None
     assert fix.speed_mps == pytest.approx(10.0 * KNOT_MPS) and fix.valid
-    assert fix.t_device == dt.datetime(2026, 12, 13, 12, 0, 0, tzinfo=dt.timezone.utc).timestamp()
+    assert fix.t_device == dt.datetime(2026, 12, 13, 12, 0, 0, tzinfo=dt.UTC).timestamp()
 
 
 def test_no_fix_epoch_is_not_valid():
@@ -127,7 +127,7 @@ def test_emulated_receiver_gives_one_fix_per_epoch_with_its_values():
     fixes = [m for m in msgs if isinstance(m, GnssFix)]
     epochs = {NMEAReader.parse(_s(p.decode())).time for p in emu.sent_good if p[2:5] == b"RMC"}
     assert len(fixes) == len(epochs) > 5
-    sent_times = {dt.datetime.combine(emu.start_utc.date(), t, tzinfo=dt.timezone.utc).timestamp() for t in epochs}
+    sent_times = {dt.datetime.combine(emu.start_utc.date(), t, tzinfo=dt.UTC).timestamp() for t in epochs}
     assert {f.t_device for f in fixes} == sent_times  # one fix per sent epoch, none invented
     assert all(f.valid and f.fix_quality == 1 and f.num_sats == 9 and f.course_deg == 123.45 for f in fixes)
     assert all(f.lat == pytest.approx(47.3977) and f.lon == pytest.approx(8.5456) and f.alt == 408.0 for f in fixes)

@@ -25,7 +25,14 @@ from drivers.vectornav import VectorNavConfig, VectorNavDriver, decode_vectornav
 from hil_mocks import signals
 from hil_mocks.faults import Fault, FaultKind, FaultSchedule
 from hil_mocks.pty_device import PtyDevice
-from hil_mocks.serial_emulators import BumperEmulator, GnssEmulator, ImuEmulator, SerialEmulator, run_session, spawn_emulator
+from hil_mocks.serial_emulators import (
+    BumperEmulator,
+    GnssEmulator,
+    ImuEmulator,
+    SerialEmulator,
+    run_session,
+    spawn_emulator,
+)
 
 # Short timeouts so faults resolve quickly; the reconnect backoff is capped at 0.2 s. Lines up to
 # 256 bytes, so a truncated sentence glued to the next one still fits (and the next one survives).
@@ -75,7 +82,7 @@ def _gnss_keys(emu: SerialEmulator) -> list[Any]:
     for p in emu.sent_good:
         if p[2:5] in (b"RMC", b"GGA"):
             t = NMEAReader.parse(nmea_sentence(p.decode()).rstrip()).time
-            ts = dt.datetime.combine(emu.start_utc.date(), t, tzinfo=dt.timezone.utc).timestamp()
+            ts = dt.datetime.combine(emu.start_utc.date(), t, tzinfo=dt.UTC).timestamp()
             if ts not in times:
                 times.append(ts)
     return times

@@ -10,7 +10,6 @@ from hypothesis import strategies as st
 from drivers.messages import DeviceStatus, ImuSample, LinkState
 from drivers.witmotion import (
     ACCEL,
-    ANGLE,
     GYRO,
     WitFrameScanner,
     WitMotionConfig,

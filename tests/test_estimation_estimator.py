@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from drivers.messages import GnssFix, ImuSample, WheelSpeeds
-from estimation.estimator import (EstimatorConfig, SpeedPoseEstimator, estimate, lla_to_local,
-                                  states_to_array)
+from estimation.estimator import EstimatorConfig, SpeedPoseEstimator, estimate, lla_to_local, states_to_array
 from estimation.state import STATE_ORDER, VehicleState
 
 TRACK = 0.5

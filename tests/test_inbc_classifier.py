@@ -15,7 +15,6 @@ from skimage.feature import local_binary_pattern
 
 from inbc.classifier import BhattacharyyaKNN, bhattacharyya_distance, cluster_labels
 
-
 # ---------------------------------------------------------------- eq. 22
 
 

@@ -11,10 +11,10 @@ import sys
 import numpy as np
 import pytest
 import torch
+from bad_inputs import forge
 from safetensors.torch import save_file
 
 from inbc import INBC
-from bad_inputs import forge
 from inbc.model_file import TMP_SUFFIX, ModelFileError, clean_orphans, load, save
 
 

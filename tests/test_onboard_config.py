@@ -13,8 +13,8 @@ from drivers.vectornav import VectorNavConfig
 from drivers.witmotion import WitMotionConfig
 from estimation.estimator import EstimatorConfig
 from estimation.vehicle import VehicleGeometry
-from onboard.config.vehicle import SECTIONS, Config, ConfigError, config_from_dict, load_config, to_dict
 from onboard.config.loader import key_of
+from onboard.config.vehicle import SECTIONS, Config, ConfigError, config_from_dict, load_config, to_dict
 from perception.features import FeatureConfig
 from perception.footprint import FootprintConfig
 

@@ -15,8 +15,8 @@ from calibration.__main__ import main as calibrate
 from calibration.files import CameraInfo, load_camera_info, scale_camera_info
 from drivers.messages import ImuSample
 from estimation.estimator import SpeedPoseEstimator
-from onboard.core.camera_setup import camera_model, frame_size_of
 from onboard.config.vehicle import Config, ConfigError, load_config
+from onboard.core.camera_setup import camera_model, frame_size_of
 
 G = 9.80665
 GYRO_BIAS = np.array([0.004, -0.007, 0.0021])

@@ -12,11 +12,11 @@ import cv2
 import numpy as np
 import pytest
 
+import onboard.run.runtime  # noqa: F401 - imported now, so that a run starts within a second of its devices
 from hil_mocks.encoder_ecu import EncoderEcu
 from hil_mocks.faults import Fault, FaultKind, FaultSchedule
 from hil_mocks.pty_device import PtyDevice
 from hil_mocks.serial_emulators import BumperEmulator, ImuEmulator
-import onboard.run.runtime  # noqa: F401 - imported now, so that a run starts within a second of its devices
 from onboard.cli import main
 from onboard.service.systemd import EXIT_DEVICE_MISSING, EXIT_DEVICE_SILENT
 

@@ -72,8 +72,8 @@ def _inputs(path):
 def test_recorded_drives_are_deterministic_per_seed_and_distinct_across_seeds(shared_data, tmp_path):
     cfg = Config().replace(sim={"env_length_m": 6.0, "max_duration_s": 2.0, "route": "shuffle"})
     first = record_direct(cfg.replace(sim={"seed": 4}), tmp_path / "a.mcap")
-    again = record_direct(cfg.replace(sim={"seed": 4}), tmp_path / "b.mcap")
-    other = record_direct(cfg.replace(sim={"seed": 6}), tmp_path / "c.mcap")
+    record_direct(cfg.replace(sim={"seed": 4}), tmp_path / "b.mcap")
+    record_direct(cfg.replace(sim={"seed": 6}), tmp_path / "c.mcap")
     assert first["frames"] == 8 and first["drive_s"] == pytest.approx(2.0)
     assert first["route"] == ",".join(route_order("shuffle", 4))
     a, b, c = _inputs(tmp_path / "a.mcap"), _inputs(tmp_path / "b.mcap"), _inputs(tmp_path / "c.mcap")

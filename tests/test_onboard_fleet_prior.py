@@ -15,11 +15,11 @@ from inbc.model_file import ModelFileError, save
 from onboard.config.vehicle import Config, config_from_dict
 from onboard.core.fleet_prior import FleetPrior, knn_vote
 from onboard.core.frames import FrameResult
+from onboard.core.persistence import load_fleet_prior, load_model, save_model
 from onboard.core.pipeline import Pipeline
 from onboard.simulation.drive import build_scene, direct_drive
 from perception.feature_spreading import spread_scores
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
-from onboard.core.persistence import load_fleet_prior, load_model, save_model
 
 BLOCKS = [slice(0, 4), slice(4, 8)]
 

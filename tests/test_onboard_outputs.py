@@ -7,7 +7,6 @@ from estimation.state import EventKind, TerrainEvent, VehicleState
 from onboard.core.frames import FrameMetrics
 from onboard.report.figures import PausedSpan, draw_auc_figure, pause_labels, paused_spans
 from onboard.report.outputs import RunOutputs
-from onboard.core.frames import FrameResult
 from onboard.report.views import GridExtent, compose_view, grid_panel, panel_width
 
 

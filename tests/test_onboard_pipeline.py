@@ -3,8 +3,8 @@ records and replays."""
 from __future__ import annotations
 
 import numpy as np
-import torch
 import pytest
+import torch
 
 from drivers.messages import CameraFrame, DeviceStatus, ImuSample, LinkState
 from onboard.config.vehicle import Config
@@ -13,12 +13,13 @@ from onboard.core.frames import FrameMetrics, FrameTruth
 from onboard.core.scoring import superpixel_truth
 from onboard.config.vehicle import LearnerSection
 from onboard.core.learner import Learner
-from onboard.core.frames import FrameResult
+from onboard.core.persistence import load_model, save_model
 from onboard.core.pipeline import Pipeline
+from onboard.core.scoring import superpixel_truth
+from onboard.report.outputs import RunOutputs
 from onboard.simulation.drive import build_scene, direct_drive
 from perception.feature_spreading import spread_scores
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
-from onboard.core.persistence import load_model, save_model
 
 ENV_M = 12.0
 
@@ -316,7 +317,7 @@ def test_a_model_merged_with_itself_loads_with_doubled_clusters(t3_drive, scene,
     assert main(["model", "merge", str(path), str(path), "-o", str(fleet)]) == 0
     fresh = Pipeline(config, scene.camera)
     load_model(fresh, fleet)  # loads and validates like any model
-    for lr, (_, model, feats, labels, keys, frames) in zip(pipe.learners, fresh._restore):
+    for lr, (_, model, _feats, _labels, keys, _frames) in zip(pipe.learners, fresh._restore):
         assert model.n_clusters_ == lr.model.n_clusters_
         np.testing.assert_array_equal(np.sort(model.cluster_sizes_), np.sort(2 * lr.model.cluster_sizes_))
         assert len(keys) == 2 * len(lr.memory) and np.array_equal(np.sort(keys), model.point_ids_)
@@ -335,10 +336,10 @@ def _features(pipe, frame):
 def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):
     import json
 
-    from onboard.run.replay import replay
     from onboard.config.vehicle import to_dict
     from onboard.recording.recorder import Recorder
     from onboard.recording.source import read_inputs
+    from onboard.run.replay import replay
     from onboard.run.runtime import process
 
     cfg = config.replace(output={"directory": str(tmp_path / "live")})

@@ -10,22 +10,22 @@ import time
 import jsonschema
 import numpy as np
 import pytest
+from legacy_recording import LegacyRecorder
 from mcap.reader import make_reader
 from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
 from drivers.messages import CameraFrame
 from onboard.config.vehicle import Config, to_dict
-from onboard.report.outputs import RunOutputs
 from onboard.core.frames import FrameResult
 from onboard.core.pipeline import Pipeline
 from onboard.recording.recorder import Recorder
-from onboard.run.replay import replay
+from onboard.recording.sinks import parse_live
 from onboard.recording.source import check_recording, read_inputs
+from onboard.report.outputs import RunOutputs
+from onboard.run.replay import replay
 from onboard.run.runtime import process
 from onboard.simulation.drive import build_scene, direct_drive
-from onboard.recording.sinks import parse_live
-from legacy_recording import LegacyRecorder
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +99,7 @@ def test_every_channel_has_a_foxglove_schema_or_an_embedded_project_schema(recor
     assert topics["/imu"] == "inbc.ImuSample" and topics["/metrics"] == "inbc.FrameMetrics"
     # every JSON message is valid against the schema embedded with its channel
     with path.open("rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages():
+        for schema, _channel, message in make_reader(f).iter_messages():
             if schema.encoding == "jsonschema":
                 jsonschema.validate(json.loads(message.data), json.loads(schema.data))
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from onboard.config.vehicle import Config
-from onboard.report.outputs import RunOutputs
 from onboard.core.frames import FrameMetrics
 from onboard.core.pipeline import Pipeline
+from onboard.report.outputs import RunOutputs
 from onboard.simulation.drive import build_scene, direct_drive
 
 ENV_M = 8.0  # T1 -> T2 -> T3 and back in about 45 s of drive

@@ -11,8 +11,7 @@ import pytest
 
 from drivers.messages import CameraFrame
 from onboard.config.vehicle import Config, to_dict
-from onboard.core.frames import FrameMetrics, FrameTruth
-from onboard.core.frames import FrameResult, SegmentedFrame
+from onboard.core.frames import FrameMetrics, FrameResult, FrameTruth, SegmentedFrame
 from onboard.core.pipeline import Pipeline
 from onboard.recording.recorder import Recorder
 from onboard.recording.source import read_inputs

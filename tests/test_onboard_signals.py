@@ -18,9 +18,9 @@ import pytest
 
 from datasets.paths import PROJECT_ROOT
 from onboard.config.vehicle import load_config
+from onboard.core.persistence import load_model
 from onboard.core.pipeline import Pipeline
 from onboard.core.wiring import camera_model
-from onboard.core.persistence import load_model
 
 
 def _python(*args: str, **kw) -> subprocess.Popen:

@@ -9,8 +9,8 @@ import kornia
 import numpy as np
 import pytest
 import torch
-from sklearn.decomposition import PCA
 from skimage.feature import local_binary_pattern
+from sklearn.decomposition import PCA
 
 from datasets import ycor
 from perception.features import (

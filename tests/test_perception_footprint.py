@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from scipy.ndimage import binary_dilation, binary_erosion
 
+from estimation.state import EventKind, TerrainEvent, VehicleState
 from perception.footprint import FootprintConfig, FootprintLabeller, PoseTrack
 from perception.geometry import CameraModel
 from perception.memory import NON_TRAVERSABLE, TRAVERSABLE
-from estimation.state import EventKind, TerrainEvent, VehicleState
 
 W, H, F = 640, 480, 400.0
 CAM_XYZ = (0.3, 0.0, 1.0)

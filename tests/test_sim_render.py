@@ -1,5 +1,4 @@
 """The simulated world's textures, layout and camera rendering."""
-from pathlib import Path
 
 import numpy as np
 import pytest

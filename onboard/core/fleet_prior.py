@@ -22,8 +22,8 @@ import torch
 
 from inbc import INBC, BhattacharyyaKNN, p_traversable
 from inbc.model_file import ModelFileError, load
-from perception.memory import select_references
 from onboard.core.model_io import learner_names, read_learner, read_projector
+from perception.memory import select_references
 
 __all__ = ["DEFAULT_MARGIN", "FleetPrior", "knn_vote"]
 

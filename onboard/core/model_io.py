@@ -8,8 +8,8 @@ itself is checked by :func:`inbc.model_file.load` first; every problem here is o
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 import torch

@@ -46,7 +46,7 @@ import dataclasses
 import math
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -64,8 +64,8 @@ from inbc.pu_classifier import hellinger_embedding
 from onboard.config.vehicle import Config
 from onboard.core.fleet_prior import DEFAULT_MARGIN, FleetPrior
 from onboard.core.frames import FrameResult, FrameTruth, SegmentedFrame
-from onboard.core.scoring import Evaluator, near_field_row
 from onboard.core.learner import Learner
+from onboard.core.scoring import Evaluator, near_field_row
 from perception.feature_spreading import SpreadingSolver, look_alike_graph, spread_scores, spreading_solver
 from perception.features import SuperpixelFeatures, superpixel_features
 from perception.footprint import FootprintLabeller

@@ -32,6 +32,7 @@ def record_direct(config: Config, path: str | Path, *, scene=None) -> dict:
     from onboard.recording.attachments import run_attachments
     from onboard.recording.recorder import Recorder
     from hil_mocks.world import route_order
+    from onboard.recording.recorder import Recorder
     from onboard.simulation.drive import build_scene, direct_drive
 
     scene = scene if scene is not None else build_scene(config)

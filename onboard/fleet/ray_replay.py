@@ -83,7 +83,7 @@ def make_tasks(recordings: list[str | Path], out: str | Path, variants: dict[str
                     for name, over in variants.items()}
     names = _names(recordings)
     tasks = []
-    for i, (rec, name) in enumerate(zip(recordings, names)):
+    for rec, name in zip(recordings, names):
         for j, (variant, over) in enumerate(variants.items()):
             sub = Path(out) / name if len(variants) == 1 else Path(out) / name / _slug(variant, j)
             # video off: a fleet wants numbers; a variant may turn it back on
@@ -130,7 +130,7 @@ def one_thread() -> Iterator[None]:
 class MetricsOnly(list):
     """The ``collect`` list given to ``replay``: keeps the frames' metrics, drops the images."""
 
-    def extend(self, outs) -> None:  # noqa: D102
+    def extend(self, outs) -> None:
         from onboard.core.frames import FrameMetrics
 
         super().extend(o for o in outs if isinstance(o, FrameMetrics))
@@ -142,15 +142,15 @@ def _import_replay_modules() -> None:
     import matplotlib
 
     matplotlib.use("Agg")  # what onboard.report.outputs draws with
-    import matplotlib.pyplot  # noqa: F401
+    import matplotlib.pyplot
     import sklearn.metrics  # noqa: F401
 
-    import onboard.core.scoring  # noqa: F401
-    import onboard.report.outputs  # noqa: F401
-    import onboard.core.pipeline  # noqa: F401
-    import onboard.recording.recorder  # noqa: F401
-    import onboard.run.replay  # noqa: F401
-    import onboard.run.runtime  # noqa: F401
+    import onboard.core.pipeline
+    import onboard.core.scoring
+    import onboard.recording.recorder
+    import onboard.report.outputs
+    import onboard.run.replay
+    import onboard.run.runtime
     import onboard.simulation.drive  # noqa: F401
 
 
@@ -186,7 +186,7 @@ def replay_task(task: FleetTask) -> dict[str, Any]:
                       frames=summary["frames"], rows=summary["rows"], truncated=truncated,
                       frame_ms_median=summary.get("frame_ms_median"),
                       environment_changes=summary.get("environment_changes", []))
-    except Exception as exc:  # noqa: BLE001 - a failed recording is reported, never raised
+    except Exception as exc:
         result["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0]
     result["cpu_s"] = time.thread_time() - c0
     result["wall_s"] = time.monotonic() - t0
@@ -284,6 +284,7 @@ def run_fleet(recordings: list[str | Path], out: str | Path, *, variants: dict[s
     Raises ``ValueError`` (exit 2, nothing run) for a bad option or when no recording exists."""
     from onboard.fleet.report import reduce, report
     from onboard.config.variants import check_variant
+    from onboard.fleet.report import reduce, report
 
     recordings = expand_recordings(recordings)
     if not recordings:

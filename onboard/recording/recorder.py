@@ -61,8 +61,7 @@ from drivers.messages import (
     BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, VelocityCommand, WheelSpeeds, WheelTicks,
 )
 from estimation.state import TerrainEvent
-from onboard.core.frames import FrameMetrics, FrameTruth
-from onboard.core.frames import FrameResult
+from onboard.core.frames import FrameMetrics, FrameResult, FrameTruth
 from onboard.recording.jpeg import decode_jpeg, encode_jpeg
 from onboard.recording.schemas import schema
 from onboard.recording.sinks import Sinks

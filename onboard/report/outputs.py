@@ -22,10 +22,9 @@ import cv2
 import numpy as np
 
 from estimation.state import TerrainEvent
-from onboard.core.frames import FrameMetrics
+from onboard.core.frames import FrameMetrics, FrameResult
 from onboard.core.scoring import PooledROC
 from onboard.report.figures import auc_figure, paused_spans, roc_figure
-from onboard.core.frames import FrameResult
 from onboard.report.views import GridExtent, compose_view, grid_image
 from onboard.report.video import H264Writer, h264_available
 

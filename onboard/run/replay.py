@@ -147,11 +147,11 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     import torch
 
     from onboard.core.camera_setup import camera_model
-    from onboard.run.session import finish_session as _finish
-    from onboard.report.outputs import GridExtent, RunOutputs
     from onboard.core.persistence import load_model
     from onboard.core.pipeline import Pipeline
     from onboard.recording.recorder import Recorder
+    from onboard.report.outputs import GridExtent, RunOutputs
+    from onboard.run.session import finish_session as _finish
 
     torch.set_num_threads(1)
     paths = [Path(recordings)] if isinstance(recordings, (str, Path)) else [Path(p) for p in recordings]

@@ -51,6 +51,9 @@ from onboard.core.frames import FrameResult, SegmentedFrame
 from onboard.core.pipeline import Pipeline
 from onboard.recording.jpeg import decode_jpeg, encode_jpeg
 from onboard.recording.recorder import Recorder, quantize_t
+from onboard.report.outputs import RunOutputs
+from onboard.service.health import fmt_eta
+from onboard.service.malloc_tuning import HeapTrimmer
 from onboard.service.supervisor import Supervisor
 
 __all__ = ["HEAP_TRIM_S", "LATENCIES_KEPT", "Ahead", "Runtime", "RuntimeStats", "presegment", "process"]
@@ -126,7 +129,7 @@ def presegment(pipeline: Pipeline, frame: CameraFrame, recorder: Recorder | None
 def _result(job: Future) -> Ahead | None:
     try:
         return job.result()
-    except Exception:  # noqa: BLE001 - a bad frame: the pipeline meets it again and says what is wrong
+    except Exception:
         return None
 
 

@@ -15,11 +15,12 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from functools import partial
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
+from inbc.model_file import clean_orphans
 from onboard.config.vehicle import Config
 from onboard.service.health import DeviceMonitor, counters_table
 from inbc.model_file import clean_orphans

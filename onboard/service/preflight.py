@@ -63,7 +63,7 @@ def check_devices(drivers: dict, targets: dict[str, DeviceTarget], config: Confi
     for name, driver in drivers.items():
         try:
             _probe(driver)
-        except Exception as exc:  # noqa: BLE001 - every open failure is reported, none is fatal here
+        except Exception as exc:
             problems[name] = explain(targets[name], exc, config)
     return problems
 

@@ -444,7 +444,7 @@ class SimulatedDrive:
         for close in reversed(self._closers):
             try:
                 close()
-            except Exception:  # noqa: BLE001 - best effort on shutdown
+            except Exception:
                 pass
         self.done.set()
 
