@@ -84,8 +84,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     single_thread()
     rows = run(args.repeats)
-    print(markdown_table(["piece", "median ms", "max |float32 - float64| (d > 1e-3)"],
-                         [[r["piece"], r["ms"], f"{r['max_abs_diff']:.1e}" if "max_abs_diff" in r else ""] for r in rows]))
+    print(
+        markdown_table(
+            ["piece", "median ms", "max |float32 - float64| (d > 1e-3)"],
+            [[r["piece"], r["ms"], f"{r['max_abs_diff']:.1e}" if "max_abs_diff" in r else ""] for r in rows],
+        )
+    )
     print(f"\nwrote {write_json(args.json, {'rows': rows})}")
     return 0
 

@@ -219,7 +219,9 @@ def mean_row(label: str, names: Sequence[str], scores: dict[str, dict[str, Score
     return {"label": label, "datasets": list(names), "methods": row}
 
 
-def tables(datasets: Sequence[Dataset], scores: dict[str, dict[str, Score]], methods: Sequence[str], means: list[dict]) -> str:
+def tables(
+    datasets: Sequence[Dataset], scores: dict[str, dict[str, Score]], methods: Sequence[str], means: list[dict]
+) -> str:
     head = ["data set", "n x d", "k"]
     ari_rows, k_rows, t_rows = [], [], []
     for ds in datasets:
@@ -229,12 +231,18 @@ def tables(datasets: Sequence[Dataset], scores: dict[str, dict[str, Score]], met
         t_rows.append(base + [fmt_time(scores[m].get(ds.name)) for m in methods])
     for mr in means:
         base = [f"**{mr['label']}**", "", ""]
-        ari_rows.append(base + [f"**{mr['methods'][m]['ari_mean']:.3f}**" if m in mr["methods"] else "-" for m in methods])
-        k_rows.append(base + [fmt_num(mr["methods"][m]["n_clusters_mean"], 1) if m in mr["methods"] else "-" for m in methods])
+        ari_rows.append(
+            base + [f"**{mr['methods'][m]['ari_mean']:.3f}**" if m in mr["methods"] else "-" for m in methods]
+        )
+        k_rows.append(
+            base + [fmt_num(mr["methods"][m]["n_clusters_mean"], 1) if m in mr["methods"] else "-" for m in methods]
+        )
         t_rows.append(
             base
             + [
-                f"{mr['methods'][m]['seconds_median']:.3f} / {mr['methods'][m]['cpu_seconds_median']:.3f}" if m in mr["methods"] else "-"
+                f"{mr['methods'][m]['seconds_median']:.3f} / {mr['methods'][m]['cpu_seconds_median']:.3f}"
+                if m in mr["methods"]
+                else "-"
                 for m in methods
             ]
         )
@@ -331,18 +339,34 @@ def targets_table(targets: list[dict]) -> str:
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m bench.clustering", description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true", help="seed1 S1-S3 + iris, 3 orders, 4 peers, batch peers once (well under a minute)")
-    p.add_argument("--csv", nargs="+", default=[], metavar="PATH", help="extra CSV data sets (numeric features + 'label')")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="seed1 S1-S3 + iris, 3 orders, 4 peers, batch peers once (well under a minute)",
+    )
+    p.add_argument(
+        "--csv", nargs="+", default=[], metavar="PATH", help="extra CSV data sets (numeric features + 'label')"
+    )
     p.add_argument("--orders", type=int, default=None, help="random presentation orders for INBC (default 20; quick 3)")
-    p.add_argument("--peer-runs", type=int, default=None, help="seeds for the batch peers (default 5; quick 1; at most --orders)")
-    p.add_argument("--sets", nargs="+", choices=("synthetic", "real"), default=None, help="which bundled groups (default both)")
+    p.add_argument(
+        "--peer-runs", type=int, default=None, help="seeds for the batch peers (default 5; quick 1; at most --orders)"
+    )
+    p.add_argument(
+        "--sets", nargs="+", choices=("synthetic", "real"), default=None, help="which bundled groups (default both)"
+    )
     p.add_argument("--peers", nargs="+", choices=list(PEERS), default=None, help="which peers (default all; quick 4)")
     p.add_argument(
-        "--inbc", nargs="+", default=[], metavar="KEY=VALUE", help="extra INBC constructor arguments, e.g. alpha=0.5 kappa0=0.05"
+        "--inbc",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="extra INBC constructor arguments, e.g. alpha=0.5 kappa0=0.05",
     )
     p.add_argument("--variants", action="store_true", help="also run INBC prior=online|frozen x realloc=local|full")
     p.add_argument("--variant-orders", type=int, default=5, help="orders for each non-default variant (default 5)")
-    p.add_argument("--dbstream-grid", action="store_true", help="also report DBSTREAM over a threshold grid (label-tuned)")
+    p.add_argument(
+        "--dbstream-grid", action="store_true", help="also report DBSTREAM over a threshold grid (label-tuned)"
+    )
     p.add_argument("--no-bhc", action="store_true", help="skip the BHC peer")
     p.add_argument("--json", default=None, help="results name: bench/results/<NAME>.json (default clustering[_quick])")
     args = p.parse_args(argv)
@@ -423,7 +447,11 @@ def _run(args: argparse.Namespace) -> dict:
     defaults = inbc_defaults()
     fit_fns, unavailable, aliases = {}, {}, {}
     for name, kw in inbc_methods.items():
-        if name != "INBC" and defaults is not None and all({**defaults, **args.inbc_kwargs}.get(k) == v for k, v in kw.items()):
+        if (
+            name != "INBC"
+            and defaults is not None
+            and all({**defaults, **args.inbc_kwargs}.get(k) == v for k, v in kw.items())
+        ):
             aliases[name] = "INBC"  # the defaults: same runs as the "INBC" column, not run twice
             continue
         fn, why = inbc_factory(**kw)
@@ -442,7 +470,9 @@ def _run(args: argparse.Namespace) -> dict:
     for ds in datasets:
         t_ds = time.perf_counter()
         for name, fn in fit_fns.items():
-            scores[name][ds.name] = run_method(name, ds, fn, orders if name == "INBC" else orders[: args.variant_orders])
+            scores[name][ds.name] = run_method(
+                name, ds, fn, orders if name == "INBC" else orders[: args.variant_orders]
+            )
         for peer in peers:
             scores[peer.name][ds.name] = run_peer(peer, ds, orders, min(args.peer_runs, args.orders))
         if any(p.name == "DBSTREAM" for p in peers):
@@ -490,7 +520,9 @@ def _run(args: argparse.Namespace) -> dict:
         )
     if dbstream_grid:
         rows = [
-            [n, f"{g['rule_threshold']:.2f}"] + [f"{g['grid'][f'{m:g}']['ari_mean']:.3f}" for m in DBSTREAM_GRID] + [g["best_multiple"]]
+            [n, f"{g['rule_threshold']:.2f}"]
+            + [f"{g['grid'][f'{m:g}']['ari_mean']:.3f}" for m in DBSTREAM_GRID]
+            + [g["best_multiple"]]
             for n, g in dbstream_grid.items()
         ]
         out.append(
@@ -506,7 +538,8 @@ def _run(args: argparse.Namespace) -> dict:
         "orders": args.orders,
         "peer_runs": min(args.peer_runs, args.orders),
         "datasets": [
-            {"name": d.name, "family": d.family, "n": d.n, "d": d.d, "k": d.k, "note": d.note, **d.meta} for d in datasets
+            {"name": d.name, "family": d.family, "n": d.n, "d": d.d, "k": d.k, "note": d.note, **d.meta}
+            for d in datasets
         ],
         "peers": {p.name: {"settings": p.settings, **p.params} for p in peers},
         "inbc_kwargs": args.inbc_kwargs,

@@ -81,9 +81,13 @@ def run_inbc(
         spent += dt
         cpu_spent += time.process_time() - c0
         ids_to_row.update(zip(np.asarray(model.last_ids_).tolist(), range(start, start + len(batch))))
-        curve.append({"n_seen": start + len(batch), "seconds_per_point": dt / len(batch), "n_clusters": int(model.n_clusters_)})
+        curve.append(
+            {"n_seen": start + len(batch), "seconds_per_point": dt / len(batch), "n_clusters": int(model.n_clusters_)}
+        )
         if spent > budget and start + len(batch) < n:
-            print(f"[{name}] stopped at N={start + len(batch)} after {spent:.1f} s (budget {budget:g} s)", file=sys.stderr)
+            print(
+                f"[{name}] stopped at N={start + len(batch)} after {spent:.1f} s (budget {budget:g} s)", file=sys.stderr
+            )
             break
     n_seen = curve[-1]["n_seen"]
     # per-sample latency, as an onboard loop calls it: one point per call
@@ -158,7 +162,9 @@ def plot(inbc_runs: list[dict], peers: dict[str, list[dict]], path) -> None:
         ys = [c["seconds_per_point"] for c in run["curve"]]
         ax.plot(xs, ys, lw=1, label=f"INBC {run['variant']} (per point, chunks)")
     for name, pts in peers.items():
-        ax.plot([p["n_seen"] for p in pts], [p["seconds_per_update"] for p in pts], "o--", label=f"{name} re-run on all N")
+        ax.plot(
+            [p["n_seen"] for p in pts], [p["seconds_per_update"] for p in pts], "o--", label=f"{name} re-run on all N"
+        )
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("points seen N")
@@ -178,7 +184,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--budget", type=float, default=150.0, help="seconds of chunk time per INBC variant before it stops")
     p.add_argument("--peer-budget", type=float, default=60.0, help="a batch peer stops growing N after a fit this long")
     p.add_argument("--no-variants", action="store_true", help="only INBC's defaults")
-    p.add_argument("--peer-sizes", type=int, nargs="+", default=list(PEER_SIZES), help="N at which the batch peers re-run")
+    p.add_argument(
+        "--peer-sizes", type=int, nargs="+", default=list(PEER_SIZES), help="N at which the batch peers re-run"
+    )
     p.add_argument("--json", default="clustering_scaling", help="results name (default clustering_scaling)")
     args = p.parse_args(argv)
     if args.n < 2 * args.chunk or args.chunk < 1:
@@ -235,7 +243,18 @@ def _run(args: argparse.Namespace) -> dict:
         for r in inbc_runs
     ]
     table = markdown_table(
-        ["method", "N reached", "points/s (wall)", "points/CPU-s", "us/point at N=1k", "us/point at end", "end / 1k", "1-point call us", "clusters", "ARI"],
+        [
+            "method",
+            "N reached",
+            "points/s (wall)",
+            "points/CPU-s",
+            "us/point at N=1k",
+            "us/point at end",
+            "end / 1k",
+            "1-point call us",
+            "clusters",
+            "ARI",
+        ],
         rows,
     )
     sizes = sorted({p["n_seen"] for pts in peers.values() for p in pts})
@@ -249,19 +268,25 @@ def _run(args: argparse.Namespace) -> dict:
     targets = [
         {
             "target": f">= {TARGET_POINTS_PER_S:,} points/s at d={D}",
-            "measured": "-" if default is None else f"{default['points_per_s']:.0f} points/s wall ({default['points_per_cpu_s']:.0f} per CPU-s)",
+            "measured": "-"
+            if default is None
+            else f"{default['points_per_s']:.0f} points/s wall ({default['points_per_cpu_s']:.0f} per CPU-s)",
             "pass": None if default is None else default["points_per_s"] >= TARGET_POINTS_PER_S,
         },
         {
             "target": f"time per point at N={args.n:,} within {TARGET_GROWTH}x of N=1,000",
-            "measured": "-" if default is None or default["growth_end_vs_1k"] is None else f"{default['growth_end_vs_1k']:.2f}x",
+            "measured": "-"
+            if default is None or default["growth_end_vs_1k"] is None
+            else f"{default['growth_end_vs_1k']:.2f}x",
             "pass": None
             if default is None or default["growth_end_vs_1k"] is None or not default["completed"]
             else default["growth_end_vs_1k"] <= TARGET_GROWTH,
         },
     ]
     mark = {True: "PASS", False: "FAIL", None: "not measured"}
-    target_table = markdown_table(["target", "measured", "result"], [[t["target"], t["measured"], mark[t["pass"]]] for t in targets])
+    target_table = markdown_table(
+        ["target", "measured", "result"], [[t["target"], t["measured"], mark[t["pass"]]] for t in targets]
+    )
     RESULTS.mkdir(parents=True, exist_ok=True)
     png = RESULTS / f"{args.json}.png"
     plot(inbc_runs, peers, png)

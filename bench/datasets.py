@@ -74,11 +74,15 @@ def _encode_labels(name: str, labels: pd.Series) -> np.ndarray:
     """Map the label column to 0..k-1 (labels may be integers or strings; order of first sort)."""
     if labels.isna().any():
         row = int(np.flatnonzero(labels.isna().to_numpy())[0])
-        raise ValueError(f"{name}: column '{LABEL_COLUMN}' has {int(labels.isna().sum())} missing value(s); first at row {row}")
+        raise ValueError(
+            f"{name}: column '{LABEL_COLUMN}' has {int(labels.isna().sum())} missing value(s); first at row {row}"
+        )
     if pd.api.types.is_float_dtype(labels):
         values = labels.to_numpy()
         if not np.all(np.isfinite(values)) or not np.all(values == np.round(values)):
-            raise ValueError(f"{name}: column '{LABEL_COLUMN}' must hold class labels (integers or strings), got non-integer floats")
+            raise ValueError(
+                f"{name}: column '{LABEL_COLUMN}' must hold class labels (integers or strings), got non-integer floats"
+            )
     _, codes = np.unique(labels.to_numpy(), return_inverse=True)
     return codes.astype(np.int64)
 
@@ -122,7 +126,9 @@ def synthetic_sets(
     for seed in seeds:
         for set_name in names:
             ds = load_csv(root / f"seed{seed}" / f"{set_name}.csv", name=f"seed{seed}/{set_name}", family="synthetic")
-            out.append(Dataset(ds.name, ds.X, ds.y, family="synthetic", note=ds.note, meta={"seed": seed, "set": set_name}))
+            out.append(
+                Dataset(ds.name, ds.X, ds.y, family="synthetic", note=ds.note, meta={"seed": seed, "set": set_name})
+            )
     return out
 
 

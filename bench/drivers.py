@@ -223,7 +223,9 @@ def rav4_unpaced(repeats: int) -> dict[str, Any]:
             nonlocal n_wheel
             n_wheel += isinstance(m, WheelSpeeds)
 
-        mapping = SignalMapping("WHEEL_SPEEDS", ("WHEEL_SPEED_FL", "WHEEL_SPEED_FR", "WHEEL_SPEED_RL", "WHEEL_SPEED_RR"))
+        mapping = SignalMapping(
+            "WHEEL_SPEEDS", ("WHEEL_SPEED_FL", "WHEEL_SPEED_FR", "WHEEL_SPEED_RL", "WHEEL_SPEED_RR")
+        )
         cfg = CanWheelsConfig(channel=channel, interface="virtual", dbc=SHARED_DATA / "dbc" / "_toyota_2017.dbc",
                               dbc_strict=False, mapping=mapping, stale_timeout_s=30.0)
         drv = CanWheelsDriver(cfg, callback=count).start()

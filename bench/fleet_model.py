@@ -185,8 +185,14 @@ def verdict(results: dict[str, Any], start: str, rule: str, memory: str) -> dict
         per_change.append({"segment": seg["segment"], "better": bool(better)})
     am, ae = results["auc_after_30s"][m], results["auc_after_30s"][e]
     no_worse = am is not None and ae is not None and am >= ae - TOLERANCE
-    return {"start": start, "rule": rule, "memory": memory, "per_change": per_change, "after_30s_no_worse": bool(no_worse),
-            "met": bool(no_worse and all(c["better"] for c in per_change))}
+    return {
+        "start": start,
+        "rule": rule,
+        "memory": memory,
+        "per_change": per_change,
+        "after_30s_no_worse": bool(no_worse),
+        "met": bool(no_worse and all(c["better"] for c in per_change)),
+    }
 
 
 def _f(v: Any) -> str:
@@ -220,9 +226,13 @@ def report(results: dict[str, Any]) -> str:
     if "prior_query_ms" in t:
         parts.append(f"One prior query (kNN on {t['superpixels_last_frame']} superpixels): "
                      f"{t['prior_query_ms']:.2f} ms CPU, once per learner and frame.")
-    parts.append(f"### Test drive: {t['frames']} frames; cost with the prior on (Pipeline.feed, CPU)\n\n"
-                 + markdown_table(["start", "CPU ms per frame", f"share the prior answered (margin {results['margins'][0]:g}, long memory)"],
-                                  cost))
+    parts.append(
+        f"### Test drive: {t['frames']} frames; cost with the prior on (Pipeline.feed, CPU)\n\n"
+        + markdown_table(
+            ["start", "CPU ms per frame", f"share the prior answered (margin {results['margins'][0]:g}, long memory)"],
+            cost,
+        )
+    )
     return "\n\n".join(parts)
 
 

@@ -37,7 +37,12 @@ import numpy as np
 
 BGMM_MAX_COMPONENTS = 20
 BGMM_MAX_ITER = 100  # scikit-learn's default (it may stop before converging; the warning is silenced)
-DBSTREAM_SETTINGS = {"fading_factor": 0.01, "cleanup_interval": 2, "minimum_weight": 1.0, "intersection_factor": 0.3}  # river's defaults
+DBSTREAM_SETTINGS = {
+    "fading_factor": 0.01,
+    "cleanup_interval": 2,
+    "minimum_weight": 1.0,
+    "intersection_factor": 0.3,
+}  # river's defaults
 DBSTREAM_GRID = (0.5, 0.75, 1.0, 1.5)  # multiples of the rule's threshold, for the label-tuned upper bound
 
 

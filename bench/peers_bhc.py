@@ -60,7 +60,9 @@ def _multigammaln_vec(a: np.ndarray, d: int) -> np.ndarray:
     return d * (d - 1) / 4 * math.log(math.pi) + gammaln(a[:, None] - np.arange(d)[None, :] / 2).sum(axis=1)
 
 
-def bhc(X: np.ndarray, alpha: float = BHC_ALPHA, kappa0: float = BHC_KAPPA0, prior_scale: float = BHC_PRIOR_SCALE) -> np.ndarray:
+def bhc(
+    X: np.ndarray, alpha: float = BHC_ALPHA, kappa0: float = BHC_KAPPA0, prior_scale: float = BHC_PRIOR_SCALE
+) -> np.ndarray:
     """Flat BHC clustering of ``X (n, d)``: cluster index ``(n,)`` of each row (0..K-1)."""
     X = np.asarray(X, dtype=np.float64)
     n, d = X.shape

@@ -285,9 +285,23 @@ def main(argv: list[str] | None = None) -> None:
                 "boundary_recall_2px": float(np.nanmean(recall[key])),
             }
             records.append(rec)
-            rows.append([res_name, cfg.name, rec["median_cpu_ms"], rec["median_ms"], round(rec["mean_superpixels"]), rec["asa"], rec["boundary_recall_2px"]])
+            rows.append(
+                [
+                    res_name,
+                    cfg.name,
+                    rec["median_cpu_ms"],
+                    rec["median_ms"],
+                    round(rec["mean_superpixels"]),
+                    rec["asa"],
+                    rec["boundary_recall_2px"],
+                ]
+            )
     print(f"## Superpixels, s = {args.size}, ruler = {args.ruler:g}, {len(frames)} YCOR frames, 1 torch thread\n")
-    print(markdown_table(["resolution", "backend", "CPU ms", "wall ms", "superpixels", "ASA", "boundary recall (2 px)"], rows))
+    print(
+        markdown_table(
+            ["resolution", "backend", "CPU ms", "wall ms", "superpixels", "ASA", "boundary recall (2 px)"], rows
+        )
+    )
 
     stage_rows, stage_records = [], {}
     for res_name in RESOLUTIONS:

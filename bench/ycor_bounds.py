@@ -117,7 +117,9 @@ def richer_blocks(rgb: np.ndarray, labels: np.ndarray, hist: np.ndarray) -> dict
 def richer_features(fs: FrameSet, verbose: bool = True) -> np.ndarray:
     """(N, B) the :func:`richer_blocks` of every cached superpixel of ``fs`` (re-segmented with the
     cache's SLIC settings, checked superpixel count by count), cached next to the feature cache."""
-    key = hashlib.sha1(repr((fs.size, fs.resolution, fs.hist.shape, _settings_key(), MAGNITUDE_EDGES.tolist())).encode())
+    key = hashlib.sha1(
+        repr((fs.size, fs.resolution, fs.hist.shape, _settings_key(), MAGNITUDE_EDGES.tolist())).encode()
+    )
     path = CACHE / f"ycor_richer_s{fs.size}_{key.hexdigest()[:12]}.npy"
     if path.exists():
         return np.load(path)

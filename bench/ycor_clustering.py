@@ -73,7 +73,9 @@ VOID = 0
 TERRAIN = {"smooth trail": 1, "rough trail": 3, "grass": 2, "low vegetation": 6, "high vegetation": 7, "sky": 8}
 # Paper Table 5 purity for the nearest matching kinds (targets to report, never asserted).
 PAPER_PURITY = {"smooth trail": 0.986, "rough trail": 0.914, "grass": 0.852, "low vegetation": 0.838}
-PAPER_NOTE = "paper: paved 0.986 (smooth trail), dirt 0.914 (rough trail), grass 0.852-0.920, tall grass 0.838 (low veg.)"
+PAPER_NOTE = (
+    "paper: paved 0.986 (smooth trail), dirt 0.914 (rough trail), grass 0.852-0.920, tall grass 0.838 (low veg.)"
+)
 N_CLASSES = 9
 
 # Footprint and event-band geometry, in fractions of the image (x from the left, y from the top).
@@ -262,7 +264,11 @@ def frame_features(
             pixels = counts.sum(1)
             gt = np.asarray(ycor.superpixel_ground_truth(classes, sp, S)).astype(np.int64)
             hist = feat.hist.detach().cpu().numpy() if hasattr(feat.hist, "detach") else np.asarray(feat.hist)
-            cen = feat.centroids.detach().cpu().numpy() if hasattr(feat.centroids, "detach") else np.asarray(feat.centroids)
+            cen = (
+                feat.centroids.detach().cpu().numpy()
+                if hasattr(feat.centroids, "detach")
+                else np.asarray(feat.centroids)
+            )
             parts[s].append({
                 "frame": np.full(S, f, np.int64), "hist": hist.astype(np.float32), "gt": gt,
                 "class_counts": counts.astype(np.int32), "pixels": pixels, "centroid": cen.astype(np.float32),
@@ -426,8 +432,11 @@ def run(args: argparse.Namespace) -> dict:
                     purities.append(pur), cluster_purities.append(cpur)
                     near_purities.append(purity_per_class(gt[scopes["near_field"]], labels[scopes["near_field"]])[0])
             ran = [name for name, _ in methods]
-            print(f"  s={s} draw {draw + 1}/{args.draws}: "
-                  + ", ".join(f"{m} ARI {per_method[m]['ari'][-1]:.3f}" for m in ran if per_method[m]["ari"]), file=sys.stderr)
+            print(
+                f"  s={s} draw {draw + 1}/{args.draws}: "
+                + ", ".join(f"{m} ARI {per_method[m]['ari'][-1]:.3f}" for m in ran if per_method[m]["ari"]),
+                file=sys.stderr,
+            )
         purity, cluster_purity, near_purity = {}, {}, {}
         for name, c in list(TERRAIN.items()) + [("puddle", 4), ("obstacle", 5)]:
             for src, dst in ((purities, purity), (cluster_purities, cluster_purity), (near_purities, near_purity)):
@@ -435,9 +444,14 @@ def run(args: argparse.Namespace) -> dict:
                 dst[name] = {"mean": float(np.mean(vals)) if vals else None,
                              "std": float(np.std(vals)) if vals else None, "draws": len(vals)}
         results["sizes"][s] = {
-            "n_superpixels_total": int(fs.gt.size), "n_non_void": int(keep.size),
-            "purity": purity, "cluster_purity": cluster_purity, "near_field_purity": near_purity, "classes_present_mean": float(np.mean(n_classes)),
-            "major_classes_mean": float(np.mean(n_major)), "methods": per_method,
+            "n_superpixels_total": int(fs.gt.size),
+            "n_non_void": int(keep.size),
+            "purity": purity,
+            "cluster_purity": cluster_purity,
+            "near_field_purity": near_purity,
+            "classes_present_mean": float(np.mean(n_classes)),
+            "major_classes_mean": float(np.mean(n_major)),
+            "methods": per_method,
         }
     return results
 
@@ -505,7 +519,10 @@ def report(results: dict) -> str:
         cl = r["methods"]["INBC"]["clusters"]
         if cl:
             kc = np.mean(cl)
-            for label, nc in (("classes present", r["classes_present_mean"]), ("major classes", r["major_classes_mean"])):
+            for label, nc in (
+                ("classes present", r["classes_present_mean"]),
+                ("major classes", r["major_classes_mean"]),
+            ):
                 ok = abs(kc - nc) <= 0.5 * nc
                 lines.append(f"- cluster count {kc:.1f} vs {label} {nc:.1f}: {'within' if ok else 'outside'} 50%")
         out.append("\n".join(lines))

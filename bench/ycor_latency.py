@@ -111,7 +111,9 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings,
     rng = np.random.default_rng(0)
     model = INBC(alpha=st.alpha, random_state=0)
     projector = None
-    held: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}  # frame -> (ids, hist, labels, unlabelled hist)
+    held: dict[
+        int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    ] = {}  # frame -> (ids, hist, labels, unlabelled hist)
     pu = None
     times: dict[str, list[float]] = {k: [] for k in STAGES + ("n_superpixels",)}
     cpu: dict[str, list[float]] = {k: [] for k in STAGES}
@@ -252,15 +254,22 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {res_name} {b}: sp+feat+cls {s['sp+feat+cls']['median_ms']:.1f} ms wall, "
                   f"{c['sp+feat+cls']['median_ms']:.1f} ms CPU", file=sys.stderr)
             for kind, v in (("wall", s), ("CPU", c)):
-                rows.append([res_name, b, kind, f"{v['superpixels_per_frame']:.0f}"]
-                            + [f"{v[k]['median_ms']:.1f} ({v[k]['p90_ms']:.1f})" for k in STAGES + ("sp+feat+cls", "total")]
-                            + ["met" if v["sp+feat+cls"]["median_ms"] <= TARGET_MS else "missed"])
-    headers = ["resolution", "superpixels", "time", "S/frame"] + [f"{k} ms" for k in STAGES] + ["sp+feat+cls ms", "total ms",
-                                                                                      f"<= {TARGET_MS:.0f} ms"]
+                rows.append(
+                    [res_name, b, kind, f"{v['superpixels_per_frame']:.0f}"]
+                    + [f"{v[k]['median_ms']:.1f} ({v[k]['p90_ms']:.1f})" for k in STAGES + ("sp+feat+cls", "total")]
+                    + ["met" if v["sp+feat+cls"]["median_ms"] <= TARGET_MS else "missed"]
+                )
+    headers = (
+        ["resolution", "superpixels", "time", "S/frame"]
+        + [f"{k} ms" for k in STAGES]
+        + ["sp+feat+cls ms", "total ms", f"<= {TARGET_MS:.0f} ms"]
+    )
     results["load_average_after"] = os.getloadavg()
-    print(f"\n### Per-frame latency, median (p90) over {len(frames)} frames, 1 torch thread, s = 30 "
-          f"(load average {results['load_average_before'][0]:.1f} before, {results['load_average_after'][0]:.1f} after, "
-          f"{os.cpu_count()} CPUs)\n")
+    print(
+        f"\n### Per-frame latency, median (p90) over {len(frames)} frames, 1 torch thread, s = 30 "
+        f"(load average {results['load_average_before'][0]:.1f} before, {results['load_average_after'][0]:.1f} after, "
+        f"{os.cpu_count()} CPUs)\n"
+    )
     print(markdown_table(headers, rows))
     path = write_json(args.json, results)
     print(f"\nwrote {path}")

@@ -67,15 +67,17 @@ class ExtrinsicsResult:
 
     def report(self) -> str:
         t = self.extrinsics.translation
-        return "\n".join([
-            "extrinsics (camera in base)",
-            f"  position       x {t[0]:.4f}  y {t[1]:.4f}  z {t[2]:.4f} m",
-            f"  camera height  {self.height_m:.4f} m",
-            f"  roll pitch yaw {self.roll_deg:.3f} {self.pitch_deg:.3f} {self.yaw_deg:.3f} deg (pitch > 0: looking down)",
-            f"  reprojection RMS {self.rms_px:.3f} px",
-            "  ground homography H = K [r1 r2 t]:",
-            *(f"    {' '.join(f'{v:12.5f}' for v in row)}" for row in self.homography),
-        ])
+        return "\n".join(
+            [
+                "extrinsics (camera in base)",
+                f"  position       x {t[0]:.4f}  y {t[1]:.4f}  z {t[2]:.4f} m",
+                f"  camera height  {self.height_m:.4f} m",
+                f"  roll pitch yaw {self.roll_deg:.3f} {self.pitch_deg:.3f} {self.yaw_deg:.3f} deg (pitch > 0: looking down)",
+                f"  reprojection RMS {self.rms_px:.3f} px",
+                "  ground homography H = K [r1 r2 t]:",
+                *(f"    {' '.join(f'{v:12.5f}' for v in row)}" for row in self.homography),
+            ]
+        )
 
 
 def _board_in_base(board: Checkerboard, placement: BoardPlacement, flip_order: bool, mirror: bool) -> np.ndarray:

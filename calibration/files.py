@@ -377,7 +377,11 @@ class Extrinsics:
 
     @classmethod
     def from_rpy(cls, translation, roll_deg: float, pitch_deg: float, yaw_deg: float, **kw) -> Extrinsics:
-        return cls(np.asarray(translation, float), Rotation.from_euler("xyz", [roll_deg, pitch_deg, yaw_deg], degrees=True), **kw)
+        return cls(
+            np.asarray(translation, float),
+            Rotation.from_euler("xyz", [roll_deg, pitch_deg, yaw_deg], degrees=True),
+            **kw,
+        )
 
     @property
     def rpy_deg(self) -> np.ndarray:
@@ -400,7 +404,11 @@ class Extrinsics:
             "format": EXTRINSICS_FORMAT,
             "parent_frame": self.parent_frame,
             "child_frame": self.child_frame,
-            "translation": {"x": float(self.translation[0]), "y": float(self.translation[1]), "z": float(self.translation[2])},
+            "translation": {
+                "x": float(self.translation[0]),
+                "y": float(self.translation[1]),
+                "z": float(self.translation[2]),
+            },
             "rotation_rpy_deg": {"roll": float(roll), "pitch": float(pitch), "yaw": float(yaw)},
             "rotation_quaternion": {"x": float(qx), "y": float(qy), "z": float(qz), "w": float(qw)},
         }

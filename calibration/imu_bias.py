@@ -69,7 +69,9 @@ def imu_bias(t: np.ndarray, accel: np.ndarray, gyro: np.ndarray, *, gravity: flo
     accel = np.asarray(accel, dtype=np.float64)
     gyro = np.asarray(gyro, dtype=np.float64)
     if accel.shape != (len(t), 3) or gyro.shape != (len(t), 3):
-        raise ValueError(f"imu log: expected (N, 3) accel and gyro for N={len(t)} times, got {accel.shape} and {gyro.shape}")
+        raise ValueError(
+            f"imu log: expected (N, 3) accel and gyro for N={len(t)} times, got {accel.shape} and {gyro.shape}"
+        )
     if not (np.all(np.isfinite(accel)) and np.all(np.isfinite(gyro)) and np.all(np.isfinite(t))):
         raise ValueError("imu log: contains NaN or inf")
     if axes not in ("flu", "frd"):

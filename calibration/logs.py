@@ -8,7 +8,9 @@ from pathlib import Path
 import numpy as np
 
 
-def read_csv_columns(path: str | Path, columns: Sequence[str], aliases: dict[str, str] | None = None) -> dict[str, np.ndarray]:
+def read_csv_columns(
+    path: str | Path, columns: Sequence[str], aliases: dict[str, str] | None = None
+) -> dict[str, np.ndarray]:
     """Columns of a CSV with a header, as float arrays; ``aliases`` renames header names.
 
     Raises ``ValueError`` naming the file and column for a missing column, a non-number, fewer

@@ -188,7 +188,9 @@ class BumperDriver(SerialLineDriver):
                     self.stats.incr("seq_gaps", step - 1)
             else:  # seq jumped back, or seq and clock both jumped: the controller restarted
                 self.stats.incr("device_resets")
-                self._emit_status(LinkState.RESET, f"bumper controller restarted (seq {self._last_seq} -> {report.seq})")
+                self._emit_status(
+                    LinkState.RESET, f"bumper controller restarted (seq {self._last_seq} -> {report.seq})"
+                )
         self._last_seq, self._last_ms = report.seq, report.device_ms
         changed = self.debouncer.update(report.mask, report.device_ms)
         if changed is None and not (self.config.emit_every_message and self.debouncer.state is not None):

@@ -152,7 +152,11 @@ class VideoCaptureSource(_SourceBase):
         return "file", str(path), cv2.CAP_ANY
 
     def describe(self) -> str:
-        return f"camera device {self.target} (/dev/video{self.target})" if self.kind == "device" else f"{self.kind} {self.target!r}"
+        return (
+            f"camera device {self.target} (/dev/video{self.target})"
+            if self.kind == "device"
+            else f"{self.kind} {self.target!r}"
+        )
 
     def open(self) -> None:
         """Open the source; :class:`CameraError` (naming it) when OpenCV cannot."""

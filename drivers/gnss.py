@@ -264,8 +264,14 @@ class GnssConfig(SerialConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not isinstance(self.epoch_sentences, tuple) or not self.epoch_sentences or not set(self.epoch_sentences) <= set(_SUPPORTED):
-            raise ValueError(f"epoch_sentences must be a non-empty tuple drawn from {_SUPPORTED}, got {self.epoch_sentences!r}")
+        if (
+            not isinstance(self.epoch_sentences, tuple)
+            or not self.epoch_sentences
+            or not set(self.epoch_sentences) <= set(_SUPPORTED)
+        ):
+            raise ValueError(
+                f"epoch_sentences must be a non-empty tuple drawn from {_SUPPORTED}, got {self.epoch_sentences!r}"
+            )
 
 
 class GnssDriver(SerialLineDriver):

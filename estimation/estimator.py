@@ -102,12 +102,12 @@ class EstimatorConfig:
                                                                 "doc": "fraction of |wheel speed| (radius mismatch)"})
     track_width: float = field(default=0.5, metadata={"range": (0.0, 5.0), "unit": "m"})
     wheel_yaw_aiding: bool = False  # True: left/right wheel difference also estimates gyro bias
-    gate_probability: float = field(default=0.999, metadata={"range": (0.5, 0.999999),
-                                                             "doc": "chi-square gate on each wheel's innovation (1 dof)"})
+    gate_probability: float = field(default=0.999, metadata={
+        "range": (0.5, 0.999999), "doc": "chi-square gate on each wheel's innovation (1 dof)"})
     wheel_gate: bool = True  # False: every wheel reading updates (for comparison only)
     wheel_updates: bool = True  # False: IMU (and GNSS) only; wheels still initialise speed
-    gate_reset_s: float = field(default=3.0, metadata={"range": (0.1, 600.0), "unit": "s",
-                                                       "doc": "all wheels rejected this long -> next reading resets the speed"})
+    gate_reset_s: float = field(default=3.0, metadata={
+        "range": (0.1, 600.0), "unit": "s", "doc": "all wheels rejected this long -> next reading resets the speed"})
     gnss_speed_std: float = field(default=0.15, metadata={"range": (1e-3, 100.0), "unit": "m/s"})
     gnss_position_std: float = field(default=2.5, metadata={"range": (1e-3, 1000.0), "unit": "m",
                                                             "doc": "at hdop 1 (scaled by hdop when given)"})
@@ -116,8 +116,8 @@ class EstimatorConfig:
                                                                 "doc": "course over ground is noise below this"})
     world_frame: str = field(default="odom", metadata={"choices": ("odom", "enu"),
                                                        "doc": "odom: start at (0, 0, yaw 0); enu: GNSS east/north"})
-    initial_speed: float | None = field(default=None, metadata={"range": (-100.0, 100.0), "unit": "m/s",
-                                                                "doc": "unset: the first wheel (or GNSS) speed initialises"})
+    initial_speed: float | None = field(default=None, metadata={
+        "range": (-100.0, 100.0), "unit": "m/s", "doc": "unset: the first wheel (or GNSS) speed initialises"})
     initial_speed_std: float = field(default=0.3, metadata={"range": (1e-3, 100.0), "unit": "m/s"})
     initial_accel_bias: float = field(default=0.0, metadata={"range": (-10.0, 10.0), "unit": "m/s^2"})
     initial_accel_bias_std: float = field(default=1.0, metadata={"range": (1e-4, 10.0), "unit": "m/s^2",
@@ -128,15 +128,16 @@ class EstimatorConfig:
     imu_to_base: tuple[tuple[float, float, float], ...] = field(
         default=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
         metadata={"range": (-1.0, 1.0), "doc": "rotation sensor -> base (rows); an imu_bias calibration levels it"})
-    imu_timeout_s: float = field(default=0.2, metadata={"range": (1e-3, 10.0), "unit": "s",
-                                                        "doc": "older IMU input: predict with zero accel/rate and stale noise"})
+    imu_timeout_s: float = field(default=0.2, metadata={
+        "range": (1e-3, 10.0), "unit": "s", "doc": "older IMU input: predict with zero accel/rate and stale noise"})
     stale_accel_noise: float = field(default=2.0, metadata={"range": (1e-3, 100.0), "unit": "(m/s^2)/sqrt(Hz)"})
     stale_gyro_noise: float = field(default=0.2, metadata={"range": (1e-4, 10.0), "unit": "(rad/s)/sqrt(Hz)"})
-    max_lag_s: float = field(default=0.05, metadata={"range": (0.0, 10.0), "unit": "s",
-                                                     "doc": "late messages within this are applied at the filter time; older dropped"})
+    max_lag_s: float = field(default=0.05, metadata={
+        "range": (0.0, 10.0), "unit": "s",
+        "doc": "late messages within this are applied at the filter time; older dropped"})
     max_dt: float = field(default=0.02, metadata={"range": (1e-4, 1.0), "unit": "s", "doc": "prediction sub-step"})
-    max_gap_s: float = field(default=5.0, metadata={"range": (0.01, 3600.0), "unit": "s",
-                                                    "doc": "a longer silence is not integrated: pose kept, variances opened"})
+    max_gap_s: float = field(default=5.0, metadata={
+        "range": (0.01, 3600.0), "unit": "s", "doc": "a longer silence is not integrated: pose kept, variances opened"})
 
     @classmethod
     def small_robot(cls, **overrides: object) -> EstimatorConfig:

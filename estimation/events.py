@@ -20,10 +20,10 @@ from estimation.velocity_tracking import TrackingConfig, VelocityTracker
 class BumperEventConfig:
     """Debounce of the bumper switch; bad values raise ``ValueError`` naming the field."""
 
-    debounce_s: float = field(default=0.05, metadata={"range": (0.0, 5.0), "unit": "s",
-                                                      "doc": "a press must hold this long (0: fire on the first pressed reading)"})
-    release_s: float = field(default=0.1, metadata={"range": (0.0, 10.0), "unit": "s",
-                                                    "doc": "the switch must stay open this long before a new press can fire"})
+    debounce_s: float = field(default=0.05, metadata={
+        "range": (0.0, 5.0), "unit": "s", "doc": "a press must hold this long (0: fire on the first pressed reading)"})
+    release_s: float = field(default=0.1, metadata={
+        "range": (0.0, 10.0), "unit": "s", "doc": "the switch must stay open this long before a new press can fire"})
 
     def __post_init__(self) -> None:
         check_settings(self)

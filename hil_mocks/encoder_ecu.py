@@ -332,7 +332,9 @@ class EcuRunner:
     another ECU's traffic per tick.
     """
 
-    def __init__(self, ecu: EncoderEcu, schedule: FaultSchedule | None = None, rng: random.Random | None = None) -> None:
+    def __init__(
+        self, ecu: EncoderEcu, schedule: FaultSchedule | None = None, rng: random.Random | None = None
+    ) -> None:
         self.ecu = ecu
         self.schedule = schedule if schedule is not None else FaultSchedule()
         self.rng = rng or random.Random(0)

@@ -67,7 +67,9 @@ class SerialEmulator:
     and ``_make_line(t, out_of_range, counter_jump)`` (one complete line, ``\\r\\n`` included).
     """
 
-    def __init__(self, device: PtyDevice, rate_hz: float, faults: FaultSchedule | None = None, clock: Clock = time.monotonic) -> None:
+    def __init__(
+        self, device: PtyDevice, rate_hz: float, faults: FaultSchedule | None = None, clock: Clock = time.monotonic
+    ) -> None:
         if rate_hz <= 0:
             raise ValueError(f"rate_hz must be > 0, got {rate_hz!r}")
         self.device = device
@@ -346,13 +348,30 @@ class GnssEmulator(SerialEmulator):
             knots = 2000.0  # VTG has no position: make its speed implausible instead
         if kind == "RMC":
             msg = NMEAMessage(
-                "GP", "RMC", GET, time=when.time(), status="A" if q > 0 else "V", **pos,
-                spd=round(knots, 3), cog=round(float(self.course_deg(t)), 2), date=when.date(), posMode="A" if q > 0 else "N",
+                "GP",
+                "RMC",
+                GET,
+                time=when.time(),
+                status="A" if q > 0 else "V",
+                **pos,
+                spd=round(knots, 3),
+                cog=round(float(self.course_deg(t)), 2),
+                date=when.date(),
+                posMode="A" if q > 0 else "N",
             )
         elif kind == "VTG":
             msg = NMEAMessage(
-                "GP", "VTG", GET, cogt=round(float(self.course_deg(t)), 2), cogtUnit="T", cogmUnit="M",
-                sogn=round(knots, 3), sognUnit="N", sogk=round(knots * 1.852, 3), sogkUnit="K", posMode="A" if q > 0 else "N",
+                "GP",
+                "VTG",
+                GET,
+                cogt=round(float(self.course_deg(t)), 2),
+                cogtUnit="T",
+                cogmUnit="M",
+                sogn=round(knots, 3),
+                sognUnit="N",
+                sogk=round(knots * 1.852, 3),
+                sogkUnit="K",
+                posMode="A" if q > 0 else "N",
             )
         else:
             msg = NMEAMessage(
@@ -409,13 +428,21 @@ class WitMotionEmulator(SerialEmulator):
 EMULATORS = ("bumper", "vn100", "gnss", "witmotion")
 
 
-def build_emulator(kind: str, device: PtyDevice, rate_hz: float | None, faults: FaultSchedule, output: str = "VNYMR") -> SerialEmulator:
+def build_emulator(
+    kind: str, device: PtyDevice, rate_hz: float | None, faults: FaultSchedule, output: str = "VNYMR"
+) -> SerialEmulator:
     if kind == "bumper":
         # a press every second for 0.3 s, so the line carries changes as well as heartbeats
         mask = signals.recorded([0.0, 0.5, 0.8], [0, 1, 0], interpolate=False, loop=True)
         return BumperEmulator(device, mask=lambda t: int(mask(t % 1.0)), heartbeat_hz=rate_hz or 20.0, faults=faults)
     if kind == "vn100":
-        return ImuEmulator(device, rate_hz=rate_hz or 200.0, output=output, gyro=signals.vector(0.0, 0.0, signals.sine(0.5, 0.5)), faults=faults)
+        return ImuEmulator(
+            device,
+            rate_hz=rate_hz or 200.0,
+            output=output,
+            gyro=signals.vector(0.0, 0.0, signals.sine(0.5, 0.5)),
+            faults=faults,
+        )
     if kind == "gnss":
         return GnssEmulator(device, rate_hz=rate_hz or 10.0, faults=faults)
     if kind == "witmotion":
@@ -462,7 +489,9 @@ def spawn_emulator(kind: str, link: str | Path, *args: str, timeout_s: float = 1
     return proc
 
 
-def run_session(driver: Any, emulator: SerialEmulator, seconds: float, quiet_s: float = 0.1, settle_s: float = 2.0) -> list[Any]:
+def run_session(
+    driver: Any, emulator: SerialEmulator, seconds: float, quiet_s: float = 0.1, settle_s: float = 2.0
+) -> list[Any]:
     """Start ``driver``, then ``emulator`` once the driver has the port open; after ``seconds``
     stop the emulator, let the driver finish what is on the wire (its counters unchanged for
     ``quiet_s``, at most ``settle_s``), stop it, and return the messages it queued.

@@ -89,7 +89,9 @@ class recorded:
     values hold, or with ``loop`` the record repeats.
     """
 
-    def __init__(self, times: Sequence[float], values: Sequence[float], *, interpolate: bool = True, loop: bool = False) -> None:
+    def __init__(
+        self, times: Sequence[float], values: Sequence[float], *, interpolate: bool = True, loop: bool = False
+    ) -> None:
         self.times = np.asarray(times, dtype=float)
         self.values = np.asarray(values, dtype=float)
         if self.times.ndim != 1 or self.times.shape != self.values.shape[:1] or len(self.times) == 0:

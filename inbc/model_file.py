@@ -55,7 +55,9 @@ def _split(blob: bytes) -> tuple[dict, bytes]:
     return json.loads(blob[8 : 8 + n]), blob[8 + n :]
 
 
-def save(path: str | os.PathLike, tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, str] | None = None) -> Path:
+def save(
+    path: str | os.PathLike, tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, str] | None = None
+) -> Path:
     """Write ``tensors`` (and string ``metadata``) to ``path`` atomically; returns the path."""
     from safetensors.torch import save as to_bytes
 
@@ -140,7 +142,9 @@ def _check_table(path: Path, header: dict, payload_size: int) -> dict:
             raise ModelFileError(path, f"tensor {key!r} has an invalid shape {shape!r}")
         if (not isinstance(offsets, list) or len(offsets) != 2 or not all(isinstance(o, int) for o in offsets)
                 or not 0 <= offsets[0] <= offsets[1] <= payload_size):
-            raise ModelFileError(path, f"tensor {key!r} has offsets {offsets!r} outside the {payload_size}-byte payload")
+            raise ModelFileError(
+                path, f"tensor {key!r} has offsets {offsets!r} outside the {payload_size}-byte payload"
+            )
         if math.prod(shape) * ITEMSIZE[dtype] != offsets[1] - offsets[0]:
             raise ModelFileError(path, f"tensor {key!r} of shape {shape} and dtype {dtype} does not fill its "
                                        f"{offsets[1] - offsets[0]} bytes")
@@ -198,7 +202,9 @@ def load(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], dict[str, st
     if len(blob) != size:
         raise ModelFileError(path, "the file changed while it was read")
     if CHECKSUM_KEY not in meta:
-        raise ModelFileError(path, f"no payload checksum ({CHECKSUM_KEY}) in the metadata: not written by inbc.model_file")
+        raise ModelFileError(
+            path, f"no payload checksum ({CHECKSUM_KEY}) in the metadata: not written by inbc.model_file"
+        )
     if _digest(table, memoryview(blob)[start:]) != meta[CHECKSUM_KEY]:
         raise ModelFileError(path, "checksum mismatch: the file is corrupt")
     try:

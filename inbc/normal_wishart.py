@@ -112,7 +112,11 @@ def stats_from_points(X: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torc
     if n == 0:
         d = X.shape[1]
         z = torch.zeros(d, dtype=torch.float64, device=X.device)
-        return torch.tensor(0.0, dtype=torch.float64, device=X.device), z, torch.zeros(d, d, dtype=torch.float64, device=X.device)
+        return (
+            torch.tensor(0.0, dtype=torch.float64, device=X.device),
+            z,
+            torch.zeros(d, d, dtype=torch.float64, device=X.device),
+        )
     mean = X.mean(0)
     C = X - mean
     return torch.tensor(float(n), dtype=torch.float64, device=X.device), mean, C.T @ C
@@ -159,7 +163,9 @@ def logdet_spd(A: torch.Tensor) -> torch.Tensor:
     return 2.0 * torch.log(torch.diagonal(L, dim1=-2, dim2=-1)).sum(-1)
 
 
-def log_marginal_from_logdet(prior: NIWPrior, n: torch.Tensor, logdet_psi_n: torch.Tensor, logdet_psi0: float | None = None):
+def log_marginal_from_logdet(
+    prior: NIWPrior, n: torch.Tensor, logdet_psi_n: torch.Tensor, logdet_psi0: float | None = None
+):
     """``log p(X)`` from the count ``n (...)`` and ``log|Psi_n| (...)`` (the rest is fixed by the prior)."""
     d = prior.dim
     n = torch.as_tensor(n, dtype=torch.float64)
@@ -175,7 +181,9 @@ def log_marginal_from_logdet(prior: NIWPrior, n: torch.Tensor, logdet_psi_n: tor
     )
 
 
-def log_marginal_likelihood(prior: NIWPrior, n: torch.Tensor, mean: torch.Tensor, scatter: torch.Tensor) -> torch.Tensor:
+def log_marginal_likelihood(
+    prior: NIWPrior, n: torch.Tensor, mean: torch.Tensor, scatter: torch.Tensor
+) -> torch.Tensor:
     """Log marginal likelihood ``log p(X)`` of sets given by their statistics, batched ``(...)``."""
     _, _, _, psi_n = posterior(prior, n, mean, scatter)
     return log_marginal_from_logdet(prior, n, logdet_spd(psi_n))

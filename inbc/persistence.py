@@ -39,7 +39,9 @@ NEG_INF_COLUMNS = ("lml_diag", "logw_full", "logw_diag")  # columns where -inf i
 MAX_DIM = 1 << 16  # a bound on d checked before anything is allocated
 
 
-def state_dict(params: Mapping[str, Any], constraints: Mapping[str, Any], eng: Engine | None) -> dict[str, torch.Tensor]:
+def state_dict(
+    params: Mapping[str, Any], constraints: Mapping[str, Any], eng: Engine | None
+) -> dict[str, torch.Tensor]:
     """The state dict of a model with hyperparameters ``params`` and fitted state ``eng`` (None: none)."""
     sd = {f"config.{k}": _encode(constraints[k], v) for k, v in params.items() if k != "device"}
     counters = {"d": 0, "n_clusters": 0, **{c: 0 for c in COUNTERS}}
@@ -189,8 +191,13 @@ def check_state(sd: Mapping[str, torch.Tensor], c: Mapping[str, int], covariance
             raise ValueError("state dict is inconsistent: cluster.n does not count points.label")
 
 
-def load_state_dict(sd: Mapping[str, torch.Tensor], constraints: Mapping[str, Any], defaults: Mapping[str, Any],
-                    device: torch.device, make_engine: Callable[[dict, int], Engine]) -> tuple[dict[str, Any], Engine | None]:
+def load_state_dict(
+    sd: Mapping[str, torch.Tensor],
+    constraints: Mapping[str, Any],
+    defaults: Mapping[str, Any],
+    device: torch.device,
+    make_engine: Callable[[dict, int], Engine],
+) -> tuple[dict[str, Any], Engine | None]:
     """Hyperparameters and fitted state (None: the model held no data) of a state dict, or one
     ``ValueError`` naming the key and the problem; ``defaults`` fill hyperparameters added later."""
     try:

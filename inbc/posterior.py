@@ -54,7 +54,12 @@ def student_t_const(nu, kap, d: int, logdet):
     Python floats take ``math`` (the per-point path), arrays ``(m,)`` scipy (the batched one).
     """
     if isinstance(nu, np.ndarray):
-        return gammaln((nu + 1) / 2) - gammaln((nu - d + 1) / 2) - 0.5 * d * np.log(math.pi * (kap + 1) / kap) - 0.5 * logdet
+        return (
+            gammaln((nu + 1) / 2)
+            - gammaln((nu - d + 1) / 2)
+            - 0.5 * d * np.log(math.pi * (kap + 1) / kap)
+            - 0.5 * logdet
+        )
     return (math.lgamma((nu + 1) / 2) - math.lgamma((nu - d + 1) / 2)
             - 0.5 * d * math.log(math.pi * (kap + 1) / kap) - 0.5 * logdet)
 
@@ -298,7 +303,13 @@ class Posterior:
         mu, inv, log_n, const = col("mu_n"), col("inv_psi"), col("log_n"), col("pred_const")
         half_nu1, kap_ratio = col("half_nu1"), col("kappa_ratio")
         if self.has_diag:
-            inv_v, a1, dconst, wf, wd = col("diag_inv_v"), col("diag_a1"), col("diag_const"), col("logw_full"), col("logw_diag")
+            inv_v, a1, dconst, wf, wd = (
+                col("diag_inv_v"),
+                col("diag_a1"),
+                col("diag_const"),
+                col("logw_full"),
+                col("logw_diag"),
+            )
             live = cv["logw_diag"][:K] > DORMANT_LOGW
         out = torch.empty(X.shape[0], K, dtype=X.dtype, device=dev)
         for k in range(K):

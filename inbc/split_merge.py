@@ -209,7 +209,9 @@ def merge_scores(post: Posterior, alpha: float, ii: np.ndarray, jj: np.ndarray) 
         n = na + nb
         delta = cv["mean"][b] - cv["mean"][a]
         mean = cv["mean"][a] + delta * (nb / n)[:, None]
-        scat = cv["scatter"][a] + cv["scatter"][b] + (na * nb / n)[:, None, None] * delta[:, :, None] * delta[:, None, :]
+        scat = (
+            cv["scatter"][a] + cv["scatter"][b] + (na * nb / n)[:, None, None] * delta[:, :, None] * delta[:, None, :]
+        )
         lml_ab = post.lml_of_stats(n, mean, scat)
         out[s : s + step] = (
             math.log(alpha) + gammaln(na) + gammaln(nb) - gammaln(n)

@@ -402,7 +402,8 @@ def to_gray_levels(image_t: torch.Tensor) -> torch.Tensor:
 class FeatureConfig:
     """What ``superpixel_features`` computes (see the module docstring for the bin layout)."""
 
-    hsv_bins: tuple[int, int, int] = field(default=(8, 4, 8), metadata={"range": (1, 64), "doc": "hue, saturation, value bins"})
+    hsv_bins: tuple[int, int, int] = field(default=(8, 4, 8), metadata={
+        "range": (1, 64), "doc": "hue, saturation, value bins"})
     hsv_layout: HsvLayout = "hs+v"
     lbp_mapping: LbpMapping = "riu2"
     lbp_interpolation: Literal["bilinear", "nearest"] = "bilinear"

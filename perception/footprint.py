@@ -341,7 +341,9 @@ class FootprintLabeller:
         hull = cv2.convexHull((corners - centre).astype(np.float32)).reshape(-1, 2)
         return hull.astype(np.float64) + centre
 
-    def _label(self, polygon_world: np.ndarray, before_t: float, label: int, min_coverage: float) -> list[LabelledSample]:
+    def _label(
+        self, polygon_world: np.ndarray, before_t: float, label: int, min_coverage: float
+    ) -> list[LabelledSample]:
         """Project a world ground polygon into the eligible past frames and cover their superpixels."""
         frames = [f for f in self._frames if f.pose is not None and f.t < before_t
                   and before_t - f.t <= self.config.horizon_s]

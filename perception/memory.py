@@ -76,7 +76,9 @@ class MemoryWindow:
             raise ValueError("samples: feature contains NaN or inf")
         labels = np.array([s.label for s in samples])
         if not np.all(np.isin(labels, (TRAVERSABLE, NON_TRAVERSABLE))):
-            raise ValueError(f"samples: label must be 1 (traversable) or 0 (non-traversable), got {sorted(set(labels.tolist()))}")
+            raise ValueError(
+                f"samples: label must be 1 (traversable) or 0 (non-traversable), got {sorted(set(labels.tolist()))}"
+            )
         times = np.array([s.t for s in samples], dtype=np.float64)
         if not np.all(np.isfinite(times)):
             raise ValueError("samples: t must be finite")

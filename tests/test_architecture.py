@@ -177,7 +177,9 @@ def test_the_vehicle_path_does_not_import_the_simulator(room):
         tree = ast.parse(path.read_text())
         top = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
         mods = {getattr(n, "module", None) or n.names[0].name for n in top}
-        assert not {m for m in mods if m and (m.startswith("onboard.simulation") or m.split(".")[0] == "hil_mocks")}, path
+        assert not {m for m in mods if m and (m.startswith("onboard.simulation") or m.split(".")[0] == "hil_mocks")}, (
+            path
+        )
 
 
 @pytest.mark.parametrize("room", ["estimation", "perception", "inbc"])

@@ -87,7 +87,9 @@ def test_synthetic_sets_match_the_data_readme(shared_data):
         assert np.isfinite(ds.X).all()
 
 
-@pytest.mark.parametrize(("name", "shape", "k"), [("iris", (150, 4), 3), ("wine", (178, 13), 3), ("digits", (1797, 16), 10)])
+@pytest.mark.parametrize(
+    ("name", "shape", "k"), [("iris", (150, 4), 3), ("wine", (178, 13), 3), ("digits", (1797, 16), 10)]
+)
 def test_real_sets_are_standardized(name, shape, k):
     ds = real_set(name)
     assert ds.X.shape == shape and ds.k == k and ds.family == "real"

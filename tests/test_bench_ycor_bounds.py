@@ -71,7 +71,9 @@ def test_bound_metrics_score_each_block_and_leave_unpredicted_scopes_none(monkey
     wrong_in_b[8:] = 1 - right[8:]  # the second block ranked backwards
     near_only = np.where(row >= 0.5, wrong_in_b, np.nan)
     monkeypatch.setattr(B, "block_frames", lambda split: {"a": [0, 1], "b": [2, 3]})
-    monkeypatch.setattr(B, "bound_predictions", lambda fs, cap: {"everywhere": wrong_in_b, "near field only": near_only})
+    monkeypatch.setattr(
+        B, "bound_predictions", lambda fs, cap: {"everywhere": wrong_in_b, "near field only": near_only}
+    )
     got = B.bound_metrics(fs)
     for name in ("everywhere", "near field only"):
         r = got[name]

@@ -103,8 +103,17 @@ INTR_BOARD = Checkerboard(8, 5, 0.03)
 INTR_K = np.array([[260.0, 0, 161.3], [0, 262.0, 118.7], [0, 0, 1]])
 INTR_D = np.array([-0.12, 0.03, 0.0, 0.0, 0.0])
 INTR_SIZE = (320, 240)
-VIEWS = [(0, 0, 0, 0, 0), (30, 0, 0, 0, 0.02), (-30, 0, 0, 0, -0.02), (0, 30, 0, 0.03, 0), (0, -30, 0, -0.03, 0),
-         (20, 20, 20, 0.06, 0.04), (-20, 25, -15, -0.06, 0.04), (25, -20, 10, 0.06, -0.04), (-20, -20, 30, -0.06, -0.04)]
+VIEWS = [
+    (0, 0, 0, 0, 0),
+    (30, 0, 0, 0, 0.02),
+    (-30, 0, 0, 0, -0.02),
+    (0, 30, 0, 0.03, 0),
+    (0, -30, 0, -0.03, 0),
+    (20, 20, 20, 0.06, 0.04),
+    (-20, 25, -15, -0.06, 0.04),
+    (25, -20, 10, 0.06, -0.04),
+    (-20, -20, 30, -0.06, -0.04),
+]
 
 
 @pytest.fixture(scope="module")
@@ -323,7 +332,9 @@ def test_wheel_radius_from_gnss_distance(tmp_path):
     north, east = dist * math.cos(math.radians(30)), dist * math.sin(math.radians(30))
     lat = lat0 + np.degrees(north / r_earth)
     lon = lon0 + np.degrees(east / (r_earth * math.cos(math.radians(lat0))))
-    (tmp_path / "gnss.csv").write_text("t,lat,lon\n" + "".join(f"{a:.2f},{b:.10f},{c:.10f}\n" for a, b, c in zip(tg, lat, lon)))
+    (tmp_path / "gnss.csv").write_text(
+        "t,lat,lon\n" + "".join(f"{a:.2f},{b:.10f},{c:.10f}\n" for a, b, c in zip(tg, lat, lon))
+    )
     out = tmp_path / "wheel.yaml"
     rc = main(["wheel-radius", "--ticks", str(tmp_path / "ticks.csv"), "--gnss", str(tmp_path / "gnss.csv"),
                "--ticks-per-rev", str(TPR), "--modulus", "4096", "--output", str(out)])

@@ -287,8 +287,10 @@ def test_signal_mapping_converts_units_from_any_dbc(shared_data):
 
 def test_driver_decodes_the_ecu_over_the_virtual_bus(channel):
     speeds = (1.0, 1.2, -0.5, 2.0)
-    with Driver(config(channel)) as drv, EncoderEcu(channel, speeds, ticks_per_rev=TPR,
-                                                             wheel_radius_m=RADIUS, start_ticks=(65000, 0, 5, 65535)) as ecu:
+    with (
+        Driver(config(channel)) as drv,
+        EncoderEcu(channel, speeds, ticks_per_rev=TPR, wheel_radius_m=RADIUS, start_ticks=(65000, 0, 5, 65535)) as ecu,
+    ):
         ecu.step(200)  # 2 s of ECU time; the front-left counter wraps on the way
         assert wait_until(lambda: drv.stats.frames == 200)
     out = drv.sink.drain()
@@ -351,7 +353,10 @@ def test_stale_when_the_bus_was_always_silent(channel):
 
 
 def test_flood_keeps_the_queue_bounded_and_counts_drops(channel):
-    with Driver(config(channel, queue_size=64, emit_ticks=False, stale_timeout_s=5.0)) as drv, EncoderEcu(channel, (1.0,) * 4) as ecu:
+    with (
+        Driver(config(channel, queue_size=64, emit_ticks=False, stale_timeout_s=5.0)) as drv,
+        EncoderEcu(channel, (1.0,) * 4) as ecu,
+    ):
         ecu.flood(3000)
         ecu.flood(2000, frame_id=0x123)  # another ECU hammering the bus
         assert wait_until(lambda: drv.stats.frames == 3000 and drv.stats.ignored == 2000, timeout=20)
@@ -415,7 +420,9 @@ def test_fuzzed_frames_never_raise_never_pass_a_bad_crc_and_the_next_good_frame_
     s = drv.stats.snapshot()
     assert s["frames"] <= valid  # nothing accepted that failed its checksum (repeats may drop some)
     rejected = s["stale_counters"] + s["out_of_range"] + 1  # + 1: a frame held for the next one to judge
-    assert s["frames"] + s["checksum_errors"] + s["parse_errors"] + s["ignored"] + s["resyncs"] + rejected >= len(frames)
+    assert s["frames"] + s["checksum_errors"] + s["parse_errors"] + s["ignored"] + s["resyncs"] + rejected >= len(
+        frames
+    )
     before = s["frames"]
     drv.decoder.reset()
     drv._on_frame(frame((1, 2, 3, 4), 5, 6))

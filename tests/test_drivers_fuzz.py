@@ -29,7 +29,9 @@ def _imu() -> VectorNavDriver:
 
 
 def _bumper() -> BumperDriver:
-    cfg = BumperConfig(port="/dev/null", max_line_bytes=MAX_LINE, debounce_count=1, debounce_ms=0, emit_every_message=True)
+    cfg = BumperConfig(
+        port="/dev/null", max_line_bytes=MAX_LINE, debounce_count=1, debounce_ms=0, emit_every_message=True
+    )
     return BumperDriver(cfg)
 
 
@@ -86,7 +88,12 @@ def test_nmea_payload_never_accepts_a_wrong_checksum(line):
 
 
 @FUZZ
-@given(st.text(alphabet=st.characters(min_codepoint=32, max_codepoint=126, exclude_characters="$*"), min_size=1, max_size=60), st.data())
+@given(
+    st.text(
+        alphabet=st.characters(min_codepoint=32, max_codepoint=126, exclude_characters="$*"), min_size=1, max_size=60
+    ),
+    st.data(),
+)
 def test_any_single_bit_flip_in_the_payload_is_caught(payload, data):
     body = bytearray(nmea_sentence(payload).rstrip())
     star = len(body) - 3
@@ -125,7 +132,9 @@ def imu_stream(draw):
         corrupt = draw(st.booleans())
         if corrupt:
             star = line.rfind(b"*")
-            line = line[: star + 1] + b"%02X" % (int(line[star + 1 : star + 3], 16) ^ draw(st.integers(1, 255))) + b"\r\n"
+            line = (
+                line[: star + 1] + b"%02X" % (int(line[star + 1 : star + 3], 16) ^ draw(st.integers(1, 255))) + b"\r\n"
+            )
         out += pre + line
         if not corrupt and len(pre) + len(line) - 1 <= MAX_LINE:  # the framer's cap
             expected.append(frd_to_flu((ax, 1.0, -9.8)))

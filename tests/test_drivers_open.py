@@ -78,7 +78,9 @@ def test_a_missing_port_mid_run_is_reported_with_the_diagnosis_and_retried(tmp_p
 
 
 def test_permission_denied_names_the_dialout_group():
-    e = serial_open_error("gnss", "/dev/ttyS0", serial.SerialException(13, "could not open port: [Errno 13] Permission denied"))
+    e = serial_open_error(
+        "gnss", "/dev/ttyS0", serial.SerialException(13, "could not open port: [Errno 13] Permission denied")
+    )
     assert e.reason == "permission denied" and "dialout" in e.fix
 
 
@@ -115,4 +117,6 @@ def test_udp_multicast_without_msgpack_names_the_package():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     line = out.stdout.strip()
-    assert line.startswith("wheels: cannot open udp_multicast:239.74.163.2: ") and line.endswith("fix: pip install msgpack")
+    assert line.startswith("wheels: cannot open udp_multicast:239.74.163.2: ") and line.endswith(
+        "fix: pip install msgpack"
+    )

@@ -29,9 +29,18 @@ def test_nested_tables_and_lists_become_config_types():
     d = make_driver("vectornav", {"port": "/dev/null", "limits": {"max_gyro_rps": 10.0}})
     assert d.config.limits.max_gyro_rps == 10.0
     assert make_config("nmea", {"port": "/dev/null", "epoch_sentences": ["RMC"]}).epoch_sentences == ("RMC",)
-    mapped = make_config("can_wheels", {"channel": "x", "interface": "virtual", "mapping": {
-        "message": "WHEEL_ENCODERS", "signals": {"fl": "TICKS_FL", "fr": "TICKS_FR", "rl": "TICKS_RL", "rr": "TICKS_RR"},
-        "unit": "rpm"}})
+    mapped = make_config(
+        "can_wheels",
+        {
+            "channel": "x",
+            "interface": "virtual",
+            "mapping": {
+                "message": "WHEEL_ENCODERS",
+                "signals": {"fl": "TICKS_FL", "fr": "TICKS_FR", "rl": "TICKS_RL", "rr": "TICKS_RR"},
+                "unit": "rpm",
+            },
+        },
+    )
     assert mapped.mapping.signals[0] == "TICKS_FL"
 
 

@@ -36,7 +36,9 @@ from hil_mocks.serial_emulators import (
 
 # Short timeouts so faults resolve quickly; the reconnect backoff is capped at 0.2 s. Lines up to
 # 256 bytes, so a truncated sentence glued to the next one still fits (and the next one survives).
-FAST = dict(read_timeout_s=0.01, stale_timeout_s=0.15, reconnect_initial_s=0.02, reconnect_max_s=0.2, max_line_bytes=256)
+FAST = dict(
+    read_timeout_s=0.01, stale_timeout_s=0.15, reconnect_initial_s=0.02, reconnect_max_s=0.2, max_line_bytes=256
+)
 
 
 @dataclass
@@ -63,7 +65,9 @@ def _imu_keys(emu: SerialEmulator) -> list[Any]:
 def _bumper(dev: PtyDevice, faults: FaultSchedule, maxsize: int = 4096):
     cfg = BumperConfig(port=dev.path, emit_every_message=True, debounce_count=1, debounce_ms=0, **FAST)
     d = BumperDriver(cfg, maxsize=maxsize)
-    e = BumperEmulator(dev, mask=signals.piecewise([(0, 0), (0.15, 1), (0.3, 3), (0.45, 0)]), heartbeat_hz=100, faults=faults)
+    e = BumperEmulator(
+        dev, mask=signals.piecewise([(0, 0), (0.15, 1), (0.3, 3), (0.45, 0)]), heartbeat_hz=100, faults=faults
+    )
     return d, e
 
 
@@ -168,7 +172,9 @@ def test_stall_goes_stale_and_recovers_without_a_reconnect(name):
 
 @pytest.mark.parametrize("name", PROFILES)
 def test_vanish_and_return_reconnects_to_the_same_path(name):
-    driver, emu, schedule, data, status, got, sent = _session(PROFILES[name], [Fault(FaultKind.VANISH, 0.15, 0.3)], seconds=0.9)
+    driver, emu, schedule, data, status, got, sent = _session(
+        PROFILES[name], [Fault(FaultKind.VANISH, 0.15, 0.3)], seconds=0.9
+    )
     states = [s.state for s in status]
     assert states.count(LinkState.DISCONNECTED) == 1 and states.count(LinkState.RECONNECTED) == 1
     assert states.index(LinkState.DISCONNECTED) < states.index(LinkState.RECONNECTED)
@@ -241,9 +247,20 @@ def test_stop_is_prompt_and_clean_even_while_disconnected():
 def test_fault_schedule_fires_every_nth_message_in_its_window_and_one_shots_once():
     from hil_mocks.faults import parse_fault
 
-    sched = FaultSchedule([parse_fault("bad_checksum:1.0:1.0:3"), parse_fault("burst:0.5::1:9"), parse_fault("stall:2:0.5")])
+    sched = FaultSchedule(
+        [parse_fault("bad_checksum:1.0:1.0:3"), parse_fault("burst:0.5::1:9"), parse_fault("stall:2:0.5")]
+    )
     fired = {t: [f.kind.value for f in sched.fire(t)] for t in (0.0, 0.6, 0.7, 1.0, 1.1, 1.2, 1.3, 2.0)}
-    assert fired == {0.0: [], 0.6: ["burst"], 0.7: [], 1.0: ["bad_checksum"], 1.1: [], 1.2: [], 1.3: ["bad_checksum"], 2.0: []}
+    assert fired == {
+        0.0: [],
+        0.6: ["burst"],
+        0.7: [],
+        1.0: ["bad_checksum"],
+        1.1: [],
+        1.2: [],
+        1.3: ["bad_checksum"],
+        2.0: [],
+    }
     assert sched.injected == {"bad_checksum": 2, "burst": 1}
     assert sched.active(FaultKind.STALL, 2.2) is not None and sched.active(FaultKind.STALL, 2.5) is None
     assert sched.fire(2.2) == []  # a state fault never fires as an event

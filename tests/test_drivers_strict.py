@@ -111,7 +111,9 @@ def feed(drv: CanWheelsDriver, frames) -> None:
 
 def run_ecu(start_k: int, n: int, t0_us: int = 0, counter0: int = 0, tick0: int = 0):
     """Frames of an ECU at 100 Hz with every wheel at 20 ticks per frame."""
-    return [ecu_frame((tick0 + 20 * k,) * 4, t0_us + 10_000 * k, (counter0 + k) % 256) for k in range(start_k, start_k + n)]
+    return [
+        ecu_frame((tick0 + 20 * k,) * 4, t0_us + 10_000 * k, (counter0 + k) % 256) for k in range(start_k, start_k + n)
+    ]
 
 
 def test_ecu_reset_is_reported_and_the_clock_rebased_not_wrapped():
@@ -129,7 +131,9 @@ def test_ecu_reset_is_reported_and_the_clock_rebased_not_wrapped():
     assert all(b > a for a, b in zip(times, times[1:]))  # monotonic across the reset
     assert times[-1] - times[0] == pytest.approx(0.99, abs=0.02)  # the host time, not +2^32 us
     speeds = [m for m in got if isinstance(m, WheelSpeeds)]
-    assert all(v == pytest.approx(2 * 3.14159265 * 20 / 2048 / 0.01 * 0.165, rel=1e-4) for s_ in speeds for v in s_.wheel_mps)
+    assert all(
+        v == pytest.approx(2 * 3.14159265 * 20 / 2048 / 0.01 * 0.165, rel=1e-4) for s_ in speeds for v in s_.wheel_mps
+    )
 
 
 @pytest.mark.parametrize("uptime_us", [40 * 60 * 10**6, 2**32 - 2_000_000, 3_000_000_000])

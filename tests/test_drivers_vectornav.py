@@ -98,7 +98,9 @@ def test_decode_rejects_malformed_sentences(payload, why):
 
 
 def test_encoders_roundtrip():
-    r = decode_vectornav(nmea_payload(encode_vnimu((0.1, -0.2, 0.3), (1.5, -2.5, -9.8), (0.01, -0.02, 0.03), 31.5, 99.123).rstrip()))
+    r = decode_vectornav(
+        nmea_payload(encode_vnimu((0.1, -0.2, 0.3), (1.5, -2.5, -9.8), (0.01, -0.02, 0.03), 31.5, 99.123).rstrip())
+    )
     assert (r.kind, r.mag, r.accel, r.gyro, r.temp_c, r.pressure_kpa) == (
         "IMU", (0.1, -0.2, 0.3), (1.5, -2.5, -9.8), (0.01, -0.02, 0.03), 31.5, 99.123
     )
@@ -169,7 +171,9 @@ def test_vnymr_stream_is_delivered_in_base_axes_exactly_as_sent():
 def test_vnimu_in_sensor_frame_carries_temperature_and_pressure():
     with PtyDevice() as dev:
         driver = VectorNavDriver(VectorNavConfig(port=dev.path, frame="sensor"))
-        emu = ImuEmulator(dev, rate_hz=100, output="VNIMU", temp_c=signals.ramp(20.0, 10.0), pressure_kpa=signals.constant(95.5))
+        emu = ImuEmulator(
+            dev, rate_hz=100, output="VNIMU", temp_c=signals.ramp(20.0, 10.0), pressure_kpa=signals.constant(95.5)
+        )
         msgs = run_session(driver, emu, 0.3)
     samples = [m for m in msgs if isinstance(m, ImuSample)]
     assert len(samples) == len(emu.sent_good) > 10

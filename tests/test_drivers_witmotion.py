@@ -103,7 +103,9 @@ def test_arbitrary_bytes_never_raise_and_every_frame_has_a_good_checksum(parts):
 @FUZZ
 @given(
     st.lists(
-        st.tuples(st.binary(max_size=40).map(lambda b: b.replace(b"\x55", b"")), st.integers(-2000, 2000), st.booleans()),
+        st.tuples(
+            st.binary(max_size=40).map(lambda b: b.replace(b"\x55", b"")), st.integers(-2000, 2000), st.booleans()
+        ),
         min_size=1,
         max_size=10,
     ),
@@ -140,13 +142,18 @@ def _run(faults: list[Fault], seconds: float = 0.5):
 def test_clean_stream_over_a_pty():
     driver, emu, _, samples, status = _run([])
     assert len(samples) == len(emu.sent_good) > 20
-    assert all(s.accel == pytest.approx((0.0, 0.0, G), abs=1e-2) and s.gyro[2] == pytest.approx(0.25, abs=2e-3) for s in samples)
+    assert all(
+        s.accel == pytest.approx((0.0, 0.0, G), abs=1e-2) and s.gyro[2] == pytest.approx(0.25, abs=2e-3)
+        for s in samples
+    )
     assert status[0] is LinkState.OK and driver.stats.checksum_errors == 0
 
 
 @pytest.mark.parametrize("kind", [FaultKind.GARBAGE, FaultKind.BAD_CHECKSUM, FaultKind.TRUNCATE, FaultKind.LONG_LINE])
 def test_line_faults_lose_only_the_damaged_samples(kind):
-    driver, emu, schedule, samples, status = _run([Fault(kind, 0.1, 0.25, every=3, count=300 if kind is FaultKind.LONG_LINE else 20)])
+    driver, emu, schedule, samples, status = _run(
+        [Fault(kind, 0.1, 0.25, every=3, count=300 if kind is FaultKind.LONG_LINE else 20)]
+    )
     assert schedule.injected[kind.value] >= 3
     assert len(samples) == len(emu.sent_good)  # every intact sample arrived, nothing more
     if kind in (FaultKind.BAD_CHECKSUM, FaultKind.TRUNCATE):

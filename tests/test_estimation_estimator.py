@@ -46,8 +46,13 @@ def make_drive(v_of_t, w_of_t, duration: float, *, accel_bias: float = 0.2, acce
     msgs: list = []
     for i, ti in enumerate(t):
         if imu:
-            msgs.append(ImuSample(t_host=float(ti), accel=(float(acc[i] + accel_bias + rng.normal(0, accel_noise)), 0.0, 9.81),
-                                  gyro=(0.0, 0.0, float(w[i] + rng.normal(0, gyro_noise)))))
+            msgs.append(
+                ImuSample(
+                    t_host=float(ti),
+                    accel=(float(acc[i] + accel_bias + rng.normal(0, accel_noise)), 0.0, 9.81),
+                    gyro=(0.0, 0.0, float(w[i] + rng.normal(0, gyro_noise))),
+                )
+            )
         if wheels and i % wheel_every == 0:
             left, right = v[i] - w[i] * TRACK / 2, v[i] + w[i] * TRACK / 2
             ws = np.array([left, right, left, right]) + rng.normal(0, wheel_noise, 4)
@@ -224,7 +229,11 @@ def test_gnss_enu_frame_recovers_position_and_unknown_heading() -> None:
     msgs: list = []
     for k in range(3000):  # 30 s
         t = k * 0.01
-        msgs.append(ImuSample(t_host=t, accel=(float(rng.normal(0, 0.05)), 0.0, 9.81), gyro=(0.0, 0.0, float(rng.normal(0, 0.002)))))
+        msgs.append(
+            ImuSample(
+                t_host=t, accel=(float(rng.normal(0, 0.05)), 0.0, 9.81), gyro=(0.0, 0.0, float(rng.normal(0, 0.002)))
+            )
+        )
         if k % 20 == 0:  # 5 Hz GNSS
             east, north = 100.0 + v * t * math.cos(heading), -50.0 + v * t * math.sin(heading)
             msgs.append(GnssFix(t_host=t + 1e-4, lat=lat0 + (north + rng.normal(0, 1.0)) / m_per_deg_lat,
@@ -248,8 +257,14 @@ def test_gnss_enu_frame_recovers_position_and_unknown_heading() -> None:
 def test_imu_to_base_rotation_is_applied() -> None:
     drive = make_drive(lambda t: 2.0 + 0.5 * t, lambda t: 0.2, 6.0)
     frd = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
-    flipped = [ImuSample(t_host=m.t_host, accel=(m.accel[0], -m.accel[1], -m.accel[2]), gyro=(m.gyro[0], -m.gyro[1], -m.gyro[2]))
-               if isinstance(m, ImuSample) else m for m in drive.messages]
+    flipped = [
+        ImuSample(
+            t_host=m.t_host, accel=(m.accel[0], -m.accel[1], -m.accel[2]), gyro=(m.gyro[0], -m.gyro[1], -m.gyro[2])
+        )
+        if isinstance(m, ImuSample)
+        else m
+        for m in drive.messages
+    ]
     a = states_to_array(SpeedPoseEstimator(config()).fit_stream(drive.messages))
     b = states_to_array(SpeedPoseEstimator(config(imu_to_base=frd)).fit_stream(flipped))
     assert np.allclose(a, b)
@@ -284,7 +299,9 @@ def test_a_long_silence_is_not_integrated_and_the_filter_recovers() -> None:
     est = SpeedPoseEstimator(config(max_gap_s=5.0))
     before = est.fit_stream(drive.messages)[-1]
     later = make_drive(lambda t: 1.0, lambda t: 0.0, 2.0, seed=5)
-    shifted = [type(m)(**{**{f: getattr(m, f) for f in m.__slots__}, "t_host": m.t_host + 3600.0}) for m in later.messages]
+    shifted = [
+        type(m)(**{**{f: getattr(m, f) for f in m.__slots__}, "t_host": m.t_host + 3600.0}) for m in later.messages
+    ]
     after = est.fit_stream(shifted)
     assert est.stats.time_jumps == 1
     assert est.stats.predictions < 10_000  # the hour (180,000 sub-steps) was not integrated

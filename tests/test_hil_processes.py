@@ -61,8 +61,19 @@ def finish(proc: subprocess.Popen[str]) -> dict:
 
 def test_emulators_in_other_processes_decode_and_their_faults_are_counted():
     serial_proc, serial_ends = spawn(
-        "--devices", "imu,gnss,bumper", "--imu-rate", "100", "--gnss-rate", "5",
-        "--fault", "imu:bad_checksum:2:1:20", "--fault", "gnss:truncate:2:1.5:5", "--fault", "bumper:bad_checksum:2:1:5")
+        "--devices",
+        "imu,gnss,bumper",
+        "--imu-rate",
+        "100",
+        "--gnss-rate",
+        "5",
+        "--fault",
+        "imu:bad_checksum:2:1:20",
+        "--fault",
+        "gnss:truncate:2:1.5:5",
+        "--fault",
+        "bumper:bad_checksum:2:1:5",
+    )
     can_proc, can_ends = spawn(
         "--devices", "wheels", "--can-rate", "50",
         "--fault", "wheels:bad_checksum:2:0:1:5", "--fault", "wheels:reset:3", "--fault", "wheels:counter_jump:4:0:1:3")
@@ -98,7 +109,10 @@ def test_emulators_in_other_processes_decode_and_their_faults_are_counted():
     assert injected["bumper"]["bad_checksum"] >= 3
     assert s["bumper"]["checksum_errors"] == injected["bumper"]["bad_checksum"]
     # a truncated sentence runs into the next one: the driver discards its start (a resync)
-    assert injected["gnss"]["truncate"] >= 3 and s["gnss"]["resyncs"] + s["gnss"]["parse_errors"] >= injected["gnss"]["truncate"]
+    assert (
+        injected["gnss"]["truncate"] >= 3
+        and s["gnss"]["resyncs"] + s["gnss"]["parse_errors"] >= injected["gnss"]["truncate"]
+    )
     assert can_done["wheels"]["injected"] == {"bad_checksum": 1, "reset": 1, "counter_jump": 1}
     assert s["wheels"]["checksum_errors"] == 5
     assert s["wheels"]["clock_resets"] == 1
@@ -187,7 +201,13 @@ def test_bad_options_give_one_line_and_exit_2(args, message):
 
 def test_device_fault_specs():
     device, fault = parse_device_fault("wheels:garbage:1.5:2:10:20")
-    assert device == "wheels" and fault.start_s == 1.5 and fault.duration_s == 2 and fault.every == 10 and fault.count == 20
+    assert (
+        device == "wheels"
+        and fault.start_s == 1.5
+        and fault.duration_s == 2
+        and fault.every == 10
+        and fault.count == 20
+    )
 
 
 def test_witmotion_imu_from_another_process():

@@ -132,7 +132,9 @@ def _merge(model: INBC, **schedule) -> np.ndarray:
 
 def _log_rm(model: INBC, A: np.ndarray, B: np.ndarray) -> float:
     prior = _prior_of(model)
-    lml = [nw.log_marginal_likelihood(prior, *nw.stats_from_points(torch.from_numpy(Z))) for Z in (A, B, np.vstack([A, B]))]
+    lml = [
+        nw.log_marginal_likelihood(prior, *nw.stats_from_points(torch.from_numpy(Z))) for Z in (A, B, np.vstack([A, B]))
+    ]
     return float(nw.log_split_ratio(model.alpha, len(A), len(B), *lml))
 
 
@@ -177,15 +179,30 @@ def test_decision_step_follows_eq15() -> None:
         prior = _prior_of(model)
         x = np.array([far, 0.0])
         stats = nw.stats_from_points(torch.from_numpy(A))
-        log_f = (math.log(50) + float(nw.log_predictive(prior, *stats, torch.from_numpy(x)))
-                 - math.log(alpha) - float(nw.log_predictive(prior, torch.tensor(0.0, dtype=torch.float64),
-                                                            torch.zeros(2, dtype=torch.float64),
-                                                            torch.zeros(2, 2, dtype=torch.float64), torch.from_numpy(x))))
+        log_f = (
+            math.log(50)
+            + float(nw.log_predictive(prior, *stats, torch.from_numpy(x)))
+            - math.log(alpha)
+            - float(
+                nw.log_predictive(
+                    prior,
+                    torch.tensor(0.0, dtype=torch.float64),
+                    torch.zeros(2, dtype=torch.float64),
+                    torch.zeros(2, 2, dtype=torch.float64),
+                    torch.from_numpy(x),
+                )
+            )
+        )
         model.partial_fit(x)
         joined = model.n_clusters_ == 1
         assert joined == (log_f > 0), (alpha, far, log_f)
     # the three cases above cover both outcomes
-    assert INBC.from_partition(A, np.zeros(50, dtype=np.int64), prior="frozen", warmup=2).partial_fit([40.0, 0]).n_clusters_ == 2
+    assert (
+        INBC.from_partition(A, np.zeros(50, dtype=np.int64), prior="frozen", warmup=2)
+        .partial_fit([40.0, 0])
+        .n_clusters_
+        == 2
+    )
 
 
 def test_remove_forgets_points_drops_empty_clusters_and_retests_merges() -> None:

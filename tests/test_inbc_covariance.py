@@ -38,7 +38,9 @@ def _priors(model: INBC) -> tuple[nw.NIWPrior, list[nw.NIWPrior]]:
 def _ref_lml(model: INBC, X: np.ndarray, covariance_type: str) -> float:
     full, diag = _priors(model)
     lf = float(nw.log_marginal_likelihood(full, *nw.stats_from_points(_t(X))))
-    ld = sum(float(nw.log_marginal_likelihood(p, *nw.stats_from_points(_t(X[:, j : j + 1])))) for j, p in enumerate(diag))
+    ld = sum(
+        float(nw.log_marginal_likelihood(p, *nw.stats_from_points(_t(X[:, j : j + 1])))) for j, p in enumerate(diag)
+    )
     return {"full": lf, "diag": ld, "auto": float(np.logaddexp(lf, ld) - math.log(2))}[covariance_type]
 
 
@@ -74,7 +76,9 @@ def _blobs(n: int, centers: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarr
 def test_cluster_marginal_likelihood_equals_the_reference(covariance_type: str) -> None:
     rng = np.random.default_rng(1)
     X = rng.normal(size=(40, 3)) @ np.array([[1.0, 0.8, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 2.0]])
-    model = INBC.from_partition(X, np.zeros(40, dtype=np.int64), prior="frozen", warmup=2, covariance_type=covariance_type)
+    model = INBC.from_partition(
+        X, np.zeros(40, dtype=np.int64), prior="frozen", warmup=2, covariance_type=covariance_type
+    )
     assert float(model.posterior_.cluster_lml(0)) == pytest.approx(_ref_lml(model, X, covariance_type), abs=1e-8)
 
 
@@ -83,7 +87,9 @@ def test_marginal_likelihood_is_the_chain_of_predictives(covariance_type: str) -
     """log p(X) = sum_i log p(x_i | x_<i): the mixture's weights and predictive are consistent."""
     rng = np.random.default_rng(2)
     X = rng.normal(size=(25, 3)) * np.array([1.0, 3.0, 0.5])
-    model = INBC.from_partition(X, np.zeros(25, dtype=np.int64), prior="frozen", warmup=2, covariance_type=covariance_type)
+    model = INBC.from_partition(
+        X, np.zeros(25, dtype=np.int64), prior="frozen", warmup=2, covariance_type=covariance_type
+    )
     chain = sum(_ref_logpred(model, X[:i], X[i], covariance_type) for i in range(len(X)))
     assert chain == pytest.approx(_ref_lml(model, X, covariance_type), abs=1e-8)
 

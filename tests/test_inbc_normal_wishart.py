@@ -33,7 +33,15 @@ def test_log_predictive_matches_scipy_multivariate_t(n_points: int) -> None:
     rng = np.random.default_rng(n_points)
     prior = _prior(d, rng)
     X = torch.from_numpy(rng.normal(size=(n_points, d)))
-    n, m, S = nw.stats_from_points(X) if n_points else (torch.tensor(0.0, dtype=torch.float64), torch.zeros(d, dtype=torch.float64), torch.zeros(d, d, dtype=torch.float64))
+    n, m, S = (
+        nw.stats_from_points(X)
+        if n_points
+        else (
+            torch.tensor(0.0, dtype=torch.float64),
+            torch.zeros(d, dtype=torch.float64),
+            torch.zeros(d, d, dtype=torch.float64),
+        )
+    )
     df, loc, shape = nw.student_t_params(prior, n, m, S)
     queries = rng.normal(size=(5, d)) * 3
     ours = nw.log_predictive(prior, n, m, S, torch.from_numpy(queries)).numpy()

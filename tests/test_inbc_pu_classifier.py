@@ -12,7 +12,9 @@ BLOCKS = [(0, 4), (4, 8)]
 
 def _cluster(rng, centre, n):
     """``(n, 8)`` histograms of two 4-bin blocks drawn around ``centre`` (Dirichlet)."""
-    out = np.concatenate([rng.dirichlet(50 * np.asarray(centre[:4]), n), rng.dirichlet(50 * np.asarray(centre[4:]), n)], 1)
+    out = np.concatenate(
+        [rng.dirichlet(50 * np.asarray(centre[:4]), n), rng.dirichlet(50 * np.asarray(centre[4:]), n)], 1
+    )
     return out.astype(np.float32)
 
 

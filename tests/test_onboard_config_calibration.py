@@ -84,7 +84,9 @@ def test_a_wheel_radius_file_from_the_cli_sets_the_decoders_radius(tmp_path, cap
     cfg = config_file(tmp_path, '[calibration]\nwheel_radius = "wheel.yaml"\n')
     assert cfg.wheels.wheel_radius_m == pytest.approx(radii.mean(), abs=2e-4)
     assert Config().wheels.wheel_radius_m == Config().vehicle.wheel_radius_m == 0.15
-    with pytest.raises(ConfigError, match=r"calibration.wheel_radius: .*ticks_per_rev = 1024 but vehicle.ticks_per_rev = 2048"):
+    with pytest.raises(
+        ConfigError, match=r"calibration.wheel_radius: .*ticks_per_rev = 1024 but vehicle.ticks_per_rev = 2048"
+    ):
         config_file(tmp_path, '[vehicle]\nticks_per_rev = 2048\n[calibration]\nwheel_radius = "wheel.yaml"\n')
 
 
@@ -154,7 +156,11 @@ def test_a_frame_of_another_size_is_refused_by_the_pipeline_with_the_fix():
 
     cfg = Config()
     pipe = Pipeline(cfg, camera_model(cfg))
-    with pytest.raises(ValueError, match=r"got \(544, 1024, 3\); fix: calibrate at 1024x544 with python -m calibration"):
+    with pytest.raises(
+        ValueError, match=r"got \(544, 1024, 3\); fix: calibrate at 1024x544 with python -m calibration"
+    ):
         pipe.check_image(CameraFrame(t_host=0.0, image=np.zeros((544, 1024, 3), np.uint8), frame_id=3))
-    with pytest.raises(ValueError, match=r"aspect ratio is the calibration's: start with the intrinsics scaled to 1280x960"):
+    with pytest.raises(
+        ValueError, match=r"aspect ratio is the calibration's: start with the intrinsics scaled to 1280x960"
+    ):
         pipe.check_image(CameraFrame(t_host=0.0, image=np.zeros((960, 1280, 3), np.uint8), frame_id=4))

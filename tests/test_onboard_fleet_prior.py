@@ -166,7 +166,9 @@ def test_the_prior_loads_like_any_model_and_bad_files_or_keys_are_refused(drive,
 
 def test_the_config_key() -> None:
     assert Config().learner.fleet_prior == ""
-    assert config_from_dict({"learner": {"fleet_prior": "fleet.safetensors"}}).learner.fleet_prior == "fleet.safetensors"
+    assert (
+        config_from_dict({"learner": {"fleet_prior": "fleet.safetensors"}}).learner.fleet_prior == "fleet.safetensors"
+    )
     with pytest.raises(ValueError, match="learner.fleet_prior: must be a string"):
         config_from_dict({"learner": {"fleet_prior": True}})
 

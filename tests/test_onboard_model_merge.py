@@ -37,7 +37,9 @@ def _drive_file(path, seed: int, terrain: int):
 def test_drives_with_their_own_projectors_merge_in_the_refitted_space(tmp_path) -> None:
     a = _drive_file(tmp_path / "a.safetensors", 1, terrain=0)
     b = _drive_file(tmp_path / "b.safetensors", 2, terrain=1)
-    summary = merge_model_files([tmp_path / "a.safetensors", tmp_path / "b.safetensors"], tmp_path / "fleet.safetensors")
+    summary = merge_model_files(
+        [tmp_path / "a.safetensors", tmp_path / "b.safetensors"], tmp_path / "fleet.safetensors"
+    )
     assert summary["projection"] == "re-fitted"
     lr = summary["learners"]["5s"]
     assert lr["clusters_in"] == a.n_clusters_ + b.n_clusters_ and lr["samples"] == 600

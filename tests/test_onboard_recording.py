@@ -135,7 +135,13 @@ def test_grid_carries_the_probability_and_rgba_in_odom(recorded):
         grids = [decoders.decoder_for("protobuf", s)(m.data) for s, c, m in make_reader(f).iter_messages()
                  if c.topic == "/traversability/grid"]
     last, result = grids[-1], _maps(live)[-1]
-    assert last.frame_id == "odom" and [f.name for f in last.fields] == ["p_traversable", "red", "green", "blue", "alpha"]
+    assert last.frame_id == "odom" and [f.name for f in last.fields] == [
+        "p_traversable",
+        "red",
+        "green",
+        "blue",
+        "alpha",
+    ]
     cells = np.frombuffer(last.data, dtype=[("p", "<f4"), ("rgba", "u1", 4)]).reshape(-1, last.column_count)
     np.testing.assert_array_equal(cells["p"], result.grid.T)
     assert (cells["rgba"][..., 3] == np.where(np.isfinite(result.grid.T), 200, 0)).all()

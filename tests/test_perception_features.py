@@ -228,7 +228,9 @@ def test_projection_equals_batch_pca_of_hellinger_histograms(histograms):
     z = proj.transform(histograms)
     assert z.shape == (len(histograms), 5) and z.dtype == np.float32
     ref = PCA(n_components=5).fit(np.sqrt(histograms.astype(np.float64)))
-    np.testing.assert_allclose(proj.explained_variance_.numpy(), ref.explained_variance_ * (len(histograms) - 1) / len(histograms), rtol=1e-6)
+    np.testing.assert_allclose(
+        proj.explained_variance_.numpy(), ref.explained_variance_ * (len(histograms) - 1) / len(histograms), rtol=1e-6
+    )
     zr = ref.transform(np.sqrt(histograms.astype(np.float64)))
     np.testing.assert_allclose(np.abs(z), np.abs(zr), atol=1e-4)  # equal up to each axis's sign
 

@@ -95,7 +95,9 @@ def check_mask_against_points(mask, frame_pose, inside_world, outside_world):
         px, vis = ref_project(to_base(pts, frame_pose))
         ij = np.round(px[vis]).astype(int)
         hits = image[ij[:, 1], ij[:, 0]]
-        assert np.all(hits == want), f"{np.sum(hits != want)} of {len(hits)} {'inside' if want else 'outside'} points misplaced"
+        assert np.all(hits == want), (
+            f"{np.sum(hits != want)} of {len(hits)} {'inside' if want else 'outside'} points misplaced"
+        )
         counts.append(int(vis.sum()))
     return counts
 

@@ -84,7 +84,9 @@ def test_horizon_rule_draws_non_void_superpixels_above_the_line_as_negatives():
     assert neg.size == 8 and np.unique(neg).size == 8
     assert (fs.centroid[neg, 1] < 20).all() and (fs.gt[neg] != 0).all()  # rows 0-1 of the grid, never void
     # every candidate is drawn when fewer than asked; none without the rule
-    got, lab = training_samples(fs, rows, np.random.default_rng(0), Settings(horizon=0.2, horizon_samples=50, event_rate=0.0, hood="gt"))
+    got, lab = training_samples(
+        fs, rows, np.random.default_rng(0), Settings(horizon=0.2, horizon_samples=50, event_rate=0.0, hood="gt")
+    )
     assert (lab == 0).sum() == 19  # 20 superpixels centred above 20 px, one of them void
     got, lab = training_samples(fs, rows, np.random.default_rng(0), Settings(horizon=0.0, event_rate=0.0, hood="gt"))
     assert (lab == 0).sum() == 0

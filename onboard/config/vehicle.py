@@ -94,10 +94,10 @@ class CalibrationSection:
 
     camera_info: Path | None = field(default=None, metadata={"file": True, "doc": "ROS camera_info YAML (intrinsics)"})
     extrinsics: Path | None = field(default=None, metadata={"file": True, "doc": "camera-to-base YAML"})
-    imu_bias: Path | None = field(default=None, metadata={"file": True,
-                                                          "doc": "imu-bias YAML: gyro/accel bias and tilt -> estimator"})
-    wheel_radius: Path | None = field(default=None, metadata={"file": True,
-                                                              "doc": "wheel-radius YAML: radius_m -> the wheel decoder"})
+    imu_bias: Path | None = field(default=None, metadata={
+        "file": True, "doc": "imu-bias YAML: gyro/accel bias and tilt -> estimator"})
+    wheel_radius: Path | None = field(default=None, metadata={
+        "file": True, "doc": "wheel-radius YAML: radius_m -> the wheel decoder"})
 
 
 @dataclass(frozen=True)
@@ -120,8 +120,8 @@ class PerceptionSection:
     # label spreading over the frame's look-alike superpixels (perception.feature_spreading); 0.99
     # and a weight of 0.25 raise both memories on the simulated drive (docs/onboard.md), where the
     # YCOR benchmark's 0.5 cost the 5 s memory 0.005
-    spreading: float = field(default=0.99, metadata={"range": (0.0, 0.9999),
-                                                     "doc": "how far scores spread over look-alike superpixels (0: off)"})
+    spreading: float = field(default=0.99, metadata={
+        "range": (0.0, 0.9999), "doc": "how far scores spread over look-alike superpixels (0: off)"})
     spreading_k: int = field(default=10, metadata={"range": (1, 200), "doc": "neighbours in the look-alike graph"})
     spreading_weight: float = field(default=0.25, metadata={"range": (0.0, 1.0),
                                                             "doc": "share of the spread seeds in the log-odds"})
@@ -173,7 +173,8 @@ class LearnerSection:
         "range": (0.0, 60.0), "unit": "s",
         "doc": "knn: rebuilt at most this often, in message time (0: whenever the held samples change)"})
     unlabelled_max_distance_m: float = field(default=12.0, metadata={
-        "range": (0.0, 1000.0), "unit": "m", "doc": "pu: unlabelled = superpixels below the row of ground this far (0: all)"})
+        "range": (0.0, 1000.0), "unit": "m",
+        "doc": "pu: unlabelled = superpixels below the row of ground this far (0: all)"})
     fleet_prior: str = field(default="", metadata={
         "doc": "the long-term memory: a model file (e.g. fleet.safetensors) kept as a frozen fleet prior that "
                "every learner's kNN consults where its window has no evidence; \"\" = none (docs/fleet-model.md)"})
@@ -219,7 +220,8 @@ class OutputSection:
     record: bool = True  # MCAP recording (Foxglove opens it)
     video: bool = True  # overlay video
     video_every: int = field(default=1, metadata={"range": (1, 10_000), "doc": "every n-th frame to the video"})
-    model: str = field(default="model.safetensors", metadata={"doc": "saved at the end, inside directory unless absolute"})
+    model: str = field(default="model.safetensors", metadata={
+        "doc": "saved at the end, inside directory unless absolute"})
     checkpoint_s: float = field(default=60.0, metadata={"range": (0.0, 86_400.0), "unit": "s",
                                                         "doc": "live modes also save the model this often (0: off)"})
     record_split_mb: float = field(default=0.0, metadata={"range": (0.0, 1e6), "unit": "MB",
@@ -279,14 +281,20 @@ def _label_frames(footprint_horizon_s: float, label_fps: float, camera_fps: floa
 
 #: derived fields: (section, field) -> the keys that set it (named in the error for a stray key)
 DERIVED: dict[str, dict[str, str]] = {
-    "wheels": {"ticks_per_rev": "vehicle.ticks_per_rev",
-               "wheel_radius_m": "vehicle.wheel_radius_m (or calibration.wheel_radius)"},
+    "wheels": {
+        "ticks_per_rev": "vehicle.ticks_per_rev",
+        "wheel_radius_m": "vehicle.wheel_radius_m (or calibration.wheel_radius)",
+    },
     "bumper": {"emit_every_message": "the pipeline (it reads every message)"},
     "estimator": {"track_width": "vehicle.track_m"},
     "slip": {"track_width": "vehicle.track_m"},
-    "footprint": {"length_m": "vehicle.length_m", "width_m": "vehicle.width_m",
-                  "rear_overhang_m": "vehicle.rear_overhang_m",
-                  "min_frame_interval_s": "perception.label_fps", "max_frames": "footprint.horizon_s and perception.label_fps"},
+    "footprint": {
+        "length_m": "vehicle.length_m",
+        "width_m": "vehicle.width_m",
+        "rear_overhang_m": "vehicle.rear_overhang_m",
+        "min_frame_interval_s": "perception.label_fps",
+        "max_frames": "footprint.horizon_s and perception.label_fps",
+    },
 }
 
 
@@ -319,8 +327,10 @@ class Config:
                                                    metadata={"tag": "protocol", "variants": IMU_PROTOCOLS})
     gnss: GnssConfig | None = field(default_factory=lambda: GnssConfig(port="/dev/ttyUSB1"),
                                     metadata={"switch": "enabled"})
-    bumper: BumperConfig | None = field(default_factory=lambda: BumperConfig(port="/dev/ttyACM0", emit_every_message=True),
-                                        metadata={"switch": "enabled"})
+    bumper: BumperConfig | None = field(
+        default_factory=lambda: BumperConfig(port="/dev/ttyACM0", emit_every_message=True),
+        metadata={"switch": "enabled"},
+    )
     wheels: CanWheelsConfig = field(default_factory=lambda: CanWheelsConfig(
         ticks_per_rev=float(VehicleGeometry().ticks_per_rev), wheel_radius_m=VehicleGeometry().wheel_radius_m))
     estimator: EstimatorConfig = field(default_factory=lambda: EstimatorConfig.small_robot(
@@ -400,7 +410,9 @@ def _build_section(name: str, table: Any, derived: Mapping[str, Any], ctx: Mappi
         tag = table.pop(meta["tag"], next(k for k, c in meta["variants"].items() if type(default) is c))
         cls = meta["variants"].get(tag) if isinstance(tag, str) else None
         if cls is None:
-            raise ConfigError(f"{name}.{meta['tag']}: must be one of {', '.join(map(repr, meta['variants']))}, got {tag!r}")
+            raise ConfigError(
+                f"{name}.{meta['tag']}: must be one of {', '.join(map(repr, meta['variants']))}, got {tag!r}"
+            )
         if type(default) is not cls:
             base = cls(port=default.port)
     ctx = {**ctx, "derived_from": {(name, k): v for k, v in DERIVED.get(name, {}).items()}}

@@ -101,7 +101,9 @@ class _Msgs:
         return self.Header(stamp=self.Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id=frame)
 
     def pose(self, x: float, y: float, z: float, q: tuple[float, float, float, float]) -> Any:
-        return self.Pose(position=self.Point(x=x, y=y, z=z), orientation=self.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]))
+        return self.Pose(
+            position=self.Point(x=x, y=y, z=z), orientation=self.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
+        )
 
 
 def _xyzw(q: Any) -> tuple[float, float, float, float]:
@@ -220,8 +222,13 @@ class _Exporter:
 
     def _status(self, d: dict, ns: int) -> list:
         KV, St = self.t["diagnostic_msgs/msg/KeyValue"], self.t["diagnostic_msgs/msg/DiagnosticStatus"]
-        status = St(level=_STATUS_LEVEL.get(LinkState(d["state"]), 1), name=d["device"], message=d["state"], hardware_id="",
-                    values=[KV(key="state", value=d["state"]), KV(key="detail", value=d.get("detail", ""))])
+        status = St(
+            level=_STATUS_LEVEL.get(LinkState(d["state"]), 1),
+            name=d["device"],
+            message=d["state"],
+            hardware_id="",
+            values=[KV(key="state", value=d["state"]), KV(key="detail", value=d.get("detail", ""))],
+        )
         return [("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", self.t["diagnostic_msgs/msg/DiagnosticArray"](
             header=self.m.header(ns, ""), status=[status]))]
 

@@ -103,7 +103,9 @@ class RunOutputs:
             self.paused_t.append(out.t - self.t0)
             self.paused.append((out.t - self.t0, out.pause_reason or "a required input is silent"))
         aucs = " ".join(f"{k}:{'-' if v is None else f'{v:.2f}'}" for k, v in self._last_auc.items())
-        text = f"t={out.t - self.t0:6.1f}s {self._env} AUC {aucs}" + (" LABELLING PAUSED" if out.labelling_paused else "")
+        text = f"t={out.t - self.t0:6.1f}s {self._env} AUC {aucs}" + (
+            " LABELLING PAUSED" if out.labelling_paused else ""
+        )
         view = compose_view(out, text=text, extent=self.grid_extent)
         if self._video_on and (self.frames - 1) % self.video_every == 0:
             self._write_video(view, out.t)

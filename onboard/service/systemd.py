@@ -24,7 +24,15 @@ from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 
-__all__ = ["EXIT_DEVICE_MISSING", "EXIT_DEVICE_SILENT", "EXIT_TRUNCATED", "EXIT_USAGE", "Checkpointer", "StopSignals", "Watchdog"]
+__all__ = [
+    "EXIT_DEVICE_MISSING",
+    "EXIT_DEVICE_SILENT",
+    "EXIT_TRUNCATED",
+    "EXIT_USAGE",
+    "Checkpointer",
+    "StopSignals",
+    "Watchdog",
+]
 
 #: exit codes of ``python -m onboard`` (besides 0 and 128 + signal number after a stop signal)
 EXIT_USAGE = 2  # a bad configuration, argument or input file
