@@ -11,7 +11,8 @@ order through ``partial_fit`` in chunks of ``--chunk``; the time of each chunk d
 the time per point at N = points seen after it. A variant stops when it has spent ``--budget``
 seconds (the paper's full reallocation is O(N) per point, so it ends early; the table says where).
 Then 200 single-point ``partial_fit`` calls with fresh points of the same mixture give the
-per-sample latency (median) an onboard loop sees at N = 50,000. The batch peers have no update: a new point means re-running them on all N points, so their
+per-sample latency (median) an onboard loop sees at N = 50,000. The batch peers have no update:
+a new point means re-running them on all N points, so their
 time per update is one fit on N points, measured at a few N (KMeans given the true k with one
 k-means++ initialisation; BGMM with the settings of :mod:`bench.peers`).
 
@@ -291,7 +292,8 @@ def _run(args: argparse.Namespace) -> dict:
     png = RESULTS / f"{args.json}.png"
     plot(inbc_runs, peers, png)
     print(
-        f"# Time per update, d={D}, {args.n} points from {K_TRUE} Gaussians, chunks of {args.chunk} (1 thread for torch and BLAS)\n\n"
+        f"# Time per update, d={D}, {args.n} points from {K_TRUE} Gaussians, chunks of {args.chunk} "
+        f"(1 thread for torch and BLAS)\n\n"
         f"{table}\n\n{peer_table}\n\nTargets (default INBC; checked, not asserted)\n\n{target_table}"
     )
     if unavailable:

@@ -22,7 +22,8 @@ The serial emulators stamp ``t_write`` right *after* ``write()`` returns, the CA
 
 Two setups, interleaved run by run so both see the same background load: all drivers at once,
 and the CAN driver alone (its peer without the serial load). Run ``python -m bench.drivers
-[--seconds 5] [--repeats 3] [--factor 10] [--can-only]``. Each figure is the median over repeats. Prints a markdown table and writes ``bench/results/drivers.json``.
+[--seconds 5] [--repeats 3] [--factor 10] [--can-only]``. Each figure is the median over repeats.
+Prints a markdown table and writes ``bench/results/drivers.json``.
 
 ``--parsers``: only each driver's parser (``feed`` on bytes, the CAN decoder on frames), no
 ports, 20,000 lines each; writes ``bench/results/drivers_parsers.json``.

@@ -192,62 +192,26 @@ def main() -> None:
         states, events, est = run_with_events(slip_msgs, cfg, slip_cfg)
         e = speed_error(states, ref)
         score = score_detections(events, long_spells, short_spells, slip_cfg.min_duration_s)
-        slip_results[name] = {
-            "speed_rmse_in_slip_mps": rmse(e[in_slip]),
-            "speed_rmse_in_2s_spells_mps": rmse(e[in_long]),
-            "speed_rmse_outside_mps": rmse(e[~in_slip]),
-            "speed_max_abs_in_slip_mps": float(np.max(np.abs(e[in_slip]))),
-            "wheel_rejected": est.stats.wheel_rejected,
-            "wheel_rejected_per_wheel": est.stats.wheel_rejected_per_wheel,
-            "events": [
-                {
-                    "t_rel": ev.t - t0,
-                    "t_detected_rel": (ev.t_detected or 0) - t0,
-                    "x": ev.state.x,
-                    "y": ev.state.y,
-                    "detail": ev.detail,
-                }
-                for ev in events
-            ],
-            **score,
-        }
+        slip_results[name] = {"speed_rmse_in_slip_mps": rmse(e[in_slip]),
+                              "speed_rmse_in_2s_spells_mps": rmse(e[in_long]),
+                              "speed_rmse_outside_mps": rmse(e[~in_slip]),
+                              "speed_max_abs_in_slip_mps": float(np.max(np.abs(e[in_slip]))),
+                              "wheel_rejected": est.stats.wheel_rejected,
+                              "wheel_rejected_per_wheel": est.stats.wheel_rejected_per_wheel,
+                              "events": [{"t_rel": ev.t - t0, "t_detected_rel": (ev.t_detected or 0) - t0,
+                                          "x": ev.state.x, "y": ev.state.y, "detail": ev.detail} for ev in events],
+                              **score}
         slip_runs[name] = (states, events)
         tim = score["timing_error_s"]
-        slip_rows.append(
-            [
-                name,
-                rmse(e[in_slip]),
-                rmse(e[in_long]),
-                rmse(e[~in_slip]),
-                score["true_positives"],
-                score["false_positives"],
-                score["misses"],
-                score["short_spells_fired"],
-                f"{np.median(tim):+.3f}" if tim else "-",
-                f"{np.max(np.abs(tim)):.3f}" if tim else "-",
-            ]
-        )
+        slip_rows.append([name, rmse(e[in_slip]), rmse(e[in_long]), rmse(e[~in_slip]), score["true_positives"],
+                          score["false_positives"], score["misses"], score["short_spells_fired"],
+                          f"{np.median(tim):+.3f}" if tim else "-", f"{np.max(np.abs(tim)):.3f}" if tim else "-"])
     payload["slip"] = {"gain": 1.3, "driven_wheels": ["fl", "fr"], "threshold": slip_cfg.threshold,
                        "long_spells_rel": [(s - t0, d) for s, d in long_spells],
                        "short_spells_rel": [(s - t0, d) for s, d in short_spells], **slip_results}
     print("\n## Injected slip: +30 % on fl, fr; five 2 s spells (must fire), five 0.3-0.8 s (must not)\n")
-    print(
-        markdown_table(
-            [
-                "estimator",
-                "speed RMSE in all spells",
-                "in 2 s spells",
-                "outside spells",
-                "TP",
-                "FP",
-                "miss",
-                "short fired",
-                "timing err median (s)",
-                "timing err max |.| (s)",
-            ],
-            slip_rows,
-        )
-    )
+    print(markdown_table(["estimator", "speed RMSE in all spells", "in 2 s spells", "outside spells", "TP", "FP",
+                          "miss", "short fired", "timing err median (s)", "timing err max |.| (s)"], slip_rows))
     # ---- 3. how the +gain relates to the 0.2 threshold (ratio 1 - 1/gain)
     sweep_rows, sweep = [], {}
     for gain in (1.2, 1.25, 1.3, 1.5, 2.0):
@@ -260,9 +224,8 @@ def main() -> None:
                            score["false_positives"], score["misses"], score["short_spells_fired"]])
     payload["slip_gain_sweep"] = sweep
     print("\n## Slip gain sweep (gate on, threshold 0.2)\n")
-    print(
-        markdown_table(["gain", "ideal ratio", "speed RMSE in spells", "TP", "FP", "miss", "short fired"], sweep_rows)
-    )
+    sweep_headers = ["gain", "ideal ratio", "speed RMSE in spells", "TP", "FP", "miss", "short fired"]
+    print(markdown_table(sweep_headers, sweep_rows))
     write_json("estimator_rav4", payload)
     plot_path = plot(log, runs, slip_runs, long_spells, short_spells)
     print(f"\nwrote {RESULTS / 'estimator_rav4.json'} and {plot_path}")

@@ -19,7 +19,8 @@
    it with the pipeline's evaluator.
 
 Per drive segment (the environment changes) and memory: the near-field AUC averaged over the
-first 10 s of the segment (a frame a column cannot answer, all p unknown, counts as 0.5), and seconds to AUC 0.8 (3-frame running mean,
+first 10 s of the segment (a frame a column cannot answer, all p unknown, counts as 0.5), and
+seconds to AUC 0.8 (3-frame running mean,
 ``onboard.report.outputs.RunOutputs.summary``); the mean AUC after the drive's first 30 s. The issue's
 target, per memory: the merged start better on every environment change (higher first-10-s AUC,
 AUC 0.8 reached no later) and no worse after 30 s (mean AUC at most 0.01 below the empty start's).

@@ -139,7 +139,8 @@ PEERS: dict[str, Peer] = {
         "DBSTREAM",
         dbstream,
         "river DBSTREAM, r = median distance to the (2d)-th nearest neighbour, "
-        "river's defaults otherwise (fading_factor=0.01, cleanup_interval=2, minimum_weight=1, intersection_factor=0.3)",
+        "river's defaults otherwise "
+        "(fading_factor=0.01, cleanup_interval=2, minimum_weight=1, intersection_factor=0.3)",
         streaming=True,
         params=dict(DBSTREAM_SETTINGS, threshold_rule="median (2d)-NN distance"),
     ),

@@ -1,6 +1,7 @@
 """Soak benchmark: the simulated vehicle driven for a long time with faults injected throughout.
 
-    python -m bench.soak [--minutes 30] [--lap-s 120] [--sample-s 5] [--arenas 2] [--mmap-threshold 0] [--heap-trim-s 10] [--abba] [--no-record] [--quick]
+    python -m bench.soak [--minutes 30] [--lap-s 120] [--sample-s 5] [--arenas 2] [--mmap-threshold 0]
+                         [--heap-trim-s 10] [--abba] [--no-record] [--quick]
 
 One pipeline and one recorder live for the whole run, as on a vehicle; the simulated vehicle
 (real drivers on pseudo-terminals and the virtual CAN bus, its emulators, the sim thread) drives
@@ -277,28 +278,16 @@ def report(result: dict) -> str:
              fmt(s["threads"], "/h")],
             ["frame-to-map latency (median per sample)", "", fmt(s["latency_ms"], "ms/h")],
             ["queue depth (max)", str(result["queue_max"]), ""]]
-    out = [
-        f"Soak: {result['duration_min']:.1f} min, {len(result['laps'])} laps of {result['lap_s']:.0f} s, "
-        f"recording {result['recording_mb']:.0f} MB (the first {result['warmup_s'] / 60:.1f} min left out of the slopes)",
-        markdown_table(["quantity", "first -> last", "slope"], rows),
-        "",
-        markdown_table(
-            ["lap", "frames", "dropped", "latency ms (median)", "AUC 5 s (mean)", "RSS MB", "fds", "heap trims (ms)"],
-            [
-                [
-                    lap["lap"],
-                    lap["frames"],
-                    lap["frames_dropped"],
-                    lap["latency_ms_median"],
-                    lap["auc_5s_mean"] if lap["auc_5s_mean"] is not None else "-",
-                    lap["rss_mb"],
-                    lap["fds"],
-                    f"{lap.get('heap_trims', 0)} ({lap.get('heap_trim_ms', 0.0):.1f})",
-                ]
-                for lap in result["laps"]
-            ],
-        ),
-    ]
+    out = [f"Soak: {result['duration_min']:.1f} min, {len(result['laps'])} laps of {result['lap_s']:.0f} s, "
+           f"recording {result['recording_mb']:.0f} MB "
+           f"(the first {result['warmup_s'] / 60:.1f} min left out of the slopes)",
+           markdown_table(["quantity", "first -> last", "slope"], rows), "",
+           markdown_table(["lap", "frames", "dropped", "latency ms (median)", "AUC 5 s (mean)", "RSS MB", "fds",
+                           "heap trims (ms)"],
+                          [[lap["lap"], lap["frames"], lap["frames_dropped"], lap["latency_ms_median"],
+                            lap["auc_5s_mean"] if lap["auc_5s_mean"] is not None else "-", lap["rss_mb"], lap["fds"],
+                            f"{lap.get('heap_trims', 0)} ({lap.get('heap_trim_ms', 0.0):.1f})"]
+                           for lap in result["laps"]])]
     if result.get("abba_frames"):
         ab = result["abba_frames"]
         out += ["", markdown_table(["heap (ABBA laps after the warm-up)", "frames per lap", "median"],
@@ -316,19 +305,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-record", action="store_true", help="no recorder (its memory told from the pipeline's)")
     ap.add_argument("--json", default=None, help="results name under bench/results (default soak, soak_quick)")
     ap.add_argument("--quick", action="store_true", help="4 minutes, 40 s laps, 1 min warm-up (a smoke run)")
-    ap.add_argument(
-        "--arenas",
-        type=int,
-        default=DEFAULT_ARENAS,
-        help=f"glibc malloc arenas, as python -m onboard caps them (default {DEFAULT_ARENAS}; 0: glibc's own)",
-    )
-    ap.add_argument(
-        "--mmap-threshold",
-        type=int,
-        default=0,
-        help=f"bytes: blocks of this size and more mapped on their own, e.g. {DEFAULT_MMAP_THRESHOLD} "
-        f"(default 0: glibc's own, which rises as large blocks are freed, as python -m onboard leaves it)",
-    )
+    ap.add_argument("--arenas", type=int, default=DEFAULT_ARENAS,
+                    help=f"glibc malloc arenas, as python -m onboard caps them "
+                         f"(default {DEFAULT_ARENAS}; 0: glibc's own)")
+    ap.add_argument("--mmap-threshold", type=int, default=0,
+                    help=f"bytes: blocks of this size and more mapped on their own, e.g. {DEFAULT_MMAP_THRESHOLD} "
+                         f"(default 0: glibc's own, which rises as large blocks are freed, "
+                         f"as python -m onboard leaves it)")
     ap.add_argument("--heap-trim-s", type=float, default=HEAP_TRIM_S,
                     help=f"seconds between two trims of the heap's free pages, as python -m onboard's runtime "
                          f"(default {HEAP_TRIM_S:g}; 0: never)")

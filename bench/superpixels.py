@@ -285,23 +285,11 @@ def main(argv: list[str] | None = None) -> None:
                 "boundary_recall_2px": float(np.nanmean(recall[key])),
             }
             records.append(rec)
-            rows.append(
-                [
-                    res_name,
-                    cfg.name,
-                    rec["median_cpu_ms"],
-                    rec["median_ms"],
-                    round(rec["mean_superpixels"]),
-                    rec["asa"],
-                    rec["boundary_recall_2px"],
-                ]
-            )
+            rows.append([res_name, cfg.name, rec["median_cpu_ms"], rec["median_ms"], round(rec["mean_superpixels"]),
+                         rec["asa"], rec["boundary_recall_2px"]])
     print(f"## Superpixels, s = {args.size}, ruler = {args.ruler:g}, {len(frames)} YCOR frames, 1 torch thread\n")
-    print(
-        markdown_table(
-            ["resolution", "backend", "CPU ms", "wall ms", "superpixels", "ASA", "boundary recall (2 px)"], rows
-        )
-    )
+    headers = ["resolution", "backend", "CPU ms", "wall ms", "superpixels", "ASA", "boundary recall (2 px)"]
+    print(markdown_table(headers, rows))
 
     stage_rows, stage_records = [], {}
     for res_name in RESOLUTIONS:
@@ -333,7 +321,8 @@ def main(argv: list[str] | None = None) -> None:
             "feature_stages_ms": stage_records,
             "feature_study": study,
             "note": "median over frames; CPU ms = process time of the 1-thread process (what an idle core "
-            "would take), wall ms = elapsed on the shared 2-vCPU machine; configurations interleaved per frame; 1 torch thread; "
+            "would take), wall ms = elapsed on the shared 2-vCPU machine; configurations interleaved per frame; "
+            "1 torch thread; "
             "ASA and boundary recall against YCOR labels (CC BY 4.0, Maturana et al. FSR 2018)",
         },
     )

@@ -111,15 +111,9 @@ def comparison_table(cmp: dict) -> str:
                           + ["lowest block AUC near field"], rows)
 
 
-BLOCK_COLUMNS = (
-    "PU learner (defaults)",
-    "PU learner, no spreading over look-alikes",
-    FLEET_NAME,
-    "kNN, the earlier defaults",
-    "kNN, oracle labels of the previous frame",
-    "image row (no learning; lower = more traversable)",
-    "GBDT, near-field labels, hist + row",
-)
+BLOCK_COLUMNS = ("PU learner (defaults)", "PU learner, no spreading over look-alikes", FLEET_NAME,
+                 "kNN, the earlier defaults", "kNN, oracle labels of the previous frame",
+                 "image row (no learning; lower = more traversable)", "GBDT, near-field labels, hist + row")
 
 
 def block_comparison_table(cmp: dict) -> str:
@@ -149,12 +143,10 @@ def by_class_table(cmp: dict) -> str:
 def targets_line(res: dict) -> str:
     a = res["all"]
     near, whole = a["near_field"], a["all"]
-    checks = [
-        ("near-field AUC", near["auc"], TARGET_NEAR_AUC),
-        ("near-field TPR@8%FPR", near["tpr_at_8fpr"], TARGET_NEAR_TPR),
-        ("whole-frame AUC", whole["auc"], TARGET_AUC),
-        ("lowest block near-field AUC", near["min_block_auc"], 0.75),
-    ]
+    checks = [("near-field AUC", near["auc"], TARGET_NEAR_AUC),
+              ("near-field TPR@8%FPR", near["tpr_at_8fpr"], TARGET_NEAR_TPR),
+              ("whole-frame AUC", whole["auc"], TARGET_AUC),
+              ("lowest block near-field AUC", near["min_block_auc"], 0.75)]
     return "; ".join(f"{n} {_f(v)} vs {t} -> {'met' if v is not None and v >= t else 'missed'}" for n, v, t in checks)
 
 
@@ -170,9 +162,8 @@ def sweep_settings(base: Settings) -> list[Settings]:
     out += [replace(base, driven=True)]
     out += [replace(base, spreading=a) for a in (0.9, 0.999)] + [replace(base, spreading_k=k) for k in (5, 20)]
     out += [replace(base, spreading_weight=w) for w in (0.25, 0.75)]
-    out += [replace(base, learner="density", n_components=c) for c in (16, 0)] + [
-        replace(base, learner="density", window=5)
-    ]
+    out += [replace(base, learner="density", n_components=c) for c in (16, 0)]
+    out += [replace(base, learner="density", window=5)]
     knn = EARLIER_KNN
     out += [replace(knn, representation="samples"), replace(knn, window=2), replace(knn, horizon_prior=0.01)]
     return out

@@ -72,7 +72,8 @@ class ExtrinsicsResult:
                 "extrinsics (camera in base)",
                 f"  position       x {t[0]:.4f}  y {t[1]:.4f}  z {t[2]:.4f} m",
                 f"  camera height  {self.height_m:.4f} m",
-                f"  roll pitch yaw {self.roll_deg:.3f} {self.pitch_deg:.3f} {self.yaw_deg:.3f} deg (pitch > 0: looking down)",
+                f"  roll pitch yaw {self.roll_deg:.3f} {self.pitch_deg:.3f} {self.yaw_deg:.3f} deg "
+                "(pitch > 0: looking down)",
                 f"  reprojection RMS {self.rms_px:.3f} px",
                 "  ground homography H = K [r1 r2 t]:",
                 *(f"    {' '.join(f'{v:12.5f}' for v in row)}" for row in self.homography),

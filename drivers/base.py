@@ -3,10 +3,10 @@
 A driver owns one reader thread (:class:`Driver`). The thread reads its port or bus, parses and
 validates, and hands typed messages from :mod:`drivers.messages` to a :class:`MessageSink`
 (a callback, or a bounded queue that drops the *oldest* data message when full, so memory stays
-bounded and the freshest data survives; device statuses are never dropped for data). A :class:`StaleWatchdog` turns "no valid message for
-``timeout_s``" into ``DeviceStatus(STALE)`` and the next valid message into ``DeviceStatus(OK)``.
-:class:`Backoff` spaces reconnect attempts. :class:`DriverStats` holds thread-safe counters that can
-be read at any moment.
+bounded and the freshest data survives; device statuses are never dropped for data). A
+:class:`StaleWatchdog` turns "no valid message for ``timeout_s``" into ``DeviceStatus(STALE)`` and
+the next valid message into ``DeviceStatus(OK)``. :class:`Backoff` spaces reconnect attempts.
+:class:`DriverStats` holds thread-safe counters that can be read at any moment.
 
 The reader loop must never let an exception out (a bad byte or a vanished device must not take the
 process down); :meth:`Driver.start` wraps ``_run`` so that even a bug there is logged and recorded

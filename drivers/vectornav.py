@@ -97,11 +97,7 @@ def decode_vectornav(payload: bytes) -> VnReading:
             "YMR", ypr=(v[0], v[1], v[2]), mag=(v[3], v[4], v[5]), accel=(v[6], v[7], v[8]), gyro=(v[9], v[10], v[11])
         )
     return VnReading(
-        "IMU",
-        mag=(v[0], v[1], v[2]),
-        accel=(v[3], v[4], v[5]),
-        gyro=(v[6], v[7], v[8]),
-        temp_c=v[9],
+        "IMU", mag=(v[0], v[1], v[2]), accel=(v[3], v[4], v[5]), gyro=(v[6], v[7], v[8]), temp_c=v[9],
         pressure_kpa=v[10],
     )
 
@@ -121,14 +117,8 @@ def encode_vnimu(
 ) -> bytes:
     """A ``$VNIMU`` line as the VN-100 prints it (device FRD axes)."""
     body = ",".join(
-        (
-            "VNIMU",
-            _fmt(mag, "+08.4f"),
-            _fmt(accel, "+07.3f"),
-            _fmt(gyro, "+09.6f"),
-            f"{temp_c:+05.1f}",
-            f"{pressure_kpa:+08.3f}",
-        )
+        ("VNIMU", _fmt(mag, "+08.4f"), _fmt(accel, "+07.3f"), _fmt(gyro, "+09.6f"), f"{temp_c:+05.1f}",
+         f"{pressure_kpa:+08.3f}")
     )
     return nmea_sentence(body)
 

@@ -33,9 +33,10 @@ class BumperDetector:
     """One ``TerrainEvent`` per debounced press, carrying the pose at the press.
 
     A press starts at the first pressed reading (after a fired press, only once the switch has
-    been open for ``release_s``: contact chatter is one press); it is confirmed once a reading (or ``tick``) at least ``debounce_s`` later finds it still
-    pressed. A press that opens before that is a bounce and gives nothing. The event's ``t`` and
-    ``state`` are the press's first reading, ``t_detected`` the confirmation.
+    been open for ``release_s``: contact chatter is one press); it is confirmed once a reading (or
+    ``tick``) at least ``debounce_s`` later finds it still pressed. A press that opens before that
+    is a bounce and gives nothing. The event's ``t`` and ``state`` are the press's first reading,
+    ``t_detected`` the confirmation.
     """
 
     def __init__(self, config: BumperEventConfig | None = None) -> None:

@@ -348,29 +348,13 @@ class GnssEmulator(SerialEmulator):
             knots = 2000.0  # VTG has no position: make its speed implausible instead
         if kind == "RMC":
             msg = NMEAMessage(
-                "GP",
-                "RMC",
-                GET,
-                time=when.time(),
-                status="A" if q > 0 else "V",
-                **pos,
-                spd=round(knots, 3),
-                cog=round(float(self.course_deg(t)), 2),
-                date=when.date(),
-                posMode="A" if q > 0 else "N",
+                "GP", "RMC", GET, time=when.time(), status="A" if q > 0 else "V", **pos, spd=round(knots, 3),
+                cog=round(float(self.course_deg(t)), 2), date=when.date(), posMode="A" if q > 0 else "N",
             )
         elif kind == "VTG":
             msg = NMEAMessage(
-                "GP",
-                "VTG",
-                GET,
-                cogt=round(float(self.course_deg(t)), 2),
-                cogtUnit="T",
-                cogmUnit="M",
-                sogn=round(knots, 3),
-                sognUnit="N",
-                sogk=round(knots * 1.852, 3),
-                sogkUnit="K",
+                "GP", "VTG", GET, cogt=round(float(self.course_deg(t)), 2), cogtUnit="T", cogmUnit="M",
+                sogn=round(knots, 3), sognUnit="N", sogk=round(knots * 1.852, 3), sogkUnit="K",
                 posMode="A" if q > 0 else "N",
             )
         else:
@@ -436,13 +420,8 @@ def build_emulator(
         mask = signals.recorded([0.0, 0.5, 0.8], [0, 1, 0], interpolate=False, loop=True)
         return BumperEmulator(device, mask=lambda t: int(mask(t % 1.0)), heartbeat_hz=rate_hz or 20.0, faults=faults)
     if kind == "vn100":
-        return ImuEmulator(
-            device,
-            rate_hz=rate_hz or 200.0,
-            output=output,
-            gyro=signals.vector(0.0, 0.0, signals.sine(0.5, 0.5)),
-            faults=faults,
-        )
+        return ImuEmulator(device, rate_hz=rate_hz or 200.0, output=output,
+                           gyro=signals.vector(0.0, 0.0, signals.sine(0.5, 0.5)), faults=faults)
     if kind == "gnss":
         return GnssEmulator(device, rate_hz=rate_hz or 10.0, faults=faults)
     if kind == "witmotion":

@@ -54,7 +54,8 @@ def test_async_vnymr_of_the_manual_values():
     # The manual prints these values as a register read ($VNRRG,27 above); the async $VNYMR form
     # of the same values has no printed example, so its checksum is computed from the definition
     # (XOR of the bytes between '$' and '*') and must differ from the register read's 4F.
-    payload = b"VNYMR,+006.380,+000.023,-001.953,+1.0640,-0.2531,+3.0614,+00.005,+00.344,-09.758,-0.001222,-0.000450,-0.001218"
+    payload = (b"VNYMR,+006.380,+000.023,-001.953,+1.0640,-0.2531,+3.0614,+00.005,+00.344,-09.758,"
+               b"-0.001222,-0.000450,-0.001218")
     cs = 0
     for b in payload:
         cs ^= b

@@ -56,12 +56,9 @@ def test_without_the_cap_threads_take_more_arenas():
 
 
 def test_the_cap_holds_the_arenas():
-    assert (
-        heaps(
-            "from onboard.service.malloc_tuning import heap_stats, limit_malloc_arenas; assert limit_malloc_arenas(2) == 2"
-        )
-        <= 2
-    )
+    capped = ("from onboard.service.malloc_tuning import heap_stats, limit_malloc_arenas; "
+              "assert limit_malloc_arenas(2) == 2")
+    assert heaps(capped) <= 2
 
 
 def test_the_onboard_entry_point_sets_the_cap():

@@ -37,7 +37,8 @@ CHILD = """
 import sys
 from onboard.cli import main
 code = main(["run", "--config", sys.argv[1], "--duration", "1", "--startup-timeout", "0.5", "--allow-missing"])
-bad = sorted(m for m in sys.modules if m == "onboard.simulation.drive" or m == "hil_mocks" or m.startswith("hil_mocks."))
+bad = sorted(m for m in sys.modules
+             if m == "onboard.simulation.drive" or m == "hil_mocks" or m.startswith("hil_mocks."))
 print("EXIT", code, "SIM_MODULES", bad)
 """
 

@@ -5,7 +5,7 @@ one table and one JSON.
                                           [--workers N] [--sequential] [--model M] [--fleet-prior M]
 
 A task is one (recording, configuration) pair: :func:`replay_task` runs ``onboard.run.replay.replay``
-(``onboard.run.replay.replay``) on it, one pipeline on one thread (torch, BLAS and OpenCV pools at one thread), into its own output
+on it, one pipeline on one thread (torch, BLAS and OpenCV pools at one thread), into its own output
 directory ``OUT/<recording>[/<variant>]`` (figures, summary, model, ``replay.log`` with what the
 replay printed), and returns its numbers. The configurations are the recording's own
 (``default``) and one per ``--variant`` (``onboard.config.variants`` syntax, applied on top of it);
