@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from drivers.settings import check_settings
 
@@ -62,5 +63,7 @@ class ImuLimits:
     def violation(self, reading: object) -> str | None:
         """:meth:`check` of a reading object with ``accel``, ``gyro`` and optionally ``mag``,
         ``ypr``, ``temp_c``, ``pressure_kpa`` attributes (a ``VnReading``, an ``ImuSample``)."""
-        g = lambda name: getattr(reading, name, None)
+        def g(name: str) -> Any:
+            return getattr(reading, name, None)
+
         return self.check(g("accel"), g("gyro"), g("mag"), g("ypr"), g("temp_c"), g("pressure_kpa"))

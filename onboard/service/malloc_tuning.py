@@ -151,10 +151,10 @@ def heap_free_by_size() -> dict[str, float] | None:
     for heap in root.iter("heap"):
         binned = 0
         for chunk in heap.iterfind("sizes/size"):
-            low, total = int(chunk.get("from")), int(chunk.get("total"))
+            low, total = int(chunk.attrib["from"]), int(chunk.attrib["total"])
             binned += total
             out[next(name for name, a, b in FREE_CHUNK_CLASSES if a <= low < b)] += total / mb
-        free = sum(int(t.get("size")) for t in heap.iterfind("total") if t.get("type") in ("fast", "rest"))
+        free = sum(int(t.attrib["size"]) for t in heap.iterfind("total") if t.get("type") in ("fast", "rest"))
         out["top and unsorted"] += max(free - binned, 0) / mb
     return out
 

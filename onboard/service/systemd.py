@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 __all__ = [
     "EXIT_DEVICE_MISSING",
@@ -33,6 +34,9 @@ __all__ = [
     "StopSignals",
     "Watchdog",
 ]
+
+#: what ``signal.signal`` takes and returns
+SignalHandler = Callable[[int, FrameType | None], Any] | int | signal.Handlers | None
 
 #: exit codes of ``python -m onboard`` (besides 0 and 128 + signal number after a stop signal)
 EXIT_USAGE = 2  # a bad configuration, argument or input file
@@ -51,7 +55,7 @@ class StopSignals:
         self.stopping = threading.Event()
         self.signum: int | None = None
         self.say = say
-        self._previous: dict[int, object] = {}
+        self._previous: dict[int, SignalHandler] = {}
 
     @property
     def exit_code(self) -> int | None:
