@@ -356,7 +356,15 @@ class Backoff:
         self._next = self.initial
 
 
-class DriverOptions(TypedDict, total=False):
+class DeliveryOptions(TypedDict, total=False):
+    """The options of :class:`DriverOptions` that :func:`drivers.registry.make_driver` passes on."""
+
+    callback: Callable[[Any], None] | None
+    maxsize: int
+    clock: Clock
+
+
+class DriverOptions(DeliveryOptions, total=False):
     """The keyword options every driver takes: ``SomeDriver(config, **options)``.
 
     ``name``: the device name in statuses and messages (default ``config.name`` if the config has
@@ -366,10 +374,7 @@ class DriverOptions(TypedDict, total=False):
     """
 
     name: str
-    callback: Callable[[Any], None] | None
-    maxsize: int
     sink: MessageSink | None
-    clock: Clock
 
 
 class Driver(abc.ABC):

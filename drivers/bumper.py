@@ -143,6 +143,7 @@ class BumperDriver(SerialLineDriver):
     with the clock stepping back is a restart too.
     """
 
+    config: BumperConfig
     config_class = BumperConfig
     default_name = "bumper"
     counters = ("device_resets",)

@@ -75,20 +75,29 @@ class _SourceBase:
         self._next_id += 1
         return frame
 
+    def open(self) -> None:
+        raise NotImplementedError
+
+    def read(self) -> CameraFrame | None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
     def __iter__(self) -> Iterator[CameraFrame]:
         self.open()
         try:
-            while (frame := self.read()) is not None:  # type: ignore[attr-defined]
+            while (frame := self.read()) is not None:
                 yield frame
         finally:
-            self.close()  # type: ignore[attr-defined]
+            self.close()
 
     def __enter__(self):
-        self.open()  # type: ignore[attr-defined]
+        self.open()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self.close()  # type: ignore[attr-defined]
+        self.close()
 
 
 class VideoCaptureSource(_SourceBase):

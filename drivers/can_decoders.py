@@ -8,8 +8,9 @@ accepted frame is the baseline for deltas); :class:`MappedSpeedDecoder` is not.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import can
 from cantools.database.can import Database
@@ -32,16 +33,27 @@ class DecoderSettings(Protocol):
     """What a decoder reads of its driver's settings (:class:`drivers.can_wheels.CanWheelsConfig`
     is one); a protocol, so that this module does not import the driver that imports it."""
 
-    name: str
-    dbc: Any
-    encoder_message: str
-    mapping: Any
-    ticks_per_rev: int
-    wheel_radius_m: float
-    max_gap_s: float
-    max_abs_mps: float
-    max_abs_omega: float
-    emit_ticks: bool
+    # properties: a frozen dataclass's fields are read-only
+    @property
+    def name(self) -> str: ...
+    @property
+    def dbc(self) -> Any: ...
+    @property
+    def encoder_message(self) -> str: ...
+    @property
+    def mapping(self) -> Any: ...
+    @property
+    def ticks_per_rev(self) -> float: ...
+    @property
+    def wheel_radius_m(self) -> float: ...
+    @property
+    def max_gap_s(self) -> float: ...
+    @property
+    def max_abs_mps(self) -> float: ...
+    @property
+    def max_abs_omega(self) -> float: ...
+    @property
+    def emit_ticks(self) -> bool: ...
 
     def load_dbc(self) -> Database: ...
 
@@ -73,6 +85,11 @@ _HALF_COUNTER = COUNTER_MODULUS // 2
 
 def norm_unit(unit: str) -> str:
     return unit.strip().lower().replace(" ", "")
+
+
+def _signals(message: DbcMessage, data: bytes, scaling: bool) -> Mapping[str, float]:
+    """The signals of a (non-container) message; cantools' annotation also covers containers."""
+    return cast("Mapping[str, float]", message.decode(data, decode_choices=False, scaling=scaling))
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,10 +159,10 @@ class EncoderFrameDecoder:
         if encoder_checksum(msg.arbitration_id, data) != data[-1]:
             self.stats.incr("checksum_errors")
             return None
-        sig = self.message.decode(data, decode_choices=False, scaling=False)
-        ticks = tuple(int(sig[s]) for s in TICK_SIGNALS)
+        sig = _signals(self.message, data, scaling=False)
+        t0, t1, t2, t3 = (int(sig[s]) for s in TICK_SIGNALS)
         faulted = any(sig.get(s, 0) for s in FAULT_SIGNALS)
-        return _Frame(ticks, int(sig["ECU_TIME"]), int(sig["COUNTER"]), faulted, data, t_host)  # type: ignore[arg-type]
+        return _Frame((t0, t1, t2, t3), int(sig["ECU_TIME"]), int(sig["COUNTER"]), faulted, data, t_host)
 
     def _verdict(self, prev: _Frame, f: _Frame) -> str:
         """``ok``, ``gap`` (continues after a long silence), ``duplicate``, or the counter of why not."""
@@ -207,8 +224,8 @@ class EncoderFrameDecoder:
         self.stats.incr("resyncs")
         return []
 
-    def _accept(self, f: _Frame, prev: _Frame | None, speeds: bool) -> list[WheelTicks | WheelSpeeds]:
-        out: list[WheelTicks | WheelSpeeds] = []
+    def _accept(self, f: _Frame, prev: _Frame | None, speeds: bool) -> list[WheelTicks | WheelSpeeds | DeviceStatus]:
+        out: list[WheelTicks | WheelSpeeds | DeviceStatus] = []
         dt_us = 0
         if prev is not None:
             step = (f.counter - prev.counter) % COUNTER_MODULUS
@@ -291,7 +308,7 @@ class MappedSpeedDecoder:
         if len(data) != self.message.length:
             self.stats.incr("parse_errors")
             return []
-        values = self.message.decode(data, decode_choices=False, scaling=True)
+        values = _signals(self.message, data, scaling=True)
         phys = tuple(float(values[s]) * self.factor for s in self.signals)
         r = self.config.wheel_radius_m
         omega, mps = (phys, tuple(w * r for w in phys)) if self.angular else (None, phys)

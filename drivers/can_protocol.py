@@ -35,7 +35,9 @@ def load_dbc(path: str | Path = ENCODER_DBC, strict: bool = True) -> Database:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"DBC file not found: {path}")
-    return cantools.database.load_file(str(path), database_format="dbc", strict=strict)
+    db = cantools.database.load_file(str(path), database_format="dbc", strict=strict)
+    assert isinstance(db, Database)  # a DBC loads as a CAN database (the annotation also covers diagnostics)
+    return db
 
 
 def encoder_message(db: Database | None = None) -> Message:
@@ -68,7 +70,7 @@ def crc8_j1850(data: bytes) -> int:
     return crc ^ 0xFF
 
 
-def encoder_checksum(frame_id: int, data: bytes) -> int:
+def encoder_checksum(frame_id: int, data: bytes | bytearray) -> int:
     """The ECU's CHECKSUM: CRC-8 over the id (2 bytes, little-endian) and data bytes 0..14.
 
     Covering the id (AUTOSAR's "data ID") means a payload that arrives under the wrong

@@ -286,6 +286,7 @@ class GnssDriver(SerialLineDriver):
 
     counters = ("bad_hemisphere", "bad_time", "bad_date")
 
+    config: GnssConfig
     config_class = GnssConfig
     default_name = "gnss"
     default_maxsize = 256

@@ -23,7 +23,7 @@ import importlib
 from collections.abc import Mapping
 from typing import Any, Unpack
 
-from drivers.base import Driver, DriverOptions, MessageSink
+from drivers.base import DeliveryOptions, Driver, MessageSink
 from drivers.settings_tables import build
 
 __all__ = ["DRIVERS", "config_class", "driver_class", "make_config", "make_driver", "register"]
@@ -73,9 +73,10 @@ def make_config(name: str, values: Mapping[str, Any]) -> Any:
     return build(cls, values, name)
 
 
-def make_driver(name: str, config: Any, sink: MessageSink | None = None, **options: Unpack[DriverOptions]) -> Driver:
+def make_driver(name: str, config: Any, sink: MessageSink | None = None, **options: Unpack[DeliveryOptions]) -> Driver:
     """The driver registered as ``name``, built from ``config`` (its config dataclass, or a mapping
-    of its fields) delivering into ``sink``; ``options`` as for any driver (:class:`DriverOptions`)."""
+    of its fields) delivering into ``sink``; ``options`` as for any driver (:class:`DriverOptions`, less
+    ``name``, which here is the registry's)."""
     cls = driver_class(name)
     if isinstance(config, Mapping):
         config = make_config(name, config)

@@ -29,7 +29,7 @@ import re
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Unpack
+from typing import Any, ClassVar, Unpack
 
 import serial
 
@@ -309,7 +309,8 @@ class SerialLineDriver(SerialDriver):
     Lines are split by a :class:`LineFramer` capped at ``config.max_line_bytes``.
     """
 
-    counters = ("non_ascii",)  # sentences with bytes outside printable ASCII (the XOR misses a NUL)
+    # sentences with bytes outside printable ASCII (the XOR misses a NUL)
+    counters: ClassVar[tuple[str, ...]] = ("non_ascii",)
 
     def __init__(self, config: SerialConfig, **options: Unpack[DriverOptions]) -> None:
         super().__init__(config, **options)

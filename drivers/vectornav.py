@@ -149,6 +149,7 @@ class VectorNavConfig(SerialConfig):
 class VectorNavDriver(SerialLineDriver):
     """Reads VN-100 ``$VNYMR`` / ``$VNIMU`` lines and emits :class:`ImuSample` (see module docstring)."""
 
+    config: VectorNavConfig
     config_class = VectorNavConfig
     default_name = "imu"
 

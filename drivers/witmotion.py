@@ -160,6 +160,7 @@ class WitMotionConfig(SerialConfig):
 class WitMotionDriver(SerialDriver):
     """Reads WitMotion 0x55 frames and emits one :class:`ImuSample` per sample (sensor axes)."""
 
+    config: WitMotionConfig
     config_class = WitMotionConfig
     default_name = "imu"
 
