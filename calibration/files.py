@@ -508,7 +508,8 @@ def _parse_wheel(data: Any, source: str) -> WheelCalibration:
     if method not in ("distance", "gnss"):
         raise r.error("method", f"expected 'distance' or 'gnss', got {method!r}")
     distance = r.number("distance_m", positive=True)
-    return WheelCalibration(radius, tpr, tuple(radii), method, distance)
+    fl, fr, rl, rr = radii
+    return WheelCalibration(radius, tpr, (fl, fr, rl, rr), method, distance)
 
 
 def load_wheel_calibration(path: str | Path) -> WheelCalibration:

@@ -164,7 +164,7 @@ class EstimatorConfig:
         if unknown:
             raise ValueError(f"EstimatorConfig has no field(s) {sorted(unknown)}")
         values.update(changes)
-        return EstimatorConfig(**values)  # type: ignore[arg-type]
+        return EstimatorConfig(**values)
 
 
 class _PlanarEKF(ExtendedKalmanFilter):
@@ -172,7 +172,7 @@ class _PlanarEKF(ExtendedKalmanFilter):
 
     dt: float = 0.0
 
-    def predict_x(self, u: np.ndarray = 0) -> None:  # type: ignore[override]
+    def predict_x(self, u: np.ndarray) -> None:  # u: (accel, yaw rate); filterpy always passes it
         a_meas, w_meas = float(u[0]), float(u[1])
         x = self.x
         yaw, v = x[IYAW, 0], x[IV, 0]

@@ -21,6 +21,7 @@ import threading
 from collections import deque
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 import can
 
@@ -73,8 +74,8 @@ def replay_log(
     Returns the number of frames sent. ``stop_event`` ends the replay early.
     """
     own = bus is None
-    if own:
-        kwargs = {"preserve_timestamps": preserve_timestamps} if interface == "virtual" else {}
+    if bus is None:
+        kwargs: dict[str, Any] = {"preserve_timestamps": preserve_timestamps} if interface == "virtual" else {}
         bus = can.Bus(interface=interface, channel=channel, **kwargs)
     sent = 0
     try:

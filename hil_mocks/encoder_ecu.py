@@ -214,7 +214,8 @@ class EncoderEcu:
         """One frame with a valid CRC whose ticks jump half a counter turn: no wheel turns that fast."""
         with self._lock:
             self._advance()
-            ticks = tuple((t + TICK_HALF) for t in self.ticks)
+            fl, fr, rl, rr = (t + TICK_HALF for t in self.ticks)
+            ticks = (fl, fr, rl, rr)
             data = encode_encoder_frame(ticks, self.time_us, self.counter, self.faults, self.message)
             self._send(can.Message(arbitration_id=self.message.frame_id, data=data, is_extended_id=False, is_fd=True))
 

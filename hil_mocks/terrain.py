@@ -127,7 +127,7 @@ def candidate_windows(ycor_root: Path, kinds: list[Terrain] | None = None, *, si
     out = {k: np.concatenate(v).astype(np.int32) for k, v in found.items()}
     cache_dir.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **{k.name: v for k, v in out.items()})
+    np.savez(tmp, **{k.name: v for k, v in out.items()})  # type: ignore[arg-type]  # numpy: ** may fill allow_pickle
     os.replace(tmp, path)
     return out
 

@@ -102,7 +102,7 @@ class VehicleSimulator:
         self.y += self.speed * np.sin(self.yaw) * dt
         self.t += dt
         ground = self.speed + yaw_rate * geo.track_m / 2 * np.array([-1.0, 1.0, -1.0, 1.0])
-        wheel = ground / (1.0 - slip)
+        fl, fr, rl, rr = (float(w) for w in ground / (1.0 - slip))
         return VehicleTruth(
             t=self.t, x=self.x, y=self.y, yaw=self.yaw, speed=self.speed, yaw_rate=yaw_rate,
             accel=accel, wheel_mps=tuple(float(w) for w in wheel), bumper=hit is not None,
