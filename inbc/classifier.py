@@ -120,19 +120,19 @@ def _block_slices(blocks: Blocks, n_bins: int) -> list[slice]:
     """Normalize ``blocks`` (slices, block sizes, or (start, stop) pairs) to slices covering bins."""
     if blocks is None:
         return [slice(0, n_bins)]
-    blocks = list(blocks.values()) if isinstance(blocks, Mapping) else list(blocks)
-    if not blocks:
+    items: list[Any] = list(blocks.values()) if isinstance(blocks, Mapping) else list(blocks)
+    if not items:
         raise ValueError("blocks must name at least one block")
     out: list[slice] = []
-    if all(isinstance(b, (int, np.integer)) for b in blocks):
+    if all(isinstance(b, (int, np.integer)) for b in items):
         start = 0
-        for size in blocks:
+        for size in items:
             if size <= 0:
-                raise ValueError(f"block sizes must be positive, got {list(blocks)}")
+                raise ValueError(f"block sizes must be positive, got {items}")
             out.append(slice(start, start + int(size)))
             start += int(size)
     else:
-        for b in blocks:
+        for b in items:
             if isinstance(b, slice):
                 if b.step not in (None, 1):
                     raise ValueError("block slices must be contiguous (step 1)")
@@ -298,6 +298,7 @@ def _distance_from_blocks(p: list[_SqrtBlock], q: list[_SqrtBlock]) -> torch.Ten
             torch.addcdiv(torch.ones((), dtype=bc.dtype), bc, norm, value=-1.0, out=bc)  # 1 - BC
         block = bc.clamp_min_(0.0).sqrt_()
         total = block if total is None else total.add_(block)
+    assert total is not None, "no blocks"
     return total.div_(len(p))
 
 

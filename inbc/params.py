@@ -15,6 +15,10 @@ from typing import Any
 import numpy as np
 
 
+def _is_finite_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
 @dataclass(frozen=True)
 class Interval:
     """A real (``kind=float``) or integer (``kind=int``) in ``[low, high]``; ``open_low`` excludes ``low``."""
@@ -28,7 +32,7 @@ class Interval:
     def check(self, name: str, value: Any) -> Any:
         if value is None and self.none_ok:
             return None
-        if not isinstance(value, numbers.Real) or isinstance(value, bool) or not math.isfinite(value):
+        if not _is_finite_real(value):
             raise ValueError(f"{name} must be a finite number, got {value!r}")
         if self.kind is int and value != int(value):
             raise ValueError(f"{name} must be an integer, got {value!r}")

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -119,7 +119,7 @@ def _counters(sd: Mapping[str, torch.Tensor]) -> dict[str, int]:
     else:
         out = {n: _counter(sd, n) for n in names}
     if any(v < 0 for v in out.values()):
-        raise ValueError(f"negative counter {min(out, key=out.get)}")
+        raise ValueError(f"negative counter {min(out, key=out.__getitem__)}")
     return out
 
 
@@ -259,7 +259,7 @@ class Transaction:
         self._quiet.__enter__()
         return self
 
-    def __exit__(self, kind, exc, tb) -> bool:
+    def __exit__(self, kind, exc, tb) -> Literal[False]:
         self._quiet.__exit__(None, None, None)
         if kind is None:
             if self._finite():
@@ -289,6 +289,6 @@ class Transaction:
         eng.table.K = self._K
         eng.store.nrows = self._nrows
         eng.store.lab[: self._nrows] = self._labels
-        for k, v in self._counters.items():
-            setattr(eng, k, bool(v) if k == "frozen" else v)
+        for k, count in self._counters.items():
+            setattr(eng, k, bool(count) if k == "frozen" else count)
         eng.post.prior = self._prior

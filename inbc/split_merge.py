@@ -12,7 +12,7 @@ Merge: the pair with the smallest ``R_m`` is merged while ``R_m < 1``.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.special import gammaln
@@ -167,7 +167,7 @@ def split_cluster(post: Posterior, store: PointStore, k: int, *, alpha: float, t
     if n < 4:
         return None
     rows = np.flatnonzero(store.labels == k)
-    best = None
+    best: tuple[float, np.ndarray, list[tuple[float, Any, Any]]] | None = None
     for attempt in range(tries):
         mask = bisect(post, store, rows, k, attempt, draws, sample, refine)
         stats = []
@@ -183,6 +183,7 @@ def split_cluster(post: Posterior, store: PointStore, k: int, *, alpha: float, t
                   + lml_a + lml_b - float(post.cluster_lml(k)))
         if best is None or log_rm > best[0]:
             best = (log_rm, mask, stats)
+    assert best is not None  # tries >= 1
     log_rm, mask, stats = best
     if log_rm <= 0.0:  # R_s = 1 / R_m >= 1: keep the cluster whole
         return None
