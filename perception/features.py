@@ -473,16 +473,17 @@ def _hsv_columns(
     parts = _hsv_parts(layout, bins)
     if backend == "opencv":
         assert image is not None
-        hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV_FULL)
+        hsv: np.ndarray = cv2.cvtColor(image, cv2.COLOR_RGB2HSV_FULL)  # uint8
         levels = np.arange(256, dtype=np.int32)
         quant = [(levels * b) >> 8 for b in bins]  # 0..255 -> bin
-        out = []
+        out: list[torch.Tensor] = []
         for offset, terms in parts:
-            col = None
+            col: np.ndarray | None = None
             for k, (channel, mult) in enumerate(terms):
                 lut = (quant[channel] * mult + (offset if k == 0 else 0)).astype(np.int16)
                 term = np.take(lut, hsv[..., channel])  # one table look-up per channel
                 col = term if col is None else np.add(col, term, out=col)
+            assert col is not None  # every part has a term
             out.append(torch.from_numpy(col.reshape(-1)))
         return out
     assert image_t is not None
@@ -490,10 +491,10 @@ def _hsv_columns(
     q = (h, s, v)
     out = []
     for offset, terms in parts:
-        col = q[terms[0][0]] * terms[0][1] + offset
+        column = q[terms[0][0]] * terms[0][1] + offset
         for channel, mult in terms[1:]:
-            col += q[channel] * mult if mult != 1 else q[channel]
-        out.append(col)
+            column += q[channel] * mult if mult != 1 else q[channel]
+        out.append(column)
     return out
 
 

@@ -243,7 +243,9 @@ class FootprintLabeller:
         self._latest_t = max(self._latest_t, t)
         self._resolve_frame_poses()
         self._forget_old_frames()
-        t_now, pose_now = self._track.last
+        last = self._track.last
+        assert last is not None  # a pose was just appended
+        t_now, pose_now = last
         if self._swept is None:
             self._swept = (t_now, pose_now)
             return []

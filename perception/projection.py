@@ -90,7 +90,7 @@ class FeatureProjector:
     def partial_fit(self, H: np.ndarray | torch.Tensor) -> FeatureProjector:
         """Add the rows of ``H`` ``(n, D)`` to the statistics and refresh the components."""
         X = self._prepare(H)
-        if self._sum is None:
+        if self._sum is None or self._scatter is None:  # set together
             d = X.shape[1]
             if self.n_components > d:
                 raise ValueError(f"n_components={self.n_components} exceeds the {d} features")
@@ -131,7 +131,7 @@ class FeatureProjector:
 
     def transform(self, H: np.ndarray | torch.Tensor) -> np.ndarray:
         """``(n, D)`` histograms -> ``(n, k)`` float32 projected features."""
-        if self.components_ is None:
+        if self.components_ is None or self.mean_ is None or self.explained_variance_ is None:  # set together
             raise ValueError("FeatureProjector is not fitted: call partial_fit or fit first")
         X = self._prepare(H)
         Z = (X - self.mean_) @ self.components_.T

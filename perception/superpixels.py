@@ -120,6 +120,7 @@ def _seeds(image: np.ndarray, size: int, iterations: int) -> np.ndarray:
         if len(cache) > 8:
             cache.clear()
         cache[key] = engine
+    assert engine is not None
     # iterate() re-initialises from the new image, so a cached engine gives the same result.
     engine.iterate(cv2.cvtColor(image, cv2.COLOR_RGB2HSV), iterations)
     return engine.getLabels()
