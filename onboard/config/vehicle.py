@@ -393,6 +393,7 @@ def to_dict(cfg: Config) -> dict[str, Any]:
 
 def _build_section(name: str, table: Any, derived: Mapping[str, Any], ctx: Mapping[str, Any]) -> Any:
     f = Config.__dataclass_fields__[name]
+    assert callable(f.default_factory)  # every section has a default factory
     default = f.default_factory()
     if not isinstance(table, Mapping):
         raise ConfigError(f"{name}: must be a table, got {table!r}")
@@ -449,13 +450,13 @@ def config_from_dict(data: Mapping[str, Any], *, base_dir: str | Path | None = N
         if name not in sections:
             sections[name] = _build_section(name, data.get(name, {}), derived.get(name, {}), ctx)
     sections["footprint"] = _with_label_frames(sections["footprint"], sections["perception"], sections["camera"])
-    table = None
+    estimator_table: Mapping[str, Any] | None = None
     if sections["calibration"].imu_bias is not None:
-        table = _section_dump("estimator", sections["estimator"])
+        estimator_table = _section_dump("estimator", sections["estimator"])
         sections["estimator"] = _apply_imu_calibration(sections["estimator"], sections["calibration"].imu_bias)
     _check_devices(sections)
     _check_can(sections["wheels"])
-    return Config(**sections, estimator_table=table)
+    return Config(**sections, estimator_table=estimator_table)
 
 
 def _with_label_frames(fp: FootprintConfig, p: PerceptionSection, camera: CameraSection) -> FootprintConfig:
@@ -510,7 +511,7 @@ def _apply_imu_calibration(est: EstimatorConfig, path: Path) -> EstimatorConfig:
     rot = level @ np.asarray(est.imu_to_base, dtype=float)
     gyro, accel = level @ calib.gyro_bias, level @ calib.accel_bias
     try:
-        return dataclasses.replace(est, imu_to_base=tuple(tuple(float(x) for x in row) for row in rot),
+        return dataclasses.replace(est, imu_to_base=tuple((float(a), float(b), float(c)) for a, b, c in rot),
                                    initial_gyro_bias=float(gyro[2]), initial_accel_bias=float(accel[0]))
     except ValueError as exc:
         raise ConfigError(f"calibration.imu_bias: {path}: {_one_line(exc)}") from None

@@ -18,6 +18,7 @@ cannot be pooled and are refused.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import reduce
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +41,8 @@ def _projector(paths: Sequence[Path], files: list[dict]) -> tuple[FeatureProject
         read_projector(path, sd)  # each one valid on its own
         if not torch.equal(st["settings"], first["settings"]) or st["scatter"].shape != first["scatter"].shape:
             raise ModelFileError(path, "its projector has other settings or feature sizes than the first file's")
-    pooled = {"settings": first["settings"], **{k: sum(st[k] for st in states) for k in ("count", "sum", "scatter")}}
+    pooled = {"settings": first["settings"], **{k: reduce(torch.add, (st[k] for st in states))
+                                                for k in ("count", "sum", "scatter")}}
     return FeatureProjector.from_state_dict(pooled), False
 
 
@@ -57,8 +59,10 @@ def merge_model_files(paths: Sequence[str | Path], out: str | Path) -> dict[str,
     projector, shared = _projector(paths, files)
     out_sd = {f"projector.{k}": v for k, v in projector.state_dict().items()}
     summary: dict[str, Any] = {"projection": "shared" if shared else "re-fitted", "learners": {}}
+    n_bins = projector.n_features_in_
+    assert n_bins is not None  # read or pooled from fitted projectors
     for name in names:
-        parts = [p for p in (read_learner(path, sd, name, projector.n_features_in_, projector.n_components)
+        parts = [p for p in (read_learner(path, sd, name, n_bins, projector.n_components)
                              for path, sd in zip(paths, files)) if p is not None]
         if not parts:
             continue

@@ -76,6 +76,10 @@ PLAIN_TOPICS: dict[type, str] = {
 }
 
 
+def _recordable(msg: Any) -> bool:
+    return isinstance(msg, (CameraFrame, FrameTruth, GnssFix, *PLAIN_TOPICS))
+
+
 def quantize_t(t: float) -> float:
     """``t`` as it is read back from a recording: whole nanoseconds (a non-finite ``t`` as it is)."""
     return round(t * 1e9) / 1e9 if math.isfinite(t) else t
@@ -191,7 +195,7 @@ class Recorder:
         ``jpeg``: a camera frame's image already encoded by :func:`encode_jpeg` at this
         recorder's ``jpeg_quality`` (the runtime's worker encodes it ahead): recorded as it is,
         and the frame is returned undecoded (the caller holds the decoded image)."""
-        if not isinstance(msg, (CameraFrame, FrameTruth, GnssFix, *PLAIN_TOPICS)):
+        if not _recordable(msg):
             raise ValueError(f"cannot record a {type(msg).__name__}")
         msg = replace(msg, t_host=quantize_t(msg.t_host))
         t = msg.t_host

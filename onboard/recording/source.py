@@ -62,7 +62,9 @@ class RecordingInfo:
 
     @property
     def span_s(self) -> float:
-        return 0.0 if self.t_first is None else (self.t_last - self.t_first) / 1e9
+        if self.t_first is None or self.t_last is None:  # set together
+            return 0.0
+        return (self.t_last - self.t_first) / 1e9
 
     def describe(self) -> str:
         return f"{self.messages} messages ({self.inputs} inputs) covering {self.span_s:.2f} s"
@@ -195,10 +197,14 @@ class _Protobuf:
         self._factory = DecoderFactory()
         self._decoders: dict[int, Any] = {}
 
-    def __call__(self, schema: Schema, data: bytes) -> Any:
+    def __call__(self, schema: Schema | None, data: bytes) -> Any:
+        if schema is None:
+            raise RecordingError("a protobuf message without its schema")
         dec = self._decoders.get(schema.id)
         if dec is None:
             dec = self._decoders[schema.id] = self._factory.decoder_for("protobuf", schema)
+            if dec is None:
+                raise RecordingError(f"no protobuf decoder for schema {schema.name!r}")
         return dec(data)
 
 
