@@ -58,7 +58,7 @@ class MemoryWindow:
         """Feature dimension, fixed by the first sample (``None`` before it)."""
         return self._features.shape[1] if self._features.shape[1] else None
 
-    def add(self, samples: Sequence[LabelledSample], keys: Sequence[int] | None = None) -> np.ndarray:
+    def add(self, samples: Sequence[LabelledSample], keys: Sequence[int] | np.ndarray | None = None) -> np.ndarray:
         """Store ``samples``; returns their ``(n,)`` int64 keys (new ones when ``keys`` is None).
 
         Raises ``ValueError`` (and stores nothing) on a wrong label, a non-finite time or

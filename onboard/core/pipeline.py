@@ -48,7 +48,7 @@ import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import scipy.sparse as sp
@@ -75,7 +75,7 @@ from perception.memory import LabelledSample
 from perception.position import with_position
 from perception.projection import FeatureProjector
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
-from perception.superpixels import segment
+from perception.superpixels import Backend, segment
 
 __all__ = ["Pipeline", "PipelineStats"]
 
@@ -195,7 +195,8 @@ class Pipeline:
         """
         p = self.config.perception
         return segment(image, p.superpixel_size, iterations=p.superpixel_iterations,
-                       backend=p.superpixel_backend, scale=p.superpixel_scale)
+                       backend=cast(Backend, p.superpixel_backend),  # one of BACKENDS: the config checks it
+                       scale=p.superpixel_scale)
 
     def feed(self, message: Any) -> list[Any]:
         """Process one message; returns what it produced (``FrameResult``, ``FrameMetrics``,
@@ -313,6 +314,7 @@ class Pipeline:
             elif look_alikes.n != n:
                 raise ValueError(f"CameraFrame {frame.frame_id}: look_alikes must be for {n} superpixels, "
                                  f"one per superpixel; got {look_alikes.n}")
+            assert look_alikes is not None  # spreading is on
             probs = {name: spread_scores(p, look_alikes, self.spreading_weight) if np.isfinite(p).all() else p
                      for name, p in probs.items()}
         if self.smoothing > 0:

@@ -35,7 +35,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, TextIO
 
 import torch
@@ -73,10 +73,7 @@ class RuntimeStats:
     frames_presegmented: int = 0  # frames fed with the superpixels the worker computed ahead
     # frame capture (t_host) -> its map, host clock, of the latest LATENCIES_KEPT frames; a caller
     # may pass its own container (anything with append)
-    latency_s: deque[float] | list[float] | None = None
-
-    def __post_init__(self) -> None:
-        self.latency_s = deque(maxlen=LATENCIES_KEPT) if self.latency_s is None else self.latency_s
+    latency_s: deque[float] | list[float] = field(default_factory=lambda: deque(maxlen=LATENCIES_KEPT))
 
 
 def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: RunOutputs | None,

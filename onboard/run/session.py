@@ -83,9 +83,9 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
     monitor = DeviceMonitor(devices.names, devices.required, require_fresh=pipeline.required_inputs,
                             stale_after_s=pipeline.stale_after_s, startup_timeout_s=startup_timeout_s, say=log)
     watchdog = watchdog or Watchdog()
+    checkpointer = Checkpointer(partial(save_model, pipeline), model, cfg.output.checkpoint_s)
     supervisor = Supervisor(monitor, recorder=recorder, watchdog=watchdog, stop=stop, allow_missing=allow_missing,
-                            checkpointer=Checkpointer(partial(save_model, pipeline), model, cfg.output.checkpoint_s),
-                            hint=devices.hint, say=log)
+                            checkpointer=checkpointer, hint=devices.hint, say=log)
     runtime = Runtime(pipeline, sink, recorder=recorder, outputs=outputs, supervisor=supervisor,
                       duration_s=devices.duration_s)
     t_start = time.monotonic()
@@ -105,7 +105,7 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
              "frames_dropped": runtime.stats.frames_dropped, "falling_behind": runtime.lag.events,
              "latency_ms_median": round(1e3 * lat[len(lat) // 2], 1) if lat else None,
              "drivers": devices.counters(), **monitor.summary(), "health_records": supervisor.health_records,
-             "checkpoints": supervisor.checkpointer.saved,
+             "checkpoints": checkpointer.saved,
              "recording": [str(p) for p in recorder.paths] if recorder is not None else None, **devices.extra()}
     extra["stopped_by_signal"] = stop.is_set()
     extra["exit_code"] = supervisor.exit_code or 0
