@@ -179,9 +179,9 @@ class RunOutputs:
         pooled_rocs = [*self._segment_roc, self._all_roc]
         for (label, ms), rocs in zip([*self.segments(), ("all", self.metrics)], pooled_rocs):
             for name in self.learners:
-                scored = [m for m in ms if m.auc.get(name) is not None]
-                aucs = [m.auc[name] for m in scored]
-                fulls = [m.auc_full[name] for m in ms if m.auc_full.get(name) is not None]
+                with_auc = [(m, auc) for m in ms if (auc := m.auc.get(name)) is not None]
+                scored, aucs = [m for m, _ in with_auc], [auc for _, auc in with_auc]
+                fulls = [full for m in ms if (full := m.auc_full.get(name)) is not None]
                 pooled = rocs[name].auc() if name in rocs else None
                 adapt = None
                 if label != "all" and len(aucs) >= 3:
@@ -239,8 +239,7 @@ class RunOutputs:
             rows = out[name] = []
             for env, rocs in groups:
                 roc = rocs.get(name)
-                auc = roc.auc() if roc is not None else None
-                if auc is None:
+                if roc is None or (auc := roc.auc()) is None:
                     continue
                 fpr, tpr = roc.roc()
                 rows.append((env, fpr, tpr, auc, roc.n))
