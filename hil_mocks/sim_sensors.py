@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.messages import BumperState, ImuSample, WheelSpeeds
+from drivers.messages import BumperState, ImuSample, Message, WheelSpeeds
 from hil_mocks.vehicle import VehicleTruth
 
 G = 9.80665
@@ -110,7 +110,7 @@ class TruthTrack:
 
 
 def direct_messages(truth: VehicleTruth, t_host: float, sensors: SensorModel, *, imu: bool = True,
-                    wheels: bool = True, bumper: bool = True, seq: int = 0) -> Iterator[object]:
+                    wheels: bool = True, bumper: bool = True, seq: int = 0) -> Iterator[Message]:
     """The messages the drivers would deliver for one truth sample (no wire in between)."""
     if imu:
         accel, gyro = sensors.imu_base_axes(truth)

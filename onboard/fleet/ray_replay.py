@@ -41,7 +41,7 @@ import re
 import resource
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -65,7 +65,7 @@ class FleetTask:
     model: str | None = None  # start from this model (None: empty)
 
 
-def expand_recordings(paths: list[str | Path]) -> list[str]:
+def expand_recordings(paths: Sequence[str | Path]) -> list[str]:
     """The recordings named: files as given, folders as the ``*.mcap`` under them (sorted)."""
     out: list[str] = []
     for path in map(Path, paths):
@@ -82,7 +82,7 @@ def make_tasks(recordings: list[str | Path], out: str | Path, variants: dict[str
         variants = {name: {**over, "learner": {"fleet_prior": str(fleet_prior), **over.get("learner", {})}}
                     for name, over in variants.items()}
     names = _names(recordings)
-    tasks = []
+    tasks: list[FleetTask] = []
     for rec, name in zip(recordings, names):
         for j, (variant, over) in enumerate(variants.items()):
             sub = Path(out) / name if len(variants) == 1 else Path(out) / name / _slug(variant, j)
@@ -93,7 +93,7 @@ def make_tasks(recordings: list[str | Path], out: str | Path, variants: dict[str
     return tasks
 
 
-def _names(recordings: list[str | Path]) -> list[str]:
+def _names(recordings: Sequence[str | Path]) -> list[str]:
     """Each recording's name in tables and output folders: its file stem, with its folder's name
     in front where stems repeat (``fleet/3/drive.mcap`` -> ``3-drive``), its index where that repeats too."""
     stems = [Path(r).stem for r in recordings]
@@ -214,7 +214,8 @@ def print_progress(done: int, running: int, failed: int, total: int, last: dict[
 
 def run_sequential(tasks: list[FleetTask], progress: Progress = print_progress) -> list[dict[str, Any]]:
     """Every task in this process, one after the other (no Ray)."""
-    results, failed = [], 0
+    results: list[dict[str, Any]] = []
+    failed = 0
     for task in tasks:
         progress(len(results), 1, failed, len(tasks), None)
         results.append(replay_task(task))
@@ -255,7 +256,9 @@ def run_ray(tasks: list[FleetTask], *, workers: int = 2, address: str | None = N
         ray.init(include_dashboard=False, log_to_driver=False, **kw)
     remote = ray.remote(num_cpus=1, max_retries=0)(replay_task)
     try:
-        queue, pending, results, failed = list(tasks), {}, {}, 0
+        queue, failed = list(tasks), 0
+        pending: dict[Any, FleetTask] = {}  # Ray object ref -> its task
+        results: dict[int, dict[str, Any]] = {}
         while queue or pending:
             while queue and len(pending) < workers:
                 task = queue.pop(0)
@@ -276,7 +279,7 @@ def run_ray(tasks: list[FleetTask], *, workers: int = 2, address: str | None = N
             ray.shutdown()
 
 
-def run_fleet(recordings: list[str | Path], out: str | Path, *, variants: dict[str, dict] | None = None,
+def run_fleet(recordings: Sequence[str | Path], out: str | Path, *, variants: dict[str, dict] | None = None,
               workers: int = 2, address: str | None = None, sequential: bool = False,
               model: str | Path | None = None, fleet_prior: str | Path | None = None,
               ship_project: bool | None = None, progress: Progress = print_progress) -> dict[str, Any]:

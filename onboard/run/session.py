@@ -52,7 +52,7 @@ class LiveDevices:
 
     names: list[str]
     required: list[str]
-    start: Callable[[], None]
+    start: Callable[[], object]  # what it returns is not used
     stop: Callable[[], None]
     counters: Callable[[], dict[str, dict[str, int]]]
     done: Callable[[], bool] = lambda: False

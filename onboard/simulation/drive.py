@@ -32,6 +32,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -46,6 +47,10 @@ from onboard.config.vehicle import Config
 from onboard.core.frames import FrameTruth
 from onboard.core.wiring import build_drivers, camera_model
 from perception.geometry import CameraModel
+
+if TYPE_CHECKING:
+    from drivers.base import Driver
+    from hil_mocks.serial_emulators import SerialEmulator
 
 __all__ = ["CAMERA_SOURCES", "CaptureSchedule", "LiveCamera", "PrerenderedCamera", "PrerenderedFrame", "Scene",
            "SimulatedDrive", "build_scene", "emulated", "direct_drive", "frame_truth", "light_at", "start_vehicle"]
@@ -255,7 +260,7 @@ class PrerenderedCamera:
 def direct_drive(scene: Scene, config: Config, *, dt: float = 0.01, imu_hz: float = 100.0,
                  wheel_hz: float = 50.0, bumper_hz: float = 20.0, t_start: float = 0.0,
                  t_end: float | None = None, stop: Callable[[VehicleTruth], bool] | None = None,
-                 seed: int = 0) -> Iterator[object]:
+                 seed: int = 0) -> Iterator[Message | FrameTruth]:
     """The drive's messages in time order, straight from the truth (sim time = ``t_host``).
 
     Frames are rendered only from ``t_start`` on (the vehicle drives from the route's start; what
@@ -406,13 +411,17 @@ class SimulatedDrive:
         return self.prerendered
 
     def start(self) -> SimulatedDrive:
+        from drivers.can_wheels import CanWheelsDriver
+
         if self.camera_source == "prerendered":
             self.prerender()  # before any clock or thread starts
         self._build()
         for d in self.drivers.values():
             d.start()
         # the CAN driver only sees frames sent after its bus is open
-        self.drivers["wheels"].connected.wait(2.0)
+        wheels = self.drivers["wheels"]
+        assert isinstance(wheels, CanWheelsDriver)
+        wheels.connected.wait(2.0)
         self._t0 = time.monotonic()
         for e in self.emulators.values():
             e.start()
@@ -424,7 +433,9 @@ class SimulatedDrive:
         return self
 
     def _camera_loop(self) -> None:
-        self.prerendered.run(self.sink, self._t0, self._stop, until_s=self.max_duration_s)
+        camera = self.prerendered
+        assert camera is not None  # made by start()
+        camera.run(self.sink, self._t0, self._stop, until_s=self.max_duration_s)
 
     @property
     def frames_rendered(self) -> int:
