@@ -58,7 +58,7 @@ def run(repeats: int) -> list[dict]:
         q64, r64 = queries.astype(np.float64), refs.astype(np.float64)
         q32, r32 = torch.from_numpy(queries), torch.from_numpy(refs)
         d64 = bhattacharyya_distance(q64, r64, BLOCKS)
-        d32 = bhattacharyya_distance(q32, r32, BLOCKS).numpy()
+        d32 = np.asarray(bhattacharyya_distance(q32, r32, BLOCKS))  # a tensor for tensor input
         far = d64 > 1e-3
         rows.append({"piece": f"distances 300 x {n_refs}, float64 (numpy input)",
                      "ms": _median_ms(lambda q=q64, r=r64: bhattacharyya_distance(q, r, BLOCKS), repeats)})

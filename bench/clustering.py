@@ -24,6 +24,7 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -175,12 +176,16 @@ def run_peer(peer: Peer, ds: Dataset, orders: Sequence[int], peer_runs: int) -> 
     return run_method(peer.name, ds, lambda X, r: peer.fit_predict(X, ds.k, r), runs)
 
 
+def _dbstream_at(X: np.ndarray, r: int, *, k: int, threshold: float) -> np.ndarray:
+    return dbstream(X, k, r, threshold=threshold)
+
+
 def run_dbstream_grid(ds: Dataset, orders: Sequence[int]) -> dict:
     """DBSTREAM at multiples of the rule's threshold; the best is chosen on the labels (an upper bound)."""
     r0 = dbstream_threshold(ds.X)
     grid = {}
     for mult in DBSTREAM_GRID:
-        s = run_method("DBSTREAM", ds, lambda X, r, t=r0 * mult: dbstream(X, ds.k, r, threshold=t), orders)
+        s = run_method("DBSTREAM", ds, partial(_dbstream_at, k=ds.k, threshold=r0 * mult), orders)
         grid[f"{mult:g}"] = {"threshold": r0 * mult, "ari_mean": s.ari_mean, "n_clusters_mean": s.k_mean}
     best = max(grid, key=lambda m: grid[m]["ari_mean"])
     return {"rule_threshold": r0, "grid": grid, "best_multiple": best, "best_ari_mean": grid[best]["ari_mean"]}

@@ -28,6 +28,7 @@ import sys
 import time
 import warnings
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from sklearn.metrics import adjusted_rand_score
@@ -266,7 +267,7 @@ def _run(args: argparse.Namespace) -> dict:
     peer_table = markdown_table(["batch peer (s per update = refit on N)"] + [f"N={n}" for n in sizes], peer_rows)
 
     default = next((r for r in inbc_runs if r["variant"] == "default"), None)
-    targets = [
+    targets: list[dict[str, Any]] = [
         {
             "target": f">= {TARGET_POINTS_PER_S:,} points/s at d={D}",
             "measured": "-"

@@ -43,8 +43,7 @@ def run(variants: dict[str, dict[str, dict[str, Any]]], t_end: float | None) -> 
                for name, p in pipes.items()}
     cpu = dict.fromkeys(pipes, 0.0)
     frames = 0
-    kwargs = {} if t_end is None else {"t_end": t_end}
-    for msg in direct_drive(scene, base, **kwargs):
+    for msg in direct_drive(scene, base, t_end=t_end):
         frames += isinstance(msg, CameraFrame)
         for name, pipe in pipes.items():
             t0 = time.process_time()

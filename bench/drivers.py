@@ -120,6 +120,7 @@ def _serial_probes(factor: float) -> tuple[list[Probe], list[Any], list[Any]]:
 
     def imu_write(m: ImuSample) -> float | None:
         # the yaw field carries the line index modulo 100000 (runs here are far shorter)
+        assert m.ypr is not None  # VNYMR carries attitude
         i = round(m.ypr[0] * 1000)
         return imu.write_times[i] if i < len(imu.write_times) else None
 
@@ -147,7 +148,9 @@ def _serial_probes(factor: float) -> tuple[list[Probe], list[Any], list[Any]]:
 def run_once(seconds: float, factor: float, serial: bool) -> list[dict[str, Any]]:
     channel = f"bench-{uuid.uuid4().hex[:8]}"
     can_probe, ecu = _can_probe(factor, channel)
-    probes, emulators, devices = [can_probe], [ecu], []
+    probes: list[Probe] = [can_probe]
+    emulators: list[Any] = [ecu]
+    devices: list[Any] = []
     if serial:
         sp, se, devices = _serial_probes(factor)
         probes += sp
@@ -295,12 +298,12 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     single_thread()
     if a.parsers:
-        rows = parsers(max(a.repeats, 1))
+        rates = parsers(max(a.repeats, 1))
         print(f"parsers alone, median of {a.repeats} (min to max), 1 torch thread:\n")
         print(markdown_table(["path", "per s, median (min to max)"],
                              [[r["path"], f"{r['per_s_median']:,.0f} {r['unit']} ({r['per_s_min']:,.0f} to "
-                                          f"{r['per_s_max']:,.0f})"] for r in rows]))
-        print(f"\nwrote {write_json('drivers_parsers', {'repeats': a.repeats, 'parsers': rows})}")
+                                          f"{r['per_s_max']:,.0f})"] for r in rates]))
+        print(f"\nwrote {write_json('drivers_parsers', {'repeats': a.repeats, 'parsers': rates})}")
         return 0
 
     # interleave the two setups so that both see the same background load on this shared machine
@@ -310,7 +313,8 @@ def main(argv: list[str] | None = None) -> int:
             runs.append(run_once(a.seconds, a.factor, serial=True))
         alone.append(run_once(a.seconds, a.factor, serial=False))
     keys = ["written_per_s", "delivered_per_s", "latency_median_ms", "latency_p99_ms", "latency_max_ms"]
-    rows, summary = [], []
+    rows: list[list[Any]] = []
+    summary: list[dict[str, Any]] = []
     for setup, rs in (("all at once", runs), ("CAN alone", alone)):
         for i, first in enumerate(rs[0] if rs else []):
             med = {k: statistics.median(r[i][k] for r in rs) for k in keys}

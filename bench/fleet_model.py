@@ -109,9 +109,10 @@ def measure_drive(seed: int, env_length: float, fleet: Path, margins: list[float
     names: list[str] = []
     outputs: RunOutputs | None = None
     cpu = dict.fromkeys(pipes, 0.0)
-    frames, share = 0, {name: [] for name in pipes}
+    frames = 0
+    share: dict[str, list[float]] = {name: [] for name in pipes}
     for msg in direct_drive(scene, cfg, seed=seed):
-        results = {}
+        results: dict[str, FrameResult | None] = {}
         for name, pipe in pipes.items():
             t0 = time.process_time()
             results[name] = next((o for o in pipe.feed(msg) if isinstance(o, FrameResult)), None)
@@ -119,8 +120,11 @@ def measure_drive(seed: int, env_length: float, fleet: Path, margins: list[float
         if isinstance(msg, CameraFrame):
             frames += 1
             first = results["empty"]
+            assert first is not None  # a camera frame gives a map
             for name, pipe in pipes.items():
-                share[name].append(pipe.learners[-1].prior.last_share_)
+                prior = pipe.learners[-1].prior
+                assert prior is not None  # loaded above
+                share[name].append(prior.last_share_)
             maps = _rule_maps(first.segments, pipes, margins, cfg.perception.smoothing)
             if outputs is None:
                 names = list(maps)
@@ -129,7 +133,9 @@ def measure_drive(seed: int, env_length: float, fleet: Path, margins: list[float
         elif isinstance(msg, FrameTruth):
             metrics = evaluator.score(msg)
             if metrics is not None:
+                assert outputs is not None  # a frame's truth follows the frame
                 outputs.add(metrics)
+    assert first is not None  # the drive had frames
     return {"frames": frames, "cpu_ms_per_frame": {k: v / max(frames, 1) * 1e3 for k, v in cpu.items()},
             "prior_query_ms": _query_ms(pipes["empty"], first), "superpixels_last_frame": int(first.segments.max()) + 1,
             "prior_share_long_memory": {k: float(np.mean(v)) for k, v in share.items()},

@@ -52,6 +52,7 @@ import subprocess
 import sys
 import threading
 import time
+from typing import Any
 
 import numpy as np
 
@@ -98,7 +99,7 @@ class ThreadCpu:
         self._thread = threading.Thread(target=self._loop, name="bench-thread-cpu", daemon=True)
 
     def _sample(self) -> None:
-        self._names.update({t.native_id: t.name for t in threading.enumerate()})
+        self._names.update({t.native_id: t.name for t in threading.enumerate() if t.native_id is not None})
         self._last.update(_thread_cpu_s())
 
     def _loop(self) -> None:
@@ -292,7 +293,8 @@ def main(argv: list[str] | None = None) -> int:
         args.live_s, args.fps, args.long_s = 20.0, [30.0], 120.0
     if args.rounds < 1:
         ap.error("--rounds must be at least 1")
-    variants = [("default", None)] + ([("baseline", BASELINE_PERCEPTION)] if args.baseline else [])
+    variants: list[tuple[str, dict[str, Any] | None]] = [("default", None)]
+    variants += [("baseline", BASELINE_PERCEPTION)] if args.baseline else []
     variants += [("pu classifier", {"learner": {"classifier": "pu"}})] if args.pu else []
     variants += list(parse_variants(ap, args.variant).items())  # checked before the process is set up
     single_thread()

@@ -100,8 +100,8 @@ def bhc(
     L = np.full((n, n), -np.inf)
     iu, ju = np.triu_indices(n, k=1)
     for s in range(0, iu.size, _PAIR_CHUNK):
-        i, j = iu[s : s + _PAIR_CHUNK], ju[s : s + _PAIR_CHUNK]
-        L[i, j] = merged(i, j)[-1]
+        rows, cols = iu[s : s + _PAIR_CHUNK], ju[s : s + _PAIR_CHUNK]
+        L[rows, cols] = merged(rows, cols)[-1]
     L = np.maximum(L, L.T)
     alive = np.ones(n, dtype=bool)
     row_arg = L.argmax(axis=1)

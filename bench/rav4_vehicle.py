@@ -28,7 +28,9 @@ import numpy as np
 
 from bench._common import SHARED_DATA, markdown_table, single_thread, write_json
 from drivers.base import MessageSink
+from drivers.can_wheels import CanWheelsDriver
 from drivers.messages import ImuSample, WheelSpeeds
+from drivers.serial_port import SerialDriver
 from drivers.vectornav import encode_vnymr
 from hil_mocks.can_replay import CanReplayer
 from hil_mocks.pty_device import PtyDevice
@@ -92,7 +94,9 @@ def play(config: Config, speed: float = 1.0, directory: Path = RAV4_DIR, timeout
     try:
         for d in drivers.values():
             d.start()
-        if not (drivers["wheels"].connected.wait(5.0) and drivers["imu"].connected.wait(5.0)):
+        wheels, imu = drivers["wheels"], drivers["imu"]
+        assert isinstance(wheels, CanWheelsDriver) and isinstance(imu, SerialDriver)
+        if not (wheels.connected.wait(5.0) and imu.connected.wait(5.0)):
             raise RuntimeError("the drivers did not open the bus and the pseudo-terminal")
         emulator = ImuCsvEmulator(device, imu_rows, speed)
         replayer = CanReplayer(directory / "rav4-bus0.candump.log", channel=channel, speed=speed)

@@ -19,6 +19,7 @@ import statistics
 import time
 from collections import defaultdict
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -164,19 +165,20 @@ def feature_study(root, frames: list[int], size: int, k: int = 15) -> list[dict]
 
     block_of = {i: name for name, ids in ycor.blocks(root).items() for i in ids}
     data: dict[str, list] = {name: [] for name in FEATURE_VARIANTS}
-    gts, groups = [], []
+    gts: list[np.ndarray] = []
+    group_list: list[str] = []
     for frame_id in frames:
         rgb, classes = ycor.load_frame(root, frame_id, size=(640, 480))
         sp = segment(rgb, size=size, iterations=5, scale=0.5)
         n = int(sp.max()) + 1
         gts.append(ycor.superpixel_ground_truth(classes, sp, n))
-        groups += [block_of[frame_id]] * n
+        group_list += [block_of[frame_id]] * n
         for name, kwargs in FEATURE_VARIANTS.items():
             kwargs = dict(kwargs)
             columns = kwargs.pop("columns", slice(None))
             data[name].append(superpixel_features(rgb, sp, FeatureConfig(**kwargs)).hist[:, columns])
     gt = np.concatenate(gts)
-    groups = np.array(groups)
+    groups = np.array(group_list)
     trav = ycor.traversability_of(gt)
     terrain = np.array([g in ycor.TERRAIN_KINDS for g in gt])
     def evaluate(name: str, dim: int, features_for) -> dict:
@@ -265,6 +267,7 @@ def main(argv: list[str] | None = None) -> None:
                 recall[key].append(boundary_recall(classes, sp))
                 if cfg == Config("slic", 10, 1.0):
                     default_sp = sp
+            assert default_sp is not None  # configs() always holds Config("slic", 10, 1.0)
             for stage, dt in feature_stages(rgb, default_sp).items():
                 stages[res_name][stage].append(dt[0])
                 stages_cpu[res_name][stage].append(dt[1])
@@ -273,7 +276,7 @@ def main(argv: list[str] | None = None) -> None:
     for res_name in RESOLUTIONS:
         for cfg in cfgs:
             key = (res_name, cfg.name)
-            rec = {
+            rec: dict[str, Any] = {
                 "resolution": res_name,
                 "backend": cfg.backend,
                 "iterations": cfg.iterations,

@@ -197,7 +197,7 @@ def bound_predictions(fs: FrameSet, train_cap: int = 20000, verbose: bool = True
             print(f"  bound {fs.split} {name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     CACHE.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **{f"v{i}": out[name] for i, name in enumerate(BOUND_VARIANTS)})
+    np.savez(tmp, **{f"v{i}": out[name] for i, name in enumerate(BOUND_VARIANTS)})  # type: ignore[arg-type]  # numpy: ** may fill allow_pickle
     tmp.replace(path)
     return out
 

@@ -53,6 +53,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from sklearn.metrics import adjusted_rand_score
@@ -80,7 +81,7 @@ N_CLASSES = 9
 
 # Footprint and event-band geometry, in fractions of the image (x from the left, y from the top).
 # The hood (void) starts near y = 0.90 in YCOR. Defined here so the cache can store the coverage.
-FOOTPRINT = {"y_top": 0.72, "y_bottom": 0.90, "top": (0.40, 0.60), "bottom": (0.32, 0.68)}
+FOOTPRINT: dict[str, Any] = {"y_top": 0.72, "y_bottom": 0.90, "top": (0.40, 0.60), "bottom": (0.32, 0.68)}
 EVENT_BAND = {"y_top": 0.55, "y_bottom": 0.72}
 
 
@@ -184,6 +185,7 @@ def _source_key() -> str:
 
     h = hashlib.sha1()
     for mod in (perception.superpixels, perception.features, datasets.ycor):
+        assert mod.__file__ is not None  # plain modules, not namespace packages
         h.update(Path(mod.__file__).read_bytes())
     return h.hexdigest()[:12]
 
@@ -237,8 +239,8 @@ def frame_features(
                 print(f"  note: {p.name} was built by other perception code ({z['source']} != {source}); "
                       "use --rebuild-cache to rebuild", file=sys.stderr)
             out[s] = FrameSet(
-                size=s, resolution=tuple(int(v) for v in z["resolution"]), frame=z["frame"], hist=z["hist"],
-                block_slices=[tuple(int(v) for v in b) for b in z["block_slices"]], gt=z["gt"],
+                size=s, resolution=(int(z["resolution"][0]), int(z["resolution"][1])), frame=z["frame"],
+                hist=z["hist"], block_slices=[(int(a), int(b)) for a, b in z["block_slices"]], gt=z["gt"],
                 class_counts=z["class_counts"], pixels=z["pixels"], centroid=z["centroid"],
                 footprint=z["footprint"], band=z["band"], split=split,
             )
@@ -283,7 +285,8 @@ def frame_features(
         cat = {k: np.concatenate([p[k] for p in parts[s]]) for k in parts[s][0]}
         res = (W, H)
         tmp = paths[s].with_suffix(".tmp.npz")
-        np.savez(tmp, resolution=np.array(res), block_slices=np.array(blocks[s]), source=np.array(source), **cat)
+        np.savez(tmp, resolution=np.array(res), block_slices=np.array(blocks[s]), source=np.array(source),
+                 **cat)  # type: ignore[arg-type]  # numpy: ** may fill allow_pickle
         tmp.replace(paths[s])
         out[s] = FrameSet(size=s, resolution=res, block_slices=blocks[s], split=split, **cat)
     return out
@@ -392,7 +395,7 @@ def run(args: argparse.Namespace) -> dict:
         fs = sets[s]
         keep = np.flatnonzero(fs.gt != VOID)
         envs = list(block_frames().values())
-        per_method: dict[str, dict[str, list]] = {}
+        per_method: dict[str, dict[str, Any]] = {}
         purities: list[dict[int, float]] = []
         cluster_purities: list[dict[int, float]] = []
         n_classes, n_major = [], []
@@ -429,7 +432,8 @@ def run(args: argparse.Namespace) -> dict:
                     rec["ari_scopes"][sc].append(float(adjusted_rand_score(gt[m], labels[m])))
                 if name == "INBC":
                     pur, cpur = purity_per_class(gt, labels)
-                    purities.append(pur), cluster_purities.append(cpur)
+                    purities.append(pur)
+                    cluster_purities.append(cpur)
                     near_purities.append(purity_per_class(gt[scopes["near_field"]], labels[scopes["near_field"]])[0])
             ran = [name for name, _ in methods]
             print(
@@ -437,7 +441,9 @@ def run(args: argparse.Namespace) -> dict:
                 + ", ".join(f"{m} ARI {per_method[m]['ari'][-1]:.3f}" for m in ran if per_method[m]["ari"]),
                 file=sys.stderr,
             )
-        purity, cluster_purity, near_purity = {}, {}, {}
+        purity: dict[str, dict[str, Any]] = {}
+        cluster_purity: dict[str, dict[str, Any]] = {}
+        near_purity: dict[str, dict[str, Any]] = {}
         for name, c in list(TERRAIN.items()) + [("puddle", 4), ("obstacle", 5)]:
             for src, dst in ((purities, purity), (cluster_purities, cluster_purity), (near_purities, near_purity)):
                 vals = [p[c] for p in src if c in p]

@@ -32,10 +32,12 @@ its class, as the footprint is.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 CORRIDOR = {"horizon": 0.35, "slope": 0.27, "centre": 0.5}
-HOOD = {"y_top": 0.96, "x": (0.30, 0.88)}
+HOOD: dict[str, Any] = {"y_top": 0.96, "x": (0.30, 0.88)}
 ZONE_TOPS = (0.55, 0.66)  # the zone's top row is drawn uniformly in this range
 ZONE_HEIGHT = 0.06
 BLOCKING_CLASSES = (5, 6, 7)  # obstacle, low vegetation, high vegetation

@@ -42,6 +42,8 @@ import argparse
 import os
 import sys
 import time
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -61,7 +63,7 @@ from bench.ycor_learning import Settings, training_samples
 from perception.descriptors import DESCRIPTORS
 
 RESOLUTIONS = {"640x480": (640, 480), "1024x544 (native)": None}
-BACKENDS = {
+BACKENDS: dict[str, dict[str, Any]] = {
     "slic": {"backend": "slic", "iterations": ITERATIONS},
     "slic-5it": {"backend": "slic", "iterations": 5},
     "seeds": {"backend": "seeds", "iterations": 4},
@@ -111,10 +113,9 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings,
     rng = np.random.default_rng(0)
     model = INBC(alpha=st.alpha, random_state=0)
     projector = None
-    held: dict[
-        int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
-    ] = {}  # frame -> (ids, hist, labels, unlabelled hist)
-    pu = None
+    # frame -> (ids, hist, labels, unlabelled hist)
+    held: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+    pu: PULogistic | None = None
     times: dict[str, list[float]] = {k: [] for k in STAGES + ("n_superpixels",)}
     cpu: dict[str, list[float]] = {k: [] for k in STAGES}
     masks = None
@@ -203,8 +204,9 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings,
 
 
 def summarize(times: dict[str, list[float]]) -> dict:
-    out = {k: {"median_ms": float(np.median(v) * 1e3), "p90_ms": float(np.percentile(v, 90) * 1e3), "n": len(v)}
-           for k, v in times.items() if k != "n_superpixels" and v}
+    out: dict[str, Any] = {
+        k: {"median_ms": float(np.median(v) * 1e3), "p90_ms": float(np.percentile(v, 90) * 1e3), "n": len(v)}
+        for k, v in times.items() if k != "n_superpixels" and v}
     n = min(len(times["superpixels"]), len(times["features"]), len(times["classification"]))
     # per-frame sums over the frames that had every stage, then the median of the sums
     last = {k: np.array(times[k][-n:]) for k in STAGES}

@@ -22,7 +22,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from typing import Any, ClassVar, TypedDict
+from typing import Any, ClassVar, Self, TypedDict
 
 from drivers.messages import DeviceStatus, LinkState
 from drivers.settings import check_number
@@ -444,7 +444,7 @@ class Driver(abc.ABC):
         """
 
     # lifecycle -----------------------------------------------------------------------------
-    def start(self) -> Driver:
+    def start(self) -> Self:
         if self.running:
             raise RuntimeError(f"driver {self.name!r} is already running")
         self._stop_event = threading.Event()

@@ -32,7 +32,7 @@ relabel pass runs at the reduced size (cheaper).
 from __future__ import annotations
 
 import threading
-from typing import Literal
+from typing import Literal, TypedDict
 
 import cv2
 import numpy as np
@@ -66,7 +66,15 @@ def fast_slic_available() -> bool:
     return True
 
 
-def realtime_kwargs() -> dict[str, object]:
+class SegmentOptions(TypedDict):
+    """Keyword options of :func:`segment` (what :func:`realtime_kwargs` returns)."""
+
+    backend: Backend
+    iterations: int
+    scale: float
+
+
+def realtime_kwargs() -> SegmentOptions:
     """``segment`` settings for the 30 Hz budget (bench/superpixels.py): fast-slic at half
     resolution when installed, else SEEDS at half resolution: both within the frame budget at
     the accuracy of SLIC, whose 10 iterations at full resolution (the default) are far over it

@@ -33,10 +33,10 @@ import queue
 import sys
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, TextIO
+from typing import Any, Protocol, TextIO
 
 import torch
 
@@ -63,6 +63,12 @@ __all__ = ["HEAP_TRIM_S", "LATENCIES_KEPT", "Ahead", "Runtime", "RuntimeStats", 
 LATENCIES_KEPT = 100_000
 #: seconds between two trims of the heap's free pages (``Runtime(heap_trim_s=...)``; 0: never)
 HEAP_TRIM_S = 10.0
+
+
+class Collector(Protocol):
+    """Where the runtime hands every pipeline output when asked to (a list is one)."""
+
+    def extend(self, outputs: Iterable[Any], /) -> None: ...
 
 
 @dataclass
@@ -149,7 +155,7 @@ class Runtime:
     def __init__(self, pipeline: Pipeline, sink: MessageSink, *, recorder: Recorder | None = None,
                  outputs: RunOutputs | None = None, clock: Callable[[], float] = time.monotonic,
                  progress: TextIO | None = STDERR, progress_every_s: float = 2.0,
-                 collect: list | None = None,
+                 collect: Collector | None = None,
                  presegment: bool = True, supervisor: Supervisor | None = None,
                  duration_s: float | None = None, heap_trim_s: float = HEAP_TRIM_S) -> None:
         self.pipeline, self.sink, self.recorder, self.outputs = pipeline, sink, recorder, outputs
