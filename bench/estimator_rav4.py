@@ -123,7 +123,8 @@ def score_detections(events: list[TerrainEvent], long_spells: list[tuple[float, 
             continue
         matched.add(hit)
         s = long_spells[hit][0]
-        timing.append(float(ev.t_detected) - (s + min_duration))  # type: ignore[arg-type]
+        assert ev.t_detected is not None  # a slip event is stamped when it is confirmed
+        timing.append(float(ev.t_detected) - (s + min_duration))
         start_err.append(ev.t - s)
     short_fired = sum(any(s - 0.2 <= t <= s + d for t in fps) for s, d in short_spells)
     return {

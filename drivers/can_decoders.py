@@ -245,11 +245,10 @@ class EncoderFrameDecoder:
             speeds = False
         if speeds and prev is not None:
             dt = dt_us * 1e-6
-            omega = tuple(
-                wrap_delta(t, t0, TICK_MODULUS) * self._rad_per_tick / dt for t, t0 in zip(f.ticks, prev.ticks)
-            )
+            fl, fr, rl, rr = (wrap_delta(t, t0, TICK_MODULUS) * self._rad_per_tick / dt
+                              for t, t0 in zip(f.ticks, prev.ticks))
             r = self.config.wheel_radius_m
-            out.append(WheelSpeeds(f.t_host, tuple(w * r for w in omega), t_device, omega, src))  # type: ignore[arg-type]
+            out.append(WheelSpeeds(f.t_host, (fl * r, fr * r, rl * r, rr * r), t_device, (fl, fr, rl, rr), src))
         return out
 
 

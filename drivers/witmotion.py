@@ -207,10 +207,11 @@ class WitMotionDriver(SerialDriver):
         if GYRO not in p:
             return None
         a, w = p[ACCEL], p[GYRO]
-        accel = tuple(v / 32768 * cfg.accel_range_g * G for v in a[:3])
-        gyro = tuple(math.radians(v / 32768 * cfg.gyro_range_dps) for v in w[:3])
+        ax, ay, az = (v / 32768 * cfg.accel_range_g * G for v in a[:3])
+        wx, wy, wz = (math.radians(v / 32768 * cfg.gyro_range_dps) for v in w[:3])
         ypr = None
         if ANGLE in p:
             roll, pitch, yaw = (v / 32768 * 180.0 for v in p[ANGLE][:3])
             ypr = (yaw, pitch, roll)
-        return ImuSample(t_host=t_host, accel=accel, gyro=gyro, ypr=ypr, temp_c=a[3] / 100.0, source=self.name)  # type: ignore[arg-type]
+        return ImuSample(t_host=t_host, accel=(ax, ay, az), gyro=(wx, wy, wz), ypr=ypr, temp_c=a[3] / 100.0,
+                         source=self.name)

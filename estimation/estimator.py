@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -140,11 +141,11 @@ class EstimatorConfig:
         "range": (0.01, 3600.0), "unit": "s", "doc": "a longer silence is not integrated: pose kept, variances opened"})
 
     @classmethod
-    def small_robot(cls, **overrides: object) -> EstimatorConfig:
+    def small_robot(cls, **overrides: Any) -> EstimatorConfig:
         """The simulated VN-100 on a 0.9 m robot (the onboard default): less accel noise and bias
         walk than a car's defaults. Too much accel noise lets the wheel gate reopen within a
         second of a slip, and slip (eq. 21, the 1 s rule) is never detected."""
-        return cls(**{"accel_noise": 0.05, "accel_bias_walk": 0.01, **overrides})  # type: ignore[arg-type]
+        return cls(**{"accel_noise": 0.05, "accel_bias_walk": 0.01, **overrides})
 
     def __post_init__(self) -> None:
         check_settings(self)
@@ -375,7 +376,8 @@ class SpeedPoseEstimator:
         c = self.config
         kf = self._kf
         half_track = 0.5 * c.track_width
-        w_meas = float(self._input_at(self._t)[0][1])  # type: ignore[arg-type]
+        assert self._t is not None  # advanced to t
+        w_meas = float(self._input_at(self._t)[0][1])
         bypass = (self._t_last_wheel_accept is not None and t - self._t_last_wheel_accept > c.gate_reset_s)
         if bypass:
             # lost track: open the speed variance to the disagreement so the wheels pull it back
@@ -424,7 +426,8 @@ class SpeedPoseEstimator:
             if c.initial_speed is not None:
                 self._init_filter(t, c.initial_speed)
             elif speed_ok:
-                self._init_filter(t, float(m.speed_mps))  # type: ignore[arg-type]
+                assert m.speed_mps is not None
+                self._init_filter(t, float(m.speed_mps))
             else:
                 return False
         self._advance(t)
@@ -452,7 +455,7 @@ class SpeedPoseEstimator:
             kf.dim_z = 1
             used = True
             if (m.course_deg is not None and math.isfinite(m.course_deg) and speed_ok
-                    and m.speed_mps >= c.gnss_min_course_speed):  # type: ignore[operator]
+                    and m.speed_mps is not None and m.speed_mps >= c.gnss_min_course_speed):
                 yaw_meas = wrap_angle(math.pi / 2 - math.radians(m.course_deg))
                 H = np.zeros((1, 6))
                 H[0, IYAW] = 1.0

@@ -93,7 +93,7 @@ def replay_log(
 class CanReplayer:
     """:func:`replay_log` on a thread: ``start()``, then ``join()`` or ``stop()``; ``sent`` counts."""
 
-    def __init__(self, path: str | Path, **kwargs: object) -> None:
+    def __init__(self, path: str | Path, **kwargs: Any) -> None:
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"CAN log not found: {self.path}")
@@ -105,7 +105,7 @@ class CanReplayer:
 
     def _main(self) -> None:
         try:
-            self.sent = replay_log(self.path, stop_event=self._stop, **self.kwargs)  # type: ignore[arg-type]
+            self.sent = replay_log(self.path, stop_event=self._stop, **self.kwargs)
         except BaseException as exc:  # reported through .error, not lost in a thread
             self.error = exc
 

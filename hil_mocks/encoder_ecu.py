@@ -107,7 +107,8 @@ class EncoderEcu:
     # ---------------------------------------------------------------- frames
     @property
     def ticks(self) -> tuple[int, int, int, int]:
-        return tuple(math.floor(p) for p in self.position)  # type: ignore[return-value]
+        fl, fr, rl, rr = (math.floor(p) for p in self.position)
+        return (fl, fr, rl, rr)
 
     def _advance(self) -> None:
         dt = self.period_us * 1e-6

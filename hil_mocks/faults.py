@@ -110,10 +110,12 @@ def parse_fault(spec: str) -> Fault:
     except ValueError:
         raise ValueError(f"unknown fault kind {parts[0]!r}; known: {', '.join(k.value for k in FaultKind)}") from None
     try:
-        nums = [float(p) if p else 0.0 for p in parts[1:3]] + [int(p) if p else 1 for p in parts[3:5]]
+        # an absent field takes Fault's default, as an empty one does
+        start, duration = ([float(p) if p else 0.0 for p in parts[1:3]] + [0.0])[:2]
+        every, count = ([int(p) if p else 1 for p in parts[3:5]] + [1, 1])[:2]
     except ValueError:
         raise ValueError(f"fault spec {spec!r}: start/duration must be numbers, every/count integers") from None
-    return Fault(kind, *nums)  # type: ignore[arg-type]
+    return Fault(kind, start, duration, every, count)
 
 
 class FaultSchedule:

@@ -114,8 +114,12 @@ class HilVehicle:
         self.vehicle = VehicleSimulator(world, route, VehicleGeometry())
         self.track = TruthTrack(self.vehicle.step(1e-6))
         self.sensors = SensorModel(seed=o.seed)
-        self._tmp = tempfile.TemporaryDirectory(prefix="hil-") if o.link_dir is None else None
-        self.link_dir = Path(self._tmp.name) if self._tmp is not None else Path(o.link_dir)  # type: ignore[arg-type]
+        self._tmp: tempfile.TemporaryDirectory[str] | None = None
+        if o.link_dir is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="hil-")
+            self.link_dir = Path(self._tmp.name)
+        else:
+            self.link_dir = Path(o.link_dir)
         self.link_dir.mkdir(parents=True, exist_ok=True)
         self.schedules = {d: FaultSchedule(o.faults.get(d, []), seed=o.seed + i) for i, d in enumerate(DEVICES)}
         self.ptys: dict[str, PtyDevice] = {}

@@ -60,7 +60,7 @@ def check_rgb_image(image: object, name: str = "image") -> np.ndarray:
 def fast_slic_available() -> bool:
     """Whether the optional ``fast-slic`` backend is importable."""
     try:
-        import fast_slic  # noqa: F401
+        import fast_slic  # noqa: F401 - the import is the test
     except ImportError:
         return False
     return True

@@ -201,7 +201,7 @@ def test_stale_imu_falls_back_and_wheels_keep_the_speed() -> None:
     states = est.fit_stream(msgs)
     assert est.stats.stale_imu_steps > 0
     assert speed_rmse(states, drive) < 0.06
-    assert all(np.isfinite(s.speed) and np.all(np.isfinite(s.cov)) for s in states)  # type: ignore[arg-type]
+    assert all(np.isfinite(s.speed) and np.all(np.isfinite(s.cov)) for s in states)
 
 
 def test_nothing_is_emitted_before_initialisation_and_other_messages_are_ignored() -> None:

@@ -143,7 +143,7 @@ def _import_replay_modules() -> None:
 
     matplotlib.use("Agg")  # what onboard.report.outputs draws with
     import matplotlib.pyplot
-    import sklearn.metrics  # noqa: F401
+    import sklearn.metrics  # noqa: F401 - imported for its import time only
 
     import onboard.core.pipeline
     import onboard.core.scoring
@@ -151,7 +151,7 @@ def _import_replay_modules() -> None:
     import onboard.report.outputs
     import onboard.run.replay
     import onboard.run.runtime
-    import onboard.simulation.drive  # noqa: F401
+    import onboard.simulation.drive  # noqa: F401 - these too: imported for their import time only
 
 
 def replay_task(task: FleetTask) -> dict[str, Any]:
