@@ -303,13 +303,8 @@ class Posterior:
         mu, inv, log_n, const = col("mu_n"), col("inv_psi"), col("log_n"), col("pred_const")
         half_nu1, kap_ratio = col("half_nu1"), col("kappa_ratio")
         if self.has_diag:
-            inv_v, a1, dconst, wf, wd = (
-                col("diag_inv_v"),
-                col("diag_a1"),
-                col("diag_const"),
-                col("logw_full"),
-                col("logw_diag"),
-            )
+            inv_v, a1, dconst = col("diag_inv_v"), col("diag_a1"), col("diag_const")
+            wf, wd = col("logw_full"), col("logw_diag")
             live = cv["logw_diag"][:K] > DORMANT_LOGW
         out = torch.empty(X.shape[0], K, dtype=X.dtype, device=dev)
         for k in range(K):
