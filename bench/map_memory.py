@@ -111,7 +111,7 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
 
 def report(r: dict) -> str:
     envs = sorted({k[4:] for row in r["maps"].values() for k in row if k.startswith("auc_")})
-    f = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
+    f = lambda v: "-" if v is None else f"{v:.3f}"
     rows = [[a + (" (the last view only: today's grid)" if a == "forgetting 0" else ""), row["cells"],
              f"{row['mean_views']:.1f}", f(row["auc"])] + [f(row.get(f"auc_{e}")) for e in envs]
             for a, row in r["maps"].items()]

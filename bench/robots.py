@@ -25,10 +25,10 @@ def drive(robot: str, t_end: float | None) -> dict:
     from estimation.state import TerrainEvent
     from onboard.config.vehicle import Config
     from onboard.core.frames import FrameMetrics
-    from onboard.report.outputs import RunOutputs
     from onboard.core.pipeline import Pipeline
-    from onboard.simulation.robots import robot_config
+    from onboard.report.outputs import RunOutputs
     from onboard.simulation.drive import build_scene, direct_drive
+    from onboard.simulation.robots import robot_config
 
     cfg = robot_config(Config(), robot)
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")

@@ -50,8 +50,8 @@ from bench.ycor_clustering import (
     frame_features,
     resegmented_frames,
 )
-from bench.ycor_scoring import NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, SKY, metrics, per_block_metrics, scope_masks
 from bench.ycor_learning import EARLIER_KNN, ORACLE, Settings, evaluate, reference_row_baseline
+from bench.ycor_scoring import NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, SKY, metrics, per_block_metrics, scope_masks
 from perception.smoothing import superpixel_adjacency
 
 CLASS_NAMES = {1: "smooth trail", 2: "grass", 3: "rough trail", 4: "puddle", 5: "obstacle",

@@ -37,7 +37,15 @@ import numpy as np
 
 from bench._common import markdown_table, single_thread, write_json
 from bench.ycor_clustering import (
-    ITERATIONS, N_CLASSES, RULER, SPLITS, FrameSet, _block_pairs, _features_fn, band_mask, block_frames,
+    ITERATIONS,
+    N_CLASSES,
+    RULER,
+    SPLITS,
+    FrameSet,
+    _block_pairs,
+    _features_fn,
+    band_mask,
+    block_frames,
     trapezoid_mask,
 )
 
@@ -90,7 +98,7 @@ def emulated_frames(split: str, view: View, blocks: int | None = None, verbose: 
         scale = view.width / (x1 - x0)
         size = (view.width, round((y1 - y0) * scale))
 
-        def cut(a, interpolation):
+        def cut(a, interpolation, x0=x0, x1=x1, y0=y0, y1=y1, size=size):
             return cv2.resize(np.ascontiguousarray(a[y0:y1, x0:x1]), size, interpolation=interpolation)
         img, cls = cut(rgb, cv2.INTER_AREA), cut(classes, cv2.INTER_NEAREST)
         foot = cut(trapezoid_mask(H, W).astype(np.float32), cv2.INTER_AREA).ravel()
@@ -120,8 +128,8 @@ def emulated_frames(split: str, view: View, blocks: int | None = None, verbose: 
 def evaluate(fs: FrameSet, adjacency, blocks: int | None = None) -> dict:
     """The default learner on the first ``blocks`` blocks of ``fs`` (None: all): pooled
     near-field AUC and per-block AUCs."""
-    from bench.ycor_scoring import block_summary, scoped_metrics
     from bench.ycor_learning import Settings, run_environment
+    from bench.ycor_scoring import block_summary, scoped_metrics
     from datasets.ycor import traversability_table
 
     trav = traversability_table().astype(np.int64)
@@ -159,8 +167,14 @@ def native(split: str, blocks: int | None = None) -> dict:
 
     import scipy.sparse as sp
 
-    from bench.ycor_clustering import CACHE, CACHE_VERSION, _settings_key, frame_adjacency, frame_features
-    from bench.ycor_clustering import resegmented_frames
+    from bench.ycor_clustering import (
+        CACHE,
+        CACHE_VERSION,
+        _settings_key,
+        frame_adjacency,
+        frame_features,
+        resegmented_frames,
+    )
     from perception.smoothing import superpixel_adjacency
 
     fs = frame_features([SIZE], split=split)[SIZE]

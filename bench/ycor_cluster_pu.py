@@ -32,7 +32,7 @@ def cluster_estimates(model, held: dict):
     from inbc.pu_clusters import cluster_traversability
 
     cluster, labels, K = held_clusters(model, held), held["labels"], model.n_clusters_
-    count = lambda mask: np.bincount(cluster[mask], minlength=K)  # noqa: E731
+    count = lambda mask: np.bincount(cluster[mask], minlength=K)
     return cluster, cluster_traversability(count(labels == 1), count(labels == 0), count(labels > -2))
 
 

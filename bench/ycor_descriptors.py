@@ -29,7 +29,7 @@ import numpy as np
 
 from bench._common import markdown_table, single_thread, write_json
 from bench.ycor_clustering import CACHE, FrameSet, _settings_key, block_frames, frame_features, resegmented_frames
-from bench.ycor_scoring import NEAR_FIELD_ROW, SKY, metrics, per_block_metrics
+from bench.ycor_scoring import NEAR_FIELD_ROW, SKY, per_block_metrics
 from perception.descriptors import DESCRIPTORS, descriptor_widths, superpixel_descriptors
 
 # Candidate sets: today's, today's plus one block, and combinations (names of perception.descriptors).
@@ -102,9 +102,8 @@ def learner_metrics(res: dict) -> dict:
 
 
 def run_split(split: str, sets: dict[str, tuple[str, ...]], bound: bool, train_cap: int) -> dict:
-    from bench.ycor_learning import Settings, evaluate
-
     from bench.ycor_clustering import frame_adjacency
+    from bench.ycor_learning import Settings, evaluate
 
     fs = frame_features([30], split=split)[30]
     table = descriptor_table(fs)

@@ -42,7 +42,6 @@ import argparse
 import os
 import sys
 import time
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -58,8 +57,8 @@ from bench.ycor_clustering import (
     frame_ids,
     trapezoid_mask,
 )
-from bench.ycor_scoring import NEAR_FIELD_ROW
 from bench.ycor_learning import Settings, training_samples
+from bench.ycor_scoring import NEAR_FIELD_ROW
 from perception.descriptors import DESCRIPTORS
 
 RESOLUTIONS = {"640x480": (640, 480), "1024x544 (native)": None}
@@ -94,12 +93,12 @@ def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings,
              descriptors: tuple[str, ...] = ()) -> dict[str, list[float]]:
     # One function over 60 lines on purpose: the stages run and are timed inline, in the robot's
     # order; split into helpers, the timers would no longer sit next to what they time.
+    from datasets import ycor
     from inbc import INBC, BhattacharyyaKNN, PULogistic, p_traversable
     from inbc.pu_classifier import hellinger_embedding
     from perception import superpixels
-    from perception.feature_spreading import look_alike_graph, spread_scores, spreading_solver
-    from datasets import ycor
     from perception.descriptors import with_descriptors
+    from perception.feature_spreading import look_alike_graph, spread_scores, spreading_solver
     from perception.features import FeatureConfig, superpixel_features
     from perception.position import with_position
     from perception.projection import FeatureProjector

@@ -272,8 +272,9 @@ def density_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, ro
 
 
 LEARNERS = {"knn": knn_scores, "pu": pu_scores, "density": density_scores}
-from bench.ycor_cluster_pu import CLUSTERS_UNLABELLED  # noqa: E402
-from bench.ycor_cluster_pu import LEARNERS as _CLUSTER_LEARNERS
+# after LEARNERS: bench.ycor_cluster_pu builds on what is above
+from bench.ycor_cluster_pu import CLUSTERS_UNLABELLED  # noqa: E402 - see above
+from bench.ycor_cluster_pu import LEARNERS as _CLUSTER_LEARNERS  # noqa: E402 - see above
 
 LEARNERS.update(_CLUSTER_LEARNERS)
 

@@ -122,7 +122,7 @@ class VelocityCommand:
     source: str = "cmd_vel"
 
 
-class LinkState(str, Enum):
+class LinkState(str, Enum):  # noqa: UP042 - StrEnum would change how str() and format() print a state
     OK = "ok"  # first valid message, or valid again after being stale
     STALE = "stale"  # no valid message within the device's timeout
     DISCONNECTED = "disconnected"  # port or bus vanished (SerialException / OSError)

@@ -7,9 +7,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from hil_mocks.stop_flag import StopFlag, stop_on_signals
 from hil_mocks.faults import FaultKind
 from hil_mocks.hil import CAMERA, DEFAULT_GROUP, DEVICES, IMU_PROTOCOLS, HilVehicle, config_fragment, options_from_args
+from hil_mocks.stop_flag import StopFlag, stop_on_signals
 
 
 def _fault_kinds() -> str:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import select
 import subprocess
 import sys
 import threading
@@ -34,7 +35,6 @@ from drivers.bumper import encode_bumper
 from drivers.vectornav import G, encode_vnimu, encode_vnymr
 from drivers.witmotion import encode_wit_sample
 from hil_mocks import signals
-from hil_mocks.stop_flag import StopFlag, stop_on_signals
 from hil_mocks.faults import (
     FaultKind,
     FaultSchedule,
@@ -44,6 +44,7 @@ from hil_mocks.faults import (
     truncate_line,
 )
 from hil_mocks.pty_device import PtyDevice
+from hil_mocks.stop_flag import StopFlag, stop_on_signals
 
 __all__ = [
     "BumperEmulator",

@@ -105,7 +105,7 @@ class VehicleSimulator:
         fl, fr, rl, rr = (float(w) for w in ground / (1.0 - slip))
         return VehicleTruth(
             t=self.t, x=self.x, y=self.y, yaw=self.yaw, speed=self.speed, yaw_rate=yaw_rate,
-            accel=accel, wheel_mps=tuple(float(w) for w in wheel), bumper=hit is not None,
+            accel=accel, wheel_mps=(fl, fr, rl, rr), bumper=hit is not None,
             slip=slip, terrain=terrain, environment=self.world.environment_at(self.x), command_mps=command,
         )
 

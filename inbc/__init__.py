@@ -6,10 +6,8 @@ from inbc.pu_classifier import PULogistic, hellinger_embedding
 
 __all__ = ["INBC", "NIWPrior", "NotFittedError"]
 
-from inbc.classifier import BhattacharyyaKNN, ClusterLabels, bhattacharyya_distance, cluster_labels
 
 __all__ += ["BhattacharyyaKNN", "ClusterLabels", "bhattacharyya_distance", "cluster_labels"]
-from inbc.pu_classifier import PULogistic, hellinger_embedding  # noqa: E402,F401
 from inbc.traversability import p_traversable  # noqa: E402
 
 __all__ += ["PULogistic", "hellinger_embedding", "p_traversable"]

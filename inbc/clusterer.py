@@ -93,7 +93,7 @@ import operator
 import os
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import scipy.sparse

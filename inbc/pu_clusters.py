@@ -71,16 +71,16 @@ def cluster_traversability(n_pos: Any, n_neg: Any, n_all: Any, label_rate: float
         label_rate: ``c`` in ``(0, 1]``; None estimates it (:func:`labelling_rate`).
         prior: ``(a, b)`` of the Beta prior on each cluster's share.
     """
-    l, m, n = (np.asarray(v, np.float64).ravel() for v in (n_pos, n_neg, n_all))
-    if not (l.shape == m.shape == n.shape):
-        raise ValueError(f"n_pos, n_neg, n_all must have one shape, got {l.shape}, {m.shape}, {n.shape}")
-    if (l < 0).any() or (m < 0).any() or (l + m > n).any():
+    k, m, n = (np.asarray(v, np.float64).ravel() for v in (n_pos, n_neg, n_all))
+    if not (k.shape == m.shape == n.shape):
+        raise ValueError(f"n_pos, n_neg, n_all must have one shape, got {k.shape}, {m.shape}, {n.shape}")
+    if (k < 0).any() or (m < 0).any() or (k + m > n).any():
         raise ValueError("counts must be >= 0 with n_pos + n_neg <= n_all in every cluster")
     a, b = prior
     if not (a > 0 and b > 0):
         raise ValueError(f"prior must be two positive numbers, got {prior}")
     open_ = n - m
-    c = labelling_rate(l, open_) if label_rate is None else float(label_rate)
+    c = labelling_rate(k, open_) if label_rate is None else float(label_rate)
     if not np.isfinite(c):  # no labelled traversable sample: the prior alone
         c = 1.0
     if not 0.0 < c <= 1.0:
@@ -88,7 +88,7 @@ def cluster_traversability(n_pos: Any, n_neg: Any, n_all: Any, label_rate: float
     theta = np.linspace(0.0, 1.0, GRID)[None, :]
     q = np.clip(c * theta, 1e-12, 1.0 - 1e-12)
     log_post = ((a - 1) * np.log(np.clip(theta, 1e-12, None)) + (b - 1) * np.log(np.clip(1 - theta, 1e-12, None))
-                + l[:, None] * np.log(q) + (open_ - l)[:, None] * np.log1p(-q))
+                + k[:, None] * np.log(q) + (open_ - k)[:, None] * np.log1p(-q))
     w = np.exp(log_post - log_post.max(1, keepdims=True))
     w /= w.sum(1, keepdims=True)
     mean = (w * theta).sum(1)
@@ -175,7 +175,7 @@ class ClusterPU(TraversabilityClassifier):
         order = np.argsort(ids, kind="stable")
         of_sample = cluster[order][np.searchsorted(ids[order], self._ids)]
         K = self._inbc.n_clusters_
-        count = lambda mask: np.bincount(of_sample[mask], minlength=K)  # noqa: E731
+        count = lambda mask: np.bincount(of_sample[mask], minlength=K)
         est = cluster_traversability(count(self._labels == POSITIVE), count(self._labels == NEGATIVE),
                                      count(np.ones_like(self._labels, bool)), self.label_rate, self.prior)
         self.cluster_p_, self.cluster_theta_, self.cluster_std_, self.label_rate_ = est.p, est.theta, est.std, est.label_rate

@@ -79,9 +79,8 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
     """The simulated drive over the real drivers; returns the summary (also in ``summary.json``)."""
     import torch
 
-    from onboard.run.live_queue import live_sink
-    from onboard.simulation.drive import SimFaults, SimulatedDrive, build_scene
     from onboard.core.wiring import required_devices
+    from onboard.run.live_queue import live_sink
     from onboard.simulation.drive import SimFaults, SimulatedDrive, build_scene
 
     torch.set_num_threads(1)
@@ -121,9 +120,8 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     the run before it starts (``exit_code`` 4) unless ``allow_missing``."""
     import torch
 
-    from onboard.run.live_queue import live_sink
-    from onboard.service.preflight import check_devices, silence_hint
     from onboard.core.wiring import build_drivers, device_targets, required_devices, vehicle_camera
+    from onboard.run.live_queue import live_sink
     from onboard.service.preflight import check_devices, silence_hint
 
     torch.set_num_threads(1)

@@ -17,8 +17,8 @@ from onboard.cli import main
 from onboard.config.vehicle import Config, to_dict
 from onboard.recording.recorder import Recorder
 from onboard.run.replay import replay
-from onboard.service.systemd import StopSignals
 from onboard.run.session import record_exit_code
+from onboard.service.systemd import StopSignals
 from onboard.simulation.drive import build_scene, direct_drive
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

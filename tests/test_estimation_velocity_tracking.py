@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from drivers.messages import ImuSample, VelocityCommand, WheelSpeeds
-from estimation.events import EventDetector
 from estimation.estimator import EstimatorConfig, SpeedPoseEstimator
+from estimation.events import EventDetector
 from estimation.state import EventKind, VehicleState
 from estimation.velocity_tracking import TrackingConfig, VelocityTracker
 
@@ -59,7 +59,7 @@ def test_the_threshold_is_the_configured_shortfall(threshold, fires):
 
 def test_no_event_without_a_fresh_forward_command():
     cfg = TrackingConfig(min_duration_s=0.5, max_command_age_s=0.3)
-    standing = lambda t: 0.0  # noqa: E731
+    standing = lambda t: 0.0
     assert drive(VelocityTracker(cfg), 3.0, lambda t: None, standing) == []  # no command at all
     assert drive(VelocityTracker(cfg), 3.0, lambda t: 0.05, standing) == []  # below min_command_mps
     assert drive(VelocityTracker(cfg), 3.0, lambda t: -1.0, standing) == []  # reversing
@@ -69,7 +69,7 @@ def test_no_event_without_a_fresh_forward_command():
 
 def test_each_spell_fires_once_and_a_new_spell_again():
     cfg = TrackingConfig(min_duration_s=1.0)
-    stuck = lambda t: 0.0 if (1.0 <= t < 3.0 or 5.0 <= t < 7.0) else 1.0  # noqa: E731
+    stuck = lambda t: 0.0 if (1.0 <= t < 3.0 or 5.0 <= t < 7.0) else 1.0
     assert len(drive(VelocityTracker(cfg), 8.0, lambda t: 1.0, stuck)) == 2
 
 

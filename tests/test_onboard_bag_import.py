@@ -13,14 +13,14 @@ from scipy.spatial.transform import Rotation
 from calibration.files import R_BODY_OPTICAL, scale_camera_info
 from drivers.messages import CameraFrame, ImuSample, WheelSpeeds
 from estimation.state import EventKind, TerrainEvent
-from onboard.recording.bag_camera import extrinsics_from_tf, static_transforms
-from onboard.recording.bag_import import decode_image
-from onboard.recording.bag_roles import BagError
 from onboard.cli import main
 from onboard.config.vehicle import Config
 from onboard.core.frames import FrameResult
-from onboard.run.replay import replay
+from onboard.recording.bag_camera import extrinsics_from_tf, static_transforms
+from onboard.recording.bag_import import decode_image
+from onboard.recording.bag_roles import BagError
 from onboard.recording.ros2 import typestore
+from onboard.run.replay import replay
 from perception.geometry import CameraModel
 
 rosbags = pytest.importorskip("rosbags")
@@ -142,8 +142,8 @@ topic = "/cmd_vel"
 
 @pytest.fixture(scope="module")
 def team_bag(tmp_path_factory, shared_data):
-    from onboard.simulation.drive import build_scene, direct_drive
     from onboard.core.wiring import camera_model
+    from onboard.simulation.drive import build_scene, direct_drive
 
     config = Config().replace(sim={"env_length_m": 12.0, "route": "T3", "camera_fps": 2.0})
     half = camera_model(config)

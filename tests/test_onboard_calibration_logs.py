@@ -15,7 +15,7 @@ from onboard.cli import main
 from onboard.recording.recorder import Recorder
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_calibration import RADII, TPR, tick_log  # noqa: E402 - the same synthetic drive
+from test_calibration import RADII, TPR, tick_log
 
 GYRO_BIAS = (0.004, -0.007, 0.002)
 

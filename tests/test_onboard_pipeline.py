@@ -7,11 +7,8 @@ import pytest
 import torch
 
 from drivers.messages import CameraFrame, DeviceStatus, ImuSample, LinkState
-from onboard.config.vehicle import Config
-from onboard.report.outputs import RunOutputs
-from onboard.core.frames import FrameMetrics, FrameTruth
-from onboard.core.scoring import superpixel_truth
-from onboard.config.vehicle import LearnerSection
+from onboard.config.vehicle import Config, LearnerSection
+from onboard.core.frames import FrameMetrics, FrameResult, FrameTruth
 from onboard.core.learner import Learner
 from onboard.core.persistence import load_model, save_model
 from onboard.core.pipeline import Pipeline
@@ -97,10 +94,7 @@ def test_learners_hold_the_image_row_block_and_samples_from_above_the_horizon(t3
     assert all(s.label == 0 and share[s.segment] >= 0.5 and s.feature.shape == (D,) for s in samples)
     # and they reach the learners (nothing is paused on this drive): 2 per labelled frame at 2 Hz
     st = pipe.stats
-    assert (
-        st.samples_discarded_stale == 0
-        and st.samples_above_horizon >= config.footprint.horizon_samples * 0.8 * st.frames
-    )
+    assert st.samples_discarded_stale == 0 and st.samples_above_horizon >= config.footprint.horizon_samples * 0.8 * st.frames
     assert st.samples_non_traversable > st.samples_above_horizon  # the events' samples come on top
     off = Pipeline(config.replace(footprint={"horizon_samples": 0}, perception={"position_bins": 0}), scene.camera)
     assert off.labeller.config.horizon_samples == 0 and off.feature_dim == pipe.features_config.dim

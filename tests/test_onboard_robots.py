@@ -1,7 +1,6 @@
 """The second simulated robot: a small differential drive, camera at 0.5 m, no bumper, a command."""
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from drivers.messages import BumperState, VelocityCommand, WheelSpeeds
@@ -10,9 +9,9 @@ from hil_mocks.terrain import Terrain
 from hil_mocks.vehicle import VehicleSimulator
 from hil_mocks.world import build_route_world
 from onboard.config.vehicle import Config
-from onboard.simulation.robots import robot_config
-from onboard.simulation.drive import Scene, direct_drive
 from onboard.core.wiring import camera_model, required_devices
+from onboard.simulation.drive import Scene, direct_drive
+from onboard.simulation.robots import robot_config
 
 
 @pytest.fixture(scope="module")

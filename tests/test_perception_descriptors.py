@@ -8,8 +8,14 @@ import torch
 
 from datasets import ycor
 from perception.descriptors import (
-    DESCRIPTORS, contrast_histograms, descriptor_widths, lab_histograms, opponent_histograms, oriented_energy,
-    scaled_lbp_histograms, superpixel_descriptors,
+    DESCRIPTORS,
+    contrast_histograms,
+    descriptor_widths,
+    lab_histograms,
+    opponent_histograms,
+    oriented_energy,
+    scaled_lbp_histograms,
+    superpixel_descriptors,
 )
 from perception.features import lbp_codes, lbp_n_bins, rgb_to_tensor, superpixel_features, to_gray_levels
 from perception.superpixels import segment

@@ -47,8 +47,8 @@ from drivers.witmotion import WitMotionConfig
 from estimation.estimator import EstimatorConfig
 from estimation.events import BumperEventConfig
 from estimation.slip import SlipConfig
-from estimation.velocity_tracking import TrackingConfig
 from estimation.vehicle import VehicleGeometry
+from estimation.velocity_tracking import TrackingConfig
 from onboard.config import legacy as config_legacy
 from onboard.config.loader import ConfigError, build, dump, read_tables
 from perception.features import FeatureConfig

@@ -55,7 +55,14 @@ import scipy.sparse as sp
 import torch
 
 from drivers.messages import (
-    BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, VelocityCommand, WheelSpeeds,
+    BumperState,
+    CameraFrame,
+    DeviceStatus,
+    GnssFix,
+    ImuSample,
+    LinkState,
+    VelocityCommand,
+    WheelSpeeds,
 )
 from estimation.estimator import EstimatorConfig, SpeedPoseEstimator
 from estimation.events import EventDetector

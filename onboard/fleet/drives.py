@@ -29,9 +29,8 @@ def record_direct(config: Config, path: str | Path, *, scene=None) -> dict:
     ``scene``: an :class:`onboard.simulation.drive.Scene` already built for ``config`` (default: built here).
     """
     from drivers.messages import CameraFrame
-    from onboard.recording.attachments import run_attachments
-    from onboard.recording.recorder import Recorder
     from hil_mocks.world import route_order
+    from onboard.recording.attachments import run_attachments
     from onboard.recording.recorder import Recorder
     from onboard.simulation.drive import build_scene, direct_drive
 

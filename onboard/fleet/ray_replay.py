@@ -285,7 +285,6 @@ def run_fleet(recordings: Sequence[str | Path], out: str | Path, *, variants: di
               ship_project: bool | None = None, progress: Progress = print_progress) -> dict[str, Any]:
     """Replay ``recordings`` (x ``variants``), reduce, write ``out/fleet.json`` and ``out/fleet.md``.
     Raises ``ValueError`` (exit 2, nothing run) for a bad option or when no recording exists."""
-    from onboard.fleet.report import reduce, report
     from onboard.config.variants import check_variant
     from onboard.fleet.report import reduce, report
 

@@ -43,7 +43,14 @@ import numpy as np
 
 from calibration.files import CameraInfo, Extrinsics
 from drivers.messages import (
-    BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, VelocityCommand, WheelSpeeds,
+    BumperState,
+    CameraFrame,
+    DeviceStatus,
+    GnssFix,
+    ImuSample,
+    LinkState,
+    VelocityCommand,
+    WheelSpeeds,
 )
 from onboard.recording.bag_camera import base_frame, camera_info_from_msg, extrinsics_from_tf, static_transforms
 from onboard.recording.bag_roles import ROLE_INPUT, BagError, check_roles, read_roles, wheel_names

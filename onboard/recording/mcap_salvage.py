@@ -30,8 +30,22 @@ from typing import BinaryIO
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import (
-    Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, McapRecord, Message,
-    MessageIndex, Metadata, MetadataIndex, Schema, Statistics, SummaryOffset,
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    McapRecord,
+    Message,
+    MessageIndex,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
 )
 
 __all__ = ["MAGIC", "MAX_CHUNK_BYTES", "CorruptMcap", "WalkState", "walk"]
@@ -198,7 +212,7 @@ def walk(f: BinaryIO, state: WalkState, *, max_chunk_bytes: int = MAX_CHUNK_BYTE
         body = f.read(length)
         try:
             record = _parse(opcode, body)
-        except Exception as exc:  # noqa: BLE001 - struct.error, UnicodeDecodeError, EndOfFile from a garbled body
+        except Exception as exc:
             raise CorruptMcap(f"the record at byte {pos} does not parse ({type(exc).__name__}: {exc})", pos) from None
         if isinstance(record, DataEnd):
             why = f"the data section fails its CRC (Data End at byte {pos})"
@@ -210,7 +224,7 @@ def walk(f: BinaryIO, state: WalkState, *, max_chunk_bytes: int = MAX_CHUNK_BYTE
         if isinstance(record, Chunk):
             try:
                 inner = list(_chunk_records(_decompress(record, max_chunk_bytes)))
-            except Exception as exc:  # noqa: BLE001 - a decompressor's or a record's error: the chunk is bad
+            except Exception as exc:
                 why = f"the chunk at byte {pos}: {exc}"
                 if on_corrupt_chunk is None or not on_corrupt_chunk(pos, why):
                     raise CorruptMcap(why, pos) from None

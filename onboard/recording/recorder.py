@@ -58,7 +58,15 @@ from foxglove import channels as fch
 from foxglove import messages as fm
 
 from drivers.messages import (
-    BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, VelocityCommand, WheelSpeeds, WheelTicks,
+    BumperState,
+    CameraFrame,
+    DeviceStatus,
+    GnssFix,
+    ImuSample,
+    LinkState,
+    VelocityCommand,
+    WheelSpeeds,
+    WheelTicks,
 )
 from estimation.state import TerrainEvent
 from onboard.core.frames import FrameMetrics, FrameResult, FrameTruth

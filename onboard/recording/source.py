@@ -27,7 +27,15 @@ import numpy as np
 from mcap.records import Channel, Header, Message, Metadata, Schema
 
 from drivers.messages import (
-    BumperState, CameraFrame, DeviceStatus, GnssFix, ImuSample, LinkState, VelocityCommand, WheelSpeeds, WheelTicks,
+    BumperState,
+    CameraFrame,
+    DeviceStatus,
+    GnssFix,
+    ImuSample,
+    LinkState,
+    VelocityCommand,
+    WheelSpeeds,
+    WheelTicks,
 )
 from onboard.core.frames import FrameTruth
 from onboard.recording.jpeg import decode_jpeg
@@ -268,7 +276,7 @@ def read_inputs(path: str | Path, fmt: str | None = None, *, images: bool = True
             continue
         try:
             out = decode(topic, msg.data) if fmt == "1" else decode(topic, schema, msg.data)
-        except Exception as exc:  # noqa: BLE001 - whatever a malformed message makes a decoder raise
+        except Exception as exc:
             why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
             raise RecordingError(f"{path}: message {index} on {topic} is malformed: {why}") from None
         if out is not None:

@@ -25,8 +25,8 @@ from estimation.state import TerrainEvent
 from onboard.core.frames import FrameMetrics, FrameResult
 from onboard.core.scoring import PooledROC
 from onboard.report.figures import auc_figure, paused_spans, roc_figure
-from onboard.report.views import GridExtent, compose_view, grid_image
 from onboard.report.video import H264Writer, h264_available
+from onboard.report.views import GridExtent, compose_view, grid_image
 
 __all__ = ["RunOutputs", "compose_view", "grid_image", "GridExtent"]
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from onboard.service.systemd import EXIT_TRUNCATED
 from onboard.run.session import log
+from onboard.service.systemd import EXIT_TRUNCATED
 
 __all__ = ["export_ros2_command", "recover_command"]
 

@@ -42,16 +42,12 @@ import torch
 
 from drivers.base import MessageSink
 from drivers.messages import CameraFrame
-from onboard.service.health import fmt_eta
-from onboard.run.lag import LagMonitor
-from onboard.service.malloc_tuning import HeapTrimmer
-from onboard.report.outputs import RunOutputs
-from onboard.core.frames import FrameTruth
-from onboard.core.frames import FrameResult, SegmentedFrame
+from onboard.core.frames import FrameResult, FrameTruth, SegmentedFrame
 from onboard.core.pipeline import Pipeline
 from onboard.recording.jpeg import decode_jpeg, encode_jpeg
 from onboard.recording.recorder import Recorder, quantize_t
 from onboard.report.outputs import RunOutputs
+from onboard.run.lag import LagMonitor
 from onboard.service.health import fmt_eta
 from onboard.service.malloc_tuning import HeapTrimmer
 from onboard.service.supervisor import Supervisor

@@ -20,11 +20,10 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+from calibration.files import atomic_write_text
 from inbc.model_file import clean_orphans
 from onboard.config.vehicle import Config
 from onboard.service.health import DeviceMonitor, counters_table
-from inbc.model_file import clean_orphans
-from calibration.files import atomic_write_text
 from onboard.service.systemd import Checkpointer, Watchdog
 
 __all__ = ["LiveDevices", "fault_line", "finish_session", "log", "model_path", "record_exit_code", "run_live"]

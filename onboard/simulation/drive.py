@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from drivers.messages import CameraFrame, VelocityCommand
+from drivers.messages import CameraFrame, Message, VelocityCommand
 from drivers.settings import check_number
 from hil_mocks.render import FrameRenderer
 from hil_mocks.sim_sensors import SensorModel, direct_messages
@@ -49,8 +49,7 @@ from onboard.core.wiring import build_drivers, camera_model
 from perception.geometry import CameraModel
 
 if TYPE_CHECKING:
-    from drivers.base import Driver
-    from hil_mocks.serial_emulators import SerialEmulator
+    pass
 
 __all__ = ["CAMERA_SOURCES", "CaptureSchedule", "LiveCamera", "PrerenderedCamera", "PrerenderedFrame", "Scene",
            "SimulatedDrive", "build_scene", "emulated", "direct_drive", "frame_truth", "light_at", "start_vehicle"]
