@@ -261,7 +261,9 @@ def tables(
     )
 
 
-def check_targets(datasets: Sequence[Dataset], scores: dict[str, dict[str, Score]], inbc: str, means: list[dict]) -> list[dict]:
+def check_targets(
+    datasets: Sequence[Dataset], scores: dict[str, dict[str, Score]], inbc: str, means: list[dict]
+) -> list[dict]:
     """The clustering targets: each with the measured value and pass/fail (None: not measured)."""
     targets = []
     own = scores.get(inbc, {})

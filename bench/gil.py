@@ -97,9 +97,15 @@ def _condition(name: str, seconds: float, work: tuple) -> dict:
         runner.join(30)
         if isinstance(runner, mp.Process) and runner.is_alive():
             runner.kill()
-    return {"condition": name, "lateness_ms_median": float(np.median(late)), "lateness_ms_p99": float(np.percentile(late, 99)),
-            "lateness_ms_max": float(late.max()), "late_over_5ms_share": float(np.mean(late > 5.0)),
-            "perception_messages_per_s": round(rate, 1), "load_avg_1min": round(load, 2)}
+    return {
+        "condition": name,
+        "lateness_ms_median": float(np.median(late)),
+        "lateness_ms_p99": float(np.percentile(late, 99)),
+        "lateness_ms_max": float(late.max()),
+        "late_over_5ms_share": float(np.mean(late > 5.0)),
+        "perception_messages_per_s": round(rate, 1),
+        "load_avg_1min": round(load, 2),
+    }
 
 
 class _Count:

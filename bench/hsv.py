@@ -60,7 +60,9 @@ def main(argv: list[str] | None = None) -> int:
     print(markdown_table(["conversion", "median ms", "p90 ms"],
                          [[r["way"], f"{r['ms_median']:.2f}", f"{r['ms_p90']:.2f}"] for r in rows]))
     print(f"\nload average (1 min) {load:.2f} -> {os.getloadavg()[0]:.2f}")
-    write_json("hsv", {"reps": args.reps, "rows": rows, "load_avg_1min": [round(load, 2), round(os.getloadavg()[0], 2)]})
+    write_json(
+        "hsv", {"reps": args.reps, "rows": rows, "load_avg_1min": [round(load, 2), round(os.getloadavg()[0], 2)]}
+    )
     return 0
 
 

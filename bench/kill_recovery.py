@@ -121,9 +121,15 @@ def main(argv: list[str] | None = None) -> None:
         values = sorted(r[key] for r in rows if r[key] is not None)
         summary[key] = {"median": values[len(values) // 2] if values else None, "max": values[-1] if values else None,
                         "n": len(values), "within_bound": sum(v <= args.flush_s for v in values)}
-    print(markdown_table(["kill", "after (s)", "replay exit", "file (bytes)", "lost (s)", "unwritten (s)", "behind (s)"],
-                         [[i + 1, r["after_s"], r["exit"], r["bytes"], r["lost_s"], r["unwritten_s"], r["behind_s"]]
-                          for i, r in enumerate(rows)]))
+    print(
+        markdown_table(
+            ["kill", "after (s)", "replay exit", "file (bytes)", "lost (s)", "unwritten (s)", "behind (s)"],
+            [
+                [i + 1, r["after_s"], r["exit"], r["bytes"], r["lost_s"], r["unwritten_s"], r["behind_s"]]
+                for i, r in enumerate(rows)
+            ],
+        )
+    )
     print(f"\n{replayed}/{len(rows)} recordings replayed (output.record_flush_s = {args.flush_s} s)")
     print(markdown_table(["seconds before the kill", "median", "max", f"<= {args.flush_s} s"],
                          [[k, v["median"], v["max"], f"{v['within_bound']}/{v['n']}"]

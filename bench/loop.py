@@ -245,13 +245,40 @@ def load_table(rows: list[dict]) -> str:
     devices and the labelling went through, the process falling behind."""
     name = {0: "idle", 1: "one busy process"}
     return "\n## Beside CPU-bound processes of another program\n\n" + markdown_table(
-        ["round", "camera", "perception", "condition", "processed / offered fps", "share of offered",
-         "latency median ms", "latency p95 ms", "stale events", "labelling pauses", "falling behind",
-         "reader stalls", "load avg (1 min)"],
-        [[r["round"], r["camera_source"], r["perception"], name.get(r["load"], f"{r['load']} busy processes"),
-          f"{r['processed_fps']:.1f} / {r['offered_fps']:.1f}", f"{r['processed_fps'] / max(r['offered_fps'], 1e-9):.0%}",
-          _ms(r["latency_ms_median"]), _ms(r["latency_ms_p95"]), r["stale_events"], r["labelling_pauses"],
-          r["falling_behind"], r["reader_stalls"], " -> ".join(f"{v:.2f}" for v in r["load_avg_1min"])] for r in rows])
+        [
+            "round",
+            "camera",
+            "perception",
+            "condition",
+            "processed / offered fps",
+            "share of offered",
+            "latency median ms",
+            "latency p95 ms",
+            "stale events",
+            "labelling pauses",
+            "falling behind",
+            "reader stalls",
+            "load avg (1 min)",
+        ],
+        [
+            [
+                r["round"],
+                r["camera_source"],
+                r["perception"],
+                name.get(r["load"], f"{r['load']} busy processes"),
+                f"{r['processed_fps']:.1f} / {r['offered_fps']:.1f}",
+                f"{r['processed_fps'] / max(r['offered_fps'], 1e-9):.0%}",
+                _ms(r["latency_ms_median"]),
+                _ms(r["latency_ms_p95"]),
+                r["stale_events"],
+                r["labelling_pauses"],
+                r["falling_behind"],
+                r["reader_stalls"],
+                " -> ".join(f"{v:.2f}" for v in r["load_avg_1min"]),
+            ]
+            for r in rows
+        ],
+    )
 
 
 def _ms(v: float | None) -> str:

@@ -125,7 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--t-end", type=float, default=None, help="stop the drive at this time (s); default: all of it")
     ap.add_argument("--forgetting", type=float, nargs="+", default=list(FORGETTING))
-    ap.add_argument("--reference-m", type=float, nargs="+", default=[4.0], help="ground ranges of full evidence weight (m)")
+    ap.add_argument(
+        "--reference-m", type=float, nargs="+", default=[4.0], help="ground ranges of full evidence weight (m)"
+    )
     ap.add_argument("--json", default="map_memory")
     args = ap.parse_args(argv)
     single_thread()

@@ -66,11 +66,31 @@ def main(argv: list[str] | None = None) -> None:
     for r in rows:
         r["size_overhead_pct"] = round(100.0 * (r["bytes"] / base["bytes"] - 1.0), 2)
         r["cpu_overhead_pct"] = round(100.0 * (r["cpu_s"] / base["cpu_s"] - 1.0), 1)
-    print(markdown_table(["flush every (s)", "file (MB)", "size vs no flush", "chunks", "recorder CPU (s)",
-                          "CPU vs no flush", "in flushes (s, wall)"],
-                         [["never (chunk size)" if not r["period_s"] else r["period_s"], round(r["bytes"] / 1e6, 3),
-                           f"{r['size_overhead_pct']:+.2f} %", r["chunks"], r["cpu_s"], f"{r['cpu_overhead_pct']:+.1f} %",
-                           r["flush_wall_s"]] for r in rows]))
+    print(
+        markdown_table(
+            [
+                "flush every (s)",
+                "file (MB)",
+                "size vs no flush",
+                "chunks",
+                "recorder CPU (s)",
+                "CPU vs no flush",
+                "in flushes (s, wall)",
+            ],
+            [
+                [
+                    "never (chunk size)" if not r["period_s"] else r["period_s"],
+                    round(r["bytes"] / 1e6, 3),
+                    f"{r['size_overhead_pct']:+.2f} %",
+                    r["chunks"],
+                    r["cpu_s"],
+                    f"{r['cpu_overhead_pct']:+.1f} %",
+                    r["flush_wall_s"],
+                ]
+                for r in rows
+            ],
+        )
+    )
     path = write_json(args.json, {"seconds_of_drive": args.seconds, "messages": len(messages), "rows": rows,
                                   "note": "a shared 2-vCPU machine (7 engineers); CPU times are noisy"})
     print(f"wrote {path}")

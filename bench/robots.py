@@ -66,7 +66,12 @@ def report(results: dict) -> str:
         [n, f"{v['camera_height_m']:.2f}", ", ".join(v["required_inputs"]),
          ", ".join(f"{k} {c}" for k, c in sorted(v["events"].items())),
          f"{v['samples']['traversable']} / {v['samples']['non_traversable']}"] for n, v in results["robots"].items()])
-    return "### Near-field AUC per segment\n\n" + markdown_table(headers, rows) + "\n\n### What each robot learned from\n\n" + facts
+    return (
+        "### Near-field AUC per segment\n\n"
+        + markdown_table(headers, rows)
+        + "\n\n### What each robot learned from\n\n"
+        + facts
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -119,7 +119,10 @@ def emulated_frames(split: str, view: View, blocks: int | None = None, verbose: 
         adjacency.append(superpixel_adjacency(labels, S))
         block_slices = _block_pairs(feat.block_slices)
         if verbose and (n + 1) % 40 == 0:
-            print(f"  {split} {view.width} px: {n + 1}/{len(ids)} frames, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+            print(
+                f"  {split} {view.width} px: {n + 1}/{len(ids)} frames, {time.perf_counter() - t0:.0f} s",
+                file=sys.stderr,
+            )
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     fs = FrameSet(size=SIZE, resolution=(W, H), block_slices=block_slices, split=split, **cat)
     return fs, sp.block_diag(adjacency, format="csr"), size
@@ -154,7 +157,12 @@ def on_ground_of(native_result: dict, view: View, resolution: tuple[int, int] = 
 
     s = native_result["scored"]
     x0, x1, y0, y1 = view.window(*resolution)
-    inside = (s["centroid"][:, 0] >= x0) & (s["centroid"][:, 0] < x1) & (s["centroid"][:, 1] >= y0) & (s["centroid"][:, 1] < y1)
+    inside = (
+        (s["centroid"][:, 0] >= x0)
+        & (s["centroid"][:, 0] < x1)
+        & (s["centroid"][:, 1] >= y0)
+        & (s["centroid"][:, 1] < y1)
+    )
     near = scoped_metrics(s["p"][inside], s["y"][inside], s["cls"][inside], s["row"][inside])["near_field"]
     return {"near": near, "mean_block_auc": None, "superpixels": int(inside.sum()), "image": list(resolution)}
 
@@ -223,9 +231,19 @@ def report(results: dict) -> str:
         for name, r in results[split].items():
             near, same = r["near"], results[split].get(f"native, where {name} sees")
             label = f"{name} (chosen)" if name == results["chosen"] else name
-            rows.append([split, label, "x".join(map(str, r["image"])), r["superpixels"], near["auc"], near["auc"] - base,
-                         "-" if same is None else near["auc"] - same["near"]["auc"], near["tpr_at_8fpr"],
-                         "-" if r["mean_block_auc"] is None else r["mean_block_auc"]])
+            rows.append(
+                [
+                    split,
+                    label,
+                    "x".join(map(str, r["image"])),
+                    r["superpixels"],
+                    near["auc"],
+                    near["auc"] - base,
+                    "-" if same is None else near["auc"] - same["near"]["auc"],
+                    near["tpr_at_8fpr"],
+                    "-" if r["mean_block_auc"] is None else r["mean_block_auc"],
+                ]
+            )
     views = "\n".join(f"- `{n}`: {d}" for n, d in results["views"].items())
     return ("### Near-field AUC, native and emulated cameras (default PU learner)\n\n" + views + "\n\n"
             + markdown_table(["split", "camera", "image", "superpixels", "near-field AUC", "vs native",

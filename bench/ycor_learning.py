@@ -99,20 +99,25 @@ class Settings:
     smoothing: float = 0.5  # neighbours' share in perception.smoothing (3 steps); 0 = each superpixel alone
     events: str = "honest"  # "honest" (the zone in the path, whatever is in it) | "classes" (earlier: chosen classes)
     hood: str = "geometric"  # "geometric" (bench.ycor_labels.HOOD) | "gt" (earlier: void superpixels dropped)
-    learner: str = "pu"  # "pu" (inbc.PULogistic) | "knn" (BhattacharyyaKNN on INBC's clusters) | "density" (INBC's predictives)
+    # "pu" (inbc.PULogistic) | "knn" (BhattacharyyaKNN on INBC's clusters) | "density" (INBC's predictives)
+    learner: str = "pu"
     pu_c: float = 0.03  # PULogistic's inverse L2 penalty (chosen on tune's near field: docs/ycor-benchmarks.md)
     unlabelled_weight: float = 0.5  # PULogistic: an unlabelled near-field superpixel against a negative
     horizon_prior: float = 0.01  # p is multiplied by this above the horizon line (1 = no prior)
     fleet_prior_weight: float = 0.0  # pu: share of a fleet prior's log-odds (bench.ycor_fleet; needs evaluate(prior=))
-    driven: bool = False  # also the corridor ahead driven through with no event, traversable (bench.ycor_labels.driven_through)
-    spreading: float = 0.99  # alpha of perception.feature_spreading over the frame's look-alike superpixels (0 = off; chosen on tune: docs/ycor-benchmarks.md)
+    # also the corridor ahead driven through with no event, traversable (bench.ycor_labels.driven_through)
+    driven: bool = False
+    # alpha of perception.feature_spreading over the frame's look-alike superpixels (0 = off; chosen on tune:
+    # docs/ycor-benchmarks.md)
+    spreading: float = 0.99
     spreading_k: int = 10  # neighbours of each superpixel in that graph
     spreading_weight: float = 0.5  # share of the spread seeds in the log-odds
 
     def tag(self) -> str:
         head = "ORACLE labels " if self.supervision == "oracle" else ""
         learner = (f"pu C={self.pu_c:g} u={self.unlabelled_weight:g}" if self.learner == "pu"
-                   else f"knn k={self.k} {self.representation}/{self.weights} a={self.prior_weight:g} nc={self.n_components or 'raw'}")
+                   else f"knn k={self.k} {self.representation}/{self.weights} a={self.prior_weight:g} "
+                        f"nc={self.n_components or 'raw'}")
         if self.learner == "density":
             learner = f"density ratio nc={self.n_components or 'raw'}"
         elif self.learner not in ("pu", "knn"):  # bench.ycor_cluster_pu: INBC on labelled and unlabelled
@@ -124,7 +129,8 @@ class Settings:
         if self.spreading > 0:
             learner += f" +spread a={self.spreading:g} k={self.spreading_k} w={self.spreading_weight:g}"
         return (f"{head}{learner} W={self.window} events={self.events}:{self.event_rate} "
-                f"horizon={self.horizon:g}x{self.horizon_samples} prior={self.horizon_prior:g} pos={self.position_bins} smooth={self.smoothing:g}"
+                f"horizon={self.horizon:g}x{self.horizon_samples} prior={self.horizon_prior:g} "
+                f"pos={self.position_bins} smooth={self.smoothing:g}"
                 + ("" if self.hood == "geometric" else f" hood={self.hood}"))
 
 
@@ -183,7 +189,9 @@ def labelled_samples(fs: FrameSet, rows: np.ndarray, rng: np.random.Generator,
                   np.full(events.size, source), np.full(above.size, SOURCES.index("horizon"))])
 
 
-def training_samples(fs: FrameSet, rows: np.ndarray, rng: np.random.Generator, st: Settings) -> tuple[np.ndarray, np.ndarray]:
+def training_samples(
+    fs: FrameSet, rows: np.ndarray, rng: np.random.Generator, st: Settings
+) -> tuple[np.ndarray, np.ndarray]:
     """Rows and labels of :func:`labelled_samples` (footprint 1, events and horizon 0)."""
     got, labels, _ = labelled_samples(fs, rows, rng, st)
     return got, labels
@@ -298,7 +306,9 @@ class _Memory:
         return {k: np.concatenate([f[k] for f in self.frames.values()]) for k in keys}
 
 
-def _label_tally(fs: FrameSet, trav: np.ndarray, rows: np.ndarray, labels: np.ndarray, sources: np.ndarray) -> np.ndarray:
+def _label_tally(
+    fs: FrameSet, trav: np.ndarray, rows: np.ndarray, labels: np.ndarray, sources: np.ndarray
+) -> np.ndarray:
     """``(len(SOURCES), 2)``: per label source, samples whose ground truth is known, and of them right."""
     y = trav[fs.gt[rows]]
     known = y >= 0
@@ -379,7 +389,12 @@ def run_environment(fs: FrameSet, frames: list[int], trav: np.ndarray, st: Setti
         n_clusters.append(int(model.n_clusters_) if memory.frames else 0)
     cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in scored.items()}
     return {
-        "last": last, **cat, "y": cat["y"].astype(np.int64), "cls": cat["cls"].astype(np.int64), "idx": cat["idx"].astype(np.int64), "tally": tally,
+        "last": last,
+        **cat,
+        "y": cat["y"].astype(np.int64),
+        "cls": cat["cls"].astype(np.int64),
+        "idx": cat["idx"].astype(np.int64),
+        "tally": tally,
         "samples_per_frame": float(np.mean(n_samples)),
         "negatives_per_frame": float(np.mean(n_events)),
         "clusters_mean": float(np.mean(n_clusters)),
@@ -426,7 +441,10 @@ def evaluate(fs: FrameSet, st: Settings, overlay_dir=None, prior=None, adjacency
         r = run_environment(fs, frames, trav, st, seed=b, adjacency=adjacency, prior=prior)
         out["blocks"][name] = {
             **scoped_metrics(r["p"], r["y"], r["cls"], r["row"]),
-            **{k: r[k] for k in ("samples_per_frame", "negatives_per_frame", "clusters_mean", "update_ms", "classify_ms")},
+            **{
+                k: r[k]
+                for k in ("samples_per_frame", "negatives_per_frame", "clusters_mean", "update_ms", "classify_ms")
+            },
         }
         for k in ("p", "y", "cls", "row", "idx"):
             pooled[k].append(r[k])
@@ -442,7 +460,14 @@ def evaluate(fs: FrameSet, st: Settings, overlay_dir=None, prior=None, adjacency
     for scope, summary in block_summary(out["blocks"]).items():
         out["all"][scope].update(summary)
     out["labels"] = label_precision(tally)
-    out["scored"] = {"p": p, "y": y, "cls": c, "row": row, "idx": idx, "block": block}  # for the references on the same superpixels (not in the JSON)
+    out["scored"] = {
+        "p": p,
+        "y": y,
+        "cls": c,
+        "row": row,
+        "idx": idx,
+        "block": block,
+    }  # for the references on the same superpixels (not in the JSON)
     return out
 
 

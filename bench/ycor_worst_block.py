@@ -44,7 +44,11 @@ def families(fs, table: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 def _gbdt(X_train, y_train, X_test, seed: int = 0) -> np.ndarray:
     from sklearn.ensemble import HistGradientBoostingClassifier
 
-    return HistGradientBoostingClassifier(max_iter=200, random_state=seed).fit(X_train, y_train).predict_proba(X_test)[:, 1]
+    return (
+        HistGradientBoostingClassifier(max_iter=200, random_state=seed)
+        .fit(X_train, y_train)
+        .predict_proba(X_test)[:, 1]
+    )
 
 
 def study(block: str, train_cap: int) -> dict:
@@ -86,9 +90,17 @@ def study(block: str, train_cap: int) -> dict:
 
 def report(r: dict) -> str:
     rows = [[name, f"{v['other_blocks']:.3f}", f"{v['within_block']:.3f}"] for name, v in r["families"].items()]
-    return (f"Block {r['block']}, near field: {r['grass']} grass and {r['low_vegetation']} low-vegetation superpixels\n\n"
-            + markdown_table(["features", "AUC grass vs low vegetation, trained on other blocks",
-                              "AUC within the block (5 folds by frame)"], rows))
+    return (
+        f"Block {r['block']}, near field: {r['grass']} grass and {r['low_vegetation']} low-vegetation superpixels\n\n"
+        + markdown_table(
+            [
+                "features",
+                "AUC grass vs low vegetation, trained on other blocks",
+                "AUC within the block (5 folds by frame)",
+            ],
+            rows,
+        )
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

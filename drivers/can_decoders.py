@@ -57,7 +57,14 @@ class DecoderSettings(Protocol):
 
     def load_dbc(self) -> Database: ...
 
-__all__ = ["ANGULAR_UNITS", "CAN_COUNTERS", "CommandDecoder", "EncoderFrameDecoder", "MappedSpeedDecoder", "UNIT_TO_MPS"]
+__all__ = [
+    "ANGULAR_UNITS",
+    "CAN_COUNTERS",
+    "CommandDecoder",
+    "EncoderFrameDecoder",
+    "MappedSpeedDecoder",
+    "UNIT_TO_MPS",
+]
 
 #: Counters the CAN driver adds to :attr:`DriverStats.FIELDS`: ``frames`` accepted; ``ignored``
 #: (other ids, error and remote frames); ``encoder_faults`` (a fault flag: no speed);

@@ -33,15 +33,25 @@ SIDE_NAMES = ("left", "right")
 class SlipConfig:
     """Settings of ``SlipDetector``; bad values raise ``ValueError`` naming the field."""
 
-    threshold: float = field(default=0.2, metadata={"range": (0.01, 0.99), "doc": "slip ratio above which a wheel (or side) counts as slipping"})
-    min_duration_s: float = field(default=1.0, metadata={"range": (0.01, 60.0), "unit": "s", "doc": "the paper's rule: slipping for at least this long"})
-    min_wheel_speed: float = field(default=0.3, metadata={"range": (0.01, 50.0), "unit": "m/s", "doc": "below it the ratio is not computed"})
-    max_speed_std: float = field(default=0.5, metadata={"range": (0.01, 50.0), "unit": "m/s", "doc": "a vaguer speed estimate gives no ratio"})
-    max_state_age_s: float = field(default=0.2, metadata={"range": (0.001, 10.0), "unit": "s", "doc": "an older state (vs. the wheel reading) gives no ratio"})
-    max_gap_s: float = field(default=0.25, metadata={"range": (0.001, 10.0), "unit": "s", "doc": "a longer gap between wheel readings ends a spell"})
-    track_width: float = field(default=0.0, metadata={"range": (0.0, 5.0), "unit": "m", "doc": "> 0 corrects each wheel's ground speed for the yaw rate"})
-    per: str = field(default="wheel", metadata={"choices": ("wheel", "side"), "doc": "ratio per wheel, or per side (mean of its wheels; two-side robots)"})
-    skid_factor: float = field(default=1.0, metadata={"range": (0.5, 5.0), "doc": "per side: effective track / track (1 differential drive, > 1 skid-steer, tracked)"})
+    threshold: float = field(default=0.2, metadata={
+        "range": (0.01, 0.99), "doc": "slip ratio above which a wheel (or side) counts as slipping"})
+    min_duration_s: float = field(default=1.0, metadata={
+        "range": (0.01, 60.0), "unit": "s", "doc": "the paper's rule: slipping for at least this long"})
+    min_wheel_speed: float = field(default=0.3, metadata={
+        "range": (0.01, 50.0), "unit": "m/s", "doc": "below it the ratio is not computed"})
+    max_speed_std: float = field(default=0.5, metadata={
+        "range": (0.01, 50.0), "unit": "m/s", "doc": "a vaguer speed estimate gives no ratio"})
+    max_state_age_s: float = field(default=0.2, metadata={
+        "range": (0.001, 10.0), "unit": "s", "doc": "an older state (vs. the wheel reading) gives no ratio"})
+    max_gap_s: float = field(default=0.25, metadata={
+        "range": (0.001, 10.0), "unit": "s", "doc": "a longer gap between wheel readings ends a spell"})
+    track_width: float = field(default=0.0, metadata={
+        "range": (0.0, 5.0), "unit": "m", "doc": "> 0 corrects each wheel's ground speed for the yaw rate"})
+    per: str = field(default="wheel", metadata={
+        "choices": ("wheel", "side"), "doc": "ratio per wheel, or per side (mean of its wheels; two-side robots)"})
+    skid_factor: float = field(default=1.0, metadata={
+        "range": (0.5, 5.0),
+        "doc": "per side: effective track / track (1 differential drive, > 1 skid-steer, tracked)"})
 
     def __post_init__(self) -> None:
         check_settings(self)

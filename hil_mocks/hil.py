@@ -18,8 +18,8 @@ as the in-process drive) and serves what its sensors read over their real wire p
 world, route and seed. The process prints one line per device, then ``ready {json}`` (the
 endpoints) once every device is up; ``--print-config FILE`` first writes the endpoints as a TOML
 configuration (JSON when FILE ends in ``.json``; ``-`` for stdout) that ``python -m onboard run
---config`` runs as it is when every device is served. It runs until ``--duration`` s or SIGTERM/SIGINT, then prints ``done {json}``
-(frames and lines sent, faults injected per device) and exits 0. After the route's end the
+--config`` runs as it is when every device is served. It runs until ``--duration`` s or SIGTERM/SIGINT,
+then prints ``done {json}`` (frames and lines sent, faults injected per device) and exits 0. After the route's end the
 vehicle stands still and the devices keep talking.
 
 Faults: ``--fault DEVICE:KIND:START[:DURATION[:EVERY[:COUNT]]]`` (``hil_mocks.faults`` kinds;

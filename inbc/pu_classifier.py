@@ -111,7 +111,9 @@ class PULogistic(TraversabilityClassifier):
         weight = np.where(target == 1, weight * (rest / pos), weight)  # both sides weigh the same
         # Newton-Cholesky: exact Newton steps on a small dense problem, 2-5 iterations, a fraction
         # of lbfgs's time on these sizes (docs/inbc.md)
-        model = LogisticRegression(C=self.C, solver="newton-cholesky", max_iter=100).fit(Z, target, sample_weight=weight / weight.mean())
+        model = LogisticRegression(C=self.C, solver="newton-cholesky", max_iter=100).fit(
+            Z, target, sample_weight=weight / weight.mean()
+        )
         self.coef_, self.intercept_ = model.coef_[0].copy(), float(model.intercept_[0])
         return self
 

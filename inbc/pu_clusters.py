@@ -178,7 +178,12 @@ class ClusterPU(TraversabilityClassifier):
         count = lambda mask: np.bincount(of_sample[mask], minlength=K)
         est = cluster_traversability(count(self._labels == POSITIVE), count(self._labels == NEGATIVE),
                                      count(np.ones_like(self._labels, bool)), self.label_rate, self.prior)
-        self.cluster_p_, self.cluster_theta_, self.cluster_std_, self.label_rate_ = est.p, est.theta, est.std, est.label_rate
+        self.cluster_p_, self.cluster_theta_, self.cluster_std_, self.label_rate_ = (
+            est.p,
+            est.theta,
+            est.std,
+            est.label_rate,
+        )
 
     def cluster_responsibilities(self, X: Any) -> np.ndarray:
         """``(n, K)`` INBC's posterior probability of each cluster for each histogram of ``X``."""

@@ -212,8 +212,14 @@ def descriptor_widths(n_orientations: int = 4, colour_bins: int = 6) -> dict[str
             "orient": n_orientations, "orient2": n_orientations, "contrast": len(CONTRAST_EDGES) + 1}
 
 
-def superpixel_descriptors(image: np.ndarray, labels: np.ndarray, names: Sequence[str] = DESCRIPTORS,
-                           n: int | None = None, n_orientations: int = 4, colour_bins: int = 6) -> dict[str, np.ndarray]:
+def superpixel_descriptors(
+    image: np.ndarray,
+    labels: np.ndarray,
+    names: Sequence[str] = DESCRIPTORS,
+    n: int | None = None,
+    n_orientations: int = 4,
+    colour_bins: int = 6,
+) -> dict[str, np.ndarray]:
     """The blocks ``names`` of every superpixel of a frame.
 
     Args:

@@ -95,7 +95,11 @@ def model_corpus(good: Path) -> list[Entry]:
 
     corpus += [
         ("bfloat16 tensor", bfloat16, ("bf16.safetensors", "bfloat16")),
-        ("negative bins", memory_values("negbins.safetensors", "features", -1.0), ("negbins.safetensors", "negative bin")),
+        (
+            "negative bins",
+            memory_values("negbins.safetensors", "features", -1.0),
+            ("negbins.safetensors", "negative bin"),
+        ),
         ("label 42", memory_values("label42.safetensors", "labels", 42), ("label42.safetensors", "labels hold [42]")),
     ]
     if count_key is not None:
@@ -151,21 +155,36 @@ def recording_corpus(good: Path) -> list[Entry]:
     return [
         ("record length 3 GiB", write("length.mcap", forged), ("length.mcap", "corrupt", "declares 3221225472 bytes")),
         ("zstd chunk declaring 1 GiB", _zstd_bomb, ("bomb.mcap", "declares 1073741824 bytes uncompressed")),
-        ("malformed /imu", _ours_with("imu.mcap", "/imu", "inbc.ImuSample", {"t_host": 1.0, "accel": "up", "gyro": [0, 0, 0]}),
-         ("imu.mcap", "message 0 on /imu", "accel")),
-        ("/imu without gyro", _ours_with("gyro.mcap", "/imu", "inbc.ImuSample", {"t_host": 1.0, "accel": [0, 0, 9.8]}),
-         ("gyro.mcap", "on /imu", "gyro")),
-        ("/truth not a PNG", _ours_with("truth.mcap", "/truth", "inbc.FrameTruth", {"t_host": 1.0, "frame_id": 0,
-                                                                                   "png": "aGVsbG8="}),
-         ("truth.mcap", "on /truth", "PNG")),
-        ("/status of an unknown state", _ours_with("status.mcap", "/status", "inbc.DeviceStatus",
-                                                   {"t_host": 1.0, "device": "imu", "state": "exploded"}),
-         ("status.mcap", "on /status", "state")),
+        (
+            "malformed /imu",
+            _ours_with("imu.mcap", "/imu", "inbc.ImuSample", {"t_host": 1.0, "accel": "up", "gyro": [0, 0, 0]}),
+            ("imu.mcap", "message 0 on /imu", "accel"),
+        ),
+        (
+            "/imu without gyro",
+            _ours_with("gyro.mcap", "/imu", "inbc.ImuSample", {"t_host": 1.0, "accel": [0, 0, 9.8]}),
+            ("gyro.mcap", "on /imu", "gyro"),
+        ),
+        (
+            "/truth not a PNG",
+            _ours_with("truth.mcap", "/truth", "inbc.FrameTruth", {"t_host": 1.0, "frame_id": 0, "png": "aGVsbG8="}),
+            ("truth.mcap", "on /truth", "PNG"),
+        ),
+        (
+            "/status of an unknown state",
+            _ours_with(
+                "status.mcap", "/status", "inbc.DeviceStatus", {"t_host": 1.0, "device": "imu", "state": "exploded"}
+            ),
+            ("status.mcap", "on /status", "state"),
+        ),
         ("text named .mcap", write("text.mcap", b"hello, not a recording\n" * 10), ("text.mcap",)),
         ("empty recording", write("empty.mcap", b""), ("empty.mcap",)),
         ("random recording", write("random.mcap", os.urandom(8192)), ("random.mcap",)),
-        ("garbled chunk", write("garbled.mcap", data[:4096] + bytes(b ^ 0x5A for b in data[4096:8192]) + data[8192:]),
-         ("garbled.mcap",)),
+        (
+            "garbled chunk",
+            write("garbled.mcap", data[:4096] + bytes(b ^ 0x5A for b in data[4096:8192]) + data[8192:]),
+            ("garbled.mcap",),
+        ),
     ]
 
 
@@ -174,25 +193,53 @@ def config_corpus() -> list[Entry]:
         ("tiny grid cells", write("grid.toml", b"[grid]\nresolution_m = 1e-9\n"), ("grid.toml", "grid.resolution_m")),
         ("huge world", write("world.toml", b"[sim]\nenv_length_m = 1e9\n"), ("world.toml", "sim.env_length_m")),
         ("negative seed", write("seed.toml", b"[sim]\nseed = -1\n"), ("seed.toml", "sim.seed")),
-        ("unknown device", write("fresh.toml", b'[perception]\nrequire_fresh = ["imu", "lidar"]\n'),
-         ("fresh.toml", "lidar")),
+        (
+            "unknown device",
+            write("fresh.toml", b'[perception]\nrequire_fresh = ["imu", "lidar"]\n'),
+            ("fresh.toml", "lidar"),
+        ),
         ("not UTF-8", write("latin.toml", b"[sim]\n# caf\xe9\nseed = 1\n"), ("latin.toml",)),
         ("deep nesting", write("deep.toml", b"x = " + b"[" * 5000 + b"]" * 5000 + b"\n"), ("deep.toml",)),
         ("not TOML", write("broken.toml", b"[sim\nseed = = 1\n"), ("broken.toml",)),
-        ("400-digit integer", write("digits.toml", b"[sim]\nseed = " + b"9" * 400 + b"\n"),
-         ("digits.toml", "sim.seed")),
-        ("400-digit float key", write("digitsf.toml", b"[sim]\nspeed_mps = " + b"9" * 400 + b"\n"),
-         ("digitsf.toml", "sim.speed_mps")),
+        (
+            "400-digit integer",
+            write("digits.toml", b"[sim]\nseed = " + b"9" * 400 + b"\n"),
+            ("digits.toml", "sim.seed"),
+        ),
+        (
+            "400-digit float key",
+            write("digitsf.toml", b"[sim]\nspeed_mps = " + b"9" * 400 + b"\n"),
+            ("digitsf.toml", "sim.speed_mps"),
+        ),
         ("YAML alias bomb", write("bomb.yaml", _alias_bomb()), ("bomb.yaml", "aliases expanded")),
-        ("YAML duplicate keys", write("dup.yaml", b"sim:\n  seed: 1\nsim:\n  seed: 2\n"), ("dup.yaml", "duplicate key 'sim'")),
-        ("2,000 memories", write("memories.toml", b"[learner]\nmemories_s = [" + ", ".join(
-            f"{1 + i * 0.5}" for i in range(2000)).encode() + b"]\n"), ("memories.toml", "learner.memories_s", "2000")),
-        ("deep calibration YAML", _calibration("extrinsics", "deep.yaml", b"a: " + b"[" * 100_000 + b"]" * 100_000 + b"\n"),
-         ("deep.yaml", "nested deeper")),
-        ("list-shaped extrinsics", _calibration("extrinsics", "list.yaml", b"- 1\n- 2\n"),
-         ("list.yaml", "top level must be a mapping")),
-        ("calibration alias bomb", _calibration("camera_info", "cambomb.yaml", _alias_bomb()),
-         ("cambomb.yaml", "aliases expanded")),
+        (
+            "YAML duplicate keys",
+            write("dup.yaml", b"sim:\n  seed: 1\nsim:\n  seed: 2\n"),
+            ("dup.yaml", "duplicate key 'sim'"),
+        ),
+        (
+            "2,000 memories",
+            write(
+                "memories.toml",
+                b"[learner]\nmemories_s = [" + ", ".join(f"{1 + i * 0.5}" for i in range(2000)).encode() + b"]\n",
+            ),
+            ("memories.toml", "learner.memories_s", "2000"),
+        ),
+        (
+            "deep calibration YAML",
+            _calibration("extrinsics", "deep.yaml", b"a: " + b"[" * 100_000 + b"]" * 100_000 + b"\n"),
+            ("deep.yaml", "nested deeper"),
+        ),
+        (
+            "list-shaped extrinsics",
+            _calibration("extrinsics", "list.yaml", b"- 1\n- 2\n"),
+            ("list.yaml", "top level must be a mapping"),
+        ),
+        (
+            "calibration alias bomb",
+            _calibration("camera_info", "cambomb.yaml", _alias_bomb()),
+            ("cambomb.yaml", "aliases expanded"),
+        ),
     ]
 
 

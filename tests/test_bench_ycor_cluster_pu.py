@@ -56,5 +56,7 @@ def test_each_learner_puts_trail_above_vegetation():
     q = cluster_pu_knn_scores(Settings(learner="cluster_pu_knn", k=5), model, hist, [(0, 2), (2, 4)], held, rows, None)
     assert q[:10].min() > q[10:].max()
     projector._rows = np.r_[held["rows"], rows]
-    r = pu_inbc_scores(Settings(learner="pu_inbc"), model, hist, [(0, 2), (2, 4)], held, rows, None, projector=projector)
+    r = pu_inbc_scores(
+        Settings(learner="pu_inbc"), model, hist, [(0, 2), (2, 4)], held, rows, None, projector=projector
+    )
     assert r[:10].min() > r[10:].max()

@@ -33,7 +33,10 @@ def test_density_scores_on_a_real_inbc_rank_each_class_near_its_clusters():
     neg = rng.normal([4.0, 4.0], 0.3, size=(30, 2))
     X = np.r_[pos, neg]
     model = INBC(alpha=1.0, random_state=0).partial_fit(X)
-    held = {"ids": np.asarray(model.last_ids_, np.int64), "labels": np.r_[np.ones(60, np.int64), np.zeros(30, np.int64)]}
+    held = {
+        "ids": np.asarray(model.last_ids_, np.int64),
+        "labels": np.r_[np.ones(60, np.int64), np.zeros(30, np.int64)],
+    }
     queries = np.array([[0.1, -0.1], [3.9, 4.1], [2.0, 2.0]])
     p = density_scores(Settings(learner="density", n_components=0), model, queries, None, held, np.arange(3), None)
     assert p[0] > 0.99 and p[1] < 0.01 and 0.0 < p[2] < 1.0

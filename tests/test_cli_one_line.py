@@ -52,7 +52,9 @@ def test_out_naming_a_file_or_an_unwritable_place_is_one_line(recording, tmp_pat
 
 
 def test_a_live_address_that_cannot_be_served_is_one_line(recording, tmp_path, capsys):
-    code = main(["replay", str(recording), "--no-video", "--out", str(tmp_path / "o"), "--live", "no-such-host.invalid:0"])
+    code = main(
+        ["replay", str(recording), "--no-video", "--out", str(tmp_path / "o"), "--live", "no-such-host.invalid:0"]
+    )
     _one_line(code, capsys.readouterr().err, "--live no-such-host.invalid:0", "cannot serve there")
 
 

@@ -181,7 +181,9 @@ def test_files_follow_the_umask(tmp_path) -> None:
 
 
 def test_clean_orphans_removes_temp_files_of_dead_saves_only(tmp_path) -> None:
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True, timeout=60)
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True, timeout=60
+    )
     dead_pid = int(dead.stdout)
     orphan = tmp_path / f".m.safetensors.{dead_pid}.abcd1234{TMP_SUFFIX}"
     live = tmp_path / f".m.safetensors.{os.getppid()}.abcd1234{TMP_SUFFIX}"

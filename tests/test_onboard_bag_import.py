@@ -76,7 +76,9 @@ def tf_static_msg(t: float, camera: CameraModel):
     TS, Tr = T["geometry_msgs/msg/TransformStamped"], T["geometry_msgs/msg/Transform"]
 
     def tf(parent, child, xyz, rot):
-        return TS(header=header(t, parent), child_frame_id=child, transform=Tr(translation=vec(*xyz), rotation=quat(rot)))
+        return TS(
+            header=header(t, parent), child_frame_id=child, transform=Tr(translation=vec(*xyz), rotation=quat(rot))
+        )
     return T["tf2_msgs/msg/TFMessage"](transforms=[
         tf("base_footprint", "base_link", (0.0, 0.0, 0.1), Rotation.identity()),
         tf("base_link", "camera_link", ex.translation - [0.0, 0.0, 0.1], ex.rotation),

@@ -46,8 +46,24 @@ def test_the_exported_logs_feed_the_calibration_tools(tmp_path, capsys):
     logs = tmp_path / "logs"
     assert (logs / "ticks.csv").read_text().splitlines()[0] == "t,front_left,front_right,rear_left,rear_right"
 
-    assert calibration_main(["wheel-radius", "--ticks", str(logs / "ticks.csv"), "--distance", "25",
-                             "--ticks-per-rev", str(TPR), "--modulus", "4096", "--output", str(tmp_path / "w.yaml")]) == 0
+    assert (
+        calibration_main(
+            [
+                "wheel-radius",
+                "--ticks",
+                str(logs / "ticks.csv"),
+                "--distance",
+                "25",
+                "--ticks-per-rev",
+                str(TPR),
+                "--modulus",
+                "4096",
+                "--output",
+                str(tmp_path / "w.yaml"),
+            ]
+        )
+        == 0
+    )
     assert abs(load_wheel_calibration(tmp_path / "w.yaml").radius_m - RADII.mean()) < 1e-4
     assert calibration_main(["imu-bias", "--log", str(logs / "imu.csv"), "--level",
                              "--output", str(tmp_path / "imu.yaml")]) == 0

@@ -34,13 +34,40 @@ def test_onboard_run_against_the_emulators_in_their_own_processes(tmp_path, reap
         img = np.clip(rng.normal(120, 40, (480, 640, 3)), 0, 255).astype(np.uint8)
         cv2.imwrite(str(frames / f"{i:04d}.jpg"), img)
     fragment = tmp_path / "hil.toml"
-    hil = reap(subprocess.Popen(
-        # fault times are the emulators' (from their start): onboard runs from about 5-10 s to 30-35 s
-        # the serial devices and the ECU; the camera is this test's folder of frames
-        [sys.executable, "-m", "hil_mocks", "--devices", "imu,gnss,bumper,wheels", "--print-config", str(fragment),
-         "--duration", "120", "--env-length-m", "12", "--fault", "imu:bad_checksum:12:15:50", "--fault", "imu:stall:20:1.5",
-         "--fault", "bumper:vanish:24:1.5", "--fault", "wheels:bad_checksum:12:15:25", "--fault", "wheels:reset:17"],
-        cwd=PROJECT_ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    hil = reap(
+        subprocess.Popen(
+            # fault times are the emulators' (from their start): onboard runs from about 5-10 s to 30-35 s
+            # the serial devices and the ECU; the camera is this test's folder of frames
+            [
+                sys.executable,
+                "-m",
+                "hil_mocks",
+                "--devices",
+                "imu,gnss,bumper,wheels",
+                "--print-config",
+                str(fragment),
+                "--duration",
+                "120",
+                "--env-length-m",
+                "12",
+                "--fault",
+                "imu:bad_checksum:12:15:50",
+                "--fault",
+                "imu:stall:20:1.5",
+                "--fault",
+                "bumper:vanish:24:1.5",
+                "--fault",
+                "wheels:bad_checksum:12:15:25",
+                "--fault",
+                "wheels:reset:17",
+            ],
+            cwd=PROJECT_ROOT,
+            env=_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+    )
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(hil.stdout), daemon=True)
     reader.start()

@@ -76,7 +76,9 @@ def test_run_outputs_record_events_pause_reasons_and_pooled_curves(tmp_path):
     assert [c[0] for c in curves] == ["T1", "T2", "all"]
     assert [c[4] for c in curves] == [300, 300, 600]  # superpixels pooled per curve
     files = out.plot()
-    assert [p.name for p in files] == ["fig7_auc_memory_5s.png", "roc_curves.png"] and all(p.stat().st_size for p in files)
+    assert [p.name for p in files] == ["fig7_auc_memory_5s.png", "roc_curves.png"] and all(
+        p.stat().st_size for p in files
+    )
 
 
 def test_run_outputs_keep_the_latest_frame_times_only(tmp_path, monkeypatch):

@@ -94,7 +94,10 @@ def test_learners_hold_the_image_row_block_and_samples_from_above_the_horizon(t3
     assert all(s.label == 0 and share[s.segment] >= 0.5 and s.feature.shape == (D,) for s in samples)
     # and they reach the learners (nothing is paused on this drive): 2 per labelled frame at 2 Hz
     st = pipe.stats
-    assert st.samples_discarded_stale == 0 and st.samples_above_horizon >= config.footprint.horizon_samples * 0.8 * st.frames
+    assert (
+        st.samples_discarded_stale == 0
+        and st.samples_above_horizon >= config.footprint.horizon_samples * 0.8 * st.frames
+    )
     assert st.samples_non_traversable > st.samples_above_horizon  # the events' samples come on top
     off = Pipeline(config.replace(footprint={"horizon_samples": 0}, perception={"position_bins": 0}), scene.camera)
     assert off.labeller.config.horizon_samples == 0 and off.feature_dim == pipe.features_config.dim

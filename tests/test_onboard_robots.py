@@ -53,7 +53,9 @@ def test_its_drive_sends_commands_and_no_bumper(small):
     assert any(isinstance(m, WheelSpeeds) for m in msgs)
     car = Scene(world, route, camera_model(Config()), renderer=None)
     car_msgs = list(direct_drive(car, Config(), t_start=1e9, t_end=2.0))
-    assert any(isinstance(m, BumperState) for m in car_msgs) and not any(isinstance(m, VelocityCommand) for m in car_msgs)
+    assert any(isinstance(m, BumperState) for m in car_msgs) and not any(
+        isinstance(m, VelocityCommand) for m in car_msgs
+    )
 
 
 def test_a_command_is_recorded_and_replayed(tmp_path):

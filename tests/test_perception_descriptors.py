@@ -81,7 +81,10 @@ def test_opponent_colour_ignores_shading_where_the_hsv_value_block_does_not(fram
     b = opponent_histograms(rgb_to_tensor(bright), labels, n).numpy()
     np.testing.assert_allclose(a, b, atol=1e-6)
     v = superpixel_features(dark, labels).block_slices["hsv"]
-    assert np.abs(superpixel_features(dark, labels).hist[:, v] - superpixel_features(bright, labels).hist[:, v]).max() > 0.3
+    assert (
+        np.abs(superpixel_features(dark, labels).hist[:, v] - superpixel_features(bright, labels).hist[:, v]).max()
+        > 0.3
+    )
 
 
 def test_lab_block_counts_opencv_lab_pixels():

@@ -44,7 +44,9 @@ def test_forgetting_lets_the_map_follow_a_change():
 
 def test_a_weighted_view_counts_its_share_and_unseen_points_are_skipped():
     m = small_map(forgetting=1.0)
-    n = m.observe(np.array([[0.5, 0.5], [2.5, 0.5], [9.0, 9.0]]), np.array([0.8, np.nan, 0.8]), np.array([0.25, 1.0, 1.0]))
+    n = m.observe(
+        np.array([[0.5, 0.5], [2.5, 0.5], [9.0, 9.0]]), np.array([0.8, np.nan, 0.8]), np.array([0.25, 1.0, 1.0])
+    )
     assert n == 1  # NaN and off-grid points change nothing
     assert m.log_odds[0, 0] == pytest.approx(0.25 * np.log(4.0))
     assert m.views[2, 0] == 0

@@ -87,7 +87,9 @@ def test_a_garbled_length_in_a_complete_file_is_corruption_not_truncation(good, 
     data[chunk + 1:chunk + 9] = (3 * 2**30).to_bytes(8, "little")  # 3 GiB
     path = tmp_path / "length.mcap"
     path.write_bytes(bytes(data))
-    with pytest.raises(RecordingError, match=r"corrupt recording near byte \d+: the chunk record .* declares 3221225472"):
+    with pytest.raises(
+        RecordingError, match=r"corrupt recording near byte \d+: the chunk record .* declares 3221225472"
+    ):
         check_recording(path)
     path.write_bytes(bytes(data[: len(data) // 2]))  # the same in a cut file: still corruption (longer than any chunk)
     with pytest.raises(RecordingError, match="corrupt"):
@@ -203,5 +205,7 @@ def test_a_drive_killed_at_a_random_moment_replays(tmp_path):
     result = kill_one(tmp_path, after, duration_s=5.0, flush_s=1.0)
     assert result["exit"] == 3, result
     assert "truncated (no footer)" in result["said"] and "recovered" in result["said"], result
-    assert result["unwritten_s"] is not None and result["unwritten_s"] < 1.0 + 1.0, result  # + a loaded machine's jitter
+    assert result["unwritten_s"] is not None and result["unwritten_s"] < 1.0 + 1.0, (
+        result
+    )  # + a loaded machine's jitter
     assert result["lost_s"] is not None and result["lost_s"] >= result["unwritten_s"], result

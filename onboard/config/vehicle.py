@@ -224,12 +224,12 @@ class OutputSection:
         "doc": "saved at the end, inside directory unless absolute"})
     checkpoint_s: float = field(default=60.0, metadata={"range": (0.0, 86_400.0), "unit": "s",
                                                         "doc": "live modes also save the model this often (0: off)"})
-    record_split_mb: float = field(default=0.0, metadata={"range": (0.0, 1e6), "unit": "MB",
-                                                          "doc": "start a new recording part at this size; 0: one file"})
-    record_split_s: float = field(default=0.0, metadata={"range": (0.0, 604_800.0), "unit": "s",
-                                                         "doc": "start a new recording part after this long; 0: one file"})
-    record_min_free_mb: float = field(default=200.0, metadata={"range": (0.0, 1e7), "unit": "MB",
-                                                               "doc": "stop recording (and say so) below this free space"})
+    record_split_mb: float = field(default=0.0, metadata={
+        "range": (0.0, 1e6), "unit": "MB", "doc": "start a new recording part at this size; 0: one file"})
+    record_split_s: float = field(default=0.0, metadata={
+        "range": (0.0, 604_800.0), "unit": "s", "doc": "start a new recording part after this long; 0: one file"})
+    record_min_free_mb: float = field(default=200.0, metadata={
+        "range": (0.0, 1e7), "unit": "MB", "doc": "stop recording (and say so) below this free space"})
     record_flush_s: float = field(default=1.0, metadata={"range": (0.0, 3600.0), "unit": "s", "doc":
                                   "close the open chunk and fsync the recording this often: what a power cut "
                                   "loses at most; 0: only when a chunk is full"})

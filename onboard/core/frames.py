@@ -59,7 +59,9 @@ class FrameResult:
     n_clusters: dict[str, int] = field(default_factory=dict)
     labelling_paused: bool = False
     pause_reason: str = ""  # why labelling is paused (the required inputs stale or silent), "" when not
-    pose: tuple[float, float, float] | None = None  # the vehicle's (x, y, yaw) in odom at the frame; None before any state
+    pose: tuple[float, float, float] | None = (
+        None  # the vehicle's (x, y, yaw) in odom at the frame; None before any state
+    )
     state: VehicleState | None = None  # the estimator's whole state at the frame (speed, covariance); None before any
     process_s: float = 0.0  # wall time spent on this frame (not part of the deterministic output)
 

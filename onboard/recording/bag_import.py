@@ -206,7 +206,9 @@ def _camera(bag: Path, reader: Any, store: Any, mapping: dict, present: dict) ->
         return info, None, [f"{topic}: intrinsics from the bag; no tf_static role, so the configured "
                             "(or default) camera extrinsics"]
     conn = present[mapping["tf_static"]["topic"]]
-    tree = static_transforms(store.deserialize_cdr(raw, conn.msgtype) for _, _, raw in reader.messages(connections=[conn]))
+    tree = static_transforms(
+        store.deserialize_cdr(raw, conn.msgtype) for _, _, raw in reader.messages(connections=[conn])
+    )
     base = base_frame(tree, mapping["tf_static"].get("base_frame"))
     extrinsics = extrinsics_from_tf(tree, msg.header.frame_id, base)
     return info, extrinsics, [f"camera from the bag: {info.width}x{info.height}, fx {info.K[0, 0]:.1f}, "

@@ -41,7 +41,11 @@ class Recovered:
     def line(self) -> str:
         held = (f"{self.messages} messages on {self.channels} channels, {self.metadata} metadata, "
                 f"{self.attachments} attachments")
-        where = "the source was complete" if self.source_complete else f"the source ends at byte {self.end_byte} ({self.stop})"
+        where = (
+            "the source was complete"
+            if self.source_complete
+            else f"the source ends at byte {self.end_byte} ({self.stop})"
+        )
         bad = f"; {len(self.skipped)} corrupt chunk(s) left out: {'; '.join(self.skipped)}" if self.skipped else ""
         return f"wrote {self.out}: {held}; {where}{bad}"
 

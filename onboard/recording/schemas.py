@@ -66,8 +66,8 @@ PROJECT_SCHEMAS: dict[str, dict[str, Any]] = {s["title"]: s for s in [
           "cov": {"type": ["array", "null"], "items": _NUM}}, ["t_host", "x", "y", "yaw", "speed"]),
     _obj("inbc.Health", "the runtime's health each second: per device its state, message rate, age of the last "
          "message (s), stale events, disconnects and resets; frames, process CPU ms per frame, queue depth",
-         {"t": _NUM, "period_s": _NUM, "frames": _INT, "cpu_ms_per_frame": _OPT_NUM, "labelling_paused": {"type": "boolean"},
-          "queue_depth": _INT,
+         {"t": _NUM, "period_s": _NUM, "frames": _INT, "cpu_ms_per_frame": _OPT_NUM,
+          "labelling_paused": {"type": "boolean"}, "queue_depth": _INT,
           "devices": {"type": "object", "additionalProperties": {"type": "object", "properties": {
               "state": _STR, "messages": _INT, "rate_hz": _NUM, "age_s": _OPT_NUM, "stale_events": _INT,
               "disconnects": _INT, "resets": _INT}}}}, ["t", "devices", "frames"]),

@@ -147,8 +147,10 @@ def check_recording(path: str | Path, *, messages: bool = True) -> RecordingInfo
         raise RecordingError(f"{path}: truncated at byte {info.end_byte} ({info.stop}), before its inbc metadata "
                              "record: nothing to recover")
     else:
-        raise RecordingError(f"{path}: not a recording of inbc-onboard (written by {library or 'an unnamed program'!r}, "
-                             "no inbc metadata); export it to this program's topics or replay a rosbag2 with --topics")
+        raise RecordingError(
+            f"{path}: not a recording of inbc-onboard (written by {library or 'an unnamed program'!r}, "
+            "no inbc metadata); export it to this program's topics or replay a rosbag2 with --topics"
+        )
     if messages and info.format == "2":
         for _ in read_inputs(path, "2", images=False):
             pass
@@ -192,8 +194,13 @@ def _truth(d: dict[str, Any]) -> FrameTruth:
     mask = cv2.imdecode(np.frombuffer(base64.b64decode(d["png"]), np.uint8), cv2.IMREAD_UNCHANGED)
     if mask is None or mask.ndim != 2:
         raise BadMessage("png is not a one-channel PNG image")
-    return FrameTruth(t_host=d["t_host"], frame_id=d["frame_id"], traversable=(mask.astype(np.int16) - 1).astype(np.int8),
-                      environment=d.get("environment", ""), source=d.get("source", "truth"))
+    return FrameTruth(
+        t_host=d["t_host"],
+        frame_id=d["frame_id"],
+        traversable=(mask.astype(np.int16) - 1).astype(np.int8),
+        environment=d.get("environment", ""),
+        source=d.get("source", "truth"),
+    )
 
 
 class _Protobuf:
