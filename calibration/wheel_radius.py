@@ -127,5 +127,7 @@ def wheel_radius(ticks: np.ndarray, distance_m: float, ticks_per_rev: float, *, 
         raise ValueError(f"wheels disagree by {100 * spread:.1f} % (> {100 * max_spread:.1f} %): the drive was "
                          f"not straight or a wheel slipped ({detail})"
                          + _modulus_hint(ticks, distance_m, ticks_per_rev, modulus, wheels, max_spread))
-    calib = WheelCalibration(mean, float(ticks_per_rev), tuple(float(r) for r in radii), method, float(distance_m))
-    return WheelRadiusResult(calib, tuple(float(r) for r in revolutions), spread)
+    fl, fr, rl, rr = (float(r) for r in radii)
+    calib = WheelCalibration(mean, float(ticks_per_rev), (fl, fr, rl, rr), method, float(distance_m))
+    fl, fr, rl, rr = (float(r) for r in revolutions)
+    return WheelRadiusResult(calib, (fl, fr, rl, rr), spread)

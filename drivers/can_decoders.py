@@ -304,7 +304,7 @@ class MappedSpeedDecoder:
     def decode(self, msg: can.Message, t_host: float) -> list[WheelSpeeds | VelocityCommand]:
         out: list[WheelSpeeds | VelocityCommand] = []
         if self.command is not None and msg.arbitration_id == self.command.frame_id:
-            out = self.command.decode(msg, t_host)
+            out.extend(self.command.decode(msg, t_host))
             if msg.arbitration_id != self.message.frame_id:
                 return out
         return out + self._speeds(msg, t_host)
@@ -351,5 +351,5 @@ class CommandDecoder:
         data = bytes(msg.data)
         if len(data) != self.message.length:
             return []
-        value = float(self.message.decode(data, decode_choices=False, scaling=True)[self.signal]) * self.factor
+        value = float(_signals(self.message, data, scaling=True)[self.signal]) * self.factor
         return [VelocityCommand(t_host=t_host, linear_mps=value, t_device=msg.timestamp)]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from estimation.vehicle import VehicleGeometry
 from hil_mocks.vehicle import VehicleSimulator
+from hil_mocks.world import Route, TerrainWorld
 
 __all__ = ["BOGGED", "DiffDriveSimulator", "SIMULATORS", "SMALL_DIFF"]
 
@@ -27,8 +28,9 @@ class DiffDriveSimulator(VehicleSimulator):
 
     commands = True  # it publishes a velocity command
 
-    def __init__(self, *args, stop_after_bump_s: float = 2.5, **kwargs) -> None:
-        super().__init__(*args, stop_after_bump_s=stop_after_bump_s, **kwargs)
+    def __init__(self, world: TerrainWorld, route: Route, geometry: VehicleGeometry | None = None,
+                 lookahead_m: float = 1.5, stop_after_bump_s: float = 2.5) -> None:
+        super().__init__(world, route, geometry, lookahead_m, stop_after_bump_s)
 
     def speeds(self, slip: float, stopped: bool) -> tuple[float, float]:
         command = 0.0 if self.done else self.route.speed_mps

@@ -113,6 +113,12 @@ class ClusterPU(TraversabilityClassifier):
         random_state: INBC's and the PCA's seed.
     """
 
+    # the fitted parts, set by the first partial_fit
+    _pca: Any
+    _inbc: Any
+    _labels: np.ndarray
+    _ids: np.ndarray
+
     def __init__(self, n_components: int = 8, alpha: float = 1.0, label_rate: float | None = None,
                  prior: tuple[float, float] = (1.0, 1.0), blocks: Blocks = None, random_state: int = 0):
         self.n_components = n_components

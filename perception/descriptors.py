@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from functools import cache
 
 import cv2
 import numpy as np
@@ -197,12 +198,12 @@ def contrast_histograms(gray: torch.Tensor, labels, n: int, edges: Sequence[floa
     # octave edges (the default): OpenCV's Sobel and magnitude, then a table look-up of the
     # integer part, about a fifth of the torch path's cost (docs/perception.md)
     g = np.ascontiguousarray(gray[0, 0].numpy(), dtype=np.float32)
-    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
-    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
-    magnitude = cv2.magnitude(gx, gy)
-    np.multiply(magnitude, 0.25, out=magnitude)
-    np.minimum(magnitude, 255.0, out=magnitude)
-    code = torch.from_numpy(np.take(table, magnitude.astype(np.uint8)))
+    sx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    sy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    mag = cv2.magnitude(sx, sy)
+    np.multiply(mag, 0.25, out=mag)
+    np.minimum(mag, 255.0, out=mag)
+    code = torch.from_numpy(np.take(table, mag.astype(np.uint8)))
     return _histogram(flat, code, n, len(edges) + 1)
 
 
@@ -238,15 +239,15 @@ def superpixel_descriptors(
         raise ValueError(f"unknown descriptor(s) {unknown}; known: {list(DESCRIPTORS)}")
     n = int(labels.max()) + 1 if n is None else int(n)
     image_t = rgb_to_tensor(image)
-    gray = to_gray_levels(image_t) if set(names) - {"opponent", "lab"} else None
+    gray = cache(lambda: to_gray_levels(image_t))  # once, and only for the texture descriptors
     make = {
         "opponent": lambda: opponent_histograms(image_t, labels, n, colour_bins),
         "lab": lambda: lab_histograms(image, labels, n, colour_bins),
-        "lbp2": lambda: scaled_lbp_histograms(gray, labels, n, 2),
-        "lbp4": lambda: scaled_lbp_histograms(gray, labels, n, 4),
-        "orient": lambda: oriented_energy(gray, labels, n, n_orientations, 1),
-        "orient2": lambda: oriented_energy(gray, labels, n, n_orientations, 2),
-        "contrast": lambda: contrast_histograms(gray, labels, n),
+        "lbp2": lambda: scaled_lbp_histograms(gray(), labels, n, 2),
+        "lbp4": lambda: scaled_lbp_histograms(gray(), labels, n, 4),
+        "orient": lambda: oriented_energy(gray(), labels, n, n_orientations, 1),
+        "orient2": lambda: oriented_energy(gray(), labels, n, n_orientations, 2),
+        "contrast": lambda: contrast_histograms(gray(), labels, n),
     }
     return {name: np.ascontiguousarray(make[name]().numpy(), dtype=np.float32) for name in names}
 

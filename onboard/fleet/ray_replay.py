@@ -73,7 +73,7 @@ def expand_recordings(paths: Sequence[str | Path]) -> list[str]:
     return out
 
 
-def make_tasks(recordings: list[str | Path], out: str | Path, variants: dict[str, dict] | None = None,
+def make_tasks(recordings: Sequence[str | Path], out: str | Path, variants: dict[str, dict] | None = None,
                model: str | Path | None = None, fleet_prior: str | Path | None = None) -> list[FleetTask]:
     """Tasks for every recording x configuration (``default`` first), in that order; ``fleet_prior``
     is every configuration's ``learner.fleet_prior`` unless the variant sets its own."""

@@ -22,11 +22,17 @@ PROJECT_PACKAGES = ("onboard", "inbc", "perception", "estimation", "datasets", "
 _EXCLUDES = ["__pycache__", "*.pyc"]
 
 
+def _folder(package: str) -> str:
+    path = importlib.import_module(package).__file__
+    assert path is not None, f"{package} is a namespace package"
+    return str(Path(path).parent)
+
+
 def project_runtime_env(packages: tuple[str, ...] = PROJECT_PACKAGES) -> dict[str, Any]:
     """``{"py_modules": [folder of each package], "excludes": [...]}`` for ``ray.init(runtime_env=...)``.
 
     The folders are those this process imports the packages from, so the workers run the code the
     driver runs (an edited checkout included).
     """
-    folders = [str(Path(importlib.import_module(name).__file__).parent) for name in packages]
+    folders = [_folder(name) for name in packages]
     return {"py_modules": folders, "excludes": list(_EXCLUDES)}

@@ -131,16 +131,17 @@ class _Importer:
             v = float(m.twist.twist.linear.x)
             return WheelSpeeds(t_host=t, wheel_mps=(v, v, v, v))
         velocity = np.asarray(m.velocity, float)
+        assert self.sides is not None  # a JointState role comes with its sides
         left, right = self.sides
         if len(velocity) <= max(*left, *right):
             return WheelSpeeds(t_host=t, wheel_mps=(math.nan,) * 4)  # the estimator counts it invalid
         if len(left) == len(right) == 2:  # four wheels: fl, fr, rl, rr
-            omega = (velocity[left[0]], velocity[right[0]], velocity[left[1]], velocity[right[1]])
+            fl, fr, rl, rr = (float(velocity[i]) for i in (left[0], right[0], left[1], right[1]))
         else:  # two sides (any number of joints each): each side's mean on its front and rear wheel
             sl, sr = float(velocity[left].mean()), float(velocity[right].mean())
-            omega = (sl, sr, sl, sr)
-        omega = tuple(float(w) for w in omega)
-        return WheelSpeeds(t_host=t, wheel_mps=tuple(w * self.radius for w in omega), omega=omega)
+            fl, fr, rl, rr = sl, sr, sl, sr
+        r = self.radius
+        return WheelSpeeds(t_host=t, wheel_mps=(fl * r, fr * r, rl * r, rr * r), omega=(fl, fr, rl, rr))
 
 
 def _status(s: Any, t: float) -> DeviceStatus:

@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import io
 import zlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
@@ -58,7 +58,7 @@ _FOOTER_BYTES = 1 + 8 + 20  # opcode, length, summary_start, summary_offset_star
 _UNFINISHED = 2**64 - 1  # the length a streaming writer leaves on a chunk it never finished
 #: a record longer than the largest chunk and this is a garbled length, even where the file was cut
 _RECORD_SLACK = 2**20
-_RECORDS = {Opcode.ATTACHMENT: Attachment, Opcode.ATTACHMENT_INDEX: AttachmentIndex, Opcode.CHANNEL: Channel,
+_RECORDS: dict[int, Any] = {Opcode.ATTACHMENT: Attachment, Opcode.ATTACHMENT_INDEX: AttachmentIndex, Opcode.CHANNEL: Channel,
             Opcode.CHUNK: Chunk, Opcode.CHUNK_INDEX: ChunkIndex, Opcode.DATA_END: DataEnd, Opcode.FOOTER: Footer,
             Opcode.HEADER: Header, Opcode.MESSAGE_INDEX: MessageIndex, Opcode.METADATA: Metadata,
             Opcode.METADATA_INDEX: MetadataIndex, Opcode.SCHEMA: Schema, Opcode.STATISTICS: Statistics,
@@ -177,7 +177,7 @@ def _unfinished_chunk(body: bytes, max_bytes: int) -> list[McapRecord]:
 
 
 def walk(f: BinaryIO, state: WalkState, *, max_chunk_bytes: int = MAX_CHUNK_BYTES,
-         on_corrupt_chunk: Callable[[int, str], bool] | None = None) -> Iterator[McapRecord]:
+         on_corrupt_chunk: Callable[[int, str], bool] | None = None) -> Generator[McapRecord, None, None]:
     """The records of the MCAP file open as ``f`` (``state.size`` bytes) in file order, a
     chunk's records in place of the chunk; ``state`` is updated as it goes (see the module
     docstring). ``on_corrupt_chunk(byte, why)`` returning true skips a chunk that fails (its

@@ -65,7 +65,7 @@ def urdf(vehicle: VehicleGeometry, transforms: Sequence[StaticTransform], name: 
     lines += [f'  <link name="body">{_shape(box, (0, 0, 0))}</link>',
               '  <joint name="body_joint" type="fixed"><parent link="base_link"/><child link="body"/>'
               f'{_origin(body)}</joint>']
-    wheel_axis = np.array([np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4)])  # the cylinder's z along base y
+    wheel_axis = np.array([np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4)]).tolist()  # the cylinder's z along base y
     cylinder = f'<cylinder radius="{vehicle.wheel_radius_m:.6g}" length="{WHEEL_WIDTH_M:.6g}"/>'
     for wheel, (x, y) in zip(WHEEL_NAMES, vehicle.wheel_positions()):
         lines += [f'  <link name="{wheel}_link">{_shape(cylinder, (0, 0, 0), wheel_axis)}</link>',

@@ -41,7 +41,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -277,7 +277,8 @@ class _Exporter:
         :data:`UNKNOWN_VARIANCE` on the diagonal."""
         pose_cov, twist_cov = np.diag([UNKNOWN_VARIANCE] * 6), np.diag([UNKNOWN_VARIANCE] * 6)
         if cov is not None and order is not None:
-            i = {name: order.index(name) for name in ("x", "y", "yaw", "speed", "gyro_bias") if name in order}
+            i: dict[str, int] = {name: order.index(name) for name in ("x", "y", "yaw", "speed", "gyro_bias")
+                                 if name in order}
             for a, ra in ((0, "x"), (1, "y"), (5, "yaw")):
                 for b, rb in ((0, "x"), (1, "y"), (5, "yaw")):
                     pose_cov[a, b] = cov[i[ra], i[rb]]
@@ -380,7 +381,8 @@ def export_ros2(recording: str | Path, out: str | Path, *, version: int = 9) -> 
                                                       offered_qos_profiles=_qos(latched))
         writer.write(connections[name], ns, store.serialize_cdr(ros, msgtype))
 
-    with Writer(out, version=version, storage_plugin=StoragePlugin.MCAP) as writer:
+    rosbag_version = cast(Literal[8, 9], version)  # checked against ROS_VERSIONS above
+    with Writer(out, version=rosbag_version, storage_plugin=StoragePlugin.MCAP) as writer:
         for key, value in (("clock_offset_ns", str(offset)), ("source", Path(recording).name),
                            ("config", info.metadata.get("config", "{}")), ("mode", info.metadata.get("mode", "")),
                            ("host_time", "receive")):

@@ -193,7 +193,8 @@ class Sinks:
 
     def _stop(self, why: str | None = None) -> None:
         if why is None:
-            free = self._disk_free(self.base_path.parent) if self.base_path is not None else 0
+            assert self.base_path is not None  # only a file recording checks its disk
+            free = self._disk_free(self.base_path.parent)
             why = f"{free / 1e6:.0f} MB free on {self.base_path.parent} (below {self.min_free_bytes / 1e6:.0f} MB)"
         self.stopped = f"recording stopped: {why}; the run goes on without it"
         self._close_writer()

@@ -277,12 +277,12 @@ def read_inputs(path: str | Path, fmt: str | None = None, *, images: bool = True
     message's index in the file. ``images=False`` (format 2): every message checked, camera
     frames not decoded nor yielded."""
     fmt = fmt or check_recording(path).format
-    decode = _format_1 if fmt == "1" else _Format2(images)
+    format2 = None if fmt == "1" else _Format2(images)
     for index, (topic, schema, msg) in enumerate(iter_messages(path)):
         if topic not in INPUT_TOPICS:
             continue
         try:
-            out = decode(topic, msg.data) if fmt == "1" else decode(topic, schema, msg.data)
+            out = _format_1(topic, msg.data) if format2 is None else format2(topic, schema, msg.data)
         except Exception as exc:
             why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
             raise RecordingError(f"{path}: message {index} on {topic} is malformed: {why}") from None

@@ -71,6 +71,7 @@ class H264Writer:
             self._open(rgb.shape[1], rgb.shape[0])
             self._t0 = t
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
+        assert self._t0 is not None  # set with the container
         pts = max(round((t - self._t0) * 1000), self._last_pts + 1)  # strictly increasing, in ms
         frame.pts, frame.time_base = pts, TIME_BASE
         self._last_pts = pts

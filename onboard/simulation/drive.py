@@ -49,7 +49,8 @@ from onboard.core.wiring import build_drivers, camera_model
 from perception.geometry import CameraModel
 
 if TYPE_CHECKING:
-    pass
+    from drivers.base import Driver
+    from hil_mocks.serial_emulators import SerialEmulator
 
 __all__ = ["CAMERA_SOURCES", "CaptureSchedule", "LiveCamera", "PrerenderedCamera", "PrerenderedFrame", "Scene",
            "SimulatedDrive", "build_scene", "emulated", "direct_drive", "frame_truth", "light_at", "start_vehicle"]
@@ -101,7 +102,7 @@ def emulated(config: Config, ports: dict[str, str], channel: str, *, gnss: bool 
 
     c = config
     imu = c.imu if isinstance(c.imu, VectorNavConfig) else VectorNavConfig(port=ports["imu"])
-    bumper = c.bumper or BumperConfig(port=ports["bumper"], emit_every_message=True)
+    bumper: BumperConfig | None = c.bumper or BumperConfig(port=ports["bumper"], emit_every_message=True)
     if c.bumper is None and c.sim.robot != "car":  # a robot without a bumper (onboard.simulation.robots)
         bumper = None
     nmea = (c.gnss or GnssConfig(port=ports["gnss"])) if gnss else None
@@ -352,8 +353,8 @@ class SimulatedDrive:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._closers: list[Callable[[], None]] = []
-        self.drivers: dict[str, object] = {}
-        self.emulators: dict[str, object] = {}
+        self.drivers: dict[str, Driver] = {}
+        self.emulators: dict[str, SerialEmulator] = {}
         self.has_bumper = config.bumper is not None or config.sim.robot == "car"  # as emulated() wires it
 
     # -- wiring -----------------------------------------------------------------------------------
