@@ -25,6 +25,8 @@ import multiprocessing as mp
 import os
 import threading
 import time
+from multiprocessing.process import BaseProcess
+from typing import Any
 
 import numpy as np
 
@@ -53,7 +55,7 @@ def _driver_lateness(seconds: float) -> np.ndarray:
     return np.asarray(late)
 
 
-def _messages(seconds: float) -> list:
+def _messages(seconds: float) -> tuple[Any, Any, list[Any]]:
     from onboard.config.vehicle import Config
     from onboard.simulation.drive import build_scene, direct_drive
 
@@ -80,7 +82,7 @@ def _perceive(cfg, scene, messages: list, stop, fed) -> None:
 
 def _condition(name: str, seconds: float, work: tuple) -> dict:
     stop, fed = (mp.Event(), mp.Value("q", 0)) if name == "perception process" else (threading.Event(), _Count())
-    runner = None
+    runner: threading.Thread | BaseProcess | None = None
     if name == "perception thread":
         runner = threading.Thread(target=_perceive, args=(*work, stop, fed), name="perception", daemon=True)
     elif name == "perception process":

@@ -41,6 +41,7 @@ def _wait_for_line(proc: subprocess.Popen, words: str, timeout_s: float) -> bool
     found = threading.Event()
 
     def read() -> None:
+        assert proc.stderr is not None  # started with stderr=PIPE
         for line in proc.stderr:
             if words in line:
                 found.set()

@@ -333,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception, load), perception=name, round=r + 1)
             for r in range(args.rounds) for f in args.fps for source in args.camera for name, perception in variants
             for load in args.load]
-    results = {"live": rows, "long": long_drive(args.long_s) if args.long_s > 0 else None}
+    results: dict[str, Any] = {"live": rows, "long": long_drive(args.long_s) if args.long_s > 0 else None}
     print("## Live loop, all drivers active, 640x480 (one torch thread)\n")
     print(markdown_table(
         ["round", "camera", "perception", "camera Hz", "offered fps", "processed fps", "dropped", "latency median ms",

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 import numpy as np
 
@@ -68,15 +69,15 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
     base_xy = base_cell_centres(config.grid)
     camera = scene.camera.position
     latest: dict = {}
-    frame_grid_auc, near_auc = [], {}
+    frame_grid_auc: list[float] = []
+    near_auc: dict[str, Any] = {}
     t0 = time.perf_counter()
 
     def record(truth) -> bool:
         latest["pose"] = truth.pose
         return False
 
-    kwargs = {} if t_end is None else {"t_end": t_end}
-    for msg in direct_drive(scene, config, stop=record, **kwargs):
+    for msg in direct_drive(scene, config, stop=record, t_end=t_end):
         for out in pipe.feed(msg):
             if isinstance(out, FrameResult):
                 pose = latest["pose"]
@@ -95,7 +96,8 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
     centres = next(iter(maps.values())).cell_centres()
     truth = traversable_mask(world.kind_at(centres.reshape(-1, 2))).reshape(shape)
     env_of_x = np.array([world.environment_at(float(x)) for x in centres[:, 0, 0]])
-    results = {"frames": len(frame_grid_auc), "seconds": time.perf_counter() - t0, "reference_m": list(reference_m),
+    results: dict[str, Any] = {
+               "frames": len(frame_grid_auc), "seconds": time.perf_counter() - t0, "reference_m": list(reference_m),
                "per_frame_grid_auc": float(np.mean(frame_grid_auc)) if frame_grid_auc else None,
                "per_frame_near_field_auc": {k: float(np.mean(v)) for k, v in near_auc.items()}, "maps": {}}
     for (r, a), m in maps.items():

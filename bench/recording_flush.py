@@ -41,7 +41,9 @@ def record(messages: list, path: Path, period_s: float) -> dict:
     from mcap.reader import make_reader
 
     with path.open("rb") as f:
-        chunks = len(make_reader(f).get_summary().chunk_indexes)
+        summary = make_reader(f).get_summary()
+        assert summary is not None  # a finished recording has its summary
+        chunks = len(summary.chunk_indexes)
     return {"period_s": period_s, "bytes": path.stat().st_size, "chunks": chunks, "flushes": flushes,
             "cpu_s": round(cpu, 3), "flush_wall_s": round(flush_wall, 3)}
 

@@ -35,7 +35,7 @@ def drive(robot: str, t_end: float | None) -> dict:
     pipe = Pipeline(cfg, scene.camera)
     outputs = RunOutputs(tempfile.mkdtemp(prefix=f"robots_{robot}_"), [lr.name for lr in pipe.learners], video=False)
     events: Counter = Counter()
-    for msg in direct_drive(scene, cfg, **({} if t_end is None else {"t_end": t_end})):
+    for msg in direct_drive(scene, cfg, t_end=t_end):
         for out in pipe.feed(msg):
             if isinstance(out, FrameMetrics):
                 outputs.add(out)

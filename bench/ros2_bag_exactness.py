@@ -37,7 +37,8 @@ def with_faults(messages: list) -> list:
 
     frames = [m for m in messages if isinstance(m, CameraFrame)]
     dropped = {frames[3].frame_id, frames[4].frame_id}
-    out, burst = [], []
+    out: list[Any] = []
+    burst: list[Any] = []
     for m in messages:
         if isinstance(m, (CameraFrame, FrameTruth)) and m.frame_id in dropped:
             continue

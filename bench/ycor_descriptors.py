@@ -60,7 +60,7 @@ def descriptor_table(fs: FrameSet, verbose: bool = True) -> dict[str, np.ndarray
     out = {name: np.concatenate(v).astype(np.float32) for name, v in parts.items()}
     CACHE.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **out)
+    np.savez(tmp, **out)  # type: ignore[arg-type]  # numpy: ** may fill allow_pickle
     tmp.replace(path)
     return out
 

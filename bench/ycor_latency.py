@@ -42,6 +42,7 @@ import argparse
 import os
 import sys
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -89,8 +90,8 @@ def frame_set(feat, sp: np.ndarray, classes: np.ndarray, foot: np.ndarray, band:
     )
 
 
-def run_loop(frames: list[int], resolution, seg_params: dict, st: Settings,
-             descriptors: tuple[str, ...] = ()) -> dict[str, list[float]]:
+def run_loop(frames: list[int], resolution, seg_params: Mapping[str, Any], st: Settings,
+             descriptors: tuple[str, ...] = ()) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
     # One function over 60 lines on purpose: the stages run and are timed inline, in the robot's
     # order; split into helpers, the timers would no longer sit next to what they time.
     from datasets import ycor

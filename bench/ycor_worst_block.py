@@ -18,6 +18,7 @@ writes ``bench/results/ycor_worst_block.json``.
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import numpy as np
 
@@ -74,7 +75,8 @@ def study(block: str, train_cap: int) -> dict:
     y_other = np.r_[(train_fs.gt[other] == GRASS), (tune_fs.gt[tune_rows] == GRASS)].astype(int)
     cap = np.sort(rng.choice(y_other.size, min(train_cap, y_other.size), replace=False))
     fold = np.searchsorted(np.unique(train_fs.frame[in_block]), train_fs.frame[in_block]) % 5
-    out = {"block": block, "grass": int(y_block.sum()), "low_vegetation": int((1 - y_block).sum()), "families": {}}
+    out: dict[str, Any] = {"block": block, "grass": int(y_block.sum()), "low_vegetation": int((1 - y_block).sum()),
+                           "families": {}}
     for name in feats["train"]:
         X_block = feats["train"][name][in_block]
         X_other = np.r_[feats["train"][name][other], feats["tune"][name][tune_rows]][cap]

@@ -58,7 +58,8 @@ _FOOTER_BYTES = 1 + 8 + 20  # opcode, length, summary_start, summary_offset_star
 _UNFINISHED = 2**64 - 1  # the length a streaming writer leaves on a chunk it never finished
 #: a record longer than the largest chunk and this is a garbled length, even where the file was cut
 _RECORD_SLACK = 2**20
-_RECORDS: dict[int, Any] = {Opcode.ATTACHMENT: Attachment, Opcode.ATTACHMENT_INDEX: AttachmentIndex, Opcode.CHANNEL: Channel,
+_RECORDS: dict[int, Any] = {
+            Opcode.ATTACHMENT: Attachment, Opcode.ATTACHMENT_INDEX: AttachmentIndex, Opcode.CHANNEL: Channel,
             Opcode.CHUNK: Chunk, Opcode.CHUNK_INDEX: ChunkIndex, Opcode.DATA_END: DataEnd, Opcode.FOOTER: Footer,
             Opcode.HEADER: Header, Opcode.MESSAGE_INDEX: MessageIndex, Opcode.METADATA: Metadata,
             Opcode.METADATA_INDEX: MetadataIndex, Opcode.SCHEMA: Schema, Opcode.STATISTICS: Statistics,
