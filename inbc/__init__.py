@@ -3,11 +3,7 @@ from inbc.classifier import BhattacharyyaKNN, ClusterLabels, bhattacharyya_dista
 from inbc.clusterer import INBC, NotFittedError
 from inbc.normal_wishart import NIWPrior
 from inbc.pu_classifier import PULogistic, hellinger_embedding
+from inbc.traversability import p_traversable
 
-__all__ = ["INBC", "NIWPrior", "NotFittedError"]
-
-
-__all__ += ["BhattacharyyaKNN", "ClusterLabels", "bhattacharyya_distance", "cluster_labels"]
-from inbc.traversability import p_traversable  # noqa: E402
-
-__all__ += ["PULogistic", "hellinger_embedding", "p_traversable"]
+__all__ = ["INBC", "NIWPrior", "NotFittedError", "BhattacharyyaKNN", "ClusterLabels", "bhattacharyya_distance",
+           "cluster_labels", "PULogistic", "hellinger_embedding", "p_traversable"]
