@@ -190,28 +190,6 @@ class INBC(ClusterMixin, BaseEstimator):
         "consolidate": Interval(float, 0.0),
         "consolidate_tries": Interval(int, 1),
     }
-    # the hyperparameters, in the instance's __dict__ once validated (types after validation)
-    alpha: float
-    kappa0: float
-    nu0: float | None
-    prior: str
-    realloc: str
-    seed: int
-    device: torch.device
-    prior_scale: float
-    prior_cov: str
-    warmup: int
-    split_growth: float
-    prior_refresh: float
-    refactor_every: int
-    reassign: str
-    split_refine: bool
-    prior_spread: str
-    split_tries: int
-    sweep: int
-    covariance_type: str
-    consolidate: float
-    consolidate_tries: int
 
     def __init__(
         self,

@@ -139,11 +139,8 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     if missing and not allow_missing:
         _log(f"stopping: {', '.join(missing)} cannot open (exit {EXIT_DEVICE_MISSING}; "
              "--allow-missing runs without them)")
-        return {
-            "mode": "run",
-            "exit_code": EXIT_DEVICE_MISSING,
-            "cannot_open": {n: vars(p) for n, p in problems.items()},
-        }
+        cannot_open = {n: vars(p) for n, p in problems.items()}
+        return {"mode": "run", "exit_code": EXIT_DEVICE_MISSING, "cannot_open": cannot_open}
     _log("devices open: " + ", ".join(f"{n} {t.where}" for n, t in targets.items() if n not in problems))
     t0: list[float] = []
 
