@@ -31,14 +31,14 @@ def run(variants: dict[str, dict[str, dict[str, Any]]], t_end: float | None) -> 
     from drivers.messages import CameraFrame
     from onboard.config.vehicle import Config
     from onboard.core.frames import FrameMetrics
-    from onboard.core.pipeline import Pipeline
+    from onboard.core.wiring import build_pipeline
     from onboard.report.outputs import RunOutputs
     from onboard.simulation.drive import build_scene, direct_drive
 
     base = Config()
     scene = build_scene(base, ycor_root=SHARED_DATA / "ycor" / "train")
     configs = {name: base.replace(**over) if over else base for name, over in variants.items()}
-    pipes = {name: Pipeline(cfg, scene.camera) for name, cfg in configs.items()}
+    pipes = {name: build_pipeline(cfg, scene.camera, scored=True) for name, cfg in configs.items()}
     outputs = {name: RunOutputs(tempfile.mkdtemp(prefix="drive_ab_"), [lr.name for lr in p.learners], video=False)
                for name, p in pipes.items()}
     cpu = dict.fromkeys(pipes, 0.0)

@@ -136,7 +136,7 @@ def _live(seconds: float, fps: float, camera_source: str, presegment: bool, perc
     from drivers.messages import LinkState
     from onboard.config.vehicle import Config
     from onboard.core.frames import FrameResult
-    from onboard.core.pipeline import Pipeline
+    from onboard.core.wiring import build_pipeline
     from onboard.run.live_queue import live_sink
     from onboard.run.runtime import Runtime
     from onboard.simulation.drive import SimulatedDrive, build_scene
@@ -144,7 +144,7 @@ def _live(seconds: float, fps: float, camera_source: str, presegment: bool, perc
     cfg = Config().replace(sim={"env_length_m": 28.0, "camera_fps": fps}, camera={"fps": fps},
                            **(perception or {}))
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")
-    pipe = Pipeline(cfg, scene.camera)
+    pipe = build_pipeline(cfg, scene.camera, scored=True)
     sink = live_sink()
     outs: list = []
     vehicle = SimulatedDrive(scene, cfg, sink, max_duration_s=seconds, camera_source=camera_source)
@@ -205,12 +205,12 @@ def busy(n: int):
 def long_drive(sim_seconds: float) -> dict:
     from onboard.config.vehicle import Config
     from onboard.core.frames import FrameResult
-    from onboard.core.pipeline import Pipeline
+    from onboard.core.wiring import build_pipeline
     from onboard.simulation.drive import build_scene, direct_drive
 
     cfg = Config().replace(sim={"env_length_m": 28.0, "camera_fps": 4.0}, camera={"fps": 4.0})
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")
-    pipe = Pipeline(cfg, scene.camera)
+    pipe = build_pipeline(cfg, scene.camera, scored=True)
     samples: list[tuple[float, float, dict]] = []
     offset, next_sample, proc = 0.0, 0.0, []
     start = time.perf_counter()

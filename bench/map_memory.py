@@ -54,7 +54,7 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
     from hil_mocks.terrain import traversable_mask
     from onboard.config.vehicle import Config
     from onboard.core.frames import FrameMetrics, FrameResult
-    from onboard.core.pipeline import Pipeline
+    from onboard.core.wiring import build_pipeline
     from onboard.simulation.drive import build_scene, direct_drive
     from perception.evidence_map import EvidenceMap
     from perception.geometry import base_to_world
@@ -62,7 +62,7 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
     config = Config()
     scene = build_scene(config, ycor_root=SHARED_DATA / "ycor" / "train")
     world = scene.world
-    pipe = Pipeline(config, scene.camera)
+    pipe = build_pipeline(config, scene.camera, scored=True)
     shape = (world.kinds.shape[1], world.kinds.shape[0])  # (x cells, y cells)
     maps = {(r, a): EvidenceMap(0.0, 0.0, world.resolution_m, shape, forgetting=a)
             for r in reference_m for a in forgetting if a > 0 or r == reference_m[0]}  # the last view has no weight

@@ -25,14 +25,14 @@ def drive(robot: str, t_end: float | None) -> dict:
     from estimation.state import TerrainEvent
     from onboard.config.vehicle import Config
     from onboard.core.frames import FrameMetrics
-    from onboard.core.pipeline import Pipeline
+    from onboard.core.wiring import build_pipeline
     from onboard.report.outputs import RunOutputs
     from onboard.simulation.drive import build_scene, direct_drive
     from onboard.simulation.robots import robot_config
 
     cfg = robot_config(Config(), robot)
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")
-    pipe = Pipeline(cfg, scene.camera)
+    pipe = build_pipeline(cfg, scene.camera, scored=True)
     outputs = RunOutputs(tempfile.mkdtemp(prefix=f"robots_{robot}_"), [lr.name for lr in pipe.learners], video=False)
     events: Counter = Counter()
     for msg in direct_drive(scene, cfg, t_end=t_end):

@@ -188,7 +188,7 @@ def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float, record: 
         heap_trim_s: float = HEAP_TRIM_S, abba: bool = False) -> dict:
     from drivers.base import MessageSink
     from onboard.config.vehicle import Config
-    from onboard.core.pipeline import Pipeline
+    from onboard.core.wiring import build_pipeline
     from onboard.recording.recorder import Recorder
     from onboard.run.runtime import Runtime
     from onboard.simulation.drive import SimFaults, SimulatedDrive, build_scene
@@ -196,7 +196,7 @@ def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float, record: 
     cfg = Config()
     scene = build_scene(cfg)
     lap_s = min(lap_s, scene.route.length() / cfg.sim.speed_mps * 1.15 + 5)
-    pipeline = Pipeline(cfg, scene.camera)
+    pipeline = build_pipeline(cfg, scene.camera, scored=True)
     sink = MessageSink(maxsize=200_000)
     latencies: list[float] = []
     laps: list[dict] = []

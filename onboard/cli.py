@@ -94,7 +94,7 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
     drive_s = min(cfg.sim.max_duration_s, scene.route.length() / cfg.sim.speed_mps * 1.15 + 5)
     _log(f"world ready in {time.monotonic() - start:.1f} s; drive of about {drive_s:.0f} s "
          f"(route {scene.route.length():.0f} m at {cfg.sim.speed_mps} m/s), camera {cfg.sim.camera_fps:g} Hz")
-    pipeline = _pipeline(cfg, scene.camera, model, resumed)
+    pipeline = _pipeline(cfg, scene.camera, model, resumed, scored=True)  # the world's truth scores it
     if model:
         _log(f"model loaded from {model}")
     sink = live_sink()
@@ -127,7 +127,7 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     torch.set_num_threads(1)
     stop = stop if stop is not None else threading.Event()
     camera = vehicle_camera(cfg)
-    pipeline = _pipeline(cfg, camera, model, resumed)
+    pipeline = _pipeline(cfg, camera, model, resumed, scored=False)
     sink = live_sink()
     drivers = build_drivers(cfg, sink, camera=camera)
     targets = device_targets(cfg)
@@ -232,7 +232,7 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _pipeline(cfg: Config, camera, model: str | None, resumed: bool):
+def _pipeline(cfg: Config, camera, model: str | None, resumed: bool, *, scored: bool):
     """The pipeline, from ``model`` when given. A resumed checkpoint that does not load is moved
     aside to ``NAME.bad`` (and said so) and the run starts afresh, so a service is not stuck
     restarting on a damaged file; a ``--model`` that does not load stops the run."""
@@ -241,14 +241,14 @@ def _pipeline(cfg: Config, camera, model: str | None, resumed: bool):
     from onboard.core.wiring import build_pipeline
 
     try:
-        return build_pipeline(cfg, camera, model)
+        return build_pipeline(cfg, camera, model, scored=scored)
     except Exception as exc:
         if not (resumed and model):
             raise
         bad = Path(model).with_name(Path(model).name + ".bad")
         os.replace(model, bad)
         _log(f"{model} does not load ({str(exc).splitlines()[0][:120]}): moved to {bad.name}, starting afresh")
-        return build_pipeline(cfg, camera, None)
+        return build_pipeline(cfg, camera, None, scored=scored)
 
 
 def _export_calibration_logs(args: argparse.Namespace) -> int:

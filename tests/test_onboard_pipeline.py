@@ -12,7 +12,8 @@ from onboard.core.frames import FrameMetrics, FrameResult, FrameTruth
 from onboard.core.learner import Learner
 from onboard.core.persistence import load_model, save_model
 from onboard.core.pipeline import Pipeline
-from onboard.core.scoring import superpixel_truth
+from onboard.core.scoring import Evaluator, superpixel_truth
+from onboard.core.wiring import build_pipeline
 from onboard.report.outputs import RunOutputs
 from onboard.simulation.drive import build_scene, direct_drive
 from perception.feature_spreading import spread_scores
@@ -43,7 +44,7 @@ def _until_back_in(env: str):
 @pytest.fixture(scope="module")
 def t3_drive(scene, config):
     """Frames from just before T3 until the vehicle is back in T2 (proprioception from the start)."""
-    pipe = Pipeline(config, scene.camera)
+    pipe = build_pipeline(config, scene.camera, scored=True)
     results, metrics, messages = [], [], []
     for msg in direct_drive(scene, config, t_start=18.0, stop=_until_back_in("T2")):
         messages.append(msg)
@@ -99,7 +100,8 @@ def test_learners_hold_the_image_row_block_and_samples_from_above_the_horizon(t3
         and st.samples_above_horizon >= config.footprint.horizon_samples * 0.8 * st.frames
     )
     assert st.samples_non_traversable > st.samples_above_horizon  # the events' samples come on top
-    off = Pipeline(config.replace(footprint={"horizon_samples": 0}, perception={"position_bins": 0}), scene.camera)
+    off = build_pipeline(config.replace(footprint={"horizon_samples": 0}, perception={"position_bins": 0}),
+                         scene.camera)
     assert off.labeller.config.horizon_samples == 0 and off.feature_dim == pipe.features_config.dim
 
 
@@ -209,7 +211,7 @@ def test_superpixel_truth_majority_and_sky():
 
 
 def test_labelling_pauses_while_the_imu_is_stale(scene, config):
-    pipe = Pipeline(config, scene.camera)
+    pipe = build_pipeline(config, scene.camera, scored=True)
     paused_frames, resumed, reasons, poses = [], [], set(), []
     for msg in direct_drive(scene, config, t_end=9.0):
         if isinstance(msg, ImuSample) and 4.0 <= msg.t_host < 6.0:
@@ -233,17 +235,40 @@ def test_labelling_pauses_while_the_imu_is_stale(scene, config):
 
 
 def test_bad_frames_raise_and_unknown_messages_are_ignored(scene, config):
-    pipe = Pipeline(config, scene.camera)
+    pipe = build_pipeline(config, scene.camera, scored=True)
     with pytest.raises(ValueError, match="image must be"):
         pipe.feed(CameraFrame(t_host=0.0, image=np.zeros((10, 10, 3), np.uint8), frame_id=0))
     assert pipe.feed("not a message") == [] and pipe.stats.ignored == 1
     assert pipe.feed(FrameTruth(t_host=0.0, frame_id=99, traversable=np.zeros((480, 640), np.int8))) == []
 
 
+def test_scoring_is_an_observer_the_pipeline_knows_nothing_of(t3_drive, scene, config):
+    messages = t3_drive[3]
+    frame_i = next(i for i, m in enumerate(messages) if isinstance(m, CameraFrame))
+    frame, truth = messages[frame_i], messages[frame_i + 1]
+    assert isinstance(truth, FrameTruth) and truth.frame_id == frame.frame_id
+    plain = Pipeline(config, scene.camera)  # no observer: a truth is ignored, nothing is scored
+    assert not any(isinstance(o, FrameMetrics) for m in (frame, truth) for o in plain.feed(m))
+    assert plain.stats.ignored == 1
+
+    seen: list[tuple[type, list[type]]] = []
+
+    class Spy:
+        def observe(self, message, outputs):
+            seen.append((type(message), [type(o) for o in outputs]))
+            return []
+
+    scored = Pipeline(config, scene.camera, observers=[Spy(), Evaluator.for_config(config, scene.camera)])
+    scored.feed(frame)
+    (m,) = scored.feed(truth)
+    assert seen == [(CameraFrame, [FrameResult]), (FrameTruth, [])]  # every message, with its outputs
+    assert isinstance(m, FrameMetrics) and m.frame_id == frame.frame_id and scored.stats.ignored == 0
+
+
 def test_model_saved_and_loaded_classifies_the_same(t3_drive, scene, config, tmp_path):
     pipe, results, _, messages = t3_drive
     path = save_model(pipe, tmp_path / "model.safetensors")
-    fresh = Pipeline(config, scene.camera)
+    fresh = build_pipeline(config, scene.camera, scored=True)
     load_model(fresh, path)
     frame = next(m for m in reversed(messages) if isinstance(m, CameraFrame))
     (out,) = fresh.feed(CameraFrame(t_host=frame.t_host + 100.0, image=frame.image, frame_id=0))
@@ -269,9 +294,9 @@ def test_spreading_follows_its_settings_and_zero_turns_it_off(t3_drive, scene, c
     frame = next(m for m in reversed(messages) if isinstance(m, CameraFrame))
     hist, seg = _features(pipe, frame)
     feats = pipe.features(frame.image, seg)
-    solver = Pipeline(config.replace(perception={"spreading": 0.9}), scene.camera).look_alikes(feats)
+    solver = build_pipeline(config.replace(perception={"spreading": 0.9}), scene.camera, scored=True).look_alikes(feats)
     assert solver.n == len(hist) and solver.alpha == 0.9
-    off = Pipeline(config.replace(perception={"spreading": 0.0}), scene.camera)
+    off = build_pipeline(config.replace(perception={"spreading": 0.0}), scene.camera, scored=True)
     assert off.look_alikes(feats) is None
     load_model(off, path)
     (out,) = off.feed(CameraFrame(t_host=frame.t_host + 100.0, image=frame.image, frame_id=0))
@@ -287,7 +312,7 @@ def test_a_corrupt_or_inconsistent_model_is_refused_and_the_pipeline_kept(t3_dri
 
     pipe = t3_drive[0]
     sd = pipe.state_dict()
-    fresh = Pipeline(config, scene.camera)
+    fresh = build_pipeline(config, scene.camera, scored=True)
     projector = fresh.projector
     name = pipe.learners[0].name
     cases = [
@@ -315,7 +340,7 @@ def test_a_model_merged_with_itself_loads_with_doubled_clusters(t3_drive, scene,
     path = save_model(pipe, tmp_path / "model.safetensors")
     fleet = tmp_path / "fleet.safetensors"
     assert main(["model", "merge", str(path), str(path), "-o", str(fleet)]) == 0
-    fresh = Pipeline(config, scene.camera)
+    fresh = build_pipeline(config, scene.camera, scored=True)
     load_model(fresh, fleet)  # loads and validates like any model
     for lr, (_, model, _feats, _labels, keys, _frames) in zip(pipe.learners, fresh._restore):
         assert model.n_clusters_ == lr.model.n_clusters_
@@ -343,7 +368,7 @@ def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):
     from onboard.run.runtime import process
 
     cfg = config.replace(output={"directory": str(tmp_path / "live")})
-    pipe = Pipeline(cfg, scene.camera)
+    pipe = build_pipeline(cfg, scene.camera, scored=True)
     outputs = RunOutputs(tmp_path / "live", [lr.name for lr in pipe.learners], fps=2.0)
     live = []
     path = tmp_path / "drive.mcap"
@@ -379,7 +404,7 @@ def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):
 def test_a_frame_processed_long_after_its_poses_is_scored_not_a_crash(scene, config):
     """A pipeline running behind (a deep queue): the frame arrives more than the labeller's
     history after the latest pose; it is scored and kept out of the labeller's history."""
-    pipe = Pipeline(config, scene.camera)
+    pipe = build_pipeline(config, scene.camera, scored=True)
     messages = list(direct_drive(scene, config, t_end=config.footprint.horizon_s + 3.0))
     frames = [m for m in messages if isinstance(m, CameraFrame)]
     for msg in messages:
@@ -393,7 +418,7 @@ def test_a_frame_processed_long_after_its_poses_is_scored_not_a_crash(scene, con
 def test_a_late_reader_does_not_pause_labelling_once_the_drivers_speak(scene, config):
     """With every required device's driver having said OK, a gap in one device's messages (its
     reader starved, the consumer late) is not staleness: only the driver's STALE pauses."""
-    pipe = Pipeline(config, scene.camera)
+    pipe = build_pipeline(config, scene.camera, scored=True)
     for dev in pipe.required_inputs:
         pipe.feed(DeviceStatus(t_host=0.0, device=dev, state=LinkState.OK))
     paused = []

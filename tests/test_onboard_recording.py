@@ -18,7 +18,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from drivers.messages import CameraFrame
 from onboard.config.vehicle import Config, to_dict
 from onboard.core.frames import FrameResult
-from onboard.core.pipeline import Pipeline
+from onboard.core.wiring import build_pipeline
 from onboard.recording.recorder import Recorder
 from onboard.recording.sinks import parse_live
 from onboard.recording.source import check_recording, read_inputs
@@ -42,7 +42,7 @@ def drive(config, shared_data):
 
 def _record(config, scene, messages, path, recorder_cls=Recorder, **kw):
     """Run the pipeline on ``messages`` while recording; returns the live outputs."""
-    pipe = Pipeline(config, scene.camera)
+    pipe = build_pipeline(config, scene.camera, scored=True)
     outputs = RunOutputs(path.parent / f"{path.stem}-live", [lr.name for lr in pipe.learners], video=False)
     meta = {"config": json.dumps(to_dict(config)), "mode": "sim"}
     rec = recorder_cls(path, metadata=meta, **kw)

@@ -7,7 +7,7 @@ import pytest
 
 from onboard.config.vehicle import Config
 from onboard.core.frames import FrameMetrics
-from onboard.core.pipeline import Pipeline
+from onboard.core.wiring import build_pipeline
 from onboard.report.outputs import RunOutputs
 from onboard.simulation.drive import build_scene, direct_drive
 
@@ -18,7 +18,7 @@ ENV_M = 8.0  # T1 -> T2 -> T3 and back in about 45 s of drive
 def segments(shared_data, tmp_path_factory):
     config = Config().replace(sim={"env_length_m": ENV_M, "camera_fps": 4.0}, camera={"fps": 4.0})
     scene = build_scene(config, ycor_root=shared_data / "ycor" / "train")
-    pipe = Pipeline(config, scene.camera)
+    pipe = build_pipeline(config, scene.camera, scored=True)
     outs = RunOutputs(tmp_path_factory.mktemp("return"), [lr.name for lr in pipe.learners], video=False)
     for msg in direct_drive(scene, config):
         for out in pipe.feed(msg):
@@ -54,7 +54,7 @@ def test_a_fast_camera_is_classified_every_frame_but_labelled_at_label_fps(share
         config = Config().replace(sim={"env_length_m": 8.0, "camera_fps": 12.0}, camera={"fps": 12.0},
                                   perception={"label_fps": label_fps})
         scene = build_scene(config, ycor_root=shared_data / "ycor" / "train")
-        pipe = Pipeline(config, scene.camera)
+        pipe = build_pipeline(config, scene.camera, scored=True)
         kept_t, frames = [], 0
         orig = pipe.labeller.add_frame
 

@@ -12,7 +12,7 @@ import pytest
 from drivers.messages import CameraFrame
 from onboard.config.vehicle import Config, to_dict
 from onboard.core.frames import FrameMetrics, FrameResult, FrameTruth, SegmentedFrame
-from onboard.core.pipeline import Pipeline
+from onboard.core.wiring import build_pipeline
 from onboard.recording.recorder import Recorder
 from onboard.recording.source import read_inputs
 from onboard.run.runtime import Runtime
@@ -60,7 +60,7 @@ def batches(config, shared_data):
 
 
 def _run(config, scene, batches, tmp_path, presegment: bool, name: str):
-    pipe = Pipeline(config, scene.camera)
+    pipe = build_pipeline(config, scene.camera, scored=True)
     outs: list = []
     path = tmp_path / f"{name}.mcap"
     with Recorder(path, metadata={"config": json.dumps(to_dict(config)), "mode": "sim"}) as rec:
@@ -104,7 +104,7 @@ def test_presegmented_frames_are_segmented_from_the_image_the_pipeline_is_fed(co
     """Without a recorder the worker segments the frame itself; a frame the worker cannot
     segment reaches the pipeline, which names the problem."""
     scene, cut = batches
-    pipe = Pipeline(config, scene.camera)
+    pipe = build_pipeline(config, scene.camera, scored=True)
     frame = next(m for batch in cut for m in batch if isinstance(m, CameraFrame))
     outs: list = []
     runtime = Runtime(pipe, BatchSink([[frame]]), progress=None, collect=outs)
@@ -128,11 +128,11 @@ def test_features_computed_ahead_are_the_pipelines_and_wrong_ones_are_refused(co
 
     scene, cut = batches
     frame = next(m for batch in cut for m in batch if isinstance(m, CameraFrame))
-    pipe = Pipeline(config, scene.camera)
+    pipe = build_pipeline(config, scene.camera, scored=True)
     ahead = presegment(pipe, frame, None).segmented
     assert ahead.features is not None
     np.testing.assert_array_equal(ahead.features.hist, pipe.features(frame.image, ahead.segments).hist)
-    plain, fed = Pipeline(config, scene.camera).feed(frame), pipe.feed(ahead)
+    plain, fed = build_pipeline(config, scene.camera, scored=True).feed(frame), pipe.feed(ahead)
     np.testing.assert_array_equal(plain[0].p["5s"], fed[0].p["5s"])
     wrong = SegmentedFrame(CameraFrame(t_host=frame.t_host + 1.0, image=frame.image, frame_id=101), ahead.segments,
                            dataclasses.replace(ahead.features, hist=ahead.features.hist[:-1]))
@@ -156,15 +156,15 @@ def test_look_alikes_computed_ahead_are_the_pipelines_and_wrong_ones_refused(con
     scene, cut = batches
     frame = next(m for batch in cut for m in batch if isinstance(m, CameraFrame))
     spreading = config.replace(perception={"spreading": 0.9})  # not the default 0.99: the settings are followed
-    pipe = Pipeline(spreading, scene.camera)
+    pipe = build_pipeline(spreading, scene.camera, scored=True)
     ahead = presegment(pipe, frame, None).segmented
     n = len(ahead.features.hist)
     assert ahead.look_alikes.alpha == 0.9
     assert ahead.look_alikes is not None and ahead.look_alikes.n == n
     np.testing.assert_array_equal(ahead.look_alikes.degree, pipe.look_alikes(ahead.features).degree)
-    plain, fed = Pipeline(spreading, scene.camera).feed(frame), pipe.feed(ahead)
+    plain, fed = build_pipeline(spreading, scene.camera, scored=True).feed(frame), pipe.feed(ahead)
     np.testing.assert_array_equal(plain[0].p["5s"], fed[0].p["5s"])
-    off = Pipeline(config.replace(perception={"spreading": 0.0}), scene.camera)
+    off = build_pipeline(config.replace(perception={"spreading": 0.0}), scene.camera, scored=True)
     assert presegment(off, frame, None).segmented.look_alikes is None  # spreading off: nothing to build
     other_frame = dataclasses.replace(ahead.features, hist=ahead.features.hist[:-1])
     other = dataclasses.replace(ahead, frame=CameraFrame(t_host=frame.t_host + 2.0, image=frame.image, frame_id=103),
@@ -205,7 +205,7 @@ def test_the_worker_segments_the_next_frame_while_this_one_is_fed(monkeypatch, c
         return real_presegment(pipeline, frame, recorder)
 
     def run(presegment: bool):
-        pipe = Pipeline(config, scene.camera)
+        pipe = build_pipeline(config, scene.camera, scored=True)
         real_feed = pipe.feed
 
         def feed(msg):
@@ -240,8 +240,8 @@ def test_a_run_keeps_a_bounded_record_of_latencies(monkeypatch, config, batches)
 
     def run(kept: int) -> Runtime:
         monkeypatch.setattr(runtime_module, "LATENCIES_KEPT", kept)
-        runtime = Runtime(Pipeline(config, scene.camera), BatchSink(cut), progress=None, presegment=False,
-                          clock=lambda: 100.0)  # latency = 100 - the frame's time: one per frame
+        runtime = Runtime(build_pipeline(config, scene.camera, scored=True), BatchSink(cut), progress=None,
+                          presegment=False, clock=lambda: 100.0)  # latency = 100 - the frame's time: one per frame
         runtime.run(done=lambda: True, drain_s=0.0)
         return runtime
 
@@ -260,8 +260,8 @@ def test_the_runtime_trims_the_heap_each_period(config, batches, monkeypatch, pe
     calls: list[int] = []
     monkeypatch.setattr(mt, "trim_heap", lambda: calls.append(1) or True)
     scene, cut = batches
-    runtime = Runtime(Pipeline(config, scene.camera), BatchSink(cut), progress=None, presegment=False,
-                      heap_trim_s=period_s)
+    runtime = Runtime(build_pipeline(config, scene.camera, scored=True), BatchSink(cut), progress=None,
+                      presegment=False, heap_trim_s=period_s)
     runtime.run(done=lambda: True, drain_s=0.0)
     assert runtime.stats.frames > 0
     assert (len(calls) > 0) is trims and runtime.heap.trims == len(calls)

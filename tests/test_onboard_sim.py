@@ -9,7 +9,7 @@ from drivers.base import MessageSink
 from drivers.messages import DeviceStatus, LinkState
 from onboard.config.vehicle import Config
 from onboard.core.frames import FrameResult
-from onboard.core.pipeline import Pipeline
+from onboard.core.wiring import build_pipeline
 from onboard.run.runtime import Runtime
 from onboard.simulation.drive import SimFaults, SimulatedDrive, build_scene
 
@@ -23,7 +23,7 @@ GARBAGE = (5.0, 17.0)
 def drive(shared_data):
     cfg = Config().replace(sim={"env_length_m": 8.0, "camera_fps": 3.0}, camera={"fps": 3.0})
     scene = build_scene(cfg, ycor_root=shared_data / "ycor" / "train")
-    pipe = Pipeline(cfg, scene.camera)
+    pipe = build_pipeline(cfg, scene.camera, scored=True)
     sink = MessageSink(maxsize=100_000)
     outs: list = []
     faults = SimFaults(imu_stall=STALL, bumper_unplug=UNPLUG, can_garbage=GARBAGE, can_garbage_frames=30)

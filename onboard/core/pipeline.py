@@ -21,9 +21,6 @@ What each message does:
   p(traversable) per learner, the primary learner's bird's-eye grid in the base frame.
 - ``SegmentedFrame``: a ``CameraFrame`` with its superpixels (and optionally their features,
   adjacency and look-alikes) computed ahead; as the frame.
-- ``FrameTruth`` (simulation only, sent right after its frame): the evaluator
-  (``onboard.core.scoring``) scores that frame's map against the rendered ground truth
-  (``FrameMetrics``, ROC AUC per learner on superpixels, sky ignored).
 - ``VelocityCommand``: the event detector's velocity tracking (told to go, did not: an event).
 - ``DeviceStatus``: link states. Labelling pauses (new samples are discarded, counted in
   ``stats``) while an input of ``required_inputs`` (``onboard.core.labelling_inputs``: the configured
@@ -31,6 +28,12 @@ What each message does:
   driver's word once the driver has spoken (its first message is an OK), else (a stream without
   statuses: the direct drive, a recording of messages only) because its last message is older
   than ``stale_after_s`` in message time.
+
+Observers (``observers``, :class:`FeedObserver`) see every message with what it produced and may
+add outputs of their own; the pipeline knows nothing of them. Ground-truth scoring is one
+(``onboard.core.scoring.Evaluator``): where truth exists (the simulated drive, a labelled
+recording) the caller attaches it, and a ``FrameTruth`` sent after its frame comes out as that
+frame's ``FrameMetrics``. Without an observer that takes it, a ``FrameTruth`` is ignored.
 
 Learners: one per memory horizon (the paper's 5 s and 100 s), each an INBC clusterer on the
 projected features (``perception.projection.FeatureProjector``, fitted label-free on the first
@@ -46,9 +49,10 @@ import dataclasses
 import math
 import time
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, Protocol, cast
 
 import numpy as np
 import scipy.sparse as sp
@@ -70,9 +74,9 @@ from estimation.state import VehicleState
 from inbc.pu_classifier import hellinger_embedding
 from onboard.config.vehicle import Config
 from onboard.core.fleet_prior import DEFAULT_MARGIN, FleetPrior
-from onboard.core.frames import FrameResult, FrameTruth, SegmentedFrame
+from onboard.core.frames import FrameResult, SegmentedFrame
 from onboard.core.learner import Learner
-from onboard.core.scoring import Evaluator, near_field_row
+from onboard.core.scoring import near_field_row
 from perception.feature_spreading import SpreadingSolver, look_alike_graph, spread_scores, spreading_solver
 from perception.features import SuperpixelFeatures, superpixel_features
 from perception.footprint import FootprintLabeller
@@ -84,7 +88,13 @@ from perception.projection import FeatureProjector
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
 from perception.superpixels import Backend, segment
 
-__all__ = ["Pipeline", "PipelineStats"]
+__all__ = ["FeedObserver", "Pipeline", "PipelineStats"]
+
+class FeedObserver(Protocol):
+    """Sees each message fed with the outputs it caused; returns outputs of its own (appended)."""
+
+    def observe(self, message: Any, outputs: list[Any], /) -> list[Any]: ...
+
 
 @dataclass
 class PipelineStats:
@@ -104,9 +114,11 @@ class Pipeline:
     """The onboard loop's core. Build it from a :class:`~onboard.config.vehicle.Config` and a camera."""
 
     def __init__(self, config: Config, camera: CameraModel, *, stale_after_s: float = 0.5,
-                 estimator: EstimatorConfig | None = None, inputs: tuple[str, ...] | None = None) -> None:
+                 estimator: EstimatorConfig | None = None, inputs: tuple[str, ...] | None = None,
+                 observers: Sequence[FeedObserver] = ()) -> None:
         """``inputs``: the input names the robot has (default: the configuration's,
-        ``onboard.core.labelling_inputs.configured_inputs``); labelling waits for those it uses."""
+        ``onboard.core.labelling_inputs.configured_inputs``); labelling waits for those it uses.
+        ``observers``: see every message and its outputs (ground-truth scoring, for one)."""
         from onboard.core.labelling_inputs import configured_inputs, labelling_inputs
 
         self.config = config
@@ -140,7 +152,7 @@ class Pipeline:
         self.last_state: VehicleState | None = None
         g = config.grid
         self.ground_grid = GroundGrid(camera, g.x_min_m, g.x_max_m, g.y_half_m, g.resolution_m)
-        self.evaluator = Evaluator(camera, p.score_max_distance_m)
+        self.observers: list[FeedObserver] = list(observers)
         # pu: the superpixels below the row of ground this far ahead are its unlabelled samples
         self._unlabelled_row = near_field_row(camera, lc.unlabelled_max_distance_m)
         self._restore: list[tuple] = []  # samples of a loaded model, added at the first message
@@ -206,8 +218,9 @@ class Pipeline:
                        scale=p.superpixel_scale)
 
     def feed(self, message: Any) -> list[Any]:
-        """Process one message; returns what it produced (``FrameResult``, ``FrameMetrics``,
-        ``TerrainEvent``). Messages of other types are counted in ``stats.ignored``."""
+        """Process one message; returns what it produced (``FrameResult``, ``TerrainEvent``), then
+        what the observers added (``FrameMetrics`` from the evaluator). Messages that neither the
+        pipeline nor an observer made anything of are counted in ``stats.ignored``."""
         self.stats.messages += 1
         t = getattr(message, "t_host", None)
         if t is not None and math.isfinite(t):
@@ -215,10 +228,12 @@ class Pipeline:
             if self._restore:
                 self._restore_memory(self._now)
         handler = self._handlers.get(type(message))
-        if handler is None:
+        outputs: list[Any] = [] if handler is None else handler(self, message)
+        for observer in self.observers:
+            outputs += observer.observe(message, outputs)
+        if handler is None and not outputs:
             self.stats.ignored += 1
-            return []
-        return handler(self, message)
+        return outputs
 
     def _on_camera(self, frame: CameraFrame) -> list[Any]:
         return [self._on_frame(frame, None)]
@@ -226,13 +241,6 @@ class Pipeline:
     def _on_segmented(self, message: SegmentedFrame) -> list[Any]:
         return [self._on_frame(message.frame, message.segments, message.features, message.adjacency,
                                message.look_alikes)]
-
-    def _on_truth(self, truth: FrameTruth) -> list[Any]:
-        metrics = self.evaluator.score(truth)
-        if metrics is None:
-            self.stats.ignored += 1
-            return []
-        return [metrics]
 
     def _on_status(self, status: DeviceStatus) -> list[Any]:
         self.link[status.device] = status.state
@@ -256,7 +264,7 @@ class Pipeline:
         return list(events)
 
     _handlers: dict[type, Any] = {
-        CameraFrame: _on_camera, SegmentedFrame: _on_segmented, FrameTruth: _on_truth, DeviceStatus: _on_status,
+        CameraFrame: _on_camera, SegmentedFrame: _on_segmented, DeviceStatus: _on_status,
         ImuSample: _on_sensor, WheelSpeeds: _on_sensor, GnssFix: _on_sensor, BumperState: _on_sensor,
         VelocityCommand: _on_sensor,
     }
@@ -382,7 +390,6 @@ class Pipeline:
             pose=None if state is None else (state.x, state.y, state.yaw), state=state,
             process_s=time.perf_counter() - start)
         self._last_frame_t = t
-        self.evaluator.add(result)
         return result
 
     # -- the model ------------------------------------------------------------------------------------

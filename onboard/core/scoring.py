@@ -1,15 +1,17 @@
 """Scoring the pipeline's maps against ground truth (simulation and labelled recordings).
 
-The pipeline hands each :class:`~onboard.core.frames.FrameResult` to an :class:`Evaluator`, which
-keeps the last few; a :class:`FrameTruth` (sent right after its frame) is scored against the one
-it belongs to, giving :class:`FrameMetrics`: ROC AUC per learner on superpixels, sky ignored, over
-the scored region (the near field: centroids below the image row of flat ground
-``score_max_distance_m`` ahead) and over the whole frame. :func:`roc_auc` is the project's one ROC
+An :class:`Evaluator` observes the pipeline's feed (``Pipeline(..., observers=[Evaluator...])``,
+attached where truth exists: the simulated drive, labelled recordings): it keeps the last few
+:class:`~onboard.core.frames.FrameResult`s, and a :class:`FrameTruth` (sent right after its frame)
+is scored against the one it belongs to, giving :class:`FrameMetrics`: ROC AUC per learner on
+superpixels, sky ignored, over the scored region (the near field: centroids below the image row
+of flat ground ``score_max_distance_m`` ahead) and over the whole frame. :func:`roc_auc` is the project's one ROC
 AUC.
 """
 from __future__ import annotations
 
 from collections import deque
+from typing import Any
 
 import numpy as np
 
@@ -143,12 +145,31 @@ class PooledROC:
 
 
 class Evaluator:
-    """Scores frames against their ground truth; fed the pipeline's results, then the truths."""
+    """Scores frames against their ground truth: an observer of the pipeline's feed
+    (``onboard.core.pipeline.FeedObserver``) that holds the last ``keep`` frame results and
+    scores each truth that follows one."""
 
     def __init__(self, camera: CameraModel, score_max_distance_m: float, keep: int = 16) -> None:
         self._recent: deque[FrameResult] = deque(maxlen=keep)
         self._score_row = near_field_row(camera, score_max_distance_m)
         self._row_of_pixel = np.repeat(np.arange(camera.height, dtype=np.float64), camera.width)
+
+    @classmethod
+    def for_config(cls, config: Any, camera: CameraModel) -> Evaluator:
+        """The evaluator of a :class:`~onboard.config.vehicle.Config`: its near field is
+        ``perception.score_max_distance_m`` ahead."""
+        return cls(camera, config.perception.score_max_distance_m)
+
+    def observe(self, message: Any, outputs: list[Any], /) -> list[FrameMetrics]:
+        """Keep the frame results among ``outputs``; a ``FrameTruth`` gives its frame's metrics
+        (nothing when that frame is not held)."""
+        for out in outputs:
+            if isinstance(out, FrameResult):
+                self.add(out)
+        if isinstance(message, FrameTruth):
+            metrics = self.score(message)
+            return [] if metrics is None else [metrics]
+        return []
 
     def add(self, result: FrameResult) -> None:
         self._recent.append(result)

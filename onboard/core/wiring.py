@@ -125,12 +125,15 @@ def camera_source(config: Config, size: tuple[int, int] | None = None) -> Any:
     return VideoCaptureSource(src, fps=fps, loop=c.loop, max_retries=c.max_retries)
 
 
-def build_pipeline(config: Config, camera: CameraModel, model: str | Path | None = None):
-    """The pipeline for ``config`` and ``camera``, resumed from ``model`` when given."""
+def build_pipeline(config: Config, camera: CameraModel, model: str | Path | None = None, *,
+                   scored: bool = False):
+    """The pipeline for ``config`` and ``camera``, resumed from ``model`` when given; ``scored``
+    attaches the ground-truth evaluator (where truth exists: the simulated drive)."""
     from onboard.core.persistence import load_model
     from onboard.core.pipeline import Pipeline
+    from onboard.core.scoring import Evaluator
 
-    pipeline = Pipeline(config, camera)
+    pipeline = Pipeline(config, camera, observers=[Evaluator.for_config(config, camera)] if scored else ())
     if model:
         load_model(pipeline, model)
     return pipeline

@@ -149,6 +149,7 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     from onboard.core.camera_setup import camera_model
     from onboard.core.persistence import load_model
     from onboard.core.pipeline import Pipeline
+    from onboard.core.scoring import Evaluator
     from onboard.recording.recorder import Recorder
     from onboard.report.outputs import GridExtent, RunOutputs
     from onboard.run.session import finish_session as _finish
@@ -165,7 +166,10 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     cfg = cfg.replace(**{**(overrides or {}), "output": output})
     out.mkdir(parents=True, exist_ok=True)
     camera = camera_model(cfg) if source is None else _bag_setup(cfg, source)
-    pipeline = Pipeline(cfg, camera, inputs=None if source is None else source.inputs)
+    # scored where the recording holds truth (a simulated drive's); a team bag has none
+    scored = source is None
+    pipeline = Pipeline(cfg, camera, inputs=None if source is None else source.inputs,
+                        observers=[Evaluator.for_config(cfg, camera)] if scored else ())
     _log(f"labelling waits for {', '.join(pipeline.required_inputs) or 'nothing'}")
     if model:
         load_model(pipeline, model)
