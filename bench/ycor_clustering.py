@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import inspect
 import statistics
 import sys
 import time
@@ -141,15 +140,11 @@ def band_mask(height: int, width: int) -> np.ndarray:
 
 
 def _features_fn():
-    from perception import features
+    """The onboard descriptor (``perception.features.superpixel_features``, default config) as
+    ``fn(rgb, superpixels)``."""
+    from perception.features import superpixel_features
 
-    fn = features.superpixel_features
-    params = inspect.signature(fn).parameters
-    needs_config = "config" in params and params["config"].default is inspect.Parameter.empty
-    config = features.FeatureConfig() if needs_config and hasattr(features, "FeatureConfig") else None
-    if needs_config:
-        return lambda rgb, sp: fn(rgb, sp, config)
-    return lambda rgb, sp: fn(rgb, sp)
+    return lambda rgb, sp: superpixel_features(rgb, sp)
 
 
 def _block_pairs(block_slices: Sequence) -> list[tuple[int, int]]:
