@@ -1,18 +1,32 @@
 """``python -m onboard``: the onboard executable (see ``onboard.cli``); no arguments = the simulated drive.
 
-SIGINT while the modules still load (before ``onboard.cli.main`` handles stop signals) ends the
-process with one line and exit 130, not a ``KeyboardInterrupt`` traceback: nothing was written
-yet. It exits through ``os._exit``: an interpreter interrupted mid-import may otherwise end by
-re-raising the signal (status -2) on its way out.
+SIGINT or SIGTERM while the modules still load (before ``onboard.cli.main`` handles stop signals)
+ends the process with one line and exit 130 / 143, not a ``KeyboardInterrupt`` traceback: nothing
+was written yet. The handler is installed before anything is imported, because a dependency's
+import that catches every exception would otherwise swallow the ``KeyboardInterrupt`` and the
+run would go on as if no signal came. It exits through ``os._exit``: an interpreter interrupted
+mid-import may otherwise end by re-raising the signal on its way out.
 """
 import os
+import signal
 import sys
+
+
+def _stopped_while_starting(signum: int, _frame: object) -> None:
+    name = signal.Signals(signum).name
+    os.write(2, f"inbc-onboard: interrupted ({name}) while starting: nothing written\n".encode())
+    os._exit(128 + signum)
+
+
+for _signum in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(_signum, _stopped_while_starting)
 
 try:
     from onboard.cli import main
 
     code = main(sys.argv[1:])
-except KeyboardInterrupt:
-    print("inbc-onboard: interrupted (SIGINT) while starting: nothing written", file=sys.stderr, flush=True)
-    os._exit(130)
+except KeyboardInterrupt:  # a SIGINT raised before the handler above was in place
+    _stopped_while_starting(signal.SIGINT, None)
+signal.signal(signal.SIGINT, signal.default_int_handler)
+signal.signal(signal.SIGTERM, signal.SIG_DFL)
 sys.exit(code)
