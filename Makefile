@@ -46,8 +46,11 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
+# the suite on TEST_WORKERS processes (pytest-xdist), each test file on one of them, so its
+# module fixtures (simulated scenes, drives) are built once
+TEST_WORKERS ?= 2
 test: lint
-	$(BIN)/python -m pytest tests
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile tests
 
 bench-clustering: $(STAMP)
 	$(BIN)/python -m bench.clustering

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import os
 import sys
 import time
 
@@ -130,7 +131,7 @@ def richer_features(fs: FrameSet, verbose: bool = True) -> np.ndarray:
             print(f"  richer features: {i + 1} frames, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     out = np.concatenate(parts).astype(np.float32)
     CACHE.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npy")
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")  # one per process: writers may race
     np.save(tmp, out)
     tmp.replace(path)
     return out
@@ -196,7 +197,7 @@ def bound_predictions(fs: FrameSet, train_cap: int = 20000, verbose: bool = True
         if verbose:
             print(f"  bound {fs.split} {name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     CACHE.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")  # one per process: writers may race
     np.savez(tmp, **{f"v{i}": out[name] for i, name in enumerate(BOUND_VARIANTS)})  # type: ignore[arg-type]  # numpy: ** may fill allow_pickle
     tmp.replace(path)
     return out

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import os
 import statistics
 import sys
 import time
@@ -279,7 +280,7 @@ def frame_features(
     for s in todo:
         cat = {k: np.concatenate([p[k] for p in parts[s]]) for k in parts[s][0]}
         res = (W, H)
-        tmp = paths[s].with_suffix(".tmp.npz")
+        tmp = paths[s].with_suffix(f".{os.getpid()}.tmp.npz")  # one per process: writers may race
         np.savez(tmp, resolution=np.array(res), block_slices=np.array(blocks[s]), source=np.array(source),
                  **cat)  # type: ignore[arg-type]  # numpy: ** may fill allow_pickle
         tmp.replace(paths[s])
@@ -322,7 +323,7 @@ def frame_adjacency(fs: FrameSet, verbose: bool = True):
             print(f"  adjacency s={fs.size}: {i + 1} frames, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     adjacency = sp.block_diag(blocks, format="csr")
     CACHE.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")  # one per process: writers may race
     sp.save_npz(tmp, adjacency)
     tmp.replace(path)
     return adjacency

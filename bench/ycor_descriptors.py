@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import os
 import sys
 import time
 
@@ -59,7 +60,7 @@ def descriptor_table(fs: FrameSet, verbose: bool = True) -> dict[str, np.ndarray
             print(f"  descriptors {fs.split}: {i + 1} frames, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     out = {name: np.concatenate(v).astype(np.float32) for name, v in parts.items()}
     CACHE.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")  # one per process: writers may race
     np.savez(tmp, **out)  # type: ignore[arg-type]  # numpy: ** may fill allow_pickle
     tmp.replace(path)
     return out

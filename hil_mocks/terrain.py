@@ -126,7 +126,7 @@ def candidate_windows(ycor_root: Path, kinds: list[Terrain] | None = None, *, si
             found[kind].append(np.stack([np.full(int(keep.sum()), frame), y0[keep], x0[keep]], axis=1))
     out = {k: np.concatenate(v).astype(np.int32) for k, v in found.items()}
     cache_dir.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")  # one per process: writers may race
     np.savez(tmp, **{k.name: v for k, v in out.items()})  # type: ignore[arg-type]  # numpy: ** may fill allow_pickle
     os.replace(tmp, path)
     return out
@@ -204,7 +204,7 @@ def load_textures(ycor_root: Path, *, patch: int = 64, count: int = 16, seed: in
     patches = extract_patches(ycor_root, size=patch, count=count, seed=seed, cache_dir=cache_dir)
     stack = np.stack([mosaic(patches[kind], seed + int(kind)) for kind in Terrain])
     cache_dir.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npy")
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")  # one per process: writers may race
     np.save(tmp, stack)
     os.replace(tmp, path)
     return TextureSet(stack)
