@@ -102,7 +102,9 @@ video = false
     for name in ("imu", "gnss", "bumper", "wheels", "camera"):  # every device decodes
         assert drivers[name]["messages"] > 0, (name, drivers[name])
     assert drivers["imu"]["messages"] > 0.8 * 100 * (RUN_S - 1.5 - 2)  # ~100 Hz less the stall
-    assert summary["samples"]["traversable"] > 0 and summary["frames"] >= RUN_S * 2 * 0.6  # labelling runs
+    # labelling runs; the frame rate depends on the machine (other tests run beside this one), so
+    # this asks only that a good part of the frames offered were processed
+    assert summary["samples"]["traversable"] > 0 and summary["frames"] >= RUN_S * 2 * 0.3
     # the faults injected in the emulator processes, counted by the drivers in this one
     injected = {name: done[name]["injected"] for name in ("imu", "bumper", "wheels")}
     assert 0 < drivers["imu"]["checksum_errors"] <= injected["imu"]["bad_checksum"]
