@@ -27,7 +27,10 @@ def test_the_unit_has_a_watchdog_a_restart_policy_and_the_signal_exit_codes():
     svc = _unit()["Service"]
     assert svc["Type"] == "notify" and int(svc["WatchdogSec"]) > 0
     assert svc["Restart"] == "on-failure" and svc["KillSignal"] == "SIGTERM"
-    assert set(svc["SuccessExitStatus"].split()) == {"130", "143"}
+    # a stop signal finishes the session and exits 128 + its number: a clean stop, not a failure to restart
+    from onboard.service.systemd import StopSignals
+
+    assert set(svc["SuccessExitStatus"].split()) == {str(128 + s) for s in StopSignals.SIGNALS} == {"129", "130", "143"}
     assert "python -m onboard run --config /etc/inbc/vehicle.toml --resume" in svc["ExecStart"]
 
 
