@@ -10,6 +10,7 @@ import os
 import pickle
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import torch
 from safetensors.torch import save as st_save
@@ -125,6 +126,65 @@ def _ours_with(name: str, topic: str, title: str, payload: dict) -> Callable[[Pa
             rec._json(topic, title, payload, 1.0)
         return folder / name
     return go
+
+
+def _ours_with_output(name: str, topic: str, log: Callable[[Any], None]) -> Callable[[Path], Path]:
+    """A recording of ours (format 2): one good IMU sample, then what ``log(recorder)`` writes on
+    an output topic (``topic``, for the reader)."""
+    def go(folder: Path) -> Path:
+        from drivers.messages import ImuSample
+        from onboard.recording.recorder import Recorder
+
+        with Recorder(folder / name, metadata={"mode": "sim"}, flush_s=0.0) as rec:
+            rec.write_input(ImuSample(t_host=1.0, accel=(0.0, 0.0, 9.8), gyro=(0.0, 0.0, 0.0)))
+            log(rec)
+        return folder / name
+    return go
+
+
+def _protobuf_bytes(topic: str, message: str, data: bytes) -> Callable[[Any], None]:
+    """Log raw ``data`` on ``topic`` in the Foxglove protobuf schema ``message`` (``Grid``, ...)."""
+    def log(rec: Any) -> None:
+        import foxglove
+        from foxglove import messages as fm
+
+        schema = getattr(fm, message).get_schema()
+        rec.sinks.log(topic, lambda t, context: foxglove.Channel(t, message_encoding="protobuf", schema=schema,
+                                                                 context=context), data, rec._ns(1.0))
+    return log
+
+
+def export_corpus() -> list[Entry]:
+    """Recordings of ours whose inputs are good and an output topic is not (``export-ros2``
+    converts the outputs too): a JSON message against its schema, protobuf that does not parse,
+    and protobuf that parses to what cannot be a grid."""
+    from foxglove import messages as fm
+
+    return [
+        (
+            "/state with a string for x",
+            _ours_with_output("state.mcap", "/state", lambda rec: rec._json(
+                "/state", "inbc.VehicleState", {"t_host": 1.0, "x": "far", "y": 0, "yaw": 0, "speed": 0}, 1.0)),
+            ("state.mcap", "message 1 on /state", "x must be number"),
+        ),
+        (
+            "garbled /traversability/grid",
+            _ours_with_output("grid.mcap", "/traversability/grid",
+                              _protobuf_bytes("/traversability/grid", "Grid", b"\xff\xff\xff\x01garbage")),
+            ("grid.mcap", "message 1 on /traversability/grid", "foxglove.Grid"),
+        ),
+        (
+            "a grid of no columns",
+            _ours_with_output("columns.mcap", "/traversability/grid", _protobuf_bytes(
+                "/traversability/grid", "Grid", fm.Grid(column_count=0, data=b"12345678").encode())),
+            ("columns.mcap", "message 1 on /traversability/grid", "malformed"),
+        ),
+        (
+            "garbled /tf",
+            _ours_with_output("tf.mcap", "/tf", _protobuf_bytes("/tf", "FrameTransforms", b"\x0a\xff\xff\xff\xff")),
+            ("tf.mcap", "message 1 on /tf", "foxglove.FrameTransforms"),
+        ),
+    ]
 
 
 def _zstd_bomb(folder: Path) -> Path:

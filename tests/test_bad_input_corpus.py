@@ -1,6 +1,7 @@
-"""Every bad input of the corpus (``tests/bad_inputs.py``: corrupt models, recordings and
-configurations) through the command line: exit 2, one ``inbc-onboard: error:`` line naming the
-file and the problem, no traceback; a sample of them in a separate process as well."""
+"""Every bad input of the corpus (``tests/bad_inputs.py``: corrupt models, recordings (to
+``replay``, and with bad outputs to ``export-ros2``) and configurations) through the command
+line: exit 2, one ``inbc-onboard: error:`` line naming the file and the problem, no traceback;
+a sample of them in a separate process as well."""
 from __future__ import annotations
 
 import json
@@ -9,7 +10,7 @@ import subprocess
 import sys
 
 import pytest
-from bad_inputs import config_corpus, model_corpus, recording_corpus
+from bad_inputs import config_corpus, export_corpus, model_corpus, recording_corpus
 
 from onboard.cli import main
 from onboard.config.vehicle import Config, to_dict
@@ -46,19 +47,22 @@ def _argv(kind: str, path, good, tmp_path) -> list[str]:
         return ["replay", str(good["recording"]), "--model", str(path), "--no-video", "--out", str(tmp_path / "o")]
     if kind == "recording":
         return ["replay", str(path), "--no-video", "--out", str(tmp_path / "o")]
+    if kind == "export":
+        return ["export-ros2", str(path), str(tmp_path / "bag")]
     return ["run", "--config", str(path), "--duration", "1"]
 
 
 def _corpus(good):
     return ([("model", *e) for e in model_corpus(good["model"])]
             + [("recording", *e) for e in recording_corpus(good["recording"])]
+            + [("export", *e) for e in export_corpus()]
             + [("config", *e) for e in config_corpus()])
 
 
 def test_every_bad_input_is_one_line_and_exit_2(good, tmp_path, capsys):
     failures = []
     corpus = _corpus(good)
-    assert len(corpus) >= 36
+    assert len(corpus) >= 40
     for kind, name, write, words in corpus:
         folder = tmp_path / re.sub(r"\W+", "_", name)
         folder.mkdir()
@@ -67,12 +71,13 @@ def test_every_bad_input_is_one_line_and_exit_2(good, tmp_path, capsys):
         err = capsys.readouterr().err
         try:
             _one_line_refusal(code, err, words)
+            assert not (folder / "bag").exists(), "a half-written bag was left"  # export: nothing left behind
         except AssertionError as exc:
             failures.append(f"{kind} / {name}: {exc}")
     assert not failures, "\n\n".join(failures)
 
 
-@pytest.mark.parametrize("kind,index", [("model", 3), ("recording", 0), ("config", 5)])
+@pytest.mark.parametrize("kind,index", [("model", 3), ("recording", 0), ("config", 5), ("export", 1)])
 def test_a_separate_process_refuses_without_a_traceback(good, tmp_path, kind, index):
     entries = [e for e in _corpus(good) if e[0] == kind]
     _, name, write, words = entries[index]

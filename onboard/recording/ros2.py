@@ -40,6 +40,9 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Literal, cast
 
@@ -71,6 +74,8 @@ uint16 inner_start_index
 ROS_VERSIONS = {"jazzy": 9, "humble": 8}
 # diagnostic_msgs levels: OK 0, WARN 1, ERROR 2, STALE 3 (a state not listed: WARN)
 _STATUS_LEVEL = {LinkState.OK: 0, LinkState.RECONNECTED: 0, LinkState.STALE: 3, LinkState.DISCONNECTED: 2}
+#: the JSON topics the export converts (the protobuf ones: every one it has a converter for)
+_JSON_EXPORTED = frozenset({"/imu", "/wheels", "/bumper", "/status", "/state", "/camera/frame"})
 
 
 def typestore() -> Any:
@@ -119,32 +124,71 @@ def _yaw(q: tuple[float, float, float, float]) -> float:
 UNKNOWN_VARIANCE = 1e6
 
 
+@contextmanager
+def _naming(recording: str | Path, index: int, topic: str) -> Iterator[None]:
+    """Any failure inside, of a message that is not what its channel says, as one line naming the
+    file, the topic and the message (its index in the file), the way the inputs' are
+    (:func:`onboard.recording.source.read_inputs`)."""
+    from onboard.recording.source import RecordingError
+
+    try:
+        yield
+    except Exception as exc:
+        why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+        raise RecordingError(f"{recording}: message {index} on {topic} is malformed: {why}") from None
+
+
+class _Decoder:
+    """A recording's messages decoded: protobuf ones parsed, JSON ones validated against their
+    channel's project schema (:mod:`onboard.recording.message_checks`); a bad one is one line."""
+
+    def __init__(self, recording: str | Path) -> None:
+        from onboard.recording.source import _Protobuf
+
+        self.recording = recording
+        self.protobuf = _Protobuf()
+
+    def __call__(self, index: int, topic: str, schema: Any, data: bytes) -> Any:
+        from onboard.recording.message_checks import checked_json
+        from onboard.recording.schemas import PROJECT_SCHEMAS
+
+        with _naming(self.recording, index, topic):
+            if schema is not None and schema.encoding == "protobuf":
+                return self.protobuf(schema, data)
+            if schema is not None and schema.name in PROJECT_SCHEMAS:
+                return checked_json(data, schema.name)
+            return json.loads(data)
+
+
 class _Scan:
     """What the export needs before the first message: the IMU stamps, the camera's calibration
     and transform, whether the recording has ``/state`` (one pass over the file)."""
 
     def __init__(self, recording: str | Path, offset_ns: int) -> None:
         from onboard.recording.imu_stamps import imu_stamps
-        from onboard.recording.source import _Protobuf, iter_messages
+        from onboard.recording.source import iter_messages
 
-        protobuf, t_host, t_device = _Protobuf(), [], []
+        decode, t_host, t_device = _Decoder(recording), [], []
         self.calibration: Any = None
         self.camera: StaticTransform | None = None
         self.has_state = False
-        for topic, schema, msg in iter_messages(recording):
-            if topic == "/imu":
+        for index, (topic, schema, msg) in enumerate(iter_messages(recording)):
+            if topic == "/imu":  # an input: checked against its schema before the export (check_recording)
                 d = json.loads(msg.data)
                 t_host.append(d["t_host"])
                 t_device.append(d.get("t_device"))
             elif topic == "/state":
                 self.has_state = True
             elif topic == "/camera/calibration" and self.calibration is None:
-                self.calibration = protobuf(schema, msg.data)
+                self.calibration = decode(index, topic, schema, msg.data)
             elif topic == "/tf" and self.camera is None:
-                for tf in protobuf(schema, msg.data).transforms:
-                    if (tf.parent_frame_id, tf.child_frame_id) == ("base_link", "camera"):
-                        r, q = tf.translation, tf.rotation
-                        self.camera = StaticTransform("base_link", "camera", (r.x, r.y, r.z), (q.x, q.y, q.z, q.w))
+                decoded = decode(index, topic, schema, msg.data)
+                with _naming(recording, index, topic):
+                    for tf in decoded.transforms:
+                        if (tf.parent_frame_id, tf.child_frame_id) == ("base_link", "camera"):
+                            r, q = tf.translation, tf.rotation
+                            self.camera = StaticTransform("base_link", "camera", (r.x, r.y, r.z),
+                                                          (q.x, q.y, q.z, q.w))
         self.imu_ns = imu_stamps(t_host, t_device) + offset_ns
 
 
@@ -267,8 +311,9 @@ class _Exporter:
 
     def _state(self, d: dict, ns: int) -> list:
         cov = None if d.get("cov") is None else np.asarray(d["cov"], float).reshape(len(d["state_order"]), -1)
+        order = d.get("state_order")
         return [self._odometry(ns, d["x"], d["y"], d["yaw"], d["speed"], d.get("yaw_rate", 0.0),
-                               cov, list(d["state_order"]))]
+                               cov, None if order is None else list(order))]
 
     def _odometry(self, ns: int, x: float, y: float, yaw: float, speed: float, yaw_rate: float,
                   cov: np.ndarray | None, order: list[str] | None = None) -> tuple[str, str, Any]:
@@ -354,7 +399,7 @@ def export_ros2(recording: str | Path, out: str | Path, *, version: int = 9) -> 
     """Write ``recording`` (format 2) as a rosbag2 folder ``out`` (MCAP storage, metadata
     ``version`` 9 or 8: :data:`ROS_VERSIONS`); returns ``out``."""
     from onboard.config.vehicle import config_from_dict
-    from onboard.recording.source import _Protobuf, check_recording, iter_messages
+    from onboard.recording.source import check_recording, iter_messages
 
     store = typestore()
     from rosbags.rosbag2 import StoragePlugin, Writer
@@ -370,7 +415,7 @@ def export_ros2(recording: str | Path, out: str | Path, *, version: int = 9) -> 
         raise ValueError(f"{out}: already exists (rosbag2 writes a new folder)")
     config = json.loads(info.metadata.get("config", "{}"))
     offset = int(info.metadata["clock_offset_ns"])
-    exporter, protobuf = _Exporter(store, config, _Scan(recording, offset)), _Protobuf()
+    exporter, decode = _Exporter(store, config, _Scan(recording, offset)), _Decoder(recording)
     vehicle = config_from_dict({"vehicle": config.get("vehicle", {})}).vehicle
     connections: dict[str, Any] = {}
 
@@ -382,25 +427,27 @@ def export_ros2(recording: str | Path, out: str | Path, *, version: int = 9) -> 
         writer.write(connections[name], ns, store.serialize_cdr(ros, msgtype))
 
     rosbag_version = cast(Literal[8, 9], version)  # checked against ROS_VERSIONS above
-    with Writer(out, version=rosbag_version, storage_plugin=StoragePlugin.MCAP) as writer:
-        for key, value in (("clock_offset_ns", str(offset)), ("source", Path(recording).name),
-                           ("config", info.metadata.get("config", "{}")), ("mode", info.metadata.get("mode", "")),
-                           ("host_time", "receive")):
-            writer.set_custom_data(f"inbc.{key}", value)
-        first = True
-        for topic, schema, msg in iter_messages(recording):
-            if schema is not None and schema.encoding == "protobuf":
-                decoded = protobuf(schema, msg.data)
-            elif topic in ("/imu", "/wheels", "/bumper", "/status", "/state", "/camera/frame"):
-                decoded = json.loads(msg.data)
-            else:
-                continue
-            if first:
-                for name, msgtype, ros in exporter.statics(vehicle, msg.log_time):
-                    write(name, msgtype, ros, msg.log_time)
-                first = False
-            for name, msgtype, ros in exporter.convert(topic, decoded, msg.log_time):
-                write(name, msgtype, ros, msg.log_time)  # receive time: the recording's log time
+    try:
+        with Writer(out, version=rosbag_version, storage_plugin=StoragePlugin.MCAP) as writer:
+            for key, value in (("clock_offset_ns", str(offset)), ("source", Path(recording).name),
+                               ("config", info.metadata.get("config", "{}")), ("mode", info.metadata.get("mode", "")),
+                               ("host_time", "receive")):
+                writer.set_custom_data(f"inbc.{key}", value)
+            first = True
+            for index, (topic, schema, msg) in enumerate(iter_messages(recording)):
+                if not (schema is not None and schema.encoding == "protobuf") and topic not in _JSON_EXPORTED:
+                    continue
+                decoded = decode(index, topic, schema, msg.data)
+                if first:
+                    for name, msgtype, ros in exporter.statics(vehicle, msg.log_time):
+                        write(name, msgtype, ros, msg.log_time)
+                    first = False
+                with _naming(recording, index, topic):
+                    for name, msgtype, ros in exporter.convert(topic, decoded, msg.log_time):
+                        write(name, msgtype, ros, msg.log_time)  # receive time: the recording's log time
+    except BaseException:
+        shutil.rmtree(out, ignore_errors=True)  # no half-written bag left behind (out was not there)
+        raise
     (out / "topics.toml").write_text(_topics_toml(connections, exporter.radius))
     if first is False:
         (out / "robot.urdf").write_text(exporter.urdf)
