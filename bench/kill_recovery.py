@@ -4,16 +4,18 @@
 
 Each kill runs ``python -m onboard sim`` (the simulated vehicle over the real drivers, recording
 ``drive.mcap`` with ``output.record_flush_s`` = ``--flush-s``), sends SIGKILL at a moment drawn
-uniformly from the drive (after the world is built), and replays the file. The data lost is the
-wall-clock time from the last input in the recording (what replay feeds the pipeline) to the
-kill (log times are wall-clock, ``onboard.recording.recorder``): what the replay does not hold of the
-seconds before the kill. It is two parts: ``unwritten_s``, from the file's last write (its
-modification time: a flush or a full chunk) to the kill, what the recorder held in memory,
-bounded by ``--flush-s``; and ``behind_s``, from the newest input in the file to that write,
-how far the pipeline (which records each input as it consumes it) was behind the devices on
-this machine. ``lost_any_s`` counts from the last message of any topic. Prints a
-markdown table (every kill, then median and maximum against the bound, ``--flush-s``) and writes
-``bench/results/<json>.json``.
+uniformly from the drive (after the world is built), and replays the file. The data lost
+(``lost_s``) is the wall-clock time from the last input in the recording (what replay feeds the
+pipeline) to the kill (log times are wall-clock, ``onboard.recording.recorder``): what the
+replay does not hold of the seconds before the kill, which ``record_flush_s`` bounds. It is two
+parts: ``unwritten_s``, from the file's last write (its modification time: a flush, or a chunk
+the writer filled) to the kill; and ``behind_s``, from the newest input in the file to that
+write: how old that input was when it reached the file, its wait in the live queue before the
+runtime took (and recorded) it, at most what the pipeline spends on one frame, and in the
+recorder until the flush, which the recorder schedules from each input's arrival
+(``onboard.recording.chunk_flush``). ``lost_any_s`` counts from the last message of any topic.
+Prints a markdown table (every kill, then median and maximum against the bound, ``--flush-s``)
+and writes ``bench/results/<json>.json`` with the load average before and after.
 """
 from __future__ import annotations
 
@@ -110,6 +112,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json", default="kill_recovery")
     args = ap.parse_args(argv)
     rng = random.Random(args.seed)
+    load_before = os.getloadavg()
     rows = []
     with tempfile.TemporaryDirectory(prefix="kill_recovery_") as tmp:
         for i in range(args.kills):
@@ -137,6 +140,8 @@ def main(argv: list[str] | None = None) -> None:
                           for k, v in summary.items() if isinstance(v, dict)]))
     path = write_json(args.json, {"command": "python -m bench.kill_recovery " + " ".join(argv or sys.argv[1:]),
                                   "duration_s": args.duration, "summary": summary, "kills": rows,
+                                  "load_avg_1_5_15": {"before": [round(v, 2) for v in load_before],
+                                                      "after": [round(v, 2) for v in os.getloadavg()]},
                                   "note": "a shared 2-vCPU machine (7 engineers); timings are noisy"})
     print(f"wrote {path}")
 

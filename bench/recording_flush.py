@@ -4,8 +4,9 @@
 
 The same drive (the simulated vehicle's inputs from ``onboard.simulation.drive.direct_drive``: camera at
 4 Hz, IMU 100 Hz, wheels, bumper, GNSS) is recorded once per flush period, the flush called at
-each period of the drive's own clock (what the recorder's flush thread does each period of wall
-time during a live run). Reported per period: the file's size (and its overhead against no
+each period of the drive's own clock (the recorder's flush thread, in a live run, flushes on
+time for each input to be on the disk within ``output.record_flush_s`` of its arrival: in a
+steady drive about every three quarters of it, so the default 1 s flushes every 0.75 s). Reported per period: the file's size (and its overhead against no
 flush), its chunks, the recorder's CPU time for the whole drive and the wall time spent in
 the flushes (``fsync`` included). Prints a markdown table, writes ``bench/results/<json>.json``.
 """
@@ -18,7 +19,7 @@ from pathlib import Path
 
 from bench._common import SHARED_DATA, markdown_table, single_thread, write_json
 
-PERIODS = (0.0, 2.0, 1.0, 0.5, 0.25)
+PERIODS = (0.0, 2.0, 1.0, 0.75, 0.5, 0.25)
 
 
 def record(messages: list, path: Path, period_s: float) -> dict:

@@ -239,6 +239,26 @@ class MessageSink:
             self._dead.clear()
             return items
 
+    def drain_ahead_of_latest(self) -> list[Any]:
+        """The queued messages ahead of the first queued ``latest`` one (all of them when none
+        is), oldest first, leaving that one and what follows it queued. No later :meth:`put`
+        reorders these: a newer ``latest`` message supersedes the queued one and is queued
+        behind them."""
+        with self._cond:
+            out = []
+            while self._items:
+                msg = self._items[0]
+                if id(msg) in self._dead:
+                    self._items.popleft()
+                    self._dead.discard(id(msg))
+                    continue
+                if self.latest and isinstance(msg, self.latest):
+                    break
+                self._items.popleft()
+                self._took(msg)
+                out.append(msg)
+            return out
+
     def qsize(self) -> int:
         with self._cond:
             return len(self._items) - len(self._dead)

@@ -198,11 +198,11 @@ def test_the_worker_segments_the_next_frame_while_this_one_is_fed(monkeypatch, c
     seen = threading.Condition()
     real_presegment = runtime_module.presegment
 
-    def logged_presegment(pipeline, frame, recorder):
+    def logged_presegment(pipeline, frame, jpeg=None):
         with seen:
             started.append(frame.frame_id)
             seen.notify_all()
-        return real_presegment(pipeline, frame, recorder)
+        return real_presegment(pipeline, frame, jpeg)
 
     def run(presegment: bool):
         pipe = Pipeline(config, scene.camera)

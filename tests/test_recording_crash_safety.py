@@ -173,6 +173,75 @@ def test_chunks_are_flushed_every_period_so_a_copy_taken_mid_run_holds_them(tmp_
     assert not info.complete and info.messages == 50
 
 
+def test_an_input_that_waited_is_on_the_disk_within_the_bound_of_its_arrival(tmp_path):
+    """An input that arrived 0.8 s before it was written (a queue behind a busy pipeline), with a
+    bound of 1 s: flushed at once, not a period after the last flush."""
+    path = tmp_path / "live.mcap"
+    with Recorder(path, metadata={"mode": "sim"}, flush_s=1.0) as rec:
+        written = time.monotonic()
+        rec.write_input(_imu(written - 0.8))  # host time: arrived 0.8 s ago
+        snapshot = tmp_path / "snapshot.mcap"
+        while True:
+            shutil.copyfile(path, snapshot)
+            if check_recording(snapshot).messages or time.monotonic() - written > 0.6:
+                break
+            time.sleep(0.02)
+        assert check_recording(snapshot).messages == 1, "not on the disk 1.4 s after its arrival"
+
+
+class _Writer:
+    """A stand-in MCAP writer that notes when it is flushed."""
+
+    def __init__(self) -> None:
+        self.flushed: list[float] = []
+
+    def flush(self) -> None:
+        self.flushed.append(time.monotonic())
+
+
+def _flusher(period_s: float):
+    import threading
+
+    from onboard.recording.chunk_flush import ChunkFlusher
+
+    lock = threading.Lock()
+    flusher, writer = ChunkFlusher(period_s, lock), _Writer()
+    with lock:
+        flusher.watch(writer, None)
+    return flusher, writer
+
+
+def test_the_flush_is_on_time_for_what_was_written_and_only_then():
+    flusher, writer = _flusher(0.4)
+    try:
+        time.sleep(0.6)
+        assert writer.flushed == []  # nothing written, nothing to flush
+        t = time.monotonic()
+        flusher.written()  # arrived now: due before the period is over, after its reserve
+        deadline = t + 5.0
+        while not writer.flushed and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert writer.flushed and 0.4 - flusher.reserve_s - 0.02 <= writer.flushed[0] - t <= 0.4 + 0.5, (
+            writer.flushed[0] - t)  # + a loaded machine's scheduling
+        time.sleep(0.5)
+        assert len(writer.flushed) == 1  # nothing written since: no second flush
+    finally:
+        flusher.stop()
+
+
+def test_inputs_that_arrive_late_make_the_flush_more_frequent_not_continuous():
+    flusher, writer = _flusher(0.4)
+    try:
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            flusher.written(age_s=10.0)  # each overdue already: flushed as soon as allowed
+            time.sleep(0.005)
+    finally:
+        flusher.stop()
+    gaps = np.diff(writer.flushed)
+    assert len(writer.flushed) >= 2 and (gaps >= 0.4 / 4 - 0.01).all(), gaps  # a quarter period apart at least
+
+
 def test_without_the_flush_a_small_drive_is_still_in_memory(tmp_path):
     path = tmp_path / "live.mcap"
     with Recorder(path, metadata={"mode": "sim"}, flush_s=0.0) as rec:
@@ -197,15 +266,13 @@ def test_an_earlier_recording_is_never_overwritten(tmp_path):
 
 def test_a_drive_killed_at_a_random_moment_replays(tmp_path):
     """``python -m onboard sim`` SIGKILLed mid-drive: the replay recovers it (exit 3, the amount
-    said), and what the recorder held unwritten at the kill is about one flush period at most
-    (the rest of the loss is the pipeline's lag behind the devices on a loaded machine)."""
+    said), and the seconds before the kill that it lacks are about the bound (``record_flush_s``:
+    each input on the disk within it of its arrival) at most."""
     from bench.kill_recovery import kill_one
 
     after = random.Random().uniform(1.0, 3.0)
     result = kill_one(tmp_path, after, duration_s=5.0, flush_s=1.0)
     assert result["exit"] == 3, result
     assert "truncated (no footer)" in result["said"] and "recovered" in result["said"], result
-    assert result["unwritten_s"] is not None and result["unwritten_s"] < 1.0 + 1.0, (
-        result
-    )  # + a loaded machine's jitter
-    assert result["lost_s"] is not None and result["lost_s"] >= result["unwritten_s"], result
+    assert result["unwritten_s"] is not None and result["lost_s"] is not None, result
+    assert result["unwritten_s"] <= result["lost_s"] < 1.0 + 1.0, result  # + a loaded machine's jitter

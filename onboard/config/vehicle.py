@@ -231,8 +231,9 @@ class OutputSection:
     record_min_free_mb: float = field(default=200.0, metadata={
         "range": (0.0, 1e7), "unit": "MB", "doc": "stop recording (and say so) below this free space"})
     record_flush_s: float = field(default=1.0, metadata={"range": (0.0, 3600.0), "unit": "s", "doc":
-                                  "close the open chunk and fsync the recording this often: what a power cut "
-                                  "loses at most; 0: only when a chunk is full"})
+                                  "what a kill or a power cut loses of the recording at most: each input is on "
+                                  "the disk (its chunk closed, the file fsynced) within this long of its "
+                                  "arrival; 0: only when a chunk is full"})
 
     def __post_init__(self) -> None:
         check_settings(self)

@@ -33,9 +33,11 @@ topic                       schema                        content
 Log times are wall-clock: ``t_host`` (monotonic seconds) plus ``clock_offset_ns`` from the
 ``inbc`` metadata record; the monotonic stamp stays a field (``t_host``; for the GNSS fix in
 its metadata, for the camera in ``/camera/frame``). Inputs are written in the order the
-pipeline consumed them, and replay reads the file in that order. So that replay gives *the same*
-outputs, :meth:`Recorder.write_input` returns the message as it will be read back (the decoded
-JPEG, ``t_host`` rounded to the nanosecond), and the live pipeline is fed that.
+pipeline is fed them (the live runtime writes each as it takes it off the queue, before the
+pipeline reaches it: :mod:`onboard.run.runtime`), and replay reads the file in that order. So
+that replay gives *the same* outputs, :meth:`Recorder.write_input` returns the message as it
+will be read back (the decoded JPEG, ``t_host`` rounded to the nanosecond), and the live
+pipeline is fed that.
 The layout, the calibration files and the fleet prior are attached (:mod:`onboard.recording.attachments`).
 """
 from __future__ import annotations
@@ -202,10 +204,19 @@ class Recorder:
 
         ``jpeg``: a camera frame's image already encoded by :func:`encode_jpeg` at this
         recorder's ``jpeg_quality`` (the runtime's worker encodes it ahead): recorded as it is,
-        and the frame is returned undecoded (the caller holds the decoded image)."""
+        and the frame is returned undecoded (the caller holds the decoded image).
+
+        The input is on the disk within ``flush_s`` of its arrival (its log time, wall-clock),
+        however long it waited before it was written (:class:`~onboard.recording.chunk_flush.ChunkFlusher`)."""
         if not _recordable(msg):
             raise ValueError(f"cannot record a {type(msg).__name__}")
         msg = replace(msg, t_host=quantize_t(msg.t_host))
+        out = self._write_input(msg, jpeg)
+        if math.isfinite(msg.t_host):
+            self.sinks.flusher.written((time.time_ns() - self._ns(msg.t_host)) / 1e9)
+        return out
+
+    def _write_input(self, msg: Any, jpeg: bytes | None) -> Any:
         t = msg.t_host
         if isinstance(msg, CameraFrame):
             return self._write_camera(msg, jpeg)

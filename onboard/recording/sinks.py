@@ -11,8 +11,9 @@ and footer), and
   (and never later than :attr:`Sinks.FLOOR_BYTES` before full) or a write fails, the file is
   closed (a valid recording up to that point) and ``on_warning`` says so; the live view, if any,
   goes on;
-- has its open chunk closed and the file fsynced every ``flush_s`` seconds
-  (:class:`~onboard.recording.chunk_flush.ChunkFlusher`), what a kill or a power cut loses at most;
+- has its open chunk closed and the file fsynced on time for every message to be on the disk
+  within ``flush_s`` seconds of its arrival (:class:`~onboard.recording.chunk_flush.ChunkFlusher`),
+  what a kill or a power cut loses at most;
 - never overwrites: when ``drive.mcap`` (or a part of it) is there from an earlier run, the
   run records to ``drive.1.mcap`` (``drive.2.mcap``, ...) beside it and ``on_warning`` says so;
 - carries attachments (:meth:`Sinks.attach`: the layout, the calibration files, the fleet prior),
@@ -71,10 +72,11 @@ class Sinks:
         min_free_bytes: stop recording when the disk has less free space than this.
         on_warning: called with one line when the file stops (disk nearly full) or is renamed.
         disk_free: bytes free on the file system of a folder (a test can fake a full disk).
-        flush_s: close the open chunk and ``fsync`` the file this often (0: only at chunk size).
+        flush_s: every message on the disk (its chunk closed, the file fsynced) within this long of
+            its arrival (0: only at chunk size).
     """
 
-    #: chunk size (a chunk is also closed every ``flush_s``, whichever comes first)
+    #: chunk size (a chunk is also closed by the flush, whichever comes first)
     CHUNK_BYTES = 256 * 1024
     #: how often (host seconds) the file's size and the free space are looked at
     CHECK_EVERY_S = 0.25
@@ -101,7 +103,8 @@ class Sinks:
         self._part_started = 0.0
         self._next_check = 0.0
         self._channels: dict[str, Any] = {}
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # the writer: opened, closed, flushed
+        self._log_lock = threading.RLock()  # a log, its checks (a split, a stop) and their warnings, one at a time
         self.flusher = ChunkFlusher(flush_s if path is not None else 0.0, self._lock)
         self._attachments: list[tuple[str, str, bytes, int]] = []  # name, media type, data, create time
         self._last_time_ns = 0
@@ -202,6 +205,7 @@ class Sinks:
 
     def _close_writer(self) -> None:
         """Close the file (its summary and footer); a write that fails leaves it cut, which replay reads."""
+        failed = None
         with self._lock:
             writer, self._writer = self._writer, None
             self.flusher.watch(None, None)
@@ -209,8 +213,10 @@ class Sinks:
                 try:
                     writer.close()
                 except RuntimeError as exc:
-                    self.on_warning(f"{self.paths[-1]}: closing failed ({str(exc).splitlines()[0]}); "
-                                    "the file ends without its summary (replay reads it)")
+                    failed = str(exc).splitlines()[0]
+        if failed is not None:  # said without the lock (the warning is logged, which may take the log lock)
+            self.on_warning(f"{self.paths[-1]}: closing failed ({failed}); "
+                            "the file ends without its summary (replay reads it)")
 
     def _check(self) -> None:
         now = self._clock()
@@ -238,14 +244,18 @@ class Sinks:
         return ch
 
     def log(self, topic: str, make: Callable[..., Any], message: Any, log_time_ns: int) -> None:
-        """Log ``message`` on ``topic`` to every sink (the channel made by ``make`` on first use)."""
+        """Log ``message`` on ``topic`` to every sink (the channel made by ``make`` on first use);
+        safe from several threads (the runtime records inputs from two)."""
         if self._writer is None and self.server is None:
             return
-        self._check()
-        self.channel(topic, make).log(message, log_time=log_time_ns)
-        if self.server is not None and log_time_ns >= self._last_time_ns + 100_000_000:
-            self._last_time_ns = log_time_ns
-            self.server.broadcast_time(log_time_ns)
+        with self._log_lock:
+            self._check()
+            self.channel(topic, make).log(message, log_time=log_time_ns)
+            if self._writer is not None:
+                self.flusher.written()  # on the disk within flush_s (an input: of its arrival, Recorder.write_input)
+            if self.server is not None and log_time_ns >= self._last_time_ns + 100_000_000:
+                self._last_time_ns = log_time_ns
+                self.server.broadcast_time(log_time_ns)
 
     def close(self) -> None:
         self.flusher.stop()

@@ -2,14 +2,25 @@
 
 Every driver (and the simulated camera) delivers into one shared, bounded
 :class:`~drivers.base.MessageSink`. :class:`Runtime` takes messages off it on the calling thread
-(with ``torch.set_num_threads(1)``), records each one as it will be replayed, feeds it to the
-:class:`~onboard.core.pipeline.Pipeline` and hands the outputs to :class:`~onboard.report.outputs.RunOutputs`
-and the recorder.
+(with ``torch.set_num_threads(1)``), feeds them to the :class:`~onboard.core.pipeline.Pipeline`
+and hands the outputs to :class:`~onboard.report.outputs.RunOutputs` and the recorder.
 
 Camera frames that queue up while the pipeline is busy are dropped, all but the newest
 (proprioception is never dropped: it is cheap and the estimator needs all of it); dropped frames
-are counted and are not recorded, so the recording holds exactly what the pipeline saw and a
-replay reproduces the run's outputs.
+are counted and are not recorded, nor their truth.
+
+Recorded as taken: each message the loop takes off the queue to be fed (the decision that it is
+fed, not dropped) is recorded then, as it will be replayed, in the order it will be fed, before
+the pipeline reaches it. While the pipeline works on a frame, the early taker
+(:mod:`onboard.run.taker`; with a recorder and the live queue) takes what is queued ahead of the
+next frame, whose place no decision on frames changes. So a kill loses only what was still in
+the queue (what arrived since the newest queued frame, at most a camera period, or without the
+early taker what arrived while the pipeline worked on one frame) and what the recorder had not
+flushed (:mod:`onboard.recording.chunk_flush`: each input on the disk within
+``output.record_flush_s`` of its arrival), not the backlog behind a slow pipeline. A stop
+(``done``, a signal, the supervisor) takes nothing more and feeds what was taken, so a stopped
+run's recording holds exactly what the pipeline saw and a replay reproduces the run's outputs;
+at a kill the recording may end with inputs the pipeline never reached.
 
 Superpixels and features ahead (``presegment``, on by default): a worker thread segments each
 kept frame (OpenCV), computes its superpixel features (Kornia on CPU tensors; both release the
@@ -18,7 +29,8 @@ taken off the queue. When the pipeline thread reaches a
 frame, it first takes what arrived meanwhile, so the worker starts on the next frame while this
 one is classified and learned from: the two cores work on consecutive frames. All three are pure
 functions of the image, and with a recorder the worker works on the JPEG round trip that the
-pipeline will be fed, so the outputs and the recording are those of a run without it.
+pipeline will be fed (the loop encodes the JPEG as it records the frame, the worker decodes it),
+so the outputs and the recording are those of a run without it.
 
 The heap's free pages (``heap_trim_s``, every 10 s by default): glibc keeps the holes between the
 frames' long-lived arrays mapped and resident, so at full frame rate the resident memory grows
@@ -35,6 +47,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import Any, Protocol, TextIO
 
@@ -48,17 +61,21 @@ from onboard.recording.jpeg import decode_jpeg, encode_jpeg
 from onboard.recording.recorder import Recorder, quantize_t
 from onboard.report.outputs import RunOutputs
 from onboard.run.lag import LagMonitor
+from onboard.run.taker import EarlyTaker
 from onboard.service.health import fmt_eta
 from onboard.service.malloc_tuning import HeapTrimmer
 from onboard.service.supervisor import Supervisor
 
-__all__ = ["HEAP_TRIM_S", "LATENCIES_KEPT", "Ahead", "Runtime", "RuntimeStats", "presegment", "process"]
+__all__ = ["FINISH_S", "HEAP_TRIM_S", "LATENCIES_KEPT", "Ahead", "Runtime", "RuntimeStats", "presegment", "process"]
 
 #: frame-to-map latencies a run keeps (the latest; its summary's median is theirs): 100,000 frames
 #: are 1.9 hours at 15 frames/s and 3 MB, so a run of any length holds a bounded record
 LATENCIES_KEPT = 100_000
 #: seconds between two trims of the heap's free pages (``Runtime(heap_trim_s=...)``; 0: never)
 HEAP_TRIM_S = 10.0
+#: seconds a stop may take to feed what was taken and recorded (in a live run a frame and the
+#: messages around it, well under a second; a pipeline slower than its proprioception holds more)
+FINISH_S = 5.0
 
 
 class Collector(Protocol):
@@ -73,26 +90,26 @@ class RuntimeStats:
     frames: int = 0
     frames_dropped: int = 0
     frames_presegmented: int = 0  # frames fed with the superpixels the worker computed ahead
+    recorded_not_fed: int = 0  # taken and recorded, left unfed when the stop ran out of FINISH_S
     # frame capture (t_host) -> its map, host clock, of the latest LATENCIES_KEPT frames; a caller
     # may pass its own container (anything with append)
     latency_s: deque[float] | list[float] = field(default_factory=lambda: deque(maxlen=LATENCIES_KEPT))
 
 
 def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: RunOutputs | None,
-            ahead: Ahead | None = None, stats: RuntimeStats | None = None) -> list[Any]:
+            ahead: Ahead | None = None, stats: RuntimeStats | None = None, *, recorded: bool = False) -> list[Any]:
     """Record one input, feed it, hand its outputs on (shared by live runs and replay).
 
-    ``ahead``: :func:`presegment` of this camera frame; the frame is recorded as it came (from
-    the JPEG the worker encoded) and ``ahead``'s frame is fed in its place (counted in ``stats``).
+    ``recorded``: the input is in the recording already, as ``msg`` (the runtime records what it
+    takes, :meth:`Runtime._take`); only its outputs are written. ``ahead``: :func:`presegment`
+    of this camera frame (with a recorder, of its JPEG), fed in its place (counted in ``stats``).
     """
+    if recorder is not None and not recorded:
+        msg = recorder.write_input(msg)
     if ahead is not None:
-        if recorder is not None:
-            recorder.write_input(msg, jpeg=ahead.jpeg)
         msg = ahead.segmented
         if stats is not None:
             stats.frames_presegmented += 1
-    elif recorder is not None:
-        msg = recorder.write_input(msg)
     outs = pipeline.feed(msg)
     for out in outs:
         view = outputs.add(out) if outputs is not None else None
@@ -104,25 +121,22 @@ def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: Ru
 @dataclass(frozen=True, slots=True, eq=False)
 class Ahead:
     """What the worker computed for a frame: the frame as the pipeline is fed it, with its
-    superpixels and features, and (with a recorder) the JPEG the recorder writes."""
+    superpixels and features."""
 
     segmented: SegmentedFrame
-    jpeg: bytes | None = None
 
 
-def presegment(pipeline: Pipeline, frame: CameraFrame, recorder: Recorder | None) -> Ahead:
+def presegment(pipeline: Pipeline, frame: CameraFrame, jpeg: bytes | None = None) -> Ahead:
     """``frame`` as :func:`process` will feed it, with its superpixels and their features: the
-    frame itself, or with a recorder its JPEG round trip (what replay reads back; the recorder
-    writes these very bytes)."""
+    frame itself, or with ``jpeg`` (the frame's image as the recorder wrote it) the JPEG round
+    trip, what replay reads back."""
     pipeline.check_image(frame)  # a bad frame is left to the pipeline, which says what is wrong
-    jpeg = None
-    if recorder is not None:
-        jpeg = encode_jpeg(frame.image, recorder.jpeg_quality)
+    if jpeg is not None:
         frame = dataclasses.replace(frame, t_host=quantize_t(frame.t_host), image=decode_jpeg(jpeg))
     segments = pipeline.segment(frame.image)
     features = pipeline.features(frame.image, segments)
     return Ahead(SegmentedFrame(frame, segments, features, pipeline.adjacency(segments, len(features.hist)),
-                                pipeline.look_alikes(features)), jpeg)
+                                pipeline.look_alikes(features)))
 
 
 def _result(job: Future) -> Ahead | None:
@@ -166,6 +180,7 @@ class Runtime:
         self.heap = HeapTrimmer(heap_trim_s, clock)
         self._stop = False
         self._kept_ids: deque[int] = deque(maxlen=8)  # the latest frames taken to be fed (their truth follows)
+        self._taker: EarlyTaker | None = None  # with a recorder and a live queue (onboard.run.taker)
         self._superseded = 0  # of the sink's superseded frames, those counted in stats.frames_dropped
         say = (lambda text: print(f"[onboard] {text}", file=self.progress, flush=True)) if self.progress else print
         self.lag = LagMonitor(say=say if self.progress is not None else (lambda text: None), clock=clock)
@@ -176,8 +191,9 @@ class Runtime:
     def _take(self, msgs: list[Any], pending: deque[Any], ahead: dict[int, Future],
               workers: ThreadPoolExecutor | None) -> None:
         """Queue ``msgs`` behind ``pending``, all camera frames but the newest dropped (with their
-        truth), and start the worker on that newest frame. ``pending`` holds no frame when this is
-        called: it is called when ``pending`` is empty, and as the frame it held is fed."""
+        truth), each kept one recorded now, as it will be fed, and start the worker on that newest
+        frame. ``pending`` holds no frame when ``msgs`` may hold one: the loop takes when
+        ``pending`` is empty and as the frame it held is fed; the early taker's ``msgs`` hold none."""
         frames = [m for m in msgs if isinstance(m, CameraFrame)]
         self.stats.frames_dropped += len(frames[:-1])
         superseded = getattr(self.sink, "superseded", 0)  # dropped at the source, newest kept
@@ -185,10 +201,27 @@ class Runtime:
         self._superseded = superseded
         if frames:
             self._kept_ids.append(frames[-1].frame_id)
-        pending.extend(m for m in msgs if (not isinstance(m, CameraFrame) or m is frames[-1])
-                       and not self._dropped_truth(m))
-        if workers is not None and frames:
-            ahead[id(frames[-1])] = workers.submit(presegment, self.pipeline, frames[-1], self.recorder)
+        for m in msgs:
+            if (isinstance(m, CameraFrame) and m is not frames[-1]) or self._dropped_truth(m):
+                continue
+            pending.append(self._record(m, ahead, workers))
+
+    def _record(self, msg: Any, ahead: dict[int, Future], workers: ThreadPoolExecutor | None) -> Any:
+        """``msg`` recorded (with a recorder) and returned as it is to be fed; a camera frame's
+        superpixels started on the worker (with a recorder, on the JPEG the loop encodes and
+        records: the worker decodes it, the round trip replay reads back)."""
+        rec = self.recorder
+        if isinstance(msg, CameraFrame):
+            if rec is not None:
+                self.pipeline.check_image(msg)  # a frame the pipeline refuses is refused before it is recorded
+            if workers is not None:
+                jpeg = None
+                if rec is not None:
+                    jpeg = encode_jpeg(msg.image, rec.jpeg_quality)
+                    rec.write_input(msg, jpeg=jpeg)
+                ahead[id(msg)] = workers.submit(presegment, self.pipeline, msg, jpeg)
+                return msg
+        return msg if rec is None else rec.write_input(msg)
 
     def _dropped_truth(self, msg: Any) -> bool:
         """The truth of a frame that was dropped (here or at the source): not fed, not recorded."""
@@ -200,7 +233,9 @@ class Runtime:
         every message) is true: then for ``drain_s`` more (the messages in flight arrive), and
         while messages are still queued, for at most ``late_s`` more. A live session passes
         ``late_s=0``: its duration is exact even when the pipeline is behind (what is still queued
-        then is past its use: it is neither fed nor recorded)."""
+        then is past its use: it is neither fed nor recorded). Then what was taken off the queue
+        is fed when it was recorded (a recorder; for at most :data:`FINISH_S`), so the recording
+        is what the pipeline saw."""
         torch.set_num_threads(1)
         workers = ThreadPoolExecutor(1, thread_name_prefix="presegment") if self.presegment else None
         try:
@@ -212,11 +247,20 @@ class Runtime:
     def _run(self, done: Callable[[], bool], drain_s: float, late_s: float,
              workers: ThreadPoolExecutor | None) -> RuntimeStats:
         self._t_start = self.clock()
+        pending: deque[Any] = deque()  # taken off the queue (and recorded), not yet fed, in order
+        ahead: dict[int, Future] = {}  # id(frame) -> the worker's job on it
+        drain_ahead = getattr(self.sink, "drain_ahead_of_latest", None)  # a live queue: newest frames only
+        live = CameraFrame in getattr(self.sink, "latest", ())
+        self._taker = (EarlyTaker(drain_ahead, lambda msgs: self._take(msgs, pending, ahead, None))
+                       if self.recorder is not None and live and drain_ahead is not None else None)
+        with self._taker if self._taker is not None else nullcontext():
+            return self._loop(done, drain_s, late_s, workers, pending, ahead)
+
+    def _loop(self, done: Callable[[], bool], drain_s: float, late_s: float, workers: ThreadPoolExecutor | None,
+              pending: deque[Any], ahead: dict[int, Future]) -> RuntimeStats:
         last_report = self._t_start
         finishing_at: float | None = None
         sup = self.supervisor
-        pending: deque[Any] = deque()  # taken off the queue, not yet fed, in order
-        ahead: dict[int, Future] = {}  # id(frame) -> the worker's job on it
         try:
             while not self._stop:
                 if finishing_at is None and done():  # looked at every turn: the duration is exact
@@ -235,16 +279,7 @@ class Runtime:
                         continue
                     self._take([first, *self.sink.drain()], pending, ahead, workers)
                 msg = pending.popleft()
-                job = ahead.pop(id(msg), None)
-                if job is not None:
-                    # one frame ahead: what arrived meanwhile is queued now, and the worker starts on
-                    # its newest frame while this one is fed (both cores busy)
-                    self._take(self.sink.drain(), pending, ahead, workers)
-                self.stats.messages += 1
-                if sup is not None:
-                    sup.on_message(msg)
-                pre = _result(job) if job is not None else None
-                self._outputs(process(self.pipeline, msg, self.recorder, self.outputs, pre, self.stats))
+                self._feed(msg, pending, ahead, workers, take=True)
                 if pending and not isinstance(msg, CameraFrame):
                     continue  # a loop turn ends after each frame and when the queue is worked through
                 now = self.clock()
@@ -254,13 +289,52 @@ class Runtime:
                 self.heap.maybe_trim()
                 if sup is not None and sup.tick(len(self.sink), self.line):
                     break
+            self._finish(pending, ahead)
         finally:
-            # a stop: what was taken and not fed is not recorded either, as what is left queued
+            # what was taken and not fed (an error; a stop without a recorder) counts as dropped, as what is left queued
             self.stats.frames_dropped += sum(isinstance(m, CameraFrame) for m in pending)
             self.stats.frames_dropped += getattr(self.sink, "superseded", 0) - self._superseded
             for job in ahead.values():
                 job.cancel()
         return self.stats
+
+    def _feed(self, msg: Any, pending: deque[Any], ahead: dict[int, Future],
+              workers: ThreadPoolExecutor | None, take: bool) -> None:
+        """Feed ``msg`` (taken and recorded). With ``take``: a frame of the worker's first takes
+        what arrived meanwhile, and while a frame is fed the early taker takes what is queued
+        ahead of the next frame (:mod:`onboard.run.taker`); without it nothing more is taken."""
+        job = ahead.pop(id(msg), None)
+        if job is not None and take and workers is not None:
+            # one frame ahead: what arrived meanwhile is queued now, and the worker starts on
+            # its newest frame while this one is fed (both cores busy)
+            self._take(self.sink.drain(), pending, ahead, workers)
+        self.stats.messages += 1
+        if self.supervisor is not None:
+            self.supervisor.on_message(msg)
+        pre = _result(job) if job is not None else None
+        if job is not None and pre is None and self.recorder is not None:
+            msg = self._round_trip(msg)  # the worker failed: fed what was recorded (the pipeline says what is wrong)
+        early = take and self._taker is not None and isinstance(msg, CameraFrame)
+        with self._taker.busy() if early and self._taker is not None else nullcontext():
+            outs = process(self.pipeline, msg, self.recorder, self.outputs, pre, self.stats, recorded=True)
+        self._outputs(outs)
+
+    def _round_trip(self, frame: CameraFrame) -> CameraFrame:
+        """``frame`` as it was recorded and replay reads it back (the JPEG encoding is deterministic)."""
+        assert self.recorder is not None
+        jpeg = encode_jpeg(frame.image, self.recorder.jpeg_quality)
+        return dataclasses.replace(frame, t_host=quantize_t(frame.t_host), image=decode_jpeg(jpeg))
+
+    def _finish(self, pending: deque[Any], ahead: dict[int, Future]) -> None:
+        """The run stops: nothing more is taken; what was taken was recorded, so it is fed (for at
+        most :data:`FINISH_S`; what is left then is in the recording, not fed, as at a kill).
+        Without a recorder it is left, like what is still queued."""
+        if self.recorder is None:
+            return
+        end = self.clock() + FINISH_S
+        while pending and self.clock() < end:
+            self._feed(pending.popleft(), pending, ahead, None, take=False)
+        self.stats.recorded_not_fed = len(pending)
 
     def _outputs(self, outs: list[Any]) -> None:
         """What a message produced: collected, seen by the supervisor, frames counted and timed."""
