@@ -1,4 +1,4 @@
-"""What closing and fsyncing the recording's chunk every ``output.record_flush_s`` costs.
+"""What closing and fsyncing the recording's chunk at a period costs.
 
     python -m bench.recording_flush [--seconds 30] [--json recording_flush]
 
@@ -6,9 +6,10 @@ The same drive (the simulated vehicle's inputs from ``onboard.simulation.drive.d
 4 Hz, IMU 100 Hz, wheels, bumper, GNSS) is recorded once per flush period, the flush called at
 each period of the drive's own clock (the recorder's flush thread, in a live run, flushes on
 time for each input to be on the disk within ``output.record_flush_s`` of its arrival: in a
-steady drive about every three quarters of it, so the default 1 s flushes every 0.75 s). Reported per period: the file's size (and its overhead against no
-flush), its chunks, the recorder's CPU time for the whole drive and the wall time spent in
-the flushes (``fsync`` included). Prints a markdown table, writes ``bench/results/<json>.json``.
+steady drive about every three quarters of it, so the default 1 s flushes every 0.75 s).
+Reported per period: the file's size (and its overhead against no flush), its chunks, the
+recorder's CPU time for the whole drive and the wall time spent in the flushes (``fsync``
+included). Prints a markdown table, writes ``bench/results/<json>.json``.
 """
 from __future__ import annotations
 
