@@ -192,3 +192,29 @@ def test_export_refuses_an_existing_folder_and_a_bag_without_the_mapped_topic(ex
     assert main(["replay", str(bags["jazzy"]), "--topics", str(toml)]) == 2
     err = capsys.readouterr().err
     assert "image.topic '/nope' is not in the bag" in err and "Traceback" not in err
+
+
+def test_velocity_commands_are_exported_as_cmd_vel_twists(tmp_path):
+    import tomllib
+
+    from drivers.messages import ImuSample, VelocityCommand
+
+    commands = [VelocityCommand(t_host=1.0 + 0.05 * i, linear_mps=0.1 * i, angular_rps=-0.02 * i) for i in range(6)]
+    path = tmp_path / "commands.mcap"
+    with Recorder(path, metadata={"config": json.dumps(to_dict(CONFIG)), "mode": "sim"}) as rec:
+        rec.write_input(ImuSample(t_host=0.99, accel=(0.0, 0.0, 9.81), gyro=(0.0, 0.0, 0.0)))
+        for cmd in commands:
+            rec.write_input(cmd)
+    bag = tmp_path / "bag"
+    assert main(["export-ros2", str(path), str(bag)]) == 0
+    conns, msgs = _read(bag)
+    assert conns["/cmd_vel"].msgtype == "geometry_msgs/msg/Twist"
+    twists = [(t, m) for topic, t, m in msgs if topic == "/cmd_vel"]
+    assert len(twists) == len(commands)
+    log_ns = [m.log_time for topic, _, m in iter_messages(path) if topic == "/cmd_vel"]
+    for (t, twist), cmd, ns in zip(twists, commands, log_ns):
+        assert t == ns  # the receive time is the recording's log time
+        assert (twist.linear.x, twist.angular.z) == pytest.approx((cmd.linear_mps, cmd.angular_rps))
+        assert (twist.linear.y, twist.linear.z, twist.angular.x, twist.angular.y) == (0.0, 0.0, 0.0, 0.0)
+    # the topics file maps it to the cmd_vel role, so a replay of the bag gets the commands back
+    assert tomllib.loads((bag / "topics.toml").read_text())["cmd_vel"] == {"topic": "/cmd_vel"}

@@ -13,6 +13,7 @@ topic                               type                             from
 ``/gnss/fix``                       ``sensor_msgs/NavSatFix``        ``/gnss``
 ``/joint_states``                   ``sensor_msgs/JointState``       ``/wheels``: velocity in rad/s
 ``/bumper``                         ``std_msgs/Bool``                ``/bumper``: any switch pressed
+``/cmd_vel``                        ``geometry_msgs/Twist``          ``/cmd_vel``: linear x, angular z
 ``/diagnostics``                    ``diagnostic_msgs/DiagnosticArray``  ``/status`` (link changes)
 ``/tf``                             ``tf2_msgs/TFMessage``           ``/tf``: ``odom -> base_link``
 ``/tf_static``                      ``tf2_msgs/TFMessage``           ``base_link -> camera, imu, gnss`` (once)
@@ -217,6 +218,12 @@ class _Exporter:
             header=self.m.header(ns, "base_link"), name=list(WHEEL_NAMES), position=np.zeros(0),
             velocity=np.array(omega, float), effort=np.zeros(0)))]
 
+    def _cmd_vel(self, d: dict, ns: int) -> list:
+        """The velocity command as the Twist a planner publishes (no header: its receive time)."""
+        return [("/cmd_vel", "geometry_msgs/msg/Twist", self.t["geometry_msgs/msg/Twist"](
+            linear=self.m.Vector3(x=float(d["linear_mps"]), y=0.0, z=0.0),
+            angular=self.m.Vector3(x=0.0, y=0.0, z=float(d.get("angular_rps", 0.0)))))]
+
     def _bumper(self, d: dict, ns: int) -> list:
         return [("/bumper", "std_msgs/msg/Bool", self.t["std_msgs/msg/Bool"](data=bool(d["mask"])))]
 
@@ -391,7 +398,7 @@ def export_ros2(recording: str | Path, out: str | Path, *, version: int = 9) -> 
         for topic, schema, msg in iter_messages(recording):
             if schema is not None and schema.encoding == "protobuf":
                 decoded = protobuf(schema, msg.data)
-            elif topic in ("/imu", "/wheels", "/bumper", "/status", "/state", "/camera/frame"):
+            elif topic in ("/imu", "/wheels", "/bumper", "/cmd_vel", "/status", "/state", "/camera/frame"):
                 decoded = json.loads(msg.data)
             else:
                 continue
@@ -408,7 +415,7 @@ def export_ros2(recording: str | Path, out: str | Path, *, version: int = 9) -> 
 
 
 _DEFAULT_ROLES = {"image": "/camera/image/compressed", "imu": "/imu", "wheels": "/joint_states",
-                  "bumper": "/bumper", "gnss": "/gnss/fix", "status": "/diagnostics"}
+                  "bumper": "/bumper", "cmd_vel": "/cmd_vel", "gnss": "/gnss/fix", "status": "/diagnostics"}
 
 
 def _topics_toml(written: dict[str, Any], radius: float) -> str:
