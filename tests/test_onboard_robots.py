@@ -66,3 +66,27 @@ def test_a_command_is_recorded_and_replayed(tmp_path):
     with Recorder(tmp_path / "r.mcap", metadata={"mode": "sim"}) as rec:
         rec.write_input(cmd)
     assert list(read_inputs(tmp_path / "r.mcap")) == [cmd]
+
+
+def test_the_small_robot_learns_in_real_time_over_the_drivers_without_a_bumper(tmp_path):
+    """``sim --robot small-diff`` as typed: the emulated IMU, CAN encoders and GNSS in real time, a
+    velocity command, no bumper; a few seconds of T3 (mud) teach it both labels from events."""
+    import json
+
+    from onboard.cli import main
+    from onboard.recording.source import _Protobuf, iter_messages
+
+    out = tmp_path / "out"
+    assert main(["sim", "--robot", "small-diff", "--duration", "9", "--route", "T3", "--env-length", "12",
+                 "--camera-fps", "2", "--no-faults", "--no-video", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["exit_code"] == 0 and "bumper" not in summary["drivers"] and "bumper" not in summary["devices"]
+    assert summary["samples"]["traversable"] > 0 and summary["samples"]["non_traversable"] > 0
+    assert summary["events"] >= 1 and summary["frames"] >= 5
+    decode = _Protobuf()
+    logs = [decode(schema, msg.data).message for topic, schema, msg in iter_messages(out / "drive.mcap")
+            if topic == "/log"]
+    kinds = {line.split()[0] for line in logs if " event at " in line}
+    assert kinds and kinds <= {"slip", "tracking"}, logs  # what it has: two-side slip and velocity tracking
+    topics = {topic for topic, _, _ in iter_messages(out / "drive.mcap")}
+    assert "/cmd_vel" in topics and "/bumper" not in topics
