@@ -136,7 +136,9 @@ class Settings:
 
 def learner_features(fs: FrameSet, st: Settings) -> tuple[np.ndarray, list[tuple[int, int]]]:
     """``(N, D')`` histograms the learner sees and their blocks: the cached colour and texture
-    blocks, then (``position_bins > 0``) the image-row block of :mod:`perception.position`."""
+    blocks, then (``position_bins > 0``) the image-row block of :mod:`perception.position` (the
+    row, not the ground distance the onboard pipeline bins: YCOR has no camera model, and its
+    footprint and horizon line are image fractions too)."""
     if st.position_bins <= 0:
         return fs.hist, list(fs.block_slices)
     from perception.position import position_histograms

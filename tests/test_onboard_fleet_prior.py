@@ -144,11 +144,12 @@ def test_the_prior_loads_like_any_model_and_bad_files_or_keys_are_refused(drive,
     fresh = Pipeline(config, scene.camera)
     with pytest.raises(ModelFileError, match="not found"):
         load_fleet_prior(fresh, tmp_path / "missing.safetensors")
-    sd = trained.state_dict()
-    bad = save(tmp_path / "bad.safetensors", {**sd, "100s.memory.keys": sd["100s.memory.keys"] + 1})
+    sd, meta = trained.state_dict(), {"position": trained.position_layout}
+    bad = save(tmp_path / "bad.safetensors", {**sd, "100s.memory.keys": sd["100s.memory.keys"] + 1}, meta)
     with pytest.raises(ModelFileError, match="keys are not the INBC point ids"):
         load_fleet_prior(fresh, bad)
-    only_projector = save(tmp_path / "empty.safetensors", {k: v for k, v in sd.items() if k.startswith("projector.")})
+    only_projector = save(tmp_path / "empty.safetensors", {k: v for k, v in sd.items() if k.startswith("projector.")},
+                          meta)
     with pytest.raises(ModelFileError, match="no learner holds samples"):
         load_fleet_prior(fresh, only_projector)
     with pytest.raises(ModelFileError, match="keys are not the INBC point ids"):

@@ -16,6 +16,7 @@ from onboard.core.scoring import superpixel_truth
 from onboard.report.outputs import RunOutputs
 from onboard.simulation.drive import build_scene, direct_drive
 from perception.feature_spreading import spread_scores
+from perception.position import ground_distance_histograms, position_histograms
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
 
 ENV_M = 12.0
@@ -74,14 +75,27 @@ def test_learns_the_new_environment(t3_drive):
     assert results[-1].n_held["100s"] > results[-1].n_held["5s"] > 0
 
 
-def test_learners_hold_the_image_row_block_and_samples_from_above_the_horizon(t3_drive, config, scene):
-    pipe, _, _, _ = t3_drive
+def test_learners_hold_the_ground_distance_block_and_samples_from_above_the_horizon(t3_drive, config, scene):
+    pipe, _, _, messages = t3_drive
     p = config.perception
     assert config.footprint.horizon_samples > 0 and p.position_bins > 0  # the defaults this test is about
+    assert p.position_block == "ground"
     D = pipe.features_config.dim + p.position_bins
     for lr in pipe.learners:
         assert lr.memory.features.shape[1] == D == pipe.feature_dim
         np.testing.assert_allclose(lr.memory.features[:, -p.position_bins:].sum(1), 1.0, atol=1e-5)
+    # the block is the ground distance ahead through the pipeline's camera, not the image row
+    frame = next(m for m in reversed(messages) if isinstance(m, CameraFrame))
+    seg = pipe.segment(frame.image)
+    feats = pipe.features(frame.image, seg)
+    block = feats.hist[:, feats.block_slices["position"]]
+    expected = ground_distance_histograms(scene.camera, feats.centroids, p.position_bins, p.position_near_m,
+                                          p.position_far_m)
+    np.testing.assert_allclose(block, expected, atol=1e-6)
+    row = position_histograms(feats.centroids[:, 1], frame.image.shape[0], p.position_bins)
+    assert np.abs(block - row).max() > 0.1
+    row_pipe = Pipeline(config.replace(perception={"position_block": "row"}), scene.camera)
+    np.testing.assert_allclose(row_pipe.features(frame.image, seg).hist[:, -p.position_bins:], row, atol=1e-6)
     # every kept frame gives horizon_samples non-traversable samples, all from superpixels lying
     # mostly above the 5-degree line (where no footprint or event can reach)
     above = scene.camera.above_horizon_mask(config.footprint.horizon_margin_deg)
@@ -296,7 +310,7 @@ def test_a_corrupt_or_inconsistent_model_is_refused_and_the_pipeline_kept(t3_dri
         ({**sd, f"{name}.inbc.state.n_clusters": torch.tensor(10**9)}, "1000000000 clusters"),
     ]
     for i, (bad, problem) in enumerate(cases):
-        path = save(tmp_path / f"bad{i}.safetensors", bad)
+        path = save(tmp_path / f"bad{i}.safetensors", bad, {"position": pipe.position_layout})
         with pytest.raises(ModelFileError, match=problem):
             load_model(fresh, path)
         assert fresh.projector is projector  # unchanged
@@ -306,6 +320,42 @@ def test_a_corrupt_or_inconsistent_model_is_refused_and_the_pipeline_kept(t3_dri
     path.write_bytes(bytes(blob))
     with pytest.raises(ModelFileError, match="checksum"):
         load_model(fresh, path)
+
+
+def test_a_model_of_another_position_block_is_refused_in_one_line_and_an_old_one_loads_as_the_row(
+        t3_drive, scene, config, tmp_path):
+    from inbc.model_file import ModelFileError, load, save
+    from onboard.fleet.merge import merge_model_files
+
+    pipe = t3_drive[0]
+    path = save_model(pipe, tmp_path / "model.safetensors")
+    assert load(path)[1]["position"] == pipe.position_layout == "ground distance ahead 1-8 m (log), 2 bins"
+    row_config = config.replace(perception={"position_block": "row"})
+    row = Pipeline(row_config, scene.camera)
+    assert row.feature_dim == pipe.feature_dim  # the same size: only the metadata tells them apart
+    with pytest.raises(ModelFileError, match=r"position block is the ground distance ahead 1-8 m \(log\), 2 bins, "
+                                             r"this configuration makes the image row, 2 bins$"):
+        load_model(row, path)
+    with pytest.raises(ModelFileError, match="position block"):
+        Pipeline(row_config.replace(learner={"fleet_prior": str(path)}), scene.camera)
+    # a file written before the block was recorded (its block is the image row)
+    sd, meta = load(path)
+    old = save(tmp_path / "old.safetensors", sd, {"learners": meta["learners"]})
+    fresh = Pipeline(config, scene.camera)
+    with pytest.raises(ModelFileError) as err:
+        load_model(fresh, old)
+    assert "\n" not in str(err.value) and str(err.value).endswith(
+        'its position block is the image row (written before the ground-distance block), this configuration makes '
+        'the ground distance ahead 1-8 m (log), 2 bins: set perception.position_block = "row" to use it, '
+        'or learn afresh')
+    assert fresh._restore == [] and fresh._warmup_left > 0  # unchanged
+    load_model(row, old)  # with the row block it loads, as it was written
+    assert len(row._restore) == len(pipe.learners)
+    # nor do files of two meanings merge
+    with pytest.raises(ModelFileError, match=r"old.safetensors: its position block \(not recorded"):
+        merge_model_files([path, old], tmp_path / "fleet.safetensors")
+    merge_model_files([path, path], tmp_path / "fleet.safetensors")
+    assert load(tmp_path / "fleet.safetensors")[1]["position"] == pipe.position_layout
 
 
 def test_a_model_merged_with_itself_loads_with_doubled_clusters(t3_drive, scene, config, tmp_path):

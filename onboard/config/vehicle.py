@@ -114,7 +114,18 @@ class PerceptionSection:
     # learners' samples (and cost) by 7 over 4 Hz for the same evidence. Every frame is classified.
     label_fps: float = field(default=4.0, metadata={"range": (0.0, 120.0), "unit": "Hz"})
     position_bins: int = field(default=2, metadata={"range": (0, 64),
-                                                    "doc": "image-row block next to the histograms (0: none)"})
+                                                    "doc": "position block next to the histograms (0: none)"})
+    # what the position block bins (perception.position): "ground", the flat-ground distance ahead
+    # of each superpixel's centroid through the camera model, the same for any camera; "row", the
+    # centroid's image row (one camera's meaning: model files written before the ground block).
+    # 1 to 8 m (as far as the footprint labels): of far bins at 20, 12, 8 and 5 m, the best on the
+    # simulated drive over both robots' memories together (docs/any-robot.md)
+    position_block: str = field(default="ground", metadata={
+        "choices": ("ground", "row"), "doc": "the ground distance ahead (any camera) or the image row"})
+    position_near_m: float = field(default=1.0, metadata={"range": (0.05, 100.0), "unit": "m",
+                                                          "doc": "ground: the near bin's distance ahead"})
+    position_far_m: float = field(default=8.0, metadata={
+        "range": (0.1, 1000.0), "unit": "m", "doc": "ground: the far bin's (beyond it and above the horizon: far)"})
     smoothing: float = field(default=0.5, metadata={"range": (0.0, 0.99),
                                                     "doc": "neighbours' share when p is smoothed (0: off)"})
     # label spreading over the frame's look-alike superpixels (perception.feature_spreading); 0.99
@@ -135,6 +146,9 @@ class PerceptionSection:
         check_settings(self)
         if len(set(self.require_fresh)) != len(self.require_fresh):
             raise ValueError(f"require_fresh lists a device twice: {list(self.require_fresh)}")
+        if self.position_far_m <= self.position_near_m:
+            raise ValueError(f"position_far_m ({self.position_far_m:g}) must be beyond position_near_m "
+                             f"({self.position_near_m:g})")
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ import torch
 
 from inbc import INBC, BhattacharyyaKNN, p_traversable
 from inbc.model_file import ModelFileError, load
-from onboard.core.model_io import learner_names, read_learner, read_projector
+from onboard.core.model_io import check_position, learner_names, read_learner, read_projector
 from perception.memory import select_references
 
 __all__ = ["DEFAULT_MARGIN", "FleetPrior", "knn_vote"]
@@ -79,13 +79,14 @@ class FleetPrior:
         return cls(knn, margin, source)
 
     @classmethod
-    def from_file(cls, path: str | Path, n_bins: int, **params) -> FleetPrior:
+    def from_file(cls, path: str | Path, n_bins: int, position: str | None = None, **params) -> FleetPrior:
         """The prior of a model file: its learner holding the most samples (in a merged file the
         longest memory: every drive's last 100 s), checked as ``onboard.core.persistence.load_model`` checks it.
 
         Raises:
-            inbc.model_file.ModelFileError: the file is not a valid model, has no samples, or its
-                histograms do not have ``n_bins`` bins.
+            inbc.model_file.ModelFileError: the file is not a valid model, has no samples, its
+                histograms do not have ``n_bins`` bins, or (``position`` given: the pipeline's
+                ``position_layout``) its position block means something else.
         """
         path = Path(path)
         sd, meta = load(path)
@@ -93,6 +94,8 @@ class FleetPrior:
         if projector.n_features_in_ != n_bins:
             raise ModelFileError(path, f"model features have {projector.n_features_in_} bins, "
                                        f"this configuration makes {n_bins}")
+        if position is not None:
+            check_position(path, meta, position)
         parts = [p for p in (read_learner(path, sd, name, n_bins, projector.n_components)
                              for name in learner_names(sd, meta)) if p is not None]
         parts = [p for p in parts if len(p[1]["keys"])]

@@ -2,8 +2,11 @@
 
 Layout (what ``Pipeline.state_dict`` writes): ``projector.<key>`` (the feature projector's
 statistics), and per learner ``NAME.inbc.<key>`` (its INBC state dict) and ``NAME.memory.features``
-``(N, B)``, ``.labels``, ``.keys`` (the samples' INBC point ids), ``.frames`` ``(N,)``. The file
-itself is checked by :func:`inbc.model_file.load` first; every problem here is one
+``(N, B)``, ``.labels``, ``.keys`` (the samples' INBC point ids), ``.frames`` ``(N,)``; in the
+metadata, ``learners`` (their names in order) and ``position`` (what the histograms' position
+block means, ``onboard.core.pipeline.position_layout``: a file without it was written before the
+ground-distance block, so its block, if it has one, is the image row). The file itself is checked
+by :func:`inbc.model_file.load` first; every problem here is one
 :class:`inbc.model_file.ModelFileError` naming the file.
 """
 from __future__ import annotations
@@ -19,6 +22,31 @@ from inbc.model_file import ModelFileError
 from perception.projection import FeatureProjector
 
 MEMORY = ("features", "labels", "keys", "frames")
+POSITION = "position"  # the metadata key of the position block's meaning
+#: what a file without ``POSITION`` holds (written before the ground-distance block)
+LEGACY_POSITION = "not recorded (the image row, or none: written before the ground-distance block)"
+
+
+def file_position(meta: Mapping[str, str]) -> str:
+    """What a file's position block means (``LEGACY_POSITION`` when it does not say)."""
+    return meta.get(POSITION, LEGACY_POSITION)
+
+
+def check_position(path: Path, meta: Mapping[str, str], expected: str) -> None:
+    """Refuse a file whose position block means other than ``expected`` (the loading pipeline's
+    ``position_layout``), once its histogram size has been found to match. A file that does not
+    say was written with the image-row block or none, so it loads where the configuration makes
+    one of those (the size decides which) and is refused, with what to set, where it makes the
+    ground distance."""
+    got = meta.get(POSITION)
+    if got is None:
+        if expected == "none" or expected.startswith("image row"):
+            return
+        raise ModelFileError(path, f"its position block is the image row (written before the ground-distance "
+                                   f"block), this configuration makes the {expected}: set "
+                                   f"perception.position_block = \"row\" to use it, or learn afresh")
+    if got != expected:
+        raise ModelFileError(path, f"its position block is the {got}, this configuration makes the {expected}")
 
 
 def projector_state(path: Path, sd: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:

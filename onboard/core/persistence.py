@@ -10,7 +10,7 @@ from pathlib import Path
 
 from inbc import model_file
 from inbc.model_file import ModelFileError
-from onboard.core.model_io import read_learner, read_projector
+from onboard.core.model_io import POSITION, check_position, read_learner, read_projector
 from onboard.core.pipeline import Pipeline
 
 __all__ = ["load_fleet_prior", "load_model", "save_model"]
@@ -23,7 +23,8 @@ def save_model(pipeline: Pipeline, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     return model_file.save(path, pipeline.state_dict(),
-                           metadata={"learners": ",".join(lr.name for lr in pipeline.learners)})
+                           metadata={"learners": ",".join(lr.name for lr in pipeline.learners),
+                                     POSITION: pipeline.position_layout})
 
 
 def load_model(pipeline: Pipeline, path: str | Path) -> None:
@@ -31,17 +32,19 @@ def load_model(pipeline: Pipeline, path: str | Path) -> None:
     memory refilled.
 
     Restored samples take the time of the first message fed after loading (they age out of the
-    memory window from then on). Learners absent from the file start empty. The file is checked by
-    :func:`inbc.model_file.load` before anything is allocated, then every part against the others;
-    any problem raises one ``ModelFileError`` (a ``ValueError``) naming the file and the problem,
-    and the pipeline is left unchanged.
+    memory window from then on). Learners absent from the file start empty. A file whose position
+    block means other than the configuration's (``onboard.core.model_io.check_position``) is
+    refused. The file is checked by :func:`inbc.model_file.load` before anything is allocated,
+    then every part against the others; any problem raises one ``ModelFileError`` (a
+    ``ValueError``) naming the file and the problem, and the pipeline is left unchanged.
     """
     path = Path(path)
-    sd, _ = model_file.load(path)
+    sd, meta = model_file.load(path)
     projector = read_projector(path, sd)
     if projector.n_features_in_ != pipeline.feature_dim:
         raise ModelFileError(path, f"model features have {projector.n_features_in_} bins, "
                                    f"this configuration makes {pipeline.feature_dim}")
+    check_position(path, meta, pipeline.position_layout)
     parts = []
     for lr in pipeline.learners:
         part = read_learner(path, sd, lr.name, pipeline.feature_dim, projector.n_components)

@@ -79,12 +79,23 @@ from perception.footprint import FootprintLabeller
 from perception.geometry import CameraModel
 from perception.grid import GroundGrid
 from perception.memory import LabelledSample
-from perception.position import with_position
+from perception.position import with_ground_position, with_position
 from perception.projection import FeatureProjector
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
 from perception.superpixels import Backend, segment
 
-__all__ = ["Pipeline", "PipelineStats"]
+__all__ = ["Pipeline", "PipelineStats", "position_layout"]
+
+
+def position_layout(config: Config) -> str:
+    """What a configuration's position block means, in words: a model file carries it
+    (``onboard.core.persistence``), so that samples of one meaning never load as another's."""
+    p = config.perception
+    if not p.position_bins:
+        return "none"
+    if p.position_block == "row":
+        return f"image row, {p.position_bins} bins"
+    return f"ground distance ahead {p.position_near_m:g}-{p.position_far_m:g} m (log), {p.position_bins} bins"
 
 @dataclass
 class PipelineStats:
@@ -120,6 +131,7 @@ class Pipeline:
         self.events = EventDetector(slip=config.slip, bumper=config.bumper_events, tracking=config.tracking)
         self.labeller = FootprintLabeller(camera, config.footprint)
         self.position_bins = p.position_bins
+        self.position_layout = position_layout(config)  # what the position block means (model files carry it)
         self.smoothing = p.smoothing
         self.spreading, self.spreading_k, self.spreading_weight = p.spreading, p.spreading_k, p.spreading_weight
         blocks = self.features_config.block_slices()
@@ -284,12 +296,17 @@ class Pipeline:
 
     def features(self, image: np.ndarray, segments: np.ndarray) -> SuperpixelFeatures:
         """What the learners see of a frame's superpixels: the colour and texture histograms, then
-        (``perception.position_bins``) the image-row block; ``hist`` is ``(S, feature_dim)``.
+        (``perception.position_bins``) the position block: the flat-ground distance ahead of each
+        centroid through the camera model (``perception.position_block = "ground"``, the same for
+        any camera), or its image row (``"row"``); ``hist`` is ``(S, feature_dim)``.
         A pure function of the image and superpixels, like :meth:`segment` (a runtime may compute
         it ahead on another thread and feed it in a :class:`SegmentedFrame`)."""
         with torch.inference_mode():
             feats = superpixel_features(image, segments, self.features_config)
-        if self.position_bins:
+        p = self.config.perception
+        if self.position_bins and p.position_block == "ground":
+            feats = with_ground_position(feats, self.camera, self.position_bins, p.position_near_m, p.position_far_m)
+        elif self.position_bins:
             feats = with_position(feats, image.shape[0], self.position_bins)
         return feats
 
@@ -300,7 +317,7 @@ class Pipeline:
 
     def look_alikes(self, feats: SuperpixelFeatures) -> SpreadingSolver | None:
         """The spreading over the frame's look-alike superpixels (their colour and texture blocks,
-        not the row block), factorised; None when spreading is off. A pure function of the
+        not the position block), factorised; None when spreading is off. A pure function of the
         features, like :meth:`adjacency`."""
         if self.spreading <= 0:
             return None
@@ -421,7 +438,7 @@ class Pipeline:
         """The fleet prior a model file makes for this pipeline's features and learner settings;
         raises ``inbc.model_file.ModelFileError`` naming the file."""
         lc = self.config.learner
-        return FleetPrior.from_file(path, self.feature_dim, k=lc.k, prior_weight=lc.prior_weight,
+        return FleetPrior.from_file(path, self.feature_dim, self.position_layout, k=lc.k, prior_weight=lc.prior_weight,
                                     blocks=self.learners[0].blocks, representation=lc.representation,
                                     max_references=lc.max_references,
                                     margin=DEFAULT_MARGIN if margin is None else margin)

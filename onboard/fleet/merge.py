@@ -13,7 +13,8 @@ statistics (count, sum, scatter of the Hellinger-transformed histograms) add, so
 projector is the PCA of everything the drives saw; every memory sample is re-projected with it
 and each model's clusters are rebuilt in the new space from their members (same partition,
 exact statistics) before the merge test. Projectors with different settings or feature sizes
-cannot be pooled and are refused.
+cannot be pooled and are refused, and so are files whose position blocks mean different things
+(the ``position`` metadata, ``onboard.core.model_io``), which the merged file carries.
 """
 from __future__ import annotations
 
@@ -27,7 +28,15 @@ import torch
 
 from inbc.model_file import ModelFileError, load, save
 from inbc.pooling import merge_models
-from onboard.core.model_io import learner_names, projector_state, read_learner, read_projector
+from onboard.core.model_io import (
+    LEGACY_POSITION,
+    POSITION,
+    file_position,
+    learner_names,
+    projector_state,
+    read_learner,
+    read_projector,
+)
 from perception.projection import FeatureProjector
 
 
@@ -51,11 +60,14 @@ def merge_model_files(paths: Sequence[str | Path], out: str | Path) -> dict[str,
     paths = [Path(p) for p in paths]
     if not paths:
         raise ValueError("model merge needs at least one model file")
-    files, names = [], []
+    files, names, positions = [], [], []
     for path in paths:
         sd, meta = load(path)
         files.append(sd)
         names += [n for n in learner_names(sd, meta) if n not in names]
+        positions.append(file_position(meta))
+        if positions[-1] != positions[0]:  # samples of one meaning never pool with another's
+            raise ModelFileError(path, f"its position block ({positions[-1]}) is not the first file's ({positions[0]})")
     projector, shared = _projector(paths, files)
     out_sd = {f"projector.{k}": v for k, v in projector.state_dict().items()}
     summary: dict[str, Any] = {"projection": "shared" if shared else "re-fitted", "learners": {}}
@@ -76,7 +88,9 @@ def merge_model_files(paths: Sequence[str | Path], out: str | Path) -> dict[str,
         summary["learners"][name] = {"files": len(parts), "clusters_in": int(sum(m.n_clusters_ for m in models)),
                                      "clusters_out": pooled.model.n_clusters_,
                                      "samples": int(sum(len(m["keys"]) for m in mems))}
-    path = save(out, out_sd, metadata={"learners": ",".join(summary["learners"]),
-                                       "merged_from": ",".join(p.name for p in paths)})
+    meta = {"learners": ",".join(summary["learners"]), "merged_from": ",".join(p.name for p in paths)}
+    if positions[0] != LEGACY_POSITION:
+        meta[POSITION] = positions[0]
+    path = save(out, out_sd, metadata=meta)
     summary["model"] = str(path)
     return summary
