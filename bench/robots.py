@@ -1,6 +1,6 @@
 """The simulated robots side by side on the whole drive: near-field AUC and seconds to AUC 0.8.
 
-    python -m bench.robots [--robot car --robot small-diff] [--t-end 60] [--json robots]
+    python -m bench.robots [--robot car --robot small-diff] [--t-end 60] [--variant K=V,...] [--json robots]
 
 Each robot (``onboard.simulation.robots``: the car, and the small differential-drive robot with its camera
 at 0.5 m, no bumper and a velocity command) drives the same world and route (``sim.seed``),
@@ -8,7 +8,9 @@ fed directly (``onboard.simulation.drive.direct_drive``: deterministic, no drive
 ``onboard.core.pipeline.Pipeline``. Per drive segment and memory: the mean near-field AUC and the
 seconds from entering the segment until a 3-frame running mean of the AUC reaches 0.8
 (``onboard.report.outputs.RunOutputs.summary``); the events each robot learned from, by kind. The AUCs
-do not depend on the machine's load.
+do not depend on the machine's load. ``--variant`` (``section.key=value, ...``, as ``bench.drive_ab``'s)
+overrides the configuration of every robot (``perception.position_block=row``: the image-row
+position block the drive used before the ground-distance one).
 
 Prints markdown tables and writes ``bench/results/<json>.json``.
 """
@@ -17,11 +19,12 @@ from __future__ import annotations
 import argparse
 import tempfile
 from collections import Counter
+from typing import Any
 
-from bench._common import SHARED_DATA, markdown_table, single_thread, write_json
+from bench._common import SHARED_DATA, markdown_table, parse_variants, single_thread, write_json
 
 
-def drive(robot: str, t_end: float | None) -> dict:
+def drive(robot: str, t_end: float | None, overrides: dict[str, dict[str, Any]] | None = None) -> dict:
     from estimation.state import TerrainEvent
     from onboard.config.vehicle import Config
     from onboard.core.frames import FrameMetrics
@@ -30,7 +33,7 @@ def drive(robot: str, t_end: float | None) -> dict:
     from onboard.simulation.drive import build_scene, direct_drive
     from onboard.simulation.robots import robot_config
 
-    cfg = robot_config(Config(), robot)
+    cfg = robot_config(Config().replace(**overrides) if overrides else Config(), robot)
     scene = build_scene(cfg, ycor_root=SHARED_DATA / "ycor" / "train")
     pipe = Pipeline(cfg, scene.camera)
     outputs = RunOutputs(tempfile.mkdtemp(prefix=f"robots_{robot}_"), [lr.name for lr in pipe.learners], video=False)
@@ -79,10 +82,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--robot", action="append", choices=("car", "small-diff"),
                     help="a robot to drive (repeatable); default: both")
     ap.add_argument("--t-end", type=float, default=None, help="stop the drive at this time (s); default: all of it")
+    ap.add_argument("--variant", default="", help="section.key=value overrides of every robot's configuration")
     ap.add_argument("--json", default="robots")
     args = ap.parse_args(argv)
+    overrides = parse_variants(ap, [args.variant])[args.variant] if args.variant else {}
     single_thread()
-    results = {"robots": {robot: drive(robot, args.t_end) for robot in args.robot or ["car", "small-diff"]}}
+    results: dict[str, Any] = {"variant": overrides, "robots": {
+        robot: drive(robot, args.t_end, overrides) for robot in args.robot or ["car", "small-diff"]}}
     print(report(results))
     print(f"\nwrote {write_json(args.json, results)}")
     return 0
