@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import queue
 
 import numpy as np
 import pytest
+from batch_sink import BatchSink
 
 from drivers.messages import CameraFrame
 from onboard.config.vehicle import Config, to_dict
@@ -17,29 +17,6 @@ from onboard.recording.recorder import Recorder
 from onboard.recording.source import read_inputs
 from onboard.run.runtime import Runtime
 from onboard.simulation.drive import build_scene, direct_drive
-
-
-class BatchSink:
-    """A queue that hands out fixed batches: ``get`` the first message of the next batch,
-    ``drain`` the rest of it (a stand-in for the driver threads' timing, made deterministic)."""
-
-    def __init__(self, batches: list[list]) -> None:
-        self._batches = [list(b) for b in batches if b]
-        self._rest: list = []
-
-    def get(self, timeout: float | None = None):
-        if not self._batches:
-            raise queue.Empty
-        batch = self._batches.pop(0)
-        self._rest = batch[1:]
-        return batch[0]
-
-    def drain(self) -> list:
-        rest, self._rest = self._rest, []
-        return rest
-
-    def __len__(self) -> int:
-        return sum(map(len, self._batches)) + len(self._rest)
 
 
 @pytest.fixture(scope="module")

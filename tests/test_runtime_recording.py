@@ -12,6 +12,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from batch_sink import BatchSink
 
 from drivers.messages import CameraFrame, ImuSample
 from onboard.core.frames import FrameTruth
@@ -52,28 +53,6 @@ class StuckPipeline:
         return []
 
 
-class OneBatch:
-    """A queue that hands ``batches`` one per ``get`` + ``drain`` (no live-queue methods)."""
-
-    def __init__(self, batches: list[list]) -> None:
-        self._batches, self._rest = [list(b) for b in batches], []
-
-    def get(self, timeout: float | None = None):
-        if not self._batches:
-            time.sleep(timeout or 0)
-            raise queue.Empty
-        batch = self._batches.pop(0)
-        self._rest = batch[1:]
-        return batch[0]
-
-    def drain(self) -> list:
-        rest, self._rest = self._rest, []
-        return rest
-
-    def __len__(self) -> int:
-        return sum(map(len, self._batches)) + len(self._rest)
-
-
 def _key(msg) -> tuple:
     return type(msg).__name__, round(msg.t_host, 6), getattr(msg, "frame_id", None)
 
@@ -104,7 +83,7 @@ def test_inputs_queued_behind_a_slow_frame_are_in_the_file_before_it_is_done(tmp
     pipe = StuckPipeline()
     path = tmp_path / "drive.mcap"
     with Recorder(path, metadata={"mode": "sim"}, flush_s=0.2) as rec:
-        runtime = Runtime(pipe, OneBatch([batch]), recorder=rec, progress=None, presegment=False)
+        runtime = Runtime(pipe, BatchSink([batch], block=True), recorder=rec, progress=None, presegment=False)
         thread = _runtime_thread(runtime, done=lambda: pipe.release.is_set(), drain_s=0.0)
         assert pipe.entered.wait(30.0)
         held = _on_disk(path, tmp_path, want=len(batch))
@@ -126,7 +105,7 @@ def test_a_stop_feeds_what_was_taken_and_leaves_what_is_still_queued(tmp_path):
     def run(recorder):
         pipe = StuckPipeline()
         pipe.release.set()
-        sink = OneBatch([first, later])
+        sink = BatchSink([first, later], block=True)
         runtime = Runtime(pipe, sink, recorder=recorder, progress=None, presegment=False)
         runtime.run(done=lambda: len(pipe.fed) >= 1, drain_s=0.0, late_s=0.0)  # ends after the first input
         return pipe, sink, runtime
@@ -205,7 +184,7 @@ def test_a_frame_the_worker_failed_on_is_fed_as_it_was_recorded(tmp_path):
     pipe.release.set()
     path = tmp_path / "drive.mcap"
     with Recorder(path, metadata={"mode": "sim"}, flush_s=0.0) as rec:
-        Runtime(pipe, OneBatch([[frame]]), recorder=rec, progress=None, presegment=True).run(
+        Runtime(pipe, BatchSink([[frame]], block=True), recorder=rec, progress=None, presegment=True).run(
             done=lambda: True, drain_s=0.0)
     (fed,), (recorded,) = pipe.fed, list(read_inputs(path))
     assert not np.array_equal(fed.image, image)  # JPEG is lossy: the camera's image was not fed
