@@ -126,13 +126,18 @@ class Ahead:
     segmented: SegmentedFrame
 
 
+def _as_replayed(frame: CameraFrame, jpeg: bytes) -> CameraFrame:
+    """``frame`` as replay reads it back when its image was recorded as ``jpeg``."""
+    return dataclasses.replace(frame, t_host=quantize_t(frame.t_host), image=decode_jpeg(jpeg))
+
+
 def presegment(pipeline: Pipeline, frame: CameraFrame, jpeg: bytes | None = None) -> Ahead:
     """``frame`` as :func:`process` will feed it, with its superpixels and their features: the
     frame itself, or with ``jpeg`` (the frame's image as the recorder wrote it) the JPEG round
     trip, what replay reads back."""
     pipeline.check_image(frame)  # a bad frame is left to the pipeline, which says what is wrong
     if jpeg is not None:
-        frame = dataclasses.replace(frame, t_host=quantize_t(frame.t_host), image=decode_jpeg(jpeg))
+        frame = _as_replayed(frame, jpeg)
     segments = pipeline.segment(frame.image)
     features = pipeline.features(frame.image, segments)
     return Ahead(SegmentedFrame(frame, segments, features, pipeline.adjacency(segments, len(features.hist)),
@@ -322,8 +327,7 @@ class Runtime:
     def _round_trip(self, frame: CameraFrame) -> CameraFrame:
         """``frame`` as it was recorded and replay reads it back (the JPEG encoding is deterministic)."""
         assert self.recorder is not None
-        jpeg = encode_jpeg(frame.image, self.recorder.jpeg_quality)
-        return dataclasses.replace(frame, t_host=quantize_t(frame.t_host), image=decode_jpeg(jpeg))
+        return _as_replayed(frame, encode_jpeg(frame.image, self.recorder.jpeg_quality))
 
     def _finish(self, pending: deque[Any], ahead: dict[int, Future]) -> None:
         """The run stops: nothing more is taken; what was taken was recorded, so it is fed (for at
