@@ -141,11 +141,11 @@ def band_mask(height: int, width: int) -> np.ndarray:
 
 
 def _features_fn():
-    """The onboard descriptor (``perception.features.superpixel_features``, default config) as
-    ``fn(rgb, superpixels)``."""
+    """The onboard descriptor, ``perception.features.superpixel_features(rgb, superpixels)`` with
+    the default config (imported when a benchmark needs it)."""
     from perception.features import superpixel_features
 
-    return lambda rgb, sp: superpixel_features(rgb, sp)
+    return superpixel_features
 
 
 def _block_pairs(block_slices: Sequence) -> list[tuple[int, int]]:
