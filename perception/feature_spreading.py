@@ -38,7 +38,6 @@ import scipy.sparse as sp
 from scipy.linalg import cho_solve
 from scipy.sparse.linalg import splu
 from scipy.special import expit, logit
-from sklearn.neighbors import NearestNeighbors
 
 __all__ = ["DENSE_MAX", "SpreadingSolver", "look_alike_graph", "spreading_solver", "spread_scores"]
 
@@ -46,6 +45,32 @@ _EPS = 1e-4  # scores are clipped to [EPS, 1 - EPS] before their log-odds
 # superpixels up to which the system is factorised dense: at a frame's few hundred superpixels the
 # dense Cholesky is faster than the sparse LU (fill-in); dense memory and time grow as N^2 and N^3
 DENSE_MAX = 1500
+_KNN_ROWS = 1024  # rows of the distance matrix the neighbour search holds at once
+
+
+def _nearest_others(Z: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, k)`` Euclidean distances and indices of each row's ``k`` nearest other rows (itself
+    excluded by index, so a duplicate of it is a neighbour at distance 0).
+
+    Brute force in two matrix products: for a frame's few hundred superpixels this is ~10x
+    cheaper than ``NearestNeighbors(algorithm="brute")``, whose validation and dispatch cost more
+    than the distances, and it holds the interpreter lock only between numpy's kernels.
+    """
+    sq = np.einsum("ij,ij->i", Z, Z)
+    dist = np.empty((Z.shape[0], k))
+    idx = np.empty((Z.shape[0], k), dtype=np.intp)
+    for r0 in range(0, Z.shape[0], _KNN_ROWS):  # rows in blocks: the distances of a block at a time
+        rows = slice(r0, r0 + _KNN_ROWS)
+        d2 = Z[rows] @ Z.T
+        d2 *= -2.0
+        d2 += sq[rows, None]
+        d2 += sq[None, :]
+        np.maximum(d2, 0.0, out=d2)  # rounding can take a tiny distance below zero
+        d2[np.arange(d2.shape[0]), np.arange(r0, r0 + d2.shape[0])] = np.inf  # not itself
+        nearest = np.argpartition(d2, k - 1, axis=1)[:, :k]
+        idx[rows] = nearest
+        dist[rows] = np.sqrt(np.take_along_axis(d2, nearest, axis=1))
+    return dist, idx
 
 
 def look_alike_graph(embedding: np.ndarray, k: int = 10) -> sp.csr_matrix:
@@ -73,25 +98,15 @@ def look_alike_graph(embedding: np.ndarray, k: int = 10) -> sp.csr_matrix:
     if n < 2:
         return sp.csr_matrix((n, n))
     k = min(k, n - 1)
-    # brute force: a few hundred points of ~60 dimensions, faster than "auto"
-    dist, idx = NearestNeighbors(n_neighbors=k + 1, algorithm="brute").fit(Z).kneighbors(Z)
-    # the first neighbour is the point itself, unless duplicates tie with it: drop self by index
-    self_first = idx[:, 0] == np.arange(n)
-    dist = np.where(self_first[:, None], dist[:, 1:], dist[:, :-1])
-    idx = np.where(self_first[:, None], idx[:, 1:], idx[:, :-1])
+    dist, idx = _nearest_others(Z, k)
     scale = float(np.median(dist))
     w = np.exp(-((dist / scale) ** 2)) if scale > 0 else (dist == 0).astype(np.float64)
     if n <= DENSE_MAX:  # symmetrised in a dense (N, N) array: faster than sparse steps at these sizes
         D = np.zeros((n, n))
         D[np.repeat(np.arange(n), k), idx.ravel()] = w.ravel()
-        D = np.maximum(D, D.T)
-        np.fill_diagonal(D, 0.0)  # a duplicate can rank before the point itself
-        return sp.csr_matrix(D)
+        return sp.csr_matrix(np.maximum(D, D.T))
     W = sp.csr_matrix((w.ravel(), (np.repeat(np.arange(n), k), idx.ravel())), shape=(n, n))
-    W = W.maximum(W.T).tocsr()
-    W = (W - sp.diags(W.diagonal())).tocsr()
-    W.eliminate_zeros()
-    return W
+    return W.maximum(W.T).tocsr()
 
 
 @dataclass(frozen=True, eq=False)

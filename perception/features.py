@@ -557,7 +557,7 @@ def superpixel_features(
     counts = torch.zeros(n * dim, dtype=torch.int64)
     for col in columns:
         counts += torch.bincount(base + col, minlength=n * dim)
-    pixel_counts = torch.bincount(flat, minlength=n)
+    pixel_counts = counts.view(n, dim)[:, slices["lbp"]].sum(1)  # the LBP block counts every pixel once
     n_hsv_parts = len(_hsv_parts(config.hsv_layout, bins))
     scale = torch.ones(dim, dtype=torch.float32)
     scale[slices["hsv"]] = float(n_hsv_parts)

@@ -25,6 +25,21 @@ def test_graph_links_look_alikes_symmetrically():
     assert 0.0 < dense.max() <= 1.0
 
 
+@pytest.mark.parametrize("n", [60, 1100])  # one block of rows, and more than one (_KNN_ROWS)
+def test_graph_neighbours_are_scikit_learns(n):
+    """The brute-force search picks the neighbours and distances of scikit-learn's (no ties in
+    random data), one block of rows at a time or several."""
+    from sklearn.neighbors import NearestNeighbors
+
+    Z = np.random.default_rng(n).random((n, 8))
+    dist, idx = NearestNeighbors(n_neighbors=6).fit(Z).kneighbors(Z)
+    dist, idx = dist[:, 1:], idx[:, 1:]  # without the point itself
+    scale = np.median(dist)
+    expected = np.zeros((n, n))
+    expected[np.repeat(np.arange(n), 5), idx.ravel()] = np.exp(-((dist / scale) ** 2)).ravel()
+    np.testing.assert_allclose(look_alike_graph(Z, k=5).toarray(), np.maximum(expected, expected.T), rtol=1e-9)
+
+
 def test_graph_of_duplicates_and_tiny_frames():
     W = look_alike_graph(np.zeros((5, 2)), k=3)  # identical features: all at distance 0
     assert W.diagonal().max() == 0.0 and (W.toarray() == 1.0).sum() >= 5 * 3 - 2
