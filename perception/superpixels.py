@@ -40,6 +40,8 @@ from skimage.measure import label as _connected_label
 
 Backend = Literal["slic", "seeds", "fast-slic"]
 BACKENDS: tuple[str, ...] = ("slic", "seeds", "fast-slic")
+#: each backend's usual iterations: SLIC's 10 (the paper's), SEEDS's 4, fast-slic's 10
+USUAL_ITERATIONS: dict[str, int] = {"slic": 10, "seeds": 4, "fast-slic": 10}
 
 _local = threading.local()  # per-thread cache of SEEDS engines (their state is per image size)
 
@@ -79,9 +81,8 @@ def realtime_kwargs() -> SegmentOptions:
     resolution when installed, else SEEDS at half resolution: both within the frame budget at
     the accuracy of SLIC, whose 10 iterations at full resolution (the default) are far over it
     (docs/perception.md, ``python -m bench.superpixels``)."""
-    if fast_slic_available():
-        return {"backend": "fast-slic", "iterations": 10, "scale": 0.5}
-    return {"backend": "seeds", "iterations": 4, "scale": 0.5}
+    backend: Backend = "fast-slic" if fast_slic_available() else "seeds"
+    return {"backend": backend, "iterations": USUAL_ITERATIONS[backend], "scale": 0.5}
 
 
 def relabel_connected(labels: np.ndarray) -> np.ndarray:

@@ -400,11 +400,7 @@ def test_a_model_merged_with_itself_loads_with_doubled_clusters(t3_drive, scene,
 
 
 def _features(pipe, frame):
-    from perception.superpixels import segment
-
-    p = pipe.config.perception
-    seg = segment(frame.image, p.superpixel_size, iterations=p.superpixel_iterations, backend=p.superpixel_backend,
-                  scale=p.superpixel_scale)
+    seg = pipe.segment(frame.image)
     return pipe.features(frame.image, seg).hist, seg
 
 
@@ -481,3 +477,15 @@ def test_a_late_reader_does_not_pause_labelling_once_the_drivers_speak(scene, co
     assert not paused and pipe.stats.samples_discarded_stale == 0 and pipe.stats.samples_traversable > 0
     pipe.feed(DeviceStatus(t_host=9.0, device="imu", state=LinkState.STALE))  # the reader saw nothing
     assert pipe.labelling_paused
+
+
+def test_a_missing_superpixel_backend_is_named_with_its_fix(monkeypatch, scene):
+    """The default backend (fast-slic) is installed by `make venv`, not by pip alone: without it the
+    pipeline refuses to start with the key and both ways out, instead of failing on the first frame."""
+    import onboard.core.pipeline as pipeline_module
+
+    monkeypatch.setattr(pipeline_module, "fast_slic_available", lambda: False)
+    with pytest.raises(ValueError, match=r"perception.superpixel_backend = 'fast-slic' is not installed.*'seeds'"):
+        Pipeline(Config(), scene.camera)
+    seeds = Pipeline(Config().replace(perception={"superpixel_backend": "seeds"}), scene.camera)
+    assert seeds._usual_iterations == 4  # iterations 0: the backend's usual

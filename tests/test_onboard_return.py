@@ -11,7 +11,7 @@ from onboard.core.wiring import build_pipeline
 from onboard.report.outputs import RunOutputs
 from onboard.simulation.drive import build_scene, direct_drive
 
-ENV_M = 8.0  # T1 -> T2 -> T3 and back in about 45 s of drive
+ENV_M = 10.0  # T1 -> T2 -> T3 and back in about 55 s of drive
 
 
 @pytest.fixture(scope="module")

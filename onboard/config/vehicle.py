@@ -105,10 +105,18 @@ class PerceptionSection:
     """Superpixels, labelling rate and the scoring region."""
 
     superpixel_size: int = field(default=30, metadata={"range": (4, 400), "unit": "px", "doc": "grid step s"})
-    superpixel_backend: str = field(default="seeds", metadata={"choices": BACKENDS})
-    superpixel_iterations: int = field(default=4, metadata={"range": (1, 100)})
+    # fast-slic: the most accurate backend and the cheapest (docs/perception.md), and on the
+    # simulated drive the better one (docs/onboard.md); installed by `make venv`, not by pip alone
+    superpixel_backend: str = field(default="fast-slic", metadata={"choices": BACKENDS})
+    superpixel_iterations: int = field(default=0, metadata={
+        "range": (0, 100), "doc": "0: the backend's usual (fast-slic and SLIC 10, SEEDS 4)"})
     superpixel_scale: float = field(default=0.5, metadata={"range": (0.05, 1.0),
                                                            "doc": "segment at this fraction of the resolution"})
+    # where the runtime computes the next frame's superpixels and features while the pipeline feeds
+    # this one: a thread of the process, or a process of their own, sharing no interpreter lock with
+    # the pipeline and the drivers (onboard.run.presegment_process; docs/onboard.md)
+    presegment_worker: str = field(default="thread", metadata={
+        "choices": ("thread", "process"), "doc": "the next frame's superpixels and features: a thread or a process"})
     # frames per second the labeller keeps (0: every frame). Consecutive frames of a fast camera
     # see the same ground: a 30 Hz camera would label each patch in ~150 frames and multiply the
     # learners' samples (and cost) by 7 over 4 Hz for the same evidence. Every frame is classified.

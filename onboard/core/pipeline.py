@@ -86,7 +86,7 @@ from perception.memory import LabelledSample
 from perception.position import with_ground_position, with_position
 from perception.projection import FeatureProjector
 from perception.smoothing import smooth_probabilities, superpixel_adjacency
-from perception.superpixels import Backend, segment
+from perception.superpixels import USUAL_ITERATIONS, Backend, fast_slic_available, segment
 
 __all__ = ["FeedObserver", "Pipeline", "PipelineStats", "position_layout"]
 
@@ -145,6 +145,10 @@ class Pipeline:
         self.labeller = FootprintLabeller(camera, config.footprint)
         self.position_bins = p.position_bins
         self.position_layout = position_layout(config)  # what the position block means (model files carry it)
+        if p.superpixel_backend == "fast-slic" and not fast_slic_available():
+            raise ValueError("perception.superpixel_backend = 'fast-slic' is not installed: `make venv` installs it "
+                             "(requirements-fast-slic.lock), or set superpixel_backend = 'seeds'")
+        self._usual_iterations = USUAL_ITERATIONS[p.superpixel_backend]
         self.smoothing = p.smoothing
         self.spreading, self.spreading_k, self.spreading_weight = p.spreading, p.spreading_k, p.spreading_weight
         blocks = self.features_config.block_slices()
@@ -226,7 +230,7 @@ class Pipeline:
         runtime may compute it ahead on another thread and feed a :class:`SegmentedFrame`.
         """
         p = self.config.perception
-        return segment(image, p.superpixel_size, iterations=p.superpixel_iterations,
+        return segment(image, p.superpixel_size, iterations=p.superpixel_iterations or self._usual_iterations,
                        backend=cast(Backend, p.superpixel_backend),  # one of BACKENDS: the config checks it
                        scale=p.superpixel_scale)
 
