@@ -153,7 +153,9 @@ def _live(seconds: float, fps: float, camera_source: str, presegment: bool, perc
         start = time.perf_counter()
         vehicle.prerender()  # before the clock starts; not part of the measured loop
         prerender_s = time.perf_counter() - start
-    runtime = Runtime(pipe, sink, progress=None, collect=outs, presegment=presegment)
+    runtime = Runtime(pipe, sink, progress=None, collect=outs, presegment=presegment,
+                      presegment_worker=cfg.perception.presegment_worker)
+    runtime.ready()  # a worker process has started before the clock does
     load_before = os.getloadavg()[0]
     cpu = ThreadCpu()
     cpu.start()

@@ -210,7 +210,8 @@ def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float, record: 
                 vehicle = SimulatedDrive(scene, cfg, sink, faults=SimFaults.default_for(lap_s),
                                            max_duration_s=lap_s, seed=len(laps))
                 runtime = Runtime(pipeline, sink, recorder=recorder, progress=None, collect=outs,
-                                  heap_trim_s=trim_period(len(laps), heap_trim_s, abba))
+                                  heap_trim_s=trim_period(len(laps), heap_trim_s, abba),
+                                  presegment_worker=cfg.perception.presegment_worker)
                 runtime.stats.latency_s = latencies  # one list for the sampler across laps
                 try:
                     vehicle.start()

@@ -1,4 +1,9 @@
+import os
 from pathlib import Path
+
+# one OpenBLAS thread, as the onboard executable asks before numpy loads (onboard/__init__.py):
+# the tests then compute what the executable does, bit for bit, also in the processes they start
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import pytest
 import torch

@@ -101,6 +101,7 @@ OTHER_VALUES = {
     "features.lbp_interpolation": '"bilinear"',
     "features.color_backend": '"kornia"',
     "perception.superpixel_backend": '"slic"',
+    "perception.presegment_worker": '"process"',
     "perception.position_block": '"row"',
     "perception.require_fresh": '["imu"]',
     "learner.memories_s": "[10.0]",

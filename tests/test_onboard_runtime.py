@@ -42,7 +42,7 @@ def _run(config, scene, batches, tmp_path, presegment: bool, name: str):
     path = tmp_path / f"{name}.mcap"
     with Recorder(path, metadata={"config": json.dumps(to_dict(config)), "mode": "sim"}) as rec:
         runtime = Runtime(pipe, BatchSink(batches), recorder=rec, progress=None, collect=outs,
-                          presegment=presegment)
+                          presegment=presegment, presegment_worker=config.perception.presegment_worker)
         runtime.run(done=lambda: True, drain_s=0.0)
     return runtime, outs, path
 
@@ -242,3 +242,56 @@ def test_the_runtime_trims_the_heap_each_period(config, batches, monkeypatch, pe
     runtime.run(done=lambda: True, drain_s=0.0)
     assert runtime.stats.frames > 0
     assert (len(calls) > 0) is trims and runtime.heap.trims == len(calls)
+
+
+def test_a_worker_process_gives_the_outputs_and_recording_of_the_thread(config, batches, tmp_path):
+    """perception.presegment_worker = "process": the same superpixels, maps, metrics and recording
+    as the worker thread, every kept frame presegmented in the child."""
+    scene, cut = batches
+    thread_rt, thread, thread_path = _run(config, scene, cut, tmp_path, True, "thread")
+    in_process = config.replace(perception={"presegment_worker": "process"})
+    process_rt, process, process_path = _run(in_process, scene, cut, tmp_path, True, "process")
+    a = [o for o in thread if isinstance(o, FrameResult)]
+    b = [o for o in process if isinstance(o, FrameResult)]
+    assert len(a) == len(b) > 5 and process_rt.stats.frames_presegmented == len(b)
+    for x, y in zip(a, b):
+        assert x.frame_id == y.frame_id
+        np.testing.assert_array_equal(x.segments, y.segments)
+        for learner in x.p:
+            np.testing.assert_array_equal(x.p[learner], y.p[learner])
+    assert [o.auc for o in thread if isinstance(o, FrameMetrics)] == [o.auc for o in process
+                                                                      if isinstance(o, FrameMetrics)]
+    frames_a = [m for m in read_inputs(thread_path) if isinstance(m, CameraFrame)]
+    frames_b = [m for m in read_inputs(process_path) if isinstance(m, CameraFrame)]
+    assert [m.frame_id for m in frames_a] == [m.frame_id for m in frames_b]
+    assert all(np.array_equal(m.image, n.image) for m, n in zip(frames_a, frames_b))
+    assert process_rt._process is not None and process_rt._process._process.poll() is not None  # reaped
+
+
+def test_a_dead_worker_process_leaves_the_frames_to_the_pipeline_thread(config, batches):
+    """The child killed: its jobs fail, every frame is still processed (segmented on the pipeline
+    thread), and a frame the pipeline refuses is named as without the worker."""
+    import signal
+
+    scene, cut = batches
+    frames = [m for batch in cut for m in batch if isinstance(m, CameraFrame)][:4]
+    in_process = config.replace(perception={"presegment_worker": "process"})
+    pipe = build_pipeline(in_process, scene.camera, scored=True)
+    outs: list = []
+    runtime = Runtime(pipe, BatchSink([[f] for f in frames]), progress=None, collect=outs,
+                      presegment_worker="process")
+    assert runtime.ready()
+    child = runtime._process._process
+    child.send_signal(signal.SIGTERM)  # ignored: the parent decides when the child stops
+    child.kill()
+    child.wait(10)
+    runtime.run(done=lambda: True, drain_s=0.0)
+    results = [o for o in outs if isinstance(o, FrameResult)]
+    assert [r.frame_id for r in results] == [f.frame_id for f in frames]
+    assert runtime.stats.frames_presegmented == 0 and "gone" in runtime._process.failure
+    np.testing.assert_array_equal(results[0].segments, pipe.segment(frames[0].image))
+    bad = CameraFrame(t_host=frames[-1].t_host + 1.0, image=np.zeros((4, 4, 3), np.uint8), frame_id=99)
+    alive = Runtime(build_pipeline(in_process, scene.camera), BatchSink([[bad]]), progress=None,
+                    presegment_worker="process")
+    with pytest.raises(ValueError, match="image must be"):
+        alive.run(done=lambda: True, drain_s=0.0)

@@ -39,14 +39,13 @@ by steps while the memory in use stays flat; the loop gives those pages back
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import queue
 import sys
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import Any, Protocol, TextIO
@@ -55,12 +54,16 @@ import torch
 
 from drivers.base import MessageSink
 from drivers.messages import CameraFrame
-from onboard.core.frames import FrameResult, FrameTruth, SegmentedFrame
+from onboard.core.frames import FrameResult, FrameTruth
 from onboard.core.pipeline import Pipeline
-from onboard.recording.jpeg import decode_jpeg, encode_jpeg
-from onboard.recording.recorder import Recorder, quantize_t
+from onboard.recording.jpeg import encode_jpeg
+from onboard.recording.recorder import Recorder
 from onboard.report.outputs import RunOutputs
 from onboard.run.lag import LagMonitor
+from onboard.run.presegment import Ahead as Ahead
+from onboard.run.presegment import as_replayed
+from onboard.run.presegment import presegment as presegment
+from onboard.run.presegment_process import PresegmentProcess
 from onboard.run.taker import EarlyTaker
 from onboard.service.health import fmt_eta
 from onboard.service.malloc_tuning import HeapTrimmer
@@ -76,6 +79,23 @@ HEAP_TRIM_S = 10.0
 #: seconds a stop may take to feed what was taken and recorded (in a live run a frame and the
 #: messages around it, well under a second; a pipeline slower than its proprioception holds more)
 FINISH_S = 5.0
+
+
+class Job(Protocol):
+    """The worker's job on one frame (a ``Future``, or the process worker's own)."""
+
+    def result(self) -> Any: ...
+
+    def cancel(self) -> bool: ...
+
+
+class Workers(Protocol):
+    """Where the worker runs: a ``ThreadPoolExecutor`` of one thread, or a
+    :class:`~onboard.run.presegment_process.PresegmentProcess`."""
+
+    def submit(self, fn: Any, /, *args: Any) -> Any: ...
+
+    def shutdown(self, wait: bool = True) -> None: ...
 
 
 class Collector(Protocol):
@@ -118,33 +138,7 @@ def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: Ru
     return outs
 
 
-@dataclass(frozen=True, slots=True, eq=False)
-class Ahead:
-    """What the worker computed for a frame: the frame as the pipeline is fed it, with its
-    superpixels and features."""
-
-    segmented: SegmentedFrame
-
-
-def _as_replayed(frame: CameraFrame, jpeg: bytes) -> CameraFrame:
-    """``frame`` as replay reads it back when its image was recorded as ``jpeg``."""
-    return dataclasses.replace(frame, t_host=quantize_t(frame.t_host), image=decode_jpeg(jpeg))
-
-
-def presegment(pipeline: Pipeline, frame: CameraFrame, jpeg: bytes | None = None) -> Ahead:
-    """``frame`` as :func:`process` will feed it, with its superpixels and their features: the
-    frame itself, or with ``jpeg`` (the frame's image as the recorder wrote it) the JPEG round
-    trip, what replay reads back."""
-    pipeline.check_image(frame)  # a bad frame is left to the pipeline, which says what is wrong
-    if jpeg is not None:
-        frame = _as_replayed(frame, jpeg)
-    segments = pipeline.segment(frame.image)
-    features = pipeline.features(frame.image, segments)
-    return Ahead(SegmentedFrame(frame, segments, features, pipeline.adjacency(segments, len(features.hist)),
-                                pipeline.look_alikes(features)))
-
-
-def _result(job: Future) -> Ahead | None:
+def _result(job: Job) -> Ahead | None:
     try:
         return job.result()
     except Exception:
@@ -165,6 +159,8 @@ class Runtime:
     ends when it says so (a stop signal, a required device silent). ``duration_s``: the run's
     expected length, for the progress line's ETA. ``heap_trim_s``: seconds between two trims of
     the heap's free pages, once per loop turn (:data:`HEAP_TRIM_S`; 0: never); ``heap`` counts them.
+    ``presegment_worker`` (``perception.presegment_worker``): ``"thread"``, or ``"process"`` for a
+    :class:`~onboard.run.presegment_process.PresegmentProcess` (started with the runtime; :meth:`ready`).
     """
 
     def __init__(self, pipeline: Pipeline, sink: MessageSink, *, recorder: Recorder | None = None,
@@ -172,9 +168,14 @@ class Runtime:
                  progress: TextIO | None = STDERR, progress_every_s: float = 2.0,
                  collect: Collector | None = None,
                  presegment: bool = True, supervisor: Supervisor | None = None,
-                 duration_s: float | None = None, heap_trim_s: float = HEAP_TRIM_S) -> None:
+                 duration_s: float | None = None, heap_trim_s: float = HEAP_TRIM_S,
+                 presegment_worker: str = "thread") -> None:
         self.pipeline, self.sink, self.recorder, self.outputs = pipeline, sink, recorder, outputs
         self.presegment = presegment
+        if presegment_worker not in ("thread", "process"):
+            raise ValueError(f"presegment_worker must be 'thread' or 'process', got {presegment_worker!r}")
+        # the worker's process starts now: it imports for a few seconds while the devices start
+        self._process = PresegmentProcess(pipeline) if presegment and presegment_worker == "process" else None
         self.clock = clock
         self.progress = sys.stderr if progress is STDERR else progress
         self.progress_every_s = progress_every_s
@@ -193,8 +194,14 @@ class Runtime:
     def stop(self) -> None:
         self._stop = True
 
-    def _take(self, msgs: list[Any], pending: deque[Any], ahead: dict[int, Future],
-              workers: ThreadPoolExecutor | None) -> None:
+    def ready(self) -> bool:
+        """Wait for the worker to take frames (a worker process imports for a few seconds after the
+        runtime is made: a session calls this before it starts the devices); False when the worker
+        process did not start (the pipeline thread then segments every frame)."""
+        return self._process is None or self._process.wait_ready()
+
+    def _take(self, msgs: list[Any], pending: deque[Any], ahead: dict[int, Job],
+              workers: Workers | None) -> None:
         """Queue ``msgs`` behind ``pending``, all camera frames but the newest dropped (with their
         truth), each kept one recorded now, as it will be fed, and start the worker on that newest
         frame. ``pending`` holds no frame when ``msgs`` may hold one: the loop takes when
@@ -211,7 +218,7 @@ class Runtime:
                 continue
             pending.append(self._record(m, ahead, workers))
 
-    def _record(self, msg: Any, ahead: dict[int, Future], workers: ThreadPoolExecutor | None) -> Any:
+    def _record(self, msg: Any, ahead: dict[int, Job], workers: Workers | None) -> Any:
         """``msg`` recorded (with a recorder) and returned as it is to be fed; a camera frame's
         superpixels started on the worker (with a recorder, on the JPEG the loop encodes and
         records: the worker decodes it, the round trip replay reads back)."""
@@ -242,7 +249,14 @@ class Runtime:
         is fed when it was recorded (a recorder; for at most :data:`FINISH_S`), so the recording
         is what the pipeline saw."""
         torch.set_num_threads(1)
-        workers = ThreadPoolExecutor(1, thread_name_prefix="presegment") if self.presegment else None
+        workers: Workers | None = None
+        if self._process is not None:
+            workers = self._process
+            if not self.ready():
+                print(f"[onboard] {self._process.failure}; superpixels on the pipeline thread", file=self.progress
+                      or sys.stderr, flush=True)
+        elif self.presegment:
+            workers = ThreadPoolExecutor(1, thread_name_prefix="presegment")
         try:
             return self._run(done, drain_s, late_s, workers)
         finally:
@@ -250,10 +264,10 @@ class Runtime:
                 workers.shutdown(wait=True)
 
     def _run(self, done: Callable[[], bool], drain_s: float, late_s: float,
-             workers: ThreadPoolExecutor | None) -> RuntimeStats:
+             workers: Workers | None) -> RuntimeStats:
         self._t_start = self.clock()
         pending: deque[Any] = deque()  # taken off the queue (and recorded), not yet fed, in order
-        ahead: dict[int, Future] = {}  # id(frame) -> the worker's job on it
+        ahead: dict[int, Job] = {}  # id(frame) -> the worker's job on it
         drain_ahead = getattr(self.sink, "drain_ahead_of_latest", None)  # a live queue: newest frames only
         live = CameraFrame in getattr(self.sink, "latest", ())
         self._taker = (EarlyTaker(drain_ahead, lambda msgs: self._take(msgs, pending, ahead, None))
@@ -261,8 +275,8 @@ class Runtime:
         with self._taker if self._taker is not None else nullcontext():
             return self._loop(done, drain_s, late_s, workers, pending, ahead)
 
-    def _loop(self, done: Callable[[], bool], drain_s: float, late_s: float, workers: ThreadPoolExecutor | None,
-              pending: deque[Any], ahead: dict[int, Future]) -> RuntimeStats:
+    def _loop(self, done: Callable[[], bool], drain_s: float, late_s: float, workers: Workers | None,
+              pending: deque[Any], ahead: dict[int, Job]) -> RuntimeStats:
         last_report = self._t_start
         finishing_at: float | None = None
         sup = self.supervisor
@@ -303,8 +317,8 @@ class Runtime:
                 job.cancel()
         return self.stats
 
-    def _feed(self, msg: Any, pending: deque[Any], ahead: dict[int, Future],
-              workers: ThreadPoolExecutor | None, take: bool) -> None:
+    def _feed(self, msg: Any, pending: deque[Any], ahead: dict[int, Job],
+              workers: Workers | None, take: bool) -> None:
         """Feed ``msg`` (taken and recorded). With ``take``: a frame of the worker's first takes
         what arrived meanwhile, and while a frame is fed the early taker takes what is queued
         ahead of the next frame (:mod:`onboard.run.taker`); without it nothing more is taken."""
@@ -327,9 +341,9 @@ class Runtime:
     def _round_trip(self, frame: CameraFrame) -> CameraFrame:
         """``frame`` as it was recorded and replay reads it back (the JPEG encoding is deterministic)."""
         assert self.recorder is not None
-        return _as_replayed(frame, encode_jpeg(frame.image, self.recorder.jpeg_quality))
+        return as_replayed(frame, encode_jpeg(frame.image, self.recorder.jpeg_quality))
 
-    def _finish(self, pending: deque[Any], ahead: dict[int, Future]) -> None:
+    def _finish(self, pending: deque[Any], ahead: dict[int, Job]) -> None:
         """The run stops: nothing more is taken; what was taken was recorded, so it is fed (for at
         most :data:`FINISH_S`; what is left then is in the recording, not fed, as at a kill).
         Without a recorder it is left, like what is still queued."""

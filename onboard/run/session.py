@@ -86,7 +86,8 @@ def run_live(cfg: Config, pipeline, sink, devices: LiveDevices, *, mode: str, st
     supervisor = Supervisor(monitor, recorder=recorder, watchdog=watchdog, stop=stop, allow_missing=allow_missing,
                             checkpointer=checkpointer, hint=devices.hint, say=log)
     runtime = Runtime(pipeline, sink, recorder=recorder, outputs=outputs, supervisor=supervisor,
-                      duration_s=devices.duration_s)
+                      duration_s=devices.duration_s, presegment_worker=cfg.perception.presegment_worker)
+    runtime.ready()  # a worker process has started before the devices do
     t_start = time.monotonic()
     try:
         devices.start()
