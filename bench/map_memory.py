@@ -32,16 +32,9 @@ from typing import Any
 import numpy as np
 
 from bench._common import SHARED_DATA, markdown_table, single_thread, write_json
+from onboard.core.world_map import base_cell_centres
 
 FORGETTING = (0.0, 0.5, 0.8, 0.95, 1.0)
-
-
-def base_cell_centres(grid_config) -> np.ndarray:
-    """``(X, Y, 2)`` base-frame (x, y) of the pipeline's grid cells (``perception.grid.GroundGrid``)."""
-    g = grid_config
-    xs = np.arange(g.x_min_m + g.resolution_m / 2, g.x_max_m, g.resolution_m)
-    ys = np.arange(-g.y_half_m + g.resolution_m / 2, g.y_half_m, g.resolution_m)
-    return np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)
 
 
 def _auc(y: np.ndarray, p: np.ndarray) -> float | None:
@@ -81,6 +74,8 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
         for out in pipe.feed(msg):
             if isinstance(out, FrameResult):
                 pose = latest["pose"]
+                if out.pose is not None and "odom_origin" not in latest:  # the odometry frame in the world
+                    latest["odom_origin"] = (out.pose, pose)
                 for (r, _), m in maps.items():
                     m.observe_grid(out.grid, base_xy, pose, camera[:2], float(camera[2]), r)
                 pts = base_to_world(base_xy.reshape(-1, 2), pose)
@@ -100,6 +95,7 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
                "frames": len(frame_grid_auc), "seconds": time.perf_counter() - t0, "reference_m": list(reference_m),
                "per_frame_grid_auc": float(np.mean(frame_grid_auc)) if frame_grid_auc else None,
                "per_frame_near_field_auc": {k: float(np.mean(v)) for k, v in near_auc.items()}, "maps": {}}
+    results["onboard_map"] = onboard_map_row(pipe, latest.get("odom_origin"), world)
     for (r, a), m in maps.items():
         p = m.probability()
         seen = np.isfinite(p)
@@ -111,12 +107,38 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
     return results
 
 
+def onboard_map_row(pipe: Any, origin: tuple | None, world: Any) -> dict | None:
+    """The pipeline's own map (``onboard.core.world_map``: the estimator's poses, in the odometry
+    frame) scored against the world's truth: each seen cell placed in the world by the first
+    frame's odometry and true poses (the drift since is the estimator's)."""
+    from hil_mocks.terrain import traversable_mask
+    from onboard.core.world_map import WorldMap
+    from perception.geometry import base_to_world, world_to_base
+
+    onboard = next((o for o in pipe.observers if isinstance(o, WorldMap)), None)
+    if onboard is None or origin is None:
+        return None
+    p = onboard.map.probability()
+    seen = np.isfinite(p)
+    odom_pose, true_pose = origin
+    cells = onboard.map.cell_centres()[seen]
+    in_world = base_to_world(world_to_base(cells, odom_pose), true_pose)
+    truth = traversable_mask(world.kind_at(in_world))
+    return {"cells": int(seen.sum()), "auc": _auc(truth, p[seen]), "mean_views": float(onboard.map.views[seen].mean()),
+            "forgetting": onboard.map.forgetting, "reference_m": onboard.reference_m}
+
+
 def report(r: dict) -> str:
     envs = sorted({k[4:] for row in r["maps"].values() for k in row if k.startswith("auc_")})
     f = lambda v: "-" if v is None else f"{v:.3f}"
     rows = [[a + (" (the last view only: today's grid)" if a == "forgetting 0" else ""), row["cells"],
              f"{row['mean_views']:.1f}", f(row["auc"])] + [f(row.get(f"auc_{e}")) for e in envs]
             for a, row in r["maps"].items()]
+    onboard = r.get("onboard_map")
+    if onboard is not None:
+        rows.append([f"the pipeline's own map (onboard.core.world_map: the estimator's poses, forgetting "
+                     f"{onboard['forgetting']:g}, full weight to {onboard['reference_m']:g} m)", onboard["cells"],
+                     f"{onboard['mean_views']:.1f}", f(onboard["auc"])] + ["-" for _ in envs])
     near = ", ".join(f"{k} {v:.3f}" for k, v in r["per_frame_near_field_auc"].items())
     return (markdown_table(["map", "cells seen", "views per cell", "map AUC"] + [f"map AUC {e}" for e in envs], rows)
             + f"\n\nPer-frame grid AUC (each frame's grid alone, mean over {r['frames']} frames): "

@@ -99,6 +99,7 @@ def test_missing_recording_and_bad_topics_file(recording, tmp_path, capsys):
 def test_replay_no_video_writes_no_video_and_the_default_writes_one(recording, tmp_path, capsys):
     assert _run(["replay", str(recording), "--out", str(tmp_path / "a"), "--no-video"], capsys)[0] == 0
     assert not (tmp_path / "a" / "overlay.mp4").exists() and not (tmp_path / "a" / "overlay").exists()
+    assert (tmp_path / "a" / "world_map.npz").exists() and (tmp_path / "a" / "world_map.png").exists()
     assert _run(["replay", str(recording), "--out", str(tmp_path / "b")], capsys)[0] == 0
     assert (tmp_path / "b" / "overlay.mp4").exists() or (tmp_path / "b" / "overlay").is_dir()
     # --model starts from the model the first replay saved

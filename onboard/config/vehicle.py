@@ -65,6 +65,7 @@ __all__ = [
 DEVICES = ("imu", "wheels", "bumper", "gnss", "camera", "cmd_vel")
 IMU_PROTOCOLS: dict[str, type] = {"vectornav": VectorNavConfig, "witmotion": WitMotionConfig}
 MAX_GRID_CELLS = 1_000_000  # the grid lookup holds ~40 bytes a cell (40 MB); the default grid is 10,000
+MAX_MAP_CELLS = 4_000_000  # the world map holds 24 bytes a cell (96 MB); the default map is 1,000,000
 MAX_LABEL_FRAMES = 2_000  # frames the labeller keeps (each holds its (H, W) superpixel map: 1.2 MB at 640x480)
 
 
@@ -219,6 +220,21 @@ class GridSection:
     x_max_m: float = field(default=10.0, metadata={"range": (-100.0, 200.0), "unit": "m"})
     y_half_m: float = field(default=5.0, metadata={"range": (0.1, 100.0), "unit": "m"})
     resolution_m: float = field(default=0.1, metadata={"range": (0.01, 10.0), "unit": "m"})
+    # the map that remembers (onboard.core.world_map): every frame's grid added to a map in the
+    # odometry frame as log-odds, weighted by range and grazing angle; 0.8 and full weight to 4 m,
+    # the best of bench.map_memory's sweep on the simulated drive (docs/onboard.md)
+    map_forgetting: float = field(default=0.8, metadata={
+        "range": (0.0, 1.0), "doc": "world map: the discount of a cell's earlier evidence at a new view (0: no map)"})
+    map_reference_m: float = field(default=4.0, metadata={
+        "range": (0.1, 100.0), "unit": "m", "doc": "world map: full evidence weight up to this ground range"})
+    map_half_extent_m: float = field(default=100.0, metadata={
+        "range": (1.0, 5000.0), "unit": "m", "doc": "world map: from -this to +this around the odometry origin"})
+    map_resolution_m: float = field(default=0.2, metadata={"range": (0.01, 10.0), "unit": "m"})
+
+    @property
+    def map_cells(self) -> int:
+        """Cells on a side of the world map."""
+        return math.ceil(2 * self.map_half_extent_m / self.map_resolution_m)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -234,6 +250,10 @@ class GridSection:
         if nx * ny > MAX_GRID_CELLS:
             raise ValueError(f"resolution_m = {self.resolution_m:g} makes {nx} x {ny} = {nx * ny:,} cells "
                              f"(at most {MAX_GRID_CELLS:,}); raise resolution_m or shrink the extent")
+        if self.map_forgetting > 0 and self.map_cells ** 2 > MAX_MAP_CELLS:
+            raise ValueError(f"map_half_extent_m = {self.map_half_extent_m:g} at map_resolution_m = "
+                             f"{self.map_resolution_m:g} makes {self.map_cells ** 2:,} cells (at most "
+                             f"{MAX_MAP_CELLS:,}); raise map_resolution_m or shrink the extent")
 
 
 @dataclass(frozen=True)

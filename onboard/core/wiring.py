@@ -128,12 +128,17 @@ def camera_source(config: Config, size: tuple[int, int] | None = None) -> Any:
 def build_pipeline(config: Config, camera: CameraModel, model: str | Path | None = None, *,
                    scored: bool = False):
     """The pipeline for ``config`` and ``camera``, resumed from ``model`` when given; ``scored``
-    attaches the ground-truth evaluator (where truth exists: the simulated drive)."""
+    attaches the ground-truth evaluator (where truth exists: the simulated drive); the world map
+    (:class:`~onboard.core.world_map.WorldMap`) is attached unless ``grid.map_forgetting`` is 0."""
     from onboard.core.persistence import load_model
     from onboard.core.pipeline import Pipeline
     from onboard.core.scoring import Evaluator
+    from onboard.core.world_map import WorldMap
 
-    pipeline = Pipeline(config, camera, observers=[Evaluator.for_config(config, camera)] if scored else ())
+    observers: list[Any] = [Evaluator.for_config(config, camera)] if scored else []
+    if config.grid.map_forgetting > 0:  # the map that remembers
+        observers.append(WorldMap.for_config(config, camera))
+    pipeline = Pipeline(config, camera, observers=observers)
     if model:
         load_model(pipeline, model)
     return pipeline

@@ -133,6 +133,7 @@ def fault_line(faults: dict[str, int]) -> str:
 def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[str, Any]) -> dict[str, Any]:
     """Close the video, save the model and ``summary.json``, print the summary; returns it."""
     from onboard.core.persistence import save_model
+    from onboard.core.world_map import WorldMap
 
     summary = outputs.finish()
     summary.update(extra)
@@ -145,6 +146,14 @@ def finish_session(pipeline, outputs, out_dir: Path, cfg: Config, extra: dict[st
     except (ValueError, OSError) as exc:  # nothing learned (a drive too short to fit the projector), a full disk
         summary["model"] = f"not saved: {exc}"
         log(f"model not saved: {exc}")
+    world = next((o for o in pipeline.observers if isinstance(o, WorldMap)), None)
+    if world is not None and world.frames:  # the map that remembers, with its picture
+        try:
+            written = world.save(out_dir)
+            summary["world_map"] = {"path": str(written[0]), "frames": world.frames, "cells_seen": world.cells_seen()}
+            summary["files"] = [*summary["files"], *map(str, written)]
+        except OSError as exc:  # a full disk: said, the rest of the session still written
+            log(f"world map not written to {out_dir}: {exc.strerror or exc}")
     summary["summary_json"] = str(out_dir / "summary.json")
     try:
         atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2, default=float))

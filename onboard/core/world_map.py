@@ -1,0 +1,95 @@
+"""The map that remembers: every frame's grid accumulated in the odometry frame (a feed observer).
+
+Each ``FrameResult``'s bird's-eye grid (the primary learner's p in the base frame) is placed by the
+frame's pose from the estimator and added to one :class:`perception.evidence_map.EvidenceMap` as
+log-odds, each cell weighted by its ground range and grazing angle from the camera
+(``grid.map_reference_m``: full weight up to that range) and its earlier evidence discounted by
+``grid.map_forgetting`` at each new view. So a cell seen twenty times from different distances
+knows more than a cell seen once, and a cell the vehicle left keeps what it knew.
+
+:class:`WorldMap` is a :class:`~onboard.core.pipeline.FeedObserver`: the pipeline knows nothing of
+it; :func:`onboard.core.wiring.build_pipeline` attaches it unless ``grid.map_forgetting`` is 0. A
+session writes the map when it ends (:meth:`WorldMap.save`: ``world_map.npz`` and a picture).
+Frames before the estimator's first state (no pose) are not added.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from onboard.core.frames import FrameResult
+from perception.evidence_map import EvidenceMap
+
+__all__ = ["WorldMap", "base_cell_centres"]
+
+
+def base_cell_centres(grid: Any) -> np.ndarray:
+    """``(X, Y, 2)`` base-frame (x, y) of the pipeline's grid cells (``perception.grid.GroundGrid``'s)."""
+    xs = np.arange(grid.x_min_m + grid.resolution_m / 2, grid.x_max_m, grid.resolution_m)
+    ys = np.arange(-grid.y_half_m + grid.resolution_m / 2, grid.y_half_m, grid.resolution_m)
+    return np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)
+
+
+class WorldMap:
+    """Accumulates each frame's grid into :attr:`map` (odometry frame, centred on its origin)."""
+
+    def __init__(self, grid: Any, camera_position: np.ndarray) -> None:
+        """``grid``: the configuration's ``[grid]`` section; ``camera_position``: ``(3,)`` the
+        camera's position in the base frame (x, y, height)."""
+        half, n = grid.map_half_extent_m, grid.map_cells
+        self.map = EvidenceMap(-half, -half, grid.map_resolution_m, (n, n), forgetting=grid.map_forgetting)
+        self.reference_m = float(grid.map_reference_m)
+        self.base_xy = base_cell_centres(grid)
+        self.camera_xy = np.asarray(camera_position[:2], np.float64)
+        self.camera_height_m = float(camera_position[2])
+        self.frames = 0  # frames added
+
+    @classmethod
+    def for_config(cls, config: Any, camera: Any) -> WorldMap:
+        return cls(config.grid, camera.position)
+
+    def observe(self, message: Any, outputs: list[Any]) -> list[Any]:
+        for out in outputs:
+            if isinstance(out, FrameResult) and out.pose is not None:
+                if out.grid.shape != self.base_xy.shape[:2]:
+                    raise ValueError(f"FrameResult {out.frame_id}: grid {out.grid.shape} is not the "
+                                     f"configured grid's {self.base_xy.shape[:2]}")
+                self.map.observe_grid(out.grid, self.base_xy, out.pose, self.camera_xy, self.camera_height_m,
+                                      self.reference_m)
+                self.frames += 1
+        return []
+
+    def cells_seen(self) -> int:
+        return int((self.map.views > 0).sum())
+
+    def save(self, out_dir: str | Path) -> list[Path]:
+        """Write ``world_map.npz`` (``p`` (X, Y) float32, NaN unseen; ``views``; ``x_min``,
+        ``y_min``, ``resolution_m``: cell ``[i, j]`` spans ``x_min + i res``, ``y_min + j res``)
+        and ``world_map.png`` (x up, y left; green traversable, red not, grey unseen), each
+        through a temporary file renamed into place; returns the paths written."""
+        import cv2
+
+        out_dir = Path(out_dir)
+        m = self.map
+        p = m.probability()
+        path = out_dir / "world_map.npz"
+        partial = out_dir / "world_map.partial.npz"
+        np.savez_compressed(partial, p=p, views=m.views.astype(np.int32), x_min=m.x_min, y_min=m.y_min,
+                            resolution_m=m.resolution_m)
+        partial.replace(path)
+        seen = np.isfinite(p)
+        colour = np.full(p.shape + (3,), 96, np.uint8)  # BGR grey
+        colour[seen, 1] = np.round(255 * p[seen]).astype(np.uint8)
+        colour[seen, 2] = np.round(255 * (1 - p[seen])).astype(np.uint8)
+        colour[seen, 0] = 0
+        picture = np.ascontiguousarray(colour[::-1, ::-1])  # rows: x from far to near; columns: y from left
+        if seen.any():  # cut to the seen cells and a margin
+            rows, cols = np.nonzero(seen[::-1, ::-1])
+            picture = picture[max(rows.min() - 10, 0):rows.max() + 11, max(cols.min() - 10, 0):cols.max() + 11]
+        partial_png = out_dir / "world_map.partial.png"
+        if not cv2.imwrite(str(partial_png), picture):
+            return [path]
+        partial_png.replace(out_dir / "world_map.png")
+        return [path, out_dir / "world_map.png"]
