@@ -220,9 +220,8 @@ class GridSection:
     x_max_m: float = field(default=10.0, metadata={"range": (-100.0, 200.0), "unit": "m"})
     y_half_m: float = field(default=5.0, metadata={"range": (0.1, 100.0), "unit": "m"})
     resolution_m: float = field(default=0.1, metadata={"range": (0.01, 10.0), "unit": "m"})
-    # the map that remembers (onboard.core.world_map): every frame's grid added to a map in the
-    # odometry frame as log-odds, weighted by range and grazing angle; 0.8 and full weight to 4 m,
-    # the best of bench.map_memory's sweep on the simulated drive (docs/onboard.md)
+    # the map that remembers (onboard.core.world_map); 0.8 and full weight to 4 m: the best of
+    # bench.map_memory's sweep on the simulated drive (docs/onboard.md)
     map_forgetting: float = field(default=0.8, metadata={
         "range": (0.0, 1.0), "doc": "world map: the discount of a cell's earlier evidence at a new view (0: no map)"})
     map_reference_m: float = field(default=4.0, metadata={
@@ -232,8 +231,7 @@ class GridSection:
     map_resolution_m: float = field(default=0.2, metadata={"range": (0.01, 10.0), "unit": "m"})
 
     @property
-    def map_cells(self) -> int:
-        """Cells on a side of the world map."""
+    def map_cells(self) -> int:  # on a side of the world map
         return math.ceil(2 * self.map_half_extent_m / self.map_resolution_m)
 
     @property
@@ -251,9 +249,8 @@ class GridSection:
             raise ValueError(f"resolution_m = {self.resolution_m:g} makes {nx} x {ny} = {nx * ny:,} cells "
                              f"(at most {MAX_GRID_CELLS:,}); raise resolution_m or shrink the extent")
         if self.map_forgetting > 0 and self.map_cells ** 2 > MAX_MAP_CELLS:
-            raise ValueError(f"map_half_extent_m = {self.map_half_extent_m:g} at map_resolution_m = "
-                             f"{self.map_resolution_m:g} makes {self.map_cells ** 2:,} cells (at most "
-                             f"{MAX_MAP_CELLS:,}); raise map_resolution_m or shrink the extent")
+            raise ValueError(f"map_half_extent_m {self.map_half_extent_m:g} at resolution {self.map_resolution_m:g}:"
+                             f" {self.map_cells ** 2:,} cells, at most {MAX_MAP_CELLS:,} (raise or shrink one)")
 
 
 @dataclass(frozen=True)
