@@ -125,20 +125,27 @@ def camera_source(config: Config, size: tuple[int, int] | None = None) -> Any:
     return VideoCaptureSource(src, fps=fps, loop=c.loop, max_retries=c.max_retries)
 
 
-def build_pipeline(config: Config, camera: CameraModel, model: str | Path | None = None, *,
-                   scored: bool = False):
-    """The pipeline for ``config`` and ``camera``, resumed from ``model`` when given; ``scored``
-    attaches the ground-truth evaluator (where truth exists: the simulated drive); the world map
-    (:class:`~onboard.core.world_map.WorldMap`) is attached unless ``grid.map_forgetting`` is 0."""
-    from onboard.core.persistence import load_model
-    from onboard.core.pipeline import Pipeline
+def feed_observers(config: Config, camera: CameraModel, *, scored: bool = False) -> list[Any]:
+    """What watches a pipeline's feed: the ground-truth evaluator when ``scored`` (where truth
+    exists: the simulated drive, its recordings), and the world map
+    (:class:`~onboard.core.world_map.WorldMap`) unless ``grid.map_forgetting`` is 0."""
     from onboard.core.scoring import Evaluator
     from onboard.core.world_map import WorldMap
 
     observers: list[Any] = [Evaluator.for_config(config, camera)] if scored else []
     if config.grid.map_forgetting > 0:  # the map that remembers
         observers.append(WorldMap.for_config(config, camera))
-    pipeline = Pipeline(config, camera, observers=observers)
+    return observers
+
+
+def build_pipeline(config: Config, camera: CameraModel, model: str | Path | None = None, *,
+                   scored: bool = False):
+    """The pipeline for ``config`` and ``camera``, resumed from ``model`` when given, with its
+    :func:`feed_observers` (``scored``: the ground-truth evaluator among them)."""
+    from onboard.core.persistence import load_model
+    from onboard.core.pipeline import Pipeline
+
+    pipeline = Pipeline(config, camera, observers=feed_observers(config, camera, scored=scored))
     if model:
         load_model(pipeline, model)
     return pipeline

@@ -8,7 +8,8 @@ log-odds, each cell weighted by its ground range and grazing angle from the came
 knows more than a cell seen once, and a cell the vehicle left keeps what it knew.
 
 :class:`WorldMap` is a :class:`~onboard.core.pipeline.FeedObserver`: the pipeline knows nothing of
-it; :func:`onboard.core.wiring.build_pipeline` attaches it unless ``grid.map_forgetting`` is 0. A
+it; :func:`onboard.core.wiring.feed_observers` attaches it (a built pipeline's and replay's)
+unless ``grid.map_forgetting`` is 0. A
 session writes the map when it ends (:meth:`WorldMap.save`: ``world_map.npz`` and a picture).
 Frames before the estimator's first state (no pose) are not added.
 """

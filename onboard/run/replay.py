@@ -149,7 +149,7 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     from onboard.core.camera_setup import camera_model
     from onboard.core.persistence import load_model
     from onboard.core.pipeline import Pipeline
-    from onboard.core.scoring import Evaluator
+    from onboard.core.wiring import feed_observers
     from onboard.recording.recorder import Recorder
     from onboard.report.outputs import GridExtent, RunOutputs
     from onboard.run.session import finish_session as _finish
@@ -169,7 +169,7 @@ def replay(recordings: str | Path | Sequence[str | Path], out_dir: str | Path | 
     # scored where the recording holds truth (a simulated drive's); a team bag has none
     scored = source is None
     pipeline = Pipeline(cfg, camera, inputs=None if source is None else source.inputs,
-                        observers=[Evaluator.for_config(cfg, camera)] if scored else ())
+                        observers=feed_observers(cfg, camera, scored=scored))
     _log(f"labelling waits for {', '.join(pipeline.required_inputs) or 'nothing'}")
     if model:
         load_model(pipeline, model)
