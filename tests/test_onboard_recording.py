@@ -147,6 +147,25 @@ def test_grid_carries_the_probability_and_rgba_in_odom(recorded):
     assert (cells["rgba"][..., 3] == np.where(np.isfinite(result.grid.T), 200, 0)).all()
 
 
+def test_the_world_map_around_the_vehicle_is_recorded_in_odom(recorded):
+    """/traversability/map: each WorldMapView the feed produced, p and RGBA, its corner in odom."""
+    from onboard.core.world_map import WorldMapView
+
+    path, live = recorded
+    views = [o for o in live if isinstance(o, WorldMapView)]
+    decoders = DecoderFactory()
+    with path.open("rb") as f:
+        grids = [decoders.decoder_for("protobuf", s)(m.data) for s, c, m in make_reader(f).iter_messages()
+                 if c.topic == "/traversability/map"]
+    assert len(grids) == len(views) >= 1
+    last, view = grids[-1], views[-1]
+    assert last.frame_id == "odom" and last.cell_size.x == view.resolution_m
+    assert (last.pose.position.x, last.pose.position.y) == (view.x_min, view.y_min)
+    cells = np.frombuffer(last.data, dtype=[("p", "<f4"), ("rgba", "u1", 4)]).reshape(-1, last.column_count)
+    np.testing.assert_array_equal(cells["p"], view.p.T)
+    assert np.isfinite(view.p).sum() > 100
+
+
 def test_replay_gives_the_live_outputs(recorded, tmp_path):
     path, live = recorded
     again: list = []

@@ -30,7 +30,7 @@ def logit(p: float) -> float:
 
 def test_a_cell_seen_again_accumulates_its_evidence_with_forgetting():
     world = WorldMap(GRID, CAMERA)
-    assert world.observe(None, [frame(0.9, (0.0, 0.0, 0.0), 0)]) == []  # adds no output of its own
+    (view,) = world.observe(None, [frame(0.9, (0.0, 0.0, 0.0), 0)])  # the first frame publishes a view
     world.observe(None, [frame(0.8, (0.0, 0.0, 0.0), 1)])
     m = world.map
     # the base cell centred at (1.25, 0.25) lies in world cell (22, 20) at the origin pose
@@ -96,3 +96,18 @@ def test_base_cell_centres_are_the_grids():
     centres = base_cell_centres(GRID)
     assert centres.shape == (*GRID.shape, 2)
     assert tuple(centres[0, 0]) == (0.25, -0.75)
+
+
+def test_a_view_around_the_vehicle_is_published_every_few_seconds():
+    from onboard.core.world_map import PUBLISH_S, WorldMapView
+
+    world = WorldMap(GRID, CAMERA)
+    views = [v for k in range(12) for v in world.observe(None, [frame(0.9, (0.0, 0.0, 0.0), k)])]  # t = 0..11 s
+    assert [v.t for v in views] == [0.0, PUBLISH_S, 2 * PUBLISH_S] and all(isinstance(v, WorldMapView) for v in views)
+    view = world.view(11.0, 0.0, 0.0, half_m=3.0)  # clipped to the map, the same cells as the map's
+    i0 = int(round((view.x_min - world.map.x_min) / world.map.resolution_m))
+    j0 = int(round((view.y_min - world.map.y_min) / world.map.resolution_m))
+    np.testing.assert_array_equal(view.p, world.map.probability()[i0:i0 + view.p.shape[0], j0:j0 + view.p.shape[1]])
+    assert view.p.shape == (13, 13) and np.isfinite(view.p).sum() == world.cells_seen()
+    edge = world.view(0.0, 9.9, 9.9, half_m=3.0)
+    assert edge.p.shape == (7, 7)  # clipped at the map's far corner

@@ -12,9 +12,14 @@ it; :func:`onboard.core.wiring.feed_observers` attaches it (a built pipeline's a
 unless ``grid.map_forgetting`` is 0. A
 session writes the map when it ends (:meth:`WorldMap.save`: ``world_map.npz`` and a picture).
 Frames before the estimator's first state (no pose) are not added.
+
+Every :data:`PUBLISH_S` seconds of message time it also adds a :class:`WorldMapView` to the feed's
+outputs: the map within :data:`VIEW_HALF_M` of the vehicle, which the recorder writes as
+``/traversability/map`` (the live view shows it as it grows).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +28,25 @@ import numpy as np
 from onboard.core.frames import FrameResult
 from perception.evidence_map import EvidenceMap
 
-__all__ = ["WorldMap", "base_cell_centres"]
+__all__ = ["PUBLISH_S", "VIEW_HALF_M", "WorldMap", "WorldMapView", "base_cell_centres"]
+
+#: seconds of message time between two :class:`WorldMapView` outputs
+PUBLISH_S = 5.0
+#: metres each side of the vehicle a view covers (200 x 200 cells at the default 0.2 m: 320 kB recorded)
+VIEW_HALF_M = 20.0
+
+
+@dataclass(frozen=True, eq=False)
+class WorldMapView:
+    """Part of the world map around the vehicle at time ``t``: ``p`` ``(X, Y)`` float32
+    p(traversable), NaN unseen; cell ``[i, j]`` spans ``x_min + i res .. + res`` and
+    ``y_min + j res .. + res`` in the odometry frame."""
+
+    t: float
+    p: np.ndarray = field(repr=False)
+    x_min: float
+    y_min: float
+    resolution_m: float
 
 
 def base_cell_centres(grid: Any) -> np.ndarray:
@@ -46,12 +69,14 @@ class WorldMap:
         self.camera_xy = np.asarray(camera_position[:2], np.float64)
         self.camera_height_m = float(camera_position[2])
         self.frames = 0  # frames added
+        self._published_t = -np.inf
 
     @classmethod
     def for_config(cls, config: Any, camera: Any) -> WorldMap:
         return cls(config.grid, camera.position)
 
     def observe(self, message: Any, outputs: list[Any]) -> list[Any]:
+        views = []
         for out in outputs:
             if isinstance(out, FrameResult) and out.pose is not None:
                 if out.grid.shape != self.base_xy.shape[:2]:
@@ -60,7 +85,20 @@ class WorldMap:
                 self.map.observe_grid(out.grid, self.base_xy, out.pose, self.camera_xy, self.camera_height_m,
                                       self.reference_m)
                 self.frames += 1
-        return []
+                if out.t - self._published_t >= PUBLISH_S:
+                    self._published_t = out.t
+                    views.append(self.view(out.t, out.pose[0], out.pose[1]))
+        return views
+
+    def view(self, t: float, x: float, y: float, half_m: float = VIEW_HALF_M) -> WorldMapView:
+        """The map within ``half_m`` of ``(x, y)`` (clipped to the map)."""
+        m = self.map
+        ii, jj = m.cells(np.array([[x - half_m, y - half_m], [x + half_m, y + half_m]]))[:2]  # the corners' cells
+        i0, i1 = int(np.clip(ii[0], 0, m.shape[0])), int(np.clip(ii[1] + 1, 0, m.shape[0]))
+        j0, j1 = int(np.clip(jj[0], 0, m.shape[1])), int(np.clip(jj[1] + 1, 0, m.shape[1]))
+        lo, seen = m.log_odds[i0:i1, j0:j1], m.views[i0:i1, j0:j1] > 0  # as EvidenceMap.probability, the window only
+        p = np.where(seen, 1.0 / (1.0 + np.exp(-np.clip(lo, -50, 50))), np.nan).astype(np.float32)
+        return WorldMapView(t, p, m.x_min + i0 * m.resolution_m, m.y_min + j0 * m.resolution_m, m.resolution_m)
 
     def cells_seen(self) -> int:
         return int((self.map.views > 0).sum())

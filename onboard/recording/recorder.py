@@ -24,6 +24,7 @@ topic                       schema                        content
 ``/path``                   ``foxglove.PosesInFrame``     the last 200 m driven (every 0.5 m; every 2 s)
 ``/overlay``                ``foxglove.CompressedImage``  the overlay with the grid panel (JPEG q75), frame ``overlay``
 ``/traversability/grid``    ``foxglove.Grid``             p(traversable) float32 + RGBA, in ``odom``
+``/traversability/map``     ``foxglove.Grid``             the world map 20 m around the vehicle, every 5 s, ``odom``
 ``/vehicle``                ``foxglove.SceneUpdate``      body, footprint, event zone in ``base_link`` (1 Hz)
 ``/metrics``                ``inbc.FrameMetrics``         per-frame ROC AUC per memory
 ``/health``                 ``inbc.Health``               devices (state, rate, staleness), CPU per frame
@@ -72,6 +73,7 @@ from drivers.messages import (
 )
 from estimation.state import TerrainEvent
 from onboard.core.frames import FrameMetrics, FrameResult, FrameTruth
+from onboard.core.world_map import WorldMapView
 from onboard.recording.jpeg import decode_jpeg, encode_jpeg
 from onboard.recording.schemas import schema
 from onboard.recording.sinks import Sinks
@@ -313,6 +315,8 @@ class Recorder:
                              out.t, "labeller")
             elif isinstance(out, FrameMetrics):
                 self.write_metrics(out)
+            elif isinstance(out, WorldMapView):
+                self.write_world_map(out)
             elif isinstance(out, TerrainEvent):
                 self.log(fm.LogLevel.Warning, f"{out.kind.value} event at x={out.state.x:.1f} y={out.state.y:.1f}"
                          f"{f': {out.detail}' if out.detail else ''}", out.t_detected or out.t, "events")
@@ -340,18 +344,28 @@ class Recorder:
         # the grid's origin (its cell (0, 0) corner) in odom: base_link (x, y, yaw) + (x_min, -y_half)
         c, s = math.cos(yaw), math.sin(yaw)
         origin = fm.Vector3(x=x + c * x_min + s * y_half, y=y + s * x_min - c * y_half, z=0.0)
-        grid = np.ascontiguousarray(result.grid.T.astype(np.float32))  # rows along base y, columns along x
+        self._write_grid("/traversability/grid", t, result.grid, origin, _quat_yaw(yaw), resolution)
+
+    def write_world_map(self, view: WorldMapView) -> None:
+        """``/traversability/map``: the world map around the vehicle (``onboard.core.world_map``), in ``odom``."""
+        self._write_grid("/traversability/map", view.t, view.p, fm.Vector3(x=view.x_min, y=view.y_min, z=0.0),
+                         fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0), view.resolution_m)
+
+    def _write_grid(self, topic: str, t: float, grid_xy: np.ndarray, origin: Any, orientation: Any,
+                    resolution: float) -> None:
+        """An ``(X, Y)`` grid of p as a ``foxglove.Grid`` (p float32 + RGBA), cell (0, 0)'s corner at ``origin``."""
+        grid = np.ascontiguousarray(grid_xy.T.astype(np.float32))  # rows along y, columns along x
         cells = np.zeros(grid.shape, dtype=[("p", "<f4"), ("rgba", "u1", 4)])
         cells["p"], cells["rgba"] = grid, grid_rgba(grid)
         u8, f32 = fm.PackedElementFieldNumericType.Uint8, fm.PackedElementFieldNumericType.Float32
-        self.sinks.log("/traversability/grid", fch.GridChannel, fm.Grid(
-            timestamp=stamp, frame_id="odom", pose=fm.Pose(position=origin, orientation=_quat_yaw(yaw)),
+        self.sinks.log(topic, fch.GridChannel, fm.Grid(
+            timestamp=self._stamp(t), frame_id="odom", pose=fm.Pose(position=origin, orientation=orientation),
             column_count=int(grid.shape[1]), cell_size=fm.Vector2(x=resolution, y=resolution),
             row_stride=int(grid.shape[1]) * 8, cell_stride=8,
             fields=[fm.PackedElementField(name="p_traversable", offset=0, type=f32),
                     *(fm.PackedElementField(name=n, offset=4 + i, type=u8)
                       for i, n in enumerate(("red", "green", "blue", "alpha")))],
-            data=cells.tobytes()), ns)
+            data=cells.tobytes()), self._ns(t))
 
     def _write_path(self, t: float, x: float, y: float, pose: fm.Pose) -> None:
         last = self._path_xy[-1] if self._path_xy else None
