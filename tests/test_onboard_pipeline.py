@@ -440,8 +440,8 @@ def test_recording_replays_to_the_same_outputs(scene, config, tmp_path):
 
     with path.open("rb") as f:
         summary_rec = make_reader(f).get_summary()
-    schemas = {summary_rec.schemas[c.schema_id].name: c.topic for c in summary_rec.channels.values()}
-    assert schemas["foxglove.Grid"] == "/traversability/grid"
+    grids = {c.topic for c in summary_rec.channels.values() if summary_rec.schemas[c.schema_id].name == "foxglove.Grid"}
+    assert grids == {"/traversability/grid", "/traversability/map"}
     assert {"/camera", "/overlay", "/truth/image"} == {c.topic for c in summary_rec.channels.values()
                                        if summary_rec.schemas[c.schema_id].name == "foxglove.CompressedImage"}
     assert summary["frames"] == len(live_frames)
