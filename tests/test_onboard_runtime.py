@@ -289,6 +289,7 @@ def test_a_dead_worker_process_leaves_the_frames_to_the_pipeline_thread(config, 
     results = [o for o in outs if isinstance(o, FrameResult)]
     assert [r.frame_id for r in results] == [f.frame_id for f in frames]
     assert runtime.stats.frames_presegmented == 0 and "gone" in runtime._process.failure
+    assert not runtime.ready()  # a dead child is not sent more frames
     np.testing.assert_array_equal(results[0].segments, pipe.segment(frames[0].image))
     bad = CameraFrame(t_host=frames[-1].t_host + 1.0, image=np.zeros((4, 4, 3), np.uint8), frame_id=99)
     alive = Runtime(build_pipeline(in_process, scene.camera), BatchSink([[bad]]), progress=None,

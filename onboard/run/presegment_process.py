@@ -173,9 +173,12 @@ class PresegmentProcess:
         return self._process.pid
 
     def wait_ready(self, timeout_s: float = START_TIMEOUT_S) -> bool:
-        """Wait for the child to have started; False (and :attr:`failure` set) if it did not."""
-        if self._ready or self.failure is not None:
-            return self._ready
+        """Wait for the child to have started; False (and :attr:`failure` set) if it did not, or
+        has gone since (each later job then fails at once, nothing sent)."""
+        if self.failure is not None:
+            return False
+        if self._ready:
+            return True
         try:
             if not self._conn.poll(timeout_s):
                 raise TimeoutError(f"not ready within {timeout_s:g} s")

@@ -197,7 +197,7 @@ class Runtime:
     def ready(self) -> bool:
         """Wait for the worker to take frames (a worker process imports for a few seconds after the
         runtime is made: a session calls this before it starts the devices); False when the worker
-        process did not start (the pipeline thread then segments every frame)."""
+        process did not start or has gone (the pipeline thread then segments every frame)."""
         return self._process is None or self._process.wait_ready()
 
     def _take(self, msgs: list[Any], pending: deque[Any], ahead: dict[int, Job],
