@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 
 from onboard.core.frames import FrameResult
-from perception.evidence_map import EvidenceMap
+from perception.evidence_map import EvidenceMap, view_weights
+from perception.geometry import base_to_world
 
 __all__ = ["PUBLISH_S", "VIEW_HALF_M", "WorldMap", "WorldMapView", "base_cell_centres"]
 
@@ -66,8 +67,10 @@ class WorldMap:
         self.map = EvidenceMap(-half, -half, grid.map_resolution_m, (n, n), forgetting=grid.map_forgetting)
         self.reference_m = float(grid.map_reference_m)
         self.base_xy = base_cell_centres(grid)
-        self.camera_xy = np.asarray(camera_position[:2], np.float64)
-        self.camera_height_m = float(camera_position[2])
+        # each base cell's evidence weight, from its range to the camera: the same every frame
+        camera = np.asarray(camera_position, np.float64)
+        ranges = np.hypot(self.base_xy[..., 0] - camera[0], self.base_xy[..., 1] - camera[1]).reshape(-1)
+        self.weights = view_weights(ranges, float(camera[2]), self.reference_m)
         self.frames = 0  # frames added
         self._published_t = -np.inf
 
@@ -82,8 +85,8 @@ class WorldMap:
                 if out.grid.shape != self.base_xy.shape[:2]:
                     raise ValueError(f"FrameResult {out.frame_id}: grid {out.grid.shape} is not the "
                                      f"configured grid's {self.base_xy.shape[:2]}")
-                self.map.observe_grid(out.grid, self.base_xy, out.pose, self.camera_xy, self.camera_height_m,
-                                      self.reference_m)
+                self.map.observe(base_to_world(self.base_xy.reshape(-1, 2), out.pose), out.grid.reshape(-1),
+                                 self.weights)
                 self.frames += 1
                 if out.t - self._published_t >= PUBLISH_S:
                     self._published_t = out.t

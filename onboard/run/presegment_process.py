@@ -97,7 +97,8 @@ def _child(conn_fd: int, memory_fd: int) -> None:
         reply: tuple[Any, ...]
         try:
             ahead = presegment(pipeline, dataclasses.replace(frame, image=slot.image), jpeg).segmented
-            slot.image[...] = ahead.frame.image  # the decoded JPEG, or the image itself
+            if jpeg is not None:
+                slot.image[...] = ahead.frame.image  # the decoded JPEG, which the parent has not got
             slot.labels[...] = ahead.segments
             reply = ("ok", job_id, dataclasses.replace(ahead, frame=dataclasses.replace(ahead.frame, image=_NONE),
                                                        segments=_NONE))
@@ -112,8 +113,10 @@ def _child(conn_fd: int, memory_fd: int) -> None:
 class _Job:
     """One frame's job: :meth:`result` waits for the child's reply (jobs finish in order)."""
 
-    def __init__(self, owner: PresegmentProcess | None, job_id: int, slot: int, error: str | None = None) -> None:
+    def __init__(self, owner: PresegmentProcess | None, job_id: int, slot: int, error: str | None = None,
+                 image: np.ndarray | None = None) -> None:
         self._owner, self.job_id, self.slot = owner, job_id, slot
+        self.image = image  # the frame's own image when it is fed as it is (no JPEG round trip)
         self._reply: Any = None
         self._error = error
         self.done = error is not None
@@ -168,10 +171,6 @@ class PresegmentProcess:
         self._out: dict[int, _Job] = {}  # submitted, not yet replied to, by job id
         self._finalizer = weakref.finalize(self, _stop, self._conn, self._process)
 
-    @property
-    def pid(self) -> int | None:
-        return self._process.pid
-
     def wait_ready(self, timeout_s: float = START_TIMEOUT_S) -> bool:
         """Wait for the child to have started; False (and :attr:`failure` set) if it did not, or
         has gone since (each later job then fails at once, nothing sent)."""
@@ -205,7 +204,7 @@ class PresegmentProcess:
                     self.receive_one()
         if jpeg is None:
             self._slots[slot].image[...] = frame.image
-        job = _Job(self, job_id, slot)
+        job = _Job(self, job_id, slot, image=frame.image if jpeg is None else None)
         try:
             self._conn.send(("job", job_id, slot, dataclasses.replace(frame, image=_NONE), jpeg))
         except (BrokenPipeError, OSError) as exc:
@@ -228,7 +227,8 @@ class PresegmentProcess:
             return
         slot = self._slots[job.slot]
         seg = reply[2]
-        frame = dataclasses.replace(seg.frame, image=slot.image.copy())
+        image = job.image if job.image is not None else slot.image.copy()
+        frame = dataclasses.replace(seg.frame, image=image)
         job.settle(Ahead(dataclasses.replace(seg, frame=frame, segments=slot.labels.copy())))
 
     def _fail(self, why: str) -> None:
