@@ -1,6 +1,7 @@
 """The pipeline thread's CPU per frame, with the worker's part done ahead as the runtime does it.
 
     python -m bench.pipeline_thread [--seconds 40] [--fps 10] [--rounds 3] [--variant "learner.knn_refit_s=0" ...]
+                                    [--profile 30]
 
 ``bench.loop`` measures the whole loop in real time, and its rate moves with whatever else the
 shared machine runs. This measures the part that limits it: the work left on the pipeline thread
@@ -27,6 +28,7 @@ import argparse
 import dataclasses
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -69,11 +71,38 @@ def cpu_ms_per_frame(cfg, scene, msgs: list, variant: str, overrides: dict | Non
     return 1e3 * (time.process_time() - c0) / max(frames, 1), frames
 
 
+def profile(cfg, scene, msgs: list, top: int) -> None:
+    """``cProfile`` of a default pipeline fed the drive after the warm-up: the ``top`` functions by
+    cumulative time, per processed frame."""
+    import cProfile
+    import pstats
+
+    from onboard.core.frames import FrameResult
+    from onboard.core.pipeline import Pipeline
+
+    pipe = Pipeline(cfg, scene.camera)
+    start = next(i for i, m in enumerate(msgs) if m.t_host >= WARMUP_S)
+    for m in msgs[:start]:
+        pipe.feed(m)
+    frames, prof = 0, cProfile.Profile()
+    prof.enable()
+    for m in msgs[start:]:
+        frames += sum(isinstance(o, FrameResult) for o in pipe.feed(m))
+    prof.disable()
+    stats = pstats.Stats(prof).sort_stats("cumulative")
+    print(f"\ncProfile, {frames} frames: function, calls, cumulative ms per frame")
+    ranked = sorted(stats.stats.items(), key=lambda kv: -kv[1][3])[:top]  # type: ignore[attr-defined]
+    for (path, line, name), (_, calls, _, cum, _) in ranked:
+        print(f"{cum * 1e3 / max(frames, 1):8.2f}  {calls:7d}  {Path(path).name}:{line}({name})")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=40.0, help="drive length, s (the first 10 s are warm-up)")
     ap.add_argument("--fps", type=float, default=10.0, help="camera rate of the drive (default 10)")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--profile", type=int, default=0, metavar="N",
+                    help="also profile one default pipeline over the drive (cProfile) and print its N largest")
     ap.add_argument("--variant", action="append", default=[], metavar="OVERRIDES",
                     help='another configuration, worker ahead: "section.key=value, ..."')
     args = ap.parse_args(argv)
@@ -90,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
             ms, frames = cpu_ms_per_frame(cfg, scene, msgs, feed, overrides)
             runs[v].append(ms)
             print(f"round {r + 1}: {v}: {ms:.1f} ms/frame", flush=True)
+    if args.profile:
+        profile(cfg, scene, msgs, args.profile)
     rows = [[v, f"{np.median(runs[v]):.1f}", ", ".join(f"{x:.1f}" for x in runs[v])] for v in variants]
     print(f"\nPipeline thread, CPU ms per frame ({frames} frames at {args.fps:g} Hz after a {WARMUP_S:g} s warm-up, "
           f"load average {os.getloadavg()[0]:.1f})")

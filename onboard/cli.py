@@ -86,6 +86,8 @@ def run_sim(cfg: Config, *, model: str | None = None, faults: bool | None = None
     torch.set_num_threads(1)
     stop = stop if stop is not None else threading.Event()
     start = time.monotonic()
+    if cfg.runtime.drivers == "process":  # the emulators reach the drivers over python-can's in-process bus
+        _log("runtime.drivers = 'process' is for run; the simulated drive's drivers are threads of this process")
     _log("building the simulated world (YCOR textures, cached after the first run) ...")
     scene = build_scene(cfg)
     if stop.is_set():
@@ -121,6 +123,7 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
     import torch
 
     from onboard.core.wiring import build_drivers, device_targets, required_devices, vehicle_camera
+    from onboard.run.driver_process import RunDrivers
     from onboard.run.live_queue import live_sink
     from onboard.service.preflight import check_devices, silence_hint
 
@@ -142,21 +145,23 @@ def run_vehicle(cfg: Config, *, model: str | None = None, duration: float | None
         cannot_open = {n: vars(p) for n, p in problems.items()}
         return {"mode": "run", "exit_code": EXIT_DEVICE_MISSING, "cannot_open": cannot_open}
     _log("devices open: " + ", ".join(f"{n} {t.where}" for n, t in targets.items() if n not in problems))
+    try:
+        run_drivers = RunDrivers.for_config(cfg, drivers, sink)
+    except RuntimeError as exc:
+        _log(f"stopping: {exc} (exit {EXIT_DEVICE_MISSING})")
+        return {"mode": "run", "exit_code": EXIT_DEVICE_MISSING, "drivers_process": str(exc)}
+    if run_drivers.process is not None:
+        _log(f"drivers in their own process (pid {run_drivers.process.pid}): {', '.join(run_drivers.process.names)}")
     t0: list[float] = []
 
     def start() -> None:
         t0.append(time.monotonic())
-        for d in drivers.values():
-            d.start()
-
-    def stop_all() -> None:
-        for d in drivers.values():
-            d.stop()
+        run_drivers.start()
 
     devices = LiveDevices(
-        names=list(drivers), required=required, start=start, stop=stop_all,
+        names=list(drivers), required=required, start=start, stop=run_drivers.stop,
         done=lambda: duration is not None and bool(t0) and time.monotonic() - t0[0] >= duration,
-        counters=lambda: {n: d.stats.snapshot() for n, d in drivers.items()},
+        counters=run_drivers.counters,
         extra=lambda: {"cannot_open": {n: vars(p) for n, p in problems.items()}} if problems else {},
         hint=lambda device: silence_hint(targets[device], cfg), fps=cfg.camera.fps, duration_s=duration)
     return run_live(cfg, pipeline, sink, devices, mode="run", stop=stop, allow_missing=allow_missing,

@@ -116,6 +116,7 @@ OTHER_VALUES = {
     "bumper.enabled": "false",
     "sim.route": '"T3,T1"',
     "sim.robot": '"small-diff"',
+    "runtime.drivers": '"process"',
 }
 
 

@@ -20,7 +20,7 @@ table              dataclass (the one declaration of its options)          set f
 ``[footprint]``    ``perception.footprint.FootprintConfig``                the body, frame limits
 ``[features]``     ``perception.features.FeatureConfig``
 ``[perception]``   :class:`PerceptionSection` (superpixels, labelling)
-``[learner]``, ``[grid]``, ``[output]``, ``[sim]``: the sections below
+``[learner]``, ``[grid]``, ``[output]``, ``[sim]``: the sections below; ``[runtime]``: ``RuntimeSection``
 =================  =====================================================  ===========================
 
 Constraints are declared beside each field (``metadata={"range": ..., "unit": ...}``) and read by
@@ -51,6 +51,7 @@ from estimation.vehicle import VehicleGeometry
 from estimation.velocity_tracking import TrackingConfig
 from onboard.config import legacy as config_legacy
 from onboard.config.loader import ConfigError, build, dump, read_tables
+from onboard.config.runtime_section import RuntimeSection
 from perception.features import FeatureConfig
 from perception.footprint import FootprintConfig
 from perception.superpixels import BACKENDS
@@ -68,7 +69,6 @@ MAX_GRID_CELLS = 1_000_000  # the grid lookup holds ~40 bytes a cell (40 MB); th
 MAX_MAP_CELLS = 4_000_000  # the world map holds 24 bytes a cell (96 MB); the default map is 1,000,000
 MAX_LABEL_FRAMES = 2_000  # frames the labeller keeps (each holds its (H, W) superpixel map: 1.2 MB at 640x480)
 
-
 #: memory horizons at most (each is a learner with its own memory, INBC model and kNN)
 MAX_MEMORIES = 16
 
@@ -78,8 +78,7 @@ class CameraSection:
 
     source: str = field(default="0", metadata={"doc": "a V4L2 device index, a video file/URL, or a folder of images"})
     fps: float = field(default=5.0, metadata={"range": (0.1, 120.0), "unit": "Hz"})
-    # the camera driver's options (drivers.camera takes them as arguments; the defaults are its own,
-    # tests/test_onboard_config.py checks that they agree)
+    # the camera driver's options (its own defaults; tests/test_onboard_config.py checks they agree)
     loop: bool = field(default=False, metadata={"doc": "a video file or image folder starts over at its end"})
     stale_timeout_s: float = field(default=1.0, metadata={"range": (0.01, 60.0), "unit": "s"})
     max_retries: int = field(default=5, metadata={"range": (0, 1000), "doc": "reopen attempts of a failed device"})
@@ -385,6 +384,7 @@ class Config:
     grid: GridSection = field(default_factory=GridSection)
     output: OutputSection = field(default_factory=OutputSection)
     sim: SimSection = field(default_factory=SimSection)
+    runtime: RuntimeSection = field(default_factory=RuntimeSection)
     #: ``[estimator]`` as written, before ``calibration.imu_bias`` was applied (what :func:`to_dict`
     #: records, so that a recorded configuration loads to the same one)
     estimator_table: Mapping[str, Any] | None = field(default=None, compare=False, repr=False,
