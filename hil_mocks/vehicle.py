@@ -6,7 +6,9 @@ first-order speed controller (it slows down on slippery ground and stops briefly
 closes, then goes on). Wheels: each wheel's surface speed ``r * omega`` is the ground speed at the
 wheel (yaw rate times half the track either side) divided by ``1 - s``, where ``s`` is the slip
 ratio of eq. 21 for the ground under that wheel (mud and tall grass slip, the rest does not). The
-bumper closes while the front of the vehicle touches an obstacle.
+bumper closes while the front of the vehicle touches an obstacle, and (``brushes_per_min``) for
+:data:`BRUSH_S` at random times, a Poisson process drawn from ``seed``: a branch brushing it or a
+bump on rough ground, the events a real robot gets wrong (the vehicle does not stop for them).
 
 ``VehicleSimulator.step`` advances the truth by ``dt`` and returns a ``VehicleTruth``; sensor
 emulators turn truth samples into wire traffic with their own noise and bias.
@@ -20,6 +22,9 @@ import numpy as np
 from estimation.vehicle import VehicleGeometry  # the one declaration of the body (the onboard [vehicle] table)
 from hil_mocks.terrain import Terrain
 from hil_mocks.world import Route, TerrainWorld
+
+#: seconds the bumper stays closed at a brush (long enough for the event detector to confirm it)
+BRUSH_S = 0.4
 
 #: Slip ratio of the driven wheels on each kind of ground (eq. 21); absent kinds do not slip.
 SLIP_RATIO: dict[Terrain, float] = {Terrain.MUD: 0.45, Terrain.TALL_GRASS: 0.3}
@@ -52,8 +57,16 @@ class VehicleSimulator:
     commands = False  # whether the robot publishes its velocity command (the car does not)
 
     def __init__(self, world: TerrainWorld, route: Route, geometry: VehicleGeometry | None = None,
-                 lookahead_m: float = 1.5, stop_after_bump_s: float = 1.0) -> None:
+                 lookahead_m: float = 1.5, stop_after_bump_s: float = 1.0, *, brushes_per_min: float = 0.0,
+                 seed: int = 0) -> None:
+        if brushes_per_min < 0:
+            raise ValueError(f"brushes_per_min must be >= 0, got {brushes_per_min}")
         self.world, self.route = world, route
+        self.brushes_per_min = brushes_per_min
+        self._brush_rng = np.random.default_rng([seed, 0xB0B])
+        self._next_brush = self._brush_gap()
+        self._brush_until = -1.0
+        self.brushes = 0  # brushes begun so far
         self.geometry = geometry or VehicleGeometry()
         self.lookahead_m = lookahead_m
         self.stop_after_bump_s = stop_after_bump_s
@@ -65,6 +78,17 @@ class VehicleSimulator:
         self._target = 1
         self._bump_until = -1.0
         self._bumped: set[int] = set()
+
+    def _brush_gap(self) -> float:
+        return float(self._brush_rng.exponential(60.0 / self.brushes_per_min)) if self.brushes_per_min else np.inf
+
+    def _brushed(self) -> bool:
+        """Whether a brush holds the bumper closed now (one begins when its time comes)."""
+        if self.t >= self._next_brush:
+            self._brush_until = self.t + BRUSH_S
+            self._next_brush = self.t + BRUSH_S + self._brush_gap()
+            self.brushes += 1
+        return self.t < self._brush_until
 
     @property
     def done(self) -> bool:
@@ -105,7 +129,7 @@ class VehicleSimulator:
         fl, fr, rl, rr = (float(w) for w in ground / (1.0 - slip))
         return VehicleTruth(
             t=self.t, x=self.x, y=self.y, yaw=self.yaw, speed=self.speed, yaw_rate=yaw_rate,
-            accel=accel, wheel_mps=(fl, fr, rl, rr), bumper=hit is not None,
+            accel=accel, wheel_mps=(fl, fr, rl, rr), bumper=hit is not None or self._brushed(),
             slip=slip, terrain=terrain, environment=self.world.environment_at(self.x), command_mps=command,
         )
 

@@ -117,6 +117,7 @@ OTHER_VALUES = {
     "sim.route": '"T3,T1"',
     "sim.robot": '"small-diff"',
     "runtime.drivers": '"process"',
+    "sim.textures": '"tune"',
 }
 
 

@@ -52,3 +52,41 @@ def test_step_rejects_bad_dt(drive):
     world, route, _, _ = drive
     with pytest.raises(ValueError, match="dt"):
         VehicleSimulator(world, route).step(0.0)
+
+
+def _closures(truth) -> list[tuple[float, float]]:
+    """(start, end) of each stretch of the bumper closed."""
+    out, start = [], None
+    for a, b in zip(truth, truth[1:]):
+        if b.bumper and not a.bumper:
+            start = b.t
+        if a.bumper and not b.bumper and start is not None:
+            out.append((start, b.t))
+    return out
+
+
+def test_brushes_close_the_bumper_at_random_without_stopping_the_vehicle(drive):
+    from hil_mocks.vehicle import BRUSH_S
+
+    world, route, _, plain = drive
+    sim = VehicleSimulator(world, route, brushes_per_min=20.0, seed=3)
+    truth = [sim.step(0.02) for _ in range(len(plain))]
+    brushed = {round(t.t, 6) for t in truth if t.bumper} - {round(t.t, 6) for t in plain if t.bumper}
+    assert brushed, "the bumper closed where the plain drive's did not"
+    assert [(t.x, t.y, t.speed) for t in truth] == [(t.x, t.y, t.speed) for t in plain]  # no stop, same path
+    minutes = truth[-1].t / 60
+    assert 0.4 * 20 * minutes < sim.brushes < 1.8 * 20 * minutes  # a Poisson count about the rate
+    lengths = [b - a for a, b in _closures(truth) if not any(p.bumper for p in plain if a <= p.t <= b)]
+    assert lengths and all(abs(n - BRUSH_S) < 0.05 for n in lengths)
+
+
+def test_brushes_are_drawn_from_the_seed(drive):
+    world, route, _, plain = drive
+
+    def closed(seed: int) -> list[bool]:
+        sim = VehicleSimulator(world, route, brushes_per_min=10.0, seed=seed)
+        return [sim.step(0.02).bumper for _ in range(3000)]
+
+    assert closed(1) == closed(1) and closed(1) != closed(2)
+    with pytest.raises(ValueError, match="brushes_per_min"):
+        VehicleSimulator(world, route, brushes_per_min=-1.0)

@@ -78,11 +78,14 @@ class Scene:
     renderer: FrameRenderer
     geometry: VehicleGeometry = field(default_factory=VehicleGeometry)
     robot: str = "car"  # hil_mocks.small_robot.SIMULATORS
+    brushes_per_min: float = 0.0  # spurious bumper closures (sim.bumper_brushes_per_min)
+    seed: int = 0  # draws the brushes' times
 
     def vehicle(self) -> VehicleSimulator:
         from hil_mocks.small_robot import SIMULATORS
 
-        return SIMULATORS[self.robot](self.world, self.route, self.geometry)
+        return SIMULATORS[self.robot](self.world, self.route, self.geometry, brushes_per_min=self.brushes_per_min,
+                                      seed=self.seed)
 
 
 def default_camera(config: Config) -> CameraModel:
@@ -122,11 +125,12 @@ def build_scene(config: Config, textures: TextureSet | None = None, ycor_root: P
     if textures is None:
         from datasets.paths import SHARED_DATA
 
-        textures = load_textures(ycor_root or SHARED_DATA / "ycor" / "train", seed=s.seed)
+        textures = load_textures(ycor_root or SHARED_DATA / "ycor" / s.textures, seed=s.seed)
     world, route = build_route_world(env_length_m=s.env_length_m, speed_mps=s.speed_mps, seed=s.seed,
                                      order=route_order(s.route, s.seed))
     camera = camera or default_camera(config)
-    return Scene(world, route, camera, FrameRenderer(camera, world, textures, seed=s.seed), v, s.robot)
+    return Scene(world, route, camera, FrameRenderer(camera, world, textures, seed=s.seed), v, s.robot,
+                 s.bumper_brushes_per_min, s.seed)
 
 
 def _render(scene: Scene, truth: VehicleTruth, t: float, frame_id: int,
