@@ -29,8 +29,10 @@ class DiffDriveSimulator(VehicleSimulator):
     commands = True  # it publishes a velocity command
 
     def __init__(self, world: TerrainWorld, route: Route, geometry: VehicleGeometry | None = None,
-                 lookahead_m: float = 1.5, stop_after_bump_s: float = 2.5, **brushes: float) -> None:
-        super().__init__(world, route, geometry, lookahead_m, stop_after_bump_s, **brushes)
+                 lookahead_m: float = 1.5, stop_after_bump_s: float = 2.5, *, brushes_per_min: float = 0.0,
+                 seed: int = 0) -> None:
+        super().__init__(world, route, geometry, lookahead_m, stop_after_bump_s, brushes_per_min=brushes_per_min,
+                         seed=seed)
 
     def speeds(self, slip: float, stopped: bool) -> tuple[float, float]:
         command = 0.0 if self.done else self.route.speed_mps

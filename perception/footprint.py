@@ -228,8 +228,11 @@ class FootprintLabeller:
         if t < self._latest_t - self.config.horizon_s:  # a late frame: already out of the history
             return False
         self._last_kept_t = float(t)
-        # copies: a segmenter may reuse its output buffers for the next frame
-        frame = _Frame(int(frame_id), float(t), np.array(segments, dtype=np.int32), np.array(features))
+        # copies: a segmenter may reuse its output buffers for the next frame; the label map in
+        # the smallest integer type that holds its ids (int16 for the usual few hundred superpixels:
+        # the history holds tens of frames, 0.6 MB each at 640x480 instead of 1.2)
+        ids = np.int16 if len(features) <= np.iinfo(np.int16).max + 1 else np.int32
+        frame = _Frame(int(frame_id), float(t), segments.astype(ids), np.array(features))
         frame.pose = self._track.interpolate(frame.t, self.config.max_pose_gap_s)
         self._frames.append(frame)
         self._latest_t = max(self._latest_t, frame.t)

@@ -356,3 +356,17 @@ def test_a_frame_older_than_the_history_behind_the_latest_pose_is_not_kept(camer
     assert lab.add_frame(1, 8.5, seg, feats) is True
     assert lab.frame_ids == [1]
     assert lab.label_above_horizon(1) is not None
+
+
+def test_the_history_keeps_label_maps_in_the_smallest_type_that_holds_their_ids(camera):
+    seg, feats = block_segments()
+    lab = FootprintLabeller(camera, CONFIG)
+    lab.add_frame(0, 0.0, seg, feats)
+    small = lab.frame_segments(0)
+    assert small.dtype == np.int16 and np.array_equal(small, seg)
+    many = (np.arange(H * W).reshape(H, W) % 40_000).astype(np.int32)  # ids past int16's range
+    lab.add_frame(1, 1.0, many, np.zeros((40_000, 3), np.float32))
+    big = lab.frame_segments(1)
+    assert big.dtype == np.int32 and np.array_equal(big, many)
+    seg[0, 0] = 7  # the caller's buffer reused: the history holds its own copy
+    assert small[0, 0] == 0

@@ -68,7 +68,7 @@ DEVICES = ("imu", "wheels", "bumper", "gnss", "camera", "cmd_vel")
 IMU_PROTOCOLS: dict[str, type] = {"vectornav": VectorNavConfig, "witmotion": WitMotionConfig}
 MAX_GRID_CELLS = 1_000_000  # the grid lookup holds ~40 bytes a cell (40 MB); the default grid is 10,000
 MAX_MAP_CELLS = 4_000_000  # the world map holds 24 bytes a cell (96 MB); the default map is 1,000,000
-MAX_LABEL_FRAMES = 2_000  # frames the labeller keeps (each holds its (H, W) superpixel map: 1.2 MB at 640x480)
+MAX_LABEL_FRAMES = 2_000  # frames the labeller keeps (each holds its (H, W) superpixel map: 0.6 MB at 640x480)
 
 #: memory horizons at most (each is a learner with its own memory, INBC model and kNN)
 MAX_MEMORIES = 16
