@@ -43,7 +43,7 @@ def _auc(y: np.ndarray, p: np.ndarray) -> float | None:
     return finite_auc(np.asarray(y, np.int8), np.asarray(p, np.float64))
 
 
-def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
+def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,), world_frame: str = "odom") -> dict:
     from hil_mocks.terrain import traversable_mask
     from onboard.config.vehicle import Config
     from onboard.core.frames import FrameMetrics, FrameResult
@@ -52,7 +52,9 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
     from perception.evidence_map import EvidenceMap
     from perception.geometry import base_to_world
 
-    config = Config()
+    # "enu": the estimator anchored by GNSS fixes (5 Hz, as the simulated receiver sends them)
+    config = Config() if world_frame == "odom" else Config().replace(estimator={"world_frame": world_frame})
+    gnss_hz = 5.0 if world_frame == "enu" else 0.0
     scene = build_scene(config, ycor_root=SHARED_DATA / "ycor" / "train")
     world = scene.world
     pipe = build_pipeline(config, scene.camera, scored=True)
@@ -70,7 +72,7 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
         latest["pose"] = truth.pose
         return False
 
-    for msg in direct_drive(scene, config, stop=record, t_end=t_end):
+    for msg in direct_drive(scene, config, stop=record, t_end=t_end, gnss_hz=gnss_hz):
         for out in pipe.feed(msg):
             if isinstance(out, FrameResult):
                 pose = latest["pose"]
@@ -95,6 +97,7 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
                "frames": len(frame_grid_auc), "seconds": time.perf_counter() - t0, "reference_m": list(reference_m),
                "per_frame_grid_auc": float(np.mean(frame_grid_auc)) if frame_grid_auc else None,
                "per_frame_near_field_auc": {k: float(np.mean(v)) for k, v in near_auc.items()}, "maps": {}}
+    results["world_frame"] = world_frame
     results["onboard_map"] = onboard_map_row(pipe, latest.get("odom_origin"), world)
     for (r, a), m in maps.items():
         p = m.probability()
@@ -108,9 +111,13 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,)) -> dict:
 
 
 def onboard_map_row(pipe: Any, origin: tuple | None, world: Any) -> dict | None:
-    """The pipeline's own map (``onboard.core.world_map``: the estimator's poses, in the odometry
-    frame) scored against the world's truth: each seen cell placed in the world by the first
-    frame's odometry and true poses (the drift since is the estimator's)."""
+    """The pipeline's own map (``onboard.core.world_map``: the estimator's poses, in its frame)
+    scored against the world's truth. In the odometry frame each seen cell is placed in the world
+    by the first frame's odometry and true poses (the drift since is the estimator's); in the
+    ``enu`` frame by the frame's origin, the first GNSS fix, whose east and north are the world's
+    x and y (``hil_mocks.sim_sensors.SensorModel.lat_lon``)."""
+    from estimation.estimator import lla_to_local
+    from hil_mocks.sim_sensors import SensorModel
     from hil_mocks.terrain import traversable_mask
     from onboard.core.world_map import WorldMap
     from perception.geometry import base_to_world, world_to_base
@@ -120,9 +127,14 @@ def onboard_map_row(pipe: Any, origin: tuple | None, world: Any) -> dict | None:
         return None
     p = onboard.map.probability()
     seen = np.isfinite(p)
-    odom_pose, true_pose = origin
     cells = onboard.map.cell_centres()[seen]
-    in_world = base_to_world(world_to_base(cells, odom_pose), true_pose)
+    enu_origin = pipe.estimator.gnss_origin
+    if pipe.config.estimator.world_frame == "enu" and enu_origin is not None:
+        east, north = lla_to_local(*SensorModel().lat_lon(0.0, 0.0), *enu_origin)  # the world's origin in enu
+        in_world = cells - np.array([east, north])
+    else:
+        odom_pose, true_pose = origin
+        in_world = base_to_world(world_to_base(cells, odom_pose), true_pose)
     truth = traversable_mask(world.kind_at(in_world))
     return {"cells": int(seen.sum()), "auc": _auc(truth, p[seen]), "mean_views": float(onboard.map.views[seen].mean()),
             "forgetting": onboard.map.forgetting, "reference_m": onboard.reference_m}
@@ -152,10 +164,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--reference-m", type=float, nargs="+", default=[4.0], help="ground ranges of full evidence weight (m)"
     )
+    ap.add_argument("--world-frame", choices=("odom", "enu"), default="odom",
+                    help="the estimator's frame: odometry (the default), or enu anchored by 5 Hz GNSS fixes")
     ap.add_argument("--json", default="map_memory")
     args = ap.parse_args(argv)
     single_thread()
-    results = run(args.t_end, tuple(args.forgetting), tuple(args.reference_m))
+    results = run(args.t_end, tuple(args.forgetting), tuple(args.reference_m), args.world_frame)
     print(report(results))
     print(f"\nwrote {write_json(args.json, results)}")
     return 0

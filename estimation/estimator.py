@@ -237,6 +237,11 @@ class SpeedPoseEstimator:
     def initialised(self) -> bool:
         return self._kf is not None
 
+    @property
+    def gnss_origin(self) -> tuple[float, float] | None:
+        """``(lat, lon)`` of the ``enu`` frame's origin: the first GNSS fix used (None before one)."""
+        return self._gnss_origin
+
     def feed(self, message: object) -> list[VehicleState]:
         """Process one message; return the state(s) it produced (empty when none)."""
         if not isinstance(message, (ImuSample, WheelSpeeds, GnssFix)):

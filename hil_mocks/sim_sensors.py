@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.messages import BumperState, ImuSample, Message, WheelSpeeds
+from drivers.messages import BumperState, GnssFix, ImuSample, Message, WheelSpeeds
 from hil_mocks.vehicle import VehicleTruth
 
 G = 9.80665
@@ -110,8 +110,9 @@ class TruthTrack:
 
 
 def direct_messages(truth: VehicleTruth, t_host: float, sensors: SensorModel, *, imu: bool = True,
-                    wheels: bool = True, bumper: bool = True, seq: int = 0) -> Iterator[Message]:
-    """The messages the drivers would deliver for one truth sample (no wire in between)."""
+                    wheels: bool = True, bumper: bool = True, gnss: bool = False, seq: int = 0) -> Iterator[Message]:
+    """The messages the drivers would deliver for one truth sample (no wire in between); a GNSS
+    fix as the NMEA driver makes it of the emulator's sentences (a GPS fix, HDOP 1)."""
     if imu:
         accel, gyro = sensors.imu_base_axes(truth)
         yield ImuSample(t_host=t_host, accel=accel, gyro=gyro)
@@ -119,3 +120,7 @@ def direct_messages(truth: VehicleTruth, t_host: float, sensors: SensorModel, *,
         yield WheelSpeeds(t_host=t_host, wheel_mps=truth.wheel_mps)
     if bumper:
         yield BumperState(t_host=t_host, mask=int(truth.bumper), seq=seq)
+    if gnss:
+        fix = sensors.gnss(truth)
+        yield GnssFix(t_host=t_host, lat=fix["lat"], lon=fix["lon"], speed_mps=fix["speed_mps"],
+                      course_deg=fix["course_deg"], fix_quality=1, num_sats=10, hdop=1.0, valid=True)

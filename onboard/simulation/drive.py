@@ -262,7 +262,7 @@ class PrerenderedCamera:
 
 
 def direct_drive(scene: Scene, config: Config, *, dt: float = 0.01, imu_hz: float = 100.0,
-                 wheel_hz: float = 50.0, bumper_hz: float = 20.0, t_start: float = 0.0,
+                 wheel_hz: float = 50.0, bumper_hz: float = 20.0, gnss_hz: float = 0.0, t_start: float = 0.0,
                  t_end: float | None = None, stop: Callable[[VehicleTruth], bool] | None = None,
                  seed: int = 0) -> Iterator[Message | FrameTruth]:
     """The drive's messages in time order, straight from the truth (sim time = ``t_host``).
@@ -270,14 +270,15 @@ def direct_drive(scene: Scene, config: Config, *, dt: float = 0.01, imu_hz: floa
     Frames are rendered only from ``t_start`` on (the vehicle drives from the route's start; what
     comes before is proprioception only). Ends when the route is done, at ``t_end`` or when
     ``stop(truth)`` is true. A robot without a bumper (``config.bumper`` None) sends none; one that
-    publishes its velocity command sends it at 20 Hz.
+    publishes its velocity command sends it at 20 Hz. GNSS fixes at ``gnss_hz`` (0, the default:
+    none; their noise comes from the generator the IMU's does, so the IMU's noise changes with them).
     """
     vehicle = scene.vehicle()
-    kinds = ("imu", "wheels", *(("bumper",) if config.bumper is not None else ()))
+    kinds = ("imu", "wheels", *(("bumper",) if config.bumper is not None else ()), *(("gnss",) if gnss_hz else ()))
     sensors = SensorModel(seed=seed)
     every = {name: max(1, round(1.0 / (hz * dt))) for name, hz in
              (("imu", imu_hz), ("wheels", wheel_hz), ("bumper", bumper_hz), ("camera", config.sim.camera_fps),
-              ("cmd_vel", 20.0))}
+              ("cmd_vel", 20.0), ("gnss", gnss_hz or 1.0))}
     frame_id, step = 0, 0
     while not vehicle.done:
         truth = vehicle.step(dt)
@@ -288,7 +289,7 @@ def direct_drive(scene: Scene, config: Config, *, dt: float = 0.01, imu_hz: floa
         for kind in kinds:
             if step % every[kind] == 0:
                 yield from direct_messages(truth, t, sensors, imu=kind == "imu", wheels=kind == "wheels",
-                                           bumper=kind == "bumper", seq=step)
+                                           bumper=kind == "bumper", gnss=kind == "gnss", seq=step)
         if vehicle.commands and step % every["cmd_vel"] == 0:
             yield VelocityCommand(t_host=t, linear_mps=truth.command_mps)
         if step % every["camera"] == 0 and t >= t_start:
