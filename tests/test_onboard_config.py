@@ -338,3 +338,10 @@ def test_every_field_of_every_section_is_a_key_or_derived():
         for f in dataclasses.fields(value):
             if f.metadata.get("toml", True):
                 assert key_of(f) in tables[name] or f.name in DERIVED.get(name, {}), f"{name}.{f.name}"
+
+
+def test_an_enu_frame_without_gnss_is_refused_naming_both_keys(tmp_path):
+    with pytest.raises(ConfigError, match=r"estimator.world_frame: 'enu' needs GNSS fixes, but \[gnss\] enabled"):
+        _load_with(tmp_path, '[estimator]\nworld_frame = "enu"\n[gnss]\nenabled = false\n')
+    assert _load_with(tmp_path, '[estimator]\nworld_frame = "enu"\n').estimator.world_frame == "enu"
+    assert _load_with(tmp_path, "[gnss]\nenabled = false\n").gnss is None  # odom needs no fixes

@@ -483,6 +483,9 @@ def _check_devices(s: Mapping[str, Any]) -> None:
         if dev in absent:
             raise ConfigError(f"perception.require_fresh: {dev!r} is listed but [{dev}] enabled = false "
                               "(labelling would pause for the whole run)")
+    if s["estimator"].world_frame == "enu" and "gnss" in absent:  # nothing would anchor it
+        raise ConfigError("estimator.world_frame: 'enu' needs GNSS fixes, but [gnss] enabled = false "
+                          "(set world_frame = 'odom', or enable [gnss])")
 
 
 def _wheel_radius(path: Path, vehicle: VehicleGeometry) -> float:
