@@ -59,7 +59,8 @@ def camera_folder(root: Path, n: int = 60) -> Path:
     return out
 
 
-def start_emulators(fragment: Path) -> tuple[subprocess.Popen[str], list[str]]:
+def start_emulators(fragment: Path) -> subprocess.Popen[str]:
+    """``python -m hil_mocks`` serving the devices, ready (its configuration fragment written)."""
     proc = subprocess.Popen([sys.executable, "-m", "hil_mocks", "--devices", "imu,bumper,wheels", "--imu-rate", "100",
                              "--can-rate", "50", "--print-config", str(fragment), "--duration", "3600"],
                             cwd=PROJECT_ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -71,7 +72,7 @@ def start_emulators(fragment: Path) -> tuple[subprocess.Popen[str], list[str]]:
             proc.kill()
             raise RuntimeError("python -m hil_mocks did not become ready")
         time.sleep(0.1)
-    return proc, lines
+    return proc
 
 
 def one_run(root: Path, fragment: Path, frames: Path, mode: str, seconds: float, fps: float, load: int) -> dict:
@@ -143,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         frames, fragment = camera_folder(root), root / "hil.toml"
-        emulators, _ = start_emulators(fragment)
+        emulators = start_emulators(fragment)
         try:
             for r in range(args.rounds):
                 for load in args.load:

@@ -53,7 +53,7 @@ def run(t_end: float | None, forgetting=FORGETTING, reference_m=(4.0,), world_fr
     from perception.geometry import base_to_world
 
     # "enu": the estimator anchored by GNSS fixes (5 Hz, as the simulated receiver sends them)
-    config = Config() if world_frame == "odom" else Config().replace(estimator={"world_frame": world_frame})
+    config = Config().replace(estimator={"world_frame": world_frame})
     gnss_hz = 5.0 if world_frame == "enu" else 0.0
     scene = build_scene(config, ycor_root=SHARED_DATA / "ycor" / "train")
     world = scene.world

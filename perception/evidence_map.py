@@ -122,7 +122,8 @@ class EvidenceMap:
         w = view_weights(rng, camera_height_m, reference_distance_m)
         return self.observe(base_to_world(pts, pose), np.asarray(grid).reshape(-1), w)
 
-    def probability(self) -> np.ndarray:
-        """``(X, Y)`` float32 p(traversable) of the map; NaN where no evidence has arrived."""
-        p = 1.0 / (1.0 + np.exp(-np.clip(self.log_odds, -50, 50)))
-        return np.where(self.views > 0, p, np.nan).astype(np.float32)
+    def probability(self, window: tuple[slice, slice] = (slice(None), slice(None))) -> np.ndarray:
+        """``(X, Y)`` float32 p(traversable) of the map, or of the cells ``window`` selects; NaN
+        where no evidence has arrived."""
+        p = 1.0 / (1.0 + np.exp(-np.clip(self.log_odds[window], -50, 50)))
+        return np.where(self.views[window] > 0, p, np.nan).astype(np.float32)

@@ -136,10 +136,19 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def test_threads_keep_every_driver_here_and_a_process_keeps_the_camera_here():
+def test_threads_keep_every_driver_here_and_a_process_keeps_the_camera_here(tmp_path):
     drivers = {"imu": object(), "camera": object()}
     here = RunDrivers.for_config(config_from_dict({}), drivers, MessageSink())
-    assert here.process is None and list(here.here) == ["imu", "camera"]
+    assert here.process is None and list(here.here) == ["imu", "camera"] and here.order == ["imu", "camera"]
+    cfg = config_from_dict({"imu": {"port": str(tmp_path / "no-tty")}, "gnss": {"enabled": False},
+                            "runtime": {"drivers": "process"}})  # the child builds drivers; none is started
+    split = RunDrivers.for_config(cfg, drivers, MessageSink())
+    try:
+        assert split.process is not None and split.process.names == ["imu"]
+        assert list(split.here) == ["camera"] and split.order == ["imu", "camera"]
+    finally:
+        if split.process is not None:
+            _stop_quietly(split.process)
     with pytest.raises(ValueError, match="runtime.drivers"):
         config_from_dict({"runtime": {"drivers": "forked"}})
 

@@ -99,8 +99,7 @@ class WorldMap:
         ii, jj = m.cells(np.array([[x - half_m, y - half_m], [x + half_m, y + half_m]]))[:2]  # the corners' cells
         i0, i1 = int(np.clip(ii[0], 0, m.shape[0])), int(np.clip(ii[1] + 1, 0, m.shape[0]))
         j0, j1 = int(np.clip(jj[0], 0, m.shape[1])), int(np.clip(jj[1] + 1, 0, m.shape[1]))
-        lo, seen = m.log_odds[i0:i1, j0:j1], m.views[i0:i1, j0:j1] > 0  # as EvidenceMap.probability, the window only
-        p = np.where(seen, 1.0 / (1.0 + np.exp(-np.clip(lo, -50, 50))), np.nan).astype(np.float32)
+        p = m.probability((slice(i0, i1), slice(j0, j1)))
         return WorldMapView(t, p, m.x_min + i0 * m.resolution_m, m.y_min + j0 * m.resolution_m, m.resolution_m)
 
     def cells_seen(self) -> int:

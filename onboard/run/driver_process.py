@@ -122,7 +122,6 @@ class DriverProcess:
         self._conn = Connection(ours.detach())
         self._conn.send((config, self.names))
         self._ready = False
-        self._done = threading.Event()
         self._reader = threading.Thread(target=self._read, name="driver-process", daemon=True)
         self._counters: dict[str, dict[str, int]] = {}
         self.failure: str | None = None  # why the child ended before it was told to
@@ -181,7 +180,6 @@ class DriverProcess:
             if counters is not None:
                 self._counters = counters
             if kind == "done":
-                self._done.set()
                 return
 
     def _lost(self) -> None:
