@@ -141,9 +141,12 @@ class MessageSink:
         self._pending: collections.Counter[str] = collections.Counter()  # queued statuses per device
         self.latest = tuple(latest)
         self.superseded = 0
+        self.latest_puts = 0  # ``latest`` messages put so far (:meth:`wait_for_latest`)
         self._queued_latest: dict[type, Any] = {}  # per ``latest`` type, the one queued
         self._dead: set[int] = set()  # ids of superseded messages still in _items (skipped when reached)
-        self._cond = threading.Condition()
+        lock = threading.RLock()
+        self._cond = threading.Condition(lock)
+        self._latest_cond = threading.Condition(lock)  # wakes only :meth:`wait_for_latest`
 
     def put(self, msg: Any) -> None:
         is_status = isinstance(msg, DeviceStatus)
@@ -162,6 +165,8 @@ class MessageSink:
             else:
                 if self.latest and isinstance(msg, self.latest):
                     self._supersede(msg)
+                    self.latest_puts += 1
+                    self._latest_cond.notify_all()
                 if self._data >= self.maxsize:
                     self._evict_oldest_data()
                 self._items.append(msg)
@@ -258,6 +263,14 @@ class MessageSink:
                 self._took(msg)
                 out.append(msg)
             return out
+
+    def wait_for_latest(self, seen: int, timeout: float) -> int:
+        """Wait until more than ``seen`` ``latest`` messages were put (or ``timeout`` s passed);
+        returns :attr:`latest_puts` (a consumer that takes the newest frame as it arrives waits
+        here instead of polling)."""
+        with self._latest_cond:
+            self._latest_cond.wait_for(lambda: self.latest_puts > seen, timeout=timeout)
+            return self.latest_puts
 
     def qsize(self) -> int:
         with self._cond:

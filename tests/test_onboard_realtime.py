@@ -112,6 +112,35 @@ def test_a_newest_only_queue_stays_bounded_and_drains_without_superseded_frames(
     assert sink.get(timeout=0.1).frame_id == 103
 
 
+def test_a_thread_waiting_for_the_next_frame_wakes_as_it_is_put_and_not_for_other_messages():
+    """``wait_for_latest``: the early taker's wait for a frame; a sample does not wake it, and a
+    thread in ``get`` is still woken by the sample (the two wait on conditions of their own)."""
+    import threading
+
+    sink = MessageSink(maxsize=100, latest=(CameraFrame,))
+    assert sink.wait_for_latest(0, timeout=0.05) == 0  # nothing put: the timeout
+    woke: list[tuple[int, float]] = []
+
+    def waiter():
+        seen = sink.wait_for_latest(0, timeout=30.0)
+        woke.append((seen, time.monotonic()))
+
+    got: list = []
+    frame_waiter = threading.Thread(target=waiter)
+    frame_waiter.start()
+    getter = threading.Thread(target=lambda: got.append(sink.get(timeout=30.0)))
+    getter.start()
+    time.sleep(0.1)
+    sink.put(_imu(0.0))
+    getter.join(10.0)
+    assert [type(m).__name__ for m in got] == ["ImuSample"] and not woke  # the sample woke the getter only
+    t_put = time.monotonic()
+    sink.put(_frame(0.1, 0))
+    frame_waiter.join(10.0)
+    assert woke and woke[0][0] == 1 and woke[0][1] - t_put < 5.0
+    assert sink.wait_for_latest(0, timeout=30.0) == 1  # already more than 0: at once
+
+
 class SlowPipeline:
     """A stand-in pipeline that needs ``cost_s`` per message (``frame_cost_s`` per camera frame);
     ``waited``: how long each frame it was fed had been waiting since its capture."""

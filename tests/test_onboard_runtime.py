@@ -296,3 +296,66 @@ def test_a_dead_worker_process_leaves_the_frames_to_the_pipeline_thread(config, 
                     presegment_worker="process")
     with pytest.raises(ValueError, match="image must be"):
         alive.run(done=lambda: True, drain_s=0.0)
+
+
+def test_a_frame_arriving_while_another_is_fed_goes_to_the_worker_at_once(monkeypatch):
+    """Live queue, worker on: a frame that arrives while the pipeline is inside another is taken
+    and started on the worker then, not when the pipeline is done (the two cores overlap); once
+    the worker has a frame ahead, newer ones wait in the queue, newest kept."""
+    import threading
+    import time
+    from types import SimpleNamespace
+
+    import onboard.run.runtime as runtime_module
+    from onboard.run.live_queue import live_sink
+
+    image = np.zeros((48, 64, 3), np.uint8)
+    started: list[int] = []
+    seen = threading.Condition()
+
+    def logged_presegment(pipeline, frame, jpeg=None):
+        with seen:
+            started.append(frame.frame_id)
+            seen.notify_all()
+        return SimpleNamespace(segmented=frame)
+
+    class StuckOnFirst:
+        """Frame 0 blocks until ``release``; ``fed``: the frame ids fed, in order."""
+
+        def __init__(self) -> None:
+            self.fed: list[int] = []
+            self.entered, self.release = threading.Event(), threading.Event()
+            self.config = SimpleNamespace(grid=None)
+
+        def check_image(self, frame) -> None:
+            pass
+
+        def feed(self, msg):
+            if msg.frame_id == 0:
+                self.entered.set()
+                assert self.release.wait(30.0), "the test never released frame 0"
+            self.fed.append(msg.frame_id)
+            return []
+
+    monkeypatch.setattr(runtime_module, "presegment", logged_presegment)
+    sink, pipe = live_sink(), StuckOnFirst()
+    sink.put(CameraFrame(t_host=time.monotonic(), image=image, frame_id=0))
+    runtime = Runtime(pipe, sink, progress=None, presegment=True)
+    thread = threading.Thread(target=runtime.run, kwargs={"done": lambda: len(pipe.fed) >= 3, "drain_s": 0.0},
+                              daemon=True)
+    thread.start()
+    try:
+        assert pipe.entered.wait(30.0)
+        sink.put(CameraFrame(t_host=time.monotonic(), image=image, frame_id=1))
+        with seen:
+            assert seen.wait_for(lambda: 1 in started, timeout=10.0), "frame 1 waited for frame 0 to be done"
+        assert pipe.fed == []  # the pipeline is still inside frame 0
+        for i in (2, 3):
+            sink.put(CameraFrame(t_host=time.monotonic(), image=image, frame_id=i))
+        time.sleep(0.3)  # more than ten of the early taker's turns
+        assert started == [0, 1] and len(sink) == 1  # frame 3 queued, frame 2 superseded by it
+    finally:
+        pipe.release.set()
+        thread.join(30.0)
+    assert not thread.is_alive()
+    assert pipe.fed == [0, 1, 3] and started == [0, 1, 3] and runtime.stats.frames_dropped == 1

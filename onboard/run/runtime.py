@@ -25,9 +25,11 @@ at a kill the recording may end with inputs the pipeline never reached.
 Superpixels and features ahead (``presegment``, on by default): a worker thread segments each
 kept frame (OpenCV), computes its superpixel features (Kornia on CPU tensors; both release the
 GIL in their kernels) and the superpixels' adjacency the map is smoothed over, as soon as it is
-taken off the queue. When the pipeline thread reaches a
-frame, it first takes what arrived meanwhile, so the worker starts on the next frame while this
-one is classified and learned from: the two cores work on consecutive frames. All three are pure
+taken off the queue. While the pipeline thread feeds anything (a frame or proprioception) and
+no frame is taken ahead of it, the early taker takes the next frame as it arrives and starts the
+worker on it; when the pipeline reaches a frame, it also takes what arrived meanwhile. So the two
+cores work on consecutive frames, and the pipeline waits for the worker only on a frame that
+arrived late in the one before (``python -m bench.loop``: docs/onboard.md, "Frames ahead"). All three are pure
 functions of the image, and with a recorder the worker works on the JPEG round trip that the
 pipeline will be fed (the loop encodes the JPEG as it records the frame, the worker decodes it),
 so the outputs and the recording are those of a run without it.
@@ -64,7 +66,7 @@ from onboard.run.presegment import Ahead as Ahead
 from onboard.run.presegment import as_replayed
 from onboard.run.presegment import presegment as presegment
 from onboard.run.presegment_process import PresegmentProcess
-from onboard.run.taker import EarlyTaker
+from onboard.run.taker import FRAMES_ONLY_EVERY_S, TAKE_EVERY_S, EarlyTaker
 from onboard.service.health import fmt_eta
 from onboard.service.malloc_tuning import HeapTrimmer
 from onboard.service.supervisor import Supervisor
@@ -138,6 +140,16 @@ def process(pipeline: Pipeline, msg: Any, recorder: Recorder | None, outputs: Ru
     return outs
 
 
+def _frame_waiter(sink: Any) -> Callable[[float], None]:
+    """``wait(timeout)``: returns as a new frame is put on ``sink`` (or after ``timeout``)."""
+    seen = sink.latest_puts
+
+    def wait(timeout: float) -> None:
+        nonlocal seen
+        seen = sink.wait_for_latest(seen, timeout)
+    return wait
+
+
 def _result(job: Job) -> Ahead | None:
     try:
         return job.result()
@@ -186,7 +198,7 @@ class Runtime:
         self.heap = HeapTrimmer(heap_trim_s, clock)
         self._stop = False
         self._kept_ids: deque[int] = deque(maxlen=8)  # the latest frames taken to be fed (their truth follows)
-        self._taker: EarlyTaker | None = None  # with a recorder and a live queue (onboard.run.taker)
+        self._taker: EarlyTaker | None = None  # with a live queue, and a recorder or a worker (onboard.run.taker)
         self._superseded = 0  # of the sink's superseded frames, those counted in stats.frames_dropped
         say = (lambda text: print(f"[onboard] {text}", file=self.progress, flush=True)) if self.progress else print
         self.lag = LagMonitor(say=say if self.progress is not None else (lambda text: None), clock=clock)
@@ -205,7 +217,8 @@ class Runtime:
         """Queue ``msgs`` behind ``pending``, all camera frames but the newest dropped (with their
         truth), each kept one recorded now, as it will be fed, and start the worker on that newest
         frame. ``pending`` holds no frame when ``msgs`` may hold one: the loop takes when
-        ``pending`` is empty and as the frame it held is fed; the early taker's ``msgs`` hold none."""
+        ``pending`` is empty and as the frame it held is fed; the early taker's ``msgs`` hold one
+        only when ``pending`` holds none (:meth:`_early_drain`)."""
         frames = [m for m in msgs if isinstance(m, CameraFrame)]
         self.stats.frames_dropped += len(frames[:-1])
         superseded = getattr(self.sink, "superseded", 0)  # dropped at the source, newest kept
@@ -270,10 +283,25 @@ class Runtime:
         ahead: dict[int, Job] = {}  # id(frame) -> the worker's job on it
         drain_ahead = getattr(self.sink, "drain_ahead_of_latest", None)  # a live queue: newest frames only
         live = CameraFrame in getattr(self.sink, "latest", ())
-        self._taker = (EarlyTaker(drain_ahead, lambda msgs: self._take(msgs, pending, ahead, None))
-                       if self.recorder is not None and live and drain_ahead is not None else None)
+        early = live and drain_ahead is not None and (self.recorder is not None or workers is not None)
+        self._taker = None
+        if early:
+            wake = _frame_waiter(self.sink) if workers is not None else None
+            self._taker = EarlyTaker(lambda: self._early_drain(pending, workers),
+                                     lambda msgs: self._take(msgs, pending, ahead, workers),
+                                     every_s=TAKE_EVERY_S if self.recorder is not None else FRAMES_ONLY_EVERY_S,
+                                     wake=wake)
         with self._taker if self._taker is not None else nullcontext():
             return self._loop(done, drain_s, late_s, workers, pending, ahead)
+
+    def _early_drain(self, pending: deque[Any], workers: Workers | None) -> list[Any]:
+        """What the early taker takes while the loop feeds a message: with a worker and no frame
+        taken ahead yet, everything queued, the newest frame with it (the worker is idle: it
+        starts on that frame now); else what is queued ahead of the queued frame (its fate, fed
+        or superseded, is decided when the pipeline is ready for it)."""
+        if workers is not None and not any(isinstance(m, CameraFrame) for m in pending):
+            return self.sink.drain()
+        return self.sink.drain_ahead_of_latest()
 
     def _loop(self, done: Callable[[], bool], drain_s: float, late_s: float, workers: Workers | None,
               pending: deque[Any], ahead: dict[int, Job]) -> RuntimeStats:
@@ -333,8 +361,7 @@ class Runtime:
         pre = _result(job) if job is not None else None
         if job is not None and pre is None and self.recorder is not None:
             msg = self._round_trip(msg)  # the worker failed: fed what was recorded (the pipeline says what is wrong)
-        early = take and self._taker is not None and isinstance(msg, CameraFrame)
-        with self._taker.busy() if early and self._taker is not None else nullcontext():
+        with self._taker.busy() if take and self._taker is not None else nullcontext():
             outs = process(self.pipeline, msg, self.recorder, self.outputs, pre, self.stats, recorded=True)
         self._outputs(outs)
 

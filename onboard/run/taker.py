@@ -1,15 +1,21 @@
-"""Taking proprioception off the live queue while the pipeline works on a frame.
+"""Taking what arrives off the live queue while the pipeline works on a message.
 
 The loop (:mod:`onboard.run.runtime`) takes messages off the queue when it has fed what it took
 before and as it reaches a frame (where it decides which queued frame is fed next: the newest),
 and records what it takes. While the pipeline works on one frame (a tenth of a second to a
 second on a loaded machine) what arrives waits in the queue, and a kill would lose it.
-:class:`EarlyTaker` takes, from its own thread while the loop is inside a frame, what is queued
+:class:`EarlyTaker` takes, from its own thread while the loop feeds a message, what is queued
 ahead of the queued frame (:meth:`drivers.base.MessageSink.drain_ahead_of_latest`): messages
 whose place in the order no decision on frames can change, since a newer frame supersedes the
 queued one and is queued behind them. They go through the loop's own take (recorded, behind
 what it took before), so the order fed and recorded is the one the loop alone would give, only
 sooner: what waits in the queue is at most what arrived since the newest frame.
+
+With the runtime's worker (superpixels and features ahead) the take also hands over a frame:
+while no frame is taken ahead of the one being fed, everything queued is taken, the newest frame
+with it, and the worker starts on that frame at once (:meth:`onboard.run.runtime.Runtime._early_drain`).
+The taker wakes as each frame is put (``MessageSink.wait_for_latest``), so the worker starts on a
+frame as it arrives, not at the taker's next turn.
 """
 from __future__ import annotations
 
@@ -18,20 +24,26 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-__all__ = ["TAKE_EVERY_S", "EarlyTaker"]
+__all__ = ["FRAMES_ONLY_EVERY_S", "TAKE_EVERY_S", "EarlyTaker"]
 
-#: seconds between two takes while the loop is inside a frame
+#: seconds between two takes while the loop feeds a message (with a recorder)
 TAKE_EVERY_S = 0.02
+#: without a recorder only frames are worth taking early: the taker wakes as one arrives, and
+#: this often otherwise (it bounds how long the taker takes to see that it must stop)
+FRAMES_ONLY_EVERY_S = 0.1
 
 
 class EarlyTaker:
-    """Calls ``take(drain())`` every ``every_s`` from a thread, while the caller is inside
-    :meth:`busy` (never outside it, so the caller's own takes need no lock); an error there is
-    raised as :meth:`busy` ends. A context manager (the thread starts and stops with it)."""
+    """Calls ``take(drain())`` from a thread while the caller is inside :meth:`busy` (never
+    outside it, so the caller's own takes need no lock): as :meth:`busy` starts, then every
+    ``every_s``, and with ``wake`` also as soon as ``wake(timeout)`` returns (it waits up to
+    ``timeout`` for something worth taking: a new frame, ``MessageSink.wait_for_latest``). An
+    error there is raised as :meth:`busy` ends. A context manager (the thread starts and stops
+    with it)."""
 
     def __init__(self, drain: Callable[[], list[Any]], take: Callable[[list[Any]], None],
-                 every_s: float = TAKE_EVERY_S) -> None:
-        self.drain, self.take, self.every_s = drain, take, every_s
+                 every_s: float = TAKE_EVERY_S, wake: Callable[[float], None] | None = None) -> None:
+        self.drain, self.take, self.every_s, self.wake = drain, take, every_s, wake
         self.takes = 0  # takes that found something
         self._cond = threading.Condition()
         self._active = self._closing = False
@@ -64,8 +76,8 @@ class EarlyTaker:
                 raise error
 
     def _run(self) -> None:
-        with self._cond:
-            while True:
+        while True:
+            with self._cond:
                 self._cond.wait_for(lambda: self._active or self._closing)
                 if self._closing:
                     return
@@ -78,4 +90,7 @@ class EarlyTaker:
                     self._error = exc
                     self._active = False
                     continue
-                self._cond.wait(self.every_s)
+                if self.wake is None:
+                    self._cond.wait(self.every_s)
+                    continue
+            self.wake(self.every_s)  # not holding the lock: busy() starts and ends meanwhile
