@@ -11,9 +11,9 @@ are counted and are not recorded, nor their truth.
 
 Recorded as taken: each message the loop takes off the queue to be fed (the decision that it is
 fed, not dropped) is recorded then, as it will be replayed, in the order it will be fed, before
-the pipeline reaches it. While the pipeline works on a frame, the early taker
-(:mod:`onboard.run.taker`; with a recorder and the live queue) takes what is queued ahead of the
-next frame, whose place no decision on frames changes. So a kill loses only what was still in
+the pipeline reaches it. While the pipeline feeds a message, the early taker
+(:mod:`onboard.run.taker`; with the live queue, and a recorder or the worker) takes what is
+queued ahead of the next frame, whose place no decision on frames changes. So a kill loses only what was still in
 the queue (what arrived since the newest queued frame, at most a camera period, or without the
 early taker what arrived while the pipeline worked on one frame) and what the recorder had not
 flushed (:mod:`onboard.recording.chunk_flush`: each input on the disk within
