@@ -352,7 +352,7 @@ def test_a_frame_arriving_while_another_is_fed_goes_to_the_worker_at_once(monkey
         assert pipe.fed == []  # the pipeline is still inside frame 0
         for i in (2, 3):
             sink.put(CameraFrame(t_host=time.monotonic(), image=image, frame_id=i))
-        time.sleep(0.3)  # more than ten of the early taker's turns
+        time.sleep(0.3)  # the early taker woke for both frames, and at three of its 0.1 s turns
         assert started == [0, 1] and len(sink) == 1  # frame 3 queued, frame 2 superseded by it
     finally:
         pipe.release.set()

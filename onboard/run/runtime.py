@@ -13,11 +13,11 @@ Recorded as taken: each message the loop takes off the queue to be fed (the deci
 fed, not dropped) is recorded then, as it will be replayed, in the order it will be fed, before
 the pipeline reaches it. While the pipeline feeds a message, the early taker
 (:mod:`onboard.run.taker`; with the live queue, and a recorder or the worker) takes what is
-queued ahead of the next frame, whose place no decision on frames changes. So a kill loses only what was still in
-the queue (what arrived since the newest queued frame, at most a camera period, or without the
-early taker what arrived while the pipeline worked on one frame) and what the recorder had not
-flushed (:mod:`onboard.recording.chunk_flush`: each input on the disk within
-``output.record_flush_s`` of its arrival), not the backlog behind a slow pipeline. A stop
+queued ahead of the next frame, whose place no decision on frames changes. So a kill loses only
+what was still in the queue (what arrived since the newest queued frame, at most a camera
+period, or without the early taker what arrived while the pipeline worked on one frame) and
+what the recorder had not flushed (:mod:`onboard.recording.chunk_flush`: each input on the disk
+within ``output.record_flush_s`` of its arrival), not the backlog behind a slow pipeline. A stop
 (``done``, a signal, the supervisor) takes nothing more and feeds what was taken, so a stopped
 run's recording holds exactly what the pipeline saw and a replay reproduces the run's outputs;
 at a kill the recording may end with inputs the pipeline never reached.
@@ -29,10 +29,10 @@ taken off the queue. While the pipeline thread feeds anything (a frame or propri
 no frame is taken ahead of it, the early taker takes the next frame as it arrives and starts the
 worker on it; when the pipeline reaches a frame, it also takes what arrived meanwhile. So the two
 cores work on consecutive frames, and the pipeline waits for the worker only on a frame that
-arrived late in the one before (``python -m bench.loop``: docs/onboard.md, "Frames ahead"). All three are pure
-functions of the image, and with a recorder the worker works on the JPEG round trip that the
-pipeline will be fed (the loop encodes the JPEG as it records the frame, the worker decodes it),
-so the outputs and the recording are those of a run without it.
+arrived late in the one before (``python -m bench.loop``: docs/onboard.md, "Frames ahead"). All
+three are pure functions of the image, and with a recorder the worker works on the JPEG round
+trip that the pipeline will be fed (the loop encodes the JPEG as it records the frame, the worker
+decodes it), so the outputs and the recording are those of a run without it.
 
 The heap's free pages (``heap_trim_s``, every 10 s by default): glibc keeps the holes between the
 frames' long-lived arrays mapped and resident, so at full frame rate the resident memory grows
@@ -281,11 +281,10 @@ class Runtime:
         self._t_start = self.clock()
         pending: deque[Any] = deque()  # taken off the queue (and recorded), not yet fed, in order
         ahead: dict[int, Job] = {}  # id(frame) -> the worker's job on it
-        drain_ahead = getattr(self.sink, "drain_ahead_of_latest", None)  # a live queue: newest frames only
-        live = CameraFrame in getattr(self.sink, "latest", ())
-        early = live and drain_ahead is not None and (self.recorder is not None or workers is not None)
+        # a live queue (newest frames only, MessageSink) and something to take early for
+        live = CameraFrame in getattr(self.sink, "latest", ()) and hasattr(self.sink, "drain_ahead_of_latest")
         self._taker = None
-        if early:
+        if live and (self.recorder is not None or workers is not None):
             wake = _frame_waiter(self.sink) if workers is not None else None
             self._taker = EarlyTaker(lambda: self._early_drain(pending, workers),
                                      lambda msgs: self._take(msgs, pending, ahead, workers),
