@@ -57,6 +57,7 @@ from typing import Any
 import numpy as np
 
 from bench._common import SHARED_DATA, markdown_table, parse_variants, rss_mb, single_thread, write_json
+from onboard.service.lean_imports import keep_out
 from onboard.service.malloc_tuning import fix_mmap_threshold, limit_malloc_arenas
 
 #: ``--baseline``: the perception without horizon samples, the image-row block or the smoothing of
@@ -327,6 +328,7 @@ def main(argv: list[str] | None = None) -> int:
     variants += [("pu classifier", {"learner": {"classifier": "pu"}})] if args.pu else []
     variants += list(parse_variants(ap, args.variant).items())  # checked before the process is set up
     single_thread()
+    keep_out()  # as python -m onboard: no pandas (onboard.service.lean_imports)
     limit_malloc_arenas()  # as python -m onboard, before the drivers' threads
     if args.mmap_threshold > 0:
         fix_mmap_threshold(args.mmap_threshold)

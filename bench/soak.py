@@ -42,10 +42,11 @@ from pathlib import Path
 import numpy as np
 
 from bench._common import markdown_table, rss_mb, single_thread, write_json
-from onboard.run.runtime import HEAP_TRIM_S
+from onboard.service.lean_imports import keep_out
 from onboard.service.malloc_tuning import (
     DEFAULT_ARENAS,
     DEFAULT_MMAP_THRESHOLD,
+    HEAP_TRIM_S,
     fix_mmap_threshold,
     heap_free_by_size,
     heap_stats,
@@ -235,16 +236,23 @@ def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float, record: 
             if recorder is not None:
                 recorder.close()
         size_mb = (Path(tmp) / "soak.mcap").stat().st_size / 1e6 if record else 0.0
-    return summarise(sampler.rows, laps, lap_s, size_mb, max(warmup_s, lap_s))
+    return summarise(sampler.rows, laps, lap_s, size_mb, max(warmup_s, lap_s), scene.renderer.nbytes / 2**20)
 
 
-def summarise(rows: list[dict], laps: list[dict], lap_s: float, recording_mb: float, warmup_s: float) -> dict:
+def summarise(rows: list[dict], laps: list[dict], lap_s: float, recording_mb: float, warmup_s: float,
+              sim_world_mb: float = 0.0) -> dict:
+    """The run's figures; ``sim_world_mb``: what the simulated world holds in this process (its
+    renderer's arrays, :attr:`hil_mocks.render.FrameRenderer.nbytes`), which a vehicle does not
+    have: the onboard loop's own resident memory is the process's less that."""
     t = np.array([r["t_s"] for r in rows])
     after = t >= warmup_s
     fit = {key: slope_per_hour(t[after], np.array([r[key] for r in rows], dtype=float)[after])
            for key in ("rss_mb", "heap_in_use_mb", "heap_free_mb", "fds", "threads", "latency_ms")}
     rss = np.array([r["rss_mb"] for r in rows], dtype=float)
-    return {"samples": rows, "laps": laps, "lap_s": lap_s, "recording_mb": recording_mb, "warmup_s": warmup_s,
+    rss_median = float(np.median(rss[after])) if after.any() else None
+    return {"rss_median_after_warmup_mb": rss_median, "sim_world_mb": sim_world_mb,
+            "loop_rss_median_after_warmup_mb": None if rss_median is None else rss_median - sim_world_mb,
+            "samples": rows, "laps": laps, "lap_s": lap_s, "recording_mb": recording_mb, "warmup_s": warmup_s,
             "duration_min": float(t[-1] / 60) if len(t) else 0.0, "slopes_per_hour": fit,
             "rss_slope_interval_per_hour": slope_interval_per_hour(t[after], rss[after]),
             "rss_window_medians_mb": window_medians(t, rss, warmup_s),
@@ -259,6 +267,10 @@ def _first_last(result: dict, key: str) -> str:
     return f"{rows[0][key]:.0f} -> {rows[-1][key]:.0f} MB"
 
 
+def _mb(value: float | None) -> str:
+    return "-" if value is None else f"{value:.0f} MB"
+
+
 def report(result: dict) -> str:
     s = result["slopes_per_hour"]
 
@@ -271,6 +283,10 @@ def report(result: dict) -> str:
              fmt(s["rss_mb"], "MB/h") + ("" if interval is None else
                                         f" (95 % interval {interval[0]:+.1f} to {interval[1]:+.1f})")],
             ["resident memory, 5-min medians after the warm-up", f"{windows} MB" if windows else "-", ""],
+            ["resident memory, median after the warm-up", _mb(result.get("rss_median_after_warmup_mb")), ""],
+            ["of it the simulated world (its renderer's arrays)", _mb(result.get("sim_world_mb")), ""],
+            ["the onboard loop's: the median less the simulated world",
+             _mb(result.get("loop_rss_median_after_warmup_mb")), ""],
             ["heap in use (glibc)", _first_last(result, "heap_in_use_mb"), fmt(s.get("heap_in_use_mb"), "MB/h")],
             ["heap free, held by the arenas", _first_last(result, "heap_free_mb"), fmt(s.get("heap_free_mb"), "MB/h")],
             ["open file descriptors", f"{result['samples'][0]['fds']} -> {result['samples'][-1]['fds']}",
@@ -322,6 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.minutes, args.lap_s, args.sample_s, args.warmup_min = 4.0, 40.0, 2.0, 1.0
     single_thread()
+    keep_out()  # as python -m onboard does: no pandas (onboard.service.lean_imports)
     arenas = limit_malloc_arenas(args.arenas) if args.arenas > 0 else None
     threshold = fix_mmap_threshold(args.mmap_threshold) if args.mmap_threshold > 0 else None
     result = run(args.minutes, args.lap_s, args.sample_s, 60.0 * args.warmup_min, not args.no_record,

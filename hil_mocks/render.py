@@ -97,13 +97,22 @@ class FrameRenderer:
         self._off_ground = (~self._ground_mask).astype(np.uint8)  # cv2.copyTo mask: sky and tree line
         # A small bank of noise frames, drawn once: per-frame Gaussian draws cost more than the
         # rest of the rendering.
-        self._noise = [np.round(self._rng.normal(0.0, self.noise_std, (h, w, 3))).astype(np.int16)
-                       for _ in range(4)] if self.noise_std > 0 else []
+        noise = [np.round(self._rng.normal(0.0, self.noise_std, (h, w, 3))).astype(np.int16)
+                 for _ in range(4)] if self.noise_std > 0 else []
         # Each noise frame split into its positive and negative parts (uint8): a saturating
         # cv2.add then cv2.subtract gives exactly clip(image + noise, 0, 255), since every pixel
         # has only one of the two, in two SIMD passes instead of four numpy ones.
         self._noise_parts = [(np.clip(n, 0, 255).astype(np.uint8), np.clip(-n, 0, 255).astype(np.uint8))
-                             for n in self._noise]
+                             for n in noise]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the arrays the renderer holds (its ground colour map, most of it), all resident
+        from the start: the simulated world's share of a process's memory."""
+        arrays = [v for v in vars(self).values() if isinstance(v, np.ndarray)]
+        arrays += [a for pair in self._noise_parts for a in pair]
+        shadow = 0 if self.world.shadow is None else self.world.shadow.nbytes
+        return sum(a.nbytes for a in arrays) + self.world.kinds.nbytes + shadow
 
     def render(self, pose: Pose2D, light: float = 1.0) -> RenderedFrame:
         """One frame at ``pose`` = (x, y, yaw) with a global brightness factor ``light``."""
@@ -124,7 +133,7 @@ class FrameRenderer:
         if light != 1.0:
             image = cv2.convertScaleAbs(image, alpha=float(light))
         if self.noise_std > 0:
-            up, down = self._noise_parts[int(self._rng.integers(len(self._noise)))]
+            up, down = self._noise_parts[int(self._rng.integers(len(self._noise_parts)))]
             image = cv2.subtract(cv2.add(image, up), down)
         return RenderedFrame(image, truth)
 

@@ -6,6 +6,9 @@ was written yet. The handler is installed before anything is imported, because a
 import that catches every exception would otherwise swallow the ``KeyboardInterrupt`` and the
 run would go on as if no signal came. It exits through ``os._exit``: an interpreter interrupted
 mid-import may otherwise end by re-raising the signal on its way out.
+
+Before anything imports scikit-learn, pandas is marked absent (``onboard.service.lean_imports``):
+scikit-learn would load it only to recognise data frames, 60 MB the loop never uses.
 """
 import os
 import signal
@@ -22,6 +25,9 @@ for _signum in (signal.SIGINT, signal.SIGTERM):
     signal.signal(_signum, _stopped_while_starting)
 
 try:
+    from onboard.service.lean_imports import keep_out
+
+    keep_out()
     from onboard.cli import main
 
     code = main(sys.argv[1:])

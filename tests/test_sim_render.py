@@ -125,3 +125,15 @@ def test_paint_ground_rejects_fractional_texel_scale():
     world = TerrainWorld(np.zeros((4, 4), dtype=np.uint8), 0.1)
     with pytest.raises(ValueError, match="whole number"):
         paint_ground(world, TextureSet(np.zeros((8, 4, 4, 3), np.uint8), metres_per_texel=0.03))
+
+
+def test_the_renderer_counts_the_arrays_it_holds(camera):
+    world, _ = build_route_world(env_length_m=10.0)
+    renderer = FrameRenderer(camera, world, flat_textures(), seed=5)
+    colour_map = paint_ground(world, flat_textures())
+    h, w = camera.height, camera.width
+    noise = 4 * 2 * h * w * 3  # four noise frames, each as two uint8 parts
+    # per pixel: ground x, y (float32), two masks, the background (RGB) and its truth, the copy mask
+    per_pixel = (4 + 4 + 1 + 1 + 3 + 1 + 1) * h * w
+    assert world.shadow is not None
+    assert renderer.nbytes == colour_map.nbytes + noise + per_pixel + world.kinds.nbytes + world.shadow.nbytes

@@ -68,7 +68,7 @@ from onboard.run.presegment import presegment as presegment
 from onboard.run.presegment_process import PresegmentProcess
 from onboard.run.taker import FRAMES_ONLY_EVERY_S, TAKE_EVERY_S, EarlyTaker
 from onboard.service.health import fmt_eta
-from onboard.service.malloc_tuning import HeapTrimmer
+from onboard.service.malloc_tuning import HEAP_TRIM_S, HeapTrimmer
 from onboard.service.supervisor import Supervisor
 
 __all__ = ["FINISH_S", "HEAP_TRIM_S", "LATENCIES_KEPT", "Ahead", "Runtime", "RuntimeStats", "presegment", "process"]
@@ -76,8 +76,6 @@ __all__ = ["FINISH_S", "HEAP_TRIM_S", "LATENCIES_KEPT", "Ahead", "Runtime", "Run
 #: frame-to-map latencies a run keeps (the latest; its summary's median is theirs): 100,000 frames
 #: are 1.9 hours at 15 frames/s and 3 MB, so a run of any length holds a bounded record
 LATENCIES_KEPT = 100_000
-#: seconds between two trims of the heap's free pages (``Runtime(heap_trim_s=...)``; 0: never)
-HEAP_TRIM_S = 10.0
 #: seconds a stop may take to feed what was taken and recorded (in a live run a frame and the
 #: messages around it, well under a second; a pipeline slower than its proprioception holds more)
 FINISH_S = 5.0

@@ -43,8 +43,8 @@ DEFAULT_ARENAS = 2
 #: blocks of this size and larger are mapped on their own and unmapped when freed (1 MB)
 DEFAULT_MMAP_THRESHOLD = 1 << 20
 
-__all__ = ["DEFAULT_ARENAS", "DEFAULT_MMAP_THRESHOLD", "FREE_CHUNK_CLASSES", "HeapTrimmer", "fix_mmap_threshold",
-           "heap_free_by_size", "heap_stats", "limit_malloc_arenas", "trim_heap"]
+__all__ = ["DEFAULT_ARENAS", "DEFAULT_MMAP_THRESHOLD", "FREE_CHUNK_CLASSES", "HEAP_TRIM_S", "HeapTrimmer",
+           "fix_mmap_threshold", "heap_free_by_size", "heap_stats", "limit_malloc_arenas", "trim_heap"]
 
 #: ``heap_free_by_size`` classes: (name, smallest chunk in bytes, largest + 1)
 FREE_CHUNK_CLASSES = (("below 4 KB", 0, 4096), ("4-64 KB", 4096, 65536), ("64 KB-1 MB", 65536, 1 << 20),
@@ -171,6 +171,10 @@ def trim_heap() -> bool | None:
     if libc is None:
         return None
     return bool(libc.malloc_trim(0))
+
+
+#: seconds between two trims of the heap's free pages (``Runtime(heap_trim_s=...)``; 0: never)
+HEAP_TRIM_S = 10.0
 
 
 class HeapTrimmer:
