@@ -8,7 +8,7 @@ run would go on as if no signal came. It exits through ``os._exit``: an interpre
 mid-import may otherwise end by re-raising the signal on its way out.
 
 Before anything imports scikit-learn, pandas is marked absent (``onboard.service.lean_imports``):
-scikit-learn would load it only to recognise data frames, 60 MB the loop never uses.
+scikit-learn would load it only to recognise data frames, 28 MB the loop never uses.
 """
 import os
 import signal

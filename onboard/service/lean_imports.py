@@ -2,9 +2,9 @@
 
 scikit-learn imports pandas whenever it is installed (``sklearn.utils.fixes``), only to recognise
 its data frames. The onboard loop hands scikit-learn NumPy arrays alone, and pandas is installed
-here only for the benchmarks (``bench`` extra). Loaded anyway, pandas and what it brings add about
-60 MB to the process's resident memory: ``import sklearn.base`` after torch, OpenCV, Kornia and
-filterpy adds 73 MB with pandas installed and 20 MB without (this machine).
+here only for the benchmarks (``bench`` extra). Loaded anyway, pandas costs the process 28 MB
+resident: ``import onboard.cli`` after torch leaves it at 379 MB with pandas and 351 MB without,
+and the soak's median is 34 MB lower (docs/onboard.md, "Soak"; this machine).
 
 :func:`keep_out` puts a finder first on ``sys.meta_path`` that answers an import of such a module
 with ``ModuleNotFoundError``, so its importer goes on without it, as on a vehicle where pandas is
