@@ -136,7 +136,9 @@ def test_renderer_noise_by_saturating_cv2_passes_is_numpys_clip(scene):
     image = rng.integers(0, 256, (r.camera.height, r.camera.width, 3), dtype=np.uint8)
     image[:40] = 255
     image[40:80] = 0
-    for noise, (up, down) in zip(r._noise, r._noise_parts):
+    assert len(r._noise_parts) == 4
+    for up, down in r._noise_parts:
+        noise = up.astype(np.int16) - down.astype(np.int16)  # each pixel has one part or none
         want = np.clip(image.astype(np.int16) + noise, 0, 255).astype(np.uint8)
         assert np.array_equal(cv2.subtract(cv2.add(image, up), down), want)
         assert np.abs(noise).max() > 0 and not ((up > 0) & (down > 0)).any()
