@@ -100,6 +100,7 @@ class Settings:
     events: str = "honest"  # "honest" (the zone in the path, whatever is in it) | "classes" (earlier: chosen classes)
     hood: str = "geometric"  # "geometric" (bench.ycor_labels.HOOD) | "gt" (earlier: void superpixels dropped)
     # "pu" (inbc.PULogistic) | "knn" (BhattacharyyaKNN on INBC's clusters) | "density" (INBC's predictives)
+    # | "knn_pu" (the two log-odds weighted by knn_weight) | those of bench.ycor_cluster_pu
     learner: str = "pu"
     pu_c: float = 0.03  # PULogistic's inverse L2 penalty (chosen on tune's near field: docs/ycor-benchmarks.md)
     unlabelled_weight: float = 0.5  # PULogistic: an unlabelled near-field superpixel against a negative
@@ -112,6 +113,7 @@ class Settings:
     spreading: float = 0.99
     spreading_k: int = 10  # neighbours of each superpixel in that graph
     spreading_weight: float = 0.5  # share of the spread seeds in the log-odds
+    knn_weight: float = 0.5  # learner "knn_pu": the kNN's share of the log-odds, the PU learner's the rest
 
     def tag(self) -> str:
         head = "ORACLE labels " if self.supervision == "oracle" else ""
@@ -120,6 +122,8 @@ class Settings:
                         f"nc={self.n_components or 'raw'}")
         if self.learner == "density":
             learner = f"density ratio nc={self.n_components or 'raw'}"
+        elif self.learner == "knn_pu":
+            learner = f"knn x{self.knn_weight:g} + pu C={self.pu_c:g} u={self.unlabelled_weight:g}"
         elif self.learner not in ("pu", "knn"):  # bench.ycor_cluster_pu: INBC on labelled and unlabelled
             learner = f"{self.learner} nc={self.n_components or 'raw'} C={self.pu_c:g} u={self.unlabelled_weight:g}"
         if self.fleet_prior_weight > 0:
@@ -281,7 +285,20 @@ def density_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, ro
     return expit(class_density_log_ratio(log_pred, n_pos, n_neg))
 
 
-LEARNERS = {"knn": knn_scores, "pu": pu_scores, "density": density_scores}
+def knn_pu_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: np.ndarray, fs: FrameSet,
+                  prior=None, projector=None) -> np.ndarray:
+    """p(traversable) of ``hist[rows]``: the log-odds of the kNN on INBC's clusters
+    (:func:`knn_scores`) and of the PU learner (:func:`pu_scores`), weighted ``st.knn_weight``
+    and ``1 - st.knn_weight``."""
+    from scipy.special import expit, logit
+
+    eps, w = 1e-4, st.knn_weight
+    a = np.clip(knn_scores(st, model, hist, blocks, held, rows, fs, projector=projector), eps, 1 - eps)
+    b = np.clip(pu_scores(st, model, hist, blocks, held, rows, fs, prior=prior, projector=projector), eps, 1 - eps)
+    return expit(w * logit(a) + (1 - w) * logit(b))
+
+
+LEARNERS = {"knn": knn_scores, "pu": pu_scores, "density": density_scores, "knn_pu": knn_pu_scores}
 # after LEARNERS: bench.ycor_cluster_pu builds on what is above
 from bench.ycor_cluster_pu import CLUSTERS_UNLABELLED  # noqa: E402 - see above
 from bench.ycor_cluster_pu import LEARNERS as _CLUSTER_LEARNERS  # noqa: E402 - see above

@@ -60,3 +60,16 @@ def test_each_learner_puts_trail_above_vegetation():
         Settings(learner="pu_inbc"), model, hist, [(0, 2), (2, 4)], held, rows, None, projector=projector
     )
     assert r[:10].min() > r[10:].max()
+
+
+def test_the_knn_pu_blend_weighs_the_two_learners_log_odds(monkeypatch):
+    import bench.ycor_learning as yl
+
+    knn, pu = np.array([0.9, 0.5, 0.2]), np.array([0.3, 0.8, 0.2])
+    monkeypatch.setattr(yl, "knn_scores", lambda *a, **k: knn)
+    monkeypatch.setattr(yl, "pu_scores", lambda *a, **k: pu)
+    logit = lambda p: np.log(p / (1 - p))
+    for w in (0.0, 0.1, 0.5, 1.0):
+        p = yl.LEARNERS["knn_pu"](Settings(learner="knn_pu", knn_weight=w), None, None, None, {}, np.arange(3), None)
+        np.testing.assert_allclose(logit(p), w * logit(knn) + (1 - w) * logit(pu), atol=1e-9)
+    assert "knn x0.1 + pu" in Settings(learner="knn_pu", knn_weight=0.1).tag()

@@ -107,6 +107,7 @@ OTHER_VALUES = {
     "learner.memories_s": "[10.0]",
     "learner.representation": '"mean"',
     "learner.classifier": '"pu"',
+    "learner.knn_weight": "0.25",
     "learner.fleet_prior": '"fleet.safetensors"',
     "learner.covariance_type": '"full"',
     "output.directory": '"elsewhere"',

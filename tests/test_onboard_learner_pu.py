@@ -97,3 +97,28 @@ def test_pu_unlabelled_rows_are_evenly_spaced_over_the_frames_observed():
     for t, h in enumerate(frames):
         few.observe(float(t), h)
     np.testing.assert_array_equal(few._unlabelled_rows(8), joined)
+
+
+def test_the_knn_pu_learner_weighs_the_knn_and_pu_log_odds():
+    """``learner.classifier = "knn_pu"``: each p's log-odds are ``knn_weight`` the kNN's and the
+    rest the PU learner's, fitted on the same samples and unlabelled superpixels; the kNN's expiry
+    rule holds (a sample leaving makes it stale)."""
+    from scipy.special import logit
+
+    rng = np.random.default_rng(3)
+    foot, veg = _hist(rng, TRAIL, 30), _hist(rng, GRASS, 10)
+    near = np.r_[_hist(rng, TRAIL, 10), _hist(rng, GRASS, 20)]
+    query = np.r_[_hist(rng, TRAIL, 10), _hist(rng, GRASS, 10)]
+    p = {}
+    for kind, w in (("knn", 0.5), ("pu", 0.5), ("knn_pu", 0.25), ("knn_pu", 1.0)):
+        lr = Learner("5s", 5.0, _settings(classifier=kind, knn_weight=w, representation="mean", pu_refit_s=0.0,
+                                          knn_refit_s=0.0), blocks=BLOCKS)
+        lr.observe(0.0, near)
+        lr.learn([LabelledSample(h, 1, 0.0, 0) for h in foot] + [LabelledSample(h, 0, 0.0, 0) for h in veg],
+                 np.r_[foot, veg][:, :3])
+        p[kind, w] = lr.p_traversable(query)
+    clip = lambda q: np.clip(q, 1e-4, 1 - 1e-4)
+    np.testing.assert_allclose(logit(p["knn_pu", 0.25]),
+                               0.25 * logit(clip(p["knn", 0.5])) + 0.75 * logit(clip(p["pu", 0.5])), atol=1e-9)
+    np.testing.assert_allclose(p["knn_pu", 1.0], clip(p["knn", 0.5]), atol=1e-12)
+    assert p["knn_pu", 0.25][:10].min() > p["knn_pu", 0.25][10:].max()

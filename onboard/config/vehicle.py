@@ -184,8 +184,10 @@ class LearnerSection:
     consolidate: float = field(default=1.0, metadata={"range": (0.0, 100.0)})
     # the classifier of each memory: "knn" (eq. 22 cluster labels + Bhattacharyya kNN, the paper's)
     # or "pu" (inbc.PULogistic on the held samples and the unlabelled near-field superpixels of the
-    # memory's frames; docs/ycor-benchmarks.md)
-    classifier: str = field(default="knn", metadata={"choices": ("knn", "pu")})
+    # memory's frames; docs/ycor-benchmarks.md), or "knn_pu" (the two in log-odds, inbc.blend)
+    classifier: str = field(default="knn", metadata={"choices": ("knn", "pu", "knn_pu")})
+    knn_weight: float = field(default=0.5, metadata={
+        "range": (0.0, 1.0), "doc": "knn_pu: the kNN's share of the log-odds (the PU learner's is the rest)"})
     pu_c: float = field(default=0.1, metadata={"range": (1e-4, 1e4), "doc": "pu: inverse L2 penalty"})
     unlabelled_weight: float = field(default=0.5, metadata={
         "range": (0.0, 100.0), "doc": "pu: an unlabelled superpixel's weight against a labelled negative"})

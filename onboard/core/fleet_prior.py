@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -108,9 +109,10 @@ class FleetPrior:
     def n_references(self) -> int:
         return int(self.knn.references_.shape[0])
 
-    def p_traversable(self, hist: np.ndarray, window: BhattacharyyaKNN | None) -> np.ndarray:
-        """``(S,)`` p(traversable) of ``hist`` ``(S, B)``: the window's kNN ``window`` (None when
-        the window is empty) or the prior's, per the rule."""
+    def p_traversable(self, hist: np.ndarray, window: Any) -> np.ndarray:
+        """``(S,)`` p(traversable) of ``hist`` ``(S, B)``: the window's classifier ``window`` (None
+        when the window is empty) or the prior's, per the rule (only the first rule unless the
+        window's classifier is a kNN)."""
         p_prior, d_prior = knn_vote(self.knn, hist)
         if window is None:
             self.last_, self.last_share_ = (None, None, p_prior, d_prior), 1.0

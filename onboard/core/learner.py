@@ -3,9 +3,10 @@ INBC point ids, and a classifier rebuilt on the held samples when they change, a
 refit period of message time.
 
 The classifier is a strategy (``learner.classifier``): :class:`KnnStrategy`, the Bhattacharyya
-kNN on INBC's clusters of the held samples (``knn_refit_s``), or :class:`PUStrategy`,
+kNN on INBC's clusters of the held samples (``knn_refit_s``), :class:`PUStrategy`,
 ``inbc.PULogistic``, which also learns from the unlabelled near-field superpixels of the frames
-within the memory (:meth:`Learner.observe`; ``pu_refit_s``)."""
+within the memory (:meth:`Learner.observe`; ``pu_refit_s``), or :class:`KnnPUStrategy`, the two
+combined in log-odds (``knn_weight``)."""
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -13,13 +14,14 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from inbc import INBC, BhattacharyyaKNN, PULogistic, p_traversable
+from inbc.blend import LogOddsBlend
 from onboard.config.vehicle import LearnerSection
 from perception.memory import LabelledSample, MemoryWindow, select_references
 
 if TYPE_CHECKING:
     from onboard.core.fleet_prior import FleetPrior
 
-__all__ = ["CLASSIFIERS", "REFIT_SLACK_S", "KnnStrategy", "Learner", "PUStrategy"]
+__all__ = ["CLASSIFIERS", "REFIT_SLACK_S", "KnnPUStrategy", "KnnStrategy", "Learner", "PUStrategy"]
 
 #: frames on a 10 ms capture clock are a period apart only to rounding (0.25 s at 4 Hz may be
 #: 0.2499999...): a refit period is taken as met this close to it
@@ -65,8 +67,30 @@ class PUStrategy:
         return PULogistic(self.settings.unlabelled_weight, self.settings.pu_c, blocks=self.blocks).fit(X, y)
 
 
+class KnnPUStrategy:
+    """Both, combined in log-odds (:class:`inbc.blend.LogOddsBlend`): the kNN weighted
+    ``knn_weight``, the PU learner ``1 - knn_weight``; rebuilt as the kNN is, when a sample comes
+    or goes, at most every ``knn_refit_s``."""
+
+    uses_unlabelled: ClassVar[bool] = True
+    stale_on_expiry: ClassVar[bool] = True
+
+    def __init__(self, settings: LearnerSection, blocks: list[slice]) -> None:
+        self.settings = settings
+        self.knn, self.pu = KnnStrategy(settings, blocks), PUStrategy(settings, blocks)
+        self.refit_s = settings.knn_refit_s
+        self.capped = True
+
+    def fit(self, model: INBC, feats: np.ndarray, labels: np.ndarray, keys: np.ndarray,
+            unlabelled: np.ndarray) -> LogOddsBlend:
+        w = self.settings.knn_weight
+        return LogOddsBlend([self.knn.fit(model, feats, labels, keys, unlabelled),
+                             self.pu.fit(model, feats, labels, keys, unlabelled)], [w, 1.0 - w])
+
+
 #: ``learner.classifier`` -> its strategy
-CLASSIFIERS: dict[str, type[KnnStrategy] | type[PUStrategy]] = {"knn": KnnStrategy, "pu": PUStrategy}
+CLASSIFIERS: dict[str, type[KnnStrategy] | type[PUStrategy] | type[KnnPUStrategy]] = {
+    "knn": KnnStrategy, "pu": PUStrategy, "knn_pu": KnnPUStrategy}
 
 
 class Learner:
@@ -123,7 +147,7 @@ class Learner:
             self.model.remove(gone)
             self._stale = self._stale or self.strategy.stale_on_expiry or not len(self.memory)
 
-    def classifier(self) -> BhattacharyyaKNN | PULogistic | None:
+    def classifier(self) -> BhattacharyyaKNN | PULogistic | LogOddsBlend | None:
         if self._stale and self._refit_due():
             self._stale, self._clf, self._fitted_at = False, None, self._now
             if len(self.memory):
