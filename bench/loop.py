@@ -2,6 +2,7 @@
 
     python -m bench.loop [--live-s 30] [--fps 30 10] [--camera live prerendered] [--long-s 300] [--quick]
                          [--baseline] [--pu] [--variant "learner.memories_s=[5.0]"] [--rounds 3] [--load 0 1 3]
+                         [--nice 0 -5]
 
 1. **Live** (``--live-s`` seconds, real time): the simulated vehicle with every driver active
    (encoder ECU on the virtual bus at 50 Hz, VectorNav IMU at 100 Hz, GNSS at 5 Hz and bumper on
@@ -32,6 +33,10 @@ events the drivers reported, the labelling pauses, the times the process said it
 (:mod:`onboard.run.lag`) and the drivers' reader stalls. The issue's table, today's defaults::
 
     python -m bench.loop --camera prerendered --fps 30 --live-s 20 --long-s 0 --load 0 1 3
+
+``--nice N [N ...]``: each live row with this process at niceness N (every thread), the busy
+processes at 0; ``--nice 0 -5`` adds the rows of the service as ``deploy/inbc-onboard.service``
+starts it (``Nice=-5``). ``--rounds`` medians are per row: camera, perception, load and niceness.
 
 ``--baseline``, ``--pu`` and each ``--variant`` (``section.key=value`` overrides, as
 ``bench.drive_ab`` takes them) add rows with another perception; ``--rounds`` repeats every row,
@@ -127,10 +132,15 @@ class ThreadCpu:
 
 
 def live(seconds: float, fps: float, camera_source: str = "live", presegment: bool = True,
-         perception: dict | None = None, load: int = 0) -> dict:
-    """One live row; ``load``: CPU-bound processes of another program beside it (:func:`busy`)."""
-    with busy(load):
-        return dict(_live(seconds, fps, camera_source, presegment, perception), load=load)
+         perception: dict | None = None, load: int = 0, nice: int = 0) -> dict:
+    """One live row; ``load``: CPU-bound processes of another program beside it (:func:`busy`);
+    ``nice``: this process's niceness during the row (:func:`set_niceness`), theirs 0."""
+    set_niceness(nice)
+    try:
+        with busy(load):
+            return dict(_live(seconds, fps, camera_source, presegment, perception), load=load, nice=nice)
+    finally:
+        set_niceness(0)
 
 
 def _live(seconds: float, fps: float, camera_source: str, presegment: bool, perception: dict | None) -> dict:
@@ -189,12 +199,23 @@ def _live(seconds: float, fps: float, camera_source: str, presegment: bool, perc
     }
 
 
-BUSY_PROGRAM = "while True: pass"  # another program's CPU-bound work (a planner, a logger)
+# another program's CPU-bound work (a planner, a logger), at the default niceness whatever this one's
+BUSY_PROGRAM = "import os\nos.setpriority(os.PRIO_PROCESS, 0, 0)\nwhile True: pass"
+
+
+def set_niceness(nice: int) -> None:
+    """Every thread of this process at niceness ``nice`` (Linux keeps one per thread; threads
+    started later inherit their starter's), as systemd's ``Nice=`` starts the service. Below 0
+    needs CAP_SYS_NICE (root)."""
+    for tid in os.listdir("/proc/self/task"):
+        with contextlib.suppress(ProcessLookupError):  # a thread that ended meanwhile
+            os.setpriority(os.PRIO_PROCESS, int(tid), nice)
 
 
 @contextlib.contextmanager
 def busy(n: int):
-    """``n`` CPU-bound processes of another program while the block runs, killed and reaped after."""
+    """``n`` CPU-bound processes of another program while the block runs, each at niceness 0,
+    killed and reaped after."""
     procs = [subprocess.Popen([sys.executable, "-c", BUSY_PROGRAM]) for _ in range(n)]
     try:
         yield procs
@@ -268,7 +289,8 @@ def load_table(rows: list[dict]) -> str:
                 r["round"],
                 r["camera_source"],
                 r["perception"],
-                name.get(r["load"], f"{r['load']} busy processes"),
+                name.get(r["load"], f"{r['load']} busy processes")
+                + (f", this process at nice {r['nice']}" if r.get("nice", 0) else ""),
                 f"{r['processed_fps']:.1f} / {r['offered_fps']:.1f}",
                 f"{r['processed_fps'] / max(r['offered_fps'], 1e-9):.0%}",
                 _ms(r["latency_ms_median"]),
@@ -282,6 +304,11 @@ def load_table(rows: list[dict]) -> str:
             for r in rows
         ],
     )
+
+
+def _median(values: list[float | None]) -> float | None:
+    known = [v for v in values if v is not None]
+    return float(np.median(known)) if known else None
 
 
 def _ms(v: float | None) -> str:
@@ -315,6 +342,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--load", type=int, nargs="+", default=[0], metavar="N",
                     help="CPU-bound processes of another program beside each live row, one row per N "
                          "(e.g. --load 0 1 3: idle, one busy, three busy)")
+    ap.add_argument("--nice", type=int, nargs="+", default=[0], metavar="N",
+                    help="this process's niceness during each live row, one row per N, the busy processes "
+                         "at 0 (e.g. --nice 0 -5: as started by hand, and as deploy/inbc-onboard.service's "
+                         "Nice=-5 starts the service; below 0 needs root)")
     ap.add_argument("--mmap-threshold", type=int, default=0,
                     help="bytes: blocks of this size and more mapped on their own (default 0: glibc's own "
                          "threshold, as python -m onboard leaves it)")
@@ -334,9 +365,10 @@ def main(argv: list[str] | None = None) -> int:
         fix_mmap_threshold(args.mmap_threshold)
     if min(args.load) < 0:
         ap.error("--load must be at least 0")
-    rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception, load), perception=name, round=r + 1)
+    rows = [dict(live(args.live_s, f, source, not args.no_presegment, perception, load, nice), perception=name,
+                 round=r + 1)
             for r in range(args.rounds) for f in args.fps for source in args.camera for name, perception in variants
-            for load in args.load]
+            for nice in args.nice for load in args.load]
     results: dict[str, Any] = {"live": rows, "long": long_drive(args.long_s) if args.long_s > 0 else None}
     print("## Live loop, all drivers active, 640x480 (one torch thread)\n")
     print(markdown_table(
@@ -352,17 +384,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.rounds > 1:
         by_key: dict[tuple, list[dict]] = {}
         for r in rows:  # the same row of every round, in the order of the first
-            by_key.setdefault((r["camera_source"], r["perception"], r["camera_fps"]), []).append(r)
-        results["medians"] = [{"camera_source": k[0], "perception": k[1], "camera_fps": k[2],
+            by_key.setdefault((r["camera_source"], r["perception"], r["camera_fps"], r["load"], r["nice"]),
+                              []).append(r)
+        results["medians"] = [{"camera_source": k[0], "perception": k[1], "camera_fps": k[2], "load": k[3],
+                               "nice": k[4],
+                               "latency_ms_median": _median([r["latency_ms_median"] for r in rs]),
                                "processed_fps_median": float(np.median([r["processed_fps"] for r in rs])),
                                "pipeline_ms_median": float(np.median([r["pipeline_ms_median"] for r in rs])),
                                "processed_fps_rounds": [r["processed_fps"] for r in rs]} for k, rs in by_key.items()]
         print(f"\n## Medians over {args.rounds} rounds\n")
-        print(markdown_table(["camera", "perception", "camera Hz", "processed fps (median)", "rounds",
-                              "pipeline ms/frame (median)"],
-                             [[m["camera_source"], m["perception"], m["camera_fps"], f"{m['processed_fps_median']:.1f}",
+        print(markdown_table(["camera", "perception", "camera Hz", "busy processes", "nice", "processed fps (median)",
+                              "rounds", "latency median ms (median)", "pipeline ms/frame (median)"],
+                             [[m["camera_source"], m["perception"], m["camera_fps"], m["load"], m["nice"],
+                               f"{m['processed_fps_median']:.1f}",
                                ", ".join(f"{v:.1f}" for v in m["processed_fps_rounds"]),
-                               f"{m['pipeline_ms_median']:.1f}"] for m in results["medians"]]))
+                               _ms(m["latency_ms_median"]), f"{m['pipeline_ms_median']:.1f}"]
+                              for m in results["medians"]]))
     write_json("loop" if args.load == [0] else "loop_load", results)
     if results["long"] is None:
         return 0

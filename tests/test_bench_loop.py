@@ -59,3 +59,35 @@ def test_a_negative_load_is_refused_on_the_command_line(capsys):
     with pytest.raises(SystemExit):
         loop.main(["--load", "-1", "--long-s", "0"])
     assert "--load must be at least 0" in capsys.readouterr().err
+
+
+def test_set_niceness_reaches_every_thread_and_the_busy_processes_stay_at_zero():
+    """In a child process (a lowered niceness cannot be raised back without root): a thread
+    started before the call and one started after both run at the niceness set; with root, the
+    process below 0 and its busy processes at 0."""
+    import subprocess
+    import sys
+
+    code = """
+import os, threading, time
+from bench import loop
+stop = threading.Event()
+early = threading.Thread(target=stop.wait); early.start()
+loop.set_niceness(7)
+late = threading.Thread(target=stop.wait); late.start()
+tids = [os.getpid(), early.native_id, late.native_id]
+print([os.getpriority(os.PRIO_PROCESS, t) for t in tids])
+if os.geteuid() == 0:
+    loop.set_niceness(-5)
+    with loop.busy(1) as procs:
+        time.sleep(0.5)
+        print(os.getpriority(os.PRIO_PROCESS, os.getpid()), os.getpriority(os.PRIO_PROCESS, procs[0].pid))
+stop.set()
+"""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    done = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = done.stdout.split("\n")
+    assert lines[0] == "[7, 7, 7]"
+    if os.geteuid() == 0:
+        assert lines[1] == "-5 0"
