@@ -43,7 +43,8 @@ starts it (``Nice=-5``). ``--rounds`` medians are per row: camera, perception, l
 interleaved, and prints the medians over the rounds.
 
 Targets of the issue (reported, never asserted): 30 Hz goal, 10 Hz floor, memory flat.
-Prints markdown tables and writes ``bench/results/loop.json`` (``loop_load.json`` with ``--load``).
+Prints markdown tables and writes ``bench/results/loop.json`` (``loop_load.json`` with ``--load``; ``--json``
+names another).
 One torch thread; glibc's malloc set up as ``python -m onboard`` sets it (2 arenas,
 :mod:`onboard.service.malloc_tuning`);
 ``--mmap-threshold`` fixes glibc's threshold for mapping blocks on their own.
@@ -349,6 +350,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mmap-threshold", type=int, default=0,
                     help="bytes: blocks of this size and more mapped on their own (default 0: glibc's own "
                          "threshold, as python -m onboard leaves it)")
+    ap.add_argument("--json", default=None, help="results name under bench/results (default loop, loop_load "
+                                                 "with --load)")
     args = ap.parse_args(argv)
     if args.quick:
         args.live_s, args.fps, args.long_s = 20.0, [30.0], 120.0
@@ -369,6 +372,7 @@ def main(argv: list[str] | None = None) -> int:
                  round=r + 1)
             for r in range(args.rounds) for f in args.fps for source in args.camera for name, perception in variants
             for nice in args.nice for load in args.load]
+    json_name = args.json or ("loop" if args.load == [0] else "loop_load")
     results: dict[str, Any] = {"live": rows, "long": long_drive(args.long_s) if args.long_s > 0 else None}
     print("## Live loop, all drivers active, 640x480 (one torch thread)\n")
     print(markdown_table(
@@ -400,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
                                ", ".join(f"{v:.1f}" for v in m["processed_fps_rounds"]),
                                _ms(m["latency_ms_median"]), f"{m['pipeline_ms_median']:.1f}"]
                               for m in results["medians"]]))
-    write_json("loop" if args.load == [0] else "loop_load", results)
+    write_json(json_name, results)
     if results["long"] is None:
         return 0
     lg = results["long"]
@@ -409,7 +413,7 @@ def main(argv: list[str] | None = None) -> int:
                           "held samples at end", "pipeline ms/frame"],
                          [[lg["sim_seconds"], lg["wall_s"], lg["rss_mb_first"], lg["rss_mb_max"], lg["rss_mb_last"],
                            lg["rss_slope_mb_per_min_second_half"], lg["held_last"], lg["pipeline_ms_median"]]]))
-    write_json("loop" if args.load == [0] else "loop_load", results)
+    write_json(json_name, results)
     return 0
 
 
