@@ -1,4 +1,5 @@
-"""``python -m onboard``: the onboard executable (see ``onboard.cli``); no arguments = the simulated drive.
+"""``python -m onboard`` and ``inbc-onboard``: the onboard executable (see ``onboard.cli``); no arguments =
+the simulated drive.
 
 SIGINT or SIGTERM while the modules still load (before ``onboard.cli.main`` handles stop signals)
 ends the process with one line and exit 130 / 143, not a ``KeyboardInterrupt`` traceback: nothing
@@ -21,18 +22,23 @@ def _stopped_while_starting(signum: int, _frame: object) -> None:
     os._exit(128 + signum)
 
 
-for _signum in (signal.SIGINT, signal.SIGTERM):
-    signal.signal(_signum, _stopped_while_starting)
+def run() -> None:
+    """The executable: ``python -m onboard`` and the ``inbc-onboard`` console script."""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _stopped_while_starting)
+    try:
+        from onboard.service.lean_imports import keep_out
 
-try:
-    from onboard.service.lean_imports import keep_out
+        keep_out()
+        from onboard.cli import main
 
-    keep_out()
-    from onboard.cli import main
+        code = main(sys.argv[1:])
+    except KeyboardInterrupt:  # a SIGINT raised before the handler above was in place
+        _stopped_while_starting(signal.SIGINT, None)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    sys.exit(code)
 
-    code = main(sys.argv[1:])
-except KeyboardInterrupt:  # a SIGINT raised before the handler above was in place
-    _stopped_while_starting(signal.SIGINT, None)
-signal.signal(signal.SIGINT, signal.default_int_handler)
-signal.signal(signal.SIGTERM, signal.SIG_DFL)
-sys.exit(code)
+
+if __name__ == "__main__":
+    run()

@@ -61,3 +61,13 @@ print("ok")
 """
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
+
+
+def test_the_console_script_runs_what_python_m_onboard_runs():
+    from importlib.metadata import entry_points
+
+    (script,) = [e for e in entry_points(group="console_scripts") if e.name == "inbc-onboard"]
+    assert script.value == "onboard.__main__:run"
+    from onboard.__main__ import run
+
+    assert script.load() is run
