@@ -133,15 +133,20 @@ class ThreadCpu:
 
 
 def live(seconds: float, fps: float, camera_source: str = "live", presegment: bool = True,
-         perception: dict | None = None, load: int = 0, nice: int = 0) -> dict:
+         perception: dict | None = None, load: int = 0, nice: int | None = None) -> dict:
     """One live row; ``load``: CPU-bound processes of another program beside it (:func:`busy`);
-    ``nice``: this process's niceness during the row (:func:`set_niceness`), theirs 0."""
-    set_niceness(nice)
+    ``nice``: this process's niceness during the row (:func:`set_niceness`; None: as started),
+    theirs 0."""
+    started = os.getpriority(os.PRIO_PROCESS, 0)
+    if nice is not None:
+        set_niceness(nice)
     try:
         with busy(load):
-            return dict(_live(seconds, fps, camera_source, presegment, perception), load=load, nice=nice)
+            return dict(_live(seconds, fps, camera_source, presegment, perception), load=load,
+                        nice=os.getpriority(os.PRIO_PROCESS, 0))
     finally:
-        set_niceness(0)
+        if nice is not None:
+            set_niceness(started)
 
 
 def _live(seconds: float, fps: float, camera_source: str, presegment: bool, perception: dict | None) -> dict:
@@ -343,9 +348,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--load", type=int, nargs="+", default=[0], metavar="N",
                     help="CPU-bound processes of another program beside each live row, one row per N "
                          "(e.g. --load 0 1 3: idle, one busy, three busy)")
-    ap.add_argument("--nice", type=int, nargs="+", default=[0], metavar="N",
-                    help="this process's niceness during each live row, one row per N, the busy processes "
-                         "at 0 (e.g. --nice 0 -5: as started by hand, and as deploy/inbc-onboard.service's "
+    ap.add_argument("--nice", type=int, nargs="+", default=[None], metavar="N",
+                    help="this process's niceness during each live row, one row per N (default: as started), "
+                         "the busy processes at 0 (e.g. --nice 0 -5: as started by hand, and as "
+                         "deploy/inbc-onboard.service's "
                          "Nice=-5 starts the service; below 0 needs root)")
     ap.add_argument("--mmap-threshold", type=int, default=0,
                     help="bytes: blocks of this size and more mapped on their own (default 0: glibc's own "

@@ -240,7 +240,7 @@ def run(minutes: float, lap_s: float, sample_s: float, warmup_s: float, record: 
 
 
 def summarise(rows: list[dict], laps: list[dict], lap_s: float, recording_mb: float, warmup_s: float,
-              sim_world_mb: float = 0.0) -> dict:
+              sim_world_mb: float) -> dict:
     """The run's figures; ``sim_world_mb``: what the simulated world holds in this process (its
     renderer's arrays, :attr:`hil_mocks.render.FrameRenderer.nbytes`), which a vehicle does not
     have: the onboard loop's own resident memory is the process's less that."""

@@ -290,12 +290,13 @@ def knn_pu_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, row
     """p(traversable) of ``hist[rows]``: the log-odds of the kNN on INBC's clusters
     (:func:`knn_scores`) and of the PU learner (:func:`pu_scores`), weighted ``st.knn_weight``
     and ``1 - st.knn_weight``."""
-    from scipy.special import expit, logit
+    from scipy.special import expit
 
-    eps, w = 1e-4, st.knn_weight
-    a = np.clip(knn_scores(st, model, hist, blocks, held, rows, fs, projector=projector), eps, 1 - eps)
-    b = np.clip(pu_scores(st, model, hist, blocks, held, rows, fs, prior=prior, projector=projector), eps, 1 - eps)
-    return expit(w * logit(a) + (1 - w) * logit(b))
+    from inbc.blend import blend_log_odds
+
+    knn = knn_scores(st, model, hist, blocks, held, rows, fs, projector=projector)
+    pu = pu_scores(st, model, hist, blocks, held, rows, fs, prior=prior, projector=projector)
+    return expit(blend_log_odds([knn, pu], [st.knn_weight, 1.0 - st.knn_weight]))
 
 
 LEARNERS = {"knn": knn_scores, "pu": pu_scores, "density": density_scores, "knn_pu": knn_pu_scores}

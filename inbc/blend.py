@@ -16,7 +16,20 @@ from scipy.special import expit, logit
 
 from inbc.traversability import NON_TRAVERSABLE, TRAVERSABLE, p_traversable
 
-__all__ = ["LogOddsBlend"]
+__all__ = ["EPS", "LogOddsBlend", "blend_log_odds"]
+
+#: each p is clipped to [EPS, 1 - EPS] before its logit
+EPS = 1e-4
+
+
+def blend_log_odds(ps: Sequence[np.ndarray], weights: Sequence[float] | np.ndarray, eps: float = EPS) -> np.ndarray:
+    """``(n,)`` ``sum_i w_i logit(clip(p_i))`` of the ``(n,)`` p(traversable) arrays ``ps`` (an
+    estimator of weight 0 is skipped)."""
+    out = np.zeros(len(ps[0]))
+    for w, p in zip(weights, ps):
+        if w > 0:
+            out += w * logit(np.clip(p, eps, 1 - eps))
+    return out
 
 
 class LogOddsBlend:
@@ -25,7 +38,7 @@ class LogOddsBlend:
     ``eps``: the clip of each p before the logit, so one confident estimator cannot outvote the
     others without bound."""
 
-    def __init__(self, estimators: Sequence[Any], weights: Sequence[float], eps: float = 1e-4) -> None:
+    def __init__(self, estimators: Sequence[Any], weights: Sequence[float], eps: float = EPS) -> None:
         w = np.asarray(weights, np.float64)
         if len(estimators) == 0 or w.shape != (len(estimators),):
             raise ValueError(f"one weight per estimator: {len(estimators)} estimators, weights of shape {w.shape}")
@@ -38,11 +51,8 @@ class LogOddsBlend:
 
     def decision_function(self, X: Any) -> np.ndarray:
         """``(n,)`` the weighted sum of the estimators' log-odds of traversable."""
-        out = np.zeros(len(X))
-        for w, est in zip(self.weights, self.estimators):
-            if w > 0:
-                out += w * logit(np.clip(p_traversable(est, X), self.eps, 1 - self.eps))
-        return out
+        used = [(w, est) for w, est in zip(self.weights, self.estimators) if w > 0]
+        return blend_log_odds([p_traversable(est, X) for _, est in used], [w for w, _ in used], self.eps)
 
     def predict_proba(self, X: Any) -> np.ndarray:
         """``(n, 2)``: p(non-traversable), p(traversable) (columns ``classes_``)."""

@@ -3,8 +3,9 @@
 scikit-learn imports pandas whenever it is installed (``sklearn.utils.fixes``), only to recognise
 its data frames. The onboard loop hands scikit-learn NumPy arrays alone, and pandas is installed
 here only for the benchmarks (``bench`` extra). Loaded anyway, pandas costs the process 28 MB
-resident: ``import onboard.cli`` after torch leaves it at 379 MB with pandas and 351 MB without,
-and the soak's median is 34 MB lower (docs/onboard.md, "Soak"; this machine).
+resident: ``import onboard.cli`` after torch leaves it at 379 MB with pandas and 351 MB without
+(this machine; the soak's median fell by 34 MB with this and the renderer's 7 MB of noise frames,
+docs/onboard.md, "Soak").
 
 :func:`keep_out` puts a finder first on ``sys.meta_path`` that answers an import of such a module
 with ``ModuleNotFoundError``, so its importer goes on without it, as on a vehicle where pandas is
