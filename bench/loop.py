@@ -54,6 +54,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import resource
 import subprocess
 import sys
 import threading
@@ -175,6 +176,7 @@ def _live(seconds: float, fps: float, camera_source: str, presegment: bool, perc
     runtime.ready()  # a worker process has started before the clock does
     load_before = os.getloadavg()[0]
     cpu = ThreadCpu()
+    faults_before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     cpu.start()
     with vehicle:
         t0 = time.monotonic()
@@ -182,6 +184,7 @@ def _live(seconds: float, fps: float, camera_source: str, presegment: bool, perc
         wall = time.monotonic() - t0
         counters = {n: d.stats.snapshot() for n, d in vehicle.drivers.items()}
     cpu_s = cpu.stop()
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults_before
     frames = [o for o in outs if isinstance(o, FrameResult)]
     paused = [f.labelling_paused for f in frames]
     lat = np.asarray(runtime.stats.latency_s) * 1e3
@@ -202,6 +205,8 @@ def _live(seconds: float, fps: float, camera_source: str, presegment: bool, perc
         "reader_stalls": sum(c.get("reader_stalls", 0) for c in counters.values()),
         "driver_messages_per_s": {n: round(c["messages"] / wall, 1) for n, c in counters.items()},
         "cpu_per_s": {g: round(c / wall, 3) for g, c in sorted(cpu_s.items())},
+        # pages the kernel mapped in afresh: freed large blocks given back and faulted in again
+        "minor_faults_per_frame": round(faults / max(len(frames), 1), 1),
     }
 
 

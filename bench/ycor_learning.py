@@ -114,6 +114,9 @@ class Settings:
     spreading_k: int = 10  # neighbours of each superpixel in that graph
     spreading_weight: float = 0.5  # share of the spread seeds in the log-odds
     knn_weight: float = 0.5  # learner "knn_pu": the kNN's share of the log-odds, the PU learner's the rest
+    # learner "knn_pu": > 0 sets the kNN's share per scored frame to this x the share of the unlabelled near
+    # field that looks like the footprint (inbc.blend.adaptive_knn_weight, as learner.knn_weight_gain onboard)
+    knn_weight_gain: float = 0.0
 
     def tag(self) -> str:
         head = "ORACLE labels " if self.supervision == "oracle" else ""
@@ -123,7 +126,8 @@ class Settings:
         if self.learner == "density":
             learner = f"density ratio nc={self.n_components or 'raw'}"
         elif self.learner == "knn_pu":
-            learner = f"knn x{self.knn_weight:g} + pu C={self.pu_c:g} u={self.unlabelled_weight:g}"
+            share = f"adaptive x{self.knn_weight_gain:g}" if self.knn_weight_gain > 0 else f"x{self.knn_weight:g}"
+            learner = f"knn {share} + pu C={self.pu_c:g} u={self.unlabelled_weight:g}"
         elif self.learner not in ("pu", "knn"):  # bench.ycor_cluster_pu: INBC on labelled and unlabelled
             learner = f"{self.learner} nc={self.n_components or 'raw'} C={self.pu_c:g} u={self.unlabelled_weight:g}"
         if self.fleet_prior_weight > 0:
@@ -288,15 +292,21 @@ def density_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, ro
 def knn_pu_scores(st: Settings, model, hist: np.ndarray, blocks, held: dict, rows: np.ndarray, fs: FrameSet,
                   prior=None, projector=None) -> np.ndarray:
     """p(traversable) of ``hist[rows]``: the log-odds of the kNN on INBC's clusters
-    (:func:`knn_scores`) and of the PU learner (:func:`pu_scores`), weighted ``st.knn_weight``
-    and ``1 - st.knn_weight``."""
+    (:func:`knn_scores`) and of the PU learner (:func:`pu_scores`), weighted ``w = st.knn_weight``
+    and ``1 - w``; with ``st.knn_weight_gain`` > 0, ``w`` follows the share of the memory's
+    unlabelled near field that looks like its footprint samples (:func:`inbc.blend.adaptive_knn_weight`)."""
     from scipy.special import expit
 
-    from inbc.blend import blend_log_odds
+    from inbc.blend import adaptive_knn_weight, blend_log_odds, footprint_look_alike_share
 
     knn = knn_scores(st, model, hist, blocks, held, rows, fs, projector=projector)
     pu = pu_scores(st, model, hist, blocks, held, rows, fs, prior=prior, projector=projector)
-    return expit(blend_log_odds([knn, pu], [st.knn_weight, 1.0 - st.knn_weight]))
+    w = st.knn_weight
+    if st.knn_weight_gain > 0:
+        unlabelled = unlabelled_near_field(fs, held["frame_rows"], held["rows"])
+        share = footprint_look_alike_share(hist[held["rows"][held["labels"] == 1]], hist[unlabelled], blocks)
+        w = adaptive_knn_weight(share, st.knn_weight_gain, st.knn_weight)
+    return expit(blend_log_odds([knn, pu], [w, 1.0 - w]))
 
 
 LEARNERS = {"knn": knn_scores, "pu": pu_scores, "density": density_scores, "knn_pu": knn_pu_scores}

@@ -73,3 +73,28 @@ def test_the_knn_pu_blend_weighs_the_two_learners_log_odds(monkeypatch):
         p = yl.LEARNERS["knn_pu"](Settings(learner="knn_pu", knn_weight=w), None, None, None, {}, np.arange(3), None)
         np.testing.assert_allclose(logit(p), w * logit(knn) + (1 - w) * logit(pu), atol=1e-9)
     assert "knn x0.1 + pu" in Settings(learner="knn_pu", knn_weight=0.1).tag()
+
+
+def test_the_adaptive_knn_pu_blend_weighs_by_the_footprint_look_alike_share(monkeypatch):
+    """``Settings(knn_weight_gain=g)``: the kNN's weight is ``g`` times the share of the memory's
+    unlabelled near field that looks like its footprint samples, clipped."""
+    import bench.ycor_learning as yl
+    from inbc.blend import adaptive_knn_weight, footprint_look_alike_share
+
+    rng = np.random.default_rng(5)
+    hist = np.concatenate([rng.dirichlet([30, 3, 3, 3], 60), rng.dirichlet([3, 3, 3, 30], 60)], 1)
+    hist[40:, :4] = rng.dirichlet([3, 3, 3, 30], 20)  # unlabelled rows unlike the footprint
+    held = {"rows": np.arange(30), "labels": np.ones(30, np.int64), "frame_rows": np.arange(60)}
+    knn, pu = np.array([0.9, 0.5, 0.2]), np.array([0.3, 0.8, 0.2])
+    monkeypatch.setattr(yl, "knn_scores", lambda *a, **k: knn)
+    monkeypatch.setattr(yl, "pu_scores", lambda *a, **k: pu)
+    monkeypatch.setattr(yl, "unlabelled_near_field", lambda fs, seen, labelled: np.setdiff1d(seen, labelled))
+    blocks = [(0, 4), (4, 8)]
+    p = yl.LEARNERS["knn_pu"](Settings(learner="knn_pu", knn_weight_gain=2.0), None, hist, blocks, held,
+                              np.arange(3), None)
+    share = footprint_look_alike_share(hist[:30], hist[30:], blocks)
+    w = adaptive_knn_weight(share, 2.0, 0.5)
+    assert 0.05 < w < 0.95
+    logit = lambda q: np.log(q / (1 - q))
+    np.testing.assert_allclose(logit(p), w * logit(knn) + (1 - w) * logit(pu), atol=1e-9)
+    assert "knn adaptive x2 + pu" in Settings(learner="knn_pu", knn_weight_gain=2.0).tag()

@@ -37,3 +37,47 @@ def test_the_blend_is_the_weighted_sum_of_log_odds_clipped():
 def test_bad_weights_are_refused(weights, match):
     with pytest.raises(ValueError, match=match):
         LogOddsBlend([Fixed([0.5]), Fixed([0.5])], weights)
+
+
+def _hists(rng, centre, n):
+    """``(n, 8)`` histograms of two 4-bin blocks drawn around ``centre``."""
+    c = np.asarray(centre, np.float64)
+    return np.concatenate([rng.dirichlet(60 * c[:4], n), rng.dirichlet(60 * c[4:], n)], 1)
+
+
+ROAD = [0.7, 0.1, 0.1, 0.1, 0.4, 0.3, 0.2, 0.1]
+BRUSH = [0.1, 0.1, 0.1, 0.7, 0.1, 0.2, 0.3, 0.4]
+BLOCKS = [slice(0, 4), slice(4, 8)]
+
+
+def test_the_look_alike_share_tells_a_wide_road_from_a_trail_through_vegetation():
+    """The share of unlabelled ground whose nearest footprint sample is as near as footprint
+    samples are to each other (in median, so about half of ground drawn like the footprint): much
+    of a road's verge, little of the brush beside a trail."""
+    from inbc.blend import footprint_look_alike_share
+
+    rng = np.random.default_rng(0)
+    foot = _hists(rng, ROAD, 120)
+    road_verge = np.r_[_hists(rng, ROAD, 80), _hists(rng, BRUSH, 20)]
+    trail_side = np.r_[_hists(rng, ROAD, 10), _hists(rng, BRUSH, 90)]
+    wide = footprint_look_alike_share(foot, road_verge, BLOCKS)
+    narrow = footprint_look_alike_share(foot, trail_side, BLOCKS)
+    assert 0.25 < wide < 0.55 and narrow < 0.1 and wide > 4 * narrow
+    assert footprint_look_alike_share(foot, foot[:30], BLOCKS) == 1.0  # the footprint itself
+    assert footprint_look_alike_share(foot, np.zeros((0, 8)), BLOCKS) is None
+    assert footprint_look_alike_share(foot[:1], trail_side, BLOCKS) is None
+    # at most cap rows of each side, evenly spaced: the same share as those rows alone
+    pick = np.linspace(0, len(foot) - 1, 16).astype(np.int64)
+    assert footprint_look_alike_share(foot, road_verge, BLOCKS, cap=16) == footprint_look_alike_share(
+        foot[pick], road_verge[np.linspace(0, len(road_verge) - 1, 16).astype(np.int64)], BLOCKS)
+    with pytest.raises(ValueError, match="cap"):
+        footprint_look_alike_share(foot, road_verge, BLOCKS, cap=1)
+
+
+def test_the_adaptive_weight_is_the_gained_share_clipped_and_falls_back_without_one():
+    from inbc.blend import WEIGHT_RANGE, adaptive_knn_weight
+
+    assert adaptive_knn_weight(0.1, 3.0, 0.5) == pytest.approx(0.3)
+    assert adaptive_knn_weight(0.5, 3.0, 0.5) == WEIGHT_RANGE[1]
+    assert adaptive_knn_weight(0.0, 3.0, 0.5) == WEIGHT_RANGE[0]
+    assert adaptive_knn_weight(None, 3.0, 0.4) == 0.4

@@ -122,3 +122,35 @@ def test_the_knn_pu_learner_weighs_the_knn_and_pu_log_odds():
                                0.25 * logit(clip(p["knn", 0.5])) + 0.75 * logit(clip(p["pu", 0.5])), atol=1e-9)
     np.testing.assert_allclose(p["knn_pu", 1.0], clip(p["knn", 0.5]), atol=1e-12)
     assert p["knn_pu", 0.25][:10].min() > p["knn_pu", 0.25][10:].max()
+
+
+def test_the_adaptive_knn_pu_learner_weighs_by_the_near_field_that_looks_like_the_footprint():
+    """``learner.knn_weight_gain`` > 0: at each refit the kNN's weight is the gain times the share
+    of the unlabelled near field that looks like the footprint, clipped; on a wide road (the near
+    field like the footprint) it leans on the kNN, beside brush on the PU learner."""
+    from scipy.special import logit
+
+    from inbc.blend import adaptive_knn_weight, footprint_look_alike_share
+
+    rng = np.random.default_rng(4)
+    foot, veg = _hist(rng, TRAIL, 30), _hist(rng, GRASS, 10)
+    query = np.r_[_hist(rng, TRAIL, 10), _hist(rng, GRASS, 10)]
+    weights = {}
+    for ground, near in (("road", np.r_[_hist(rng, TRAIL, 25), _hist(rng, GRASS, 5)]),
+                         ("brush", np.r_[_hist(rng, TRAIL, 3), _hist(rng, GRASS, 27)])):
+        p = {}
+        for kind, gain in (("knn", 0.0), ("pu", 0.0), ("knn_pu", 2.0)):
+            lr = Learner("5s", 5.0, _settings(classifier=kind, knn_weight_gain=gain, representation="mean",
+                                              pu_refit_s=0.0, knn_refit_s=0.0), blocks=BLOCKS)
+            lr.observe(0.0, near)
+            lr.learn([LabelledSample(h, 1, 0.0, 0) for h in foot] + [LabelledSample(h, 0, 0.0, 0) for h in veg],
+                     np.r_[foot, veg][:, :3])
+            p[kind] = lr.p_traversable(query)
+        w = lr.strategy.weight
+        share = footprint_look_alike_share(foot, near, list(BLOCKS.values()))
+        assert w == adaptive_knn_weight(share, 2.0, 0.5)
+        clip = lambda q: np.clip(q, 1e-4, 1 - 1e-4)
+        np.testing.assert_allclose(logit(p["knn_pu"]), w * logit(clip(p["knn"])) + (1 - w) * logit(clip(p["pu"])),
+                                   atol=1e-9)
+        weights[ground] = w
+    assert weights["road"] > 0.8 and weights["brush"] < 0.4

@@ -188,6 +188,10 @@ class LearnerSection:
     classifier: str = field(default="knn", metadata={"choices": ("knn", "pu", "knn_pu")})
     knn_weight: float = field(default=0.5, metadata={
         "range": (0.0, 1.0), "doc": "knn_pu: the kNN's share of the log-odds (the PU learner's is the rest)"})
+    knn_weight_gain: float = field(default=0.0, metadata={
+        "range": (0.0, 100.0),
+        "doc": "knn_pu: > 0 sets the kNN's share at each refit to this x the share of the unlabelled near field "
+               "that looks like the footprint, in [0.05, 0.95] (inbc.blend.adaptive_knn_weight); 0: knn_weight"})
     pu_c: float = field(default=0.1, metadata={"range": (1e-4, 1e4), "doc": "pu: inverse L2 penalty"})
     unlabelled_weight: float = field(default=0.5, metadata={
         "range": (0.0, 100.0), "doc": "pu: an unlabelled superpixel's weight against a labelled negative"})

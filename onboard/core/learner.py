@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from inbc import INBC, BhattacharyyaKNN, PULogistic, p_traversable
-from inbc.blend import LogOddsBlend
+from inbc.blend import LogOddsBlend, adaptive_knn_weight, footprint_look_alike_share
 from onboard.config.vehicle import LearnerSection
 from perception.memory import LabelledSample, MemoryWindow, select_references
 
@@ -70,7 +70,10 @@ class PUStrategy:
 class KnnPUStrategy:
     """Both, combined in log-odds (:class:`inbc.blend.LogOddsBlend`): the kNN weighted
     ``knn_weight``, the PU learner ``1 - knn_weight``; rebuilt as the kNN is, when a sample comes
-    or goes, at most every ``knn_refit_s``."""
+    or goes, at most every ``knn_refit_s``. With ``knn_weight_gain`` > 0 the kNN's weight is set
+    at each refit from the share of the unlabelled near field that looks like the footprint
+    (:func:`inbc.blend.adaptive_knn_weight`; ``knn_weight`` while there is none); ``weight`` is
+    the last one used."""
 
     uses_unlabelled: ClassVar[bool] = True
     stale_on_expiry: ClassVar[bool] = True
@@ -80,10 +83,16 @@ class KnnPUStrategy:
         self.knn, self.pu = KnnStrategy(settings, blocks), PUStrategy(settings, blocks)
         self.refit_s = settings.knn_refit_s
         self.capped = True
+        self.weight = settings.knn_weight
 
     def fit(self, model: INBC, feats: np.ndarray, labels: np.ndarray, keys: np.ndarray,
             unlabelled: np.ndarray) -> LogOddsBlend:
-        w = self.settings.knn_weight
+        s = self.settings
+        w = s.knn_weight
+        if s.knn_weight_gain > 0:
+            share = footprint_look_alike_share(feats[labels == 1], unlabelled, self.knn.blocks)
+            w = adaptive_knn_weight(share, s.knn_weight_gain, s.knn_weight)
+        self.weight = w
         return LogOddsBlend([self.knn.fit(model, feats, labels, keys, unlabelled),
                              self.pu.fit(model, feats, labels, keys, unlabelled)], [w, 1.0 - w])
 
