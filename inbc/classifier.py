@@ -13,6 +13,7 @@ with no labelled sample).
 """
 from __future__ import annotations
 
+import threading
 from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
@@ -271,9 +272,31 @@ def _as_float32(blocks: list[_SqrtBlock]) -> list[_SqrtBlock]:
     return [_SqrtBlock(b.root.to(torch.float32), b.mass.to(torch.float32), b.unit) for b in blocks]
 
 
-def _distance_from_blocks(p: list[_SqrtBlock], q: list[_SqrtBlock]) -> torch.Tensor:
+class _Scratch(threading.local):
+    """Per thread, the storage of the two ``(n, m)`` matrices a kNN query computes its distances in,
+    kept between queries and grown as needed. A fresh matrix of a few MB is mapped in anew by the
+    kernel page by page whenever the allocator has given its pages back (the soak's heap trims, a
+    second thread's arena): in the onboard loop a query then spent as long faulting its output in
+    as computing it (``bench.loop``'s ``minor_faults_per_frame``)."""
+
+    def __init__(self) -> None:
+        self.storage: dict[torch.dtype, torch.Tensor] = {}
+
+    def matrices(self, n: int, m: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+        flat = self.storage.get(dtype)
+        if flat is None or flat.numel() < 2 * n * m:
+            flat = self.storage[dtype] = torch.empty(2 * n * m, dtype=dtype)
+        return flat[:n * m].view(n, m), flat[n * m:2 * n * m].view(n, m)
+
+
+_SCRATCH = _Scratch()
+
+
+def _distance_from_blocks(p: list[_SqrtBlock], q: list[_SqrtBlock], scratch: bool = False) -> torch.Tensor:
     """``(n, m)`` mean over blocks of ``sqrt(1 - BC)`` (see :func:`bhattacharyya_distance`), in the
-    dtype of the blocks' roots.
+    dtype of the blocks' roots. With ``scratch`` the result lies in this thread's scratch storage
+    (:class:`_Scratch`), valid until this thread's next scratch query: for a caller that only
+    reduces it (a kNN query's ``topk``).
 
     The ``(n, m)`` element-wise steps run in place and fused where torch has the fused operation
     (``addcdiv`` gives ``1 - bc / norm`` in one pass): on one thread each pass over the matrix
@@ -285,20 +308,24 @@ def _distance_from_blocks(p: list[_SqrtBlock], q: list[_SqrtBlock]) -> torch.Ten
     rounding (relative 1e-12; near-identical rows, where the square root magnifies a 1e-16
     rounding of ``BC``, within 1e-7 of 0; tested).
     """
+    assert p and q, "no blocks"
+    n, m = p[0].root.shape[0], q[0].root.shape[0]
+    first, other = _SCRATCH.matrices(n, m, p[0].root.dtype) if scratch else (None, None)
     total: torch.Tensor | None = None
     for pb, qb in zip(p, q):  # a handful of blocks; each one is a single matrix product
+        out = first if total is None else other
         if pb.unit and qb.unit:
-            bc = pb.root @ qb.root.T
+            bc = torch.mm(pb.root, qb.root.T, out=out) if out is not None else pb.root @ qb.root.T
             bc.neg_().add_(1.0)  # 1 - BC
         else:
             pr = pb.root if not pb.unit else pb.root * pb.mass.sqrt()[:, None]
             qr = qb.root if not qb.unit else qb.root * qb.mass.sqrt()[:, None]
-            bc = pr @ qr.T
+            bc = torch.mm(pr, qr.T, out=out) if out is not None else pr @ qr.T
             norm = torch.outer(pb.mass, qb.mass).sqrt_()
             torch.addcdiv(torch.ones((), dtype=bc.dtype), bc, norm, value=-1.0, out=bc)  # 1 - BC
         block = bc.clamp_min_(0.0).sqrt_()
         total = block if total is None else total.add_(block)
-    assert total is not None, "no blocks"
+    assert total is not None
     return total.div_(len(p))
 
 
@@ -479,9 +506,9 @@ class BhattacharyyaKNN(TraversabilityClassifier):
         # as bhattacharyya_distance(q as float32, references_, blocks), float32 matrix passes
         # included, with the references' square roots kept between queries (they change in fit)
         query = _as_float32(_sqrt_blocks(q.to(torch.float32).to(torch.float64), slices, "X"))
-        d = _distance_from_blocks(query, self._reference_blocks(slices))
+        d = _distance_from_blocks(query, self._reference_blocks(slices), scratch=True)
         k = min(int(self.k), d.shape[1])
-        return torch.topk(d, k, dim=1, largest=False)
+        return torch.topk(d, k, dim=1, largest=False)  # new tensors: the scratch is free again
 
     def _reference_blocks(self, slices: list[slice]) -> list[_SqrtBlock]:
         """The references' sqrt blocks, made again only when ``references_`` is another tensor

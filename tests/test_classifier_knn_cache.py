@@ -124,3 +124,36 @@ def test_tensor_distances_run_in_float32_close_to_the_float64_ones():
     order64 = np.argsort(want, axis=1, kind="stable")[:, :5]
     agree = (idx.numpy() == order64).mean()
     assert agree > 0.97, agree
+
+
+def test_queries_reuse_this_threads_scratch_and_answer_as_before():
+    """A query's distances lie in the thread's scratch storage, kept between queries and grown when
+    a query is larger; the answers stay bit for bit the public distance's, and another thread
+    computes in storage of its own."""
+    import threading
+
+    from inbc import classifier
+
+    rng = np.random.default_rng(7)
+    clf = BhattacharyyaKNN(k=3, blocks=BLOCKS).fit(_hist(rng, 40), rng.integers(0, 2, 40))
+    small, large = _hist(rng, 5), _hist(rng, 30)
+    for q in (small, large, small):
+        d, i = clf.kneighbors(q)
+        want_d, want_i = _brute_force(clf, q)
+        assert torch.equal(d, want_d) and torch.equal(i, want_i)
+    storage = classifier._SCRATCH.storage[torch.float32]
+    assert storage.numel() >= 2 * 30 * 40
+    clf.kneighbors(small)
+    assert classifier._SCRATCH.storage[torch.float32] is storage  # kept, not made again
+    other: dict = {}
+
+    def query() -> None:
+        clf.kneighbors(small)
+        other["storage"] = classifier._SCRATCH.storage[torch.float32]
+
+    t = threading.Thread(target=query)
+    t.start()
+    t.join()
+    assert other["storage"] is not storage
+    public = bhattacharyya_distance(torch.from_numpy(small).to(torch.float32), clf.references_, clf.blocks)
+    assert public.untyped_storage().data_ptr() != storage.untyped_storage().data_ptr()  # never the scratch
