@@ -154,3 +154,10 @@ def test_the_adaptive_knn_pu_learner_weighs_by_the_near_field_that_looks_like_th
                                    atol=1e-9)
         weights[ground] = w
     assert weights["road"] > 0.8 and weights["brush"] < 0.4
+
+
+def test_the_learners_inbc_takes_its_split_growth_from_the_config():
+    """``learner.split_growth`` is INBC's: how much a cluster grows before its next split test."""
+    lr = Learner("5s", 5.0, _settings(split_growth=1.0), blocks=BLOCKS)
+    assert lr.model.split_growth == 1.0
+    assert Learner("5s", 5.0, _settings(), blocks=BLOCKS).model.split_growth == 0.25

@@ -182,6 +182,8 @@ class LearnerSection:
     # 0.25: in a sliding window the held set turns over all the time, and 0.25 cost time every
     # frame for no AUC (docs/onboard.md)
     consolidate: float = field(default=1.0, metadata={"range": (0.0, 100.0)})
+    split_growth: float = field(default=0.25, metadata={
+        "range": (0.0, 100.0), "doc": "INBC: a cluster's next split test once it has grown by this share"})
     # the classifier of each memory: "knn" (eq. 22 cluster labels + Bhattacharyya kNN, the paper's)
     # or "pu" (inbc.PULogistic on the held samples and the unlabelled near-field superpixels of the
     # memory's frames; docs/ycor-benchmarks.md), or "knn_pu" (the two in log-odds, inbc.blend)

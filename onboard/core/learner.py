@@ -119,7 +119,7 @@ class Learner:
         self.strategy = CLASSIFIERS[settings.classifier](settings, self.blocks)
         self.memory = MemoryWindow(horizon_s)
         self.model = INBC(alpha=settings.alpha, random_state=seed, covariance_type=settings.covariance_type,
-                          consolidate=settings.consolidate)
+                          consolidate=settings.consolidate, split_growth=settings.split_growth)
         # refit at most every refit period of message time (deterministic: the clock is the stream's)
         self._now, self._fitted_at = -np.inf, -np.inf
         self._unlabelled: list[tuple[float, np.ndarray]] = []  # (t, near-field histograms) per frame
