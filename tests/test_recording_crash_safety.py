@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import random
 import shutil
+import sys
 import time
 
 import numpy as np
@@ -275,4 +276,8 @@ def test_a_drive_killed_at_a_random_moment_replays(tmp_path):
     assert result["exit"] == 3, result
     assert "truncated (no footer)" in result["said"] and "recovered" in result["said"], result
     assert result["unwritten_s"] is not None and result["lost_s"] is not None, result
-    assert result["unwritten_s"] <= result["lost_s"] < 1.0 + 1.0, result  # + a loaded machine's jitter
+    # the file's modification time is stamped from the kernel's coarse clock (one tick, 4 ms here,
+    # behind time.time() at most), so the last write can read a few ms before the input it wrote
+    tick = time.clock_getres(getattr(time, "CLOCK_REALTIME_COARSE", 5)) if sys.platform == "linux" else 0.0
+    assert result["unwritten_s"] <= result["lost_s"] + 2 * tick + 0.001, result
+    assert result["lost_s"] < 1.0 + 1.0, result  # + a loaded machine's jitter
