@@ -274,19 +274,27 @@ def _as_float32(blocks: list[_SqrtBlock]) -> list[_SqrtBlock]:
 
 class _Scratch(threading.local):
     """Per thread, the storage of the two ``(n, m)`` matrices a kNN query computes its distances in,
-    kept between queries and grown as needed. A fresh matrix of a few MB is mapped in anew by the
-    kernel page by page whenever the allocator has given its pages back (the soak's heap trims, a
-    second thread's arena): in the onboard loop a query then spent as long faulting its output in
-    as computing it (``bench.loop``'s ``minor_faults_per_frame``)."""
+    kept between queries and grown as needed, up to :data:`SCRATCH_MAX_ELEMENTS`; a larger query
+    (a benchmark's whole block at once) gets matrices of its own, not kept. A fresh matrix of a few
+    MB is mapped in anew by the kernel, page by page, whenever the allocator has given its pages
+    back: one query of the 100 s memory in a fresh process took 960 page faults and 9.7-10.2 ms
+    with fresh matrices, none and 5.9-6.3 ms with the scratch (docs/onboard.md, "Pages faulted
+    in"; in the loop the heap mostly kept those pages already)."""
 
     def __init__(self) -> None:
         self.storage: dict[torch.dtype, torch.Tensor] = {}
 
     def matrices(self, n: int, m: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+        if 2 * n * m > SCRATCH_MAX_ELEMENTS:
+            return torch.empty(n, m, dtype=dtype), torch.empty(n, m, dtype=dtype)
         flat = self.storage.get(dtype)
         if flat is None or flat.numel() < 2 * n * m:
             flat = self.storage[dtype] = torch.empty(2 * n * m, dtype=dtype)
         return flat[:n * m].view(n, m), flat[n * m:2 * n * m].view(n, m)
+
+
+#: the most elements a thread's kNN scratch keeps (32 MB of float32: the onboard queries need 4 MB)
+SCRATCH_MAX_ELEMENTS = 8 << 20
 
 
 _SCRATCH = _Scratch()

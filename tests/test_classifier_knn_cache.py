@@ -157,3 +157,19 @@ def test_queries_reuse_this_threads_scratch_and_answer_as_before():
     assert other["storage"] is not storage
     public = bhattacharyya_distance(torch.from_numpy(small).to(torch.float32), clf.references_, clf.blocks)
     assert public.untyped_storage().data_ptr() != storage.untyped_storage().data_ptr()  # never the scratch
+
+
+
+def test_a_query_too_large_for_the_scratch_gets_matrices_of_its_own(monkeypatch):
+    from inbc import classifier
+
+    rng = np.random.default_rng(8)
+    clf = BhattacharyyaKNN(k=3, blocks=BLOCKS).fit(_hist(rng, 40), rng.integers(0, 2, 40))
+    clf.kneighbors(_hist(rng, 5))
+    kept = classifier._SCRATCH.storage[torch.float32]
+    monkeypatch.setattr(classifier, "SCRATCH_MAX_ELEMENTS", 2 * 10 * 40)
+    big = _hist(rng, 11)  # 2 x 11 x 40 elements: over the cap
+    d, i = clf.kneighbors(big)
+    want_d, want_i = _brute_force(clf, big)
+    assert torch.equal(d, want_d) and torch.equal(i, want_i)
+    assert classifier._SCRATCH.storage[torch.float32] is kept  # not grown to it
