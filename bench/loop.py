@@ -205,7 +205,7 @@ def _live(seconds: float, fps: float, camera_source: str, presegment: bool, perc
         "reader_stalls": sum(c.get("reader_stalls", 0) for c in counters.values()),
         "driver_messages_per_s": {n: round(c["messages"] / wall, 1) for n, c in counters.items()},
         "cpu_per_s": {g: round(c / wall, 3) for g, c in sorted(cpu_s.items())},
-        # pages the kernel mapped in afresh: freed large blocks given back and faulted in again
+        # the whole process's minor page faults per processed frame (docs/onboard.md, "Pages faulted in")
         "minor_faults_per_frame": round(faults / max(len(frames), 1), 1),
     }
 

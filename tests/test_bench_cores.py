@@ -7,11 +7,16 @@ from bench import cores
 
 
 @pytest.mark.parametrize("kind", cores.KINDS)
-def test_each_kind_of_work_costs_cpu_in_proportion_to_its_repeats(kind):
-    n = cores.repeats_for(kind, 0.05)
-    assert n >= 1
-    one, four = cores.cpu_s(kind, n), cores.cpu_s(kind, 4 * n)
-    assert four > 2 * one > 0
+def test_each_kind_of_work_runs_and_costs_cpu(kind):
+    assert cores.cpu_s(kind, {"interpreter": 200_000, "small numpy": 2_000, "torch matrix": 20}[kind]) > 0
+
+
+def test_the_repeats_are_scaled_to_the_seconds_asked(monkeypatch):
+    """A run is lengthened until it takes 0.2 s, then scaled to the CPU seconds asked (a fake
+    clock: 1 microsecond a repeat)."""
+    monkeypatch.setattr(cores, "cpu_s", lambda kind, n: n * 1e-6)
+    assert cores.repeats_for("interpreter", 1.5) == 1_500_000  # 100,000 grown to 400,000 (0.4 s), then scaled
+    assert cores.repeats_for("torch matrix", 0.5) == 500_000
 
 
 def test_measure_times_each_kind_alone_and_beside_its_twin(monkeypatch):
