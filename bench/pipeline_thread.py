@@ -1,7 +1,7 @@
 """The pipeline thread's CPU per frame, with the worker's part done ahead as the runtime does it.
 
     python -m bench.pipeline_thread [--seconds 40] [--fps 10] [--rounds 3] [--variant "learner.knn_refit_s=0" ...]
-                                    [--profile 30]
+                                    [--profile 30] [--json pipeline_thread]
 
 ``bench.loop`` measures the whole loop in real time, and its rate moves with whatever else the
 shared machine runs. This measures the part that limits it: the work left on the pipeline thread
@@ -101,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=40.0, help="drive length, s (the first 10 s are warm-up)")
     ap.add_argument("--fps", type=float, default=10.0, help="camera rate of the drive (default 10)")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--json", default="pipeline_thread", help="bench/results/<name>.json")
     ap.add_argument("--profile", type=int, default=0, metavar="N",
                     help="also profile one default pipeline over the drive (cProfile) and print its N largest")
     ap.add_argument("--variant", action="append", default=[], metavar="OVERRIDES",
@@ -125,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nPipeline thread, CPU ms per frame ({frames} frames at {args.fps:g} Hz after a {WARMUP_S:g} s warm-up, "
           f"load average {os.getloadavg()[0]:.1f})")
     print(markdown_table(["variant", "median", "rounds"], rows))
-    path = write_json("pipeline_thread", {"seconds": args.seconds, "fps": args.fps, "frames": frames,
+    path = write_json(args.json, {"seconds": args.seconds, "fps": args.fps, "frames": frames,
                                           "cpu_ms_per_frame": runs, "load_average": os.getloadavg()[0]})
     print(f"\nwrote {path}")
     return 0

@@ -14,18 +14,21 @@ import sys
 from pathlib import Path
 
 from bench._common import RESULTS, ROOT
+from bench.ycor_learning import DEFAULT_NAME, KNN_NAME, PU_NAME
 
 __all__ = ["YCOR_ROWS", "readme_tables", "ycor_table"]
 
 #: README row label -> (where in ``ycor_selfsupervised.json``'s train comparison, its name, whole frame shown)
 YCOR_ROWS: tuple[tuple[str, str, str, bool], ...] = (
-    ("positive-unlabelled learner with spreading over look-alike superpixels (the benchmark default)",
-     "rows", "PU learner (defaults)", True),
+    ("kNN on INBC's clusters and the positive-unlabelled learner in log-odds, the kNN's weight from the ground "
+     "(the default learner, onboard and in the benchmarks)", "rows", DEFAULT_NAME, True),
+    ("the positive-unlabelled learner alone, with spreading over look-alike superpixels", "rows", PU_NAME, True),
     ("the same without the spreading", "rows", "PU learner, no spreading over look-alikes", True),
     ("the same with a fleet prior (a PU model of the `ycor/tune/` drives' robot labels)",
      "rows", "PU learner + fleet prior (PU on the other split's robot labels, a = 0.5)", True),
-    ("Bhattacharyya kNN on INBC clusters, with the spreading (the onboard default learner)",
-     "rows", "kNN, the earlier defaults, with spreading over look-alikes", True),
+    ("the Bhattacharyya kNN on INBC's clusters alone, with the spreading", "rows", KNN_NAME, True),
+    ("the kNN with its earlier settings (5 frames, no horizon prior), with the spreading", "rows",
+     "kNN, the earlier defaults, with spreading over look-alikes", True),
     ("the same without the spreading", "rows", "kNN, the earlier defaults", True),
     ("the paper's method (eq. 22 labels, plain vote)", "rows",
      "the paper's method (eq. 22 labels, cluster means, k = 3, plain vote; no horizon, row block, smoothing)", True),

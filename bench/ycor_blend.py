@@ -2,7 +2,7 @@
 
     python -m bench.ycor_blend [--splits tune train] [--knn-weights 0 0.1 0.25 0.5 0.9 1] [--gains 3]
 
-``Settings(learner="knn_pu", knn_weight=w)`` of :mod:`bench.ycor_learning` (the onboard
+``Settings(learner="knn_pu", knn_weight=w, knn_weight_gain=0)`` of :mod:`bench.ycor_learning` (the onboard
 ``learner.classifier = "knn_pu"``): each superpixel's log-odds are ``w`` the kNN's and ``1 - w``
 the PU learner's, then the defaults' spreading, horizon prior and smoothing. ``w = 0`` is the PU
 learner through the blend's clip, ``w = 1`` the kNN. Each ``--gains g`` adds the adaptive weight
@@ -26,7 +26,7 @@ def run(splits: list[str], weights: list[float], gains: Sequence[float] = ()) ->
     out: dict = {}
     for split in splits:
         fs = frame_features([30], split=split)[30]
-        runs = [(f"{w:g}", Settings(learner="knn_pu", knn_weight=w)) for w in weights]
+        runs = [(f"{w:g}", Settings(learner="knn_pu", knn_weight=w, knn_weight_gain=0.0)) for w in weights]
         runs += [(f"adaptive x{g:g}", Settings(learner="knn_pu", knn_weight_gain=g)) for g in gains]
         for name, settings in runs:
             r = evaluate(fs, settings)

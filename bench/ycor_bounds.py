@@ -51,7 +51,7 @@ from bench.ycor_clustering import (
     frame_features,
     resegmented_frames,
 )
-from bench.ycor_learning import EARLIER_KNN, ORACLE, Settings, evaluate, reference_row_baseline
+from bench.ycor_learning import EARLIER_KNN, ORACLE, PU_LEARNER, evaluate, reference_row_baseline
 from bench.ycor_scoring import NEAR_FIELD_ROW, SCOPE_TITLES, SCOPES, SKY, metrics, per_block_metrics, scope_masks
 from perception.smoothing import superpixel_adjacency
 
@@ -235,10 +235,10 @@ def run(size: int, richer: bool, train_cap: int, split: str = "train") -> dict:
     groups = block_groups(fs)
     trav = traversability_table().astype(np.int64)[fs.gt]
     results: dict = {"size": size, "split": split, "train_cap": train_cap, "traversability": {}, "classes": {}}
-    robot = evaluate(fs, Settings())
+    robot = evaluate(fs, PU_LEARNER)
     scored = robot["scored"]["idx"]
     results["traversability"]["image row (no learning)"] = reference_row_baseline(robot)
-    for name, st in (("robot, PU learner (defaults)", Settings()),
+    for name, st in (("robot, PU learner (defaults)", PU_LEARNER),
                      ("robot, kNN (the earlier defaults)", EARLIER_KNN),
                      ("kNN, oracle labels of the previous frame", ORACLE)):
         results["traversability"][name] = (robot if name.startswith("robot, PU") else evaluate(fs, st))["all"]

@@ -131,7 +131,7 @@ def emulated_frames(split: str, view: View, blocks: int | None = None, verbose: 
 def evaluate(fs: FrameSet, adjacency, blocks: int | None = None) -> dict:
     """The default learner on the first ``blocks`` blocks of ``fs`` (None: all): pooled
     near-field AUC and per-block AUCs."""
-    from bench.ycor_learning import Settings, run_environment
+    from bench.ycor_learning import PU_LEARNER, run_environment
     from bench.ycor_scoring import block_summary, scoped_metrics
     from datasets.ycor import traversability_table
 
@@ -139,7 +139,7 @@ def evaluate(fs: FrameSet, adjacency, blocks: int | None = None) -> dict:
     pooled: dict[str, list] = {k: [] for k in ("p", "y", "cls", "row", "idx")}
     per_block = {}
     for b, (name, frames) in enumerate(list(block_frames(fs.split).items())[:blocks]):
-        r = run_environment(fs, frames, trav, Settings(), seed=b, adjacency=adjacency)
+        r = run_environment(fs, frames, trav, PU_LEARNER, seed=b, adjacency=adjacency)
         per_block[name] = scoped_metrics(r["p"], r["y"], r["cls"], r["row"])
         for k in pooled:
             pooled[k].append(r[k])

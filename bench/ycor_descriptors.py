@@ -104,7 +104,7 @@ def learner_metrics(res: dict) -> dict:
 
 def run_split(split: str, sets: dict[str, tuple[str, ...]], bound: bool, train_cap: int) -> dict:
     from bench.ycor_clustering import frame_adjacency
-    from bench.ycor_learning import Settings, evaluate
+    from bench.ycor_learning import PU_LEARNER, evaluate
 
     fs = frame_features([30], split=split)[30]
     table = descriptor_table(fs)
@@ -114,7 +114,7 @@ def run_split(split: str, sets: dict[str, tuple[str, ...]], bound: bool, train_c
     for name, names in sets.items():
         t0 = time.perf_counter()
         fs_n = with_descriptors(fs, table, names)
-        res = evaluate(fs_n, Settings(), adjacency=adjacency)
+        res = evaluate(fs_n, PU_LEARNER, adjacency=adjacency)
         scored = res["scored"]["idx"] if scored is None else scored
         out[name] = {"blocks_added": list(names), "learner": learner_metrics(res)}
         if bound:

@@ -5,7 +5,7 @@ A robot entering a block of ``ycor/train`` need not know nothing: the fleet has 
 (:func:`bench.ycor_learning.labelled_samples`: footprint, honest events, horizon; no ground
 truth). :func:`fleet_prior` fits one ``inbc.PULogistic`` on every such sample of another split and
 on the near-field superpixels of its frames that carry no label, as the onboard PU learner fits
-its memory; ``Settings(fleet_prior_weight=a)`` then mixes its log-odds with each environment's
+its memory; ``Settings(learner="pu", fleet_prior_weight=a)`` then mixes its log-odds with each environment's
 (``bench.ycor_learning.pu_scores``). The prior never sees the split it is scored on.
 """
 from __future__ import annotations

@@ -71,10 +71,11 @@ from bench.ycor_scoring import (
     scoped_metrics,
 )
 
-# Targets (reported, never asserted): near field, sky ignored, honest labels.
-TARGET_NEAR_AUC = 0.83
-TARGET_NEAR_TPR = 0.45
-TARGET_AUC = 0.92  # whole frame
+# Targets (reported, never asserted; issue 31's): near field, sky ignored, honest labels.
+TARGET_NEAR_AUC = 0.90
+TARGET_NEAR_TPR = 0.75
+TARGET_AUC = 0.95  # whole frame
+TARGET_LOWEST_BLOCK_AUC = 0.78  # near field
 TARGET_TPR = 0.91  # the paper's TPR at 8 % FPR
 SOURCES = ("footprint", "event (blocked)", "event (spurious)", "horizon", "driven through")
 
@@ -99,9 +100,10 @@ class Settings:
     smoothing: float = 0.5  # neighbours' share in perception.smoothing (3 steps); 0 = each superpixel alone
     events: str = "honest"  # "honest" (the zone in the path, whatever is in it) | "classes" (earlier: chosen classes)
     hood: str = "geometric"  # "geometric" (bench.ycor_labels.HOOD) | "gt" (earlier: void superpixels dropped)
-    # "pu" (inbc.PULogistic) | "knn" (BhattacharyyaKNN on INBC's clusters) | "density" (INBC's predictives)
-    # | "knn_pu" (the two log-odds weighted by knn_weight) | those of bench.ycor_cluster_pu
-    learner: str = "pu"
+    # "knn_pu" (the default, as onboard: the kNN's and the PU learner's log-odds, the kNN's weight set from
+    # the ground by knn_weight_gain) | "pu" (inbc.PULogistic) | "knn" (BhattacharyyaKNN on INBC's clusters)
+    # | "density" (INBC's predictives) | those of bench.ycor_cluster_pu
+    learner: str = "knn_pu"
     pu_c: float = 0.03  # PULogistic's inverse L2 penalty (chosen on tune's near field: docs/ycor-benchmarks.md)
     unlabelled_weight: float = 0.5  # PULogistic: an unlabelled near-field superpixel against a negative
     horizon_prior: float = 0.01  # p is multiplied by this above the horizon line (1 = no prior)
@@ -113,10 +115,13 @@ class Settings:
     spreading: float = 0.99
     spreading_k: int = 10  # neighbours of each superpixel in that graph
     spreading_weight: float = 0.5  # share of the spread seeds in the log-odds
-    knn_weight: float = 0.5  # learner "knn_pu": the kNN's share of the log-odds, the PU learner's the rest
+    # learner "knn_pu": the kNN's share of the log-odds, the PU learner's the rest (with knn_weight_gain 0, or
+    # while there is no unlabelled near field)
+    knn_weight: float = 0.5
     # learner "knn_pu": > 0 sets the kNN's share per scored frame to this x the share of the unlabelled near
-    # field that looks like the footprint (inbc.blend.adaptive_knn_weight, as learner.knn_weight_gain onboard)
-    knn_weight_gain: float = 0.0
+    # field that looks like the footprint (inbc.blend.adaptive_knn_weight, as learner.knn_weight_gain onboard;
+    # 3 chosen on tune: docs/ycor-benchmarks.md, "The kNN's weight from the ground")
+    knn_weight_gain: float = 3.0
 
     def tag(self) -> str:
         head = "ORACLE labels " if self.supervision == "oracle" else ""
@@ -507,17 +512,26 @@ def reference_row_baseline(res: dict) -> dict:
     return per_block_metrics(image_row_baseline(s["row"]), s["y"], s["cls"], s["row"], s["block"], list(res["blocks"]))
 
 
+DEFAULT_NAME = "kNN on INBC's clusters + PU learner, the kNN's weight from the ground (defaults)"
+KNN_NAME = "kNN on INBC's clusters (the default's kNN alone)"
+PU_NAME = "PU learner (the default's PU learner alone)"
 FLEET_NAME = "PU learner + fleet prior (PU on the other split's robot labels, a = 0.5)"
-FLEET = Settings(fleet_prior_weight=0.5)  # a = 0.5: the two log-odds weigh the same (not tuned)
+FLEET = Settings(learner="pu", fleet_prior_weight=0.5)  # a = 0.5: the two log-odds weigh the same (not tuned)
 
+# The PU learner alone: the default's other half, and the learner of the studies built on it (descriptors,
+# cameras, the supervised bounds' robot row, the settings sweep)
+PU_LEARNER = Settings(learner="pu")
 # The learners measured side by side (the first is the default), and the references.
 EARLIER_KNN = Settings(learner="knn", horizon_prior=1.0, window=5, spreading=0.0)
 COMPARED = {
-    "PU learner (defaults)": Settings(),
+    DEFAULT_NAME: Settings(),
+    "kNN + PU learner, fixed kNN weight 0.5": Settings(knn_weight_gain=0.0),
+    KNN_NAME: Settings(learner="knn"),
+    PU_NAME: PU_LEARNER,
     FLEET_NAME: FLEET,  # only with comparison(fleet_fs=...)
-    "PU learner, no spreading over look-alikes": Settings(spreading=0.0),
-    "PU learner, no horizon rule": Settings(horizon=0.0),
-    "PU learner, no row block": Settings(position_bins=0),
+    "PU learner, no spreading over look-alikes": replace(PU_LEARNER, spreading=0.0),
+    "PU learner, no horizon rule": replace(PU_LEARNER, horizon=0.0),
+    "PU learner, no row block": replace(PU_LEARNER, position_bins=0),
     "INBC density ratio (its clusters' predictives, traversable against non-traversable)": Settings(learner="density"),
     "kNN, the earlier defaults, with spreading over look-alikes": replace(EARLIER_KNN, spreading=Settings.spreading),
     "kNN, the earlier defaults": EARLIER_KNN,

@@ -22,11 +22,16 @@ from bench._common import markdown_table, single_thread, write_json
 from bench.ycor_clustering import FrameSet, frame_features
 from bench.ycor_learning import (
     COMPARED,
+    DEFAULT_NAME,
     EARLIER_KNN,
     FLEET,
     FLEET_NAME,
+    KNN_NAME,
     ORACLE,
+    PU_LEARNER,
+    PU_NAME,
     TARGET_AUC,
+    TARGET_LOWEST_BLOCK_AUC,
     TARGET_NEAR_AUC,
     TARGET_NEAR_TPR,
     Settings,
@@ -111,7 +116,7 @@ def comparison_table(cmp: dict) -> str:
                           + ["lowest block AUC near field"], rows)
 
 
-BLOCK_COLUMNS = ("PU learner (defaults)", "PU learner, no spreading over look-alikes", FLEET_NAME,
+BLOCK_COLUMNS = (DEFAULT_NAME, KNN_NAME, PU_NAME, "PU learner, no spreading over look-alikes", FLEET_NAME,
                  "kNN, the earlier defaults", "kNN, oracle labels of the previous frame",
                  "image row (no learning; lower = more traversable)", "GBDT, near-field labels, hist + row")
 
@@ -146,7 +151,7 @@ def targets_line(res: dict) -> str:
     checks = [("near-field AUC", near["auc"], TARGET_NEAR_AUC),
               ("near-field TPR@8%FPR", near["tpr_at_8fpr"], TARGET_NEAR_TPR),
               ("whole-frame AUC", whole["auc"], TARGET_AUC),
-              ("lowest block near-field AUC", near["min_block_auc"], 0.75)]
+              ("lowest block near-field AUC", near["min_block_auc"], TARGET_LOWEST_BLOCK_AUC)]
     return "; ".join(f"{n} {_f(v)} vs {t} -> {'met' if v is not None and v >= t else 'missed'}" for n, v, t in checks)
 
 
@@ -210,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         results["comparison"][split] = {"rows": {k: _jsonable(v) for k, v in cmp["rows"].items()},
                                         "references": cmp["references"]}
         if args.sweep:
-            sweep = {st.tag(): evaluate(fs, st) for st in sweep_settings(Settings())}
+            sweep = {st.tag(): evaluate(fs, st) for st in sweep_settings(PU_LEARNER)}
             print(f"\n### Sweep, {split} blocks, s = 30\n")
             print(markdown_table(["settings"] + SCOPE_HEADERS, [[k] + scope_cells(v["all"]) for k, v in sweep.items()]))
             results["sweep"][split] = {k: _jsonable(v) for k, v in sweep.items()}

@@ -94,10 +94,12 @@ def test_block_comparison_table_sets_each_block_beside_the_references():
                "all": {"near_field": {"auc": 0.8, "min_block_auc": 0.6}}}
     bound = {**scoped(0.87), "blocks": {"a": scoped(0.95), "b": scoped(0.63)}}
     bound["near_field"]["min_block_auc"] = 0.63
-    cmp = {"rows": {"PU learner (defaults)": learner},
+    from bench.ycor_learning import DEFAULT_NAME
+
+    cmp = {"rows": {DEFAULT_NAME: learner},
            "references": {"GBDT, near-field labels, hist + row": bound}}
     lines = block_comparison_table(cmp).splitlines()
-    assert "PU learner (defaults)" in lines[0] and "GBDT, near-field labels, hist + row" in lines[0]
+    assert DEFAULT_NAME in lines[0] and "GBDT, near-field labels, hist + row" in lines[0]
     assert "kNN, the earlier defaults" not in lines[0]  # a column that did not run is left out
     cells = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in lines[2:]}
     assert cells["a"] == ["0.900", "0.950"] and cells["b"] == ["0.600", "0.630"]

@@ -70,9 +70,11 @@ def test_the_knn_pu_blend_weighs_the_two_learners_log_odds(monkeypatch):
     monkeypatch.setattr(yl, "pu_scores", lambda *a, **k: pu)
     logit = lambda p: np.log(p / (1 - p))
     for w in (0.0, 0.1, 0.5, 1.0):
-        p = yl.LEARNERS["knn_pu"](Settings(learner="knn_pu", knn_weight=w), None, None, None, {}, np.arange(3), None)
+        fixed = Settings(learner="knn_pu", knn_weight=w, knn_weight_gain=0.0)
+        p = yl.LEARNERS["knn_pu"](fixed, None, None, None, {}, np.arange(3), None)
         np.testing.assert_allclose(logit(p), w * logit(knn) + (1 - w) * logit(pu), atol=1e-9)
-    assert "knn x0.1 + pu" in Settings(learner="knn_pu", knn_weight=0.1).tag()
+    assert "knn x0.1 + pu" in Settings(learner="knn_pu", knn_weight=0.1, knn_weight_gain=0.0).tag()
+    assert "knn adaptive x3 + pu" in Settings().tag()  # the default
 
 
 def test_the_adaptive_knn_pu_blend_weighs_by_the_footprint_look_alike_share(monkeypatch):

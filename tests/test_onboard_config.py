@@ -108,7 +108,7 @@ OTHER_VALUES = {
     "learner.representation": '"mean"',
     "learner.classifier": '"pu"',
     "learner.knn_weight": "0.25",
-    "learner.knn_weight_gain": "3.0",
+    "learner.knn_weight_gain": "2.0",
     "learner.split_growth": "0.5",
     "learner.fleet_prior": '"fleet.safetensors"',
     "learner.covariance_type": '"full"',

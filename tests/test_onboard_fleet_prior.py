@@ -68,6 +68,27 @@ def test_the_rule_prior_when_the_window_is_empty_or_far_window_when_it_has_evide
         FleetPrior(prior.knn, margin=float("nan"))
 
 
+def test_with_the_knn_pu_blend_the_rule_reads_the_blends_knn_and_answers_with_the_blend() -> None:
+    """The default learner (the kNN and the PU learner in log-odds): where the blend's kNN has
+    evidence the blend answers, exactly its ``predict_proba``; far from it, the prior."""
+    from inbc import PULogistic
+    from inbc.blend import LogOddsBlend
+
+    rng = np.random.default_rng(2)
+    prior = FleetPrior(_knn(np.concatenate([_hist(rng, 30, 0), _hist(rng, 30, 2)]), np.repeat([1, 0], 30)),
+                       margin=0.05)
+    X = np.concatenate([_hist(rng, 20, 0), _hist(rng, 20, 1), _hist(rng, 20, 3)])
+    y = np.r_[np.zeros(20, np.int64), np.ones(20, np.int64), np.full(20, -1)]
+    knn = _knn(X[:40], y[:40])
+    blend = LogOddsBlend([knn, PULogistic(0.5, 0.1, blocks=BLOCKS).fit(X, y)], [0.7, 0.3])
+    qa, qb = _hist(rng, 10, 0), _hist(rng, 10, 2)  # A: the window's; B: only the prior's
+    p = prior.p_traversable(np.concatenate([qa, qb]), blend)
+    np.testing.assert_allclose(p[:10], p_traversable(blend, qa), rtol=0, atol=1e-12)
+    assert np.all(p[:10] < 0.5)  # the window learned A is not traversable, whatever the fleet saw
+    np.testing.assert_array_equal(p[10:], knn_vote(prior.knn, qb)[0])
+    assert prior.last_share_ == 0.5
+
+
 ENV_M = 12.0
 
 

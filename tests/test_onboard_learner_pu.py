@@ -92,11 +92,11 @@ def test_pu_unlabelled_rows_are_evenly_spaced_over_the_frames_observed():
     for t, h in enumerate(frames):
         lr.observe(float(t), h)
     joined = np.concatenate([h for h in frames if len(h)])
-    np.testing.assert_array_equal(lr._unlabelled_rows(8), joined[np.linspace(0, len(joined) - 1, 10).astype(np.int64)])
+    np.testing.assert_array_equal(lr.unlabelled_rows(8), joined[np.linspace(0, len(joined) - 1, 10).astype(np.int64)])
     few = Learner("5s", 5.0, _settings(classifier="pu", max_references=100, pu_refit_s=0.0), blocks=BLOCKS)
     for t, h in enumerate(frames):
         few.observe(float(t), h)
-    np.testing.assert_array_equal(few._unlabelled_rows(8), joined)
+    np.testing.assert_array_equal(few.unlabelled_rows(8), joined)
 
 
 def test_the_knn_pu_learner_weighs_the_knn_and_pu_log_odds():
@@ -111,8 +111,8 @@ def test_the_knn_pu_learner_weighs_the_knn_and_pu_log_odds():
     query = np.r_[_hist(rng, TRAIL, 10), _hist(rng, GRASS, 10)]
     p = {}
     for kind, w in (("knn", 0.5), ("pu", 0.5), ("knn_pu", 0.25), ("knn_pu", 1.0)):
-        lr = Learner("5s", 5.0, _settings(classifier=kind, knn_weight=w, representation="mean", pu_refit_s=0.0,
-                                          knn_refit_s=0.0), blocks=BLOCKS)
+        lr = Learner("5s", 5.0, _settings(classifier=kind, knn_weight=w, knn_weight_gain=0.0, representation="mean",
+                                          pu_refit_s=0.0, knn_refit_s=0.0), blocks=BLOCKS)
         lr.observe(0.0, near)
         lr.learn([LabelledSample(h, 1, 0.0, 0) for h in foot] + [LabelledSample(h, 0, 0.0, 0) for h in veg],
                  np.r_[foot, veg][:, :3])
@@ -154,6 +154,41 @@ def test_the_adaptive_knn_pu_learner_weighs_by_the_near_field_that_looks_like_th
                                    atol=1e-9)
         weights[ground] = w
     assert weights["road"] > 0.8 and weights["brush"] < 0.4
+
+
+def test_the_default_learner_is_the_adaptive_knn_pu_blend():
+    """One default learner: the kNN and the PU learner in log-odds, the kNN's weight from the ground."""
+    s = LearnerSection()
+    assert (s.classifier, s.knn_weight_gain) == ("knn_pu", 3.0)
+    assert type(Learner("5s", 5.0, s, blocks=BLOCKS).strategy).__name__ == "KnnPUStrategy"
+
+
+def test_the_knn_pu_blend_keeps_its_pu_learner_and_weight_between_pu_refits():
+    """The blend is rebuilt at the kNN's period (0.25 s here) with the kNN refitted each time; its
+    PU learner and the adaptive weight, which both look at the unlabelled rows, are refitted at
+    most every ``pu_refit_s`` (0.5 s), as the PU learner alone is; a load starts afresh."""
+    rng = np.random.default_rng(5)
+    lr = Learner("5s", 5.0, _settings(classifier="knn_pu", knn_weight_gain=3.0, representation="mean",
+                                      knn_refit_s=0.25, pu_refit_s=0.5), blocks=BLOCKS)
+    fits = []
+    for i in range(5):  # 4 Hz: a labelled frame every 0.25 s
+        t = 0.25 * i
+        lr.expire(t)
+        lr.observe(t, np.r_[_hist(rng, TRAIL, 5 + 5 * i), _hist(rng, GRASS, 20)])
+        foot, veg = _hist(rng, TRAIL, 10), _hist(rng, GRASS, 3)
+        lr.learn([LabelledSample(h, 1, t, i) for h in foot] + [LabelledSample(h, 0, t, i) for h in veg],
+                 np.r_[foot, veg][:, :3])
+        clf = lr.classifier()
+        fits.append((clf.estimators[0], clf.estimators[1], clf.weights[0]))
+    knns, pus, weights = zip(*fits)
+    assert len({id(k) for k in knns}) == 5  # the kNN at every frame
+    assert [pus[i] is pus[i - 1] for i in range(1, 5)] == [True, False, True, False]  # the PU at 0, 0.5, 1.0 s
+    assert weights[1] == weights[0] and weights[3] == weights[2] and weights[2] != weights[0]
+    # the unlabelled rows are gathered only for a fit that refits the PU learner
+    assert not lr.strategy.wants_unlabelled(1.25) and lr.strategy.wants_unlabelled(1.5)
+    assert lr.strategy.wants_unlabelled(None) and lr.strategy.wants_unlabelled(0.5)  # none given; time ran back
+    lr.restore(lr.model, [], np.zeros(0, np.int64))  # a load: nothing is kept
+    assert lr.classifier().estimators[1] is not pus[-1]
 
 
 def test_the_learners_inbc_takes_its_split_growth_from_the_config():

@@ -11,7 +11,7 @@ from onboard.fleet.merge import merge_model_files
 from perception.projection import FeatureProjector
 
 
-def _drive_file(path, seed: int, terrain: int):
+def _drive_file(path, seed: int, terrain: int, unlabelled: int = 0):
     """An onboard-format model file: histograms of two textures of one terrain (12 bins, terrain
     0 uses bins 0-5, terrain 1 bins 6-11), the drive's own projector, one '5s' learner."""
     rng = np.random.default_rng(seed)
@@ -30,6 +30,8 @@ def _drive_file(path, seed: int, terrain: int):
     sd["5s.memory.labels"] = torch.from_numpy((kind == 0).astype(np.int64))
     sd["5s.memory.keys"] = torch.from_numpy(model.last_ids_)
     sd["5s.memory.frames"] = torch.zeros(n, dtype=torch.int64)
+    if unlabelled:  # the unlabelled near-field rows a PU or knn_pu learner saves
+        sd["5s.unlabelled.features"] = torch.from_numpy(H[:unlabelled].astype(np.float32))
     save(path, sd, {"learners": "5s"})
     return model
 
@@ -53,6 +55,20 @@ def test_drives_with_their_own_projectors_merge_in_the_refitted_space(tmp_path) 
     # the held points are the memory histograms in the pooled projection
     np.testing.assert_allclose(fleet.store_.host(fleet.store_.alive()),
                                proj.transform(sd["5s.memory.features"].numpy()), atol=1e-6)
+
+
+def test_the_merged_file_holds_every_files_unlabelled_rows(tmp_path) -> None:
+    """A learner's unlabelled near-field rows (saved by the default knn_pu learner) are pooled,
+    file by file; a file without them adds none."""
+    _drive_file(tmp_path / "a.safetensors", 1, terrain=0, unlabelled=40)
+    _drive_file(tmp_path / "b.safetensors", 2, terrain=1, unlabelled=25)
+    _drive_file(tmp_path / "c.safetensors", 3, terrain=1)
+    merge_model_files([tmp_path / f"{n}.safetensors" for n in "abc"], tmp_path / "fleet.safetensors")
+    sd, _ = load(tmp_path / "fleet.safetensors")
+    a, _ = load(tmp_path / "a.safetensors")
+    b, _ = load(tmp_path / "b.safetensors")
+    np.testing.assert_array_equal(sd["5s.unlabelled.features"].numpy(), np.concatenate(
+        [a["5s.unlabelled.features"].numpy(), b["5s.unlabelled.features"].numpy()]))
 
 
 def test_projectors_that_cannot_be_pooled_are_refused(tmp_path) -> None:

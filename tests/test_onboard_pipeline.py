@@ -153,7 +153,7 @@ def test_a_learner_rebuilds_its_classifier_only_when_its_samples_changed():
 
     rng = np.random.default_rng(0)
     learner = Learner("10s", 10.0, LearnerSection(alpha=1.0, k=3, prior_weight=1.0, representation="members",
-                                                  max_references=15, knn_refit_s=0.0),
+                                                  max_references=15, knn_refit_s=0.0, classifier="knn"),
                       blocks={"a": slice(0, 6), "b": slice(6, 10)})
 
     def batch(t: float, n: int = 10) -> tuple[list, np.ndarray]:
@@ -190,7 +190,7 @@ def test_a_knn_learner_is_rebuilt_at_most_once_per_refit_period_of_message_time(
 
     rng = np.random.default_rng(1)
     learner = Learner("10s", 10.0, LearnerSection(alpha=1.0, k=3, prior_weight=1.0, representation="members",
-                                                  knn_refit_s=0.25),
+                                                  knn_refit_s=0.25, classifier="knn"),
                       blocks={"a": slice(0, 6), "b": slice(6, 10)})
 
     def learn(t: float, n: int = 8) -> None:
@@ -290,10 +290,16 @@ def test_model_saved_and_loaded_classifies_the_same(t3_drive, scene, config, tmp
     weight = config.perception.smoothing
     assert weight > 0 and config.perception.spreading > 0  # the defaults this test is about
     solver = fresh.look_alikes(fresh.features(frame.image, seg))
-    for lr in pipe.learners:
+    for lr, loaded in zip(pipe.learners, fresh.learners):
+        # the file holds the unlabelled near-field rows the learner's classifier takes (at most
+        # max_references); the loaded learner has them and then the new frame's near field
+        saved = lr.unlabelled_rows(hist.shape[1])
+        assert len(saved) > 0 and lr.settings.classifier == "knn_pu"  # the default: it learns from them
+        np.testing.assert_array_equal(loaded._unlabelled[0][1], saved)
+        lr._unlabelled = [(0.0, saved), loaded._unlabelled[-1]]
         lr.refit()  # on the samples it holds now, as the loaded model is (not one fitted up to knn_refit_s ago)
         raw = lr.p_traversable(hist)
-        # the kNN's p spread over the look-alikes, then smoothed over the adjacency graph
+        # the learner's p spread over the look-alikes, then smoothed over the adjacency graph
         spread = spread_scores(raw, solver, config.perception.spreading_weight)
         expected = smooth_probabilities(spread, superpixel_adjacency(seg, len(hist)), weight)
         np.testing.assert_allclose(out.p[lr.name], expected)
@@ -314,9 +320,10 @@ def test_spreading_follows_its_settings_and_zero_turns_it_off(t3_drive, scene, c
     assert off.look_alikes(feats) is None
     load_model(off, path)
     (out,) = off.feed(CameraFrame(t_host=frame.t_host + 100.0, image=frame.image, frame_id=0))
-    for lr in pipe.learners:
+    for lr, loaded in zip(pipe.learners, off.learners):
+        lr._unlabelled = [(0.0, lr.unlabelled_rows(hist.shape[1])), loaded._unlabelled[-1]]  # as loaded (above)
         lr.refit()
-        raw = lr.p_traversable(hist)  # spreading off: the kNN's p, only smoothed
+        raw = lr.p_traversable(hist)  # spreading off: the learner's p, only smoothed
         expected = smooth_probabilities(raw, superpixel_adjacency(seg, len(hist)), config.perception.smoothing)
         np.testing.assert_allclose(out.p[lr.name], expected)
 
@@ -333,6 +340,8 @@ def test_a_corrupt_or_inconsistent_model_is_refused_and_the_pipeline_kept(t3_dri
         ({k: v for k, v in sd.items() if k != f"{name}.memory.frames"}, f"lacks '{name}.memory.frames'"),
         ({**sd, f"{name}.memory.keys": sd[f"{name}.memory.keys"] + 1}, "keys are not the INBC point ids"),
         ({**sd, f"{name}.inbc.state.n_clusters": torch.tensor(10**9)}, "1000000000 clusters"),
+        ({**sd, f"{name}.unlabelled.features": -sd[f"{name}.unlabelled.features"]}, "unlabelled: .* not non-negative"),
+        ({**sd, f"{name}.unlabelled.features": sd[f"{name}.unlabelled.features"][:, :3]}, "histograms of"),
     ]
     for i, (bad, problem) in enumerate(cases):
         path = save(tmp_path / f"bad{i}.safetensors", bad, {"position": pipe.position_layout})
@@ -392,7 +401,7 @@ def test_a_model_merged_with_itself_loads_with_doubled_clusters(t3_drive, scene,
     assert main(["model", "merge", str(path), str(path), "-o", str(fleet)]) == 0
     fresh = build_pipeline(config, scene.camera, scored=True)
     load_model(fresh, fleet)  # loads and validates like any model
-    for lr, (_, model, _feats, _labels, keys, _frames) in zip(pipe.learners, fresh._restore):
+    for lr, (_, model, _feats, _labels, keys, _frames, _unlabelled) in zip(pipe.learners, fresh._restore):
         assert model.n_clusters_ == lr.model.n_clusters_
         np.testing.assert_array_equal(np.sort(model.cluster_sizes_), np.sort(2 * lr.model.cluster_sizes_))
         assert len(keys) == 2 * len(lr.memory) and np.array_equal(np.sort(keys), model.point_ids_)

@@ -184,25 +184,31 @@ class LearnerSection:
     consolidate: float = field(default=1.0, metadata={"range": (0.0, 100.0)})
     split_growth: float = field(default=0.25, metadata={
         "range": (0.0, 100.0), "doc": "INBC: a cluster's next split test once it has grown by this share"})
-    # the classifier of each memory: "knn" (eq. 22 cluster labels + Bhattacharyya kNN, the paper's)
-    # or "pu" (inbc.PULogistic on the held samples and the unlabelled near-field superpixels of the
-    # memory's frames; docs/ycor-benchmarks.md), or "knn_pu" (the two in log-odds, inbc.blend)
-    classifier: str = field(default="knn", metadata={"choices": ("knn", "pu", "knn_pu")})
+    # the classifier of each memory: "knn_pu" (the default: the kNN below and the PU learner in
+    # log-odds, the kNN's weight set from the ground, inbc.blend; the one learner that leads on the
+    # simulated drive and YCOR's tune frames, docs/onboard.md), "knn" (eq. 22 cluster labels +
+    # Bhattacharyya kNN, the paper's) or "pu" (inbc.PULogistic on the held samples and the
+    # unlabelled near-field superpixels of the memory's frames; docs/ycor-benchmarks.md)
+    classifier: str = field(default="knn_pu", metadata={"choices": ("knn", "pu", "knn_pu")})
     knn_weight: float = field(default=0.5, metadata={
-        "range": (0.0, 1.0), "doc": "knn_pu: the kNN's share of the log-odds (the PU learner's is the rest)"})
-    knn_weight_gain: float = field(default=0.0, metadata={
+        "range": (0.0, 1.0),
+        "doc": "knn_pu: the kNN's share of the log-odds (the PU learner's is the rest) when knn_weight_gain is 0, "
+               "or while there is no unlabelled near field to set it from"})
+    knn_weight_gain: float = field(default=3.0, metadata={
         "range": (0.0, 100.0),
-        "doc": "knn_pu: > 0 sets the kNN's share at each refit to this x the share of the unlabelled near field "
+        "doc": "knn_pu: > 0 sets the kNN's share at each PU refit to this x the share of the unlabelled near field "
                "that looks like the footprint, in [0.05, 0.95] (inbc.blend.adaptive_knn_weight); 0: knn_weight"})
     pu_c: float = field(default=0.1, metadata={"range": (1e-4, 1e4), "doc": "pu: inverse L2 penalty"})
     unlabelled_weight: float = field(default=0.5, metadata={
         "range": (0.0, 100.0), "doc": "pu: an unlabelled superpixel's weight against a labelled negative"})
-    pu_refit_s: float = field(default=0.5, metadata={
+    pu_refit_s: float = field(default=1.0, metadata={
         "range": (0.0, 60.0), "unit": "s",
-        "doc": "pu: refit at most this often, in message time (0: whenever the labelled samples change)"})
+        "doc": "pu, and knn_pu's PU learner: refit at most this often, in message time (0: whenever the labelled "
+               "samples change)"})
     knn_refit_s: float = field(default=0.25, metadata={
         "range": (0.0, 60.0), "unit": "s",
-        "doc": "knn: rebuilt at most this often, in message time (0: whenever the held samples change)"})
+        "doc": "knn, and knn_pu's blend: rebuilt at most this often, in message time (0: whenever the held samples "
+               "change)"})
     unlabelled_max_distance_m: float = field(default=12.0, metadata={
         "range": (0.0, 1000.0), "unit": "m",
         "doc": "pu: unlabelled = superpixels below the row of ground this far (0: all)"})

@@ -7,7 +7,8 @@ forgotten. Per superpixel, the learner's answer is its memory window's kNN unles
 
 - the window holds nothing (no classifier): the prior answers every superpixel;
 - the window's nearest reference is farther than the prior's nearest by more than ``margin``
-  (Bhattacharyya distance): the prior answers that superpixel.
+  (Bhattacharyya distance): the prior answers that superpixel. With the kNN and the PU learner
+  in log-odds (``learner.classifier = "knn_pu"``) the nearest reference is the blend's kNN's.
 
 ``margin = inf`` is "only when the window is empty". The default comes from
 ``python -m bench.fleet_model`` (``docs/fleet-model.md`` gives the table).
@@ -20,8 +21,10 @@ from typing import Any
 
 import numpy as np
 import torch
+from scipy.special import expit
 
 from inbc import INBC, BhattacharyyaKNN, p_traversable
+from inbc.blend import LogOddsBlend, blend_log_odds
 from inbc.model_file import ModelFileError, load
 from onboard.core.model_io import check_position, learner_names, read_learner, read_projector
 from perception.memory import select_references
@@ -112,15 +115,20 @@ class FleetPrior:
     def p_traversable(self, hist: np.ndarray, window: Any) -> np.ndarray:
         """``(S,)`` p(traversable) of ``hist`` ``(S, B)``: the window's classifier ``window`` (None
         when the window is empty) or the prior's, per the rule (only the first rule unless the
-        window's classifier is a kNN)."""
+        window's classifier is a kNN or holds one first, as the kNN + PU blend does)."""
         p_prior, d_prior = knn_vote(self.knn, hist)
         if window is None:
             self.last_, self.last_share_ = (None, None, p_prior, d_prior), 1.0
             return p_prior
-        if not isinstance(window, BhattacharyyaKNN):  # a PU window gives no distance: rule 1 only
+        if isinstance(window, BhattacharyyaKNN):
+            p_window, d_window = knn_vote(window, hist)
+        elif isinstance(window, LogOddsBlend) and isinstance(window.estimators[0], BhattacharyyaKNN):
+            p_knn, d_window = knn_vote(window.estimators[0], hist)  # one neighbour search for both
+            ps = [p_knn] + [p_traversable(est, hist) for est in window.estimators[1:]]
+            p_window = expit(blend_log_odds(ps, window.weights, window.eps))
+        else:  # a PU window gives no distance: rule 1 only
             self.last_, self.last_share_ = (None, None, p_prior, d_prior), 0.0
             return p_traversable(window, hist)
-        p_window, d_window = knn_vote(window, hist)
         self.last_ = (p_window, d_window, p_prior, d_prior)
         use = d_window > d_prior + self.margin
         self.last_share_ = float(use.mean()) if len(use) else 0.0

@@ -6,7 +6,7 @@ The classifier is a strategy (``learner.classifier``): :class:`KnnStrategy`, the
 kNN on INBC's clusters of the held samples (``knn_refit_s``), :class:`PUStrategy`,
 ``inbc.PULogistic``, which also learns from the unlabelled near-field superpixels of the frames
 within the memory (:meth:`Learner.observe`; ``pu_refit_s``), or :class:`KnnPUStrategy`, the two
-combined in log-odds (``knn_weight``)."""
+combined in log-odds, the kNN's weight set from the ground (``knn_weight_gain``; the default)."""
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -28,7 +28,20 @@ __all__ = ["CLASSIFIERS", "REFIT_SLACK_S", "KnnPUStrategy", "KnnStrategy", "Lear
 REFIT_SLACK_S = 1e-3
 
 
-class KnnStrategy:
+class _FitsAfresh:
+    """A strategy that keeps nothing between fits."""
+
+    uses_unlabelled: ClassVar[bool]
+
+    def forget(self) -> None:
+        """Nothing is kept between fits."""
+
+    def wants_unlabelled(self, now: float | None = None) -> bool:
+        """Whether a fit at ``now`` reads the unlabelled rows (gathering them costs milliseconds)."""
+        return self.uses_unlabelled
+
+
+class KnnStrategy(_FitsAfresh):
     """The Bhattacharyya kNN on INBC's clusters of the held samples (``members`` references
     capped at ``max_references``), rebuilt whenever a sample comes or goes."""
 
@@ -41,13 +54,13 @@ class KnnStrategy:
         self.capped = settings.representation == "members"
 
     def fit(self, model: INBC, feats: np.ndarray, labels: np.ndarray, keys: np.ndarray,
-            unlabelled: np.ndarray) -> BhattacharyyaKNN:
+            unlabelled: np.ndarray, now: float | None = None) -> BhattacharyyaKNN:
         s = self.settings
         return BhattacharyyaKNN.from_inbc(model, feats, labels, ids=keys, k=s.k, representation=s.representation,
                                           weights="distance", prior_weight=s.prior_weight, blocks=self.blocks)
 
 
-class PUStrategy:
+class PUStrategy(_FitsAfresh):
     """``inbc.PULogistic`` on the held samples (at most ``max_references``) and as many unlabelled
     near-field superpixels; refitted when samples arrive, not as each one expires (a refit costs
     milliseconds, and the window slides at every frame)."""
@@ -61,7 +74,7 @@ class PUStrategy:
         self.capped = True
 
     def fit(self, model: INBC, feats: np.ndarray, labels: np.ndarray, keys: np.ndarray,
-            unlabelled: np.ndarray) -> PULogistic:
+            unlabelled: np.ndarray, now: float | None = None) -> PULogistic:
         X = np.concatenate([feats, unlabelled]) if len(unlabelled) else feats
         y = np.r_[labels, np.full(len(unlabelled), -1)].astype(np.int64)
         return PULogistic(self.settings.unlabelled_weight, self.settings.pu_c, blocks=self.blocks).fit(X, y)
@@ -69,11 +82,13 @@ class PUStrategy:
 
 class KnnPUStrategy:
     """Both, combined in log-odds (:class:`inbc.blend.LogOddsBlend`): the kNN weighted
-    ``knn_weight``, the PU learner ``1 - knn_weight``; rebuilt as the kNN is, when a sample comes
-    or goes, at most every ``knn_refit_s``. With ``knn_weight_gain`` > 0 the kNN's weight is set
-    at each refit from the share of the unlabelled near field that looks like the footprint
-    (:func:`inbc.blend.adaptive_knn_weight`; ``knn_weight`` while there is none); ``weight`` is
-    the last one used."""
+    ``knn_weight``, the PU learner ``1 - knn_weight``. The blend is rebuilt as the kNN is, when a
+    sample comes or goes, at most every ``knn_refit_s``; its PU learner (and the adaptive weight
+    below, which looks at the same unlabelled rows) is refitted at most every ``pu_refit_s`` and
+    kept in between, as :class:`PUStrategy` keeps it. With ``knn_weight_gain`` > 0 the kNN's
+    weight is set at each PU refit from the share of the unlabelled near field that looks like
+    the footprint (:func:`inbc.blend.adaptive_knn_weight`; ``knn_weight`` while there is none);
+    ``weight`` is the one in use."""
 
     uses_unlabelled: ClassVar[bool] = True
     stale_on_expiry: ClassVar[bool] = True
@@ -84,17 +99,30 @@ class KnnPUStrategy:
         self.refit_s = settings.knn_refit_s
         self.capped = True
         self.weight = settings.knn_weight
+        self._pu: PULogistic | None = None
+        self._pu_at = -np.inf
 
     def fit(self, model: INBC, feats: np.ndarray, labels: np.ndarray, keys: np.ndarray,
-            unlabelled: np.ndarray) -> LogOddsBlend:
+            unlabelled: np.ndarray, now: float | None = None) -> LogOddsBlend:
+        """``now``: the message time of the fit (None: the PU learner is refitted whatever the period)."""
         s = self.settings
-        w = s.knn_weight
-        if s.knn_weight_gain > 0:
-            share = footprint_look_alike_share(feats[labels == 1], unlabelled, self.knn.blocks)
-            w = adaptive_knn_weight(share, s.knn_weight_gain, s.knn_weight)
-        self.weight = w
-        return LogOddsBlend([self.knn.fit(model, feats, labels, keys, unlabelled),
-                             self.pu.fit(model, feats, labels, keys, unlabelled)], [w, 1.0 - w])
+        if self.wants_unlabelled(now):
+            self._pu, self._pu_at = self.pu.fit(model, feats, labels, keys, unlabelled), -np.inf if now is None else now
+            self.weight = s.knn_weight
+            if s.knn_weight_gain > 0:
+                share = footprint_look_alike_share(feats[labels == 1], unlabelled, self.knn.blocks)
+                self.weight = adaptive_knn_weight(share, s.knn_weight_gain, s.knn_weight)
+        w = self.weight
+        return LogOddsBlend([self.knn.fit(model, feats, labels, keys, unlabelled), self._pu], [w, 1.0 - w])
+
+    def forget(self) -> None:
+        """Keep nothing from earlier fits (the held samples were replaced or emptied)."""
+        self._pu, self._pu_at, self.weight = None, -np.inf, self.settings.knn_weight
+
+    def wants_unlabelled(self, now: float | None = None) -> bool:
+        """Whether a fit at ``now`` refits the PU learner, the one part that reads the unlabelled rows."""
+        return (now is None or self._pu is None
+                or not 0 <= now - self._pu_at < self.settings.pu_refit_s - REFIT_SLACK_S)
 
 
 #: ``learner.classifier`` -> its strategy
@@ -134,11 +162,16 @@ class Learner:
         self.memory.add(samples, keys=self.model.last_ids_)
         self._stale = True
 
-    def restore(self, model: INBC, samples: list[LabelledSample], keys: np.ndarray) -> None:
-        """Take a loaded model and the samples it holds (their INBC point ids in ``keys``)."""
+    def restore(self, model: INBC, samples: list[LabelledSample], keys: np.ndarray,
+                unlabelled: np.ndarray | None = None, t: float = 0.0) -> None:
+        """Take a loaded model and the samples it holds (their INBC point ids in ``keys``), and
+        the unlabelled near-field rows it was saved with, observed at ``t`` (kept by a strategy that
+        uses them, as a frame's near field is)."""
         self.model = model
         self.memory.add(samples, keys=keys)
-        self._stale = True
+        if unlabelled is not None:
+            self.observe(t, unlabelled)
+        self._stale, self._clf = True, None
 
     def observe(self, t: float, near_field: np.ndarray) -> None:
         """A frame's near-field superpixel histograms ``(n, D)``, labelled or not (the unlabelled
@@ -158,12 +191,15 @@ class Learner:
 
     def classifier(self) -> BhattacharyyaKNN | PULogistic | LogOddsBlend | None:
         if self._stale and self._refit_due():
+            if self._clf is None:  # the first fit, after a load or an empty memory: nothing to reuse
+                self.strategy.forget()
             self._stale, self._clf, self._fitted_at = False, None, self._now
             if len(self.memory):
                 feats, labels, keys = select_references(self.memory.features, self.memory.labels, self.memory.keys,
                                                         self.strategy.capped, self.settings.max_references)
-                unlabelled = self._unlabelled_rows(feats.shape[1]) if self.strategy.uses_unlabelled else feats[:0]
-                self._clf = self.strategy.fit(self.model, feats, labels, keys, unlabelled)
+                wanted = self.strategy.wants_unlabelled(self._now)
+                unlabelled = self.unlabelled_rows(feats.shape[1]) if wanted else feats[:0]
+                self._clf = self.strategy.fit(self.model, feats, labels, keys, unlabelled, now=self._now)
         return self._clf
 
     def refit(self) -> None:
@@ -180,7 +216,7 @@ class Learner:
             return True
         return self._now - self._fitted_at >= period - REFIT_SLACK_S
 
-    def _unlabelled_rows(self, n_features: int) -> np.ndarray:
+    def unlabelled_rows(self, n_features: int) -> np.ndarray:
         """At most ``max_references`` of the observed near-field superpixels, evenly spaced over
         the memory's frames; gathered without joining every frame's rows first."""
         sizes = np.array([len(h) for _, h in self._unlabelled], np.int64)

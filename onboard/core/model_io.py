@@ -2,7 +2,9 @@
 
 Layout (what ``Pipeline.state_dict`` writes): ``projector.<key>`` (the feature projector's
 statistics), and per learner ``NAME.inbc.<key>`` (its INBC state dict) and ``NAME.memory.features``
-``(N, B)``, ``.labels``, ``.keys`` (the samples' INBC point ids), ``.frames`` ``(N,)``; in the
+``(N, B)``, ``.labels``, ``.keys`` (the samples' INBC point ids), ``.frames`` ``(N,)``, and for a
+learner that learns from the unlabelled near field (``learner.classifier`` "pu" or "knn_pu")
+``NAME.unlabelled.features`` ``(U, B)``, the rows its classifier was last given; in the
 metadata, ``learners`` (their names in order) and ``position`` (what the histograms' position
 block means, ``onboard.core.pipeline.position_layout``: a file without it was written before the
 ground-distance block, so its block, if it has one, is the image row). The file itself is checked
@@ -22,6 +24,7 @@ from inbc.model_file import ModelFileError
 from perception.projection import FeatureProjector
 
 MEMORY = ("features", "labels", "keys", "frames")
+UNLABELLED = "unlabelled.features"  # after ``NAME.``; optional
 POSITION = "position"  # the metadata key of the position block's meaning
 #: what a file without ``POSITION`` holds (written before the ground-distance block)
 LEGACY_POSITION = "not recorded (the image row, or none: written before the ground-distance block)"
@@ -89,7 +92,8 @@ def _check_memory(path: Path, name: str, mem: dict[str, np.ndarray]) -> None:
 def read_learner(path: Path, sd: Mapping[str, torch.Tensor], name: str, n_bins: int,
                  n_components: int) -> tuple[INBC, dict[str, np.ndarray]] | None:
     """Learner ``name``'s INBC model and memory (``MEMORY`` arrays in the order of the model's
-    point ids), checked against each other and the projector; None if the file has no such learner."""
+    point ids, and ``"unlabelled"`` when the file holds them), checked against each other and the
+    projector; None if the file has no such learner."""
     pre = f"{name}."
     inbc_sd = {k[len(pre) + 5:]: v for k, v in sd.items() if k.startswith(pre + "inbc.")}
     if not inbc_sd:
@@ -106,10 +110,19 @@ def read_learner(path: Path, sd: Mapping[str, torch.Tensor], name: str, n_bins: 
         raise ModelFileError(path, f"{name} memory: " + ", ".join(f"{k} {mem[k].shape}" for k in MEMORY)
                              + f" (expected {n} samples of {n_bins} bins)")
     _check_memory(path, name, mem)
+    unlabelled = sd.get(pre + UNLABELLED)
+    if unlabelled is not None:
+        u = unlabelled.numpy()
+        if u.ndim != 2 or u.shape[1] != n_bins or u.dtype.kind != "f" or (u < 0).any():
+            raise ModelFileError(path, f"{name} unlabelled: {u.dtype} {u.shape}, not non-negative histograms "
+                                       f"of {n_bins} bins")
     order = np.argsort(mem["keys"], kind="stable")
     if not np.array_equal(mem["keys"][order], model.point_ids_):
         raise ModelFileError(path, f"{name} memory: its keys are not the INBC point ids")
     if model.n_clusters_ and model.n_features_in_ != n_components:
         raise ModelFileError(path, f"{name} learner: INBC has {model.n_features_in_} dimensions, "
                                    f"the projector makes {n_components}")
-    return model, {k: v[order] for k, v in mem.items()}
+    out = {k: v[order] for k, v in mem.items()}
+    if unlabelled is not None:
+        out["unlabelled"] = unlabelled.numpy()
+    return model, out

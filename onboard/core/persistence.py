@@ -50,7 +50,7 @@ def load_model(pipeline: Pipeline, path: str | Path) -> None:
         part = read_learner(path, sd, lr.name, pipeline.feature_dim, projector.n_components)
         if part is not None:
             model, mem = part
-            parts.append((lr, model, mem["features"], mem["labels"], mem["keys"], mem["frames"]))
+            parts.append((lr, model, mem["features"], mem["labels"], mem["keys"], mem["frames"], mem.get("unlabelled")))
     pipeline.restore(projector, parts)
 
 

@@ -76,6 +76,7 @@ from onboard.config.vehicle import Config
 from onboard.core.fleet_prior import DEFAULT_MARGIN, FleetPrior
 from onboard.core.frames import FrameResult, SegmentedFrame
 from onboard.core.learner import Learner
+from onboard.core.model_io import UNLABELLED
 from onboard.core.scoring import near_field_row
 from perception.feature_spreading import SpreadingSolver, look_alike_graph, spread_scores, spreading_solver
 from perception.features import SuperpixelFeatures, superpixel_features
@@ -417,8 +418,9 @@ class Pipeline:
     # -- the model ------------------------------------------------------------------------------------
 
     def state_dict(self) -> dict[str, torch.Tensor]:
-        """Everything learned, as tensors: the projector, and per learner its INBC model and the
-        samples of its memory (histograms, labels, ids), so the next start classifies at once."""
+        """Everything learned, as tensors: the projector, and per learner its INBC model, the
+        samples of its memory (histograms, labels, ids) and the unlabelled near-field rows its
+        classifier learns from, so the next start classifies at once, as this one does."""
         if self.projector.components_ is None:
             raise ValueError("nothing learned yet: the feature projector is not fitted")
         out = {f"projector.{k}": v for k, v in self.projector.state_dict().items()}
@@ -430,11 +432,15 @@ class Pipeline:
             out[f"{lr.name}.memory.labels"] = torch.from_numpy(lr.memory.labels.astype(np.int64))
             out[f"{lr.name}.memory.keys"] = torch.from_numpy(lr.memory.keys.astype(np.int64))
             out[f"{lr.name}.memory.frames"] = torch.from_numpy(lr.memory.frame_ids.astype(np.int64))
+            unlabelled = lr.unlabelled_rows(self.feature_dim)
+            if len(unlabelled):
+                out[f"{lr.name}.{UNLABELLED}"] = torch.from_numpy(np.array(unlabelled))
         return out
 
     def restore(self, projector: FeatureProjector, parts: list[tuple]) -> None:
         """Take a saved model's projector, and per learner ``(learner, model, features, labels,
-        keys, frames)`` to refill its memory with at the first message fed
+        keys, frames, unlabelled)`` (``unlabelled`` may be None) to refill its memory with at the
+        first message fed
         (:func:`onboard.core.persistence.load_model` checks them first)."""
         self.projector = projector
         self._warmup_left = 0
@@ -456,7 +462,7 @@ class Pipeline:
                                     margin=DEFAULT_MARGIN if margin is None else margin)
 
     def _restore_memory(self, t: float) -> None:
-        for lr, model, feats, labels, keys, frames in self._restore:
+        for lr, model, feats, labels, keys, frames, unlabelled in self._restore:
             samples = [LabelledSample(f, int(lab), t, int(fr)) for f, lab, fr in zip(feats, labels, frames)]
-            lr.restore(model, samples, keys)
+            lr.restore(model, samples, keys, unlabelled=unlabelled, t=t)
         self._restore = []

@@ -31,6 +31,7 @@ from inbc.pooling import merge_models
 from onboard.core.model_io import (
     LEGACY_POSITION,
     POSITION,
+    UNLABELLED,
     file_position,
     learner_names,
     projector_state,
@@ -85,6 +86,9 @@ def merge_model_files(paths: Sequence[str | Path], out: str | Path) -> dict[str,
         for k in ("features", "labels", "frames"):
             out_sd[f"{name}.memory.{k}"] = torch.from_numpy(np.concatenate([mem[k] for mem in mems]))
         out_sd[f"{name}.memory.keys"] = torch.from_numpy(np.concatenate(pooled.ids))
+        unlabelled = [mem["unlabelled"] for mem in mems if "unlabelled" in mem]
+        if unlabelled:  # every file's, in file order (a learner takes at most max_references, evenly spaced)
+            out_sd[f"{name}.{UNLABELLED}"] = torch.from_numpy(np.concatenate(unlabelled))
         summary["learners"][name] = {"files": len(parts), "clusters_in": int(sum(m.n_clusters_ for m in models)),
                                      "clusters_out": pooled.model.n_clusters_,
                                      "samples": int(sum(len(m["keys"]) for m in mems))}
