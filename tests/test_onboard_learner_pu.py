@@ -87,16 +87,36 @@ def test_pu_learner_refits_at_most_every_pu_refit_s_of_message_time():
 
 def test_pu_unlabelled_rows_are_evenly_spaced_over_the_frames_observed():
     rng = np.random.default_rng(3)
-    lr = Learner("5s", 5.0, _settings(classifier="pu", max_references=10, pu_refit_s=0.0), blocks=BLOCKS)
     frames = [_hist(rng, GRASS, n) for n in (7, 0, 13, 5)]
-    for t, h in enumerate(frames):
-        lr.observe(float(t), h)
     joined = np.concatenate([h for h in frames if len(h)])
-    np.testing.assert_array_equal(lr.unlabelled_rows(8), joined[np.linspace(0, len(joined) - 1, 10).astype(np.int64)])
-    few = Learner("5s", 5.0, _settings(classifier="pu", max_references=100, pu_refit_s=0.0), blocks=BLOCKS)
-    for t, h in enumerate(frames):
-        few.observe(float(t), h)
-    np.testing.assert_array_equal(few.unlabelled_rows(8), joined)
+
+    def learner(cap: int) -> Learner:
+        lr = Learner("5s", 5.0, _settings(classifier="pu", max_references=cap, pu_refit_s=0.0), blocks=BLOCKS)
+        foot = _hist(rng, TRAIL, 2)
+        lr.learn([LabelledSample(h, 1, 3.0, 3) for h in foot], foot[:, :3])  # labels from the last frame
+        for t, h in enumerate(frames):
+            lr.observe(float(t), h)
+        return lr
+
+    np.testing.assert_array_equal(learner(10).unlabelled_rows(8),
+                                  joined[np.linspace(0, len(joined) - 1, 10).astype(np.int64)])
+    np.testing.assert_array_equal(learner(100).unlabelled_rows(8), joined)
+
+
+def test_the_unlabelled_rows_stop_at_the_newest_frame_that_gave_labels():
+    """While labelling is paused (no labelled sample from a frame after t = 1), the frames seen
+    since do not enter as unlabelled: the PU learner contrasts the footprint with the ground of
+    the frames its labels came from, not with a terrain the robot has not driven on yet."""
+    rng = np.random.default_rng(6)
+    lr = Learner("5s", 5.0, _settings(classifier="pu", pu_refit_s=0.0), blocks=BLOCKS)
+    assert len(lr.unlabelled_rows(8)) == 0
+    seen = [_hist(rng, GRASS, 4) for _ in range(4)]
+    for t, h in enumerate(seen):
+        lr.observe(float(t), h)
+    assert len(lr.unlabelled_rows(8)) == 0  # no labels yet: nothing to contrast with
+    foot = _hist(rng, TRAIL, 3)
+    lr.learn([LabelledSample(h, 1, 1.0, 1) for h in foot], foot[:, :3])
+    np.testing.assert_array_equal(lr.unlabelled_rows(8), np.concatenate(seen[:2]))
 
 
 def test_the_knn_pu_learner_weighs_the_knn_and_pu_log_odds():

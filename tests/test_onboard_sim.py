@@ -117,7 +117,10 @@ def test_labelling_pauses_while_inputs_are_stale(drive):
 def test_the_map_adapts_to_a_new_environment_over_the_real_drivers(drive):
     """The paper's adaptation claim with every input through the real drivers: after entering T3
     (labelling paused for the bumper unplug right there), a 3-frame running mean of the 5 s
-    learner's near-field AUC reaches 0.8 within 10 s, and the AUC after adaptation is >= 0.9."""
+    learner's near-field AUC reaches 0.8 to stay within 10 s, and the AUC after adaptation is
+    >= 0.9. "To stay": the first frames of T3 are scored by what T2 taught, and may touch 0.8 by
+    chance before the dip that labelling the new ground ends; adaptation is the crossing after
+    which the running mean no longer falls below 0.8."""
     from onboard.core.frames import FrameMetrics
 
     _, _, _, outs, t0, _ = drive
@@ -125,9 +128,10 @@ def test_the_map_adapts_to_a_new_environment_over_the_real_drivers(drive):
     assert len(t3) >= 15, len(t3)
     start = t3[0].t
     run = np.convolve([m.auc["5s"] for m in t3], np.ones(3) / 3, mode="valid")
-    reached = np.flatnonzero(run >= 0.8)
-    assert reached.size, np.round(run, 2)
-    adapted_at = t3[reached[0] + 2].t
+    below = np.flatnonzero(run < 0.8)
+    first = 0 if not below.size else below[-1] + 1  # the running mean stays >= 0.8 from here
+    assert first < run.size, np.round(run, 2)
+    adapted_at = t3[first + 2].t
     assert adapted_at - start <= 10.0, adapted_at - start
     after = [m.auc["5s"] for m in t3 if m.t >= adapted_at]
     assert len(after) >= 6 and np.median(after) >= 0.9, np.round(after, 2)

@@ -218,8 +218,13 @@ class Learner:
 
     def unlabelled_rows(self, n_features: int) -> np.ndarray:
         """At most ``max_references`` of the observed near-field superpixels, evenly spaced over
-        the memory's frames; gathered without joining every frame's rows first."""
-        sizes = np.array([len(h) for _, h in self._unlabelled], np.int64)
+        the memory's frames up to the newest one that gave a labelled sample (the unlabelled ground
+        is taken from where the labels come from: while labelling is paused, a new terrain the
+        robot has not yet driven on does not enter as the PU learner's negatives); gathered
+        without joining every frame's rows first."""
+        newest = float(self.memory.times.max()) if len(self.memory) else -np.inf
+        frames = [h for t, h in self._unlabelled if t <= newest + REFIT_SLACK_S]
+        sizes = np.array([len(h) for h in frames], np.int64)
         total = int(sizes.sum())
         if total == 0:
             return np.zeros((0, n_features))
@@ -227,7 +232,7 @@ class Learner:
         pick = np.arange(total) if total <= cap else np.linspace(0, total - 1, cap).astype(np.int64)
         starts = np.cumsum(sizes) - sizes
         frame = np.searchsorted(starts, pick, side="right") - 1
-        return np.stack([self._unlabelled[f][1][i] for f, i in zip(frame, pick - starts[frame])])
+        return np.stack([frames[f][i] for f, i in zip(frame, pick - starts[frame])])
 
     def p_traversable(self, hist: np.ndarray) -> np.ndarray:
         """``(S,)`` p(traversable) of the histograms ``hist (S, B)`` (NaN while nothing is learnt)."""
