@@ -296,7 +296,10 @@ def test_model_saved_and_loaded_classifies_the_same(t3_drive, scene, config, tmp
         saved = lr.unlabelled_rows(hist.shape[1])
         assert len(saved) > 0 and lr.settings.classifier == "knn_pu"  # the default: it learns from them
         np.testing.assert_array_equal(loaded._unlabelled[0][1], saved)
-        lr._unlabelled = [(0.0, saved), loaded._unlabelled[-1]]
+        # the loaded learner's samples and rows take the time of its first frame, so that frame's
+        # near field counts as unlabelled; the same rows for the saved learner, at its newest sample's time
+        newest = float(lr.memory.times.max())
+        lr._unlabelled = [(newest, saved), (newest, loaded._unlabelled[-1][1])]
         lr.refit()  # on the samples it holds now, as the loaded model is (not one fitted up to knn_refit_s ago)
         raw = lr.p_traversable(hist)
         # the learner's p spread over the look-alikes, then smoothed over the adjacency graph
@@ -321,7 +324,8 @@ def test_spreading_follows_its_settings_and_zero_turns_it_off(t3_drive, scene, c
     load_model(off, path)
     (out,) = off.feed(CameraFrame(t_host=frame.t_host + 100.0, image=frame.image, frame_id=0))
     for lr, loaded in zip(pipe.learners, off.learners):
-        lr._unlabelled = [(0.0, lr.unlabelled_rows(hist.shape[1])), loaded._unlabelled[-1]]  # as loaded (above)
+        newest = float(lr.memory.times.max())  # as loaded (above)
+        lr._unlabelled = [(newest, lr.unlabelled_rows(hist.shape[1])), (newest, loaded._unlabelled[-1][1])]
         lr.refit()
         raw = lr.p_traversable(hist)  # spreading off: the learner's p, only smoothed
         expected = smooth_probabilities(raw, superpixel_adjacency(seg, len(hist)), config.perception.smoothing)
