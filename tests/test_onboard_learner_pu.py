@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from onboard.config.vehicle import LearnerSection
-from onboard.core.learner import Learner
+from onboard.core.learner import KnnPUStrategy, Learner
 from perception.memory import LabelledSample
 
 BLOCKS = {"a": slice(0, 4), "b": slice(4, 8)}
@@ -180,7 +180,7 @@ def test_the_default_learner_is_the_adaptive_knn_pu_blend():
     """One default learner: the kNN and the PU learner in log-odds, the kNN's weight from the ground."""
     s = LearnerSection()
     assert (s.classifier, s.knn_weight_gain) == ("knn_pu", 3.0)
-    assert type(Learner("5s", 5.0, s, blocks=BLOCKS).strategy).__name__ == "KnnPUStrategy"
+    assert isinstance(Learner("5s", 5.0, s, blocks=BLOCKS).strategy, KnnPUStrategy)
 
 
 def test_the_knn_pu_blend_keeps_its_pu_learner_and_weight_between_pu_refits():

@@ -28,6 +28,13 @@ __all__ = ["CLASSIFIERS", "REFIT_SLACK_S", "KnnPUStrategy", "KnnStrategy", "Lear
 REFIT_SLACK_S = 1e-3
 
 
+def period_passed(now: float, since: float, period: float) -> bool:
+    """Whether ``period`` (0: none) has passed from ``since`` to ``now``, to within
+    :data:`REFIT_SLACK_S`; also when the interval is undefined (``since`` -inf with ``now`` -inf)
+    or ``now`` lies before ``since``."""
+    return period <= 0 or not 0 <= now - since < period - REFIT_SLACK_S
+
+
 class _FitsAfresh:
     """A strategy that keeps nothing between fits."""
 
@@ -121,8 +128,7 @@ class KnnPUStrategy:
 
     def wants_unlabelled(self, now: float | None = None) -> bool:
         """Whether a fit at ``now`` refits the PU learner, the one part that reads the unlabelled rows."""
-        return (now is None or self._pu is None
-                or not 0 <= now - self._pu_at < self.settings.pu_refit_s - REFIT_SLACK_S)
+        return now is None or self._pu is None or period_passed(now, self._pu_at, self.settings.pu_refit_s)
 
 
 #: ``learner.classifier`` -> its strategy
@@ -211,10 +217,8 @@ class Learner:
         """When a stale classifier is made again: when there is none to keep, the memory emptied,
         or the strategy's refit period (0: at once) has passed since the last fit, to within
         :data:`REFIT_SLACK_S`."""
-        period = self.strategy.refit_s
-        if period <= 0 or self._clf is None or not len(self.memory):
-            return True
-        return self._now - self._fitted_at >= period - REFIT_SLACK_S
+        return self._clf is None or not len(self.memory) or period_passed(self._now, self._fitted_at,
+                                                                          self.strategy.refit_s)
 
     def unlabelled_rows(self, n_features: int) -> np.ndarray:
         """At most ``max_references`` of the observed near-field superpixels, evenly spaced over

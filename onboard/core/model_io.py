@@ -4,9 +4,10 @@ Layout (what ``Pipeline.state_dict`` writes): ``projector.<key>`` (the feature p
 statistics), and per learner ``NAME.inbc.<key>`` (its INBC state dict) and ``NAME.memory.features``
 ``(N, B)``, ``.labels``, ``.keys`` (the samples' INBC point ids), ``.frames`` ``(N,)``, and for a
 learner that learns from the unlabelled near field (``learner.classifier`` "pu" or "knn_pu")
-``NAME.unlabelled.features`` ``(U, B)``, the rows its classifier was last given; in the
-metadata, ``learners`` (their names in order) and ``position`` (what the histograms' position
-block means, ``onboard.core.pipeline.position_layout``: a file without it was written before the
+``NAME.unlabelled.features`` ``(U, B)``, the rows its PU learner is fitted on
+(``Learner.unlabelled_rows``); in the metadata, ``learners`` (their names in order) and
+``position`` (what the histograms' position block means,
+``onboard.core.pipeline.position_layout``: a file without it was written before the
 ground-distance block, so its block, if it has one, is the image row). The file itself is checked
 by :func:`inbc.model_file.load` first; every problem here is one
 :class:`inbc.model_file.ModelFileError` naming the file.
@@ -110,12 +111,12 @@ def read_learner(path: Path, sd: Mapping[str, torch.Tensor], name: str, n_bins: 
         raise ModelFileError(path, f"{name} memory: " + ", ".join(f"{k} {mem[k].shape}" for k in MEMORY)
                              + f" (expected {n} samples of {n_bins} bins)")
     _check_memory(path, name, mem)
-    unlabelled = sd.get(pre + UNLABELLED)
-    if unlabelled is not None:
-        u = unlabelled.numpy()
-        if u.ndim != 2 or u.shape[1] != n_bins or u.dtype.kind != "f" or (u < 0).any():
-            raise ModelFileError(path, f"{name} unlabelled: {u.dtype} {u.shape}, not non-negative histograms "
-                                       f"of {n_bins} bins")
+    saved = sd.get(pre + UNLABELLED)
+    unlabelled = None if saved is None else saved.numpy()
+    if unlabelled is not None and (unlabelled.ndim != 2 or unlabelled.shape[1] != n_bins
+                                   or unlabelled.dtype.kind != "f" or (unlabelled < 0).any()):
+        raise ModelFileError(path, f"{name} unlabelled: {unlabelled.dtype} {unlabelled.shape}, not non-negative "
+                                   f"histograms of {n_bins} bins")
     order = np.argsort(mem["keys"], kind="stable")
     if not np.array_equal(mem["keys"][order], model.point_ids_):
         raise ModelFileError(path, f"{name} memory: its keys are not the INBC point ids")
@@ -124,5 +125,5 @@ def read_learner(path: Path, sd: Mapping[str, torch.Tensor], name: str, n_bins: 
                                    f"the projector makes {n_components}")
     out = {k: v[order] for k, v in mem.items()}
     if unlabelled is not None:
-        out["unlabelled"] = unlabelled.numpy()
+        out["unlabelled"] = unlabelled
     return model, out

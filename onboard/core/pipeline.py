@@ -434,7 +434,7 @@ class Pipeline:
             out[f"{lr.name}.memory.frames"] = torch.from_numpy(lr.memory.frame_ids.astype(np.int64))
             unlabelled = lr.unlabelled_rows(self.feature_dim)
             if len(unlabelled):
-                out[f"{lr.name}.{UNLABELLED}"] = torch.from_numpy(np.array(unlabelled))
+                out[f"{lr.name}.{UNLABELLED}"] = torch.from_numpy(unlabelled)  # a fresh array
         return out
 
     def restore(self, projector: FeatureProjector, parts: list[tuple]) -> None:
